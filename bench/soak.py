@@ -54,6 +54,31 @@ def _rss_mib(pid: int) -> float:
     return float("nan")
 
 
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (the live sessions of a server)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _rss_total_mib(pid: int) -> float:
+    """VmRSS of the server plus its child processes (shared pages counted in each)."""
+    total = _rss_mib(pid)
+    for child in _children(pid):
+        try:
+            total += _rss_mib(child)
+        except OSError:
+            continue
+    return total
+
+
 class Tally:
     """Thread-safe counters of requests and errors."""
 
@@ -122,29 +147,52 @@ def _poller(base: str, token: str, sids: list[int], stop: threading.Event, tally
                     tally.error(f"poll client: {err!r}")
 
 
-async def _viewer(url: str, until: float, tally: Tally, silences: list[float]) -> None:
-    last = time.monotonic()
+async def _viewer(
+    url: str,
+    until: float,
+    tally: Tally,
+    silences: list[float],
+    connects: list[float],
+    gaps: list[tuple[float, float, str]],
+    closes: list[float],
+) -> None:
     longest = 0.0
+    t0 = time.monotonic()
     try:
-        async with websockets.connect(url, max_size=2**22) as ws:
+        async with websockets.connect(url, max_size=2**22, max_queue=None) as ws:
+            last = time.monotonic()
+            connects.append(last - t0)
             while time.monotonic() < until:
                 try:
                     raw = await asyncio.wait_for(ws.recv(), timeout=1.0)
                 except TimeoutError:
                     continue
                 now = time.monotonic()
+                if now - last > 1.0:  # when, how long, which session (to find the cause)
+                    gaps.append(
+                        (last, now - last, url.split("/live/")[1].split("/", maxsplit=1)[0])
+                    )
                 longest, last = max(longest, now - last), now
                 if json.loads(raw).get("type") == "update":
                     tally.ok("updates")
+            silences.append(max(longest, time.monotonic() - last))
+            closing = time.monotonic()
+        closes.append(time.monotonic() - closing)  # the close handshake
     except (websockets.ConnectionClosed, OSError) as err:
         tally.error(f"viewer: {err!r}")
-    silences.append(max(longest, time.monotonic() - last))
 
 
-def _memory(pid: int, stop: threading.Event, samples: list[tuple[float, float]]) -> None:
+def _memory(
+    pid: int,
+    stop: threading.Event,
+    samples: list[tuple[float, float]],
+    totals: list[tuple[float, float]],
+) -> None:
     t0 = time.monotonic()
     while not stop.wait(1.0):
-        samples.append((time.monotonic() - t0, _rss_mib(pid)))
+        t = time.monotonic() - t0
+        samples.append((t, _rss_mib(pid)))
+        totals.append((t, _rss_total_mib(pid)))
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -170,7 +218,11 @@ def run(
     server = Server(data).start()
     tally = Tally()
     rss: list[tuple[float, float]] = []
+    rss_total: list[tuple[float, float]] = []
     silences: list[float] = []
+    connects: list[float] = []
+    gaps: list[tuple[float, float, str]] = []
+    closes: list[float] = []
     try:
         assert server.proc is not None
         pid = server.proc.pid
@@ -205,7 +257,7 @@ def run(
             threads.append(
                 threading.Thread(target=_poller, args=(server.base, token, sids, stop, tally))
             )
-            threads.append(threading.Thread(target=_memory, args=(pid, stop, rss)))
+            threads.append(threading.Thread(target=_memory, args=(pid, stop, rss, rss_total)))
             t0 = time.monotonic()
             for t in threads:
                 t.start()
@@ -220,6 +272,9 @@ def run(
                             until,
                             tally,
                             silences,
+                            connects,
+                            gaps,
+                            closes,
                         )
                         for i in range(VIEWERS)
                     )
@@ -271,12 +326,23 @@ def run(
         "viewer_updates": tally.counts["updates"],
         "update_rate_per_viewer": tally.counts["updates"] / VIEWERS / seconds,
         "viewer_longest_silence_s": max(silences) if silences else None,
+        "viewer_connect_max_s": max(connects) if connects else None,
+        "viewer_close_max_s": max(closes) if closes else None,
+        "viewer_gaps_over_1s": [
+            {"at_s": round(at - t0, 2), "length_s": round(n, 2), "session": sid}
+            for at, n, sid in sorted(gaps)
+        ],
         "latency_p99_ms": max(a["latency"]["p99_ms"] or 0.0 for a in after.values()),
         "rss_start_mib": rss_mib[0] if rss_mib else None,
         "rss_end_mib": rss_mib[-1] if rss_mib else None,
         "rss_max_mib": max(rss_mib) if rss_mib else None,
         "rss_slope_mib_per_min": slope_mib_per_min(rss, WARMUP_S),
         "rss_slope_second_half_mib_per_min": slope_mib_per_min(rss, elapsed / 2),
+        "rss_total_start_mib": rss_total[0][1] if rss_total else None,
+        "rss_total_end_mib": rss_total[-1][1] if rss_total else None,
+        "rss_total_slope_mib_per_min": slope_mib_per_min(rss_total, WARMUP_S),
+        "rss_total_slope_second_half_mib_per_min": slope_mib_per_min(rss_total, elapsed / 2),
+        "rss_series": [[round(t, 1), round(m, 1)] for t, m in rss],
     }
     result["passed"] = bool(result["errors"] == 0 and result["lost_samples"] == 0)
     return result
@@ -315,13 +381,21 @@ def main() -> None:
             f"| REST polls, latency p50 / p95 | {row['polls']}, {row['poll_latency_p50_ms']:.0f} / "
             f"{row['poll_latency_p95_ms']:.0f} ms |",
             f"| updates per viewer per second | {row['update_rate_per_viewer']:.1f} |",
-            f"| longest silence a viewer saw | {row['viewer_longest_silence_s']:.2f} s |",
+            f"| longest silence a viewer saw (after connecting) | "
+            f"{row['viewer_longest_silence_s']:.2f} s |",
+            f"| slowest viewer connect / close handshake | {row['viewer_connect_max_s']:.2f} / "
+            f"{row['viewer_close_max_s']:.2f} s |",
             f"| per-sample latency p99, worst session | {row['latency_p99_ms']:.1f} ms |",
             f"| server RSS start / end / max | {row['rss_start_mib']:.0f} / "
             f"{row['rss_end_mib']:.0f} / {row['rss_max_mib']:.0f} MiB |",
             f"| RSS slope after {WARMUP_S:g} s (least squares) | "
             f"{row['rss_slope_mib_per_min']:+.2f} MiB/min |",
             f"| RSS slope, second half | {row['rss_slope_second_half_mib_per_min']:+.2f} MiB/min |",
+            f"| server + session processes RSS start / end | {row['rss_total_start_mib']:.0f} / "
+            f"{row['rss_total_end_mib']:.0f} MiB |",
+            f"| their slope after {WARMUP_S:g} s / second half | "
+            f"{row['rss_total_slope_mib_per_min']:+.2f} / "
+            f"{row['rss_total_slope_second_half_mib_per_min']:+.2f} MiB/min |",
         ]
         write_docs_section("soak", "\n".join(lines))
 

@@ -69,6 +69,21 @@ class Settings(BaseSettings):
             "for another's, or for the API) or as threads of the server process."
         ),
     )
+    report_isolation: Literal["process", "thread"] = Field(
+        default="process",
+        description=(
+            "Compute reports and TMD recommendations in worker processes (the server's event "
+            "loop keeps its interpreter) or in the server's worker threads."
+        ),
+    )
+    websocket_compression: bool = Field(
+        default=False,
+        description=(
+            "Compress WebSocket messages (permessage-deflate). Off by default: compressing "
+            "every update for every viewer took half of the server's CPU under bench/soak.py; "
+            "turn it on for viewers on a slow link."
+        ),
+    )
     max_live_sessions: int = Field(
         default=16,
         ge=1,

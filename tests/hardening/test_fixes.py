@@ -166,22 +166,19 @@ def test_a_keepalive_notices_a_stimulator_that_stopped_answering() -> None:
         dev.keepalive()
 
 
-def test_report_computations_are_limited_to_their_slots(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
-) -> None:
-    """Ten report requests at once compute at most MAX_CONCURRENT_REPORTS at a time (the rest
-    wait), so a burst of reports cannot starve the event loop and the live sessions."""
+def test_thread_computations_are_limited_to_their_slots() -> None:
+    """With report_isolation = "thread", ten computations at once run at most
+    compute.MAX_CONCURRENT at a time (the rest wait)."""
     import threading
     import time
-    from types import SimpleNamespace
 
-    from tremorlab.api import reporting
+    from tremorlab.api import compute
 
     running = 0
     most = 0
     lock = threading.Lock()
 
-    def build(*_args: object, **_kw: object) -> dict[str, object]:
+    def build() -> None:
         nonlocal running, most
         with lock:
             running += 1
@@ -189,26 +186,33 @@ def test_report_computations_are_limited_to_their_slots(
         time.sleep(0.05)
         with lock:
             running -= 1
-        return {}
 
-    monkeypatch.setattr(reporting, "build_report", build)
-    monkeypatch.setattr(reporting, "load_samples", lambda *_a: None)
-    monkeypatch.setattr(reporting.reports, "stored_report", lambda *_a: None)
-    monkeypatch.setattr(reporting.reports, "same_content_result", lambda *_a: None)
-    monkeypatch.setattr(reporting.reports, "save_report", lambda *_a, **_k: (None, False))
-    request = SimpleNamespace(
-        recording=SimpleNamespace(original_name="a.csv", sha256="0" * 64), params_json={}
-    )
-    db = SimpleNamespace(commit=lambda: None)
-    threads = [
-        threading.Thread(
-            target=reporting.create_report,
-            kwargs={"db": db, "recordings_dir": tmp_path, "actor": None, "request": request},
-        )
-        for _ in range(10)
-    ]
+    threads = [threading.Thread(target=compute.run, args=(build, "thread")) for _ in range(10)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert most == reporting.MAX_CONCURRENT_REPORTS
+    assert most == compute.MAX_CONCURRENT
+
+
+def test_reports_are_computed_in_a_worker_process(tmp_path: Path) -> None:
+    """The default isolation computes in another process; its errors come back as raised, and
+    a worker that dies fails that request with one sentence, the next one gets a new worker."""
+    import os
+
+    from tremorlab.api import compute
+    from tremorlab.errors import AnalysisError, RecordingError
+    from tremorlab.recordings import write_recording
+    from tremorlab.recordings.synthetic import paper_shaped_recording
+    from tremorlab.reports import build_report_from_file
+
+    assert compute.run(os.getpid, "process") != os.getpid()
+    assert compute.run(os.getpid, "thread") == os.getpid()
+    with pytest.raises(RecordingError, match="does not exist"):
+        compute.run(build_report_from_file, "process", str(tmp_path / "gone.csv"), None, {}, {})
+    with pytest.raises(AnalysisError, match="stopped before it was done"):
+        compute.run(os._exit, "process", 3)
+    rec, _truth = paper_shaped_recording(seed=7, duration_s=20.0)
+    path = write_recording(rec, tmp_path / "paper.edf", fmt="edf")
+    result = compute.run(build_report_from_file, "process", str(path), None, {}, {"name": "p"})
+    assert abs(result["dominant"]["peak_frequency_hz"] - 6.6) < 0.1

@@ -72,7 +72,7 @@ def test_the_same_file_content_is_not_analysed_twice(
     def no_second_analysis(*_args: object, **_kwargs: object) -> dict[str, object]:
         raise AssertionError("the report was computed again")
 
-    monkeypatch.setattr(reporting, "build_report", no_second_analysis)
+    monkeypatch.setattr(reporting.compute, "run", no_second_analysis)
     twin_rec = _recording(db, store, "copy.csv")
     twin, cached = _report(db, store, twin_rec)
     assert not cached and twin.recording_id == twin_rec.id

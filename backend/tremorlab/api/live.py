@@ -385,6 +385,7 @@ class LiveManager:
                         recordings_dir=self.store.recordings_dir,
                         actor=actor,
                         request=request,
+                        isolation=self.settings.report_isolation,
                     )
                 except TremorLabError as err:  # a too-short trial, say: noted, not fatal
                     db.rollback()

@@ -2,11 +2,11 @@
 
 The store sits below ``tremorlab.reports`` in the layers, so the steps that need both live here:
 checking the parameters (:class:`~tremorlab.reports.ReportParams`), computing a report that is
-not stored yet (:func:`~tremorlab.reports.build_report`, seconds of numerical work: call these
-from a worker thread, never from the event loop), and rendering HTML and PDF once.
+not stored yet (:func:`~tremorlab.reports.build_report`, seconds of numerical work, done in a
+worker process by :mod:`tremorlab.api.compute`: call these from a worker thread, never from the
+event loop), and rendering HTML and PDF once.
 """
 
-import os
 import threading
 from collections.abc import Mapping
 from pathlib import Path
@@ -14,20 +14,16 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from tremorlab.reports import ReportParams, build_report
+from tremorlab.api import compute
+from tremorlab.reports import ReportParams, build_report_from_file
 from tremorlab.store import reports
 from tremorlab.store.models import Report, User
-from tremorlab.store.recordings import load_samples
+from tremorlab.store.recordings import recording_path
 from tremorlab.store.reports import RenderKind, ReportRequest
 
-__all__ = ["MAX_CONCURRENT_REPORTS", "create_report", "prepare_report", "rendered_report"]
+__all__ = ["create_report", "prepare_report", "rendered_report"]
 
 _RENDER_LOCK = threading.Lock()  # matplotlib's pyplot keeps global state
-MAX_CONCURRENT_REPORTS = max(1, (os.cpu_count() or 2) - 1)
-"""Reports computed at once by this process; more requests wait for a slot. The numerical work
-holds the GIL for long stretches: ten report threads at once only slow every request down (and
-starve the event loop and the live sessions' threads) without finishing any sooner."""
-_COMPUTE_SLOTS = threading.BoundedSemaphore(MAX_CONCURRENT_REPORTS)
 
 
 def prepare_report(
@@ -53,9 +49,16 @@ def prepare_report(
 
 
 def create_report(
-    db: Session, *, recordings_dir: Path, actor: User | None, request: ReportRequest
+    db: Session,
+    *,
+    recordings_dir: Path,
+    actor: User | None,
+    request: ReportRequest,
+    isolation: compute.Isolation = "process",
 ) -> tuple[Report, bool]:
     """The report of ``request``: the stored one, or a new one; returns ``(report, cached)``.
+
+    ``isolation``: where a new report is computed (``Settings.report_isolation``).
 
     Raises
     ------
@@ -68,11 +71,15 @@ def create_report(
     result = reports.same_content_result(db, request)
     db.commit()  # end the read transaction before the long computation
     if result is None:
-        samples = load_samples(recordings_dir, request.recording)
-        params = ReportParams.from_mapping(request.params_json)
-        source = {"name": request.recording.original_name, "sha256": request.recording.sha256}
-        with _COMPUTE_SLOTS:
-            result = build_report(samples, params, source=source)
+        fs_hz = request.recording.read_options.get("fs_hz")
+        result = compute.run(
+            build_report_from_file,
+            isolation,
+            str(recording_path(recordings_dir, request.recording)),
+            float(fs_hz) if fs_hz else None,
+            request.params_json,
+            {"name": request.recording.original_name, "sha256": request.recording.sha256},
+        )
     return reports.save_report(db, actor=actor, request=request, result=result)
 
 

@@ -93,5 +93,11 @@ def run_serve(args: argparse.Namespace) -> int:
     # the switch interval (5 ms by default) before a waiting reader can run. 1 ms bounds that
     # wait for the sample path at a small cost in throughput (bench/live.py measures both).
     sys.setswitchinterval(0.001)
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
+    uvicorn.run(
+        create_app(settings),
+        host=args.host,
+        port=args.port,
+        log_level="info",
+        ws_per_message_deflate=settings.websocket_compression,
+    )
     return 0

@@ -448,3 +448,15 @@ def _dominant_entry(m: dict[str, Any]) -> dict[str, Any]:
         "tremor_detected",
     )
     return {"channel": m["name"], **{k: m[k] for k in keys}}
+
+
+def build_report_from_file(
+    path: str, fs_hz: float | None, params_json: dict[str, Any], source: dict[str, Any]
+) -> dict[str, Any]:
+    """:func:`build_report` of the recording in ``path`` (read with ``fs_hz`` for a CSV without
+    a time column): plain arguments in, the report JSON out, so that a worker process can run
+    it (:mod:`tremorlab.api.compute`)."""
+    from tremorlab.recordings import read_recording
+
+    samples = read_recording(path, fs_hz=fs_hz)
+    return build_report(samples, ReportParams.from_mapping(params_json), source=source)

@@ -8,6 +8,7 @@ import asyncio
 import contextlib
 from typing import Annotated, Any, Literal
 
+import anyio
 from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect, status
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -31,6 +32,7 @@ from tremorlab.devices.protocols import PROTOCOL_NAMES
 from tremorlab.errors import TremorLabError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.stimulation import MuscleChannel
+from tremorlab.live.hub import Subscription
 from tremorlab.live.sources import SourceSpec
 from tremorlab.store.credentials import user_for_api_token, user_for_session
 from tremorlab.store.enums import Side, Task
@@ -381,15 +383,37 @@ async def stream(
         return
     await websocket.accept()
     try:
+        # A viewer sends nothing, but its close must be read to be answered at once and the
+        # subscription dropped with it, not at the next update that fails to go out.
+        async with anyio.create_task_group() as tasks:
+
+            async def watch() -> None:
+                await _until_closed(websocket)
+                tasks.cancel_scope.cancel()
+
+            tasks.start_soon(watch)
+            await _send_updates(websocket, hello, sub)
+            tasks.cancel_scope.cancel()
+    finally:
+        manager.unsubscribe(session_id, sub)
+
+
+async def _send_updates(websocket: WebSocket, hello: dict[str, Any], sub: Subscription) -> None:
+    try:
         await websocket.send_json(hello)
         async for text in sub.texts():  # encoded once by the publisher, not once per viewer
             await websocket.send_text(text)
         with contextlib.suppress(RuntimeError):
             await websocket.close(code=status.WS_1000_NORMAL_CLOSURE)
-    except WebSocketDisconnect:
-        pass
-    finally:
-        manager.unsubscribe(session_id, sub)
+    except (WebSocketDisconnect, RuntimeError):
+        pass  # the viewer went away while an update was on its way
+
+
+async def _until_closed(websocket: WebSocket) -> None:
+    """Return when the viewer closes (or its connection drops); what it sends is ignored."""
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+        while (await websocket.receive())["type"] != "websocket.disconnect":
+            pass
 
 
 def _authenticate(app: Any, websocket: WebSocket, token: str | None) -> bool:

@@ -13,7 +13,15 @@ from pydantic import ValidationError
 from starlette.background import BackgroundTask
 
 from tremorlab.api import reporting
-from tremorlab.api.deps import CurrentUser, IdPath, PageDep, SessionDep, StoreDep, WriterUser
+from tremorlab.api.deps import (
+    CurrentUser,
+    IdPath,
+    PageDep,
+    SessionDep,
+    SettingsDep,
+    StoreDep,
+    WriterUser,
+)
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.routes.patients import Cascade
 from tremorlab.api.schemas import (
@@ -253,6 +261,7 @@ def create_report(
     recording_id: IdPath,
     db: SessionDep,
     store: StoreDep,
+    settings: SettingsDep,
     user: WriterUser,
     response: Response,
     body: Annotated[ReportCreate | None, Body()] = None,
@@ -261,15 +270,19 @@ def create_report(
     JSON (docs/api.md). A report of the same recording, trial and parameters is returned from
     the store (200, ``cached: true``) instead of being computed again (201).
 
-    A plain ``def``: FastAPI runs it in its worker threadpool, so the seconds of numerical work
-    in ``build_report`` never block the event loop."""
+    A plain ``def``: FastAPI runs it in its worker threadpool, which waits for the report's
+    worker process (:mod:`tremorlab.api.compute`); the event loop is never blocked."""
     body = body or ReportCreate()
     values = body.model_dump(exclude_none=True, exclude={"trial_id"})
     request = reporting.prepare_report(
         db, recording_id=recording_id, values=values, trial_id=body.trial_id
     )
     report, cached = reporting.create_report(
-        db, recordings_dir=store.recordings_dir, actor=user, request=request
+        db,
+        recordings_dir=store.recordings_dir,
+        actor=user,
+        request=request,
+        isolation=settings.report_isolation,
     )
     if cached:
         response.status_code = status.HTTP_200_OK

@@ -6,8 +6,16 @@ from fastapi import APIRouter, Query, Response, status
 from fastapi.responses import FileResponse, HTMLResponse
 from pydantic import BaseModel, Field
 
-from tremorlab.api import reporting
-from tremorlab.api.deps import CurrentUser, IdPath, PageDep, SessionDep, StoreDep, WriterUser
+from tremorlab.api import compute, reporting
+from tremorlab.api.deps import (
+    CurrentUser,
+    IdPath,
+    PageDep,
+    SessionDep,
+    SettingsDep,
+    StoreDep,
+    WriterUser,
+)
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.routes.patients import Cascade
 from tremorlab.api.schemas import (
@@ -152,7 +160,11 @@ class TmdRequest(BaseModel):
     summary="Recommend passive tuned-mass dampers from this report (stored, audited)",
 )
 def create_tmd_recommendation(
-    report_id: IdPath, body: TmdRequest, db: SessionDep, user: WriterUser
+    report_id: IdPath,
+    body: TmdRequest,
+    db: SessionDep,
+    settings: SettingsDep,
+    user: WriterUser,
 ) -> TmdRecommendationPublic:
     from tremorlab.biomech.recommend import recommend_from_report
 
@@ -167,7 +179,10 @@ def create_tmd_recommendation(
             "and height_m, or record them on the patient"
         )
     parameters = {**body.model_dump(), "body_mass_kg": mass, "height_m": height}
-    result = recommend_from_report(
+    db.commit()  # end the read transaction before the computation
+    result = compute.run(
+        recommend_from_report,
+        settings.report_isolation,
         report.result,
         body_mass_kg=mass,
         height_m=height,

@@ -1,0 +1,105 @@
+"""The API's long numerical work (reports, TMD recommendations) off the server's interpreter.
+
+A report holds the GIL for long stretches. Computed in a thread of the server process it takes
+the interpreter from the event loop, which then waits for the GIL again after every socket call
+(the convoy effect): under ``bench/soak.py``'s load (10 uploaders asking for reports while 20
+viewers watch 4 live sessions) a ``GET /health`` took 30 s and a viewer saw no update for 10 s,
+and an e-stop request would have waited in the same queue. So, with ``report_isolation =
+"process"`` (the default), the work runs in worker processes of their own (``spawn``: a fresh
+interpreter, nothing inherited from the server's threads); the thread that asks waits for the
+answer without holding the GIL. ``"thread"`` computes in the calling thread, at most
+:data:`MAX_CONCURRENT` at once (a machine where processes cannot be started).
+
+The pool is one per server process, started on first use and stopped at exit (or by
+:func:`shutdown`); a worker that dies (killed, out of memory) fails the request with one sentence
+and the next request gets a fresh pool. Only module-level functions and picklable arguments
+cross into a worker; its :class:`~tremorlab.errors.TremorLabError` comes back as it was raised.
+"""
+
+import atexit
+import multiprocessing
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Literal, ParamSpec, TypeVar
+
+from tremorlab.errors import AnalysisError
+
+__all__ = ["MAX_CONCURRENT", "Isolation", "run", "shutdown"]
+
+P = ParamSpec("P")
+T = TypeVar("T")
+Isolation = Literal["process", "thread"]
+
+MAX_CONCURRENT = max(1, (os.cpu_count() or 2) - 1)
+"""Computations at once (workers, or threads with ``"thread"``): one core stays for the event
+loop and the live sessions; more at once would only slow each down."""
+
+_SLOTS = threading.BoundedSemaphore(MAX_CONCURRENT)
+
+WORKER_DIED = (
+    "the worker process computing this stopped before it was done (it may have run out of "
+    "memory): nothing was stored, try again"
+)
+
+
+class _Workers:
+    """The process's pool, started on first use, replaced when broken."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pool: ProcessPoolExecutor | None = None
+
+    def get(self) -> ProcessPoolExecutor:
+        with self._lock:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(
+                    max_workers=MAX_CONCURRENT, mp_context=multiprocessing.get_context("spawn")
+                )
+            return self._pool
+
+    def discard(self, pool: ProcessPoolExecutor) -> None:
+        with self._lock:
+            if self._pool is pool:
+                self._pool = None
+        pool.shutdown(wait=False, cancel_futures=True)
+
+    def shutdown(self) -> None:
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+_WORKERS = _Workers()
+
+
+def run(fn: Callable[P, T], isolation: Isolation, /, *args: P.args, **kwargs: P.kwargs) -> T:
+    """``fn(*args, **kwargs)`` in a worker process (or this thread): blocks until it is done.
+
+    Call it from a worker thread, never from the event loop.
+
+    Raises
+    ------
+    AnalysisError
+        The worker process died before answering.
+    """
+    if isolation == "thread":
+        with _SLOTS:
+            return fn(*args, **kwargs)
+    pool = _WORKERS.get()
+    try:
+        return pool.submit(fn, *args, **kwargs).result()
+    except BrokenProcessPool:
+        _WORKERS.discard(pool)
+        raise AnalysisError(WORKER_DIED) from None
+
+
+def shutdown() -> None:
+    """Stop the worker processes (they are started again on the next :func:`run`)."""
+    _WORKERS.shutdown()
+
+
+atexit.register(shutdown)
