@@ -47,6 +47,7 @@ run: setup
 # docs/benchmarks.md. `make bench BENCH=report` runs one.
 BENCH ?= $(patsubst bench/%.py,%,$(filter-out bench/_%,$(wildcard bench/*.py)))
 bench: setup
+	@sh frontend/check.sh build
 	@for b in $(BENCH); do echo "== bench/$$b.py"; $(BIN)/python bench/$$b.py --write-docs || exit 1; done
 
 clean:

@@ -185,7 +185,8 @@ def bench_backend(name: str, url: str | None, edf_files: list[Path]) -> dict[str
             httpx.Client(base_url=base, headers=headers, timeout=120) as client,
         ):
             totals, uploads, reports = [], [], []
-            for path in edf_files:
+            first_s = None
+            for i, path in enumerate([edf_files[0], *edf_files]):
                 t0 = time.perf_counter()
                 with path.open("rb") as f:
                     r = client.post("/api/v1/recordings", files={"file": (path.name, f)})
@@ -196,6 +197,10 @@ def bench_backend(name: str, url: str | None, edf_files: list[Path]) -> dict[str
                 if rep.json()["cached"]:
                     raise RuntimeError("a benchmark report came from the cache")
                 t2 = time.perf_counter()
+                if i == 0:  # the first after the server started: its report worker may still
+                    first_s = t2 - t0  # be starting; reported apart, not in the percentiles
+                    client.delete(f"/api/v1/recordings/{r.json()['id']}", params={"cascade": True})
+                    continue
                 uploads.append(t1 - t0)
                 reports.append(t2 - t1)
                 totals.append(t2 - t0)
@@ -228,6 +233,7 @@ def bench_backend(name: str, url: str | None, edf_files: list[Path]) -> dict[str
             "upload": percentiles(uploads),
             "report": percentiles(reports),
             "edf_bytes": edf_files[0].stat().st_size,
+            "first_after_start_ms": None if first_s is None else 1000 * first_s,
             "target_ms": 2000,
             "meets_target": up["p99_ms"] < 2000,
         },
@@ -255,7 +261,9 @@ def _docs(result: dict[str, Any]) -> str:
         lines.append(
             f"| {backend} | upload + report, paper-shaped EDF+ ({ur['edf_bytes'] / 2**20:.1f} MiB; "
             f"upload p50 {ur['upload']['p50_ms']:.0f} ms, report p50 {ur['report']['p50_ms']:.0f} "
-            f"ms), {ur['runs']} runs | {ur['p50_ms']:.0f} ms | {ur['p99_ms']:.0f} ms | < 2 s "
+            f"ms; the first after the server started, not counted: "
+            f"{ur['first_after_start_ms']:.0f} ms), {ur['runs']} runs | {ur['p50_ms']:.0f} ms "
+            f"| {ur['p99_ms']:.0f} ms | < 2 s "
             f"| {'yes' if ur['meets_target'] else 'NO'} |"
         )
         for label, v in res["lists"].items():

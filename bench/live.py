@@ -82,10 +82,13 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
         if server.proc is None:
             raise RuntimeError("no server process")
         pid = server.proc.pid
-        with httpx.Client(base_url=server.base, headers=headers, timeout=30) as c:
+        # starting a session spawns an interpreter: under a heavy load that takes a while
+        with httpx.Client(base_url=server.base, headers=headers, timeout=180) as c:
             patient = c.post(f"{API}/patients", json={"code": "BENCH-1"}).json()["id"]
             sids = []
+            starts = []
             for k in range(n):
+                t_start = time.monotonic()
                 r = c.post(
                     f"{API}/live/sessions",
                     json={
@@ -94,8 +97,9 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
                     },
                 )
                 r.raise_for_status()
+                starts.append(time.monotonic() - t_start)
                 sids.append(r.json()["session_id"])
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + 120
             while not all(c.get(f"{API}/live/sessions/{s}").json()["tracking"] for s in sids):
                 if time.monotonic() > deadline:
                     raise RuntimeError("sessions did not start tracking")
@@ -148,6 +152,7 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
     updates = [st["updates"] for st in stats]
     row: dict[str, Any] = {
         "sessions": n,
+        "session_start_max_s": round(max(starts), 2),
         "rate_hz": rate_hz,
         "viewers": viewers,
         "seconds": round(elapsed, 1),

@@ -12,7 +12,9 @@ from types import TracebackType
 
 import httpx
 
-__all__ = ["Server", "free_port", "make_user_token"]
+__all__ = ["API", "Server", "free_port", "make_user_token", "start_virtual_session"]
+
+API = "/api/v1"
 
 
 def free_port() -> int:
@@ -112,3 +114,15 @@ class Server:
         self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.stop()
+
+
+def start_virtual_session(c: httpx.Client, patient_code: str, rate_hz: float = 200.0) -> int:
+    """A new patient and a live session on the virtual patient at ``rate_hz``; its id."""
+    pid = c.post(f"{API}/patients", json={"code": patient_code}).json()["id"]
+    r = c.post(
+        f"{API}/live/sessions",
+        json={"patient_id": pid, "source": {"kind": "virtual", "rate_hz": rate_hz}},
+    )
+    assert r.status_code == 201, r.text
+    sid: int = r.json()["session_id"]
+    return sid

@@ -5,7 +5,7 @@
 // (with the 3D arm, a tall viewport keeps the charts and the 3D view on screen together)
 // Prints one JSON object.
 
-import { chromium } from "playwright-core";
+import { chromium } from "@playwright/test";
 
 const [base, user, password, sessionId, secondsArg, armArg] = process.argv.slice(2);
 const seconds = Number(secondsArg ?? 20);

@@ -6,9 +6,7 @@ from pathlib import Path
 
 import httpx
 
-from tests.server import Server, make_user_token
-
-API = "/api/v1"
+from tests.server import API, Server, make_user_token, start_virtual_session
 
 
 def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
@@ -19,13 +17,7 @@ def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
     server = Server(data).start()
     try:
         with httpx.Client(base_url=server.base, headers=headers, timeout=10) as c:
-            pid = c.post(f"{API}/patients", json={"code": "CRASH-1"}).json()["id"]
-            r = c.post(
-                f"{API}/live/sessions",
-                json={"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 200}},
-            )
-            assert r.status_code == 201, r.text
-            sid = r.json()["session_id"]
+            sid = start_virtual_session(c, "CRASH-1", rate_hz=200)
             assert c.post(f"{API}/live/sessions/{sid}/record").status_code == 200
             r = c.post(
                 f"{API}/live/sessions/{sid}/trials", json={"task": "rest", "condition": "baseline"}

@@ -9,9 +9,7 @@ from pathlib import Path
 import httpx
 import websockets
 
-from tests.server import Server, make_user_token
-
-API = "/api/v1"
+from tests.server import API, Server, make_user_token, start_virtual_session
 
 
 def test_a_closing_viewer_gets_the_close_answered(tmp_path: Path) -> None:
@@ -20,13 +18,7 @@ def test_a_closing_viewer_gets_the_close_answered(tmp_path: Path) -> None:
     token = make_user_token(data)
     headers = {"Authorization": f"Bearer {token}"}
     with Server(data) as server, httpx.Client(base_url=server.base, headers=headers) as c:
-        pid = c.post(f"{API}/patients", json={"code": "CLOSE-1"}).json()["id"]
-        r = c.post(
-            f"{API}/live/sessions",
-            json={"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 100}},
-        )
-        assert r.status_code == 201, r.text
-        sid = r.json()["session_id"]
+        sid = start_virtual_session(c, "CLOSE-1", rate_hz=100)
         url = f"ws://127.0.0.1:{server.port}{API}/live/{sid}/stream?token={token}"
 
         async def view() -> tuple[list[str], int | None]:

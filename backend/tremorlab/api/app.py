@@ -23,6 +23,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from tremorlab import __version__
+from tremorlab.api import compute
 from tremorlab.api.errors import install_error_handlers
 from tremorlab.api.live import running_manager
 from tremorlab.api.redaction import install_log_redaction
@@ -71,6 +72,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
             if store is None:
                 app.state.store = stack.enter_context(open_store(settings))
             _sweep_uploads(app.state.store)
+            compute.start(settings.report_isolation)  # the report workers, in the background
             # Long-lived resources start here (and stop in reverse order at shutdown).
             app.state.live = stack.enter_context(
                 running_manager(app.state.store, settings, asyncio.get_running_loop())

@@ -27,7 +27,7 @@ from typing import Literal, ParamSpec, TypeVar
 
 from tremorlab.errors import AnalysisError
 
-__all__ = ["MAX_CONCURRENT", "Isolation", "run", "shutdown"]
+__all__ = ["MAX_CONCURRENT", "Isolation", "run", "shutdown", "start"]
 
 P = ParamSpec("P")
 T = TypeVar("T")
@@ -95,6 +95,21 @@ def run(fn: Callable[P, T], isolation: Isolation, /, *args: P.args, **kwargs: P.
     except BrokenProcessPool:
         _WORKERS.discard(pool)
         raise AnalysisError(WORKER_DIED) from None
+
+
+def start(isolation: Isolation) -> None:
+    """Start the worker processes now, in the background (a server calls this at start-up, so
+    that its first report does not wait a second or two for a fresh interpreter)."""
+    if isolation == "process":
+        pool = _WORKERS.get()
+        for _ in range(MAX_CONCURRENT):
+            pool.submit(_warm)
+
+
+def _warm() -> None:
+    """In a new worker: import what a report needs (a second or two, once; the TMD
+    recommendation's imports wait for the first recommendation, so as not to delay reports)."""
+    import tremorlab.reports.build  # noqa: F401
 
 
 def shutdown() -> None:
