@@ -56,7 +56,9 @@ class _Workers:
         with self._lock:
             if self._pool is None:
                 self._pool = ProcessPoolExecutor(
-                    max_workers=MAX_CONCURRENT, mp_context=multiprocessing.get_context("spawn")
+                    max_workers=MAX_CONCURRENT,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_background_priority,
                 )
             return self._pool
 
@@ -104,6 +106,12 @@ def start(isolation: Isolation) -> None:
         pool = _WORKERS.get()
         for _ in range(MAX_CONCURRENT):
             pool.submit(_warm)
+
+
+def _background_priority() -> None:
+    """A worker yields the CPU to the live sessions and the server (nice +10): a report may
+    wait, a sample or an e-stop should not."""
+    os.nice(10)
 
 
 def _warm() -> None:
