@@ -18,9 +18,7 @@ import argparse
 import json
 import os
 import secrets
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -35,6 +33,9 @@ import httpx
 from sqlalchemy import create_engine, insert, text
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.server import Server
+
 from _common import machine, save, write_docs_section
 from tremorlab.config import Settings
 from tremorlab.recordings import write_recording
@@ -60,13 +61,6 @@ def percentiles(times_s: list[float]) -> dict[str, float]:
         "max_ms": 1e3 * ordered[-1],
         "runs": len(ordered),
     }
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 @contextmanager
@@ -130,40 +124,6 @@ def seed(settings: Settings, url: str | None) -> str:
         return token
 
 
-@contextmanager
-def server(data_dir: Path, url: str | None) -> Iterator[str]:
-    port = _free_port()
-    env = {**os.environ, "TREMORLAB_DATA_DIR": str(data_dir)}
-    env.pop("TREMORLAB_DATABASE_URL", None)
-    if url is not None:
-        env["TREMORLAB_DATABASE_URL"] = url
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tremorlab", "serve", "--port", str(port)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                httpx.get(f"{base}/health", timeout=1).raise_for_status()
-                break
-            except httpx.TransportError:
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError("the server did not start") from None
-                time.sleep(0.1)
-        yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def _timed(fn: Callable[[], Any], runs: int, warmup: int = 3) -> list[float]:
     for _ in range(warmup):
         fn()
@@ -180,9 +140,10 @@ def bench_backend(name: str, url: str | None, edf_files: list[Path]) -> dict[str
         data_dir = Path(tmp) / "data"
         token = seed(Settings(data_dir=data_dir), url)
         headers = {"Authorization": f"Bearer {token}"}
+        env = {"TREMORLAB_DATABASE_URL": url} if url is not None else {}
         with (
-            server(data_dir, url) as base,
-            httpx.Client(base_url=base, headers=headers, timeout=120) as client,
+            Server(data_dir, env=env) as srv,
+            httpx.Client(base_url=srv.base, headers=headers, timeout=120) as client,
         ):
             totals, uploads, reports = [], [], []
             first_s = None

@@ -25,11 +25,9 @@ import argparse
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -38,6 +36,9 @@ from typing import Any
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.server import Server
+
 from _common import ROOT, machine, save, write_docs_section
 from tremorlab.config import Settings
 from tremorlab.store import Role, open_store, users
@@ -46,45 +47,9 @@ USER, PASSWORD = "bench-clinician", "bench password, long enough"
 SCRIPT = ROOT / "frontend" / "bench" / "live-page.mjs"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
-@contextmanager
-def server(data_dir: Path) -> Iterator[str]:
+def _make_user(data_dir: Path) -> None:
     with open_store(Settings(data_dir=data_dir)) as store, store.session() as db:
         users.create_user(db, actor=None, username=USER, password=PASSWORD, role=Role.clinician)
-    port = _free_port()
-    env = {**os.environ, "TREMORLAB_DATA_DIR": str(data_dir), "TREMORLAB_VISER_PORT": "0"}
-    env.pop("TREMORLAB_DATABASE_URL", None)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tremorlab", "serve", "--port", str(port)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                httpx.get(f"{base}/health", timeout=1).raise_for_status()
-                break
-            except httpx.TransportError:
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError("the server did not start") from None
-                time.sleep(0.1)
-        yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 @contextmanager
@@ -118,7 +83,8 @@ def measure(base: str, session_id: int, *, seconds: int, arm: bool) -> dict[str,
 def run(seconds: int) -> dict[str, Any]:
     data_dir = Path(tempfile.mkdtemp(prefix="tl-bench-dashboard-"))
     try:
-        with server(data_dir) as base, _client(base) as api:
+        _make_user(data_dir)
+        with Server(data_dir, env={"TREMORLAB_VISER_PORT": "0"}) as srv, _client(srv.base) as api:
             patient = api.post("/patients", json={"code": "BENCH-LIVE"}).json()
             started = api.post(
                 "/live/sessions",
@@ -130,7 +96,7 @@ def run(seconds: int) -> dict[str, Any]:
             started.raise_for_status()
             sid = started.json()["session_id"]
             api.post(f"/live/sessions/{sid}/record").raise_for_status()
-            cases = [measure(base, sid, seconds=seconds, arm=arm) for arm in (False, True)]
+            cases = [measure(srv.base, sid, seconds=seconds, arm=arm) for arm in (False, True)]
             api.post(f"/live/sessions/{sid}/stop").raise_for_status()
     finally:
         shutil.rmtree(data_dir, ignore_errors=True)

@@ -24,9 +24,10 @@ def free_port() -> int:
         return port
 
 
-def _env(data_dir: Path) -> dict[str, str]:
+def _env(data_dir: Path, extra: dict[str, str] | None = None) -> dict[str, str]:
     env = {**os.environ, "TREMORLAB_DATA_DIR": str(data_dir)}
     env.pop("TREMORLAB_DATABASE_URL", None)
+    env.update(extra or {})
     return env
 
 
@@ -62,10 +63,12 @@ def make_user_token(data_dir: Path, username: str = "clin", role: str = "clinici
 
 
 class Server:
-    """``tremorlab serve`` on a free port with ``data_dir``; a context manager."""
+    """``tremorlab serve`` on a free port with ``data_dir`` (and extra environment variables,
+    a database URL...); a context manager."""
 
-    def __init__(self, data_dir: Path, *extra: str) -> None:
+    def __init__(self, data_dir: Path, *extra: str, env: dict[str, str] | None = None) -> None:
         self.data_dir = data_dir
+        self.env = env or {}
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.extra = extra
@@ -80,7 +83,7 @@ class Server:
             stdout=out,
             stderr=subprocess.STDOUT,
             text=True,
-            env=_env(self.data_dir),
+            env=_env(self.data_dir, self.env),
         )
         deadline = time.monotonic() + timeout_s
         while True:

@@ -13,11 +13,8 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from types import TracebackType
-
-import httpx
 
 from tests.server import Server, free_port
 
@@ -140,32 +137,7 @@ def user_token(
 
 
 class EnvServer(Server):
-    """tests/server.py's ``Server`` with extra environment variables (a database URL...)."""
+    """tests/server.py's ``Server`` with the environment as the second argument."""
 
     def __init__(self, data_dir: Path, env: dict[str, str] | None = None, *extra: str) -> None:
-        super().__init__(data_dir, *extra)
-        self.env = env or {}
-
-    def start(self, timeout_s: float = 60.0) -> "EnvServer":
-        self.data_dir.mkdir(parents=True, exist_ok=True)
-        out = self.log.open("w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tremorlab", "serve", "--port", str(self.port), *self.extra],
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=_env(self.data_dir, self.env),
-        )
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                if httpx.get(f"{self.base}/health", timeout=1).status_code == 200:
-                    return self
-            except httpx.TransportError:
-                pass
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"the server did not start:\n{self.log.read_text()}")
-            time.sleep(0.1)
-
-    def __enter__(self) -> "EnvServer":
-        return self.start()
+        super().__init__(data_dir, *extra, env=env)
