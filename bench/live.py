@@ -48,6 +48,34 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def _descendants(pid: int) -> list[int]:
+    """Every live process below ``pid`` (session processes, report workers, ...)."""
+    parent: dict[int, int] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+    out, frontier = [], [pid]
+    while frontier:
+        p = frontier.pop()
+        kids = [c for c, pp in parent.items() if pp == p]
+        out += kids
+        frontier += kids
+    return out
+
+
+def _tree_cpu_s(pids: list[int]) -> float:
+    total = 0.0
+    for p in pids:
+        try:
+            total += _cpu_s(p)
+        except (OSError, ValueError, IndexError):
+            continue  # it ended
+    return total
+
+
 def _rss_mib(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmHWM:"):
@@ -108,7 +136,9 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
                 c.post(f"{API}/live/sessions/{s}/record").raise_for_status()
             time.sleep(1.0)
             before = {s: c.get(f"{API}/live/sessions/{s}").json() for s in sids}
-            cpu0, t0 = _cpu_s(pid), time.monotonic()
+            kids = _descendants(pid)
+            cpu0, kids_cpu0, t0 = _cpu_s(pid), _tree_cpu_s(kids), time.monotonic()
+            own0 = time.process_time()
             stats: list[dict[str, Any]] = [
                 {"updates": 0, "points": 0, "lat": []} for _ in range(viewers)
             ]
@@ -133,6 +163,8 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
             asyncio.run(watch())
             elapsed = time.monotonic() - t0
             cpu = (_cpu_s(pid) - cpu0) / elapsed * 100
+            kids_cpu = (_tree_cpu_s(kids) - kids_cpu0) / elapsed * 100
+            viewers_cpu = (time.process_time() - own0) / elapsed * 100
             after = {s: c.get(f"{API}/live/sessions/{s}").json() for s in sids}
             rss = _rss_mib(pid)
             for s in sids:
@@ -165,6 +197,8 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
         "update_latency_p50_ms": float(np.percentile(upd_lat, 50)) if upd_lat.size else None,
         "update_latency_p95_ms": float(np.percentile(upd_lat, 95)) if upd_lat.size else None,
         "cpu_pct_of_one_core": cpu,
+        "session_processes_cpu_pct_of_one_core": kids_cpu,
+        "viewers_cpu_pct_of_one_core": viewers_cpu,
         "peak_rss_mib": rss,
     }
     row["meets"] = bool(row["latency_p99_ms"] < 5.0 and dropped == 0)
@@ -253,11 +287,21 @@ def main() -> None:
     parser.add_argument("--write-docs", action="store_true")
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--quick", action="store_true", help="only the two target loads")
+    parser.add_argument(
+        "--load",
+        action="append",
+        metavar="N:RATE:VIEWERS",
+        help="run only these loads (repeatable), e.g. 4:1000:20; prints, saves nothing",
+    )
     args = parser.parse_args()
+    if args.load and args.write_docs:
+        parser.error("--write-docs needs the whole set of loads, not --load")
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
         loads = [(4, 1000.0, 20), (16, 100.0, 20)]
-        if not args.quick:
+        if args.load:
+            loads = [(int(n), float(r), int(v)) for n, r, v in (x.split(":") for x in args.load)]
+        elif not args.quick:
             loads += [
                 (2, 1000.0, 20),
                 (5, 1000.0, 20),
@@ -278,7 +322,8 @@ def main() -> None:
         "largest_meeting_targets": {"1000_hz_sessions": best_1k, "100_hz_sessions": best_100},
     }
     print(json.dumps(result, indent=2))
-    save("live", result)
+    if not args.load:  # a hand-picked load is not the benchmark's record
+        save("live", result)
     if args.write_docs:
         m = result["machine"]
         lines = [

@@ -196,3 +196,25 @@ def test_a_failing_worker_stops_stimulation(make_session) -> None:  # type: igno
     wait_for(lambda: not _stimulating(session), 1.0, "stimulation to stop")
     assert "worker failed" in session._safety.stop_reason  # type: ignore[union-attr]
     assert "internal error: simulated bug" in session.status()["error"]
+
+
+def test_latency_percentiles_are_within_one_percent_and_the_maximum_is_exact() -> None:
+    from tremorlab.live.session import _Latency
+
+    lat = _Latency()
+    assert lat.percentiles() == {"p50_ms": None, "p99_ms": None, "max_ms": None, "n": 0}
+    values_s = [k * 1e-5 for k in range(1, 10_001)]  # 0.01 ms ... 100 ms, uniform
+    for v in reversed(values_s):
+        lat.add(v)
+    lat.add(0.0)  # below the first bin: counted there
+    p = lat.percentiles()
+    assert p["n"] == 10_001
+    # the exact order statistics: ceil(q n)-th smallest of {0} ∪ values
+    exact_p50_ms, exact_p99_ms = values_s[5001 - 2] * 1e3, values_s[9901 - 2] * 1e3
+    assert exact_p50_ms <= p["p50_ms"] <= 1.01 * exact_p50_ms  # type: ignore[operator]
+    assert exact_p99_ms <= p["p99_ms"] <= 1.01 * exact_p99_ms  # type: ignore[operator]
+    assert p["max_ms"] == pytest.approx(100.0, rel=1e-12)
+    lat.add(1e6)  # beyond the last bin: the percentile never exceeds the maximum
+    assert lat.percentiles()["max_ms"] == pytest.approx(1e9)
+    lat.reset()
+    assert lat.percentiles()["n"] == 0

@@ -5,6 +5,7 @@ import pytest
 
 from tremorlab.errors import AnalysisError
 from tremorlab.signals import band_power, find_peak, welch_psd
+from tremorlab.signals.spectrum import periodogram_psd
 from tremorlab.signals.synthetic import sine
 
 
@@ -47,3 +48,21 @@ def test_falling_spectrum_has_no_peak() -> None:
     p = 1.0 / (1.0 + f**2)
     assert find_peak(f, p, (3.0, 12.0)) is None
     assert find_peak(f, p, (3.0, 12.0), local_max=False) is not None
+
+
+@pytest.mark.parametrize("n", [8, 9, 256, 2000, 2001])
+def test_one_window_periodogram_equals_welch_with_one_segment(n: int) -> None:
+    rng = np.random.default_rng(n)
+    x = 3.0 + rng.standard_normal(n)
+    fast = periodogram_psd(x, 1000.0)
+    ref = welch_psd(x, 1000.0, nperseg=n, overlap=0.0)
+    np.testing.assert_allclose(fast.frequency_hz, ref.frequency_hz, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.psd, ref.psd, rtol=1e-10, atol=1e-15)
+    assert (fast.nperseg, fast.noverlap, fast.psd.shape) == (n, 0, ref.psd.shape)
+
+
+def test_one_window_periodogram_refuses_short_or_multichannel_input() -> None:
+    with pytest.raises(AnalysisError, match="at least 8 points"):
+        periodogram_psd(np.ones(7), 100.0)
+    with pytest.raises(AnalysisError, match="one channel"):
+        periodogram_psd(np.ones((100, 2)), 100.0)

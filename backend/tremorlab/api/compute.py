@@ -10,10 +10,13 @@ interpreter, nothing inherited from the server's threads); the thread that asks 
 answer without holding the GIL. ``"thread"`` computes in the calling thread, at most
 :data:`MAX_CONCURRENT` at once (a machine where processes cannot be started).
 
-The pool is one per server process, started on first use and stopped at exit (or by
-:func:`shutdown`); a worker that dies (killed, out of memory) fails the request with one sentence
-and the next request gets a fresh pool. Only module-level functions and picklable arguments
-cross into a worker; its :class:`~tremorlab.errors.TremorLabError` comes back as it was raised.
+The pool is one per server process, started on first use and stopped by :func:`shutdown` (the
+server's lifespan calls it: uvicorn ends a SIGTERMed process by re-raising the signal, so
+``atexit`` never runs there) or at a normal exit. A worker whose server is gone (killed with
+SIGKILL) notices within a second and exits, so none is left behind. A worker that dies
+(killed, out of memory) fails the request with one sentence and the next request gets a fresh
+pool. Only module-level functions and picklable arguments cross into a worker; its
+:class:`~tremorlab.errors.TremorLabError` comes back as it was raised.
 """
 
 import atexit
@@ -58,7 +61,8 @@ class _Workers:
                 self._pool = ProcessPoolExecutor(
                     max_workers=MAX_CONCURRENT,
                     mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_background_priority,
+                    initializer=_worker_init,
+                    initargs=(os.getpid(),),
                 )
             return self._pool
 
@@ -108,10 +112,20 @@ def start(isolation: Isolation) -> None:
             pool.submit(_warm)
 
 
-def _background_priority() -> None:
-    """A worker yields the CPU to the live sessions and the server (nice +10): a report may
-    wait, a sample or an e-stop should not."""
+def _worker_init(server_pid: int) -> None:
+    """In a new worker: yield the CPU to the live sessions and the server (nice +10: a report
+    may wait, a sample or an e-stop should not), and exit when the server is gone."""
     os.nice(10)
+    threading.Thread(
+        target=_exit_with_server, args=(server_pid,), name="server-watch", daemon=True
+    ).start()
+
+
+def _exit_with_server(server_pid: int, period_s: float = 1.0) -> None:
+    """An orphan is re-parented (to init or a subreaper): then there is no one to answer."""
+    while os.getppid() == server_pid:
+        threading.Event().wait(period_s)
+    os._exit(0)
 
 
 def _warm() -> None:

@@ -123,32 +123,54 @@ class LiveOutcome:
 
 
 class _Latency:
-    """Frame arrival -> estimate computed, s: a ring of the latest values (no allocation per
-    sample; percentiles only when asked)."""
+    """Frame arrival -> estimate computed, s: a histogram since the last reset, in bins 1 %
+    wide on a log scale from 1 µs to 100 s (a percentile is its bin's upper edge, so at most
+    1 % high; the maximum is exact).
 
-    def __init__(self, size: int = 65_536) -> None:
-        self._ring = np.zeros(size)
+    Why not a ring of values: the status is pushed ten times a second, and a percentile over
+    65,536 values took 1.5 ms of the interpreter each time, on the thread that the next frame
+    waits for; summing 1,852 bins takes a few tens of µs. Adding a value is O(1).
+    """
+
+    _LO_S = 1e-6
+    _RATIO = 1.01
+    _BINS = 1 + math.ceil(math.log(1e8) / math.log(1.01))
+
+    def __init__(self) -> None:
+        self._inv_log = 1.0 / math.log(self._RATIO)
+        self._counts: list[int] = []
         self._n = 0
+        self._max = 0.0
+        self.reset()
 
     def add(self, seconds: float) -> None:
-        self._ring[self._n % self._ring.size] = seconds
+        k = 0
+        if seconds > self._LO_S:
+            k = min(int(math.log(seconds / self._LO_S) * self._inv_log) + 1, self._BINS - 1)
+        self._counts[k] += 1
         self._n += 1
+        self._max = max(self._max, seconds)
 
     def reset(self) -> None:
+        self._counts = [0] * self._BINS
         self._n = 0
+        self._max = 0.0
+
+    def _upper_s(self, k: int) -> float:
+        return self._LO_S * self._RATIO**k
 
     def percentiles(self) -> dict[str, float | None]:
-        n = min(self._n, self._ring.size)
+        cum = np.cumsum(self._counts)
+        n = int(cum[-1])  # not self._n: a value added meanwhile on the reader's thread
         if n == 0:
             return {"p50_ms": None, "p99_ms": None, "max_ms": None, "n": 0}
-        arr = self._ring[:n]
-        p50, p99 = np.percentile(arr, (50, 99))
-        return {
-            "p50_ms": float(p50 * 1000),
-            "p99_ms": float(p99 * 1000),
-            "max_ms": float(arr.max() * 1000),
-            "n": int(self._n),
-        }
+        out: dict[str, float | None] = {}
+        for name, q in (("p50_ms", 0.50), ("p99_ms", 0.99)):
+            k = min(int(np.searchsorted(cum, math.ceil(q * n))), self._BINS - 1)
+            out[name] = min(self._upper_s(k), self._max) * 1000
+        out["max_ms"] = self._max * 1000
+        out["n"] = n
+        return out
 
 
 class LiveSession:

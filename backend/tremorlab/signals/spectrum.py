@@ -1,5 +1,6 @@
-"""Welch power spectral density of multichannel signals."""
+"""Welch power spectral density of multichannel signals, and the one-window periodogram."""
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,7 +10,7 @@ from scipy import signal
 from tremorlab.errors import AnalysisError
 from tremorlab.signals._types import FloatArray
 
-__all__ = ["Spectrum", "welch_psd"]
+__all__ = ["Spectrum", "periodogram_psd", "welch_psd"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,5 +90,46 @@ def welch_psd(
         fs_hz=float(fs_hz),
         nperseg=int(nperseg),
         noverlap=noverlap,
+        window=window,
+    )
+
+
+@functools.lru_cache(maxsize=32)
+def _window(name: str, n: int) -> tuple[FloatArray, float]:
+    w = np.asarray(signal.get_window(name, n), dtype=np.float64)
+    w.setflags(write=False)
+    return w, float(w @ w)
+
+
+def periodogram_psd(x: npt.ArrayLike, fs_hz: float, *, window: str = "hamming") -> Spectrum:
+    """One-sided PSD of ``x`` ``(n,)`` from one window over all of it: what
+    ``welch_psd(x, fs_hz, window=window, nperseg=n, overlap=0)`` gives, without scipy's
+    per-call set-up (the tracker's lock checks call this twice a second on the sample path).
+
+    The mean is removed; ``P_k = c |Σ w_i x_i e^{-2πjik/n}|² / (fs Σ w_i²)`` with ``c = 2``
+    except at 0 Hz and, for even n, at Nyquist (``c = 1``), so the density integrates to the
+    windowed variance.
+
+    Raises
+    ------
+    AnalysisError
+        If ``x`` is not one-dimensional or has fewer than 8 points.
+    """
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim != 1 or arr.size < 8:
+        raise AnalysisError(
+            f"the periodogram needs one channel of at least 8 points, not shape {arr.shape}"
+        )
+    n = arr.size
+    w, w_energy = _window(window, n)
+    spec = np.fft.rfft((arr - arr.mean()) * w)
+    psd = (spec.real**2 + spec.imag**2) / (fs_hz * w_energy)
+    psd[1 : n // 2 + (n % 2)] *= 2.0
+    return Spectrum(
+        frequency_hz=np.asarray(np.fft.rfftfreq(n, 1.0 / fs_hz), dtype=np.float64),
+        psd=psd[:, None],
+        fs_hz=float(fs_hz),
+        nperseg=n,
+        noverlap=0,
         window=window,
     )

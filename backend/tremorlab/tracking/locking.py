@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tremorlab.signals.peaks import find_peak, prominence_db
-from tremorlab.signals.spectrum import welch_psd
+from tremorlab.signals.spectrum import periodogram_psd
 from tremorlab.tracking.base import FloatArray
 
 __all__ = ["LockCandidate", "WindowLevels", "explained_fraction", "window_levels"]
@@ -79,14 +79,14 @@ def window_levels(
     """
     if x.size < 8 or not np.isfinite(x).all():
         return None
-    spectrum = welch_psd(_detrended(x), fs_hz, nperseg=x.size, overlap=0.0)
+    spectrum = periodogram_psd(_detrended(x), fs_hz)
     f, p = spectrum.frequency_hz, spectrum.column(0)
     df = spectrum.df_hz
     in_band = (f >= band_hz[0]) & (f <= band_hz[1])
     band_rms = math.sqrt(float(p[in_band].sum()) * df)
     noise_std = math.sqrt(float(np.median(p[in_band])) / math.log(2.0) * fs_hz / 2.0)
     s_arr = x if slow is None or not np.isfinite(slow).all() else slow
-    raw = welch_psd(s_arr, fs_hz, nperseg=x.size, overlap=0.0)
+    raw = periodogram_psd(s_arr, fs_hz)
     below = raw.frequency_hz < band_hz[0]
     slow_rms = math.sqrt(float(raw.column(0)[below].sum()) * df + float(s_arr.mean()) ** 2)
     peak = find_peak(f, p, band_hz)
@@ -107,7 +107,7 @@ def explained_fraction(estimate: FloatArray, fs_hz: float, candidate: LockCandid
     when it does not (it tracks something else, or the voluntary model absorbed the tremor)."""
     if not np.isfinite(estimate).all() or candidate.power <= 0:
         return 1.0
-    spectrum = welch_psd(_detrended(estimate), fs_hz, nperseg=estimate.size, overlap=0.0)
+    spectrum = periodogram_psd(_detrended(estimate), fs_hz)
     f, p = spectrum.frequency_hz, spectrum.column(0)
     lobe = np.abs(f - candidate.frequency_hz) <= 2.5 * spectrum.df_hz
     return float(p[lobe].sum() * spectrum.df_hz) / candidate.power

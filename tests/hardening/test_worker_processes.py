@@ -1,0 +1,71 @@
+"""The report worker processes end with their server, however it ends.
+
+uvicorn ends a SIGTERMed server by re-raising the signal after its shutdown, so ``atexit`` never
+runs there; the lifespan stops the workers. A server killed with SIGKILL runs nothing: each
+worker watches for it and exits by itself. Before both, every server start left a worker behind.
+"""
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.server import Server
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            if ppid == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _wait_for_worker(server: Server) -> list[int]:
+    assert server.proc is not None
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        workers = [
+            p
+            for p in _children(server.proc.pid)
+            if b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes()
+        ]
+        if workers:
+            return workers
+        time.sleep(0.1)
+    raise AssertionError("the server started no report worker")
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+@pytest.mark.parametrize("how", ["sigterm", "sigkill"])
+def test_no_report_worker_outlives_its_server(tmp_path: Path, how: str) -> None:
+    server = Server(tmp_path).start()
+    try:
+        workers = _wait_for_worker(server)
+        if how == "sigterm":
+            server.stop()
+        else:
+            server.kill9()
+    finally:
+        server.stop()
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [p for p in workers if _alive(p)]
+    for p in left:
+        os.kill(p, 9)
+    assert not left, f"report worker(s) {left} outlived the server ({how})"
