@@ -26,7 +26,7 @@ from tremorlab.signals.preprocess import (
     highpass,
     resample_factors,
 )
-from tremorlab.signals.spectrum import Spectrum, welch_psd
+from tremorlab.signals.spectrum import Spectrum, periodogram_psd, welch_psd
 from tremorlab.signals.timefreq import FrequencyTrack, frequency_over_time
 
 __all__ = [
@@ -47,6 +47,7 @@ __all__ = [
     "half_power_band",
     "highpass",
     "nperseg_for_damping",
+    "periodogram_psd",
     "principal_axis",
     "resample_factors",
     "welch_psd",
