@@ -84,6 +84,17 @@ class Settings(BaseSettings):
             "turn it on for viewers on a slow link."
         ),
     )
+    malloc_arena_max: int = Field(
+        default=2,
+        ge=0,
+        le=64,
+        description=(
+            "glibc malloc arenas for the server and its child processes (0: glibc's default, "
+            "up to 8 per core). With the default, the memory the server's threads free stays "
+            "spread over many arenas: bench/soak.py measured +3.5 MiB/min of server RSS over "
+            "120 s, +1.2 MiB/min with 2. A MALLOC_ARENA_MAX in the environment wins."
+        ),
+    )
     max_live_sessions: int = Field(
         default=16,
         ge=1,

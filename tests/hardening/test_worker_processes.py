@@ -56,6 +56,8 @@ def test_no_report_worker_outlives_its_server(tmp_path: Path, how: str) -> None:
     server = Server(tmp_path).start()
     try:
         workers = _wait_for_worker(server)
+        # the server limits malloc arenas for itself and what it spawns (Settings.malloc_arena_max)
+        assert b"MALLOC_ARENA_MAX=" in Path(f"/proc/{workers[0]}/environ").read_bytes()
         if how == "sigterm":
             server.stop()
         else:

@@ -1,13 +1,22 @@
 """``tremorlab serve``: the API (and later the dashboard) on a local port, with uvicorn."""
 
 import argparse
+import ctypes
+import os
 import secrets
 import sys
 from typing import Any
 
 from tremorlab.config import get_settings
 
-__all__ = ["DEMO_PATIENT", "DEMO_USERNAME", "ensure_demo_clinician", "register", "run_serve"]
+__all__ = [
+    "DEMO_PATIENT",
+    "DEMO_USERNAME",
+    "ensure_demo_clinician",
+    "limit_malloc_arenas",
+    "register",
+    "run_serve",
+]
 
 DEMO_USERNAME = "demo"
 DEMO_PATIENT = "DEMO-001"
@@ -93,6 +102,7 @@ def run_serve(args: argparse.Namespace) -> int:
     # the switch interval (5 ms by default) before a waiting reader can run. 1 ms bounds that
     # wait for the sample path at a small cost in throughput (bench/live.py measures both).
     sys.setswitchinterval(0.001)
+    limit_malloc_arenas(settings.malloc_arena_max)
     uvicorn.run(
         create_app(settings),
         host=args.host,
@@ -101,3 +111,26 @@ def run_serve(args: argparse.Namespace) -> int:
         ws_per_message_deflate=settings.websocket_compression,
     )
     return 0
+
+
+_M_ARENA_MAX = -8  # glibc's malloc.h
+
+
+def limit_malloc_arenas(arenas: int) -> bool:
+    """At most ``arenas`` glibc malloc arenas in this process (``mallopt``) and, through
+    ``MALLOC_ARENA_MAX``, in the processes it spawns; True if the limit was set.
+
+    Call it before the server's threads start. Nothing is changed for 0, when the environment
+    already sets MALLOC_ARENA_MAX (the operator's choice wins), or off glibc (musl, macOS).
+    """
+    if arenas <= 0 or os.environ.get("MALLOC_ARENA_MAX") or not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    if mallopt(_M_ARENA_MAX, arenas) != 1:
+        return False
+    os.environ["MALLOC_ARENA_MAX"] = str(arenas)  # the session and report processes
+    return True
