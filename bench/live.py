@@ -287,6 +287,7 @@ def main() -> None:
     parser.add_argument("--write-docs", action="store_true")
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--quick", action="store_true", help="only the two target loads")
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each target load")
     parser.add_argument(
         "--load",
         action="append",
@@ -298,7 +299,9 @@ def main() -> None:
         parser.error("--write-docs needs the whole set of loads, not --load")
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
-        loads = [(4, 1000.0, 20), (16, 100.0, 20)]
+        # the two target loads, each run ``--repeats`` times: one run's p99 can be a quiet or a
+        # busy quarter-minute of a shared machine; "meets" needs every run to meet
+        loads = [(4, 1000.0, 20), (16, 100.0, 20)] * args.repeats
         if args.load:
             loads = [(int(n), float(r), int(v)) for n, r, v in (x.split(":") for x in args.load)]
         elif not args.quick:
@@ -312,8 +315,15 @@ def main() -> None:
             ]
         rows = [run_load(n, r, v, args.seconds, tmp) for n, r, v in loads]
         lat = stop_latencies(tmp, repeats=10)
-    best_1k = max((r["sessions"] for r in rows if r["rate_hz"] == 1000 and r["meets"]), default=0)
-    best_100 = max((r["sessions"] for r in rows if r["rate_hz"] == 100 and r["meets"]), default=0)
+
+    def meeting(rate_hz: float) -> int:
+        by_load: dict[int, bool] = {}
+        for r in rows:
+            if r["rate_hz"] == rate_hz:
+                by_load[r["sessions"]] = by_load.get(r["sessions"], True) and r["meets"]
+        return max((n for n, ok in by_load.items() if ok), default=0)
+
+    best_1k, best_100 = meeting(1000.0), meeting(100.0)
     result = {
         "benchmark": "live",
         "machine": machine(),
@@ -334,23 +344,26 @@ def main() -> None:
             f"every sample, recording on, WebSocket viewers; {args.seconds:g} s per load.",
             "",
             "| sessions x rate | viewers | samples (expected) | dropped | frame->estimate "
-            "p50 / p99 | updates/s per viewer | frame->viewer p50 / p95 | CPU (% of a core) "
-            "| peak RSS | meets |",
+            "p50 / p99 | updates/s per viewer | frame->viewer p50 / p95 | CPU, % of a core: "
+            "server / session processes / viewers | server peak RSS | meets |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for r in sorted(rows, key=lambda r: (-r["rate_hz"], r["sessions"])):
+        for r in sorted(rows, key=lambda r: (-r["rate_hz"], r["sessions"])):  # stable: run order
             lines.append(
                 f"| {r['sessions']} x {r['rate_hz']:g} Hz | {r['viewers']} | {r['samples']:,} "
                 f"({r['expected_samples']:,}) | {r['dropped_samples']} | "
                 f"{r['latency_p50_ms']:.2f} / {r['latency_p99_ms']:.2f} ms | "
                 f"{r['update_rate_per_viewer']:.1f} | {r['update_latency_p50_ms']:.1f} / "
-                f"{r['update_latency_p95_ms']:.1f} ms | {r['cpu_pct_of_one_core']:.0f}% | "
+                f"{r['update_latency_p95_ms']:.1f} ms | {r['cpu_pct_of_one_core']:.0f} / "
+                f"{r['session_processes_cpu_pct_of_one_core']:.0f} / "
+                f"{r['viewers_cpu_pct_of_one_core']:.0f} | "
                 f"{r['peak_rss_mib']:.0f} MiB | {'yes' if r['meets'] else 'NO'} |"
             )
         e, u = lat["estop_to_stimulator_ms"], lat["unplug_to_stimulator_ms"]
         lines += [
             "",
-            "Largest loads meeting p99 < 5 ms with zero dropped samples: "
+            f"The two target loads ran {args.repeats} times each (one row per run). Largest "
+            "loads meeting p99 < 5 ms with zero dropped samples in every run: "
             f"{best_1k} sessions at 1 kHz, {best_100} at 100 Hz (of those tried).",
             "",
             f"E-stop over HTTP until the emulated stimulator stops: median {e['median']:.1f} ms, "
