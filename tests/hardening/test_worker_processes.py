@@ -1,8 +1,9 @@
 """The report worker processes end with their server, however it ends.
 
 uvicorn ends a SIGTERMed server by re-raising the signal after its shutdown, so ``atexit`` never
-runs there; the lifespan stops the workers. A server killed with SIGKILL runs nothing: each
-worker watches for it and exits by itself. Before both, every server start left a worker behind.
+runs there, and a server killed with SIGKILL runs nothing: each worker watches for its server and
+exits by itself. Before, every server start left a worker behind (bench/live.py's runs left one
+per load).
 """
 
 import os

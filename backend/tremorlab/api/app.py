@@ -73,7 +73,6 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
                 app.state.store = stack.enter_context(open_store(settings))
             _sweep_uploads(app.state.store)
             compute.start(settings.report_isolation)  # the report workers, in the background
-            stack.push_async_callback(asyncio.to_thread, compute.shutdown)
             # Long-lived resources start here (and stop in reverse order at shutdown).
             app.state.live = stack.enter_context(
                 running_manager(app.state.store, settings, asyncio.get_running_loop())

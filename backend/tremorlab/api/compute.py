@@ -10,12 +10,13 @@ interpreter, nothing inherited from the server's threads); the thread that asks 
 answer without holding the GIL. ``"thread"`` computes in the calling thread, at most
 :data:`MAX_CONCURRENT` at once (a machine where processes cannot be started).
 
-The pool is one per server process, started on first use and stopped by :func:`shutdown` (the
-server's lifespan calls it: uvicorn ends a SIGTERMed process by re-raising the signal, so
-``atexit`` never runs there) or at a normal exit. A worker whose server is gone (killed with
-SIGKILL) notices within a second and exits, so none is left behind. A worker that dies
-(killed, out of memory) fails the request with one sentence and the next request gets a fresh
-pool. Only module-level functions and picklable arguments cross into a worker; its
+The pool is one per server process, started on first use and kept for the process's life (an
+app started and stopped many times in one process, as the tests do, reuses it); a normal exit
+stops it (``atexit``) and so does :func:`shutdown`. A server that ends otherwise — uvicorn ends a
+SIGTERMed server by re-raising the signal, so ``atexit`` never runs; SIGKILL runs nothing —
+leaves its workers orphaned: each notices within a second and exits. A worker that dies (killed,
+out of memory) fails the request with one sentence and the next request gets a fresh pool.
+Only module-level functions and picklable arguments cross into a worker; its
 :class:`~tremorlab.errors.TremorLabError` comes back as it was raised.
 """
 
