@@ -6,11 +6,15 @@
 #   docker run -p 8000:8000 -v tremorlab-data:/data \
 #     -e TREMORLAB_SESSION_SECRET="$(openssl rand -hex 32)" tremorlab
 
+# The base images. Where Docker Hub cannot be reached, point them at local stand-ins
+# (deploy/docker/local-base-images.sh makes them; docs/deployment.md, "Checked on this machine").
 ARG PYTHON_VERSION=3.11
 ARG NODE_VERSION=22
+ARG PYTHON_IMAGE=python:${PYTHON_VERSION}-slim-bookworm
+ARG NODE_IMAGE=node:${NODE_VERSION}-bookworm-slim
 
 # --- 1. the dashboard: frontend/ -> frontend/dist --------------------------------------------------
-FROM node:${NODE_VERSION}-bookworm-slim AS frontend
+FROM ${NODE_IMAGE} AS frontend
 WORKDIR /src/frontend
 COPY frontend/package.json frontend/package-lock.json ./
 RUN npm ci --no-audit --no-fund
@@ -18,21 +22,22 @@ COPY frontend/ ./
 RUN npm run build
 
 # --- 2. the Python package as a wheel (build tools stay in this stage) ---------------------------
-FROM python:${PYTHON_VERSION}-slim-bookworm AS wheel
+FROM ${PYTHON_IMAGE} AS wheel
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY backend/ backend/
 RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels .
 
 # --- 3. the runtime ------------------------------------------------------------------------------
-FROM python:${PYTHON_VERSION}-slim-bookworm AS runtime
+FROM ${PYTHON_IMAGE} AS runtime
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     MPLCONFIGDIR=/tmp/matplotlib \
     TREMORLAB_ENVIRONMENT=production \
-    TREMORLAB_DATA_DIR=/data
+    TREMORLAB_DATA_DIR=/data \
+    TREMORLAB_DASHBOARD_DIR=/app/frontend/dist
 # A system user without a login shell; in the dialout group, which owns serial ports (a device
 # passed with --device keeps the host's group id: see docs/deployment.md, --group-add).
 RUN groupadd --system --gid 10001 tremorlab \
@@ -44,6 +49,8 @@ COPY --from=wheel /wheels /wheels
 RUN pip install --no-cache-dir /wheels/*.whl \
     && rm -rf /wheels
 WORKDIR /app
+# TREMORLAB_DASHBOARD_DIR above points the server here (its default, frontend/dist of a source
+# tree, does not exist in an installed package).
 COPY --from=frontend /src/frontend/dist /app/frontend/dist
 # sessions/: the SQLite database, recordings/ and reports/ (or only the files, with PostgreSQL)
 VOLUME ["/data"]

@@ -61,9 +61,17 @@ def test_the_image_is_built_in_stages_and_runs_unprivileged() -> None:
     froms = [s[0][1] for s in stages]
     assert len(stages) == 3, froms
     node, _wheel, runtime = stages
-    assert froms[0].startswith("node:") and froms[0].endswith(" AS frontend")
+    # the base images are build arguments (local stand-ins where Docker Hub is out of reach),
+    # defaulting to the official Node and slim Python images
+    assert froms == [
+        "${NODE_IMAGE} AS frontend",
+        "${PYTHON_IMAGE} AS wheel",
+        "${PYTHON_IMAGE} AS runtime",
+    ]
+    defaults = dict(a.split("=", 1) for i, a in _instructions() if i == "ARG" and "=" in a)
+    assert defaults["NODE_IMAGE"].startswith("node:")
+    assert re.fullmatch(r"python:\$\{PYTHON_VERSION\}-slim-\w+", defaults["PYTHON_IMAGE"])
     assert ("RUN", "npm ci --no-audit --no-fund") in node and ("RUN", "npm run build") in node
-    assert re.fullmatch(r"python:\$\{PYTHON_VERSION\}-slim-\w+ AS runtime", froms[2])
     args = dict(runtime)  # the last of each instruction
     copies = [a for i, a in runtime if i == "COPY"]
     assert "--from=frontend /src/frontend/dist /app/frontend/dist" in copies
