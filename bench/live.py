@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.server import Server, make_user_token
 
-from _common import machine, save, write_docs_section
+from _common import RESULTS, machine, save, write_docs_section
 
 API = "/api/v1"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -100,8 +100,7 @@ async def _viewer(url: str, stop: asyncio.Event, stats: dict[str, Any]) -> None:
 
 
 def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) -> dict[str, Any]:
-    data = tmp / f"load-{n}-{int(rate_hz)}"
-    data.mkdir()
+    data = Path(tempfile.mkdtemp(prefix=f"load-{n}-{int(rate_hz)}-", dir=tmp))  # loads repeat
     token = make_user_token(data)
     os.environ["TREMORLAB_MAX_LIVE_SESSIONS"] = "64"
     server = Server(data).start()
@@ -282,9 +281,79 @@ def stop_latencies(tmp: Path, repeats: int) -> dict[str, Any]:
     }
 
 
+def largest_meeting(rows: list[dict[str, Any]], rate_hz: float) -> int:
+    """The largest number of sessions at ``rate_hz`` such that every run of it and of every
+    smaller load tried met the targets (0 if the smallest did not)."""
+    ok: dict[int, bool] = {}
+    for r in rows:
+        if r["rate_hz"] == rate_hz:
+            ok[r["sessions"]] = ok.get(r["sessions"], True) and r["meets"]
+    best = 0
+    for n in sorted(ok):
+        if not ok[n]:
+            break
+        best = n
+    return best
+
+
+def docs_section(result: dict[str, Any]) -> str:
+    m, rows = result["machine"], result["loads"]
+    seconds, repeats = result["seconds_per_load"], result["repeats"]
+    lines = [
+        "## Live sessions (`bench/live.py`)",
+        "",
+        f"{m['date']}, {m['processor']}, {m['cpu_count']} cores. A real server process; "
+        "virtual patients on ptys (tlb frames through pyserial), the EKF (fast engine) on "
+        f"every sample, recording on, WebSocket viewers; {seconds:g} s per load.",
+        "",
+        "| sessions x rate | viewers | samples (expected) | dropped | frame->estimate "
+        "p50 / p99 | updates/s per viewer | frame->viewer p50 / p95 | CPU, % of a core: "
+        "server / session processes / viewers | server peak RSS | meets |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(rows, key=lambda r: (-r["rate_hz"], r["sessions"])):  # stable: run order
+        lines.append(
+            f"| {r['sessions']} x {r['rate_hz']:g} Hz | {r['viewers']} | {r['samples']:,} "
+            f"({r['expected_samples']:,}) | {r['dropped_samples']} | "
+            f"{r['latency_p50_ms']:.2f} / {r['latency_p99_ms']:.2f} ms | "
+            f"{r['update_rate_per_viewer']:.1f} | {r['update_latency_p50_ms']:.1f} / "
+            f"{r['update_latency_p95_ms']:.1f} ms | {r['cpu_pct_of_one_core']:.0f} / "
+            f"{r['session_processes_cpu_pct_of_one_core']:.0f} / "
+            f"{r['viewers_cpu_pct_of_one_core']:.0f} | "
+            f"{r['peak_rss_mib']:.0f} MiB | {'yes' if r['meets'] else 'NO'} |"
+        )
+    best = result["largest_meeting_targets"]
+    target_runs = {
+        (n, rate): [r for r in rows if (r["sessions"], r["rate_hz"]) == (n, rate)]
+        for n, rate in ((4, 1000.0), (16, 100.0))
+    }
+    met = ", ".join(
+        f"{n} x {rate:g} Hz met them in {sum(r['meets'] for r in runs)} of {len(runs)}"
+        for (n, rate), runs in target_runs.items()
+    )
+    e, u = result["estop_to_stimulator_ms"], result["unplug_to_stimulator_ms"]
+    lines += [
+        "",
+        f"The two target loads ran {repeats} times each (one row per run): {met}. Largest "
+        "loads meeting p99 < 5 ms with zero dropped samples in every run, and every smaller "
+        f"load with them: {best['1000_hz_sessions']} sessions at 1 kHz, "
+        f"{best['100_hz_sessions']} at 100 Hz (of those tried).",
+        "",
+        f"E-stop over HTTP until the emulated stimulator stops: median {e['median']:.1f} ms, "
+        f"max {e['max']:.1f} ms (n = {e['n']}; target < 50 ms). IMU unplug until it stops: "
+        f"median {u['median']:.1f} ms, max {u['max']:.1f} ms (n = {u['n']}; target < 100 ms).",
+    ]
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--write-docs", action="store_true")
+    parser.add_argument(
+        "--docs-from-results",
+        action="store_true",
+        help="rewrite the docs section from bench/results/live.json, running nothing",
+    )
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--quick", action="store_true", help="only the two target loads")
     parser.add_argument("--repeats", type=int, default=3, help="runs of each target load")
@@ -295,6 +364,17 @@ def main() -> None:
         help="run only these loads (repeatable), e.g. 4:1000:20; prints, saves nothing",
     )
     args = parser.parse_args()
+    if args.docs_from_results:
+        saved = json.loads((RESULTS / "live.json").read_text())
+        saved.setdefault("seconds_per_load", args.seconds)
+        saved.setdefault("repeats", args.repeats)
+        saved["largest_meeting_targets"] = {
+            "1000_hz_sessions": largest_meeting(saved["loads"], 1000.0),
+            "100_hz_sessions": largest_meeting(saved["loads"], 100.0),
+        }
+        save("live", saved)
+        write_docs_section("live", docs_section(saved))
+        return
     if args.load and args.write_docs:
         parser.error("--write-docs needs the whole set of loads, not --load")
     with tempfile.TemporaryDirectory() as tmpdir:
@@ -315,62 +395,23 @@ def main() -> None:
             ]
         rows = [run_load(n, r, v, args.seconds, tmp) for n, r, v in loads]
         lat = stop_latencies(tmp, repeats=10)
-
-    def meeting(rate_hz: float) -> int:
-        by_load: dict[int, bool] = {}
-        for r in rows:
-            if r["rate_hz"] == rate_hz:
-                by_load[r["sessions"]] = by_load.get(r["sessions"], True) and r["meets"]
-        return max((n for n, ok in by_load.items() if ok), default=0)
-
-    best_1k, best_100 = meeting(1000.0), meeting(100.0)
     result = {
         "benchmark": "live",
         "machine": machine(),
+        "seconds_per_load": args.seconds,
+        "repeats": args.repeats,
         "loads": rows,
         **lat,
-        "largest_meeting_targets": {"1000_hz_sessions": best_1k, "100_hz_sessions": best_100},
+        "largest_meeting_targets": {
+            "1000_hz_sessions": largest_meeting(rows, 1000.0),
+            "100_hz_sessions": largest_meeting(rows, 100.0),
+        },
     }
     print(json.dumps(result, indent=2))
     if not args.load:  # a hand-picked load is not the benchmark's record
         save("live", result)
     if args.write_docs:
-        m = result["machine"]
-        lines = [
-            "## Live sessions (`bench/live.py`)",
-            "",
-            f"{m['date']}, {m['processor']}, {m['cpu_count']} cores. A real server process; "
-            "virtual patients on ptys (tlb frames through pyserial), the EKF (fast engine) on "
-            f"every sample, recording on, WebSocket viewers; {args.seconds:g} s per load.",
-            "",
-            "| sessions x rate | viewers | samples (expected) | dropped | frame->estimate "
-            "p50 / p99 | updates/s per viewer | frame->viewer p50 / p95 | CPU, % of a core: "
-            "server / session processes / viewers | server peak RSS | meets |",
-            "|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for r in sorted(rows, key=lambda r: (-r["rate_hz"], r["sessions"])):  # stable: run order
-            lines.append(
-                f"| {r['sessions']} x {r['rate_hz']:g} Hz | {r['viewers']} | {r['samples']:,} "
-                f"({r['expected_samples']:,}) | {r['dropped_samples']} | "
-                f"{r['latency_p50_ms']:.2f} / {r['latency_p99_ms']:.2f} ms | "
-                f"{r['update_rate_per_viewer']:.1f} | {r['update_latency_p50_ms']:.1f} / "
-                f"{r['update_latency_p95_ms']:.1f} ms | {r['cpu_pct_of_one_core']:.0f} / "
-                f"{r['session_processes_cpu_pct_of_one_core']:.0f} / "
-                f"{r['viewers_cpu_pct_of_one_core']:.0f} | "
-                f"{r['peak_rss_mib']:.0f} MiB | {'yes' if r['meets'] else 'NO'} |"
-            )
-        e, u = lat["estop_to_stimulator_ms"], lat["unplug_to_stimulator_ms"]
-        lines += [
-            "",
-            f"The two target loads ran {args.repeats} times each (one row per run). Largest "
-            "loads meeting p99 < 5 ms with zero dropped samples in every run: "
-            f"{best_1k} sessions at 1 kHz, {best_100} at 100 Hz (of those tried).",
-            "",
-            f"E-stop over HTTP until the emulated stimulator stops: median {e['median']:.1f} ms, "
-            f"max {e['max']:.1f} ms (n = {e['n']}; target < 50 ms). IMU unplug until it stops: "
-            f"median {u['median']:.1f} ms, max {u['max']:.1f} ms (n = {u['n']}; target < 100 ms).",
-        ]
-        write_docs_section("live", "\n".join(lines))
+        write_docs_section("live", docs_section(result))
 
 
 if __name__ == "__main__":
