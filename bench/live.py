@@ -35,7 +35,7 @@ import websockets
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.server import Server, make_user_token
+from tests.server import Server, child_pids, make_user_token
 
 from _common import RESULTS, machine, save, write_docs_section
 
@@ -50,17 +50,9 @@ def _cpu_s(pid: int) -> float:
 
 def _descendants(pid: int) -> list[int]:
     """Every live process below ``pid`` (session processes, report workers, ...)."""
-    parent: dict[int, int] = {}
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
     out, frontier = [], [pid]
     while frontier:
-        p = frontier.pop()
-        kids = [c for c, pp in parent.items() if pp == p]
+        kids = child_pids(frontier.pop())
         out += kids
         frontier += kids
     return out

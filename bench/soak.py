@@ -37,7 +37,7 @@ import websockets
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.server import Server, make_user_token
+from tests.server import Server, child_pids, make_user_token
 from tests.store.samples import sine_csv
 
 from _common import machine, save, write_docs_section
@@ -54,24 +54,10 @@ def _rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def _children(pid: int) -> list[int]:
-    """The processes whose parent is ``pid`` (the live sessions of a server)."""
-    out = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(entry.name))
-    return out
-
-
 def _rss_total_mib(pid: int) -> float:
     """VmRSS of the server plus its child processes (shared pages counted in each)."""
     total = _rss_mib(pid)
-    for child in _children(pid):
+    for child in child_pids(pid):
         try:
             total += _rss_mib(child)
         except OSError:

@@ -12,9 +12,32 @@ from types import TracebackType
 
 import httpx
 
-__all__ = ["API", "Server", "free_port", "make_user_token", "start_virtual_session"]
+__all__ = [
+    "API",
+    "Server",
+    "child_pids",
+    "free_port",
+    "make_user_token",
+    "start_virtual_session",
+]
 
 API = "/api/v1"
+
+
+def child_pids(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (a server's session and report worker processes),
+    read from Linux's /proc; empty where there is none."""
+    out = []
+    proc = Path("/proc")
+    for entry in proc.iterdir() if proc.is_dir() else ():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue  # it ended
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
 
 
 def free_port() -> int:

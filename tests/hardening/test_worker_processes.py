@@ -12,20 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.server import Server
-
-
-def _children(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
-            if ppid == pid:
-                out.append(int(d.name))
-    return out
+from tests.server import Server, child_pids
 
 
 def _alive(pid: int) -> bool:
@@ -42,7 +29,7 @@ def _wait_for_worker(server: Server) -> list[int]:
     while time.monotonic() < deadline:
         workers = [
             p
-            for p in _children(server.proc.pid)
+            for p in child_pids(server.proc.pid)
             if b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes()
         ]
         if workers:
