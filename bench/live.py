@@ -188,7 +188,7 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
         "update_latency_p50_ms": float(np.percentile(upd_lat, 50)) if upd_lat.size else None,
         "update_latency_p95_ms": float(np.percentile(upd_lat, 95)) if upd_lat.size else None,
         "cpu_pct_of_one_core": cpu,
-        "session_processes_cpu_pct_of_one_core": kids_cpu,
+        "session_processes_cpu_pct_of_one_core": kids_cpu,  # + the report worker (idle here)
         "viewers_cpu_pct_of_one_core": viewers_cpu,
         "peak_rss_mib": rss,
     }
@@ -300,7 +300,8 @@ def docs_section(result: dict[str, Any]) -> str:
         "",
         "| sessions x rate | viewers | samples (expected) | dropped | frame->estimate "
         "p50 / p99 | updates/s per viewer | frame->viewer p50 / p95 | CPU, % of a core: "
-        "server / session processes / viewers | server peak RSS | meets |",
+        "server / its child processes (sessions, report worker) / viewers | server peak RSS "
+        "| meets |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(rows, key=lambda r: (-r["rate_hz"], r["sessions"])):  # stable: run order
@@ -358,8 +359,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.docs_from_results:
         saved = json.loads((RESULTS / "live.json").read_text())
-        saved.setdefault("seconds_per_load", args.seconds)
-        saved.setdefault("repeats", args.repeats)
+        if "seconds_per_load" not in saved or "repeats" not in saved:
+            parser.error("bench/results/live.json does not say its seconds per load and repeats")
         saved["largest_meeting_targets"] = {
             "1000_hz_sessions": largest_meeting(saved["loads"], 1000.0),
             "100_hz_sessions": largest_meeting(saved["loads"], 100.0),

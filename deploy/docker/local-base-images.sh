@@ -70,10 +70,19 @@ if have_image "$BASE_TAG"; then
     log "$BASE_TAG exists (REBUILD=1 to remake it)"
 else
     command -v debootstrap >/dev/null || die "debootstrap is missing: apt-get install debootstrap"
-    if [[ ! -x "$ROOTFS_DIR/bin/bash" ]]; then
-        rm -rf "$ROOTFS_DIR"
+    # ROOTFS_DIR is edited and removed below as root: never the host's own root, and only a
+    # tree this script made (it leaves a marker once debootstrap has succeeded).
+    [[ -n $ROOTFS_DIR && $(readlink -m "$ROOTFS_DIR") != / ]] \
+        || die "ROOTFS_DIR must be a folder of its own, not '$ROOTFS_DIR'"
+    MARKER="$ROOTFS_DIR/.tremorlab-stand-in-rootfs"
+    if [[ ! -f $MARKER ]]; then
+        if [[ -e $ROOTFS_DIR ]]; then
+            [[ -z $(ls -A "$ROOTFS_DIR") ]] \
+                || die "$ROOTFS_DIR exists and was not made by this script: remove it yourself"
+        fi
         log "debootstrap --variant=minbase bookworm $ROOTFS_DIR $MIRROR"
         debootstrap --variant=minbase bookworm "$ROOTFS_DIR" "$MIRROR"
+        touch "$MARKER"
     fi
     # The suites the official images use (main, updates, security), and no caches in the image.
     rm -f "$ROOTFS_DIR/etc/apt/sources.list"
@@ -112,7 +121,7 @@ APT
         log "extra CA certificates (trusted once ca-certificates is installed): $extra_cas"
     fi
     log "docker import -> $BASE_TAG"
-    tar --numeric-owner -C "$ROOTFS_DIR" -c . | docker import \
+    tar --numeric-owner --exclude=./.tremorlab-stand-in-rootfs -C "$ROOTFS_DIR" -c . | docker import \
         --change 'ENV PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin' \
         --change 'ENV LANG=C.UTF-8' \
         --change 'LABEL tremorlab.stand-in=true' \

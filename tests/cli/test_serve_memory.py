@@ -1,6 +1,7 @@
 """``tremorlab serve`` limits glibc's malloc arenas (Settings.malloc_arena_max)."""
 
 import os
+import platform
 import subprocess
 import sys
 
@@ -27,7 +28,7 @@ def _probe(arenas: int, env_value: str | None) -> str:
     return out.stdout.strip()
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's mallopt")
 def test_arenas_are_limited_and_children_inherit_the_limit() -> None:
     assert _probe(2, None) == "True 2"
 
@@ -35,3 +36,12 @@ def test_arenas_are_limited_and_children_inherit_the_limit() -> None:
 def test_the_environment_and_zero_leave_malloc_alone() -> None:
     assert _probe(2, "4") == "False 4"  # the operator's choice wins
     assert _probe(0, None) == "False None"
+
+
+def test_the_glibc_tunable_is_the_operators_choice_too() -> None:
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"}
+    env["GLIBC_TUNABLES"] = "glibc.malloc.arena_max=3"
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE, "2"], env=env, capture_output=True, text=True, check=False
+    )
+    assert out.stdout.strip() == "False None", out.stderr

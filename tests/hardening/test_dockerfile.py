@@ -82,6 +82,8 @@ def test_the_image_is_built_in_stages_and_runs_unprivileged() -> None:
     assert users and f"--uid {user}" in users[0] and "--groups dialout" in users[0]
     env = " ".join(a for i, a in runtime if i == "ENV")
     assert "TREMORLAB_DATA_DIR=/data" in env and "TREMORLAB_ENVIRONMENT=production" in env
+    # an installed package has no frontend/dist beside it: the server must be told where it is
+    assert "TREMORLAB_DASHBOARD_DIR=/app/frontend/dist" in env
     assert json.loads(args["VOLUME"]) == ["/data"]
     assert args["EXPOSE"] == "8000"
     assert json.loads(args["CMD"]) == ["tremorlab", "serve", "--host", "0.0.0.0", "--port", "8000"]

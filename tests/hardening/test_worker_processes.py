@@ -15,6 +15,13 @@ import pytest
 from tests.server import Server, child_pids
 
 
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""  # it ended
+
+
 def _alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -27,11 +34,7 @@ def _wait_for_worker(server: Server) -> list[int]:
     assert server.proc is not None
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        workers = [
-            p
-            for p in child_pids(server.proc.pid)
-            if b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes()
-        ]
+        workers = [p for p in child_pids(server.proc.pid) if b"spawn_main" in _cmdline(p)]
         if workers:
             return workers
         time.sleep(0.1)
@@ -41,11 +44,13 @@ def _wait_for_worker(server: Server) -> list[int]:
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
 @pytest.mark.parametrize("how", ["sigterm", "sigkill"])
 def test_no_report_worker_outlives_its_server(tmp_path: Path, how: str) -> None:
-    server = Server(tmp_path).start()
+    # an empty MALLOC_ARENA_MAX counts as unset: the server's own limit (2) must reach the worker
+    server = Server(tmp_path, env={"MALLOC_ARENA_MAX": ""}).start()
     try:
         workers = _wait_for_worker(server)
         # the server limits malloc arenas for itself and what it spawns (Settings.malloc_arena_max)
-        assert b"MALLOC_ARENA_MAX=" in Path(f"/proc/{workers[0]}/environ").read_bytes()
+        environ = Path(f"/proc/{workers[0]}/environ").read_bytes().split(b"\0")
+        assert b"MALLOC_ARENA_MAX=2" in environ
         if how == "sigterm":
             server.stop()
         else:

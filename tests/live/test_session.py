@@ -218,3 +218,19 @@ def test_latency_percentiles_are_within_one_percent_and_the_maximum_is_exact() -
     assert lat.percentiles()["max_ms"] == pytest.approx(1e9)
     lat.reset()
     assert lat.percentiles()["n"] == 0
+
+
+def test_latency_percentiles_pick_the_right_order_statistic() -> None:
+    from tremorlab.live.session import _Latency
+
+    lat = _Latency()
+    values_ms = [1.0 * 1.1**k for k in range(100)]  # 10 % apart: each in a bin of its own
+    for v in values_ms:
+        lat.add(v / 1000)
+    p = lat.percentiles()
+    # ranks ceil(0.5 n) = 50 and ceil(0.99 n) = 99 of 100 (1-based), each within its 1 % bin
+    assert values_ms[49] <= p["p50_ms"] <= 1.01 * values_ms[49]  # type: ignore[operator]
+    assert values_ms[98] <= p["p99_ms"] <= 1.01 * values_ms[98]  # type: ignore[operator]
+    assert p["p99_ms"] <= p["max_ms"] == pytest.approx(values_ms[-1])  # type: ignore[operator]
+    lat.add(float("nan"))  # a clock gone wrong is counted, never raised
+    assert lat.percentiles()["n"] == 101

@@ -78,11 +78,14 @@ def ensure_demo_clinician() -> str:
 
 
 def run_serve(args: argparse.Namespace) -> int:
+    settings = get_settings()
+    # before anything else allocates from many threads (numpy's, the demo's database work)
+    limit_malloc_arenas(settings.malloc_arena_max)
+
     import uvicorn
 
     from tremorlab.api import create_app
 
-    settings = get_settings()
     if not 0 < args.port < 65536:
         print(f"tremorlab: --port must be 1-65535, not {args.port}", file=sys.stderr)
         return 2
@@ -102,7 +105,6 @@ def run_serve(args: argparse.Namespace) -> int:
     # the switch interval (5 ms by default) before a waiting reader can run. 1 ms bounds that
     # wait for the sample path at a small cost in throughput (bench/live.py measures both).
     sys.setswitchinterval(0.001)
-    limit_malloc_arenas(settings.malloc_arena_max)
     uvicorn.run(
         create_app(settings),
         host=args.host,
@@ -121,9 +123,13 @@ def limit_malloc_arenas(arenas: int) -> bool:
     ``MALLOC_ARENA_MAX``, in the processes it spawns; True if the limit was set.
 
     Call it before the server's threads start. Nothing is changed for 0, when the environment
-    already sets MALLOC_ARENA_MAX (the operator's choice wins), or off glibc (musl, macOS).
+    already sets MALLOC_ARENA_MAX or the glibc.malloc.arena_max tunable (the operator's choice
+    wins), or off glibc (musl, macOS).
     """
-    if arenas <= 0 or os.environ.get("MALLOC_ARENA_MAX") or not sys.platform.startswith("linux"):
+    chosen = os.environ.get("MALLOC_ARENA_MAX") or "malloc.arena_max" in os.environ.get(
+        "GLIBC_TUNABLES", ""
+    )
+    if arenas <= 0 or chosen or not sys.platform.startswith("linux"):
         return False
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)

@@ -129,7 +129,7 @@ class _Latency:
 
     Why not a ring of values: the status is pushed ten times a second, and a percentile over
     65,536 values took 1.5 ms of the interpreter each time, on the thread that the next frame
-    waits for; summing 1,852 bins takes a few tens of µs. Adding a value is O(1).
+    waits for; summing 1,853 bins takes a few tens of µs. Adding a value is O(1).
     """
 
     _LO_S = 1e-6
@@ -144,6 +144,8 @@ class _Latency:
         self.reset()
 
     def add(self, seconds: float) -> None:
+        if not math.isfinite(seconds):
+            seconds = 1e3  # a clock gone wrong: counted in the last bin, not an error
         k = 0
         if seconds > self._LO_S:
             k = min(int(math.log(seconds / self._LO_S) * self._inv_log) + 1, self._BINS - 1)
