@@ -91,8 +91,9 @@ class Settings(BaseSettings):
         description=(
             "glibc malloc arenas for the server and its child processes (0: glibc's default, "
             "up to 8 per core). With the default, the memory the server's threads free stays "
-            "spread over many arenas: bench/soak.py measured +3.5 MiB/min of server RSS over "
-            "120 s, +1.2 MiB/min with 2. A MALLOC_ARENA_MAX in the environment wins."
+            "spread over many arenas: in 180 s of bench/soak.py the server's RSS grew "
+            "+1.71 MiB/min with glibc's default and -0.14 with 2. MALLOC_ARENA_MAX or the "
+            "glibc.malloc.arena_max tunable in the environment wins."
         ),
     )
     max_live_sessions: int = Field(
