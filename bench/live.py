@@ -68,7 +68,7 @@ def _tree_cpu_s(pids: list[int]) -> float:
     return total
 
 
-def _rss_mib(pid: int) -> float:
+def _peak_rss_mib(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmHWM:"):
             return int(line.split()[1]) / 1024
@@ -157,7 +157,7 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
             kids_cpu = (_tree_cpu_s(kids) - kids_cpu0) / elapsed * 100
             viewers_cpu = (time.process_time() - own0) / elapsed * 100
             after = {s: c.get(f"{API}/live/sessions/{s}").json() for s in sids}
-            rss = _rss_mib(pid)
+            rss = _peak_rss_mib(pid)
             for s in sids:
                 c.post(f"{API}/live/sessions/{s}/stop")
     finally:

@@ -18,7 +18,7 @@ from tremorlab.api import compute
 from tremorlab.reports import ReportParams, build_report_from_file
 from tremorlab.store import reports
 from tremorlab.store.models import Report, User
-from tremorlab.store.recordings import recording_path
+from tremorlab.store.recordings import read_arguments
 from tremorlab.store.reports import RenderKind, ReportRequest
 
 __all__ = ["create_report", "prepare_report", "rendered_report"]
@@ -71,12 +71,12 @@ def create_report(
     result = reports.same_content_result(db, request)
     db.commit()  # end the read transaction before the long computation
     if result is None:
-        fs_hz = request.recording.read_options.get("fs_hz")
+        path, fs_hz = read_arguments(recordings_dir, request.recording)
         result = compute.run(
             build_report_from_file,
             isolation,
-            str(recording_path(recordings_dir, request.recording)),
-            float(fs_hz) if fs_hz else None,
+            str(path),
+            fs_hz,
             request.params_json,
             {"name": request.recording.original_name, "sha256": request.recording.sha256},
         )

@@ -139,7 +139,6 @@ class _Latency:
     def __init__(self) -> None:
         self._inv_log = 1.0 / math.log(self._RATIO)
         self._counts: list[int] = []
-        self._n = 0
         self._max = 0.0
         self.reset()
 
@@ -150,12 +149,10 @@ class _Latency:
         if seconds > self._LO_S:
             k = min(int(math.log(seconds / self._LO_S) * self._inv_log) + 1, self._BINS - 1)
         self._counts[k] += 1
-        self._n += 1
         self._max = max(self._max, seconds)
 
     def reset(self) -> None:
         self._counts = [0] * self._BINS
-        self._n = 0
         self._max = 0.0
 
     def _upper_s(self, k: int) -> float:
@@ -163,7 +160,7 @@ class _Latency:
 
     def percentiles(self) -> dict[str, float | None]:
         cum = np.cumsum(self._counts)
-        n = int(cum[-1])  # not self._n: a value added meanwhile on the reader's thread
+        n = int(cum[-1])
         if n == 0:
             return {"p50_ms": None, "p99_ms": None, "max_ms": None, "n": 0}
         out: dict[str, float | None] = {}

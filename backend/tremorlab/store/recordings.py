@@ -43,6 +43,7 @@ __all__ = [
     "ingest_recording",
     "list_recordings",
     "load_samples",
+    "read_arguments",
     "recording_path",
     "staging_path",
     "sweep_interrupted_uploads",
@@ -346,12 +347,24 @@ def recording_path(recordings_dir: Path, recording: Recording) -> Path:
     return path
 
 
+def read_arguments(recordings_dir: Path, recording: Recording) -> tuple[Path, float | None]:
+    """How ``recording`` is read again: its file and the sampling rate given at upload (a CSV
+    without a time column), for :func:`tremorlab.recordings.read_recording` here or in a
+    worker process.
+
+    Raises
+    ------
+    NotFoundError
+        The file is missing from the data directory.
+    """
+    fs_hz = recording.read_options.get("fs_hz")
+    return recording_path(recordings_dir, recording), float(fs_hz) if fs_hz else None
+
+
 def load_samples(recordings_dir: Path, recording: Recording) -> SampleRecording:
     """The samples of ``recording``, read again from its file."""
-    fs_hz = recording.read_options.get("fs_hz")
-    return read_recording(
-        recording_path(recordings_dir, recording), fs_hz=float(fs_hz) if fs_hz else None
-    )
+    path, fs_hz = read_arguments(recordings_dir, recording)
+    return read_recording(path, fs_hz=fs_hz)
 
 
 def export_recording(
