@@ -23,6 +23,7 @@ import asyncio
 import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -91,10 +92,46 @@ async def _viewer(url: str, stop: asyncio.Event, stats: dict[str, Any]) -> None:
                     stats["lat"].append(now - msg["frame_host_unix_s"])
 
 
-def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) -> dict[str, Any]:
+def _start_patients(n: int, rate_hz: float, where: Path) -> list[subprocess.Popen[str]]:
+    """``n`` virtual patients as devices of their own: ``tremorlab simulate`` processes, each on
+    its pty behind a link, writing in 4 ms packets as the in-session patient does."""
+    procs = []
+    for k in range(n):
+        procs.append(
+            subprocess.Popen(
+                [
+                    *(sys.executable, "-m", "tremorlab", "simulate", "--protocol", "tlb"),
+                    *("--rate", f"{rate_hz:g}", "--seed", str(k), "--gravity", "0"),
+                    *("--chunk-ms", "4", "--link", str(where / f"imu-{k}")),
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                text=True,
+            )
+        )
+    for proc in procs:
+        if proc.stdout is None or not proc.stdout.readline().strip():
+            raise RuntimeError("a virtual patient did not start")
+    return procs
+
+
+def run_load(
+    n: int,
+    rate_hz: float,
+    viewers: int,
+    seconds: float,
+    tmp: Path,
+    *,
+    external: bool = False,
+    realtime_priority: int | None = None,
+) -> dict[str, Any]:
+    """One load; ``realtime_priority`` None: the server's default (Settings)."""
     data = Path(tempfile.mkdtemp(prefix=f"load-{n}-{int(rate_hz)}-", dir=tmp))  # loads repeat
     token = make_user_token(data)
     os.environ["TREMORLAB_MAX_LIVE_SESSIONS"] = "64"
+    if realtime_priority is not None:
+        os.environ["TREMORLAB_LIVE_REALTIME_PRIORITY"] = str(realtime_priority)
+    patients = _start_patients(n, rate_hz, data) if external else []
     server = Server(data).start()
     headers = {"Authorization": f"Bearer {token}"}
     try:
@@ -108,14 +145,12 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
             starts = []
             for k in range(n):
                 t_start = time.monotonic()
-                r = c.post(
-                    f"{API}/live/sessions",
-                    json={
-                        "patient_id": patient,
-                        "source": {"kind": "virtual", "rate_hz": rate_hz, "seed": k},
-                    },
-                )
-                r.raise_for_status()
+                source: dict[str, Any] = {"kind": "virtual", "rate_hz": rate_hz, "seed": k}
+                if external:
+                    source = {"kind": "serial", "port": str(data / f"imu-{k}"), "rate_hz": rate_hz}
+                r = c.post(f"{API}/live/sessions", json={"patient_id": patient, "source": source})
+                if r.is_error:
+                    raise RuntimeError(f"session {k + 1} of {n} did not start: {r.text}")
                 starts.append(time.monotonic() - t_start)
                 sids.append(r.json()["session_id"])
             deadline = time.monotonic() + 120
@@ -128,7 +163,9 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
             time.sleep(1.0)
             before = {s: c.get(f"{API}/live/sessions/{s}").json() for s in sids}
             kids = _descendants(pid)
+            pat = [p.pid for p in patients]
             cpu0, kids_cpu0, t0 = _cpu_s(pid), _tree_cpu_s(kids), time.monotonic()
+            pat_cpu0 = _tree_cpu_s(pat)
             own0 = time.process_time()
             stats: list[dict[str, Any]] = [
                 {"updates": 0, "points": 0, "lat": []} for _ in range(viewers)
@@ -156,6 +193,7 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
             cpu = (_cpu_s(pid) - cpu0) / elapsed * 100
             kids_cpu = (_tree_cpu_s(kids) - kids_cpu0) / elapsed * 100
             viewers_cpu = (time.process_time() - own0) / elapsed * 100
+            patients_cpu = (_tree_cpu_s(pat) - pat_cpu0) / elapsed * 100
             after = {s: c.get(f"{API}/live/sessions/{s}").json() for s in sids}
             rss = _peak_rss_mib(pid)
             for s in sids:
@@ -163,6 +201,11 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
     finally:
         server.stop()
         os.environ.pop("TREMORLAB_MAX_LIVE_SESSIONS", None)
+        os.environ.pop("TREMORLAB_LIVE_REALTIME_PRIORITY", None)
+        for proc in patients:
+            proc.terminate()
+        for proc in patients:
+            proc.wait(timeout=10)
     dropped = sum(
         (a["counters"]["queue_dropped"] - before[s]["counters"]["queue_dropped"])
         + (a["counters"]["missing_samples"] - before[s]["counters"]["missing_samples"])
@@ -190,10 +233,33 @@ def run_load(n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path) ->
         "cpu_pct_of_one_core": cpu,
         "session_processes_cpu_pct_of_one_core": kids_cpu,  # + the report worker (idle here)
         "viewers_cpu_pct_of_one_core": viewers_cpu,
+        "patients": "external" if external else "in session",
+        # what the readers ran under (the same for every session of a load)
+        "reader_scheduling": sorted({a["scheduling"]["reader"] for a in after.values()}),
+        "default_scheduling": realtime_priority is None,
+        "patients_cpu_pct_of_one_core": patients_cpu if external else None,
         "peak_rss_mib": rss,
     }
     row["meets"] = bool(row["latency_p99_ms"] < 5.0 and dropped == 0)
     return row
+
+
+def _attempt(
+    n: int, rate_hz: float, viewers: int, seconds: float, tmp: Path, **kw: Any
+) -> dict[str, Any]:
+    """:func:`run_load`, or a row that says why the load could not run (it does not meet)."""
+    try:
+        return run_load(n, rate_hz, viewers, seconds, tmp, **kw)
+    except RuntimeError as err:
+        print(f"live: {n} x {rate_hz:g} Hz could not run: {err}", file=sys.stderr)
+        return {
+            "sessions": n,
+            "rate_hz": rate_hz,
+            "viewers": viewers,
+            "error": str(err),
+            "meets": False,
+            "default_scheduling": kw.get("realtime_priority") is None,
+        }
 
 
 def stop_latencies(tmp: Path, repeats: int) -> dict[str, Any]:
@@ -275,10 +341,11 @@ def stop_latencies(tmp: Path, repeats: int) -> dict[str, Any]:
 
 def largest_meeting(rows: list[dict[str, Any]], rate_hz: float) -> int:
     """The largest number of sessions at ``rate_hz`` such that every run of it and of every
-    smaller load tried met the targets (0 if the smallest did not)."""
+    smaller load tried met the targets (0 if the smallest did not), with the server's default
+    scheduling (the runs with real-time priority off are a comparison)."""
     ok: dict[int, bool] = {}
     for r in rows:
-        if r["rate_hz"] == rate_hz:
+        if r["rate_hz"] == rate_hz and r.get("default_scheduling", True):
             ok[r["sessions"]] = ok.get(r["sessions"], True) and r["meets"]
     best = 0
     for n in sorted(ok):
@@ -298,15 +365,25 @@ def docs_section(result: dict[str, Any]) -> str:
         "virtual patients on ptys (tlb frames through pyserial), the EKF (fast engine) on "
         f"every sample, recording on, WebSocket viewers; {seconds:g} s per load.",
         "",
-        "| sessions x rate | viewers | samples (expected) | dropped | frame->estimate "
+        "| sessions x rate | reader | viewers | samples (expected) | dropped | frame->estimate "
         "p50 / p99 | updates/s per viewer | frame->viewer p50 / p95 | CPU, % of a core: "
         "server / its child processes (sessions, report worker) / viewers | server peak RSS "
         "| meets |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in sorted(rows, key=lambda r: (-r["rate_hz"], r["sessions"])):  # stable: run order
+    order = sorted(  # stable: run order within a load
+        rows, key=lambda r: (not r.get("default_scheduling", True), -r["rate_hz"], r["sessions"])
+    )
+    for r in order:
+        if "error" in r:
+            lines.append(
+                f"| {r['sessions']} x {r['rate_hz']:g} Hz | | {r['viewers']} | could not run: "
+                f"{r['error']} | | | | | | | NO |"
+            )
+            continue
         lines.append(
-            f"| {r['sessions']} x {r['rate_hz']:g} Hz | {r['viewers']} | {r['samples']:,} "
+            f"| {r['sessions']} x {r['rate_hz']:g} Hz | {', '.join(r['reader_scheduling'])} | "
+            f"{r['viewers']} | {r['samples']:,} "
             f"({r['expected_samples']:,}) | {r['dropped_samples']} | "
             f"{r['latency_p50_ms']:.2f} / {r['latency_p99_ms']:.2f} ms | "
             f"{r['update_rate_per_viewer']:.1f} | {r['update_latency_p50_ms']:.1f} / "
@@ -316,21 +393,41 @@ def docs_section(result: dict[str, Any]) -> str:
             f"{r['peak_rss_mib']:.0f} MiB | {'yes' if r['meets'] else 'NO'} |"
         )
     best = result["largest_meeting_targets"]
-    target_runs = {
-        (n, rate): [r for r in rows if (r["sessions"], r["rate_hz"]) == (n, rate)]
-        for n, rate in ((4, 1000.0), (16, 100.0))
-    }
-    met = ", ".join(
-        f"{n} x {rate:g} Hz met them in {sum(r['meets'] for r in runs)} of {len(runs)}"
-        for (n, rate), runs in target_runs.items()
+
+    def met(default: bool) -> str:
+        target_runs = {
+            (n, rate): [
+                r
+                for r in rows
+                if (r["sessions"], r["rate_hz"]) == (n, rate)
+                and r.get("default_scheduling", True) == default
+            ]
+            for n, rate in ((4, 1000.0), (16, 100.0))
+        }
+        return ", ".join(
+            f"{n} x {rate:g} Hz met them in {sum(r['meets'] for r in runs)} of {len(runs)}"
+            for (n, rate), runs in target_runs.items()
+            if runs
+        )
+
+    default_reader = sorted(
+        {x for r in rows if r.get("default_scheduling", True) for x in r["reader_scheduling"]}
     )
+    compared = any(not r.get("default_scheduling", True) for r in rows)
     e, u = result["estop_to_stimulator_ms"], result["unplug_to_stimulator_ms"]
     lines += [
         "",
-        f"The two target loads ran {repeats} times each (one row per run): {met}. Largest "
-        "loads meeting p99 < 5 ms with zero dropped samples in every run, and every smaller "
-        f"load with them: {best['1000_hz_sessions']} sessions at 1 kHz, "
-        f"{best['100_hz_sessions']} at 100 Hz (of those tried).",
+        f"With the server's default scheduling (readers under {', '.join(default_reader)}) "
+        f"the two target loads ran {repeats} times each (one row per run): {met(True)}. "
+        "Largest loads meeting p99 < 5 ms with zero dropped samples in every run, and every "
+        f"smaller load with them: {best['1000_hz_sessions']} sessions at 1 kHz, "
+        f"{best['100_hz_sessions']} at 100 Hz (of those tried)."
+        + (
+            f" For comparison, with real-time priority off (the normal scheduler, "
+            f"`TREMORLAB_LIVE_REALTIME_PRIORITY=0`): {met(False)}."
+            if compared
+            else ""
+        ),
         "",
         f"E-stop over HTTP until the emulated stimulator stops: median {e['median']:.1f} ms, "
         f"max {e['max']:.1f} ms (n = {e['n']}; target < 50 ms). IMU unplug until it stops: "
@@ -356,6 +453,22 @@ def main() -> None:
         metavar="N:RATE:VIEWERS",
         help="run only these loads (repeatable), e.g. 4:1000:20; prints, saves nothing",
     )
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        help="the server's live_realtime_priority for --load runs (default: its Settings)",
+    )
+    parser.add_argument(
+        "--no-comparison",
+        action="store_true",
+        help="skip the runs of the target loads with real-time priority off",
+    )
+    parser.add_argument(
+        "--patients",
+        choices=("session", "external"),
+        default="session",
+        help="virtual patients inside the session processes, or as tremorlab simulate devices",
+    )
     args = parser.parse_args()
     if args.docs_from_results:
         saved = json.loads((RESULTS / "live.json").read_text())
@@ -374,20 +487,36 @@ def main() -> None:
         tmp = Path(tmpdir)
         # the two target loads, each run ``--repeats`` times: one run's p99 can be a quiet or a
         # busy quarter-minute of a shared machine; "meets" needs every run to meet
-        loads = [(4, 1000.0, 20), (16, 100.0, 20)] * args.repeats
+        # (sessions, rate, viewers, real-time priority: None = the server's default)
+        loads: list[tuple[int, float, int, int | None]] = [
+            (4, 1000.0, 20, None),
+            (16, 100.0, 20, None),
+        ] * args.repeats
         if args.load:
-            loads = [(int(n), float(r), int(v)) for n, r, v in (x.split(":") for x in args.load)]
+            loads = [
+                (int(n), float(r), int(v), args.realtime_priority)
+                for n, r, v in (x.split(":") for x in args.load)
+            ]
         elif not args.quick:
             loads += [
-                (2, 1000.0, 20),
-                (5, 1000.0, 20),
-                (6, 1000.0, 20),
-                (8, 100.0, 20),
-                (12, 100.0, 20),
-                (24, 100.0, 20),
+                (2, 1000.0, 20, None),
+                (5, 1000.0, 20, None),
+                (6, 1000.0, 20, None),
+                (8, 1000.0, 20, None),
+                (10, 1000.0, 20, None),
+                (8, 100.0, 20, None),
+                (12, 100.0, 20, None),
+                (24, 100.0, 20, None),
+                (32, 100.0, 20, None),
             ]
-        rows = [run_load(n, r, v, args.seconds, tmp) for n, r, v in loads]
-        lat = stop_latencies(tmp, repeats=10)
+        if not args.load and not args.no_comparison:
+            loads += [(4, 1000.0, 20, 0), (16, 100.0, 20, 0)] * args.repeats
+        external = args.patients == "external"
+        rows = [
+            _attempt(n, r, v, args.seconds, tmp, external=external, realtime_priority=p)
+            for n, r, v, p in loads
+        ]
+        lat = {} if args.load else stop_latencies(tmp, repeats=10)  # by hand: the loads only
     result = {
         "benchmark": "live",
         "machine": machine(),

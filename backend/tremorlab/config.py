@@ -69,6 +69,19 @@ class Settings(BaseSettings):
             "for another's, or for the API) or as threads of the server process."
         ),
     )
+    live_realtime_priority: int = Field(
+        default=10,
+        ge=0,
+        le=97,
+        description=(
+            "SCHED_FIFO priority of each live session's per-sample thread (frame -> tracker -> "
+            "controller -> safety), with its stop paths one above; 0: the normal scheduler. It "
+            "needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority + 1; without "
+            "them sessions run normally and their status says why. In bench/live.py on 2 "
+            "cores (4 x 1 kHz and 16 x 100 Hz, 20 viewers) the per-sample p99 was 0.5-1.4 ms "
+            "in 12 of 12 runs with it, and 1.2-71 ms without (docs/benchmarks.md)."
+        ),
+    )
     report_isolation: Literal["process", "thread"] = Field(
         default="process",
         description=(

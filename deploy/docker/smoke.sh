@@ -3,7 +3,9 @@
 # the image refuses to start without a session secret; the health check turns healthy; GET
 # /health answers 200; the server runs as uid 10001 (in dialout); the dashboard is served at /;
 # /data is a volume holding the SQLite database (migrated); `tremorlab demo` renders a report
-# into it; the CLI's token opens the API; and a serial device passed into the container is
+# into it; the CLI's token opens the API; a live session's reader runs normally in the
+# container and says why (no real-time permission), and with --ulimit rtprio=11 uid 10001 may
+# run a thread under SCHED_FIFO 10 and 11; and a serial device passed into the container is
 # listed (tremorlab devices, /api/v1/live/sources) and usable by the non-root user with
 # --group-add (a pty pair from socat stands in for the device).
 #
@@ -74,7 +76,7 @@ cleanup() {
         echo "--- docker logs $CONTAINER (last 40 lines) ---"
         docker logs --tail 40 "$CONTAINER" 2>&1
     fi
-    docker rm -f "$CONTAINER" "$CONTAINER-nosecret" "$CONTAINER-dev" "$CONTAINER-nogroup" >/dev/null 2>&1
+    docker rm -f "$CONTAINER" "$CONTAINER-nosecret" "$CONTAINER-dev" "$CONTAINER-nogroup" "$CONTAINER-rt" >/dev/null 2>&1
     docker volume rm -f "$VOLUME" >/dev/null 2>&1
     if [[ -n $SOCAT_PID ]]; then kill "$SOCAT_PID" 2>/dev/null; wait "$SOCAT_PID" 2>/dev/null; fi
     rm -rf "$WORK"
@@ -285,6 +287,40 @@ if [[ -n $token && $code == 200 ]]; then
     result PASS "API with a token" "GET /api/v1/live/sources: 200 $(tr -d '\n ' <"$WORK/sources.json" | cut -c1-90)"
 else
     result FAIL "API with a token" "token: ${token:+made}${token:-none}; GET /api/v1/live/sources: $code"
+fi
+
+# --- real-time priority of a live session -------------------------------------------------------
+# The container runs without real-time permission: a virtual-patient session's reader must run
+# normally and say why. With --ulimit rtprio=11 (docs/deployment.md), uid 10001 may put a
+# thread under SCHED_FIFO 10 and 11 (the reader and the stop paths).
+api() {  # api METHOD PATH [JSON]
+    curl -sS --max-time 60 -X "$1" -H "Authorization: Bearer $token" \
+        -H 'Content-Type: application/json' ${3:+--data "$3"} "$URL/api/v1$2"
+}
+field() { python3 -c "import json, sys; print(json.load(sys.stdin)$1)" 2>/dev/null || true; }
+patient=$(api POST /patients '{"code": "SMOKE-RT"}' | field '["id"]')
+sid=$(api POST /live/sessions "{\"patient_id\": ${patient:-0}, \"source\": {\"kind\": \"virtual\", \"rate_hz\": 100}}" \
+    | field '["session_id"]')
+reader=""
+if [[ -n $sid ]]; then
+    reader=$(api GET "/live/sessions/$sid" | field '["scheduling"]["reader"]')
+    api POST "/live/sessions/$sid/stop" >/dev/null 2>&1 || true
+fi
+if [[ $reader == "normal (not permitted:"* ]]; then
+    result PASS "live reader: normal, says why" "session $sid without rtprio: $reader"
+else
+    result FAIL "live reader: normal, says why" "session '${sid:-none}' reader '${reader:-?}'"
+fi
+rt_py='from tremorlab.scheduling import make_current_thread_realtime as rt; print(rt(10), "/", rt(11))'
+if granted=$(docker run --rm --name "$CONTAINER-rt" --network none --ulimit rtprio=11 "$TAG" \
+    python -c "$rt_py" 2>&1); then
+    if [[ $granted == "SCHED_FIFO 10 / SCHED_FIFO 11" ]]; then
+        result PASS "real-time with --ulimit rtprio=11" "uid 10001: $granted"
+    else
+        result FAIL "real-time with --ulimit rtprio=11" "$granted"
+    fi
+else  # an engine without CAP_SYS_RESOURCE cannot raise the limit for its containers
+    result INFO "real-time with --ulimit rtprio=11" "the engine could not start it: $(tail -1 <<<"$granted" | cut -c1-100)"
 fi
 
 # --- the serial device --------------------------------------------------------------------------

@@ -1,7 +1,9 @@
 """A whole closed-loop live session through the REST API and the WebSocket, on the virtual
 patient and the emulated stimulator (real ptys, real pyserial, the EKF)."""
 
+import os
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -29,6 +31,17 @@ def _wait(
             return st
         assert time.monotonic() < deadline, st
         time.sleep(0.1)
+
+
+def _realtime_threads(pid: int) -> list[int]:
+    """The SCHED_FIFO priorities of a process's threads, sorted (from /proc: fields 40-41)."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        rt_priority, policy = int(fields[37]), int(fields[38])
+        if policy & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO:
+            out.append(rt_priority)
+    return sorted(out)
 
 
 def _patient(client: TestClient, actor: Actor) -> int:
@@ -67,7 +80,12 @@ def test_closed_loop_session_end_to_end(
             first = ws.receive_json()
         assert first["channel"]["unit"] == "rad/s"
 
-    _wait(client, sid, clinician, lambda s: s["tracking"], 10)
+    st = _wait(client, sid, clinician, lambda s: s["tracking"], 10)
+    if os.geteuid() == 0:  # the default live_realtime_priority, 10, is permitted to root
+        assert st["scheduling"] == {"reader": "SCHED_FIFO 10"}
+        # in the session's process: the reader at 10; the e-stop thread and the safety
+        # monitor at 11; every other thread under the normal scheduler
+        assert _realtime_threads(st["process"]["pid"]) == [10, 11, 11]
     assert (
         client.post(f"{API}/live/sessions/{sid}/record", headers=clinician.headers).status_code
         == 200

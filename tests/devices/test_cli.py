@@ -81,6 +81,42 @@ def test_simulate_prints_its_port_and_stops_cleanly_on_sigterm(tmp_path: Path) -
             proc.wait()
 
 
+@pytest.mark.parametrize(("chunk_ms", "most_arrivals_per_100"), [("0", 100), ("20", 25)])
+def test_simulate_writes_in_packets_with_chunk_ms(
+    tmp_path: Path, chunk_ms: str, most_arrivals_per_100: int
+) -> None:
+    """500 Hz in 20 ms packets: about 10 frames share a read (a packet may split across two
+    reads, so at most ~20 arrival times per 100 frames); without packets each frame is read
+    as it is written."""
+    link = tmp_path / "imu"
+    args = ("--protocol", "tlb", "--rate", "500", "--chunk-ms", chunk_ms, "--link", str(link))
+    proc = _tremorlab("simulate", *args)
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == str(link)
+        got: list[Frame] = []
+        with SerialSource(str(link), protocol="tlb", on_frame=got.append) as src:
+            assert src.wait_for("streaming", 10)
+            deadline = time.monotonic() + 10
+            while len(got) < 400 and time.monotonic() < deadline:
+                time.sleep(0.02)
+        frames = got[100:400]  # past the first read, which takes what queued before it
+        assert len(frames) == 300 and np.all(np.diff([f.counter for f in frames]) == 1)
+        arrivals = len({f.host_time_s for f in frames})
+        assert arrivals <= 3 * most_arrivals_per_100
+        if chunk_ms == "0":
+            assert arrivals > 3 * 25  # not in packets
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_simulate_refuses_a_chunk_outside_0_to_100_ms(capsys: pytest.CaptureFixture[str]) -> None:
+    assert "--chunk-ms must be between 0 and 100, not 250" in _fail(
+        capsys, ["simulate", "--chunk-ms", "250", "--seconds", "0.1"]
+    )
+
+
 def test_a_killed_recorder_keeps_everything_up_to_one_second_before(tmp_path: Path) -> None:
     out = tmp_path / "session.tlrec"
     with PtyStreamer(VirtualPatient(rate_hz=500, seed=12), "tlb", log_size=10_000) as streamer:

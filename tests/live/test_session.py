@@ -3,6 +3,8 @@ EKF, the FES controller and safety layer, the ScienceMode2 driver and its emulat
 recorder. Times below are bounds that separate mechanisms (our stop vs. the device's own 1.2 s
 watchdog), not speed targets; speed is measured in bench/live.py."""
 
+import os
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -10,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.live.conftest import LoopThread, Viewer
+from tremorlab.errors import ConfigError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyState
 from tremorlab.fes.stimulation import MuscleChannel
@@ -50,12 +53,15 @@ def make_session(
         *,
         fes: PatientConfig | None = None,
         tracker: Callable[[float], Tracker] | None = None,
+        realtime_priority: int = 0,
         **source: object,
     ) -> tuple[LiveSession, Viewer]:
         hub = Hub(loop_thread.loop)
         viewer = Viewer(loop_thread.loop, hub)
         spec = SourceSpec(kind="virtual", rate_hz=100.0, **source)  # type: ignore[arg-type]
-        cfg = LiveConfig(spec, tmp_path / f"s{len(made)}.tlrec", fes=fes)
+        cfg = LiveConfig(
+            spec, tmp_path / f"s{len(made)}.tlrec", fes=fes, realtime_priority=realtime_priority
+        )
         session = LiveSession(
             cfg, hub, tracker or (lambda fs: make_tracker("ekf", fs)), session_id=len(made) + 1
         )
@@ -234,3 +240,36 @@ def test_latency_percentiles_pick_the_right_order_statistic() -> None:
     assert p["p99_ms"] <= p["max_ms"] == pytest.approx(values_ms[-1])  # type: ignore[operator]
     lat.add(float("nan"))  # a clock gone wrong is counted, never raised
     assert lat.percentiles()["n"] == 101
+
+
+def _policy(thread: threading.Thread) -> tuple[int, int]:
+    tid = thread.native_id
+    assert tid is not None
+    policy = os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK
+    return policy, os.sched_getparam(tid).sched_priority
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE")
+def test_the_reader_and_the_stop_paths_run_real_time_the_rest_normal(make_session) -> None:  # type: ignore[no-untyped-def]
+    session, _viewer = make_session(fes=FES, realtime_priority=5)
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    assert session.status()["scheduling"] == {"reader": "SCHED_FIFO 5"}
+    by_name = {t.name: t for t in threading.enumerate()}
+    assert _policy(by_name["serial-source"]) == (os.SCHED_FIFO, 5)
+    assert _policy(by_name["fes-safety-monitor"]) == (os.SCHED_FIFO, 6)  # stops preempt samples
+    for name in ("live-1-ticker", "live-1-recorder", "pty-streamer"):
+        assert _policy(by_name[name]) == (os.SCHED_OTHER, 0), name
+
+
+def test_real_time_off_leaves_every_thread_normal(make_session) -> None:  # type: ignore[no-untyped-def]
+    session, _viewer = make_session(fes=FES)
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    assert session.status()["scheduling"] == {"reader": "normal (real-time priority off)"}
+    for t in threading.enumerate():
+        assert _policy(t) == (os.SCHED_OTHER, 0), t.name
+
+
+def test_a_real_time_priority_out_of_range_is_one_sentence(tmp_path: Path) -> None:
+    cfg = LiveConfig(SourceSpec(), tmp_path / "s.tlrec", realtime_priority=98)
+    with pytest.raises(ConfigError, match="real-time priority is 0 \\(off\\) to 97, not 98"):
+        LiveSession(cfg, Hub(None), lambda fs: make_tracker("ekf", fs), session_id=1)  # type: ignore[arg-type]

@@ -203,6 +203,7 @@ class LiveManager:
             recording_path=live_recording_path(self.store.recordings_dir, row.id),
             channel=channel,
             fes=fes,
+            realtime_priority=self.settings.live_realtime_priority,
         )
         hub = Hub(self.loop)
         session: AnySession

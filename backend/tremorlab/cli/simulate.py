@@ -33,6 +33,13 @@ def register(sub: Any) -> None:
     p.add_argument("--voluntary-torque", type=float, default=0.02, help="voluntary torque std, N·m")
     p.add_argument("--no-bursts", action="store_true", help="steady tremor amplitude")
     p.add_argument(
+        "--chunk-ms",
+        type=float,
+        default=0.0,
+        help="write the frames due together at most every this many ms, as a USB-serial "
+        "adapter delivers packets (an FTDI latency timer is 1-16 ms); 0: each frame when due",
+    )
+    p.add_argument(
         "--gravity", type=float, default=1.0, help="gravity factor, 0 (axis vertical) to 1"
     )
     p.set_defaults(handler=run_simulate)
@@ -45,6 +52,8 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     if not 0.0 <= args.gravity <= 1.0:
         raise DeviceError(f"--gravity must be between 0 and 1, not {args.gravity}")
+    if not 0.0 <= args.chunk_ms <= 100.0:
+        raise DeviceError(f"--chunk-ms must be between 0 and 100, not {args.chunk_ms}")
     patient = VirtualPatient(
         rate_hz=args.rate,
         seed=args.seed,
@@ -61,7 +70,9 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with PtyStreamer(patient, args.protocol, link=args.link) as streamer:
+        with PtyStreamer(
+            patient, args.protocol, link=args.link, chunk_s=args.chunk_ms / 1000
+        ) as streamer:
             print(streamer.port, flush=True)
             print(
                 f"simulate: {args.protocol} at {args.rate:g} Hz on {streamer.slave_path} "

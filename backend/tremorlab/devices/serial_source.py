@@ -36,6 +36,7 @@ from tremorlab.devices.frames import Frame, FrameProtocol, ParserStats
 from tremorlab.devices.ports import find_port
 from tremorlab.devices.protocols import make_protocol
 from tremorlab.errors import DeviceError
+from tremorlab.scheduling import MAX_PRIORITY, make_current_thread_realtime
 
 __all__ = ["SerialSource", "SourceState", "SourceStats", "StateChange"]
 
@@ -106,6 +107,10 @@ class SerialSource:
         without it the source closes.
     serial_options : mapping, optional
         More keyword arguments of ``serial.serial_for_url`` (``parity``, ``exclusive``, ...).
+    realtime_priority : int
+        Run the reader thread (and so ``on_frame``) under ``SCHED_FIFO`` at this priority
+        (1-98; 0: the normal scheduler); see :mod:`tremorlab.scheduling`. Not permitted: it
+        stays normal, and :attr:`scheduling` says why.
     """
 
     def __init__(
@@ -123,11 +128,16 @@ class SerialSource:
         backoff_max_s: float = 2.0,
         serial_options: Mapping[str, Any] | None = None,
         history_size: int = 1000,
+        realtime_priority: int = 0,
     ) -> None:
         if url is None and serial_number is None:
             raise DeviceError("a serial source needs a port URL or a USB serial number")
         if not stale_after_s > 0:
             raise DeviceError(f"stale_after_s must be a positive number of s, not {stale_after_s}")
+        if not 0 <= realtime_priority <= MAX_PRIORITY:
+            raise DeviceError(
+                f"realtime_priority must be 0 (off) to {MAX_PRIORITY}, not {realtime_priority}"
+            )
         self.url = url
         self.serial_number = serial_number
         self.parser = make_protocol(protocol) if isinstance(protocol, str) else protocol
@@ -143,6 +153,8 @@ class SerialSource:
         self.history: deque[StateChange] = deque(maxlen=history_size)
         self.port_path: str | None = None  # what was opened last
         self.last_frame_s: float | None = None
+        self.realtime_priority = realtime_priority
+        self.scheduling = "not started"  # the reader thread's, once it runs
         self._listeners: list[StateListener] = []
         self._state: SourceState = "idle"
         self._cond = threading.Condition()
@@ -283,6 +295,7 @@ class SerialSource:
         return min(0.05, self.stale_after_s / 4)
 
     def _run(self) -> None:
+        self.scheduling = make_current_thread_realtime(self.realtime_priority)
         backoff = self.backoff_initial_s
         self._set_state("connecting", f"opening {self.url or self.serial_number}")
         while not self._stop.is_set():

@@ -41,6 +41,7 @@ from tremorlab.live.hub import Publisher
 from tremorlab.live.pipeline import Pipeline, Point, TrackerFactory
 from tremorlab.live.sources import Sources, SourceSpec, open_sources
 from tremorlab.recordings.native import NativeWriter
+from tremorlab.scheduling import MAX_PRIORITY
 
 __all__ = ["LiveConfig", "LiveOutcome", "LiveSession", "SessionState", "TrialMark"]
 
@@ -68,6 +69,9 @@ class LiveConfig:
     flush_interval_s : float, s, the recorder's fsync period (<= 1 s)
     source_stale_s : float, s, silence after which the source counts as stale
     trial_settle_s : float, s, tracker settling skipped at the start of a trial's mean P
+    realtime_priority : int, SCHED_FIFO priority of the reader (frame -> tracker -> controller
+        -> safety step), 1-97, with the stop paths (safety monitor, e-stop thread) one above;
+        0: the normal scheduler (:mod:`tremorlab.scheduling`)
     """
 
     source: SourceSpec
@@ -80,6 +84,12 @@ class LiveConfig:
     flush_interval_s: float = 0.5
     source_stale_s: float = 0.25
     trial_settle_s: float = 2.0
+    realtime_priority: int = 0
+
+    @property
+    def stop_path_priority(self) -> int:
+        """The stop paths' priority: one above the reader's (0 when real-time is off)."""
+        return self.realtime_priority + 1 if self.realtime_priority else 0
 
 
 @dataclass(slots=True)
@@ -197,6 +207,11 @@ class LiveSession:
     ) -> None:
         if not 0 < config.flush_interval_s <= 1.0:
             raise ConfigError("the recorder must fsync at least every second")
+        if not 0 <= config.realtime_priority < MAX_PRIORITY:
+            raise ConfigError(
+                f"the real-time priority is 0 (off) to {MAX_PRIORITY - 1}, "
+                f"not {config.realtime_priority}"
+            )
         self.config = config
         self.hub = hub
         self.session_id = session_id
@@ -244,7 +259,12 @@ class LiveSession:
             A port cannot be opened or the stimulator does not answer (nothing is left open).
         """
         c = self.config
-        self._sources = open_sources(c.source, fes=c.fes, stale_after_s=c.source_stale_s)
+        self._sources = open_sources(
+            c.source,
+            fes=c.fes,
+            stale_after_s=c.source_stale_s,
+            realtime_priority=c.realtime_priority,
+        )
         try:
             imu = self._sources.imu
             if imu is None:
@@ -266,7 +286,12 @@ class LiveSession:
                 # The monitor stops stimulation on stale data even if the worker hangs;
                 # SIGTERM is handled by the server's own shutdown path, which stops sessions.
                 self._guard.enter_context(
-                    guarded(self._safety, monitor_period_s=0.02, handle_sigterm=False)
+                    guarded(
+                        self._safety,
+                        monitor_period_s=0.02,
+                        handle_sigterm=False,
+                        realtime_priority=c.stop_path_priority,
+                    )
                 )
             imu.on_frame = self._on_frame
             imu.add_listener(self._on_source_state)
@@ -487,6 +512,7 @@ class LiveSession:
                 "duration_s": self._record_time_s(),
             },
             "tracking": bool(pipe and pipe.ready),
+            "scheduling": {"reader": src.scheduling if src is not None else "not started"},
             "trial": self._trial.as_dict() if self._trial else None,
             "trials": [t.as_dict() for t in self._trials],
             "fes": fes,

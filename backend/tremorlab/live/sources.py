@@ -87,9 +87,14 @@ class Sources:
 
 
 def open_sources(
-    spec: SourceSpec, *, fes: PatientConfig | None, stale_after_s: float = 0.5
+    spec: SourceSpec,
+    *,
+    fes: PatientConfig | None,
+    stale_after_s: float = 0.5,
+    realtime_priority: int = 0,
 ) -> Sources:
-    """Open the IMU source (not yet started) and, with ``fes``, the stimulator (connected).
+    """Open the IMU source (not yet started) and, with ``fes``, the stimulator (connected);
+    the source's reader runs at ``realtime_priority`` (:class:`SerialSource`).
 
     Raises
     ------
@@ -142,6 +147,7 @@ def open_sources(
             baudrate=spec.baud,
             serial_number=spec.serial_number,
             stale_after_s=stale_after_s,
+            realtime_priority=realtime_priority,
         )
         out.stack.callback(out.imu.close)
         if fes is not None and stim_url:

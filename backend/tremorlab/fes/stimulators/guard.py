@@ -27,6 +27,7 @@ from types import FrameType
 from typing import Any
 
 from tremorlab.fes.safety import SafetyLayer
+from tremorlab.scheduling import MAX_PRIORITY, make_current_thread_realtime
 
 __all__ = ["guarded"]
 
@@ -39,6 +40,7 @@ def guarded(
     *,
     monitor_period_s: float | None = 0.02,
     handle_sigterm: bool = True,
+    realtime_priority: int = 0,
 ) -> Iterator[SafetyLayer]:
     """Guard a stimulation session (see the module docstring); yields ``safety``.
 
@@ -49,7 +51,12 @@ def guarded(
     handle_sigterm : bool
         Install the SIGTERM handler (only possible on the main thread; skipped elsewhere with a
         warning, the process owner's shutdown path must then end the session).
+    realtime_priority : int
+        Run the monitor under ``SCHED_FIFO`` at this priority (0: the normal scheduler), so a
+        busy machine cannot hold back a stop; see :mod:`tremorlab.scheduling`.
     """
+    if not 0 <= realtime_priority <= MAX_PRIORITY:  # checked here: the monitor must start
+        raise ValueError(f"realtime_priority must be 0 to {MAX_PRIORITY}, not {realtime_priority}")
     previous: Any = None
     installed = False
     if handle_sigterm and threading.current_thread() is threading.main_thread():
@@ -77,7 +84,7 @@ def guarded(
         period = float(monitor_period_s)
         monitor = threading.Thread(
             target=_monitor,
-            args=(safety.check, halt, period),
+            args=(safety.check, halt, period, realtime_priority),
             name="fes-safety-monitor",
             daemon=True,
         )
@@ -96,7 +103,10 @@ def guarded(
                 signal.signal(signal.SIGTERM, previous)
 
 
-def _monitor(check: Callable[[], object], halt: threading.Event, period_s: float) -> None:
+def _monitor(
+    check: Callable[[], object], halt: threading.Event, period_s: float, priority: int
+) -> None:
+    make_current_thread_realtime(priority)  # refused: the normal scheduler, said once
     while not halt.wait(period_s):
         try:
             check()
