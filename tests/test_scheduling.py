@@ -9,12 +9,17 @@ from pathlib import Path
 
 import pytest
 
-from tremorlab.scheduling import describe_current_thread, make_current_thread_realtime
+from tremorlab.scheduling import (
+    describe_current_thread,
+    make_current_thread_realtime,
+    probe_realtime,
+    try_realtime,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 root_only = pytest.mark.skipif(
-    not hasattr(os, "geteuid") or os.geteuid() != 0,
-    reason="needs root to grant and to withhold the permission (CI runs as root)",
+    os.geteuid() != 0 or not probe_realtime(11).startswith("SCHED_FIFO"),
+    reason="needs root with CAP_SYS_NICE to grant and to withhold the permission (CI's is)",
 )
 
 
@@ -28,7 +33,14 @@ def _in_thread(fn):  # type: ignore[no-untyped-def]
 
 
 def test_priority_zero_leaves_the_thread_alone() -> None:
-    assert _in_thread(lambda: make_current_thread_realtime(0)) == "normal (real-time priority off)"
+    said, after = _in_thread(lambda: (make_current_thread_realtime(0), describe_current_thread()))
+    assert (said, after) == ("normal (real-time priority off)", "normal")
+
+
+def test_try_realtime_never_raises_and_the_probe_changes_nothing() -> None:
+    assert try_realtime(1000).startswith("normal (could not apply: a real-time priority is 0")
+    assert try_realtime("10").startswith("normal (could not apply:")  # type: ignore[arg-type]
+    probe_realtime(7)
     assert describe_current_thread() == "normal"
 
 

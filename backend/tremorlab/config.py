@@ -77,9 +77,10 @@ class Settings(BaseSettings):
             "SCHED_FIFO priority of each live session's per-sample thread (frame -> tracker -> "
             "controller -> safety), with its stop paths one above; 0: the normal scheduler. It "
             "needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least the priority + 1; without "
-            "them sessions run normally and their status says why. In bench/live.py on 2 "
-            "cores (4 x 1 kHz and 16 x 100 Hz, 20 viewers) the per-sample p99 was 0.5-1.4 ms "
-            "in 12 of 12 runs with it, and 1.2-71 ms without (docs/benchmarks.md)."
+            "them sessions run normally and their status says why; not used with "
+            "live_isolation=thread. In bench/live.py on 2 cores (4 x 1 kHz and 16 x 100 Hz, "
+            "20 viewers) the per-sample p99 was 0.5-1.8 ms in 18 of 18 runs with it, and "
+            "1.2-71 ms without, 2 of 18 over 5 ms (docs/benchmarks.md)."
         ),
     )
     report_isolation: Literal["process", "thread"] = Field(

@@ -11,21 +11,30 @@ default) keeps the rest of the machine alive whatever happens.
 
 What gets it (docs/live.md): each session's reader (frame -> tracker -> controller -> safety
 step) at ``Settings.live_realtime_priority``, and the stop paths one above it (the safety
-layer's stale-data monitor, the e-stop and FES-disable command thread), so a stop always
-preempts sample work.
+layer's stale-data monitor, the stimulator driver's acknowledgement reader, the e-stop and
+FES-disable command thread), so no sample work of any session runs ahead of a stop path. The
+reader is made real-time only when the stop paths' priority is permitted too
+(:func:`probe_realtime` first): a reader above its own stop paths would be worse than none.
 
-It needs permission: root, ``CAP_SYS_NICE``, or a ``RLIMIT_RTPRIO`` at least the priority (for
-example ``LimitRTPRIO=`` in a systemd unit, ``--ulimit rtprio=`` for Docker). Without it the
-thread stays under the normal scheduler and :func:`make_current_thread_realtime` says why in
-one line; nothing fails. ``SCHED_RESET_ON_FORK`` is set, so threads and processes the thread
-starts do not inherit the priority.
+It needs permission: root, ``CAP_SYS_NICE``, or a ``RLIMIT_RTPRIO`` of at least the stop
+paths' priority (the reader's + 1; for example ``LimitRTPRIO=`` in a systemd unit, ``--ulimit
+rtprio=`` for Docker). Without it the thread stays under the normal scheduler and
+:func:`make_current_thread_realtime` says why in one line; nothing fails.
+``SCHED_RESET_ON_FORK`` is set, so threads and processes the thread starts do not inherit the
+priority.
 """
 
 import logging
 import os
 import threading
 
-__all__ = ["MAX_PRIORITY", "describe_current_thread", "make_current_thread_realtime"]
+__all__ = [
+    "MAX_PRIORITY",
+    "describe_current_thread",
+    "make_current_thread_realtime",
+    "probe_realtime",
+    "try_realtime",
+]
 
 log = logging.getLogger(__name__)
 
@@ -64,8 +73,9 @@ def make_current_thread_realtime(priority: int) -> str:
             _warned.add(priority)
         if first:
             log.warning(
-                "real-time priority %d refused (%s): live sessions run under the normal "
-                "scheduler; grant CAP_SYS_NICE or an RLIMIT_RTPRIO of at least %d (docs/live.md)",
+                "real-time priority %d refused (%s): the threads that asked for it run under "
+                "the normal scheduler; grant CAP_SYS_NICE or an RLIMIT_RTPRIO of at least %d "
+                "(docs/deployment.md)",
                 priority,
                 reason,
                 priority,
@@ -84,3 +94,25 @@ def describe_current_thread() -> str:
     if policy == getattr(os, "SCHED_RR", -1):
         return f"SCHED_RR {os.sched_getparam(0).sched_priority}"
     return "normal"
+
+
+def try_realtime(priority: int) -> str:
+    """:func:`make_current_thread_realtime` for a thread's first line: never raises (a thread
+    that must run, such as a safety monitor, runs normally rather than not at all)."""
+    try:
+        return make_current_thread_realtime(priority)
+    except Exception as err:  # a bad value or an odd platform: log, go on normally
+        log.exception("real-time priority %r could not be applied", priority)
+        return f"normal (could not apply: {err})"
+
+
+def probe_realtime(priority: int) -> str:
+    """Whether a thread of this process may run under ``SCHED_FIFO`` at ``priority``: what a
+    short-lived thread got (``"SCHED_FIFO N"`` or ``"normal (...)"``); nothing else changes."""
+    out: list[str] = []
+    probe = threading.Thread(
+        target=lambda: out.append(try_realtime(priority)), name="realtime-probe", daemon=True
+    )
+    probe.start()
+    probe.join()
+    return out[0] if out else "normal (the probe did not run)"

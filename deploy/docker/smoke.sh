@@ -301,15 +301,17 @@ field() { python3 -c "import json, sys; print(json.load(sys.stdin)$1)" 2>/dev/nu
 patient=$(api POST /patients '{"code": "SMOKE-RT"}' | field '["id"]')
 sid=$(api POST /live/sessions "{\"patient_id\": ${patient:-0}, \"source\": {\"kind\": \"virtual\", \"rate_hz\": 100}}" \
     | field '["session_id"]')
-reader=""
+reader="" stops=""
 if [[ -n $sid ]]; then
-    reader=$(api GET "/live/sessions/$sid" | field '["scheduling"]["reader"]')
+    api GET "/live/sessions/$sid" >"$WORK/live.json"
+    reader=$(field '["scheduling"]["reader"]' <"$WORK/live.json")
+    stops=$(field '["scheduling"]["stop_paths"]' <"$WORK/live.json")
     api POST "/live/sessions/$sid/stop" >/dev/null 2>&1 || true
 fi
-if [[ $reader == "normal (not permitted:"* ]]; then
+if [[ $stops == "normal (not permitted:"* && $reader == "normal (the stop paths could not"* ]]; then
     result PASS "live reader: normal, says why" "session $sid without rtprio: $reader"
 else
-    result FAIL "live reader: normal, says why" "session '${sid:-none}' reader '${reader:-?}'"
+    result FAIL "live reader: normal, says why" "session '${sid:-none}' reader '${reader:-?}' stop paths '${stops:-?}'"
 fi
 rt_py='from tremorlab.scheduling import make_current_thread_realtime as rt; print(rt(10), "/", rt(11))'
 if granted=$(docker run --rm --name "$CONTAINER-rt" --network none --ulimit rtprio=11 "$TAG" \

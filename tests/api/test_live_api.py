@@ -8,7 +8,10 @@ from typing import Any
 
 import pytest
 
-from tests.api.conftest import Actor, TestClient
+from tests.api.conftest import Actor, TestClient, make_settings
+from tremorlab.api import create_app
+from tremorlab.scheduling import probe_realtime
+from tremorlab.store import Store
 
 API = "/api/v1"
 FAST_FES = {
@@ -37,7 +40,10 @@ def _realtime_threads(pid: int) -> list[int]:
     """The SCHED_FIFO priorities of a process's threads, sorted (from /proc: fields 40-41)."""
     out = []
     for task in Path(f"/proc/{pid}/task").iterdir():
-        fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except FileNotFoundError:  # the thread ended meanwhile
+            continue
         rt_priority, policy = int(fields[37]), int(fields[38])
         if policy & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO:
             out.append(rt_priority)
@@ -81,11 +87,11 @@ def test_closed_loop_session_end_to_end(
         assert first["channel"]["unit"] == "rad/s"
 
     st = _wait(client, sid, clinician, lambda s: s["tracking"], 10)
-    if os.geteuid() == 0:  # the default live_realtime_priority, 10, is permitted to root
-        assert st["scheduling"] == {"reader": "SCHED_FIFO 10"}
-        # in the session's process: the reader at 10; the e-stop thread and the safety
-        # monitor at 11; every other thread under the normal scheduler
-        assert _realtime_threads(st["process"]["pid"]) == [10, 11, 11]
+    if probe_realtime(11).startswith("SCHED_FIFO"):  # the default priority is permitted here
+        assert st["scheduling"] == {"reader": "SCHED_FIFO 10", "stop_paths": "SCHED_FIFO 11"}
+        # in the session's process: the reader at 10; the e-stop thread, the safety monitor
+        # and the stimulator driver's ack reader at 11; every other thread normal
+        assert _realtime_threads(st["process"]["pid"]) == [10, 11, 11, 11]
     assert (
         client.post(f"{API}/live/sessions/{sid}/record", headers=clinician.headers).status_code
         == 200
@@ -178,3 +184,26 @@ def test_bad_starts_change_nothing(client: TestClient, clinician: Actor) -> None
     )
     assert r.status_code == 422
     assert client.get(f"{API}/sessions", headers=clinician.headers).json()["total"] == 0
+
+
+def test_sessions_as_threads_of_the_server_do_not_run_real_time(
+    store: Store, clinician: Actor
+) -> None:
+    # an e-stop reaches a threaded session on one of the server's ordinary threads: its reader
+    # must not outrank it
+    app = create_app(make_settings(store, live_isolation="thread"), store=store)
+    with TestClient(app) as client:
+        pid = _patient(client, clinician)
+        r = client.post(
+            f"{API}/live/sessions",
+            json={"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 100}},
+            headers=clinician.headers,
+        )
+        assert r.status_code == 201, r.text
+        sid = r.json()["session_id"]
+        try:
+            st = _wait(client, sid, clinician, lambda s: s["source"]["state"] == "streaming", 10)
+            off = "normal (real-time priority off)"
+            assert st["scheduling"] == {"reader": off, "stop_paths": off}
+        finally:
+            client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)

@@ -103,9 +103,10 @@ def test_simulate_writes_in_packets_with_chunk_ms(
         frames = got[100:400]  # past the first read, which takes what queued before it
         assert len(frames) == 300 and np.all(np.diff([f.counter for f in frames]) == 1)
         arrivals = len({f.host_time_s for f in frames})
-        assert arrivals <= 3 * most_arrivals_per_100
         if chunk_ms == "0":
-            assert arrivals > 3 * 25  # not in packets
+            assert arrivals > 3 * 25  # frame by frame, not in packets
+        else:
+            assert arrivals <= 3 * most_arrivals_per_100
     finally:
         proc.kill()
         proc.wait()

@@ -20,6 +20,7 @@ from tremorlab.live.hub import Hub
 from tremorlab.live.session import LiveConfig, LiveSession
 from tremorlab.live.sources import SourceSpec
 from tremorlab.recordings import read_recording
+from tremorlab.scheduling import probe_realtime
 from tremorlab.tracking.base import Estimate, Tracker
 from tremorlab.tracking.registry import make_tracker
 
@@ -249,22 +250,51 @@ def _policy(thread: threading.Thread) -> tuple[int, int]:
     return policy, os.sched_getparam(tid).sched_priority
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE")
+realtime_permitted = pytest.mark.skipif(
+    not probe_realtime(6).startswith("SCHED_FIFO"),
+    reason="this process may not use SCHED_FIFO (needs CAP_SYS_NICE or RLIMIT_RTPRIO >= 6)",
+)
+
+
+@realtime_permitted
 def test_the_reader_and_the_stop_paths_run_real_time_the_rest_normal(make_session) -> None:  # type: ignore[no-untyped-def]
     session, _viewer = make_session(fes=FES, realtime_priority=5)
     wait_for(lambda: session.status()["tracking"], 10, "tracking")
-    assert session.status()["scheduling"] == {"reader": "SCHED_FIFO 5"}
+    assert session.status()["scheduling"] == {
+        "reader": "SCHED_FIFO 5",
+        "stop_paths": "SCHED_FIFO 6",
+    }
     by_name = {t.name: t for t in threading.enumerate()}
     assert _policy(by_name["serial-source"]) == (os.SCHED_FIFO, 5)
-    assert _policy(by_name["fes-safety-monitor"]) == (os.SCHED_FIFO, 6)  # stops preempt samples
+    # every stop path above every sample: the safety monitor, and the driver's ack reader
+    # that a stop waits for
+    assert _policy(by_name["fes-safety-monitor"]) == (os.SCHED_FIFO, 6)
+    assert _policy(by_name["rehastim2-reader"]) == (os.SCHED_FIFO, 6)
     for name in ("live-1-ticker", "live-1-recorder", "pty-streamer"):
         assert _policy(by_name[name]) == (os.SCHED_OTHER, 0), name
+
+
+def test_the_reader_stays_normal_when_the_stop_paths_cannot_run_above_it(
+    make_session, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    # as with an RLIMIT_RTPRIO of exactly the reader's priority: the reader would be allowed,
+    # its stop paths not; a reader above its own stop paths is refused
+    refused = "normal (not permitted: Operation not permitted)"
+    monkeypatch.setattr("tremorlab.live.session.probe_realtime", lambda p: refused)
+    session, _viewer = make_session(fes=FES, realtime_priority=5)
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    sched = session.status()["scheduling"]
+    assert sched["stop_paths"] == refused
+    assert sched["reader"] == f"normal (the stop paths could not run above it: {refused})"
+    for t in threading.enumerate():
+        assert _policy(t) == (os.SCHED_OTHER, 0), t.name
 
 
 def test_real_time_off_leaves_every_thread_normal(make_session) -> None:  # type: ignore[no-untyped-def]
     session, _viewer = make_session(fes=FES)
     wait_for(lambda: session.status()["tracking"], 10, "tracking")
-    assert session.status()["scheduling"] == {"reader": "normal (real-time priority off)"}
+    off = "normal (real-time priority off)"
+    assert session.status()["scheduling"] == {"reader": off, "stop_paths": off}
     for t in threading.enumerate():
         assert _policy(t) == (os.SCHED_OTHER, 0), t.name
 

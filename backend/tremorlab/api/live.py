@@ -203,7 +203,13 @@ class LiveManager:
             recording_path=live_recording_path(self.store.recordings_dir, row.id),
             channel=channel,
             fes=fes,
-            realtime_priority=self.settings.live_realtime_priority,
+            # as threads of the server, an e-stop arrives on an ordinary thread: no real-time
+            # readers there (they would outrank it)
+            realtime_priority=(
+                self.settings.live_realtime_priority
+                if self.settings.live_isolation == "process"
+                else 0
+            ),
         )
         hub = Hub(self.loop)
         session: AnySession

@@ -36,7 +36,7 @@ from tremorlab.devices.frames import Frame, FrameProtocol, ParserStats
 from tremorlab.devices.ports import find_port
 from tremorlab.devices.protocols import make_protocol
 from tremorlab.errors import DeviceError
-from tremorlab.scheduling import MAX_PRIORITY, make_current_thread_realtime
+from tremorlab.scheduling import MAX_PRIORITY, try_realtime
 
 __all__ = ["SerialSource", "SourceState", "SourceStats", "StateChange"]
 
@@ -295,7 +295,7 @@ class SerialSource:
         return min(0.05, self.stale_after_s / 4)
 
     def _run(self) -> None:
-        self.scheduling = make_current_thread_realtime(self.realtime_priority)
+        self.scheduling = try_realtime(self.realtime_priority)
         backoff = self.backoff_initial_s
         self._set_state("connecting", f"opening {self.url or self.serial_number}")
         while not self._stop.is_set():

@@ -41,7 +41,7 @@ from tremorlab.errors import (
 from tremorlab.fes.safety import InterlockError
 from tremorlab.live.hub import Hub, encode
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
-from tremorlab.scheduling import make_current_thread_realtime
+from tremorlab.scheduling import try_realtime
 
 __all__ = ["ProcessSession"]
 
@@ -111,7 +111,7 @@ def _child(
                 hub.send(_STATUS, encode(session.status()))
 
     def serve_urgent() -> None:  # e-stop and FES disable: never queued behind other commands
-        make_current_thread_realtime(config.stop_path_priority)  # ahead of the sample work
+        try_realtime(session.stop_path_priority)  # ahead of the sample work; never raises
         while True:
             try:
                 method, kwargs = urgent.recv()

@@ -41,7 +41,7 @@ from tremorlab.live.hub import Publisher
 from tremorlab.live.pipeline import Pipeline, Point, TrackerFactory
 from tremorlab.live.sources import Sources, SourceSpec, open_sources
 from tremorlab.recordings.native import NativeWriter
-from tremorlab.scheduling import MAX_PRIORITY
+from tremorlab.scheduling import MAX_PRIORITY, probe_realtime
 
 __all__ = ["LiveConfig", "LiveOutcome", "LiveSession", "SessionState", "TrialMark"]
 
@@ -248,6 +248,11 @@ class LiveSession:
         self.latency = _Latency()
         self._source_state = "connecting"
         self._source_down = False
+        # what start() could get: the stop paths' priority (0: normal) and the reader's
+        self.stop_path_priority = 0
+        self._reader_priority = 0
+        off = "normal (real-time priority off)"
+        self.scheduling: dict[str, str] = {"reader": off, "stop_paths": off}
 
     # -- life cycle ----------------------------------------------------------------------------
     def start(self) -> None:
@@ -259,11 +264,18 @@ class LiveSession:
             A port cannot be opened or the stimulator does not answer (nothing is left open).
         """
         c = self.config
+        # real-time only if the stop paths may run above the reader: probe their priority first
+        if c.realtime_priority:
+            self.scheduling["stop_paths"] = probe_realtime(c.stop_path_priority)
+            if self.scheduling["stop_paths"].startswith("SCHED_FIFO"):
+                self.stop_path_priority = c.stop_path_priority
+                self._reader_priority = c.realtime_priority
         self._sources = open_sources(
             c.source,
             fes=c.fes,
             stale_after_s=c.source_stale_s,
-            realtime_priority=c.realtime_priority,
+            realtime_priority=self._reader_priority,
+            stimulator_priority=self.stop_path_priority,
         )
         try:
             imu = self._sources.imu
@@ -290,7 +302,7 @@ class LiveSession:
                         self._safety,
                         monitor_period_s=0.02,
                         handle_sigterm=False,
-                        realtime_priority=c.stop_path_priority,
+                        realtime_priority=self.stop_path_priority,
                     )
                 )
             imu.on_frame = self._on_frame
@@ -512,7 +524,7 @@ class LiveSession:
                 "duration_s": self._record_time_s(),
             },
             "tracking": bool(pipe and pipe.ready),
-            "scheduling": {"reader": src.scheduling if src is not None else "not started"},
+            "scheduling": self._scheduling_status(src),
             "trial": self._trial.as_dict() if self._trial else None,
             "trials": [t.as_dict() for t in self._trials],
             "fes": fes,
@@ -521,6 +533,15 @@ class LiveSession:
             "emulator": self._emulator_status(),
             "started_at": self.started_at.isoformat(),
         }
+
+    def _scheduling_status(self, src: Any) -> dict[str, str]:
+        """What the reader and the stop paths run under (docs/live.md)."""
+        out = dict(self.scheduling)
+        if src is not None and self._reader_priority:
+            out["reader"] = src.scheduling
+        elif self.config.realtime_priority and not self.stop_path_priority:
+            out["reader"] = f"normal (the stop paths could not run above it: {out['stop_paths']})"
+        return out
 
     def _emulator_status(self) -> dict[str, Any] | None:
         """The emulated stimulator's output and its recent stops (host monotonic s), so the

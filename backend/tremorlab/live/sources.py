@@ -92,9 +92,11 @@ def open_sources(
     fes: PatientConfig | None,
     stale_after_s: float = 0.5,
     realtime_priority: int = 0,
+    stimulator_priority: int = 0,
 ) -> Sources:
     """Open the IMU source (not yet started) and, with ``fes``, the stimulator (connected);
-    the source's reader runs at ``realtime_priority`` (:class:`SerialSource`).
+    the source's reader runs at ``realtime_priority`` (:class:`SerialSource`), the stimulator
+    driver's acknowledgement reader at ``stimulator_priority`` (0: the normal scheduler).
 
     Raises
     ------
@@ -151,7 +153,7 @@ def open_sources(
         )
         out.stack.callback(out.imu.close)
         if fes is not None and stim_url:
-            stimulator = RehaStim2(stim_url)
+            stimulator = RehaStim2(stim_url, realtime_priority=stimulator_priority)
             out.stimulator = out.stack.enter_context(stimulator)
     except BaseException:
         out.close()

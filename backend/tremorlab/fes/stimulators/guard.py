@@ -27,7 +27,7 @@ from types import FrameType
 from typing import Any
 
 from tremorlab.fes.safety import SafetyLayer
-from tremorlab.scheduling import MAX_PRIORITY, make_current_thread_realtime
+from tremorlab.scheduling import MAX_PRIORITY, try_realtime
 
 __all__ = ["guarded"]
 
@@ -52,8 +52,8 @@ def guarded(
         Install the SIGTERM handler (only possible on the main thread; skipped elsewhere with a
         warning, the process owner's shutdown path must then end the session).
     realtime_priority : int
-        Run the monitor under ``SCHED_FIFO`` at this priority (0: the normal scheduler), so a
-        busy machine cannot hold back a stop; see :mod:`tremorlab.scheduling`.
+        Run the monitor under ``SCHED_FIFO`` at this priority (0: the normal scheduler), above
+        the per-sample work; see :mod:`tremorlab.scheduling`.
     """
     if not 0 <= realtime_priority <= MAX_PRIORITY:  # checked here: the monitor must start
         raise ValueError(f"realtime_priority must be 0 to {MAX_PRIORITY}, not {realtime_priority}")
@@ -106,7 +106,7 @@ def guarded(
 def _monitor(
     check: Callable[[], object], halt: threading.Event, period_s: float, priority: int
 ) -> None:
-    make_current_thread_realtime(priority)  # refused: the normal scheduler, said once
+    try_realtime(priority)  # refused or failed: the normal scheduler, said once; never raises
     while not halt.wait(period_s):
         try:
             check()

@@ -39,6 +39,7 @@ from tremorlab.fes.stimulators.sciencemode2 import (
     encode_packet,
     main_interval_ms,
 )
+from tremorlab.scheduling import try_realtime
 
 __all__ = ["RehaStim2"]
 
@@ -70,8 +71,10 @@ class RehaStim2(Stimulator):
         ack_timeout_s: float = 0.2,
         connect_timeout_s: float = 3.0,
         serial_factory: Callable[..., Any] = serial.serial_for_url,
+        realtime_priority: int = 0,
     ) -> None:
         super().__init__()
+        self.realtime_priority = realtime_priority  # of the reader: acks wait for it
         self.url = url
         self.ack_timeout_s = float(ack_timeout_s)
         self.connect_timeout_s = float(connect_timeout_s)
@@ -251,6 +254,9 @@ class RehaStim2(Stimulator):
             return packet
 
     def _read_loop(self) -> None:
+        # the acknowledgement reader is on every stop path (a stop waits for its ack): it runs
+        # at the stop paths' priority (0: normal)
+        try_realtime(self.realtime_priority)
         while not self._closing.is_set():
             port = self._port
             if port is None:
