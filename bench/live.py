@@ -339,6 +339,14 @@ def stop_latencies(tmp: Path, repeats: int) -> dict[str, Any]:
     }
 
 
+def largest_meetings(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """:func:`largest_meeting` at both rates, as the result records it."""
+    return {
+        "1000_hz_sessions": largest_meeting(rows, 1000.0),
+        "100_hz_sessions": largest_meeting(rows, 100.0),
+    }
+
+
 def largest_meeting(rows: list[dict[str, Any]], rate_hz: float) -> int:
     """The largest number of sessions at ``rate_hz`` such that every run of it and of every
     smaller load tried met the targets (0 if the smallest did not), with the server's default
@@ -410,8 +418,13 @@ def docs_section(result: dict[str, Any]) -> str:
             if runs
         )
 
-    default_reader = sorted(
-        {x for r in rows if r.get("default_scheduling", True) for x in r["reader_scheduling"]}
+    default_reader = sorted(  # (a row that could not run has none)
+        {
+            x
+            for r in rows
+            if r.get("default_scheduling", True)
+            for x in r.get("reader_scheduling", ())
+        }
     )
     compared = any(not r.get("default_scheduling", True) for r in rows)
     e, u = result["estop_to_stimulator_ms"], result["unplug_to_stimulator_ms"]
@@ -474,10 +487,7 @@ def main() -> None:
         saved = json.loads((RESULTS / "live.json").read_text())
         if "seconds_per_load" not in saved or "repeats" not in saved:
             parser.error("bench/results/live.json does not say its seconds per load and repeats")
-        saved["largest_meeting_targets"] = {
-            "1000_hz_sessions": largest_meeting(saved["loads"], 1000.0),
-            "100_hz_sessions": largest_meeting(saved["loads"], 100.0),
-        }
+        saved["largest_meeting_targets"] = largest_meetings(saved["loads"])
         save("live", saved)
         write_docs_section("live", docs_section(saved))
         return
@@ -524,10 +534,7 @@ def main() -> None:
         "repeats": args.repeats,
         "loads": rows,
         **lat,
-        "largest_meeting_targets": {
-            "1000_hz_sessions": largest_meeting(rows, 1000.0),
-            "100_hz_sessions": largest_meeting(rows, 100.0),
-        },
+        "largest_meeting_targets": largest_meetings(rows),
     }
     print(json.dumps(result, indent=2))
     if not args.load:  # a hand-picked load is not the benchmark's record

@@ -30,6 +30,7 @@ import threading
 
 __all__ = [
     "MAX_PRIORITY",
+    "check_priority",
     "describe_current_thread",
     "make_current_thread_realtime",
     "probe_realtime",
@@ -41,6 +42,13 @@ log = logging.getLogger(__name__)
 MAX_PRIORITY = 98  # 99 is the kernel's own (watchdogs, migration)
 _warned: set[int] = set()
 _warn_lock = threading.Lock()
+
+
+def check_priority(priority: int, *, highest: int = MAX_PRIORITY) -> int:
+    """``priority`` if it is an int in 0 (off) to ``highest``; else ValueError, one sentence."""
+    if not (isinstance(priority, int) and 0 <= priority <= highest):
+        raise ValueError(f"a real-time priority is 0 (off) to {highest}, not {priority!r}")
+    return priority
 
 
 def make_current_thread_realtime(priority: int) -> str:
@@ -57,9 +65,7 @@ def make_current_thread_realtime(priority: int) -> str:
     ValueError
         If ``priority`` is outside 0-98.
     """
-    if not 0 <= priority <= MAX_PRIORITY:
-        raise ValueError(f"a real-time priority is 0 (off) to {MAX_PRIORITY}, not {priority}")
-    if priority == 0:
+    if check_priority(priority) == 0:
         return "normal (real-time priority off)"
     if not hasattr(os, "sched_setscheduler"):
         return "normal (no SCHED_FIFO on this platform)"

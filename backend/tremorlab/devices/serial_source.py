@@ -36,7 +36,7 @@ from tremorlab.devices.frames import Frame, FrameProtocol, ParserStats
 from tremorlab.devices.ports import find_port
 from tremorlab.devices.protocols import make_protocol
 from tremorlab.errors import DeviceError
-from tremorlab.scheduling import MAX_PRIORITY, try_realtime
+from tremorlab.scheduling import check_priority, try_realtime
 
 __all__ = ["SerialSource", "SourceState", "SourceStats", "StateChange"]
 
@@ -134,10 +134,10 @@ class SerialSource:
             raise DeviceError("a serial source needs a port URL or a USB serial number")
         if not stale_after_s > 0:
             raise DeviceError(f"stale_after_s must be a positive number of s, not {stale_after_s}")
-        if not 0 <= realtime_priority <= MAX_PRIORITY:
-            raise DeviceError(
-                f"realtime_priority must be 0 (off) to {MAX_PRIORITY}, not {realtime_priority}"
-            )
+        try:
+            check_priority(realtime_priority)
+        except ValueError as err:
+            raise DeviceError(str(err)) from None
         self.url = url
         self.serial_number = serial_number
         self.parser = make_protocol(protocol) if isinstance(protocol, str) else protocol

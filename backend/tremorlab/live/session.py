@@ -41,7 +41,7 @@ from tremorlab.live.hub import Publisher
 from tremorlab.live.pipeline import Pipeline, Point, TrackerFactory
 from tremorlab.live.sources import Sources, SourceSpec, open_sources
 from tremorlab.recordings.native import NativeWriter
-from tremorlab.scheduling import MAX_PRIORITY, probe_realtime
+from tremorlab.scheduling import MAX_PRIORITY, check_priority, probe_realtime
 
 __all__ = ["LiveConfig", "LiveOutcome", "LiveSession", "SessionState", "TrialMark"]
 
@@ -207,11 +207,10 @@ class LiveSession:
     ) -> None:
         if not 0 < config.flush_interval_s <= 1.0:
             raise ConfigError("the recorder must fsync at least every second")
-        if not 0 <= config.realtime_priority < MAX_PRIORITY:
-            raise ConfigError(
-                f"the real-time priority is 0 (off) to {MAX_PRIORITY - 1}, "
-                f"not {config.realtime_priority}"
-            )
+        try:  # the reader's; its stop paths run one above
+            check_priority(config.realtime_priority, highest=MAX_PRIORITY - 1)
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
         self.config = config
         self.hub = hub
         self.session_id = session_id
@@ -248,9 +247,8 @@ class LiveSession:
         self.latency = _Latency()
         self._source_state = "connecting"
         self._source_down = False
-        # what start() could get: the stop paths' priority (0: normal) and the reader's
+        # the stop paths' priority start() could get (0: normal; the reader's is one below)
         self.stop_path_priority = 0
-        self._reader_priority = 0
         off = "normal (real-time priority off)"
         self.scheduling: dict[str, str] = {"reader": off, "stop_paths": off}
 
@@ -266,15 +264,18 @@ class LiveSession:
         c = self.config
         # real-time only if the stop paths may run above the reader: probe their priority first
         if c.realtime_priority:
-            self.scheduling["stop_paths"] = probe_realtime(c.stop_path_priority)
-            if self.scheduling["stop_paths"].startswith("SCHED_FIFO"):
+            stops = self.scheduling["stop_paths"] = probe_realtime(c.stop_path_priority)
+            if stops.startswith("SCHED_FIFO"):
                 self.stop_path_priority = c.stop_path_priority
-                self._reader_priority = c.realtime_priority
+            else:
+                self.scheduling["reader"] = (
+                    f"normal (the stop paths could not run above it: {stops})"
+                )
         self._sources = open_sources(
             c.source,
             fes=c.fes,
             stale_after_s=c.source_stale_s,
-            realtime_priority=self._reader_priority,
+            realtime_priority=c.realtime_priority if self.stop_path_priority else 0,
             stimulator_priority=self.stop_path_priority,
         )
         try:
@@ -524,7 +525,11 @@ class LiveSession:
                 "duration_s": self._record_time_s(),
             },
             "tracking": bool(pipe and pipe.ready),
-            "scheduling": self._scheduling_status(src),
+            "scheduling": (  # the reader's own word once it runs real-time
+                {**self.scheduling, "reader": src.scheduling}
+                if src is not None and self.stop_path_priority
+                else dict(self.scheduling)
+            ),
             "trial": self._trial.as_dict() if self._trial else None,
             "trials": [t.as_dict() for t in self._trials],
             "fes": fes,
@@ -533,15 +538,6 @@ class LiveSession:
             "emulator": self._emulator_status(),
             "started_at": self.started_at.isoformat(),
         }
-
-    def _scheduling_status(self, src: Any) -> dict[str, str]:
-        """What the reader and the stop paths run under (docs/live.md)."""
-        out = dict(self.scheduling)
-        if src is not None and self._reader_priority:
-            out["reader"] = src.scheduling
-        elif self.config.realtime_priority and not self.stop_path_priority:
-            out["reader"] = f"normal (the stop paths could not run above it: {out['stop_paths']})"
-        return out
 
     def _emulator_status(self) -> dict[str, Any] | None:
         """The emulated stimulator's output and its recent stops (host monotonic s), so the

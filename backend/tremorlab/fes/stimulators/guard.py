@@ -27,7 +27,7 @@ from types import FrameType
 from typing import Any
 
 from tremorlab.fes.safety import SafetyLayer
-from tremorlab.scheduling import MAX_PRIORITY, try_realtime
+from tremorlab.scheduling import check_priority, try_realtime
 
 __all__ = ["guarded"]
 
@@ -55,8 +55,7 @@ def guarded(
         Run the monitor under ``SCHED_FIFO`` at this priority (0: the normal scheduler), above
         the per-sample work; see :mod:`tremorlab.scheduling`.
     """
-    if not 0 <= realtime_priority <= MAX_PRIORITY:  # checked here: the monitor must start
-        raise ValueError(f"realtime_priority must be 0 to {MAX_PRIORITY}, not {realtime_priority}")
+    check_priority(realtime_priority)  # bad input is the caller's error, before anything starts
     previous: Any = None
     installed = False
     if handle_sigterm and threading.current_thread() is threading.main_thread():
