@@ -36,7 +36,7 @@ import websockets
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.server import Server, child_pids, make_user_token
+from tests.server import Server, child_pids, make_user_token, python_exiting_with_parent
 
 from _common import RESULTS, machine, save, write_docs_section
 
@@ -99,11 +99,11 @@ def _start_patients(n: int, rate_hz: float, where: Path) -> list[subprocess.Pope
     for k in range(n):
         procs.append(
             subprocess.Popen(
-                [
-                    *(sys.executable, "-m", "tremorlab", "simulate", "--protocol", "tlb"),
+                python_exiting_with_parent(
+                    *("-m", "tremorlab", "simulate", "--protocol", "tlb"),
                     *("--rate", f"{rate_hz:g}", "--seed", str(k), "--gravity", "0"),
                     *("--chunk-ms", "4", "--link", str(where / f"imu-{k}")),
-                ],
+                ),
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
                 text=True,

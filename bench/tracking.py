@@ -11,12 +11,19 @@ no real setting reaches: the fairest comparison we can give them). The EKF has i
 
 Speed: the EKF's ``step`` median over a 60 s, 100 Hz signal (each engine) and ``run`` on it.
 
+Real recording: on the ParaDigMa wrist gyroscope (tests/data/paradigma_ppp), how often each
+tracker's median frequency in ParaDigMa's 15 tremor windows is within 0.5 Hz of the window's
+Welch peak; beside them, two yardsticks of how far any online estimate can agree with that
+reference: the reference's own method run online (:func:`causal_peak_frequency`, the Welch peak
+of the last 1, 2 or 4 s) and the reference of the same window moved by 0.5 s or 1 s.
+
 Prints JSON; ``--write-docs`` also updates docs/benchmarks.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import itertools
 import json
 import math
@@ -30,8 +37,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, save, timed, write_docs_section
+from tremorlab.cli.track import tracked_signal
+from tremorlab.recordings import read_recording
 from tremorlab.tracking import TRACKERS, EKFTracker, make_tracker
-from tremorlab.tracking.evaluation import score
+from tremorlab.tracking.evaluation import (
+    WindowAgreement,
+    causal_peak_frequency,
+    score,
+    window_agreement,
+    window_peak_hz,
+)
 from tremorlab.tracking.scenarios import SCENARIOS, Scenario, make_scenario
 
 SEED = 2026
@@ -103,6 +118,70 @@ def speed() -> dict[str, Any]:
     return out
 
 
+PARADIGMA = Path(__file__).resolve().parents[1] / "tests" / "data" / "paradigma_ppp"
+WINDOW_S = 4.0
+
+
+def _agreement_row(label: str, a: WindowAgreement) -> dict[str, Any]:
+    return {
+        "label": label,
+        "agree": a.agree,
+        "windows": int(a.start_s.size),
+        "median_error_hz": round(a.median_error_hz, 3),
+        "estimate_hz": [round(float(v), 2) for v in a.estimate_hz],
+    }
+
+
+def real_recording() -> dict[str, Any]:
+    """Every tracker, and the yardsticks, against the Welch peak of ParaDigMa's tremor windows."""
+    rec = read_recording(PARADIGMA / "1.prepared_data" / "imu" / "imu_meta.json")
+    with (PARADIGMA / "DERIVED_tremor_windows_decoded.csv").open() as f:
+        starts = [
+            float(r["window_start_s"]) for r in csv.DictReader(f) if r["pred_tremor_checked"] == "1"
+        ]
+    name, signal = tracked_signal(rec, None)
+    fs = rec.fs_hz
+    gyro = signal[: round((max(starts) + WINDOW_S) * fs)]
+
+    def agree(frequency_hz: np.ndarray) -> WindowAgreement:
+        return window_agreement(frequency_hz, gyro, fs, starts, window_s=WINDOW_S)
+
+    rows = []
+    for tracker, options in [(n, {}) for n in TRACKERS] + [("ekf", {"n_harmonics": 1})]:
+        est = make_tracker(tracker, fs, **options).run(gyro)
+        label = "ekf" if tracker == "ekf" else f"{tracker} (defaults)"
+        label += " (H = 1)" if options else ""
+        rows.append(_agreement_row(label, agree(est.frequency_hz)))
+    yardsticks = []
+    for window_s in (1.0, 2.0, 4.0):
+        f = causal_peak_frequency(gyro, fs, window_s=window_s, interval_s=0.5)
+        label = f"Welch peak of the last {window_s:g} s, online"
+        yardsticks.append(_agreement_row(label, agree(f)))
+    reference = agree(np.zeros(gyro.size)).reference_hz
+    for shift_s in (-1.0, -0.5, 0.5, 1.0):
+        moved = np.array(
+            [window_peak_hz(signal, fs, s + shift_s, window_s=WINDOW_S) for s in starts]
+        )
+        err = np.abs(moved - reference)
+        yardsticks.append(
+            {
+                "label": f"the reference of the window moved by {shift_s:+g} s",
+                "agree": int(np.count_nonzero(err <= 0.5)),
+                "windows": len(starts),
+                "median_error_hz": round(float(np.median(err)), 3),
+                "estimate_hz": [round(float(v), 2) for v in moved],
+            }
+        )
+    return {
+        "recording": "ParaDigMa PPP test recording, wrist gyroscope (" + name + ", rad/s)",
+        "window_starts_s": starts,
+        "reference_hz": [round(float(v), 2) for v in reference],
+        "tolerance_hz": 0.5,
+        "trackers": rows,
+        "yardsticks": yardsticks,
+    }
+
+
 def markdown(result: dict[str, Any]) -> str:
     m = result["machine"]
     lines = [
@@ -161,6 +240,26 @@ def markdown(result: dict[str, Any]) -> str:
         "The p99/max steps are the twice-a-second lock checks (three 2 s periodograms); the "
         "default engine is filterpy's EKF (it meets the target, see docs/tracking.md)."
     )
+    real = result["real_recording"]
+    lines += [
+        "",
+        f"Real recording: {real['recording']}; in ParaDigMa's {len(real['window_starts_s'])} "
+        f"tremor windows (4 s), the median frequency within {real['tolerance_hz']} Hz of the "
+        "window's Welch peak (one 4 s Hamming window, 3-12 Hz):",
+        "",
+        "| estimate | windows within 0.5 Hz | median error |",
+        "|---|---|---|",
+    ]
+    for row in real["trackers"] + real["yardsticks"]:
+        lines.append(
+            f"| {row['label']} | {row['agree']} of {row['windows']} | "
+            f"{row['median_error_hz']:.2f} Hz |"
+        )
+    lines += [
+        "",
+        "The last rows are yardsticks, not trackers: the reference's own method run online, and "
+        "the reference of the same window 0.5 s or 1 s earlier or later.",
+    ]
     return "\n".join(lines)
 
 
@@ -210,6 +309,7 @@ def main() -> None:
         "rows": rows,
         "ekf_wins": wins,
         "speed": speed(),
+        "real_recording": real_recording(),
     }
     print(json.dumps(result, indent=2))
     save("tracking", result)

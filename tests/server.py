@@ -18,6 +18,7 @@ __all__ = [
     "child_pids",
     "free_port",
     "make_user_token",
+    "python_exiting_with_parent",
     "start_virtual_session",
 ]
 
@@ -38,6 +39,30 @@ def child_pids(pid: int) -> list[int]:
             if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
                 out.append(int(entry.name))
     return out
+
+
+# Run first in the server's process, then replaced by the server (same pid): SIGTERM when the
+# process that started it dies, so a test run or benchmark killed with SIGKILL leaves no server
+# running (prctl PR_SET_PDEATHSIG, which survives exec; Linux only, elsewhere it just starts).
+# The signal follows the *thread* that started the child: start servers from a thread that
+# outlives them (the main thread, as every test and benchmark does).
+_EXIT_WITH_PARENT = """
+import ctypes, os, signal, sys
+try:
+    ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+except (OSError, AttributeError):
+    pass
+else:
+    if os.getppid() != int(sys.argv[1]):
+        sys.exit(1)  # the parent died before the prctl took effect
+os.execv(sys.executable, [sys.executable, *sys.argv[2:]])
+"""
+
+
+def python_exiting_with_parent(*args: str) -> list[str]:
+    """The command line ``python ARGS`` for ``subprocess.Popen``, as a process that gets SIGTERM
+    when the calling thread's process dies (see above)."""
+    return [sys.executable, "-c", _EXIT_WITH_PARENT, str(os.getpid()), *args]
 
 
 def free_port() -> int:
@@ -102,7 +127,9 @@ class Server:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         out = self.log.open("w")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tremorlab", "serve", "--port", str(self.port), *self.extra],
+            python_exiting_with_parent(
+                "-m", "tremorlab", "serve", "--port", str(self.port), *self.extra
+            ),
             stdout=out,
             stderr=subprocess.STDOUT,
             text=True,

@@ -1,4 +1,5 @@
-"""The report worker processes end with their server, however it ends.
+"""The report worker processes end with their server, however it ends; and the test harness's
+server ends with the test run or benchmark that started it.
 
 uvicorn ends a SIGTERMed server by re-raising the signal after its shutdown, so ``atexit`` never
 runs there, and a server killed with SIGKILL runs nothing: each worker watches for its server and
@@ -7,6 +8,9 @@ per load).
 """
 
 import os
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -64,3 +68,41 @@ def test_no_report_worker_outlives_its_server(tmp_path: Path, how: str) -> None:
     for p in left:
         os.kill(p, 9)
     assert not left, f"report worker(s) {left} outlived the server ({how})"
+
+
+_HARNESS = """
+import sys, time
+from pathlib import Path
+from tests.server import Server
+server = Server(Path(sys.argv[1])).start()
+print(server.proc.pid, flush=True)
+time.sleep(600)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+def test_a_harness_killed_with_sigkill_leaves_no_server(tmp_path: Path) -> None:
+    # bench/live.py killed with SIGKILL once left its server running for two hours
+    root = Path(__file__).resolve().parents[2]
+    harness = subprocess.Popen(
+        [sys.executable, "-c", _HARNESS, str(tmp_path / "data")],
+        cwd=root,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    server_pid = 0
+    try:
+        assert harness.stdout is not None
+        server_pid = int(harness.stdout.readline())
+        assert _alive(server_pid)
+        harness.send_signal(signal.SIGKILL)
+        harness.wait(timeout=10)
+        deadline = time.monotonic() + 30
+        while _alive(server_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = _alive(server_pid)
+    finally:
+        harness.kill()
+        if server_pid and _alive(server_pid):
+            os.kill(server_pid, signal.SIGKILL)
+    assert not left, "the server outlived the harness that started it"

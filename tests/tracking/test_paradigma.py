@@ -1,35 +1,63 @@
-"""The EKF on the real ParaDigMa wrist gyroscope, against the Welch peak of ParaDigMa's windows."""
+"""The trackers on the real ParaDigMa wrist gyroscope, against the Welch peak of ParaDigMa's
+tremor windows."""
 
 from typing import Any
 
 import numpy as np
+import pytest
 
 from tremorlab.cli.track import tracked_signal
 from tremorlab.recordings import Recording
-from tremorlab.signals import find_peak, welch_psd
-from tremorlab.tracking import EKFTracker
+from tremorlab.tracking import TRACKERS, EKFTracker, make_tracker
+from tremorlab.tracking.evaluation import WindowAgreement, window_agreement
+
+WINDOW_S = 4.0
 
 
-def test_ekf_frequency_in_paradigma_tremor_windows(
-    paradigma: Recording, paradigma_windows: list[dict[str, Any]]
-) -> None:
-    name, gyro = tracked_signal(paradigma, None)  # principal axis of the gyroscope, rad/s
+@pytest.fixture(scope="module")
+def gyro(paradigma: Recording, paradigma_windows: list[dict[str, Any]]) -> np.ndarray:
+    """The gyroscope's principal axis (rad/s), up to the end of the last tremor window."""
+    name, signal = tracked_signal(paradigma, None)
     assert name == "gyro_principal"
-    flagged = [w for w in paradigma_windows if w["tremor"]]
-    assert len(flagged) == 15
-    fs = paradigma.fs_hz
-    end = round((max(w["start_s"] for w in flagged) + 4.0) * fs)
-    est = EKFTracker(fs).run(gyro[:end])
-    errors = []
-    for w in flagged:
-        i0, i1 = round(w["start_s"] * fs), round((w["start_s"] + 4.0) * fs)
-        window = gyro[i0:i1]
-        spectrum = welch_psd(window, fs, nperseg=window.size)  # one 4 s Hamming window
-        peak = find_peak(spectrum.frequency_hz, spectrum.column(0), (3.0, 12.0))
-        assert peak is not None
-        errors.append(abs(float(np.median(est.frequency_hz[i0:i1])) - peak.frequency_hz))
-    agree = sum(e <= 0.5 for e in errors)
-    # measured: 10 of 15 within 0.5 Hz, median error 0.23 Hz (docs/tracking.md discusses
-    # the five that miss: weak, broad tremor with a second peak near f/2 or a movement jerk)
-    assert agree >= 10, errors
-    assert float(np.median(errors)) < 0.5
+    starts = [w["start_s"] for w in paradigma_windows if w["tremor"]]
+    assert len(starts) == 15
+    return signal[: round((max(starts) + WINDOW_S) * paradigma.fs_hz)]
+
+
+@pytest.fixture(scope="module")
+def starts(paradigma_windows: list[dict[str, Any]]) -> list[float]:
+    return [w["start_s"] for w in paradigma_windows if w["tremor"]]
+
+
+def agreement(
+    name: str, gyro: np.ndarray, fs_hz: float, starts: list[float], **options: Any
+) -> WindowAgreement:
+    est = make_tracker(name, fs_hz, **options).run(gyro)
+    return window_agreement(est.frequency_hz, gyro, fs_hz, starts, window_s=WINDOW_S)
+
+
+@pytest.fixture(scope="module")
+def ekf(gyro: np.ndarray, paradigma: Recording, starts: list[float]) -> WindowAgreement:
+    return agreement(EKFTracker.name, gyro, paradigma.fs_hz, starts)
+
+
+def test_ekf_frequency_in_paradigma_tremor_windows(ekf: WindowAgreement) -> None:
+    assert np.isfinite(ekf.reference_hz).all()
+    # measured: 10 of 15 within 0.5 Hz, median error 0.20 Hz. The reference itself moves:
+    # the same window's peak 0.5 s later agrees with it in 11 of 15, and the reference's own
+    # method run online (bench/tracking.py, "Real recording") in 10-13 (docs/tracking.md)
+    assert ekf.agree >= 10, ekf.error_hz
+    assert ekf.median_error_hz < 0.25
+
+
+def test_ekf_agrees_with_the_reference_more_often_than_every_baseline(
+    ekf: WindowAgreement, gyro: np.ndarray, paradigma: Recording, starts: list[float]
+) -> None:
+    # measured: EKF 10 of 15 (median error 0.20 Hz); WFLC 7 (0.58), BMFLC 8 (0.49),
+    # KF-BMFLC 9 (0.45), all with their defaults
+    for name in TRACKERS:
+        if name == EKFTracker.name:
+            continue
+        base = agreement(name, gyro, paradigma.fs_hz, starts)
+        assert ekf.agree > base.agree, (name, base.agree)
+        assert ekf.median_error_hz < base.median_error_hz, (name, base.median_error_hz)

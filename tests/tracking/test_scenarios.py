@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from tremorlab.errors import AnalysisError
-from tremorlab.tracking.evaluation import accuracy_percent, convergence_time_s, rms
+from tremorlab.tracking.evaluation import (
+    accuracy_percent,
+    causal_peak_frequency,
+    convergence_time_s,
+    rms,
+    window_agreement,
+    window_peak_hz,
+)
 from tremorlab.tracking.scenarios import SCENARIOS, make_scenario, tremor_signal
 
 
@@ -57,3 +64,41 @@ def test_convergence_time() -> None:
 def test_unknown_scenario_is_refused() -> None:
     with pytest.raises(AnalysisError, match="unknown tracking scenario"):
         make_scenario("earthquake")  # type: ignore[arg-type]
+
+
+def test_window_peak_and_agreement_on_known_sines() -> None:
+    fs = 100.0
+    t = np.arange(0, 20.0, 1 / fs)
+    f_true = np.where(t < 10.0, 5.0, 7.3)
+    x = np.sin(2 * np.pi * np.cumsum(f_true) / fs)
+    assert window_peak_hz(x, fs, 2.0) == pytest.approx(5.0, abs=0.02)
+    assert window_peak_hz(x, fs, 12.0) == pytest.approx(7.3, abs=0.02)
+    assert math.isnan(window_peak_hz(x, fs, 18.0))  # runs past the end
+    gap = x.copy()
+    gap[250] = np.nan
+    assert math.isnan(window_peak_hz(gap, fs, 2.0))  # a missing sample in the window
+    # the truth as the estimate agrees everywhere; 0.6 Hz off agrees nowhere; NaN is skipped
+    estimate = f_true.copy()
+    estimate[300:320] = np.nan
+    a = window_agreement(estimate, x, fs, [2.0, 12.0])
+    assert a.agree == 2 and a.median_error_hz < 0.02
+    assert window_agreement(f_true + 0.6, x, fs, [2.0, 12.0]).agree == 0
+    with pytest.raises(AnalysisError, match="one frequency per sample"):
+        window_agreement(f_true[:-1], x, fs, [2.0])
+
+
+def test_causal_peak_frequency_is_causal_and_held() -> None:
+    fs = 100.0
+    t = np.arange(0, 20.0, 1 / fs)
+    f_true = np.where(t < 10.0, 5.0, 7.3)
+    x = np.sin(2 * np.pi * np.cumsum(f_true) / fs)
+    f = causal_peak_frequency(x, fs, window_s=2.0, interval_s=0.5)
+    assert np.isnan(f[:199]).all() and np.isfinite(f[199:]).all()
+    assert np.allclose(f[199:1000], 5.0, atol=0.05)  # windows wholly before the jump
+    assert np.allclose(f[1200 + 49 :], 7.3, atol=0.05)  # first estimate after 2 s of 7.3 Hz
+    # held between recomputations: constant over each 0.5 s block
+    assert np.unique(f[249:299]).size == 1
+    # it cannot see the future: the signal after sample k does not change f[:k]
+    y = x.copy()
+    y[1000:] = 0.0
+    assert np.array_equal(causal_peak_frequency(y, fs)[:1000], f[:1000], equal_nan=True)

@@ -1,4 +1,5 @@
-"""How well a tracker did on a scenario: accuracy %, frequency RMSE, convergence time.
+"""How well a tracker did: on a scenario (accuracy %, frequency RMSE, convergence time) and on a
+real recording (its frequency against the spectral peak of labelled windows).
 
 The literature's accuracy figure (SCIENCE.md section 1) is
 ``accuracy % = 100 (1 − RMS(s_t − ŝ_t) / RMS(s_t))``: 100 is perfect, 0 is no better than
@@ -12,16 +13,22 @@ import numpy as np
 import numpy.typing as npt
 
 from tremorlab.errors import AnalysisError
+from tremorlab.signals.peaks import find_peak
+from tremorlab.signals.spectrum import welch_psd
 from tremorlab.tracking.base import Estimates, FloatArray
 from tremorlab.tracking.scenarios import Scenario
 
 __all__ = [
     "Score",
+    "WindowAgreement",
     "accuracy_percent",
+    "causal_peak_frequency",
     "convergence_time_s",
     "frequency_rmse_hz",
     "rms",
     "score",
+    "window_agreement",
+    "window_peak_hz",
 ]
 
 
@@ -153,3 +160,126 @@ def score(scenario: Scenario, estimates: Estimates, *, skip_s: float = 2.0) -> S
         voluntary_rmse=rms(scenario.s_v[i:] - estimates.s_v[i:]),
         power_error_percent=float(np.median(rel)) if rel.size else math.nan,
     )
+
+
+# --- real recordings: a tracker's frequency against the spectral peak of labelled windows ------
+def window_peak_hz(
+    signal: FloatArray,
+    fs_hz: float,
+    start_s: float,
+    *,
+    window_s: float = 4.0,
+    band_hz: tuple[float, float] = (3.0, 12.0),
+) -> float:
+    """The Welch peak of ``signal[start_s : start_s + window_s]`` in ``band_hz``, Hz.
+
+    One Hamming window over the whole stretch (the resolution is ``1 / window_s``), the peak
+    interpolated between bins (:func:`tremorlab.signals.find_peak`). NaN when the stretch is not
+    wholly inside the signal, holds a non-finite value, or has no peak in the band.
+    """
+    i0, i1 = round(start_s * fs_hz), round((start_s + window_s) * fs_hz)
+    if i0 < 0 or i1 > signal.size or i1 - i0 < 8:
+        return math.nan
+    x = signal[i0:i1]
+    if not np.isfinite(x).all():
+        return math.nan
+    spectrum = welch_psd(x, fs_hz, nperseg=x.size)
+    peak = find_peak(spectrum.frequency_hz, spectrum.column(0), band_hz)
+    return math.nan if peak is None else peak.frequency_hz
+
+
+@dataclass(frozen=True, slots=True)
+class WindowAgreement:
+    """A frequency estimate against the spectral peak of windows of a recording.
+
+    Attributes
+    ----------
+    start_s : (w,) array, s
+        Where each window starts.
+    reference_hz : (w,) array, Hz
+        :func:`window_peak_hz` of each window.
+    estimate_hz : (w,) array, Hz
+        Median of the estimate's finite values within each window (NaN if none).
+    tolerance_hz : float, Hz
+    """
+
+    start_s: FloatArray
+    reference_hz: FloatArray
+    estimate_hz: FloatArray
+    tolerance_hz: float
+
+    @property
+    def error_hz(self) -> FloatArray:
+        """``|estimate − reference|`` per window (NaN where either is undefined)."""
+        return np.asarray(np.abs(self.estimate_hz - self.reference_hz), dtype=np.float64)
+
+    @property
+    def agree(self) -> int:
+        """Windows whose error is within the tolerance."""
+        return int(np.count_nonzero(self.error_hz <= self.tolerance_hz))
+
+    @property
+    def median_error_hz(self) -> float:
+        err = self.error_hz
+        return float(np.median(err)) if np.isfinite(err).all() and err.size else math.nan
+
+
+def window_agreement(
+    frequency_hz: npt.ArrayLike,
+    signal: npt.ArrayLike,
+    fs_hz: float,
+    starts_s: npt.ArrayLike,
+    *,
+    window_s: float = 4.0,
+    band_hz: tuple[float, float] = (3.0, 12.0),
+    tolerance_hz: float = 0.5,
+) -> WindowAgreement:
+    """How often a per-sample frequency ``(n,)`` agrees with the Welch peak of ``signal``
+    ``(n,)`` in the windows starting at ``starts_s`` (each ``window_s`` long).
+
+    Raises
+    ------
+    AnalysisError
+        If ``frequency_hz`` and ``signal`` differ in length.
+    """
+    f = np.asarray(frequency_hz, dtype=np.float64)
+    x = np.asarray(signal, dtype=np.float64)
+    if f.shape != x.shape:
+        raise AnalysisError(
+            f"expected one frequency per sample, found {f.size} for {x.size} samples"
+        )
+    starts = np.asarray(starts_s, dtype=np.float64).reshape(-1)
+    ref = np.array(
+        [window_peak_hz(x, fs_hz, s, window_s=window_s, band_hz=band_hz) for s in starts]
+    )
+    est = np.full(starts.size, math.nan)
+    for k, s in enumerate(starts):
+        seg = f[max(0, round(s * fs_hz)) : round((s + window_s) * fs_hz)]
+        seg = seg[np.isfinite(seg)]
+        if seg.size:
+            est[k] = float(np.median(seg))
+    return WindowAgreement(starts, ref, est, tolerance_hz)
+
+
+def causal_peak_frequency(
+    signal: npt.ArrayLike,
+    fs_hz: float,
+    *,
+    window_s: float = 2.0,
+    interval_s: float = 0.5,
+    band_hz: tuple[float, float] = (3.0, 12.0),
+) -> FloatArray:
+    """What the reference estimator would report online: at every sample ``(n,)``, the Welch
+    peak (:func:`window_peak_hz`) of the last ``window_s``, recomputed every ``interval_s`` and
+    held in between, Hz. NaN until the first window is full (and while the last one had no
+    peak). Not a tracker (no tremor component, ``window_s`` of delay); a yardstick for the
+    trackers on real data, where the truth is not known.
+    """
+    x = np.asarray(signal, dtype=np.float64)
+    n_win, n_step = round(window_s * fs_hz), max(1, round(interval_s * fs_hz))
+    out = np.full(x.size, math.nan)
+    for end in range(n_win, x.size + 1, n_step):
+        out[end - 1 : end - 1 + n_step] = window_peak_hz(
+            x, fs_hz, (end - n_win) / fs_hz, window_s=window_s, band_hz=band_hz
+        )
+    return out
