@@ -154,9 +154,9 @@ def real_recording() -> dict[str, Any]:
         rows.append(_agreement_row(label, agree(est.frequency_hz)))
     yardsticks = []
     for window_s in (1.0, 2.0, 4.0):
-        f = causal_peak_frequency(gyro, fs, window_s=window_s, interval_s=0.5)
+        online_hz = causal_peak_frequency(gyro, fs, window_s=window_s, interval_s=0.5)
         label = f"Welch peak of the last {window_s:g} s, online"
-        yardsticks.append(_agreement_row(label, agree(f)))
+        yardsticks.append(_agreement_row(label, agree(online_hz)))
     reference = agree(np.zeros(gyro.size)).reference_hz
     for shift_s in (-1.0, -0.5, 0.5, 1.0):
         moved = np.array(
