@@ -26,6 +26,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -262,15 +263,81 @@ def _attempt(
         }
 
 
-def stop_latencies(tmp: Path, repeats: int) -> dict[str, Any]:
-    """E-stop over HTTP -> the emulated stimulator stops, and IMU unplug -> it stops.
+class _Background:
+    """A load beside the measured session: ``n`` virtual-patient sessions at ``rate_hz`` (no
+    FES) and ``viewers`` WebSocket viewers over them, until :meth:`stop`."""
+
+    def __init__(
+        self,
+        c: httpx.Client,
+        server: Server,
+        token: str,
+        patient: int,
+        load: tuple[int, float, int],
+    ) -> None:
+        n, rate_hz, viewers = load
+        self.c, self.sids = c, []
+        for k in range(n):
+            source = {"kind": "virtual", "rate_hz": rate_hz, "seed": 100 + k}
+            r = c.post(f"{API}/live/sessions", json={"patient_id": patient, "source": source})
+            if r.is_error:
+                raise RuntimeError(f"background session {k + 1} of {n} did not start: {r.text}")
+            self.sids.append(r.json()["session_id"])
+        deadline = time.monotonic() + 120
+        while not all(c.get(f"{API}/live/sessions/{s}").json()["tracking"] for s in self.sids):
+            if time.monotonic() > deadline:
+                raise RuntimeError("background sessions did not start tracking")
+            time.sleep(0.2)
+        self.stats: list[dict[str, Any]] = [
+            {"updates": 0, "points": 0, "lat": []} for _ in range(viewers)
+        ]
+        self._stop = threading.Event()
+        urls = [
+            f"ws://127.0.0.1:{server.port}{API}/live/{self.sids[i % n]}/stream?token={token}"
+            for i in range(viewers)
+        ]
+
+        async def watch() -> None:
+            stop = asyncio.Event()
+            tasks = [
+                asyncio.create_task(_viewer(u, stop, st))
+                for u, st in zip(urls, self.stats, strict=True)
+            ]
+            while not self._stop.is_set():
+                await asyncio.sleep(0.1)
+            stop.set()
+            await asyncio.gather(*tasks, return_exceptions=True)
+
+        self._thread = threading.Thread(target=lambda: asyncio.run(watch()), daemon=True)
+        self._thread.start()
+
+    def stop(self) -> dict[str, Any]:
+        """Stop the viewers and the sessions; what the load did meanwhile."""
+        self._stop.set()
+        self._thread.join(timeout=30)
+        status = [self.c.get(f"{API}/live/sessions/{s}").json() for s in self.sids]
+        for s in self.sids:
+            self.c.post(f"{API}/live/sessions/{s}/stop")
+        lat = np.array([x for st in self.stats for x in st["lat"]]) * 1000
+        return {
+            "latency_p99_ms": max(a["latency"]["p99_ms"] for a in status),
+            "update_latency_p95_ms": float(np.percentile(lat, 95)) if lat.size else None,
+            "reader_scheduling": sorted({a["scheduling"]["reader"] for a in status}),
+        }
+
+
+def stop_latencies(
+    tmp: Path, repeats: int, *, load: tuple[int, float, int] | None = None
+) -> dict[str, Any]:
+    """E-stop over HTTP -> the emulated stimulator stops, and IMU unplug -> it stops; with
+    ``load`` (sessions, rate, viewers), while that load runs beside the measured session.
 
     The emulator runs in the session's process; its stop times (``time.monotonic``, a clock
     shared by every process of the machine) come back in the session's status.
     """
-    data = tmp / "latency"
-    data.mkdir()
+    data = Path(tempfile.mkdtemp(prefix="latency-", dir=tmp))
     token = make_user_token(data)
+    os.environ["TREMORLAB_MAX_LIVE_SESSIONS"] = "64"
     fes = {
         "current_ma": [20, 20],
         "pw_min_us": [100, 100],
@@ -281,6 +348,9 @@ def stop_latencies(tmp: Path, repeats: int) -> dict[str, Any]:
     }
     estop_ms: list[float] = []
     unplug_ms: list[float] = []
+    # (request -> the safety layer's stop, that stop -> the emulated stimulator), ms
+    estop_split: list[tuple[float, float]] = []
+    unplug_split: list[tuple[float, float]] = []
     with (
         Server(data) as server,
         httpx.Client(
@@ -288,6 +358,7 @@ def stop_latencies(tmp: Path, repeats: int) -> dict[str, Any]:
         ) as c,
     ):
         patient = c.post(f"{API}/patients", json={"code": "LAT-1"}).json()["id"]
+        background = _Background(c, server, token, patient, load) if load else None
         for k in range(repeats):
             body = {
                 "patient_id": patient,
@@ -314,29 +385,75 @@ def stop_latencies(tmp: Path, repeats: int) -> dict[str, Any]:
                 c.post(f"{url}/virtual/unplug").raise_for_status()
             deadline = time.monotonic() + 5
             while True:
-                em = emulator()
+                status = c.get(url).json()
+                em = status["emulator"]
                 stops = [t for t in em["stops_s"] if t >= t0]
                 if stops and not em["active"]:
                     break
                 if time.monotonic() > deadline:
-                    raise RuntimeError("the stimulator did not stop")
+                    what = "e-stop" if k % 2 == 0 else "unplug"
+                    raise RuntimeError(
+                        f"the stimulator did not stop within 5 s of the {what} (run {k + 1}): "
+                        f"emulator {em}, since the request {[t - t0 for t in em['stops_s']]}, "
+                        f"fes {status.get('fes')}, source {status.get('source')}"
+                    )
                 time.sleep(0.01)
             (estop_ms if k % 2 == 0 else unplug_ms).append((stops[0] - t0) * 1000)
+            at = (status.get("fes") or {}).get("stopped_at_s")
+            if at is not None and at >= t0:  # the safety layer's stop: split the latency there
+                (estop_split if k % 2 == 0 else unplug_split).append(
+                    ((at - t0) * 1000, (stops[0] - at) * 1000)
+                )
             c.post(f"{url}/stop")
-    return {
-        "estop_to_stimulator_ms": {
-            "median": statistics.median(estop_ms),
-            "max": max(estop_ms),
-            "n": len(estop_ms),
-            "target": 50,
-        },
-        "unplug_to_stimulator_ms": {
-            "median": statistics.median(unplug_ms),
-            "max": max(unplug_ms),
-            "n": len(unplug_ms),
-            "target": 100,
-        },
+        beside = background.stop() if background else None
+    os.environ.pop("TREMORLAB_MAX_LIVE_SESSIONS", None)
+    out: dict[str, Any] = (
+        {}
+        if load is None
+        else {
+            "load": {"sessions": load[0], "rate_hz": load[1], "viewers": load[2], **(beside or {})}
+        }
+    )
+    return out | {
+        "estop_to_stimulator_ms": _stop_figures(estop_ms, estop_split, 50),
+        "unplug_to_stimulator_ms": _stop_figures(unplug_ms, unplug_split, 100),
     }
+
+
+def _stop_figures(
+    total_ms: list[float], split: list[tuple[float, float]], target_ms: float
+) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "median": statistics.median(total_ms),
+        "max": max(total_ms),
+        "n": len(total_ms),
+        "target": target_ms,
+        "all_ms": [round(x, 2) for x in total_ms],
+    }
+    if split:
+        to_safety, to_device = zip(*split, strict=True)
+        out["to_safety_layer_ms"] = {"median": statistics.median(to_safety), "max": max(to_safety)}
+        out["safety_layer_to_stimulator_ms"] = {
+            "median": statistics.median(to_device),
+            "max": max(to_device),
+        }
+    return out
+
+
+STOP_LOADS: tuple[tuple[int, float, int], ...] = (
+    (4, 1000.0, 20),
+    (16, 100.0, 20),
+    (10, 1000.0, 20),
+)
+
+
+def stops_under_load(tmp: Path, repeats: int = 10) -> list[dict[str, Any]]:
+    """:func:`stop_latencies` on an idle server, then beside each of :data:`STOP_LOADS`."""
+    out = [stop_latencies(tmp, repeats)]
+    for load in STOP_LOADS:
+        print(f"live: stops beside {load[0]} x {load[1]:g} Hz, {load[2]} viewers", file=sys.stderr)
+        out.append(stop_latencies(tmp, repeats, load=load))
+    return out
 
 
 def largest_meetings(rows: list[dict[str, Any]]) -> dict[str, int]:
@@ -446,6 +563,41 @@ def docs_section(result: dict[str, Any]) -> str:
         f"max {e['max']:.1f} ms (n = {e['n']}; target < 50 ms). IMU unplug until it stops: "
         f"median {u['median']:.1f} ms, max {u['max']:.1f} ms (n = {u['n']}; target < 100 ms).",
     ]
+    under = result.get("stops_under_load")
+    if under:
+        sm = result["stops_machine"]
+        lines += [
+            "",
+            f"Stops under load ({sm['date']}, {sm['processor']}, {sm['cpu_count']} cores; "
+            "the measured FES session beside the load's sessions and viewers, alternately "
+            "e-stop and unplug):",
+            "",
+            "| beside | e-stop -> stimulator median / max | of which request -> safety layer, "
+            "safety layer -> stimulator (median / max) | unplug -> stimulator median / max "
+            "| the load meanwhile: frame->estimate p99, frame->viewer p95 |",
+            "|---|---|---|---|---|",
+        ]
+        for x in under:
+            ld, e, u = x.get("load"), x["estop_to_stimulator_ms"], x["unplug_to_stimulator_ms"]
+            what = "nothing (idle server)"
+            during = ""
+            if ld:
+                what = f"{ld['sessions']} x {ld['rate_hz']:g} Hz, {ld['viewers']} viewers"
+                p95 = ld["update_latency_p95_ms"]
+                during = f"{ld['latency_p99_ms']:.2f} ms, " + (
+                    "no updates" if p95 is None else f"{p95:.0f} ms"
+                )
+            split = ""
+            if "to_safety_layer_ms" in e:
+                a, b = e["to_safety_layer_ms"], e["safety_layer_to_stimulator_ms"]
+                split = (
+                    f"{a['median']:.1f} / {a['max']:.1f} ms, {b['median']:.1f} / {b['max']:.1f} ms"
+                )
+            lines.append(
+                f"| {what} | {e['median']:.1f} / {e['max']:.1f} ms (n = {e['n']}) | {split} | "
+                f"{u['median']:.1f} / {u['max']:.1f} ms (n = {u['n']}) | {during} |"
+            )
+        lines += ["", "Targets: e-stop < 50 ms, unplug < 100 ms."]
     return "\n".join(lines)
 
 
@@ -477,6 +629,12 @@ def main() -> None:
         help="skip the runs of the target loads with real-time priority off",
     )
     parser.add_argument(
+        "--stops-under-load",
+        action="store_true",
+        help="only the stop latencies, idle and beside each target load (and 10 x 1 kHz); "
+        "merged into bench/results/live.json and the docs",
+    )
+    parser.add_argument(
         "--patients",
         choices=("session", "external"),
         default="session",
@@ -490,6 +648,16 @@ def main() -> None:
         saved["largest_meeting_targets"] = largest_meetings(saved["loads"])
         save("live", saved)
         write_docs_section("live", docs_section(saved))
+        return
+    if args.stops_under_load:
+        saved = json.loads((RESULTS / "live.json").read_text())
+        with tempfile.TemporaryDirectory() as tmpdir:
+            saved["stops_under_load"] = stops_under_load(Path(tmpdir))
+        saved["stops_machine"] = machine()
+        print(json.dumps(saved["stops_under_load"], indent=2))
+        save("live", saved)
+        if args.write_docs:
+            write_docs_section("live", docs_section(saved))
         return
     if args.load and args.write_docs:
         parser.error("--write-docs needs the whole set of loads, not --load")
@@ -527,6 +695,9 @@ def main() -> None:
             for n, r, v, p in loads
         ]
         lat = {} if args.load else stop_latencies(tmp, repeats=10)  # by hand: the loads only
+        if not args.load and not args.quick:
+            lat["stops_under_load"] = stops_under_load(tmp)
+            lat["stops_machine"] = machine()
     result = {
         "benchmark": "live",
         "machine": machine(),

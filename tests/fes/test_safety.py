@@ -235,6 +235,21 @@ def test_estop_goes_straight_to_zero_and_needs_an_explicit_reset() -> None:
     assert safety.applied.for_channel(1).current_ma <= 25.0 * 2 * DT
 
 
+def test_stopped_at_is_when_the_output_went_to_zero() -> None:
+    safety, stim, clock = make()
+    assert safety.stopped_at_s is None
+    safety.arm(reason="test")
+    run(safety, clock, cmd((25, 400)), 1.0)
+    t_stop = clock()
+    safety.stop("clinician")
+    assert safety.stopped_at_s == t_stop and stim.calls[-1].time_s == t_stop
+    clock.advance(0.5)
+    safety.stop("again")  # already stopped: the first stop's time stays
+    assert safety.stopped_at_s == t_stop
+    safety.estop("button")  # an e-stop after it is its own stop
+    assert safety.stopped_at_s == clock()
+
+
 def test_maximum_stimulation_time_ends_the_session() -> None:
     safety, _stim, clock = make(ramp_s=0.0, max_stimulation_s=1.0)
     safety.arm(reason="test")

@@ -149,6 +149,7 @@ class _Status:
     device_started: bool = False
     stop_unconfirmed: bool = False
     unconfirmed_at_s: float = -math.inf
+    stopped_at_s: float | None = None
 
 
 class SafetyLayer:
@@ -210,6 +211,12 @@ class SafetyLayer:
     def stimulation_time_s(self) -> float:
         """Seconds of this session with an active output so far."""
         return self._stimulation_s
+
+    @property
+    def stopped_at_s(self) -> float | None:
+        """When (this layer's clock, s) the last stop or e-stop took the output to zero: the
+        moment it took the device's lock to stop, before the stop command. None before any."""
+        return self._s.stopped_at_s
 
     @property
     def stop_confirmed(self) -> bool:
@@ -436,6 +443,7 @@ class SafetyLayer:
                 self._record(now, kind, message=reason)
             return
         self._applied = self._off
+        s.stopped_at_s = now
         if s.device_started:
             s.device_started = False
             try:

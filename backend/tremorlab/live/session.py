@@ -488,6 +488,7 @@ class LiveSession:
                 "state": self._safety.state.value,
                 "stop_reason": self._safety.stop_reason,
                 "stop_confirmed": self._safety.stop_confirmed,
+                "stopped_at_s": self._safety.stopped_at_s,
                 "stimulation_s": self._safety.stimulation_time_s,
                 "controller": self._controller.state if self._controller else None,
                 "limits": [
