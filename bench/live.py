@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import statistics
@@ -28,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -283,11 +285,19 @@ class _Background:
             if r.is_error:
                 raise RuntimeError(f"background session {k + 1} of {n} did not start: {r.text}")
             self.sids.append(r.json()["session_id"])
-        deadline = time.monotonic() + 120
-        while not all(c.get(f"{API}/live/sessions/{s}").json()["tracking"] for s in self.sids):
-            if time.monotonic() > deadline:
-                raise RuntimeError("background sessions did not start tracking")
-            time.sleep(0.2)
+        try:
+            _wait_for(
+                "the background sessions did not start tracking",
+                lambda: all(
+                    c.get(f"{API}/live/sessions/{s}").json()["tracking"] for s in self.sids
+                ),
+                120,
+            )
+            for s in self.sids:  # as in run_load: recording on (and the latency counted from here)
+                c.post(f"{API}/live/sessions/{s}/record").raise_for_status()
+        except Exception:
+            self._stop_sessions()
+            raise
         self.stats: list[dict[str, Any]] = [
             {"updates": 0, "points": 0, "lat": []} for _ in range(viewers)
         ]
@@ -311,19 +321,37 @@ class _Background:
         self._thread = threading.Thread(target=lambda: asyncio.run(watch()), daemon=True)
         self._thread.start()
 
+    def _stop_sessions(self) -> None:
+        for s in self.sids:
+            with contextlib.suppress(httpx.HTTPError):
+                self.c.post(f"{API}/live/sessions/{s}/stop")
+
     def stop(self) -> dict[str, Any]:
-        """Stop the viewers and the sessions; what the load did meanwhile."""
+        """Stop the viewers and the sessions; what the load did meanwhile (since recording)."""
         self._stop.set()
         self._thread.join(timeout=30)
         status = [self.c.get(f"{API}/live/sessions/{s}").json() for s in self.sids]
-        for s in self.sids:
-            self.c.post(f"{API}/live/sessions/{s}/stop")
+        self._stop_sessions()
         lat = np.array([x for st in self.stats for x in st["lat"]]) * 1000
+        p99 = [
+            a["latency"]["p99_ms"] for a in status if a.get("latency", {}).get("p99_ms") is not None
+        ]
         return {
-            "latency_p99_ms": max(a["latency"]["p99_ms"] for a in status),
+            "latency_p99_ms": max(p99) if p99 else None,
+            "sessions_without_latency": len(status) - len(p99),
             "update_latency_p95_ms": float(np.percentile(lat, 95)) if lat.size else None,
+            "viewers_with_updates": sum(st["updates"] > 0 for st in self.stats),
+            "viewer_thread_ended": not self._thread.is_alive(),
             "reader_scheduling": sorted({a["scheduling"]["reader"] for a in status}),
         }
+
+
+def _wait_for(what: str, check: Callable[[], bool], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not check():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{what} within {timeout_s:g} s")
+        time.sleep(0.02)
 
 
 def stop_latencies(
@@ -333,10 +361,14 @@ def stop_latencies(
     ``load`` (sessions, rate, viewers), while that load runs beside the measured session.
 
     The emulator runs in the session's process; its stop times (``time.monotonic``, a clock
-    shared by every process of the machine) come back in the session's status.
+    shared by every process of the machine) come back in the session's status. A stop counts
+    only if it is the one asked for (its stop reason says e-stop, or the IMU source); a stop the
+    safety layer made by itself first (stale data, say) is recorded apart, with its reason, and
+    so is a stop the emulator did not report within 5 s.
     """
     data = Path(tempfile.mkdtemp(prefix="latency-", dir=tmp))
     token = make_user_token(data)
+    previous = os.environ.get("TREMORLAB_MAX_LIVE_SESSIONS")
     os.environ["TREMORLAB_MAX_LIVE_SESSIONS"] = "64"
     fes = {
         "current_ma": [20, 20],
@@ -346,92 +378,136 @@ def stop_latencies(
         "baseline_s": 1.0,
         "hold_s": 0.5,
     }
-    estop_ms: list[float] = []
-    unplug_ms: list[float] = []
+    measured: dict[str, list[float]] = {"estop": [], "unplug": []}
     # (request -> the safety layer's stop, that stop -> the emulated stimulator), ms
-    estop_split: list[tuple[float, float]] = []
-    unplug_split: list[tuple[float, float]] = []
-    with (
-        Server(data) as server,
-        httpx.Client(
-            base_url=server.base, headers={"Authorization": f"Bearer {token}"}, timeout=30
-        ) as c,
-    ):
-        patient = c.post(f"{API}/patients", json={"code": "LAT-1"}).json()["id"]
-        background = _Background(c, server, token, patient, load) if load else None
-        for k in range(repeats):
-            body = {
-                "patient_id": patient,
-                "fes": fes,
-                "source": {"kind": "virtual", "rate_hz": 100, "seed": k},
-            }
-            sid = c.post(f"{API}/live/sessions", json=body).json()["session_id"]
-            url = f"{API}/live/sessions/{sid}"
-
-            def emulator(url: str = url) -> dict[str, Any]:
-                out: dict[str, Any] = c.get(url).json()["emulator"]
-                return out
-
-            while not c.get(url).json()["tracking"]:
-                time.sleep(0.1)
-            c.post(f"{url}/fes/enable").raise_for_status()
-            while not emulator()["active"]:
-                time.sleep(0.02)
-            time.sleep(0.5)
-            t0 = time.monotonic()
-            if k % 2 == 0:
-                c.post(f"{url}/estop").raise_for_status()
-            else:
-                c.post(f"{url}/virtual/unplug").raise_for_status()
-            deadline = time.monotonic() + 5
-            while True:
-                status = c.get(url).json()
-                em = status["emulator"]
-                stops = [t for t in em["stops_s"] if t >= t0]
-                if stops and not em["active"]:
-                    break
-                if time.monotonic() > deadline:
-                    what = "e-stop" if k % 2 == 0 else "unplug"
-                    raise RuntimeError(
-                        f"the stimulator did not stop within 5 s of the {what} (run {k + 1}): "
-                        f"emulator {em}, since the request {[t - t0 for t in em['stops_s']]}, "
-                        f"fes {status.get('fes')}, source {status.get('source')}"
-                    )
-                time.sleep(0.01)
-            (estop_ms if k % 2 == 0 else unplug_ms).append((stops[0] - t0) * 1000)
-            at = (status.get("fes") or {}).get("stopped_at_s")
-            if at is not None and at >= t0:  # the safety layer's stop: split the latency there
-                (estop_split if k % 2 == 0 else unplug_split).append(
-                    ((at - t0) * 1000, (stops[0] - at) * 1000)
-                )
-            c.post(f"{url}/stop")
-        beside = background.stop() if background else None
-    os.environ.pop("TREMORLAB_MAX_LIVE_SESSIONS", None)
-    out: dict[str, Any] = (
-        {}
-        if load is None
-        else {
-            "load": {"sessions": load[0], "rate_hz": load[1], "viewers": load[2], **(beside or {})}
+    split: dict[str, list[tuple[float, float]]] = {"estop": [], "unplug": []}
+    other: list[dict[str, Any]] = []  # stops not made by the request, stops not seen
+    beside: dict[str, Any] | None = None
+    try:
+        with (
+            Server(data) as server,
+            # starting a session spawns an interpreter: under a heavy load that takes a while
+            httpx.Client(
+                base_url=server.base, headers={"Authorization": f"Bearer {token}"}, timeout=180
+            ) as c,
+        ):
+            patient = c.post(f"{API}/patients", json={"code": "LAT-1"}).json()["id"]
+            background = _Background(c, server, token, patient, load) if load else None
+            try:
+                for k in range(repeats):
+                    kind = "estop" if k % 2 == 0 else "unplug"
+                    outcome = _one_stop(c, patient, fes, k, kind)
+                    if "latency_ms" in outcome:
+                        measured[kind].append(outcome["latency_ms"])
+                        if "split_ms" in outcome:
+                            split[kind].append(outcome["split_ms"])
+                    else:
+                        other.append(outcome)
+            finally:
+                if background is not None:
+                    beside = background.stop()
+    finally:
+        if previous is None:
+            os.environ.pop("TREMORLAB_MAX_LIVE_SESSIONS", None)
+        else:
+            os.environ["TREMORLAB_MAX_LIVE_SESSIONS"] = previous
+    out: dict[str, Any] = {}
+    if load is not None:
+        out["load"] = {
+            "sessions": load[0],
+            "rate_hz": load[1],
+            "viewers": load[2],
+            **(beside or {}),
         }
-    )
     return out | {
-        "estop_to_stimulator_ms": _stop_figures(estop_ms, estop_split, 50),
-        "unplug_to_stimulator_ms": _stop_figures(unplug_ms, unplug_split, 100),
+        "estop_to_stimulator_ms": _stop_figures(measured["estop"], split["estop"], 50),
+        "unplug_to_stimulator_ms": _stop_figures(measured["unplug"], split["unplug"], 100),
+        "other_outcomes": other,
     }
+
+
+def _one_stop(
+    c: httpx.Client, patient: int, fes: dict[str, Any], k: int, kind: str
+) -> dict[str, Any]:
+    """One FES session, stimulating, stopped by an e-stop or an unplug: its latency (and split
+    at the safety layer), or what happened instead."""
+    body = {
+        "patient_id": patient,
+        "fes": fes,
+        "source": {"kind": "virtual", "rate_hz": 100, "seed": k},
+    }
+    sid = c.post(f"{API}/live/sessions", json=body).json()["session_id"]
+    url = f"{API}/live/sessions/{sid}"
+    try:
+        _wait_for(
+            "the FES session did not start tracking", lambda: c.get(url).json()["tracking"], 120
+        )
+        c.post(f"{url}/fes/enable").raise_for_status()
+        _wait_for(
+            "the stimulator did not start", lambda: c.get(url).json()["emulator"]["active"], 30
+        )
+        time.sleep(0.5)
+        before = c.get(url).json()
+        if not before["emulator"]["active"]:
+            return {
+                "run": k + 1,
+                "kind": kind,
+                "outcome": "stopped by itself before the request",
+                "stop_reason": (before.get("fes") or {}).get("stop_reason"),
+            }
+        t0 = time.monotonic()
+        c.post(f"{url}/estop" if kind == "estop" else f"{url}/virtual/unplug").raise_for_status()
+        deadline = time.monotonic() + 5
+        while True:
+            status = c.get(url).json()
+            em = status["emulator"]
+            stops = [t for t in em["stops_s"] if t >= t0]
+            if stops and not em["active"]:
+                break
+            if time.monotonic() > deadline:
+                return {
+                    "run": k + 1,
+                    "kind": kind,
+                    "outcome": "no stop seen within 5 s",
+                    "emulator": em,
+                    "since_request_s": [t - t0 for t in em["stops_s"]],
+                    "fes": status.get("fes"),
+                    "source": status.get("source"),
+                }
+            time.sleep(0.01)
+        f = status.get("fes") or {}
+        reason = str(f.get("stop_reason") or "")
+        ours = reason.startswith("e-stop") if kind == "estop" else reason.startswith("IMU source")
+        if not ours:
+            return {
+                "run": k + 1,
+                "kind": kind,
+                "outcome": "stopped by the safety layer first",
+                "stop_reason": reason,
+                "after_request_ms": (stops[0] - t0) * 1000,
+            }
+        out: dict[str, Any] = {"latency_ms": (stops[0] - t0) * 1000}
+        at = f.get("stopped_at_s")
+        if at is not None and t0 <= at <= stops[0]:
+            out["split_ms"] = ((at - t0) * 1000, (stops[0] - at) * 1000)
+        return out
+    finally:
+        c.post(f"{url}/stop")
 
 
 def _stop_figures(
     total_ms: list[float], split: list[tuple[float, float]], target_ms: float
 ) -> dict[str, Any]:
     out: dict[str, Any] = {
-        "median": statistics.median(total_ms),
-        "max": max(total_ms),
+        "median": statistics.median(total_ms) if total_ms else None,
+        "max": max(total_ms) if total_ms else None,
         "n": len(total_ms),
         "target": target_ms,
         "all_ms": [round(x, 2) for x in total_ms],
     }
     if split:
         to_safety, to_device = zip(*split, strict=True)
+        out["split_n"] = len(split)
         out["to_safety_layer_ms"] = {"median": statistics.median(to_safety), "max": max(to_safety)}
         out["safety_layer_to_stimulator_ms"] = {
             "median": statistics.median(to_device),
@@ -449,10 +525,20 @@ STOP_LOADS: tuple[tuple[int, float, int], ...] = (
 
 def stops_under_load(tmp: Path, repeats: int = 10) -> list[dict[str, Any]]:
     """:func:`stop_latencies` on an idle server, then beside each of :data:`STOP_LOADS`."""
-    out = [stop_latencies(tmp, repeats)]
-    for load in STOP_LOADS:
-        print(f"live: stops beside {load[0]} x {load[1]:g} Hz, {load[2]} viewers", file=sys.stderr)
-        out.append(stop_latencies(tmp, repeats, load=load))
+    out = []
+    for load in (None, *STOP_LOADS):
+        if load is not None:
+            print(
+                f"live: stops beside {load[0]} x {load[1]:g} Hz, {load[2]} viewers", file=sys.stderr
+            )
+        try:
+            out.append(stop_latencies(tmp, repeats, load=load))
+        except (RuntimeError, httpx.HTTPError) as err:  # a load that cannot run is a row
+            print(f"live: stops beside {load}: {err}", file=sys.stderr)
+            row: dict[str, Any] = {"error": str(err)}
+            if load is not None:
+                row["load"] = {"sessions": load[0], "rate_hz": load[1], "viewers": load[2]}
+            out.append(row)
     return out
 
 
@@ -478,6 +564,12 @@ def largest_meeting(rows: list[dict[str, Any]], rate_hz: float) -> int:
             break
         best = n
     return best
+
+
+def _median_max(f: dict[str, Any]) -> str:
+    if not f["n"]:
+        return "none measured"
+    return f"{f['median']:.1f} / {f['max']:.1f} ms (n = {f['n']})"
 
 
 def docs_section(result: dict[str, Any]) -> str:
@@ -568,24 +660,32 @@ def docs_section(result: dict[str, Any]) -> str:
         sm = result["stops_machine"]
         lines += [
             "",
-            f"Stops under load ({sm['date']}, {sm['processor']}, {sm['cpu_count']} cores; "
-            "the measured FES session beside the load's sessions and viewers, alternately "
-            "e-stop and unplug):",
+            f"The figures above come from the load runs' machine. Stops under load ({sm['date']}, "
+            f"{sm['processor']}, {sm['cpu_count']} cores; the measured FES session beside the "
+            "load's sessions (recording) and viewers, alternately e-stop and unplug over HTTP; "
+            "only stops whose reason is the request count):",
             "",
             "| beside | e-stop -> stimulator median / max | of which request -> safety layer, "
             "safety layer -> stimulator (median / max) | unplug -> stimulator median / max "
-            "| the load meanwhile: frame->estimate p99, frame->viewer p95 |",
-            "|---|---|---|---|---|",
+            "| other outcomes | the load meanwhile: frame->estimate p99, frame->viewer p95 |",
+            "|---|---|---|---|---|---|",
         ]
         for x in under:
-            ld, e, u = x.get("load"), x["estop_to_stimulator_ms"], x["unplug_to_stimulator_ms"]
+            ld = x.get("load")
             what = "nothing (idle server)"
-            during = ""
             if ld:
                 what = f"{ld['sessions']} x {ld['rate_hz']:g} Hz, {ld['viewers']} viewers"
-                p95 = ld["update_latency_p95_ms"]
-                during = f"{ld['latency_p99_ms']:.2f} ms, " + (
-                    "no updates" if p95 is None else f"{p95:.0f} ms"
+            if "error" in x:
+                lines.append(f"| {what} | could not run: {x['error']} | | | | |")
+                continue
+            e, u = x["estop_to_stimulator_ms"], x["unplug_to_stimulator_ms"]
+            during = ""
+            if ld:
+                p99, p95 = ld.get("latency_p99_ms"), ld.get("update_latency_p95_ms")
+                during = (
+                    ("-" if p99 is None else f"{p99:.2f} ms")
+                    + ", "
+                    + ("no updates" if p95 is None else f"{p95:.0f} ms")
                 )
             split = ""
             if "to_safety_layer_ms" in e:
@@ -593,9 +693,14 @@ def docs_section(result: dict[str, Any]) -> str:
                 split = (
                     f"{a['median']:.1f} / {a['max']:.1f} ms, {b['median']:.1f} / {b['max']:.1f} ms"
                 )
+            others = "; ".join(
+                f"{o['kind']}: {o['outcome']}"
+                + (f" ({o['stop_reason']})" if o.get("stop_reason") else "")
+                for o in x.get("other_outcomes", [])
+            )
             lines.append(
-                f"| {what} | {e['median']:.1f} / {e['max']:.1f} ms (n = {e['n']}) | {split} | "
-                f"{u['median']:.1f} / {u['max']:.1f} ms (n = {u['n']}) | {during} |"
+                f"| {what} | {_median_max(e)} | {split} | {_median_max(u)} | {others or 'none'} "
+                f"| {during} |"
             )
         lines += ["", "Targets: e-stop < 50 ms, unplug < 100 ms."]
     return "\n".join(lines)

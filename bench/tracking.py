@@ -127,8 +127,8 @@ def _agreement_row(label: str, a: WindowAgreement) -> dict[str, Any]:
         "label": label,
         "agree": a.agree,
         "windows": int(a.start_s.size),
-        "median_error_hz": round(a.median_error_hz, 3),
-        "estimate_hz": [round(float(v), 2) for v in a.estimate_hz],
+        "median_error_hz": _finite(round(a.median_error_hz, 3)),
+        "estimate_hz": [_finite(round(float(v), 2)) for v in a.estimate_hz],
     }
 
 
@@ -168,14 +168,14 @@ def real_recording() -> dict[str, Any]:
                 "label": f"the reference of the window moved by {shift_s:+g} s",
                 "agree": int(np.count_nonzero(err <= 0.5)),
                 "windows": len(starts),
-                "median_error_hz": round(float(np.median(err)), 3),
-                "estimate_hz": [round(float(v), 2) for v in moved],
+                "median_error_hz": _finite(round(float(np.median(err)), 3)),
+                "estimate_hz": [_finite(round(float(v), 2)) for v in moved],
             }
         )
     return {
         "recording": "ParaDigMa PPP test recording, wrist gyroscope (" + name + ", rad/s)",
         "window_starts_s": starts,
-        "reference_hz": [round(float(v), 2) for v in reference],
+        "reference_hz": [_finite(round(float(v), 2)) for v in reference],
         "tolerance_hz": 0.5,
         "trackers": rows,
         "yardsticks": yardsticks,
@@ -253,7 +253,12 @@ def markdown(result: dict[str, Any]) -> str:
     for row in real["trackers"] + real["yardsticks"]:
         lines.append(
             f"| {row['label']} | {row['agree']} of {row['windows']} | "
-            f"{row['median_error_hz']:.2f} Hz |"
+            + (
+                "undefined"
+                if row["median_error_hz"] is None
+                else f"{row['median_error_hz']:.2f} Hz"
+            )
+            + " |"
         )
     lines += [
         "",

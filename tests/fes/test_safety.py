@@ -244,10 +244,15 @@ def test_stopped_at_is_when_the_output_went_to_zero() -> None:
     safety.stop("clinician")
     assert safety.stopped_at_s == t_stop and stim.calls[-1].time_s == t_stop
     clock.advance(0.5)
-    safety.stop("again")  # already stopped: the first stop's time stays
-    assert safety.stopped_at_s == t_stop
-    safety.estop("button")  # an e-stop after it is its own stop
-    assert safety.stopped_at_s == clock()
+    safety.stop("again")  # already stopped: nothing was running, the first stop's time stays
+    safety.estop("button")
+    assert safety.stopped_at_s == t_stop and stim.sent("stop")[-1].time_s == t_stop
+    # a second running period, ended by an e-stop: its own time
+    safety.reset_estop(reason="cleared")
+    safety.arm(reason="again")
+    run(safety, clock, cmd((25, 400)), 0.5)
+    safety.estop("button")
+    assert safety.stopped_at_s == clock() > t_stop
 
 
 def test_maximum_stimulation_time_ends_the_session() -> None:

@@ -103,6 +103,9 @@ def test_a_harness_killed_with_sigkill_leaves_no_server(tmp_path: Path) -> None:
         left = _alive(server_pid)
     finally:
         harness.kill()
+        harness.wait(timeout=10)
+        if harness.stdout is not None:
+            harness.stdout.close()
         if server_pid and _alive(server_pid):
             os.kill(server_pid, signal.SIGKILL)
     assert not left, "the server outlived the harness that started it"

@@ -44,8 +44,8 @@ def ekf(gyro: np.ndarray, paradigma: Recording, starts: list[float]) -> WindowAg
 def test_ekf_frequency_in_paradigma_tremor_windows(ekf: WindowAgreement) -> None:
     assert np.isfinite(ekf.reference_hz).all()
     # measured: 10 of 15 within 0.5 Hz, median error 0.20 Hz. The reference itself moves:
-    # the same window's peak 0.5 s later agrees with it in 11 of 15, and the reference's own
-    # method run online (bench/tracking.py, "Real recording") in 10-13 (docs/tracking.md)
+    # the same window's peak 0.5 s later agrees with it in 11 of 15, and the same Welch peak
+    # run online over the last 4 / 2 / 1 s in 10 / 12 / 12 (bench/tracking.py, docs/tracking.md)
     assert ekf.agree >= 10, ekf.error_hz
     assert ekf.median_error_hz < 0.25
 
@@ -55,9 +55,9 @@ def test_ekf_agrees_with_the_reference_more_often_than_every_baseline(
 ) -> None:
     # measured: EKF 10 of 15 (median error 0.20 Hz); WFLC 7 (0.58), BMFLC 8 (0.49),
     # KF-BMFLC 9 (0.45), all with their defaults
-    for name in TRACKERS:
-        if name == EKFTracker.name:
-            continue
+    baselines = [name for name in TRACKERS if name != EKFTracker.name]
+    assert len(baselines) == 3
+    for name in baselines:
         base = agreement(name, gyro, paradigma.fs_hz, starts)
         assert ekf.agree > base.agree, (name, base.agree)
         assert ekf.median_error_hz < base.median_error_hz, (name, base.median_error_hz)

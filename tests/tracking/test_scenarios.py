@@ -83,6 +83,13 @@ def test_window_peak_and_agreement_on_known_sines() -> None:
     a = window_agreement(estimate, x, fs, [2.0, 12.0])
     assert a.agree == 2 and a.median_error_hz < 0.02
     assert window_agreement(f_true + 0.6, x, fs, [2.0, 12.0]).agree == 0
+    # an estimate 3 s late: right before the jump, wrong in the window after it
+    late = np.concatenate([np.full(300, 5.0), f_true[:-300]])
+    assert window_agreement(late, x, fs, [2.0, 10.0]).agree == 1
+    # a window past the end: no reference, no estimate, no agreement, the median undefined
+    past = window_agreement(f_true, x, fs, [2.0, 18.0, -10.0])
+    assert past.agree == 1 and np.isnan(past.reference_hz[1:]).all()
+    assert np.isnan(past.estimate_hz[1:]).all() and math.isnan(past.median_error_hz)
     with pytest.raises(AnalysisError, match="one frequency per sample"):
         window_agreement(f_true[:-1], x, fs, [2.0])
 
@@ -95,9 +102,10 @@ def test_causal_peak_frequency_is_causal_and_held() -> None:
     f = causal_peak_frequency(x, fs, window_s=2.0, interval_s=0.5)
     assert np.isnan(f[:199]).all() and np.isfinite(f[199:]).all()
     assert np.allclose(f[199:1000], 5.0, atol=0.05)  # windows wholly before the jump
-    assert np.allclose(f[1200 + 49 :], 7.3, atol=0.05)  # first estimate after 2 s of 7.3 Hz
-    # held between recomputations: constant over each 0.5 s block
-    assert np.unique(f[249:299]).size == 1
+    assert np.allclose(f[1199:], 7.3, atol=0.05)  # from the first window wholly after the jump
+    # held between recomputations, also while the window slides over the jump (recomputed on
+    # every sample, this block would hold 50 different values)
+    assert np.unique(f[1049:1099]).size == 1 and f[1049] != f[1099]
     # it cannot see the future: the signal after sample k does not change f[:k]
     y = x.copy()
     y[1000:] = 0.0

@@ -214,8 +214,9 @@ class SafetyLayer:
 
     @property
     def stopped_at_s(self) -> float | None:
-        """When (this layer's clock, s) the last stop or e-stop took the output to zero: the
-        moment it took the device's lock to stop, before the stop command. None before any."""
+        """When (this layer's clock, s) the last stop or e-stop of a running device began: the
+        moment it held the device's lock to send the stop command. A stop while the device was
+        already stopped changes nothing here. None before any."""
         return self._s.stopped_at_s
 
     @property
@@ -443,8 +444,8 @@ class SafetyLayer:
                 self._record(now, kind, message=reason)
             return
         self._applied = self._off
-        s.stopped_at_s = now
         if s.device_started:
+            s.stopped_at_s = now
             s.device_started = False
             try:
                 self.stimulator.stop()

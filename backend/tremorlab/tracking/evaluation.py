@@ -220,6 +220,8 @@ class WindowAgreement:
 
     @property
     def median_error_hz(self) -> float:
+        """Median of :attr:`error_hz`; NaN if any window's error is undefined (a window outside
+        the signal, with a gap, or with no peak: nothing is left out silently)."""
         err = self.error_hz
         return float(np.median(err)) if np.isfinite(err).all() and err.size else math.nan
 
@@ -254,7 +256,10 @@ def window_agreement(
     )
     est = np.full(starts.size, math.nan)
     for k, s in enumerate(starts):
-        seg = f[max(0, round(s * fs_hz)) : round((s + window_s) * fs_hz)]
+        i0, i1 = round(s * fs_hz), round((s + window_s) * fs_hz)
+        if i0 < 0 or i1 > f.size:
+            continue  # as window_peak_hz: a window not wholly inside the signal has no figure
+        seg = f[i0:i1]
         seg = seg[np.isfinite(seg)]
         if seg.size:
             est[k] = float(np.median(seg))
@@ -271,9 +276,10 @@ def causal_peak_frequency(
 ) -> FloatArray:
     """What the reference estimator would report online: at every sample ``(n,)``, the Welch
     peak (:func:`window_peak_hz`) of the last ``window_s``, recomputed every ``interval_s`` and
-    held in between, Hz. NaN until the first window is full (and while the last one had no
-    peak). Not a tracker (no tremor component, ``window_s`` of delay); a yardstick for the
-    trackers on real data, where the truth is not known.
+    held in between, Hz. NaN until the first window is full, and while the last window held a
+    non-finite sample or had no peak. Not a tracker (no tremor component; its estimate describes
+    the last ``window_s``, centred about ``window_s / 2`` back, plus up to ``interval_s``); a
+    yardstick for the trackers on real data, where the truth is not known.
     """
     x = np.asarray(signal, dtype=np.float64)
     n_win, n_step = round(window_s * fs_hz), max(1, round(interval_s * fs_hz))
