@@ -118,6 +118,83 @@ def _start_patients(n: int, rate_hz: float, where: Path) -> list[subprocess.Pope
     return procs
 
 
+def _wait_for(what: str, check: Callable[[], bool], timeout_s: float, poll_s: float = 0.02) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not check():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{what} within {timeout_s:g} s")
+        time.sleep(poll_s)
+
+
+def _start_sessions(
+    c: httpx.Client, patient: int, sources: list[dict[str, Any]]
+) -> tuple[list[int], list[float]]:
+    """One live session per source, all tracking, recording on (which also restarts their
+    latency figures); their ids and each start's seconds. A failure stops what it started."""
+    sids: list[int] = []
+    starts: list[float] = []
+    try:
+        for k, source in enumerate(sources):
+            t_start = time.monotonic()
+            r = c.post(f"{API}/live/sessions", json={"patient_id": patient, "source": source})
+            if r.is_error:
+                raise RuntimeError(f"session {k + 1} of {len(sources)} did not start: {r.text}")
+            starts.append(time.monotonic() - t_start)
+            sids.append(r.json()["session_id"])
+        _wait_for(
+            "the sessions did not start tracking",
+            lambda: all(c.get(f"{API}/live/sessions/{s}").json()["tracking"] for s in sids),
+            120,
+            poll_s=0.2,
+        )
+        for s in sids:
+            c.post(f"{API}/live/sessions/{s}/record").raise_for_status()
+    except Exception:
+        _stop_sessions(c, sids)
+        raise
+    return sids, starts
+
+
+def _stop_sessions(c: httpx.Client, sids: list[int]) -> None:
+    for s in sids:
+        with contextlib.suppress(httpx.HTTPError):
+            c.post(f"{API}/live/sessions/{s}/stop")
+
+
+def _viewer_stats(viewers: int) -> list[dict[str, Any]]:
+    return [{"updates": 0, "points": 0, "lat": []} for _ in range(viewers)]
+
+
+async def _watch(
+    server: Server,
+    token: str,
+    sids: list[int],
+    stats: list[dict[str, Any]],
+    *,
+    seconds: float | None = None,
+    halt: threading.Event | None = None,
+) -> None:
+    """``len(stats)`` viewers spread over ``sids``, for ``seconds`` or until ``halt`` is set."""
+    stop = asyncio.Event()
+    tasks = [
+        asyncio.create_task(
+            _viewer(
+                f"ws://127.0.0.1:{server.port}{API}/live/{sids[i % len(sids)]}/stream"
+                f"?token={token}",
+                stop,
+                st,
+            )
+        )
+        for i, st in enumerate(stats)
+    ]
+    if seconds is not None:
+        await asyncio.sleep(seconds)
+    while halt is not None and not halt.is_set():
+        await asyncio.sleep(0.1)
+    stop.set()
+    await asyncio.gather(*tasks, return_exceptions=True)
+
+
 def run_load(
     n: int,
     rate_hz: float,
@@ -144,25 +221,13 @@ def run_load(
         # starting a session spawns an interpreter: under a heavy load that takes a while
         with httpx.Client(base_url=server.base, headers=headers, timeout=180) as c:
             patient = c.post(f"{API}/patients", json={"code": "BENCH-1"}).json()["id"]
-            sids = []
-            starts = []
-            for k in range(n):
-                t_start = time.monotonic()
-                source: dict[str, Any] = {"kind": "virtual", "rate_hz": rate_hz, "seed": k}
-                if external:
-                    source = {"kind": "serial", "port": str(data / f"imu-{k}"), "rate_hz": rate_hz}
-                r = c.post(f"{API}/live/sessions", json={"patient_id": patient, "source": source})
-                if r.is_error:
-                    raise RuntimeError(f"session {k + 1} of {n} did not start: {r.text}")
-                starts.append(time.monotonic() - t_start)
-                sids.append(r.json()["session_id"])
-            deadline = time.monotonic() + 120
-            while not all(c.get(f"{API}/live/sessions/{s}").json()["tracking"] for s in sids):
-                if time.monotonic() > deadline:
-                    raise RuntimeError("sessions did not start tracking")
-                time.sleep(0.2)
-            for s in sids:
-                c.post(f"{API}/live/sessions/{s}/record").raise_for_status()
+            sources: list[dict[str, Any]] = [
+                {"kind": "serial", "port": str(data / f"imu-{k}"), "rate_hz": rate_hz}
+                if external
+                else {"kind": "virtual", "rate_hz": rate_hz, "seed": k}
+                for k in range(n)
+            ]
+            sids, starts = _start_sessions(c, patient, sources)
             time.sleep(1.0)
             before = {s: c.get(f"{API}/live/sessions/{s}").json() for s in sids}
             kids = _descendants(pid)
@@ -170,28 +235,8 @@ def run_load(
             cpu0, kids_cpu0, t0 = _cpu_s(pid), _tree_cpu_s(kids), time.monotonic()
             pat_cpu0 = _tree_cpu_s(pat)
             own0 = time.process_time()
-            stats: list[dict[str, Any]] = [
-                {"updates": 0, "points": 0, "lat": []} for _ in range(viewers)
-            ]
-
-            async def watch() -> None:
-                stop = asyncio.Event()
-                tasks = [
-                    asyncio.create_task(
-                        _viewer(
-                            f"ws://127.0.0.1:{server.port}{API}/live/{sids[i % n]}/stream"
-                            f"?token={token}",
-                            stop,
-                            stats[i],
-                        )
-                    )
-                    for i in range(viewers)
-                ]
-                await asyncio.sleep(seconds)
-                stop.set()
-                await asyncio.gather(*tasks, return_exceptions=True)
-
-            asyncio.run(watch())
+            stats = _viewer_stats(viewers)
+            asyncio.run(_watch(server, token, sids, stats, seconds=seconds))
             elapsed = time.monotonic() - t0
             cpu = (_cpu_s(pid) - cpu0) / elapsed * 100
             kids_cpu = (_tree_cpu_s(kids) - kids_cpu0) / elapsed * 100
@@ -199,8 +244,7 @@ def run_load(
             patients_cpu = (_tree_cpu_s(pat) - pat_cpu0) / elapsed * 100
             after = {s: c.get(f"{API}/live/sessions/{s}").json() for s in sids}
             rss = _peak_rss_mib(pid)
-            for s in sids:
-                c.post(f"{API}/live/sessions/{s}/stop")
+            _stop_sessions(c, sids)
     finally:
         server.stop()
         os.environ.pop("TREMORLAB_MAX_LIVE_SESSIONS", None)
@@ -267,7 +311,8 @@ def _attempt(
 
 class _Background:
     """A load beside the measured session: ``n`` virtual-patient sessions at ``rate_hz`` (no
-    FES) and ``viewers`` WebSocket viewers over them, until :meth:`stop`."""
+    FES, recording, as in :func:`run_load`) and ``viewers`` WebSocket viewers over them, until
+    :meth:`stop`."""
 
     def __init__(
         self,
@@ -278,60 +323,25 @@ class _Background:
         load: tuple[int, float, int],
     ) -> None:
         n, rate_hz, viewers = load
-        self.c, self.sids = c, []
-        for k in range(n):
-            source = {"kind": "virtual", "rate_hz": rate_hz, "seed": 100 + k}
-            r = c.post(f"{API}/live/sessions", json={"patient_id": patient, "source": source})
-            if r.is_error:
-                raise RuntimeError(f"background session {k + 1} of {n} did not start: {r.text}")
-            self.sids.append(r.json()["session_id"])
-        try:
-            _wait_for(
-                "the background sessions did not start tracking",
-                lambda: all(
-                    c.get(f"{API}/live/sessions/{s}").json()["tracking"] for s in self.sids
-                ),
-                120,
-            )
-            for s in self.sids:  # as in run_load: recording on (and the latency counted from here)
-                c.post(f"{API}/live/sessions/{s}/record").raise_for_status()
-        except Exception:
-            self._stop_sessions()
-            raise
-        self.stats: list[dict[str, Any]] = [
-            {"updates": 0, "points": 0, "lat": []} for _ in range(viewers)
-        ]
-        self._stop = threading.Event()
-        urls = [
-            f"ws://127.0.0.1:{server.port}{API}/live/{self.sids[i % n]}/stream?token={token}"
-            for i in range(viewers)
-        ]
-
-        async def watch() -> None:
-            stop = asyncio.Event()
-            tasks = [
-                asyncio.create_task(_viewer(u, stop, st))
-                for u, st in zip(urls, self.stats, strict=True)
-            ]
-            while not self._stop.is_set():
-                await asyncio.sleep(0.1)
-            stop.set()
-            await asyncio.gather(*tasks, return_exceptions=True)
-
-        self._thread = threading.Thread(target=lambda: asyncio.run(watch()), daemon=True)
+        sources = [{"kind": "virtual", "rate_hz": rate_hz, "seed": 100 + k} for k in range(n)]
+        self.c = c
+        self.sids, _ = _start_sessions(c, patient, sources)
+        self.stats = _viewer_stats(viewers)
+        self._halt = threading.Event()
+        self._thread = threading.Thread(
+            target=lambda: asyncio.run(
+                _watch(server, token, self.sids, self.stats, halt=self._halt)
+            ),
+            daemon=True,
+        )
         self._thread.start()
-
-    def _stop_sessions(self) -> None:
-        for s in self.sids:
-            with contextlib.suppress(httpx.HTTPError):
-                self.c.post(f"{API}/live/sessions/{s}/stop")
 
     def stop(self) -> dict[str, Any]:
         """Stop the viewers and the sessions; what the load did meanwhile (since recording)."""
-        self._stop.set()
+        self._halt.set()
         self._thread.join(timeout=30)
         status = [self.c.get(f"{API}/live/sessions/{s}").json() for s in self.sids]
-        self._stop_sessions()
+        _stop_sessions(self.c, self.sids)
         lat = np.array([x for st in self.stats for x in st["lat"]]) * 1000
         p99 = [
             a["latency"]["p99_ms"] for a in status if a.get("latency", {}).get("p99_ms") is not None
@@ -344,14 +354,6 @@ class _Background:
             "viewer_thread_ended": not self._thread.is_alive(),
             "reader_scheduling": sorted({a["scheduling"]["reader"] for a in status}),
         }
-
-
-def _wait_for(what: str, check: Callable[[], bool], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not check():
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"{what} within {timeout_s:g} s")
-        time.sleep(0.02)
 
 
 def stop_latencies(

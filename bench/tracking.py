@@ -157,7 +157,7 @@ def real_recording() -> dict[str, Any]:
         online_hz = causal_peak_frequency(gyro, fs, window_s=window_s, interval_s=0.5)
         label = f"Welch peak of the last {window_s:g} s, online"
         yardsticks.append(_agreement_row(label, agree(online_hz)))
-    reference = agree(np.zeros(gyro.size)).reference_hz
+    reference = np.array([window_peak_hz(gyro, fs, s, window_s=WINDOW_S) for s in starts])
     for shift_s in (-1.0, -0.5, 0.5, 1.0):
         moved = np.array(
             [window_peak_hz(signal, fs, s + shift_s, window_s=WINDOW_S) for s in starts]

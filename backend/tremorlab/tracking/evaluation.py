@@ -15,6 +15,7 @@ import numpy.typing as npt
 from tremorlab.errors import AnalysisError
 from tremorlab.signals.peaks import find_peak
 from tremorlab.signals.spectrum import welch_psd
+from tremorlab.signals.timefreq import frequency_over_time
 from tremorlab.tracking.base import Estimates, FloatArray
 from tremorlab.tracking.scenarios import Scenario
 
@@ -163,6 +164,13 @@ def score(scenario: Scenario, estimates: Estimates, *, skip_s: float = 2.0) -> S
 
 
 # --- real recordings: a tracker's frequency against the spectral peak of labelled windows ------
+def _window_bounds(n: int, fs_hz: float, start_s: float, window_s: float) -> tuple[int, int] | None:
+    """Sample indices ``[i0, i1)`` of ``start_s`` + ``window_s`` in ``n`` samples; None when the
+    window is not wholly inside them."""
+    i0, i1 = round(start_s * fs_hz), round((start_s + window_s) * fs_hz)
+    return (i0, i1) if i0 >= 0 and i1 <= n else None
+
+
 def window_peak_hz(
     signal: FloatArray,
     fs_hz: float,
@@ -177,10 +185,10 @@ def window_peak_hz(
     interpolated between bins (:func:`tremorlab.signals.find_peak`). NaN when the stretch is not
     wholly inside the signal, holds a non-finite value, or has no peak in the band.
     """
-    i0, i1 = round(start_s * fs_hz), round((start_s + window_s) * fs_hz)
-    if i0 < 0 or i1 > signal.size or i1 - i0 < 8:
+    bounds = _window_bounds(signal.size, fs_hz, start_s, window_s)
+    if bounds is None or bounds[1] - bounds[0] < 8:
         return math.nan
-    x = signal[i0:i1]
+    x = signal[bounds[0] : bounds[1]]
     if not np.isfinite(x).all():
         return math.nan
     spectrum = welch_psd(x, fs_hz, nperseg=x.size)
@@ -256,10 +264,10 @@ def window_agreement(
     )
     est = np.full(starts.size, math.nan)
     for k, s in enumerate(starts):
-        i0, i1 = round(s * fs_hz), round((s + window_s) * fs_hz)
-        if i0 < 0 or i1 > f.size:
+        bounds = _window_bounds(f.size, fs_hz, s, window_s)
+        if bounds is None:
             continue  # as window_peak_hz: a window not wholly inside the signal has no figure
-        seg = f[i0:i1]
+        seg = f[bounds[0] : bounds[1]]
         seg = seg[np.isfinite(seg)]
         if seg.size:
             est[k] = float(np.median(seg))
@@ -279,13 +287,30 @@ def causal_peak_frequency(
     held in between, Hz. NaN until the first window is full, and while the last window held a
     non-finite sample or had no peak. Not a tracker (no tremor component; its estimate describes
     the last ``window_s``, centred about ``window_s / 2`` back, plus up to ``interval_s``); a
-    yardstick for the trackers on real data, where the truth is not known.
+    yardstick for the trackers on real data, where the truth is not known. The windows are
+    :func:`tremorlab.signals.frequency_over_time`'s (the Hamming periodogram of
+    :func:`window_peak_hz`), one every ``interval_s``.
+
+    Raises
+    ------
+    AnalysisError
+        If ``interval_s`` is longer than ``window_s`` (samples would go unseen).
     """
     x = np.asarray(signal, dtype=np.float64)
     n_win, n_step = round(window_s * fs_hz), max(1, round(interval_s * fs_hz))
-    out = np.full(x.size, math.nan)
-    for end in range(n_win, x.size + 1, n_step):
-        out[end - 1 : end - 1 + n_step] = window_peak_hz(
-            x, fs_hz, (end - n_win) / fs_hz, window_s=window_s, band_hz=band_hz
+    if n_step > n_win:
+        raise AnalysisError(
+            f"the online peak is recomputed every {interval_s:g} s, longer than its "
+            f"{window_s:g} s window: samples would go unseen"
         )
+    out = np.full(x.size, math.nan)
+    if x.size < n_win:
+        return out
+    # the spectrogram's segments start every n_step samples: segment j ends at j n_step + n_win
+    track = frequency_over_time(
+        x, fs_hz, nperseg=n_win, overlap=1.0 - n_step / n_win, tremor_band_hz=band_hz
+    )
+    for j, peak_hz in enumerate(track.frequency_hz):
+        end = j * n_step + n_win
+        out[end - 1 : end - 1 + n_step] = peak_hz
     return out
