@@ -134,6 +134,17 @@ class Settings(BaseSettings):
             "before sign-ins from it are refused with 429."
         ),
     )
+    stop_auth_wait_s: float = Field(
+        default=0.02,
+        gt=0.0,
+        le=5.0,
+        description=(
+            "How long an e-stop or FES disable waits for the database to check its credential; "
+            "after that, or at once if the database cannot be reached, a credential this "
+            "server has verified before is accepted (a stop must work while the database is "
+            "down). A credential never seen needs the database."
+        ),
+    )
     login_window_s: int = Field(
         default=300,
         ge=1,

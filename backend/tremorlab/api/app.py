@@ -29,6 +29,7 @@ from tremorlab.api.live import running_manager
 from tremorlab.api.redaction import install_log_redaction
 from tremorlab.api.routes import api_router
 from tremorlab.api.routes.health import router as health_router
+from tremorlab.api.stopauth import StopCredentials
 from tremorlab.api.throttle import LoginThrottle
 from tremorlab.config import Settings, get_settings
 from tremorlab.store import Store, open_store
@@ -68,6 +69,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with AsyncExitStack() as stack:
+            stack.callback(app.state.stop_credentials.close)
             install_log_redaction()  # after the server configured its logging
             if store is None:
                 app.state.store = stack.enter_context(open_store(settings))
@@ -94,6 +96,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
         redoc_url=None,
     )
     app.state.settings = settings
+    app.state.stop_credentials = StopCredentials()
     app.state.login_throttle = LoginThrottle(
         max_per_user=settings.login_max_failures,
         max_per_address=settings.login_max_failures_per_address,

@@ -4,19 +4,27 @@
 whatever was not committed); ``CurrentUser`` is whoever the request authenticates as (an API
 token in ``Authorization: Bearer``, else the browser's session cookie, which must come with its
 ``X-CSRF-Token`` on anything but GET/HEAD/OPTIONS); ``WriterUser`` may change data (admins and
-clinicians); ``AdminUser`` may manage users. Tests swap any of them through
-``app.dependency_overrides``.
+clinicians); ``AdminUser`` may manage users. ``StopUser`` authorises an e-stop or FES disable:
+the same credentials, checked on threads of their own, and while the database is down one this
+server has verified before is accepted from memory (:mod:`tremorlab.api.stopauth`). Tests swap
+any of them through ``app.dependency_overrides``.
 """
 
+import asyncio
+import logging
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
 from fastapi import Depends, Path, Query, Request
+from fastapi.requests import HTTPConnection
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
+from tremorlab.api.errors import DATABASE_ERRORS
 from tremorlab.api.schemas.common import MAX_ID
+from tremorlab.api.stopauth import StopCredential, StopCredentials
 from tremorlab.config import Settings
 from tremorlab.store import Role, Store
 from tremorlab.store.credentials import csrf_matches, user_for_api_token, user_for_session
@@ -37,9 +45,13 @@ __all__ = [
     "PrincipalDep",
     "SessionDep",
     "SettingsDep",
+    "StopCredentialsDep",
+    "StopUser",
     "StoreDep",
     "WriterUser",
 ]
+
+log = logging.getLogger(__name__)
 
 SESSION_COOKIE = "tremorlab_session"
 CSRF_COOKIE = "tremorlab_csrf"
@@ -112,22 +124,48 @@ def get_principal(
         A cookie-authenticated change without the session's CSRF token (403).
     """
     if bearer is not None and bearer.credentials:
-        user, token = user_for_api_token(db, bearer.credentials)
-        return Principal(user=user, via="token", token=token)
+        return verify_credential(request, db, bearer.credentials, "token")
     if cookie:
-        user, login = user_for_session(db, cookie)
-        if request.method not in _SAFE_METHODS:
-            secret = settings.session_secret.get_secret_value()
-            if not csrf_matches(secret, cookie, request.headers.get(CSRF_HEADER)):
-                raise PermissionDeniedError(
-                    f"this change needs the session's CSRF token in the {CSRF_HEADER} header "
-                    "(it is returned by login and kept in the tremorlab_csrf cookie)"
-                )
-        return Principal(user=user, via="session", login=login, session_secret=cookie)
-    raise AuthenticationError(
-        "this endpoint needs authentication: sign in (POST /api/v1/auth/login) or send "
-        "an API token as 'Authorization: Bearer <token>'"
+        principal = verify_credential(request, db, cookie, "session")
+        check_csrf(request, settings, cookie)
+        return principal
+    raise AuthenticationError(_NO_CREDENTIALS)
+
+
+_NO_CREDENTIALS = (
+    "this endpoint needs authentication: sign in (POST /api/v1/auth/login) or send "
+    "an API token as 'Authorization: Bearer <token>'"
+)
+
+
+def check_csrf(request: Request, settings: Settings, cookie: str) -> None:
+    """A cookie-authenticated change must carry the session's CSRF token (403 otherwise)."""
+    if request.method in _SAFE_METHODS:
+        return
+    secret = settings.session_secret.get_secret_value()
+    if not csrf_matches(secret, cookie, request.headers.get(CSRF_HEADER)):
+        raise PermissionDeniedError(
+            f"this change needs the session's CSRF token in the {CSRF_HEADER} header "
+            "(it is returned by login and kept in the tremorlab_csrf cookie)"
+        )
+
+
+def verify_credential(
+    conn: HTTPConnection, db: Session, secret: str, via: Literal["session", "token"]
+) -> Principal:
+    """Check a credential against the database and remember it for stops (see StopUser)."""
+    if via == "token":
+        user, token = user_for_api_token(db, secret)
+        principal = Principal(user=user, via="token", token=token)
+        expires = token.expires_at
+    else:
+        user, login = user_for_session(db, secret)
+        principal = Principal(user=user, via="session", login=login, session_secret=secret)
+        expires = login.expires_at
+    stop_credentials(conn).remember(
+        secret, user_id=user.id, username=user.username, via=via, expires_at=expires
     )
+    return principal
 
 
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
@@ -138,6 +176,83 @@ def get_current_user(principal: PrincipalDep) -> User:
 
 
 CurrentUser = Annotated[User, Depends(get_current_user)]
+
+
+def stop_credentials(conn: HTTPConnection) -> StopCredentials:
+    """The app's remembered credentials (``app.state.stop_credentials``)."""
+    remembered: StopCredentials = conn.app.state.stop_credentials
+    return remembered
+
+
+async def get_stop_user(
+    request: Request,
+    settings: SettingsDep,
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)],
+    cookie: Annotated[str | None, Depends(cookie_scheme)],
+) -> StopCredential:
+    """Whoever may stop stimulation: any signed-in user, viewers included.
+
+    The credential is checked against the database as for every request, on the stop
+    credentials' own threads (never queued behind the shared worker threads). When the
+    database does not answer within ``stop_auth_wait_s`` or cannot be reached, a credential
+    this server has verified before is accepted from memory: a stop works while the database
+    is down. A credential the server has never seen needs the database.
+    """
+    via: Literal["session", "token"]
+    if bearer is not None and bearer.credentials:
+        secret, via = bearer.credentials, "token"
+    elif cookie:
+        secret, via = cookie, "session"
+    else:
+        raise AuthenticationError(_NO_CREDENTIALS)
+    remembered = stop_credentials(request)
+    entry = remembered.get(secret)
+    check = asyncio.wrap_future(remembered.submit(_verify_for_stop, request, secret, via))
+    check.add_done_callback(_retrieved)  # a check left running after the wait may still fail
+    if entry is None or entry.via != via:
+        result = await check
+    else:
+        try:
+            result = await asyncio.wait_for(asyncio.shield(check), settings.stop_auth_wait_s)
+        except _UNANSWERED as err:
+            log.warning(
+                "a stop authorised by a credential verified %.0f s ago: the database %s",
+                time.monotonic() - entry.verified_at_s,
+                "did not answer in time" if isinstance(err, TimeoutError) else "is unavailable",
+            )
+            result = entry
+    if via == "session":
+        check_csrf(request, settings, secret)
+    return result
+
+
+_UNANSWERED: tuple[type[Exception], ...] = (TimeoutError, *DATABASE_ERRORS)
+
+
+def _retrieved(check: "asyncio.Future[StopCredential]") -> None:
+    if not check.cancelled():
+        check.exception()
+
+
+def _verify_for_stop(
+    request: Request, secret: str, via: Literal["session", "token"]
+) -> StopCredential:
+    """Check a stop's credential (forgetting it if it is no longer valid)."""
+    remembered = stop_credentials(request)
+    try:
+        with get_store(request).session() as db:
+            verify_credential(request, db, secret, via)
+    except AuthenticationError:
+        remembered.forget(secret)
+        raise
+    entry = remembered.get(secret)
+    if entry is None:  # expired between the check and now
+        raise AuthenticationError("the credential has just expired: sign in again")
+    return entry
+
+
+StopUser = Annotated[StopCredential, Depends(get_stop_user)]
+StopCredentialsDep = Annotated[StopCredentials, Depends(stop_credentials)]
 
 
 def require_writer(user: CurrentUser) -> User:

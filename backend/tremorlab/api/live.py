@@ -13,10 +13,11 @@ import logging
 import math
 import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -29,6 +30,7 @@ from tremorlab.live.hub import Hub, Subscription
 from tremorlab.live.process import ProcessSession
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
+from tremorlab.scheduling import try_realtime
 from tremorlab.signals import band_power
 from tremorlab.store import Store
 from tremorlab.store import events as store_events
@@ -70,6 +72,10 @@ class LiveManager:
         self.loop = loop
         self._running: dict[int, _Running] = {}
         self._lock = threading.Lock()
+        # e-stops and FES disables run here, not on the shared worker threads (see stop_now)
+        self._stop_threads = ThreadPoolExecutor(
+            max_workers=2, thread_name_prefix="live-stop", initializer=self._stop_thread_start
+        )
 
     # -- life cycle ----------------------------------------------------------------------------
     def recover(self) -> list[int]:
@@ -124,6 +130,13 @@ class LiveManager:
                 self.stop(session_id, actor_id=None)
             except Exception:
                 log.exception("stopping live session %s at shutdown failed", session_id)
+        self._stop_threads.shutdown(wait=False)
+
+    def _stop_thread_start(self) -> None:
+        # with sessions in their own processes, their stop paths run one above the readers;
+        # the server's end of a stop does too (as threads of the server: no real time at all)
+        if self.settings.live_isolation == "process" and self.settings.live_realtime_priority:
+            try_realtime(self.settings.live_realtime_priority + 1)
 
     # -- access --------------------------------------------------------------------------------
     def get(self, session_id: int) -> AnySession:
@@ -289,6 +302,15 @@ class LiveManager:
     def estop(self, session_id: int) -> dict[str, Any]:
         self.get(session_id).estop()
         return self.status(session_id)
+
+    async def stop_now(
+        self, session_id: int, action: Literal["estop", "disable_fes"]
+    ) -> dict[str, Any]:
+        """:meth:`estop` or :meth:`disable_fes` from the event loop, on the manager's own two
+        stop threads: a stop never waits for the worker threads the other requests share
+        (under load they queue), and the loop is not blocked while the session answers."""
+        run = self.estop if action == "estop" else self.disable_fes
+        return await asyncio.wrap_future(self._stop_threads.submit(run, session_id))
 
     def reset_estop(self, session_id: int) -> dict[str, Any]:
         self.get(session_id).reset_estop()

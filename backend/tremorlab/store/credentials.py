@@ -39,6 +39,7 @@ __all__ = [
     "hash_password",
     "list_api_tokens",
     "revoke_api_token",
+    "secret_hash",
     "start_login_session",
     "user_for_api_token",
     "user_for_session",
@@ -54,7 +55,8 @@ _DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
 _BAD_LOGIN = "wrong username or password"
 
 
-def _sha256(secret: str) -> str:
+def secret_hash(secret: str) -> str:
+    """The SHA-256 (hex) a token or session secret is stored and looked up by."""
     return hashlib.sha256(secret.encode("utf-8")).hexdigest()
 
 
@@ -128,7 +130,7 @@ def start_login_session(
     now = utcnow()
     login = LoginSession(
         user_id=user.id,
-        token_hash=_sha256(secret),
+        token_hash=secret_hash(secret),
         created_at=now,
         expires_at=now + timedelta(seconds=ttl_s),
         last_seen_at=now,
@@ -149,7 +151,7 @@ def user_for_session(db: Session, secret: str) -> tuple[User, LoginSession]:
     ------
     AuthenticationError
     """
-    login = db.scalar(select(LoginSession).where(LoginSession.token_hash == _sha256(secret)))
+    login = db.scalar(select(LoginSession).where(LoginSession.token_hash == secret_hash(secret)))
     now = utcnow()
     if login is None or login.revoked_at is not None:
         raise AuthenticationError("the session has ended: sign in again")
@@ -201,7 +203,7 @@ def create_api_token(
         user_id=user.id,
         label=label,
         prefix=secret[:12],
-        token_hash=_sha256(secret),
+        token_hash=secret_hash(secret),
         expires_at=expires_at,
     )
     db.add(token)
@@ -225,7 +227,7 @@ def user_for_api_token(db: Session, secret: str) -> tuple[User, ApiToken]:
     ------
     AuthenticationError
     """
-    token = db.scalar(select(ApiToken).where(ApiToken.token_hash == _sha256(secret)))
+    token = db.scalar(select(ApiToken).where(ApiToken.token_hash == secret_hash(secret)))
     now = utcnow()
     if token is None:
         raise AuthenticationError("the API token is not valid")

@@ -10,6 +10,7 @@ from tremorlab.api.deps import (
     PrincipalDep,
     SessionDep,
     SettingsDep,
+    StopCredentialsDep,
 )
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.schemas import LoginRequest, LoginResponse, MeResponse, UserPublic
@@ -78,9 +79,15 @@ def login(
     responses=AUTH_ERRORS,
     summary="Sign out: ends the browser session and clears its cookies",
 )
-def logout(principal: PrincipalDep, db: SessionDep, settings: SettingsDep) -> Response:
+def logout(
+    principal: PrincipalDep,
+    db: SessionDep,
+    settings: SettingsDep,
+    remembered: StopCredentialsDep,
+) -> Response:
     if principal.login is not None:
         credentials.end_login_session(db, login=principal.login)
+        remembered.forget_hash(principal.login.token_hash)
     response = Response(status_code=status.HTTP_204_NO_CONTENT)
     for name in (SESSION_COOKIE, CSRF_COOKIE):
         response.delete_cookie(name, path="/", secure=settings.secure_cookies, samesite="strict")

@@ -17,7 +17,9 @@ from tremorlab.api.deps import (
     CurrentUser,
     IdPath,
     SessionDep,
+    StopUser,
     WriterUser,
+    verify_credential,
 )
 from tremorlab.api.errors import (
     AUTH_ERRORS,
@@ -34,7 +36,6 @@ from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.stimulation import MuscleChannel
 from tremorlab.live.hub import Subscription
 from tremorlab.live.sources import SourceSpec
-from tremorlab.store.credentials import user_for_api_token, user_for_session
 from tremorlab.store.enums import Side, Task
 
 __all__ = ["router"]
@@ -294,8 +295,9 @@ def enable_fes(session_id: IdPath, request: Request, _user: WriterUser) -> LiveS
     responses=error_responses(404),
     summary="Disable FES (stimulation stops)",
 )
-def disable_fes(session_id: IdPath, request: Request, _user: CurrentUser) -> LiveStatus:
-    return LiveStatus.model_validate(_manager(request).disable_fes(session_id))
+async def disable_fes(session_id: IdPath, request: Request, _user: StopUser) -> LiveStatus:
+    """A stop path: see :func:`estop`."""
+    return LiveStatus.model_validate(await _manager(request).stop_now(session_id, "disable_fes"))
 
 
 @router.post(
@@ -304,8 +306,11 @@ def disable_fes(session_id: IdPath, request: Request, _user: CurrentUser) -> Liv
     responses=error_responses(404),
     summary="Emergency stop (any signed-in user, viewers included)",
 )
-def estop(session_id: IdPath, request: Request, _user: CurrentUser) -> LiveStatus:
-    return LiveStatus.model_validate(_manager(request).estop(session_id))
+async def estop(session_id: IdPath, request: Request, _user: StopUser) -> LiveStatus:
+    """Latched until reset. A stop path: authorised from the credentials this server has
+    verified (no database: it works while the database is down), and carried out on the
+    live manager's own stop threads (it never waits for the shared worker threads)."""
+    return LiveStatus.model_validate(await _manager(request).stop_now(session_id, "estop"))
 
 
 @router.post(
@@ -422,7 +427,7 @@ def _authenticate(app: Any, websocket: WebSocket, token: str | None) -> bool:
     with store.session() as db:
         try:
             if token:
-                user_for_api_token(db, token)
+                verify_credential(websocket, db, token, "token")
                 return True
             cookie = websocket.cookies.get(SESSION_COOKIE)
             if not cookie:
@@ -431,7 +436,7 @@ def _authenticate(app: Any, websocket: WebSocket, token: str | None) -> bool:
             host = websocket.headers.get("host")
             if origin is not None and host is not None and origin.split("://", 1)[-1] != host:
                 return False  # a cookie sent from another site's page (cross-site WebSocket)
-            user_for_session(db, cookie)
+            verify_credential(websocket, db, cookie, "session")
             return True
         except TremorLabError:
             return False

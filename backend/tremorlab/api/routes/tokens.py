@@ -4,7 +4,14 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
-from tremorlab.api.deps import CurrentUser, IdPath, PageDep, SessionDep, WriterUser
+from tremorlab.api.deps import (
+    CurrentUser,
+    IdPath,
+    PageDep,
+    SessionDep,
+    StopCredentialsDep,
+    WriterUser,
+)
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.schemas import Page, TokenCreate, TokenCreated, TokenPublic
 from tremorlab.api.schemas.common import MAX_ID
@@ -60,9 +67,13 @@ def create_token(body: TokenCreate, db: SessionDep, user: WriterUser) -> TokenCr
     responses=error_responses(404),
     summary="Revoke an API token",
 )
-def revoke_token(token_id: IdPath, db: SessionDep, user: CurrentUser) -> TokenPublic:
+def revoke_token(
+    token_id: IdPath, db: SessionDep, user: CurrentUser, remembered: StopCredentialsDep
+) -> TokenPublic:
     """Revoke one of one's own tokens (admins: anyone's). Revoking twice is harmless."""
     token = credentials.get_api_token(db, token_id)
     if token.user_id != user.id and user.role != Role.admin:
         raise PermissionDeniedError("only admins can revoke another user's token")
-    return TokenPublic.model_validate(credentials.revoke_api_token(db, actor=user, token=token))
+    revoked = credentials.revoke_api_token(db, actor=user, token=token)
+    remembered.forget_hash(revoked.token_hash)
+    return TokenPublic.model_validate(revoked)

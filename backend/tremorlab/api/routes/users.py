@@ -4,7 +4,14 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
-from tremorlab.api.deps import AdminUser, CurrentUser, IdPath, PageDep, SessionDep
+from tremorlab.api.deps import (
+    AdminUser,
+    CurrentUser,
+    IdPath,
+    PageDep,
+    SessionDep,
+    StopCredentialsDep,
+)
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.schemas import (
     Page,
@@ -58,10 +65,13 @@ def create_user(body: UserCreate, db: SessionDep, admin: AdminUser) -> UserPubli
     response_model=UserPublic,
     summary="Change one's own password",
 )
-def change_password(body: PasswordChange, db: SessionDep, user: CurrentUser) -> UserPublic:
+def change_password(
+    body: PasswordChange, db: SessionDep, user: CurrentUser, remembered: StopCredentialsDep
+) -> UserPublic:
     changed = users.change_password(
         db, user=user, current_password=body.current_password, new_password=body.new_password
     )
+    remembered.forget_user(user.id)
     return UserPublic.model_validate(changed)
 
 
@@ -78,9 +88,16 @@ def get_user(user_id: IdPath, db: SessionDep, _admin: AdminUser) -> UserPublic:
     responses=error_responses(404, 409),
     summary="Change a user's name, role, activation or password",
 )
-def update_user(user_id: IdPath, body: UserUpdate, db: SessionDep, admin: AdminUser) -> UserPublic:
+def update_user(
+    user_id: IdPath,
+    body: UserUpdate,
+    db: SessionDep,
+    admin: AdminUser,
+    remembered: StopCredentialsDep,
+) -> UserPublic:
     user = users.get_user(db, user_id)
     changed = users.update_user(
         db, actor=admin, user=user, changes=body.model_dump(exclude_unset=True)
     )
+    remembered.forget_user(user_id)  # a stop checks the new role and activation afresh
     return UserPublic.model_validate(changed)
