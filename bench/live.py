@@ -445,9 +445,18 @@ def _one_stop(
             "the FES session did not start tracking", lambda: c.get(url).json()["tracking"], 120
         )
         c.post(f"{url}/fes/enable").raise_for_status()
-        _wait_for(
-            "the stimulator did not start", lambda: c.get(url).json()["emulator"]["active"], 30
-        )
+        deadline = time.monotonic() + 30
+        while not (status := c.get(url).json())["emulator"]["active"]:
+            if time.monotonic() > deadline:  # recorded with what the session said, not raised
+                return {
+                    "run": k + 1,
+                    "kind": kind,
+                    "outcome": "the stimulator did not start within 30 s",
+                    "stop_reason": (status.get("fes") or {}).get("stop_reason"),
+                    "fes": status.get("fes"),
+                    "source": status.get("source"),
+                }
+            time.sleep(0.05)
         time.sleep(0.5)
         before = c.get(url).json()
         if not before["emulator"]["active"]:

@@ -1,29 +1,20 @@
 """Stops when the database cannot answer: an e-stop through the real API stops the emulated
-stimulator while the SQLite file is locked by another writer, and while the PostgreSQL server
-is unreachable (a TCP relay in front of the real server, cut); the credentials stops fall
-back on are forgotten when they end."""
+stimulator while another writer holds the SQLite database (PostgreSQL stopped under a running
+server: tests/hardening/test_database_outage.py); the credentials stops fall back on end with
+the credential."""
 
-import contextlib
-import socket
 import sqlite3
-import threading
-import time
-from collections.abc import Iterator
 from datetime import timedelta
-from pathlib import Path
 from typing import Any
 
 import pytest
 from sqlalchemy import update
 from sqlalchemy.engine import make_url
 
-from tests.api.conftest import PASSWORD, Actor, TestClient, make_settings
+from tests.api.conftest import PASSWORD, Actor, TestClient
 from tests.api.test_live_api import FAST_FES, _patient, _wait
-from tremorlab.api import create_app
-from tremorlab.api.errors import DATABASE_UNAVAILABLE
 from tremorlab.api.stopauth import StopCredentials
-from tremorlab.config import Settings
-from tremorlab.store import Role, Store, credentials, open_store, users
+from tremorlab.store import Role, Store, credentials, users
 from tremorlab.store.models import ApiToken
 from tremorlab.store.types import utcnow
 
@@ -151,110 +142,3 @@ def test_estop_while_another_writer_holds_the_sqlite_database(
         holder.close()
     r = client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
     assert r.status_code == 200, r.text
-
-
-class _Relay:
-    """A TCP relay on 127.0.0.1 to ``target``: ``cut()`` closes it and every connection
-    through it (the server is unreachable: connections are refused), ``restore()`` listens
-    again on the same port."""
-
-    def __init__(self, target: tuple[str, int]) -> None:
-        self.target = target
-        self._conns: list[socket.socket] = []
-        self._lock = threading.Lock()
-        self._listener: socket.socket | None = None
-        self.port = 0
-        self.restore()
-
-    def restore(self) -> None:
-        listener = socket.socket()
-        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        listener.bind(("127.0.0.1", self.port))
-        listener.listen()
-        self.port = listener.getsockname()[1]
-        self._listener = listener
-        threading.Thread(target=self._accept, args=(listener,), daemon=True).start()
-
-    def cut(self) -> None:
-        with self._lock:
-            listener, self._listener = self._listener, None
-            conns, self._conns = self._conns, []
-        for s in [listener, *conns]:
-            if s is not None:
-                with contextlib.suppress(OSError):
-                    s.shutdown(socket.SHUT_RDWR)
-                s.close()
-
-    def _accept(self, listener: socket.socket) -> None:
-        while True:
-            try:
-                down, _ = listener.accept()
-            except OSError:
-                return
-            up = socket.create_connection(self.target)
-            with self._lock:
-                self._conns += [down, up]
-            for a, b in ((down, up), (up, down)):
-                threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
-
-    @staticmethod
-    def _pump(src: socket.socket, dst: socket.socket) -> None:
-        try:
-            while data := src.recv(65536):
-                dst.sendall(data)
-        except OSError:
-            pass
-        for s in (src, dst):
-            with contextlib.suppress(OSError):
-                s.shutdown(socket.SHUT_RDWR)
-
-
-@pytest.fixture
-def relayed_postgres(postgres_schema_url: str, tmp_path: Path) -> Iterator[tuple[Store, _Relay]]:
-    url = make_url(postgres_schema_url)
-    relay = _Relay((url.host or "127.0.0.1", url.port or 5432))
-    relayed = url.set(host="127.0.0.1", port=relay.port).render_as_string(hide_password=False)
-    try:
-        with open_store(Settings(data_dir=tmp_path), url=relayed) as store:
-            yield store, relay
-    finally:
-        relay.cut()
-
-
-def test_estop_while_postgresql_is_unreachable(relayed_postgres: tuple[Store, _Relay]) -> None:
-    store, relay = relayed_postgres
-    with store.session() as db:
-        actors = {}
-        for role in (Role.clinician, Role.viewer):
-            user = users.create_user(
-                db, actor=None, username=f"pg-{role.value}", password=PASSWORD, role=role
-            )
-            _, token = credentials.create_api_token(db, actor=None, user=user)
-            actors[role] = Actor(user, token)
-        _, unseen = credentials.create_api_token(db, actor=None, user=actors[Role.viewer].user)
-    clinician, viewer = actors[Role.clinician], actors[Role.viewer]
-    with TestClient(create_app(make_settings(store), store=store)) as client:
-        sid = _stimulating(client, clinician)
-        assert _live(client, sid, viewer)["emulator"]["active"]  # the viewer's token is seen
-        relay.cut()
-        r = client.get(f"{API}/sessions/{sid}", headers=viewer.headers)
-        assert r.status_code == 503 and r.json()["detail"] == DATABASE_UNAVAILABLE
-        manager = client.app.state.live  # reading the status over the API needs the database
-        # a credential the server has never seen cannot be checked, and is not taken
-        r = client.post(
-            f"{API}/live/sessions/{sid}/estop", headers={"Authorization": f"Bearer {unseen}"}
-        )
-        assert r.status_code == 503 and manager.status(sid)["emulator"]["active"]
-        r = client.post(f"{API}/live/sessions/{sid}/estop", headers=viewer.headers)
-        assert r.status_code == 200, r.text
-        assert r.json()["fes"]["state"] == "estopped"
-        deadline = time.monotonic() + 5
-        while manager.status(sid)["emulator"]["active"]:
-            assert time.monotonic() < deadline, manager.status(sid)
-            time.sleep(0.05)
-        assert manager.status(sid)["fes"]["stop_reason"].startswith("e-stop")
-        relay.restore()  # the database is back: the session is stored as always
-        r = client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
-        assert r.status_code == 200, r.text
-        stored = client.get(f"{API}/sessions/{sid}", headers=viewer.headers).json()
-        assert stored["status"] == "completed"
