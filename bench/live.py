@@ -39,7 +39,13 @@ import websockets
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.server import Server, child_pids, make_user_token, python_exiting_with_parent
+from tests.server import (
+    Server,
+    child_pids,
+    free_port,
+    make_user_token,
+    python_exiting_with_parent,
+)
 
 from _common import RESULTS, machine, save, write_docs_section
 
@@ -370,8 +376,9 @@ def stop_latencies(
     """
     data = Path(tempfile.mkdtemp(prefix="latency-", dir=tmp))
     token = make_user_token(data)
-    previous = os.environ.get("TREMORLAB_MAX_LIVE_SESSIONS")
+    previous = {k: os.environ.get(k) for k in ("TREMORLAB_MAX_LIVE_SESSIONS", _LISTENER_ENV)}
     os.environ["TREMORLAB_MAX_LIVE_SESSIONS"] = "64"
+    os.environ[_LISTENER_ENV] = str(free_port())
     fes = {
         "current_ma": [20, 20],
         "pw_min_us": [100, 100],
@@ -380,9 +387,9 @@ def stop_latencies(
         "baseline_s": 1.0,
         "hold_s": 0.5,
     }
-    measured: dict[str, list[float]] = {"estop": [], "unplug": []}
+    measured: dict[str, list[float]] = {k: [] for k in _STOP_KINDS}
     # (request -> the safety layer's stop, that stop -> the emulated stimulator), ms
-    split: dict[str, list[tuple[float, float]]] = {"estop": [], "unplug": []}
+    split: dict[str, list[tuple[float, float]]] = {k: [] for k in _STOP_KINDS}
     other: list[dict[str, Any]] = []  # stops not made by the request, stops not seen
     beside: dict[str, Any] | None = None
     try:
@@ -392,13 +399,18 @@ def stop_latencies(
             httpx.Client(
                 base_url=server.base, headers={"Authorization": f"Bearer {token}"}, timeout=180
             ) as c,
+            contextlib.closing(_StopClient(token)) as stops,
         ):
             patient = c.post(f"{API}/patients", json={"code": "LAT-1"}).json()["id"]
+            port = c.get(f"{API}/live/stop-listener").json()["port"]
+            if port is None:
+                raise RuntimeError("the server runs no stop listener")
+            bases = {"listener": f"http://127.0.0.1:{port}", "main": server.base}
             background = _Background(c, server, token, patient, load) if load else None
             try:
                 for k in range(repeats):
-                    kind = "estop" if k % 2 == 0 else "unplug"
-                    outcome = _one_stop(c, patient, fes, k, kind)
+                    kind = _STOP_KINDS[k % len(_STOP_KINDS)]
+                    outcome = _one_stop(c, stops, bases, patient, fes, k, kind)
                     if "latency_ms" in outcome:
                         measured[kind].append(outcome["latency_ms"])
                         if "split_ms" in outcome:
@@ -409,10 +421,11 @@ def stop_latencies(
                 if background is not None:
                     beside = background.stop()
     finally:
-        if previous is None:
-            os.environ.pop("TREMORLAB_MAX_LIVE_SESSIONS", None)
-        else:
-            os.environ["TREMORLAB_MAX_LIVE_SESSIONS"] = previous
+        for key, value in previous.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
     out: dict[str, Any] = {}
     if load is not None:
         out["load"] = {
@@ -423,16 +436,75 @@ def stop_latencies(
         }
     return out | {
         "estop_to_stimulator_ms": _stop_figures(measured["estop"], split["estop"], 50),
+        "listener_estop_to_stimulator_ms": _stop_figures(
+            measured["listener"], split["listener"], 50
+        ),
         "unplug_to_stimulator_ms": _stop_figures(measured["unplug"], split["unplug"], 100),
         "other_outcomes": other,
     }
 
 
+class _StopClient:
+    """The stop requests, sent from a process of their own at real-time priority (as from a
+    clinician's machine, which the bench's own viewers do not load): ``post`` returns the
+    ``time.monotonic()`` just before the request went out, and its status code."""
+
+    def __init__(self, token: str) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, theirs = ctx.Pipe()
+        self._proc = ctx.Process(target=_stop_client_main, args=(theirs, token), daemon=True)
+        self._proc.start()
+        theirs.close()
+
+    def post(self, url: str) -> tuple[float, int]:
+        self._conn.send(url)
+        if not self._conn.poll(60):
+            raise RuntimeError(f"the stop client did not answer for {url}")
+        t0, code = self._conn.recv()
+        return float(t0), int(code)
+
+    def close(self) -> None:
+        self._conn.close()
+        self._proc.join(timeout=10)
+
+
+def _stop_client_main(conn: Any, token: str) -> None:
+    from tremorlab.scheduling import try_realtime
+
+    try_realtime(20)  # above the sessions' readers and stop paths: the client is not measured
+    with httpx.Client(headers={"Authorization": f"Bearer {token}"}, timeout=30) as client:
+        while True:
+            try:
+                url = conn.recv()
+            except EOFError:
+                return
+            t0 = time.monotonic()
+            try:
+                code = client.post(url).status_code
+            except httpx.HTTPError:
+                code = 0
+            conn.send((t0, code))
+
+
+_LISTENER_ENV = "TREMORLAB_STOP_LISTENER_PORT"
+# an e-stop to the main port, one to the stop listener, an IMU unplug (in turn)
+_STOP_KINDS = ("estop", "listener", "unplug")
+
+
 def _one_stop(
-    c: httpx.Client, patient: int, fes: dict[str, Any], k: int, kind: str
+    c: httpx.Client,
+    stops: _StopClient,
+    bases: dict[str, str],
+    patient: int,
+    fes: dict[str, Any],
+    k: int,
+    kind: str,
 ) -> dict[str, Any]:
-    """One FES session, stimulating, stopped by an e-stop or an unplug: its latency (and split
-    at the safety layer), or what happened instead."""
+    """One FES session, stimulating, stopped by an e-stop (to the main port or to the stop
+    listener) or an unplug, each sent by ``stops``: its latency (and split at the safety
+    layer), or what happened instead."""
     body = {
         "patient_id": patient,
         "fes": fes,
@@ -466,8 +538,11 @@ def _one_stop(
                 "outcome": "stopped by itself before the request",
                 "stop_reason": (before.get("fes") or {}).get("stop_reason"),
             }
-        t0 = time.monotonic()
-        c.post(f"{url}/estop" if kind == "estop" else f"{url}/virtual/unplug").raise_for_status()
+        base = bases["listener" if kind == "listener" else "main"]
+        path = f"{url}/virtual/unplug" if kind == "unplug" else f"{url}/estop"
+        t0, code = stops.post(base + path)
+        if code != 200:
+            raise RuntimeError(f"{kind}: POST {path} answered {code}")
         deadline = time.monotonic() + 5
         while True:
             status = c.get(url).json()
@@ -488,7 +563,7 @@ def _one_stop(
             time.sleep(0.01)
         f = status.get("fes") or {}
         reason = str(f.get("stop_reason") or "")
-        ours = reason.startswith("e-stop") if kind == "estop" else reason.startswith("IMU source")
+        ours = reason.startswith("IMU source" if kind == "unplug" else "e-stop")
         if not ours:
             return {
                 "run": k + 1,
@@ -534,7 +609,7 @@ STOP_LOADS: tuple[tuple[int, float, int], ...] = (
 )
 
 
-def stops_under_load(tmp: Path, repeats: int = 10) -> list[dict[str, Any]]:
+def stops_under_load(tmp: Path, repeats: int = 15) -> list[dict[str, Any]]:
     """:func:`stop_latencies` on an idle server, then beside each of :data:`STOP_LOADS`."""
     out = []
     for load in (None, *STOP_LOADS):
@@ -677,9 +752,10 @@ def docs_section(result: dict[str, Any]) -> str:
             "only stops whose reason is the request count):",
             "",
             "| beside | e-stop -> stimulator median / max | of which request -> safety layer, "
-            "safety layer -> stimulator (median / max) | unplug -> stimulator median / max "
+            "safety layer -> stimulator (median / max) | e-stop to the stop listener -> "
+            "stimulator median / max | unplug -> stimulator median / max "
             "| other outcomes | the load meanwhile: frame->estimate p99, frame->viewer p95 |",
-            "|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|",
         ]
         for x in under:
             ld = x.get("load")
@@ -687,8 +763,9 @@ def docs_section(result: dict[str, Any]) -> str:
             if ld:
                 what = f"{ld['sessions']} x {ld['rate_hz']:g} Hz, {ld['viewers']} viewers"
             if "error" in x:
-                lines.append(f"| {what} | could not run: {x['error']} | | | | |")
+                lines.append(f"| {what} | could not run: {x['error']} | | | | | |")
                 continue
+            listener = x.get("listener_estop_to_stimulator_ms")
             e, u = x["estop_to_stimulator_ms"], x["unplug_to_stimulator_ms"]
             during = ""
             if ld:
@@ -710,8 +787,9 @@ def docs_section(result: dict[str, Any]) -> str:
                 for o in x.get("other_outcomes", [])
             )
             lines.append(
-                f"| {what} | {_median_max(e)} | {split} | {_median_max(u)} | {others or 'none'} "
-                f"| {during} |"
+                f"| {what} | {_median_max(e)} | {split} "
+                f"| {_median_max(listener) if listener else 'not measured'} "
+                f"| {_median_max(u)} | {others or 'none'} | {during} |"
             )
         lines += ["", "Targets: e-stop < 50 ms, unplug < 100 ms."]
     return "\n".join(lines)
@@ -810,7 +888,7 @@ def main() -> None:
             _attempt(n, r, v, args.seconds, tmp, external=external, realtime_priority=p)
             for n, r, v, p in loads
         ]
-        lat = {} if args.load else stop_latencies(tmp, repeats=10)  # by hand: the loads only
+        lat = {} if args.load else stop_latencies(tmp, repeats=15)  # by hand: the loads only
         if not args.load and not args.quick:
             lat["stops_under_load"] = stops_under_load(tmp)
             lat["stops_machine"] = machine()

@@ -134,6 +134,22 @@ class Settings(BaseSettings):
             "before sign-ins from it are refused with 429."
         ),
     )
+    stop_listener_port: int | None = Field(
+        default=None,
+        ge=0,
+        le=65535,
+        description=(
+            "TCP port of the stop listener: e-stop and FES disable in a process of their own "
+            "at the stop paths' real-time priority, so a stop never waits for a busy server "
+            "(docs/live.md). None: `tremorlab serve` uses its own port + 1 and an app embedded "
+            "elsewhere (tests) runs none; 0: none."
+        ),
+    )
+    stop_listener_host: str | None = Field(
+        default=None,
+        max_length=255,
+        description="Interface of the stop listener; None: the server's (`serve --host`).",
+    )
     stop_auth_wait_s: float = Field(
         default=0.02,
         gt=0.0,

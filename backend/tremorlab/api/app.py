@@ -25,11 +25,12 @@ from fastapi.staticfiles import StaticFiles
 from tremorlab import __version__
 from tremorlab.api import compute
 from tremorlab.api.errors import install_error_handlers
-from tremorlab.api.live import running_manager
+from tremorlab.api.live import LiveManager, running_manager
 from tremorlab.api.redaction import install_log_redaction
 from tremorlab.api.routes import api_router
 from tremorlab.api.routes.health import router as health_router
 from tremorlab.api.stopauth import StopCredentials
+from tremorlab.api.stoplistener import StopListener
 from tremorlab.api.throttle import LoginThrottle
 from tremorlab.config import Settings, get_settings
 from tremorlab.store import Store, open_store
@@ -79,6 +80,11 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
             app.state.live = stack.enter_context(
                 running_manager(app.state.store, settings, asyncio.get_running_loop())
             )
+            app.state.stop_listener = None
+            listener = _stop_listener(settings, app.state.live, app.state.stop_credentials)
+            if listener is not None and await asyncio.to_thread(listener.start):
+                stack.callback(listener.stop)
+                app.state.stop_listener = listener
             # The 3D arm follows live sessions, so it stops before them.
             app.state.viz = None
             if settings.viser_enabled:
@@ -109,6 +115,24 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
     app.include_router(api_router, prefix=API_PREFIX)
     _mount_dashboard(app, settings)
     return app
+
+
+def _stop_listener(
+    settings: Settings, live: LiveManager, credentials: StopCredentials
+) -> StopListener | None:
+    """The stop listener the settings ask for (none without a port, or with sessions as
+    threads of the server: they have no stop sockets)."""
+    if not settings.stop_listener_port or live.stop_socket_dir is None:
+        return None
+    priority = settings.live_realtime_priority
+    return StopListener(
+        host=settings.stop_listener_host or "127.0.0.1",
+        port=settings.stop_listener_port,
+        socket_dir=live.stop_socket_dir,
+        session_secret=settings.session_secret.get_secret_value(),
+        priority=priority + 1 if priority else 0,
+        credentials=credentials,
+    )
 
 
 def _sweep_uploads(store: Store) -> None:

@@ -11,6 +11,8 @@ one report per trial, and the FES attenuation against the baseline trial of the 
 import asyncio
 import logging
 import math
+import shutil
+import tempfile
 import threading
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -72,6 +74,10 @@ class LiveManager:
         self.loop = loop
         self._running: dict[int, _Running] = {}
         self._lock = threading.Lock()
+        # each session process serves stops on a socket here too (the stop listener's way in)
+        self.stop_socket_dir: Path | None = None
+        if settings.live_isolation == "process":
+            self.stop_socket_dir = Path(tempfile.mkdtemp(prefix="tremorlab-stops-"))  # 0700
         # e-stops and FES disables run here, not on the shared worker threads (see stop_now)
         self._stop_threads = ThreadPoolExecutor(
             max_workers=2, thread_name_prefix="live-stop", initializer=self._stop_thread_start
@@ -131,6 +137,8 @@ class LiveManager:
             except Exception:
                 log.exception("stopping live session %s at shutdown failed", session_id)
         self._stop_threads.shutdown(wait=False)
+        if self.stop_socket_dir is not None:
+            shutil.rmtree(self.stop_socket_dir, ignore_errors=True)
 
     def _stop_thread_start(self) -> None:
         # with sessions in their own processes, their stop paths run one above the readers;
@@ -227,7 +235,13 @@ class LiveManager:
         hub = Hub(self.loop)
         session: AnySession
         if self.settings.live_isolation == "process":
-            session = ProcessSession(config, hub, session_id=row.id)
+            sockets = self.stop_socket_dir
+            session = ProcessSession(
+                config,
+                hub,
+                session_id=row.id,
+                stop_socket=None if sockets is None else sockets / f"{row.id}.sock",
+            )
         else:
             session = LiveSession(
                 config, hub, lambda fs: make_tracker("ekf", fs, engine="fast"), session_id=row.id

@@ -9,6 +9,10 @@ never queues behind the worker threads the other requests share); only if the da
 be reached, or has not answered within ``Settings.stop_auth_wait_s``, is a remembered
 credential accepted instead (``tremorlab.api.deps.get_stop_user``).
 
+Every change is also handed to ``on_change`` (the stop listener's mirror, which keeps the same
+entries in its own process: :mod:`tremorlab.api.stoplistener`) as a message :meth:`apply`
+understands; nothing is sent for a credential checked again unchanged.
+
 A remembered credential is forgotten when a check finds it no longer valid, when this server
 logs it out, revokes it or changes its user (role, activation, password), and when its own
 expiry passes. A credential revoked elsewhere (``tremorlab tokens revoke``) while the database
@@ -16,11 +20,12 @@ is down can therefore still stop stimulation until the database answers again: a
 ever makes things safer, and can start nothing.
 """
 
+import logging
 import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime
 from typing import Any, Literal, TypeVar
 
@@ -30,6 +35,7 @@ from tremorlab.store.types import as_utc, utcnow
 __all__ = ["StopCredential", "StopCredentials"]
 
 T = TypeVar("T")
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,7 @@ class StopCredentials:
         self._by_hash: dict[str, StopCredential] = {}
         self._lock = threading.Lock()
         self._threads: ThreadPoolExecutor | None = None
+        self.on_change: Callable[[tuple[Any, ...]], None] | None = None
 
     def submit(self, fn: Callable[..., T], *args: Any) -> "Future[T]":
         """Run a credential check on the stops' own threads (started on first use)."""
@@ -76,9 +83,38 @@ class StopCredentials:
             expires_at=None if expires_at is None else as_utc(expires_at),
             verified_at_s=time.monotonic(),
         )
+        key = secret_hash(secret)
         with self._lock:
-            self._by_hash[secret_hash(secret)] = entry
+            before = self._by_hash.get(key)
+            self._by_hash[key] = entry
+        if before is None or replace(before, verified_at_s=0.0) != replace(
+            entry, verified_at_s=0.0
+        ):
+            self._changed(("remember", key, entry))
         return entry
+
+    def entries(self) -> list[tuple[str, StopCredential]]:
+        """Every remembered credential by its hash (to start a mirror)."""
+        with self._lock:
+            return list(self._by_hash.items())
+
+    def apply(self, message: tuple[Any, ...]) -> None:
+        """A change :attr:`on_change` was given, made here (the mirror's side)."""
+        kind = message[0]
+        if kind == "remember":
+            with self._lock:
+                self._by_hash[message[1]] = message[2]
+        elif kind == "forget_hash":
+            self._forget(lambda key, _e: key == message[1])
+        elif kind == "forget_user":
+            self._forget(lambda _key, e: e.user_id == message[1])
+
+    def _changed(self, message: tuple[Any, ...]) -> None:
+        if self.on_change is not None:
+            try:
+                self.on_change(message)
+            except Exception:  # the mirror's loss is the mirror's: the server goes on
+                log.exception("the stop listener could not be told of a credential change")
 
     def get(self, secret: str) -> StopCredential | None:
         """The remembered credential, or None (never seen, forgotten, or past its expiry)."""
@@ -94,13 +130,17 @@ class StopCredentials:
         self.forget_hash(secret_hash(secret))
 
     def forget_hash(self, token_hash: str) -> None:
-        with self._lock:
-            self._by_hash.pop(token_hash, None)
+        self._forget(lambda key, _e: key == token_hash)
+        self._changed(("forget_hash", token_hash))
 
     def forget_user(self, user_id: int) -> None:
         """Forget every credential of one user (their role, activation or password changed)."""
+        self._forget(lambda _key, e: e.user_id == user_id)
+        self._changed(("forget_user", user_id))
+
+    def _forget(self, which: Callable[[str, StopCredential], bool]) -> None:
         with self._lock:
-            for key in [k for k, e in self._by_hash.items() if e.user_id == user_id]:
+            for key in [k for k, e in self._by_hash.items() if which(k, e)]:
                 del self._by_hash[key]
 
     def close(self) -> None:

@@ -101,6 +101,12 @@ def run_serve(args: argparse.Namespace) -> int:
         f"{settings.data_dir.resolve()})",
         flush=True,
     )
+    if settings.stop_listener_port is None:  # the stop listener beside the main port
+        settings = settings.model_copy(
+            update={"stop_listener_port": args.port + 1 if args.port < 65535 else 0}
+        )
+    if settings.stop_listener_host is None:
+        settings = settings.model_copy(update={"stop_listener_host": args.host})
     # Live sessions run their per-sample work on threads; a CPU-bound thread keeps the GIL for
     # the switch interval (5 ms by default) before a waiting reader can run. 1 ms bounds that
     # wait for the sample path at a small cost in throughput (bench/live.py measures both).

@@ -20,16 +20,25 @@ Safety across the process boundary:
   (stimulation first) and exits;
 - if the child dies or hangs, nothing sends keep-alives any more and the stimulator's own
   watchdog stops it (1.2 s on a RehaStim 2); an e-stop request the child does not answer within
-  ``estop_timeout_s`` kills it, which closes its ports so nothing more can be sent.
+  ``estop_timeout_s`` kills it, which closes its ports so nothing more can be sent;
+- with a ``stop_socket`` path, the child also serves e-stop and FES disable on a Unix socket
+  there (in a directory only the server's user can enter), on a thread of its own at the stop
+  paths' priority: the stop listener (:mod:`tremorlab.api.stoplistener`), a process of its own,
+  reaches the session through it without going through the server process
+  (:func:`stop_through_socket`, one JSON line each way).
 """
 
+import asyncio
 import contextlib
 import json
 import logging
 import multiprocessing
 import multiprocessing.connection
+import os
+import socket
 import threading
-from typing import Any
+from pathlib import Path
+from typing import Any, Literal
 
 from tremorlab.errors import (
     AnalysisError,
@@ -43,7 +52,7 @@ from tremorlab.live.hub import Hub, encode
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.scheduling import try_realtime
 
-__all__ = ["ProcessSession"]
+__all__ = ["STOP_METHODS", "ProcessSession", "stop_through_socket"]
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +61,8 @@ _ERRORS: dict[str, type[TremorLabError]] = {
     for cls in (ConfigError, DeviceError, RecordingError, AnalysisError, InterlockError)
 }
 _UPDATE, _STATUS = b"U", b"S"
+STOP_METHODS = ("estop", "disable_fes")
+_MAX_STOP_REQUEST = 4096  # bytes: one short JSON line
 
 
 class _PipeHub:
@@ -82,6 +93,7 @@ def _child(
     config: LiveConfig,
     session_id: int,
     tracker: tuple[str, dict[str, Any]],
+    stop_socket: str | None = None,
 ) -> None:
     """The session process: start, then serve requests until "stop" or the server goes away."""
     import sys
@@ -126,6 +138,14 @@ def _child(
     pusher = threading.Thread(target=push_status, name="live-status", daemon=True)
     pusher.start()
     threading.Thread(target=serve_urgent, name="live-urgent", daemon=True).start()
+    if stop_socket is not None:
+        listener = _bind_stop_socket(stop_socket)
+        threading.Thread(
+            target=_serve_stop_socket,
+            args=(listener, session),
+            name="live-stop-socket",
+            daemon=True,
+        ).start()
     try:
         while True:
             try:
@@ -153,6 +173,88 @@ def _child(
             hub.send(_STATUS, encode(session.status()))
 
 
+def _bind_stop_socket(path: str) -> socket.socket:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    listener.bind(path)
+    os.chmod(path, 0o600)
+    listener.listen(8)
+    return listener
+
+
+def _serve_stop_socket(listener: socket.socket, session: LiveSession) -> None:
+    """E-stop and FES disable from the stop listener: one JSON line in, one out, per connection
+    (``{"method": "estop"}`` -> ``{"ok": true, "status": {...}}`` or ``{"ok": false, "error":
+    "..."}``); nothing else is served."""
+    try_realtime(session.stop_path_priority)  # as the urgent pipe's thread; never raises
+    while True:
+        try:
+            conn, _ = listener.accept()
+        except OSError:
+            return
+        with conn:
+            try:
+                conn.settimeout(1.0)
+                request = json.loads(_read_line(conn))
+                method = request.get("method") if isinstance(request, dict) else None
+                if method not in STOP_METHODS:
+                    raise ValueError(f"only {' and '.join(STOP_METHODS)} are served here")
+                getattr(session, method)()
+                reply = {"ok": True, "status": json.loads(encode(session.status()))}
+            except Exception as err:
+                reply = {"ok": False, "error": str(err)}
+            with contextlib.suppress(OSError):
+                conn.sendall(encode(reply).encode() + b"\n")
+
+
+def _read_line(conn: socket.socket) -> bytes:
+    data = b""
+    while not data.endswith(b"\n"):
+        chunk = conn.recv(_MAX_STOP_REQUEST)
+        if not chunk:
+            break
+        data += chunk
+        if len(data) > _MAX_STOP_REQUEST:
+            raise ValueError("the request is too long")
+    return data
+
+
+async def stop_through_socket(
+    path: Path, method: Literal["estop", "disable_fes"], *, timeout_s: float = 0.5
+) -> dict[str, Any]:
+    """Ask the session process listening at ``path`` to stop (``method``); its status after.
+
+    Raises
+    ------
+    FileNotFoundError, ConnectionRefusedError
+        No session process listens there (it has ended, or never had this socket).
+    DeviceError
+        The process did not answer within ``timeout_s``, or answered with an error.
+    """
+    try:
+        async with asyncio.timeout(timeout_s):
+            reader, writer = await asyncio.open_unix_connection(str(path))
+            try:
+                writer.write(json.dumps({"method": method}).encode() + b"\n")
+                line = await reader.readline()
+            finally:
+                writer.close()
+    except TimeoutError:
+        raise DeviceError(
+            f"the live session process did not answer '{method}' within {timeout_s:g} s"
+        ) from None
+    try:
+        answer = json.loads(line or b"null")
+    except ValueError:
+        answer = None
+    if not isinstance(answer, dict) or not answer.get("ok"):
+        error = answer.get("error") if isinstance(answer, dict) else "no answer"
+        raise DeviceError(f"the live session process could not {method}: {error}")
+    status: dict[str, Any] = answer["status"]
+    return status
+
+
 class ProcessSession:
     """A :class:`LiveSession` run in a child process (see the module docstring).
 
@@ -170,8 +272,10 @@ class ProcessSession:
         start_timeout_s: float = 60.0,
         call_timeout_s: float = 30.0,
         estop_timeout_s: float = 0.5,
+        stop_socket: Path | None = None,
     ) -> None:
         self.config = config
+        self.stop_socket = stop_socket
         self.hub = hub
         self.session_id = session_id
         self.tracker = tracker
@@ -204,7 +308,15 @@ class ProcessSession:
         parent_out, child_out = self._ctx.Pipe(duplex=False)
         self._proc = self._ctx.Process(
             target=_child,
-            args=(child_cmd, child_urgent, child_out, self.config, self.session_id, self.tracker),
+            args=(
+                child_cmd,
+                child_urgent,
+                child_out,
+                self.config,
+                self.session_id,
+                self.tracker,
+                None if self.stop_socket is None else str(self.stop_socket),
+            ),
             name=f"tremorlab-live-{self.session_id}",
             daemon=True,
         )
@@ -243,12 +355,19 @@ class ProcessSession:
                 self._kill()
         if self._reader is not None:
             self._reader.join(timeout=5)
+        self._remove_stop_socket()
         return outcome
 
     def _kill(self) -> None:
         if self._proc is not None and self._proc.is_alive():
             self._proc.kill()
             self._proc.join(timeout=5)
+        self._remove_stop_socket()
+
+    def _remove_stop_socket(self) -> None:
+        if self.stop_socket is not None:
+            with contextlib.suppress(OSError):
+                self.stop_socket.unlink()
 
     # -- commands ----------------------------------------------------------------------------
     def record(self) -> None:

@@ -300,6 +300,25 @@ async def disable_fes(session_id: IdPath, request: Request, _user: StopUser) -> 
     return LiveStatus.model_validate(await _manager(request).stop_now(session_id, "disable_fes"))
 
 
+class StopListenerOut(BaseModel):
+    port: int | None = Field(
+        description="The stop listener's TCP port on this server's host (null: none runs); "
+        "POST the same stop paths there first (docs/live.md)"
+    )
+
+
+@router.get(
+    "/stop-listener",
+    response_model=StopListenerOut,
+    summary="Where stops go first: the stop listener's port",
+)
+def stop_listener(request: Request, _user: CurrentUser) -> StopListenerOut:
+    listener = getattr(request.app.state, "stop_listener", None)
+    if listener is None or not listener.running:
+        return StopListenerOut(port=None)
+    return StopListenerOut(port=listener.port)
+
+
 @router.post(
     "/sessions/{session_id}/estop",
     response_model=LiveStatus,

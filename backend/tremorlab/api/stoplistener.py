@@ -1,0 +1,289 @@
+"""The stop listener: e-stop and FES disable on a port of their own, in a process of their own.
+
+Why: under load the server process is busy (its event loop sends every viewer's updates, its
+threads relay every session's), and it runs under the normal scheduler while the sessions'
+readers run real-time, so a stop request sent to the main port waits for it: bench/live.py
+measured e-stops of up to 99 ms beside 16 x 100 Hz with 20 viewers on two cores (target 50).
+The stop listener is a small process whose event loop runs at the stop paths' real-time
+priority and serves only
+
+    POST /api/v1/live/sessions/{id}/estop
+    POST /api/v1/live/sessions/{id}/fes/disable
+
+(the main port's paths), reaching each session's process directly through its stop socket
+(:func:`tremorlab.live.process.stop_through_socket`), not through the server process.
+
+Who may stop: as on the main port, any signed-in user, with an API token or the browser
+session (and its CSRF token). The listener has no database: the server mirrors to it every
+credential it has verified and every one it forgets (:class:`~tremorlab.api.stopauth.
+StopCredentials`), so a credential must have been used with the server before (the dashboard's
+session always has); any other gets 401 and should use the main port. A browser page of the
+server may call it across ports: preflights and answers carry CORS headers for an origin on the
+same host as the listener (any port); the CSRF token still guards every cookie-borne stop.
+
+The dashboard sends its e-stop here first and to the main port if this fails; API clients may
+do the same (``GET /api/v1/live/stop-listener`` says the port). The main port's routes stay.
+If the listener cannot start (its port taken), the server logs it and runs without it.
+"""
+
+import contextlib
+import json
+import logging
+import multiprocessing
+import multiprocessing.connection
+import socket
+import threading
+from pathlib import Path
+from typing import Any, Literal
+from urllib.parse import urlsplit
+
+from tremorlab.api.stopauth import StopCredentials
+from tremorlab.errors import DeviceError
+from tremorlab.live.process import stop_through_socket
+from tremorlab.scheduling import try_realtime
+from tremorlab.store.credentials import csrf_matches
+
+__all__ = ["StopListener"]
+
+log = logging.getLogger(__name__)
+
+API = "/api/v1/live/sessions/"
+_ACTIONS: dict[str, Literal["estop", "disable_fes"]] = {
+    "estop": "estop",
+    "fes/disable": "disable_fes",
+}
+_SESSION_COOKIE, _CSRF_HEADER = "tremorlab_session", "x-csrf-token"
+
+
+class StopListener:
+    """The listener's process, from the server's side: start, mirror credentials, stop.
+
+    Parameters
+    ----------
+    host, port : where it listens (the server's host; by default the server's port + 1)
+    socket_dir : the live sessions' stop sockets (``<session id>.sock``)
+    session_secret : the key CSRF tokens are checked with
+    priority : SCHED_FIFO priority of its event loop (0: normal)
+    credentials : the server's remembered credentials, mirrored from now on
+    """
+
+    def __init__(
+        self,
+        *,
+        host: str,
+        port: int,
+        socket_dir: Path,
+        session_secret: str,
+        priority: int,
+        credentials: StopCredentials,
+        start_timeout_s: float = 30.0,
+    ) -> None:
+        self.host, self.port = host, port
+        self.socket_dir = socket_dir
+        self._secret = session_secret
+        self.priority = priority
+        self.credentials = credentials
+        self.start_timeout_s = start_timeout_s
+        self._proc: Any = None
+        self._conn: multiprocessing.connection.Connection | None = None
+        self._send_lock = threading.Lock()
+
+    def start(self) -> bool:
+        """Start the process; False (logged) if it could not listen."""
+        ctx = multiprocessing.get_context("spawn")
+        ours, theirs = ctx.Pipe(duplex=True)
+        self._proc = ctx.Process(
+            target=_listener_main,
+            args=(theirs, self.host, self.port, str(self.socket_dir), self._secret, self.priority),
+            name="tremorlab-stop-listener",
+            daemon=True,
+        )
+        self._proc.start()
+        theirs.close()
+        ready = ours.poll(self.start_timeout_s)
+        answer = ours.recv() if ready else ("error", "it did not start in time")
+        if answer[0] != "ready":
+            log.warning(
+                "the stop listener is off (%s:%s): %s; stops use the main port",
+                self.host,
+                self.port,
+                answer[1],
+            )
+            ours.close()
+            self._proc.join(timeout=5)
+            return False
+        self.port = int(answer[1])
+        self._conn = ours
+        for key, entry in self.credentials.entries():
+            self._send(("remember", key, entry))
+        self.credentials.on_change = self._send
+        log.info("stop listener on %s:%s", self.host, self.port)
+        return True
+
+    @property
+    def running(self) -> bool:
+        return self._conn is not None and self._proc is not None and self._proc.is_alive()
+
+    def _send(self, message: tuple[Any, ...]) -> None:
+        with self._send_lock:
+            if self._conn is not None:
+                self._conn.send(message)
+
+    def stop(self) -> None:
+        self.credentials.on_change = None
+        with self._send_lock:
+            conn, self._conn = self._conn, None
+        if conn is not None:
+            conn.close()  # the listener ends when its pipe closes
+        if self._proc is not None:
+            self._proc.join(timeout=5)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(timeout=5)
+
+
+# --- the listener's process ---------------------------------------------------------------------
+def _listener_main(
+    conn: multiprocessing.connection.Connection,
+    host: str,
+    port: int,
+    socket_dir: str,
+    session_secret: str,
+    priority: int,
+) -> None:
+    import uvicorn
+
+    try:
+        sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+    except OSError as err:
+        conn.send(("error", f"cannot listen there ({err.strerror or err})"))
+        return
+    credentials = StopCredentials()
+    app = _StopApp(credentials, Path(socket_dir), session_secret)
+    server = uvicorn.Server(
+        uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
+    )
+
+    def mirror() -> None:  # the server's credential changes; its pipe's end ends the listener
+        while True:
+            try:
+                credentials.apply(conn.recv())
+            except (EOFError, OSError):
+                server.should_exit = True
+                return
+
+    try_realtime(priority)  # this thread runs the event loop; never raises
+    conn.send(("ready", sock.getsockname()[1]))
+    threading.Thread(target=mirror, name="stop-listener-mirror", daemon=True).start()
+    server.run(sockets=[sock])
+
+
+class _StopApp:
+    """A bare ASGI app: the two stop routes, their CORS preflights, nothing else."""
+
+    def __init__(self, credentials: StopCredentials, socket_dir: Path, secret: str) -> None:
+        self.credentials = credentials
+        self.socket_dir = socket_dir
+        self.secret = secret
+
+    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            return
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
+        cors = _cors(headers)
+        route = _route(scope["path"])
+        method = scope["method"]
+        if route is None:
+            status, body = 404, {"detail": "this port serves only e-stop and FES disable"}
+        elif method == "OPTIONS":
+            if not cors:
+                status, body = 403, {"detail": "this origin may not call the stop listener"}
+            else:
+                await _answer(send, 204, None, {**cors, **_PREFLIGHT})
+                return
+        elif method != "POST":
+            status, body = 405, {"detail": "stops are POST requests"}
+        else:
+            status, body = await self._stop(route, headers)
+        await _answer(send, status, body, cors)
+
+    async def _stop(self, route: tuple[int, str], headers: dict[str, str]) -> tuple[int, Any]:
+        session_id, action = route
+        auth = headers.get("authorization", "")
+        cookie = _cookie(headers.get("cookie", ""), _SESSION_COOKIE)
+        if auth.lower().startswith("bearer ") and auth[7:].strip():
+            secret, via = auth[7:].strip(), "token"
+        elif cookie:
+            secret, via = cookie, "session"
+        else:
+            return 401, {"detail": "a stop needs a signed-in user's session or API token"}
+        entry = self.credentials.get(secret)
+        if entry is None or entry.via != via:
+            return 401, {
+                "detail": "this credential has not been used with the server yet (or has "
+                "ended): send the stop to the server's main port"
+            }
+        if via == "session" and not csrf_matches(self.secret, secret, headers.get(_CSRF_HEADER)):
+            return 403, {"detail": "this stop needs the session's CSRF token in X-CSRF-Token"}
+        path = self.socket_dir / f"{session_id}.sock"
+        try:
+            status = await stop_through_socket(path, _ACTIONS[action])
+        except (FileNotFoundError, ConnectionRefusedError):
+            return 404, {"detail": f"there is no running live session {session_id}"}
+        except DeviceError as err:
+            return 503, {"detail": f"{err}: send the stop to the server's main port"}
+        log.warning(
+            "session %s: %s by %s via the stop listener", session_id, action, entry.username
+        )
+        return 200, status
+
+
+_PREFLIGHT = {
+    "access-control-allow-methods": "POST",
+    "access-control-allow-headers": "Authorization, Content-Type, X-CSRF-Token",
+    "access-control-max-age": "600",
+}
+
+
+def _route(path: str) -> tuple[int, str] | None:
+    if not path.startswith(API):
+        return None
+    sid, _, action = path[len(API) :].partition("/")
+    if not (sid.isdigit() and len(sid) <= 18 and action in _ACTIONS):
+        return None
+    return int(sid), action
+
+
+def _cors(headers: dict[str, str]) -> dict[str, str]:
+    """CORS headers for a page on the listener's own host (any port), else none."""
+    origin, host = headers.get("origin"), headers.get("host")
+    if not origin or not host:
+        return {}
+    with contextlib.suppress(ValueError):
+        if urlsplit(origin).hostname == urlsplit(f"//{host}").hostname:
+            return {
+                "access-control-allow-origin": origin,
+                "access-control-allow-credentials": "true",
+                "vary": "Origin",
+            }
+    return {}
+
+
+def _cookie(header: str, name: str) -> str | None:
+    for part in header.split(";"):
+        key, _, value = part.strip().partition("=")
+        if key == name and value:
+            return value
+    return None
+
+
+async def _answer(send: Any, status: int, body: Any, headers: dict[str, str]) -> None:
+    data = b"" if body is None else json.dumps(body).encode()
+    raw = [(k.encode("latin-1"), v.encode("latin-1")) for k, v in headers.items()]
+    if body is not None:
+        raw += [(b"content-type", b"application/json")]
+    raw += [(b"content-length", str(len(data)).encode()), (b"cache-control", b"no-store")]
+    await send({"type": "http.response.start", "status": status, "headers": raw})
+    await send({"type": "http.response.body", "body": data})
