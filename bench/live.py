@@ -402,9 +402,12 @@ def stop_latencies(
             contextlib.closing(_StopClient(token)) as stops,
         ):
             patient = c.post(f"{API}/patients", json={"code": "LAT-1"}).json()["id"]
+            _wait_for(
+                "the server's stop listener did not start",
+                lambda: c.get(f"{API}/live/stop-listener").json()["port"] is not None,
+                30,
+            )
             port = c.get(f"{API}/live/stop-listener").json()["port"]
-            if port is None:
-                raise RuntimeError("the server runs no stop listener")
             bases = {"listener": f"http://127.0.0.1:{port}", "main": server.base}
             background = _Background(c, server, token, patient, load) if load else None
             try:

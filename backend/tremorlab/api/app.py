@@ -80,11 +80,12 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
             app.state.live = stack.enter_context(
                 running_manager(app.state.store, settings, asyncio.get_running_loop())
             )
-            app.state.stop_listener = None
-            listener = _stop_listener(settings, app.state.live, app.state.stop_credentials)
-            if listener is not None and await asyncio.to_thread(listener.start):
+            app.state.stop_listener = listener = _stop_listener(
+                settings, app.state.live, app.state.stop_credentials
+            )
+            if listener is not None:
+                listener.start()  # listening a moment later; until then stops use this port
                 stack.callback(listener.stop)
-                app.state.stop_listener = listener
             # The 3D arm follows live sessions, so it stops before them.
             app.state.viz = None
             if settings.viser_enabled:

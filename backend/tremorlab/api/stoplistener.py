@@ -86,10 +86,12 @@ class StopListener:
         self.start_timeout_s = start_timeout_s
         self._proc: Any = None
         self._conn: multiprocessing.connection.Connection | None = None
-        self._send_lock = threading.Lock()
+        self._send_lock = threading.RLock()  # _until_ready sends while holding it
+        self._waiter: threading.Thread | None = None
 
-    def start(self) -> bool:
-        """Start the process; False (logged) if it could not listen."""
+    def start(self) -> None:
+        """Spawn the process; a thread waits for it to listen, then starts the mirror (the
+        server does not wait: until then, and if it cannot listen, stops use the main port)."""
         ctx = multiprocessing.get_context("spawn")
         ours, theirs = ctx.Pipe(duplex=True)
         self._proc = ctx.Process(
@@ -100,8 +102,17 @@ class StopListener:
         )
         self._proc.start()
         theirs.close()
-        ready = ours.poll(self.start_timeout_s)
-        answer = ours.recv() if ready else ("error", "it did not start in time")
+        self._waiter = threading.Thread(
+            target=self._until_ready, args=(ours,), name="stop-listener-start", daemon=True
+        )
+        self._waiter.start()
+
+    def _until_ready(self, ours: multiprocessing.connection.Connection) -> None:
+        try:
+            ready = ours.poll(self.start_timeout_s)
+            answer = ours.recv() if ready else ("error", "it did not start in time")
+        except (EOFError, OSError):
+            answer = ("error", "its process ended")
         if answer[0] != "ready":
             log.warning(
                 "the stop listener is off (%s:%s): %s; stops use the main port",
@@ -110,15 +121,20 @@ class StopListener:
                 answer[1],
             )
             ours.close()
-            self._proc.join(timeout=5)
-            return False
-        self.port = int(answer[1])
-        self._conn = ours
-        for key, entry in self.credentials.entries():
-            self._send(("remember", key, entry))
-        self.credentials.on_change = self._send
+            return
+        with self._send_lock:  # changes from now on, then what is remembered already
+            self.port = int(answer[1])
+            self._conn = ours
+            self.credentials.on_change = self._send
+            for key, entry in self.credentials.entries():
+                ours.send(("remember", key, entry))
         log.info("stop listener on %s:%s", self.host, self.port)
-        return True
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Whether the listener listens within ``timeout_s`` (tests, the bench)."""
+        if self._waiter is not None:
+            self._waiter.join(timeout_s)
+        return self.running
 
     @property
     def running(self) -> bool:
@@ -130,8 +146,10 @@ class StopListener:
                 self._conn.send(message)
 
     def stop(self) -> None:
-        self.credentials.on_change = None
+        if self._waiter is not None:
+            self._waiter.join(self.start_timeout_s)
         with self._send_lock:
+            self.credentials.on_change = None
             conn, self._conn = self._conn, None
         if conn is not None:
             conn.close()  # the listener ends when its pipe closes
@@ -175,8 +193,8 @@ def _listener_main(
                 return
 
     try_realtime(priority)  # this thread runs the event loop; never raises
-    conn.send(("ready", sock.getsockname()[1]))
     threading.Thread(target=mirror, name="stop-listener-mirror", daemon=True).start()
+    conn.send(("ready", sock.getsockname()[1]))
     server.run(sockets=[sock])
 
 

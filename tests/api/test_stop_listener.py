@@ -1,0 +1,199 @@
+"""The stop listener of a real ``tremorlab serve``: its own port and process, reaching the
+session's process through its stop socket; the same rules of who may stop as the main port,
+with the credentials the server mirrors to it; CORS for the server's own pages only."""
+
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.api.test_live_api import FAST_FES
+from tests.server import Server, free_port, make_user_token
+
+API = "/api/v1"
+
+
+def _until(cond: Any, timeout_s: float, what: str, get: Any = None) -> Any:
+    """Poll until ``cond()`` is truthy (or, with ``get``, until ``cond(get())``); the value."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = cond() if get is None else get()
+        if value if get is None else cond(value):
+            return value
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+class Rig:
+    def __init__(self, server: Server, main: httpx.Client, token: str, port: int) -> None:
+        self.server, self.main, self.token = server, main, token
+        self.listener = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
+        self.port = port
+
+    def status(self, sid: int) -> dict[str, Any]:
+        st: dict[str, Any] = self.main.get(f"{API}/live/sessions/{sid}").json()
+        return st
+
+    def stimulating(self) -> int:
+        pid = self.main.post(f"{API}/patients", json={"code": f"SL-{time.monotonic_ns()}"})
+        r = self.main.post(
+            f"{API}/live/sessions",
+            json={
+                "patient_id": pid.json()["id"],
+                "source": {"kind": "virtual", "rate_hz": 100},
+                "fes": FAST_FES,
+            },
+        )
+        assert r.status_code == 201, r.text
+        sid: int = r.json()["session_id"]
+        _until(lambda: self.status(sid)["tracking"], 30, "tracking")
+        assert self.main.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
+        _until(lambda: self.status(sid)["emulator"]["active"], 30, "stimulation")
+        return sid
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    data = tmp_path_factory.mktemp("stop-listener") / "data"
+    token = make_user_token(data)
+    env = {"TREMORLAB_STOP_LISTENER_PORT": str(free_port())}
+    with (
+        Server(data, env=env) as server,
+        httpx.Client(
+            base_url=server.base, headers={"Authorization": f"Bearer {token}"}, timeout=60
+        ) as main,
+    ):
+        port = _until(
+            lambda: main.get(f"{API}/live/stop-listener").json()["port"], 30, "the listener"
+        )
+        assert port == int(env["TREMORLAB_STOP_LISTENER_PORT"])
+        yield Rig(server, main, token, port)
+
+
+def test_an_estop_through_the_listener_stops_the_stimulator(rig: Rig) -> None:
+    sid = rig.stimulating()
+    bearer = {"Authorization": f"Bearer {rig.token}"}
+    t0 = time.monotonic()
+    r = rig.listener.post(f"{API}/live/sessions/{sid}/estop", headers=bearer)
+    t1 = time.monotonic()
+    assert r.status_code == 200, r.text
+    assert r.json()["fes"]["state"] == "estopped" and r.json()["session_id"] == sid
+    st = _until(lambda s: not s["emulator"]["active"], 5, "the stop", lambda: rig.status(sid))
+    # the emulator's stop came inside the request (one clock: the machine's monotonic one)
+    assert [t for t in st["emulator"]["stops_s"] if t0 <= t <= t1], (t0, t1, st["emulator"])
+    assert st["fes"]["stop_reason"] == "e-stop pressed"
+    # released on the main port, enabled again, then FES disable through the listener
+    assert rig.main.post(f"{API}/live/sessions/{sid}/estop/reset").status_code == 200
+    assert rig.main.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
+    _until(lambda: rig.status(sid)["emulator"]["active"], 30, "stimulation again")
+    r = rig.listener.post(f"{API}/live/sessions/{sid}/fes/disable", headers=bearer)
+    assert r.status_code == 200 and r.json()["fes"]["enabled"] is False
+    _until(lambda: not rig.status(sid)["emulator"]["active"], 5, "the stop")
+    assert rig.main.post(f"{API}/live/sessions/{sid}/stop").status_code == 200
+    # an ended session is not there any more
+    r = rig.listener.post(f"{API}/live/sessions/{sid}/estop", headers=bearer)
+    assert r.status_code == 404
+    assert r.json() == {"detail": f"there is no running live session {sid}"}
+
+
+def test_the_listener_serves_only_stops_and_only_known_credentials(rig: Rig) -> None:
+    lst = rig.listener
+    bearer = {"Authorization": f"Bearer {rig.token}"}
+    assert lst.get(f"{API}/patients", headers=bearer).status_code == 404
+    assert lst.post(f"{API}/live/sessions/1/stop", headers=bearer).status_code == 404
+    assert lst.get(f"{API}/live/sessions/1/estop", headers=bearer).status_code == 405
+    assert lst.post(f"{API}/live/sessions/1/estop").status_code == 401
+    assert lst.post(f"{API}/live/sessions/999999/estop", headers=bearer).status_code == 404
+    # a token the server has never checked: the listener cannot (it has no database)
+    other = make_user_token(rig.server.data_dir, username="nurse", role="viewer")
+    r = lst.post(f"{API}/live/sessions/999999/estop", headers={"Authorization": f"Bearer {other}"})
+    assert r.status_code == 401 and "main port" in r.json()["detail"]
+    # used once with the server, it is mirrored; revoked through the server, it is forgotten
+    h = {"Authorization": f"Bearer {other}"}
+    assert rig.main.get(f"{API}/live/sessions", headers=h).status_code == 200
+    _until(
+        lambda x: x.status_code == 404,
+        5,
+        "the mirror",
+        lambda: lst.post(f"{API}/live/sessions/999999/estop", headers=h),
+    )
+    mine = rig.main.get(f"{API}/tokens", headers=h).json()["items"]
+    assert rig.main.delete(f"{API}/tokens/{mine[0]['id']}", headers=h).status_code == 200
+    _until(
+        lambda: lst.post(f"{API}/live/sessions/999999/estop", headers=h).status_code == 401,
+        5,
+        "the mirror to forget",
+    )
+
+
+def test_a_browser_session_needs_its_csrf_token_and_the_servers_own_origin(rig: Rig) -> None:
+    with httpx.Client(base_url=rig.server.base, timeout=30) as browser:
+        r = browser.post(
+            f"{API}/auth/login", json={"username": "clin", "password": "correct horse battery"}
+        )
+        assert r.status_code == 200, r.text
+        csrf = r.json()["csrf_token"]
+        assert browser.get(f"{API}/auth/me").status_code == 200  # the session is checked
+        cookie = {"Cookie": f"tremorlab_session={browser.cookies['tremorlab_session']}"}
+    url = f"{API}/live/sessions/999999/estop"
+    page = {"Origin": rig.server.base}  # http://127.0.0.1:<main port>
+    pre = rig.listener.options(
+        url,
+        headers={
+            **page,
+            "Access-Control-Request-Method": "POST",
+            "Access-Control-Request-Headers": "x-csrf-token",
+        },
+    )
+    assert pre.status_code == 204
+    assert pre.headers["access-control-allow-origin"] == rig.server.base
+    assert pre.headers["access-control-allow-credentials"] == "true"
+    assert "X-CSRF-Token" in pre.headers["access-control-allow-headers"]
+    foreign = {"Origin": "http://evil.example"}
+    assert rig.listener.options(url, headers=foreign).status_code == 403
+    r = rig.listener.post(url, headers={**page, **cookie})
+    assert r.status_code == 403 and "CSRF" in r.json()["detail"]
+    r = _until(
+        lambda x: x.status_code != 401,
+        5,
+        "the mirror",
+        lambda: rig.listener.post(url, headers={**page, **cookie, "X-CSRF-Token": csrf}),
+    )
+    assert r.status_code == 404 and r.headers["access-control-allow-origin"] == rig.server.base
+    r = rig.listener.post(url, headers={**foreign, **cookie, "X-CSRF-Token": csrf})
+    assert "access-control-allow-origin" not in r.headers  # the browser keeps the answer
+
+
+def test_the_listener_ends_with_the_server_and_a_taken_port_leaves_stops_on_the_main_port(
+    tmp_path: Path,
+) -> None:
+    taken = free_port()
+    with socket.socket() as blocker:
+        blocker.bind(("127.0.0.1", taken))
+        blocker.listen()
+        data = tmp_path / "data"
+        token = make_user_token(data)
+        env = {"TREMORLAB_STOP_LISTENER_PORT": str(taken)}
+        with (
+            Server(data, env=env) as server,
+            httpx.Client(
+                base_url=server.base, headers={"Authorization": f"Bearer {token}"}, timeout=30
+            ) as c,
+        ):
+            _until(lambda: "stop listener is off" in server.log.read_text(), 30, "the warning")
+            assert c.get(f"{API}/live/stop-listener").json() == {"port": None}
+    port = free_port()
+    with (
+        Server(data, env={"TREMORLAB_STOP_LISTENER_PORT": str(port)}) as server,
+        httpx.Client(
+            base_url=server.base, headers={"Authorization": f"Bearer {token}"}, timeout=30
+        ) as c,
+    ):
+        _until(lambda: c.get(f"{API}/live/stop-listener").json()["port"], 30, "the listener")
+        assert httpx.post(f"http://127.0.0.1:{port}/").status_code == 404
+    with pytest.raises(httpx.ConnectError):  # gone with the server
+        httpx.post(f"http://127.0.0.1:{port}/", timeout=5)
