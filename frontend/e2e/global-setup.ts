@@ -46,9 +46,12 @@ export default async function globalSetup(): Promise<() => Promise<void>> {
   const bin = process.env.TREMORLAB_BIN ?? resolve(here, "../../.venv/bin/tremorlab");
   const dataDir = mkdtempSync(join(tmpdir(), "tremorlab-e2e-"));
   const port = await freePort();
+  let stopPort = await freePort();
+  while (stopPort === port) stopPort = await freePort();
   const env = {
     ...process.env,
     TREMORLAB_DATA_DIR: dataDir,
+    TREMORLAB_STOP_LISTENER_PORT: String(stopPort),
     TREMORLAB_VISER_PORT: "0",
     TREMORLAB_DASHBOARD_DIR: resolve(here, "../dist"),
     PYTHONUNBUFFERED: "1",
@@ -72,6 +75,7 @@ export default async function globalSetup(): Promise<() => Promise<void>> {
     throw err;
   }
   process.env.E2E_BASE_URL = baseUrl;
+  process.env.E2E_STOP_PORT = String(stopPort);
   process.env.E2E_DATA_DIR = dataDir;
   process.env.E2E_USER = E2E_USER;
   process.env.E2E_PASSWORD = E2E_PASSWORD;

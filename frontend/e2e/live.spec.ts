@@ -96,7 +96,13 @@ test("virtual patient: data check, live charts, e-stop from the keyboard, stop a
   // E-stop from the keyboard, with the keyboard focus first taken into the 3D view.
   await page.getByTestId("arm-frame").click({ position: { x: 40, y: 200 } });
   expect(await page.evaluate(() => document.activeElement?.tagName)).not.toBe("IFRAME"); // focus came back
+  // The e-stop goes to the stop listener (its own port: across origins, with the session
+  // cookie and the CSRF token) as well as to the main port; the listener must take it.
+  const viaListener = page.waitForResponse(
+    (r) => new URL(r.url()).port === process.env.E2E_STOP_PORT && r.request().method() === "POST",
+  );
   await page.keyboard.press("Escape");
+  expect((await viaListener).status()).toBe(200);
   await expect(page.getByTestId("stimulation-stopped")).toBeVisible({ timeout: 10_000 });
   await expect(page.getByTestId("fes-state")).toHaveText("e-stopped");
   await expect(page.getByText(/E-stop sent at/)).toBeVisible();

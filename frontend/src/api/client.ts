@@ -53,9 +53,11 @@ export interface RequestOptions {
   /** Do not raise the session-expired signal on 401 (sign-in itself). */
   anonymous?: boolean;
   signal?: AbortSignal;
+  /** Send the cookies to another origin too (the stop listener's port). */
+  credentials?: RequestCredentials;
 }
 
-/** A JSON request to the API (`path` below /api/v1, or absolute from `/`). */
+/** A JSON request to the API (`path` below /api/v1, absolute from `/`, or a whole URL). */
 export async function request<T>(path: string, options: RequestOptions = {}): Promise<T> {
   const method = options.method ?? (options.body === undefined ? "GET" : "POST");
   const headers: Record<string, string> = { Accept: "application/json" };
@@ -66,11 +68,11 @@ export async function request<T>(path: string, options: RequestOptions = {}): Pr
   }
   let response: Response;
   try {
-    response = await fetch(path.startsWith("/") ? path : `${API}/${path}`, {
+    response = await fetch(path.startsWith("/") || /^https?:\/\//.test(path) ? path : `${API}/${path}`, {
       method,
       headers,
       body: options.body === undefined ? undefined : JSON.stringify(options.body),
-      credentials: "same-origin",
+      credentials: options.credentials ?? "same-origin",
       signal: options.signal,
     });
   } catch (err) {

@@ -1,6 +1,6 @@
 // Live sessions (docs/live.md): the REST calls and the stream's messages.
 
-import { get, post } from "./client";
+import { API, get, post, request } from "./client";
 import type { Side, Task } from "./types";
 
 export type LiveState = "previewing" | "recording" | "stopping" | "completed" | "failed";
@@ -185,6 +185,16 @@ export const live = {
   fesEnable: (id: number) => post<LiveStatus>(`${base}/${id}/fes/enable`),
   fesDisable: (id: number) => post<LiveStatus>(`${base}/${id}/fes/disable`),
   estop: (id: number) => post<LiveStatus>(`${base}/${id}/estop`),
+  /** Where e-stops go first: the stop listener's port on this host (docs/live.md). */
+  stopListener: () => get<{ port: number | null }>("live/stop-listener"),
+  /** The e-stop sent to the stop listener at `origin` (its 401 does not end the sign-in). */
+  estopAt: (origin: string, id: number) =>
+    request<LiveStatus>(`${origin}${API}/${base}/${id}/estop`, {
+      method: "POST",
+      body: {},
+      anonymous: true,
+      credentials: "include",
+    }),
   estopReset: (id: number) => post<LiveStatus>(`${base}/${id}/estop/reset`),
   stop: (id: number) => post<LiveResult>(`${base}/${id}/stop`),
 };

@@ -1,6 +1,14 @@
 // @vitest-environment jsdom
 import { afterEach, describe, expect, it, vi } from "vitest";
-import { estop, installEstopKey, knownSessions, onEstop, rememberSessions } from "./estop";
+import {
+  estop,
+  findStopListener,
+  installEstopKey,
+  knownSessions,
+  onEstop,
+  rememberSessions,
+  sendEstop,
+} from "./estop";
 
 describe("e-stop", () => {
   let forget: (() => void)[] = [];
@@ -40,5 +48,33 @@ describe("e-stop", () => {
     press({ key: "Escape", repeat: true });
     press({ key: "Enter" });
     expect(trigger).toHaveBeenCalledTimes(1);
+  });
+
+  it("sends each e-stop to the stop listener and the main port at once; one answer is enough", async () => {
+    const here = { protocol: "http:", hostname: "clinic.local" };
+    expect(await findStopListener(async () => ({ port: 8001 }), here)).toBe("http://clinic.local:8001");
+    const calls: string[] = [];
+    const main = async (id: number) => {
+      calls.push(`main ${id}`);
+      throw new Error("the database is unavailable at the moment");
+    };
+    const listener = async (origin: string, id: number) => calls.push(`${origin} ${id}`);
+    await expect(sendEstop(7, main, listener)).resolves.toBeDefined();
+    expect(calls).toEqual(["main 7", "http://clinic.local:8001 7"]);
+    // both refuse: the main port's sentence is the one shown
+    const refuse = async () => {
+      throw new Error("listener: not known");
+    };
+    await expect(sendEstop(7, main, refuse)).rejects.toThrow("the database is unavailable");
+    // no listener (the lookup failed, or none runs): the main port alone
+    expect(
+      await findStopListener(async () => {
+        throw new Error("offline");
+      }, here),
+    ).toBeNull();
+    calls.length = 0;
+    await expect(sendEstop(8, async (id) => calls.push(`main ${id}`), listener)).resolves.toBeDefined();
+    expect(calls).toEqual(["main 8"]);
+    expect(await findStopListener(async () => ({ port: null }), here)).toBeNull();
   });
 });

@@ -2,8 +2,45 @@
 // every live session this page knows of (the one shown, and any the header found running).
 // E-stop is allowed to every signed-in user (docs/live.md). The key is caught in the capture
 // phase, before any control can swallow it, and even while typing in a field.
+//
+// Each e-stop goes at once to the server's stop listener (its own port and process, which a
+// busy server does not slow down) and to the main port; the first that answers counts, so a
+// listener that is missing, blocked or refusing costs nothing.
 
 import { live } from "../api/live";
+
+let listener: string | null = null; // the stop listener's origin, once looked up
+let lookedUp = false;
+
+/** Look up the stop listener (once the user is signed in); its origin, or null. */
+export async function findStopListener(
+  lookup: () => Promise<{ port: number | null }> = live.stopListener,
+  location: { protocol: string; hostname: string } = window.location,
+): Promise<string | null> {
+  try {
+    const { port } = await lookup();
+    listener = port ? `${location.protocol}//${location.hostname}:${port}` : null;
+  } catch {
+    listener = null;
+  }
+  return listener;
+}
+
+/** One session's e-stop: to the stop listener (if known) and the main port at once. Rejects
+ * only if both fail, with the main port's error (its sentence is the server's). */
+export async function sendEstop(
+  id: number,
+  main: (id: number) => Promise<unknown> = live.estop,
+  toListener: (origin: string, id: number) => Promise<unknown> = live.estopAt,
+): Promise<unknown> {
+  const sent = [main(id)];
+  if (listener) sent.push(toListener(listener, id));
+  try {
+    return await Promise.any(sent);
+  } catch (err) {
+    throw (err as AggregateError).errors[0];
+  }
+}
 
 export const ESTOP_KEY = "Escape";
 export const ESTOP_KEY_LABEL = "Esc";
@@ -21,6 +58,10 @@ export interface EstopResult {
 /** Sessions the e-stop reaches; returns the function that forgets them. */
 export function rememberSessions(ids: number[]): () => void {
   ids.forEach((id) => known.add(id));
+  if (ids.length && !lookedUp) {
+    lookedUp = true; // ahead of any e-stop, so that pressing it never waits for the lookup
+    void findStopListener();
+  }
   return () => ids.forEach((id) => known.delete(id));
 }
 
@@ -36,7 +77,7 @@ export function onEstop(listener: Listener): () => void {
 /** E-stop every known session (or `ids`), in parallel; tells the listeners how it went. */
 export async function estop(
   ids: number[] = knownSessions(),
-  send: (id: number) => Promise<unknown> = live.estop,
+  send: (id: number) => Promise<unknown> = (id) => sendEstop(id),
 ): Promise<EstopResult> {
   const results = await Promise.allSettled(ids.map((id) => send(id)));
   const failed = results.flatMap((r, i) =>
