@@ -3,7 +3,7 @@
 # PostgreSQL, serial devices, the production settings).
 #
 #   docker build -t tremorlab .
-#   docker run -p 8000:8000 -v tremorlab-data:/data \
+#   docker run -p 8000:8000 -p 8001:8001 -v tremorlab-data:/data \
 #     -e TREMORLAB_SESSION_SECRET="$(openssl rand -hex 32)" tremorlab
 
 # The base images. Where Docker Hub cannot be reached, point them at local stand-ins
@@ -55,7 +55,7 @@ COPY --from=frontend /src/frontend/dist /app/frontend/dist
 # sessions/: the SQLite database, recordings/ and reports/ (or only the files, with PostgreSQL)
 VOLUME ["/data"]
 USER 10001
-EXPOSE 8000
+EXPOSE 8000 8001
 HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
     CMD ["python", "-c", "import sys, urllib.request; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=4).status != 200)"]
 CMD ["tremorlab", "serve", "--host", "0.0.0.0", "--port", "8000"]
