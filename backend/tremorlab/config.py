@@ -134,6 +134,13 @@ class Settings(BaseSettings):
             "before sign-ins from it are refused with 429."
         ),
     )
+    server_port: int | None = Field(
+        default=None,
+        ge=1,
+        le=65535,
+        description="The main port, as `tremorlab serve --port` sets it (the stop listener's "
+        "CORS answers are for pages served from it).",
+    )
     stop_listener_port: int | None = Field(
         default=None,
         ge=0,

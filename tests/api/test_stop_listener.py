@@ -2,9 +2,11 @@
 session's process through its stop socket; the same rules of who may stop as the main port,
 with the credentials the server mirrors to it; CORS for the server's own pages only."""
 
+import asyncio
 import socket
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +15,9 @@ import pytest
 
 from tests.api.test_live_api import FAST_FES
 from tests.server import Server, free_port, make_user_token
+from tremorlab.api.stopauth import StopCredential, StopCredentials
+from tremorlab.api.stoplistener import MIRROR_MAX_AGE_S, _StopApp
+from tremorlab.store.credentials import secret_hash
 
 API = "/api/v1"
 
@@ -197,3 +202,73 @@ def test_the_listener_ends_with_the_server_and_a_taken_port_leaves_stops_on_the_
         assert httpx.post(f"http://127.0.0.1:{port}/").status_code == 404
     with pytest.raises(httpx.ConnectError):  # gone with the server
         httpx.post(f"http://127.0.0.1:{port}/", timeout=5)
+
+
+def _asgi(tmp_path: Path, remembered: StopCredentials, page_port: int = 8000) -> httpx.AsyncClient:
+    """The listener's app in this process (no server): its rules, without a session."""
+    app = _StopApp(remembered, tmp_path, "secret-" + "x" * 32, page_port)
+    return httpx.AsyncClient(
+        transport=httpx.ASGITransport(app=app), base_url="http://clinic.local:8001"
+    )
+
+
+def test_the_listeners_rules_status_codes_and_origins(tmp_path: Path) -> None:
+    remembered = StopCredentials()
+    remembered.remember(
+        "tok", user_id=1, username="u", via="token", expires_at=None, checked_from_s=0.0
+    )
+    bearer = {"Authorization": "Bearer tok"}
+
+    async def run() -> None:
+        async with _asgi(tmp_path, remembered) as c:
+            url = f"{API}/live/sessions/7/estop"
+            assert (await c.post(url, headers=bearer)).status_code == 404  # no socket file
+            # a socket file nobody listens on (a session process that died): 503, not 404
+            dead = socket.socket(socket.AF_UNIX)
+            dead.bind(str(tmp_path / "7.sock"))
+            try:
+                r = await c.post(url, headers=bearer)
+                assert r.status_code == 503 and "main port" in r.json()["detail"]
+            finally:
+                dead.close()
+            # not a plain decimal session id: not a stop path
+            assert (await c.post(f"{API}/live/sessions/²/estop", headers=bearer)).status_code == 404
+            # CORS: the server's own pages (its port, or a proxy's default port) only
+            for origin, allowed in [
+                ("http://clinic.local:8000", True),
+                ("https://clinic.local", True),
+                ("http://clinic.local:8080", False),  # another service of the same host
+                ("http://elsewhere.example:8000", False),
+            ]:
+                pre = await c.options(url, headers={"Origin": origin})
+                assert (pre.status_code == 204) is allowed, origin
+                answer = await c.post(url, headers={**bearer, "Origin": origin})
+                assert ("access-control-allow-origin" in answer.headers) is allowed, origin
+
+    asyncio.run(run())
+
+
+def test_the_listener_refuses_a_credential_the_server_has_not_checked_lately(
+    tmp_path: Path,
+) -> None:
+    mirror = StopCredentials()
+    old = StopCredential(
+        user_id=1,
+        username="u",
+        via="token",
+        expires_at=None,
+        verified_at_s=time.monotonic() - MIRROR_MAX_AGE_S - 1,
+    )
+    mirror.apply(("remember", secret_hash("tok"), old))
+
+    async def run() -> list[int]:
+        async with _asgi(tmp_path, mirror) as c:
+            url = f"{API}/live/sessions/7/estop"
+            codes = [(await c.post(url, headers={"Authorization": "Bearer tok"})).status_code]
+            mirror.apply(
+                ("remember", secret_hash("tok"), replace(old, verified_at_s=time.monotonic()))
+            )
+            codes.append((await c.post(url, headers={"Authorization": "Bearer tok"})).status_code)
+            return codes
+
+    assert asyncio.run(run()) == [401, 404]  # refused; then checked lately: authorised

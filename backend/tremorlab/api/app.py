@@ -125,14 +125,17 @@ def _stop_listener(
     threads of the server: they have no stop sockets)."""
     if not settings.stop_listener_port or live.stop_socket_dir is None:
         return None
-    priority = settings.live_realtime_priority
+    readers = settings.live_realtime_priority
     return StopListener(
         host=settings.stop_listener_host or "127.0.0.1",
         port=settings.stop_listener_port,
         socket_dir=live.stop_socket_dir,
         session_secret=settings.session_secret.get_secret_value(),
-        priority=priority + 1 if priority else 0,
+        # just below the readers: ahead of everything normal, never ahead of the sample work
+        # (the stop sockets it talks to are served one above them)
+        priority=readers - 1 if readers > 1 else 0,
         credentials=credentials,
+        page_port=settings.server_port,
     )
 
 

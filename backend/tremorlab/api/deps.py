@@ -22,7 +22,6 @@ from fastapi.requests import HTTPConnection
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
-from tremorlab.api.errors import DATABASE_ERRORS
 from tremorlab.api.schemas.common import MAX_ID
 from tremorlab.api.stopauth import StopCredential, StopCredentials
 from tremorlab.config import Settings
@@ -154,6 +153,7 @@ def verify_credential(
     conn: HTTPConnection, db: Session, secret: str, via: Literal["session", "token"]
 ) -> Principal:
     """Check a credential against the database and remember it for stops (see StopUser)."""
+    checked_from_s = time.monotonic()
     if via == "token":
         user, token = user_for_api_token(db, secret)
         principal = Principal(user=user, via="token", token=token)
@@ -163,7 +163,12 @@ def verify_credential(
         principal = Principal(user=user, via="session", login=login, session_secret=secret)
         expires = login.expires_at
     stop_credentials(conn).remember(
-        secret, user_id=user.id, username=user.username, via=via, expires_at=expires
+        secret,
+        user_id=user.id,
+        username=user.username,
+        via=via,
+        expires_at=expires,
+        checked_from_s=checked_from_s,
     )
     return principal
 
@@ -214,19 +219,19 @@ async def get_stop_user(
     else:
         try:
             result = await asyncio.wait_for(asyncio.shield(check), settings.stop_auth_wait_s)
-        except _UNANSWERED as err:
+        except (AuthenticationError, PermissionDeniedError):
+            raise
+        except Exception as err:  # no answer in time, or none at all: a stop must not wait
             log.warning(
-                "a stop authorised by a credential verified %.0f s ago: the database %s",
+                "a stop authorised by a credential verified %.0f s ago: the database %s (%s)",
                 time.monotonic() - entry.verified_at_s,
-                "did not answer in time" if isinstance(err, TimeoutError) else "is unavailable",
+                "did not answer in time" if isinstance(err, TimeoutError) else "failed",
+                type(err).__name__,
             )
             result = entry
     if via == "session":
         check_csrf(request, settings, secret)
     return result
-
-
-_UNANSWERED: tuple[type[Exception], ...] = (TimeoutError, *DATABASE_ERRORS)
 
 
 def _retrieved(check: "asyncio.Future[StopCredential]") -> None:

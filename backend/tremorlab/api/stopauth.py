@@ -11,16 +11,22 @@ credential accepted instead (``tremorlab.api.deps.get_stop_user``).
 
 Every change is also handed to ``on_change`` (the stop listener's mirror, which keeps the same
 entries in its own process: :mod:`tremorlab.api.stoplistener`) as a message :meth:`apply`
-understands; nothing is sent for a credential checked again unchanged.
+understands, in the order the changes were made (it is called under the lock, so it must only
+queue the message); a credential checked again unchanged is sent again at most once a minute,
+so that the mirror can refuse one the server has not checked for ``max_age_s``.
 
 A remembered credential is forgotten when a check finds it no longer valid, when this server
 logs it out, revokes it or changes its user (role, activation, password), and when its own
-expiry passes. A credential revoked elsewhere (``tremorlab tokens revoke``) while the database
-is down can therefore still stop stimulation until the database answers again: a stop only
-ever makes things safer, and can start nothing.
+expiry passes. A check that read the database before such a forget cannot bring it back (a
+forget is remembered for an hour, and a check says when it began). A credential revoked
+elsewhere (``tremorlab tokens revoke``) while the database is down can still stop stimulation
+on the main port until the database answers again, and on the stop listener for at most its
+``max_age_s`` after the server last checked it: a stop only ever makes things safer, and can
+start nothing.
 """
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -36,6 +42,8 @@ __all__ = ["StopCredential", "StopCredentials"]
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)
+_REFRESH_S = 60.0  # an unchanged entry is sent to the mirror again at most this often
+_TOMBSTONE_S = 3600.0  # a forget outlives any check that began before it
 
 
 @dataclass(frozen=True)
@@ -59,6 +67,10 @@ class StopCredentials:
         self._lock = threading.Lock()
         self._threads: ThreadPoolExecutor | None = None
         self.on_change: Callable[[tuple[Any, ...]], None] | None = None
+        self._sent_at: dict[str, float] = {}  # when each entry was last handed to on_change
+        # forgets (time.monotonic()) that a check begun earlier must not undo
+        self._forgotten: dict[str, float] = {}
+        self._forgotten_users: dict[int, float] = {}
 
     def submit(self, fn: Callable[..., T], *args: Any) -> "Future[T]":
         """Run a credential check on the stops' own threads (started on first use)."""
@@ -75,28 +87,51 @@ class StopCredentials:
         username: str,
         via: Literal["session", "token"],
         expires_at: datetime | None,
-    ) -> StopCredential:
+        checked_from_s: float,
+    ) -> StopCredential | None:
+        """Remember a credential a check found valid; ``checked_from_s`` is when the check
+        began (``time.monotonic()``). None if it was forgotten after that (not remembered)."""
+        now = time.monotonic()
         entry = StopCredential(
             user_id=user_id,
             username=username,
             via=via,
             expires_at=None if expires_at is None else as_utc(expires_at),
-            verified_at_s=time.monotonic(),
+            verified_at_s=now,
         )
         key = secret_hash(secret)
         with self._lock:
+            if (
+                max(
+                    self._forgotten.get(key, -math.inf),
+                    self._forgotten_users.get(user_id, -math.inf),
+                )
+                >= checked_from_s
+            ):
+                return None
             before = self._by_hash.get(key)
             self._by_hash[key] = entry
-        if before is None or replace(before, verified_at_s=0.0) != replace(
-            entry, verified_at_s=0.0
-        ):
-            self._changed(("remember", key, entry))
+            changed = before is None or replace(before, verified_at_s=0.0) != replace(
+                entry, verified_at_s=0.0
+            )
+            if changed or now - self._sent_at.get(key, -math.inf) > _REFRESH_S:
+                self._sent_at[key] = now
+                self._changed(("remember", key, entry))
         return entry
 
-    def entries(self) -> list[tuple[str, StopCredential]]:
-        """Every remembered credential by its hash (to start a mirror)."""
+    def start_mirror(self, send: Callable[[tuple[Any, ...]], None]) -> None:
+        """Hand every remembered credential, then every change, to ``send`` (in order; it is
+        called under the lock, so it must only queue)."""
         with self._lock:
-            return list(self._by_hash.items())
+            self.on_change = send
+            now = time.monotonic()
+            for key, entry in self._by_hash.items():
+                self._sent_at[key] = now
+                self._changed(("remember", key, entry))
+
+    def stop_mirror(self) -> None:
+        with self._lock:
+            self.on_change = None
 
     def apply(self, message: tuple[Any, ...]) -> None:
         """A change :attr:`on_change` was given, made here (the mirror's side)."""
@@ -105,43 +140,61 @@ class StopCredentials:
             with self._lock:
                 self._by_hash[message[1]] = message[2]
         elif kind == "forget_hash":
-            self._forget(lambda key, _e: key == message[1])
+            with self._lock:
+                self._by_hash.pop(message[1], None)
         elif kind == "forget_user":
-            self._forget(lambda _key, e: e.user_id == message[1])
+            with self._lock:
+                self._drop_user(message[1])
 
-    def _changed(self, message: tuple[Any, ...]) -> None:
+    def _changed(self, message: tuple[Any, ...]) -> None:  # under the lock
         if self.on_change is not None:
             try:
                 self.on_change(message)
             except Exception:  # the mirror's loss is the mirror's: the server goes on
                 log.exception("the stop listener could not be told of a credential change")
 
-    def get(self, secret: str) -> StopCredential | None:
-        """The remembered credential, or None (never seen, forgotten, or past its expiry)."""
+    def get(self, secret: str, *, max_age_s: float | None = None) -> StopCredential | None:
+        """The remembered credential, or None (never seen, forgotten, past its expiry, or,
+        with ``max_age_s``, not checked by the server for that long)."""
         key = secret_hash(secret)
         with self._lock:
             entry = self._by_hash.get(key)
             if entry is not None and entry.expires_at is not None and entry.expires_at <= utcnow():
                 del self._by_hash[key]
                 return None
-        return entry
+        if entry is None or max_age_s is None:
+            return entry
+        return entry if time.monotonic() - entry.verified_at_s <= max_age_s else None
 
     def forget(self, secret: str) -> None:
         self.forget_hash(secret_hash(secret))
 
     def forget_hash(self, token_hash: str) -> None:
-        self._forget(lambda key, _e: key == token_hash)
-        self._changed(("forget_hash", token_hash))
+        with self._lock:
+            self._by_hash.pop(token_hash, None)
+            self._sent_at.pop(token_hash, None)
+            self._forgotten[token_hash] = self._tombstone()
+            self._changed(("forget_hash", token_hash))
 
     def forget_user(self, user_id: int) -> None:
         """Forget every credential of one user (their role, activation or password changed)."""
-        self._forget(lambda _key, e: e.user_id == user_id)
-        self._changed(("forget_user", user_id))
-
-    def _forget(self, which: Callable[[str, StopCredential], bool]) -> None:
         with self._lock:
-            for key in [k for k, e in self._by_hash.items() if which(k, e)]:
-                del self._by_hash[key]
+            self._drop_user(user_id)
+            self._forgotten_users[user_id] = self._tombstone()
+            self._changed(("forget_user", user_id))
+
+    def _drop_user(self, user_id: int) -> None:  # under the lock
+        for key in [k for k, e in self._by_hash.items() if e.user_id == user_id]:
+            del self._by_hash[key]
+            self._sent_at.pop(key, None)
+
+    def _tombstone(self) -> float:  # under the lock: now, after dropping those over an hour old
+        now = time.monotonic()
+        self._forgotten = {k: t for k, t in self._forgotten.items() if now - t <= _TOMBSTONE_S}
+        self._forgotten_users = {
+            k: t for k, t in self._forgotten_users.items() if now - t <= _TOMBSTONE_S
+        }
+        return now
 
     def close(self) -> None:
         """End the check threads (one stuck on the database is not waited for); the next

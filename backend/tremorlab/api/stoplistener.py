@@ -4,8 +4,9 @@ Why: under load the server process is busy (its event loop sends every viewer's 
 threads relay every session's), and it runs under the normal scheduler while the sessions'
 readers run real-time, so a stop request sent to the main port waits for it: bench/live.py
 measured e-stops of up to 99 ms beside 16 x 100 Hz with 20 viewers on two cores (target 50).
-The stop listener is a small process whose event loop runs at the stop paths' real-time
-priority and serves only
+The stop listener is a small process whose event loop runs under SCHED_FIFO just below the
+sessions' readers (9: ahead of the server and everything else under the normal scheduler, never
+ahead of the per-sample work) and serves only
 
     POST /api/v1/live/sessions/{id}/estop
     POST /api/v1/live/sessions/{id}/fes/disable
@@ -16,27 +17,33 @@ priority and serves only
 Who may stop: as on the main port, any signed-in user, with an API token or the browser
 session (and its CSRF token). The listener has no database: the server mirrors to it every
 credential it has verified and every one it forgets (:class:`~tremorlab.api.stopauth.
-StopCredentials`), so a credential must have been used with the server before (the dashboard's
-session always has); any other gets 401 and should use the main port. A browser page of the
-server may call it across ports: preflights and answers carry CORS headers for an origin on the
-same host as the listener (any port); the CSRF token still guards every cookie-borne stop.
+StopCredentials`), and it accepts one the server has checked within the last
+``MIRROR_MAX_AGE_S`` (the dashboard's session is checked every few seconds); any other gets 401
+and should use the main port, as should a stop the session's process does not answer (503: the
+main port then ends that process). Pages of the server itself may call it across ports:
+preflights and answers carry CORS headers for an origin on the listener's host with the
+server's own port (or a default port, behind a proxy), no other; the CSRF token still guards
+every cookie-borne stop.
 
-The dashboard sends its e-stop here first and to the main port if this fails; API clients may
-do the same (``GET /api/v1/live/stop-listener`` says the port). The main port's routes stay.
-If the listener cannot start (its port taken), the server logs it and runs without it.
+The dashboard sends each e-stop here and to the main port at once; API clients may do the same
+(``GET /api/v1/live/stop-listener`` says the port). If the listener cannot start (its port
+taken), the server logs it and runs without it.
 """
 
-import contextlib
 import json
 import logging
 import multiprocessing
 import multiprocessing.connection
+import queue
 import socket
 import threading
 from pathlib import Path
 from typing import Any, Literal
 from urllib.parse import urlsplit
 
+from starlette.requests import cookie_parser
+
+from tremorlab.api.deps import CSRF_HEADER, SESSION_COOKIE
 from tremorlab.api.stopauth import StopCredentials
 from tremorlab.errors import DeviceError
 from tremorlab.live.process import stop_through_socket
@@ -48,11 +55,11 @@ __all__ = ["StopListener"]
 log = logging.getLogger(__name__)
 
 API = "/api/v1/live/sessions/"
+MIRROR_MAX_AGE_S = 600.0  # a mirrored credential the server has not checked for longer: refused
 _ACTIONS: dict[str, Literal["estop", "disable_fes"]] = {
     "estop": "estop",
     "fes/disable": "disable_fes",
 }
-_SESSION_COOKIE, _CSRF_HEADER = "tremorlab_session", "x-csrf-token"
 
 
 class StopListener:
@@ -61,6 +68,7 @@ class StopListener:
     Parameters
     ----------
     host, port : where it listens (the server's host; by default the server's port + 1)
+    page_port : the server's own port: CORS is for its pages (and a proxy's default ports)
     socket_dir : the live sessions' stop sockets (``<session id>.sock``)
     session_secret : the key CSRF tokens are checked with
     priority : SCHED_FIFO priority of its event loop (0: normal)
@@ -76,9 +84,11 @@ class StopListener:
         session_secret: str,
         priority: int,
         credentials: StopCredentials,
+        page_port: int | None = None,
         start_timeout_s: float = 30.0,
     ) -> None:
         self.host, self.port = host, port
+        self.page_port = page_port
         self.socket_dir = socket_dir
         self._secret = session_secret
         self.priority = priority
@@ -86,7 +96,8 @@ class StopListener:
         self.start_timeout_s = start_timeout_s
         self._proc: Any = None
         self._conn: multiprocessing.connection.Connection | None = None
-        self._send_lock = threading.RLock()  # _until_ready sends while holding it
+        # credential changes, queued in order under the credentials' lock, sent by _sender
+        self._queue: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
         self._waiter: threading.Thread | None = None
 
     def start(self) -> None:
@@ -96,7 +107,15 @@ class StopListener:
         ours, theirs = ctx.Pipe(duplex=True)
         self._proc = ctx.Process(
             target=_listener_main,
-            args=(theirs, self.host, self.port, str(self.socket_dir), self._secret, self.priority),
+            args=(
+                theirs,
+                self.host,
+                self.port,
+                str(self.socket_dir),
+                self._secret,
+                self.priority,
+                self.page_port,
+            ),
             name="tremorlab-stop-listener",
             daemon=True,
         )
@@ -122,35 +141,33 @@ class StopListener:
             )
             ours.close()
             return
-        with self._send_lock:  # changes from now on, then what is remembered already
-            self.port = int(answer[1])
-            self._conn = ours
-            self.credentials.on_change = self._send
-            for key, entry in self.credentials.entries():
-                ours.send(("remember", key, entry))
+        self.port = int(answer[1])
+        self._conn = ours
+        threading.Thread(
+            target=self._sender, args=(ours,), name="stop-listener-mirror", daemon=True
+        ).start()
+        self.credentials.start_mirror(self._queue.put)  # what is remembered, then each change
         log.info("stop listener on %s:%s", self.host, self.port)
 
-    def wait_ready(self, timeout_s: float) -> bool:
-        """Whether the listener listens within ``timeout_s`` (tests, the bench)."""
-        if self._waiter is not None:
-            self._waiter.join(timeout_s)
-        return self.running
+    def _sender(self, conn: multiprocessing.connection.Connection) -> None:
+        while (message := self._queue.get()) is not None:
+            try:
+                conn.send(message)
+            except (OSError, ValueError):  # the listener has gone: stop mirroring to it
+                log.error("the stop listener has ended; stops use the main port")
+                self.credentials.stop_mirror()
+                return
 
     @property
     def running(self) -> bool:
         return self._conn is not None and self._proc is not None and self._proc.is_alive()
 
-    def _send(self, message: tuple[Any, ...]) -> None:
-        with self._send_lock:
-            if self._conn is not None:
-                self._conn.send(message)
-
     def stop(self) -> None:
         if self._waiter is not None:
             self._waiter.join(self.start_timeout_s)
-        with self._send_lock:
-            self.credentials.on_change = None
-            conn, self._conn = self._conn, None
+        self.credentials.stop_mirror()
+        self._queue.put(None)
+        conn, self._conn = self._conn, None
         if conn is not None:
             conn.close()  # the listener ends when its pipe closes
         if self._proc is not None:
@@ -168,6 +185,7 @@ def _listener_main(
     socket_dir: str,
     session_secret: str,
     priority: int,
+    page_port: int | None,
 ) -> None:
     import uvicorn
 
@@ -179,9 +197,11 @@ def _listener_main(
         conn.send(("error", f"cannot listen there ({err.strerror or err})"))
         return
     credentials = StopCredentials()
-    app = _StopApp(credentials, Path(socket_dir), session_secret)
+    app = _StopApp(credentials, Path(socket_dir), session_secret, page_port)
     server = uvicorn.Server(
-        uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
+        uvicorn.Config(
+            app, log_level="warning", lifespan="off", access_log=False, limit_concurrency=32
+        )
     )
 
     def mirror() -> None:  # the server's credential changes; its pipe's end ends the listener
@@ -201,16 +221,19 @@ def _listener_main(
 class _StopApp:
     """A bare ASGI app: the two stop routes, their CORS preflights, nothing else."""
 
-    def __init__(self, credentials: StopCredentials, socket_dir: Path, secret: str) -> None:
+    def __init__(
+        self, credentials: StopCredentials, socket_dir: Path, secret: str, page_port: int | None
+    ) -> None:
         self.credentials = credentials
         self.socket_dir = socket_dir
         self.secret = secret
+        self.page_port = page_port
 
     async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
         if scope["type"] != "http":
             return
         headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
-        cors = _cors(headers)
+        cors = _cors(headers, self.page_port)
         route = _route(scope["path"])
         method = scope["method"]
         if route is None:
@@ -230,27 +253,28 @@ class _StopApp:
     async def _stop(self, route: tuple[int, str], headers: dict[str, str]) -> tuple[int, Any]:
         session_id, action = route
         auth = headers.get("authorization", "")
-        cookie = _cookie(headers.get("cookie", ""), _SESSION_COOKIE)
+        cookie = cookie_parser(headers.get("cookie", "")).get(SESSION_COOKIE)
         if auth.lower().startswith("bearer ") and auth[7:].strip():
             secret, via = auth[7:].strip(), "token"
         elif cookie:
             secret, via = cookie, "session"
         else:
             return 401, {"detail": "a stop needs a signed-in user's session or API token"}
-        entry = self.credentials.get(secret)
+        entry = self.credentials.get(secret, max_age_s=MIRROR_MAX_AGE_S)
         if entry is None or entry.via != via:
             return 401, {
-                "detail": "this credential has not been used with the server yet (or has "
+                "detail": "the server has not checked this credential lately (or it has "
                 "ended): send the stop to the server's main port"
             }
-        if via == "session" and not csrf_matches(self.secret, secret, headers.get(_CSRF_HEADER)):
+        csrf = headers.get(CSRF_HEADER.lower())
+        if via == "session" and not csrf_matches(self.secret, secret, csrf):
             return 403, {"detail": "this stop needs the session's CSRF token in X-CSRF-Token"}
         path = self.socket_dir / f"{session_id}.sock"
         try:
             status = await stop_through_socket(path, _ACTIONS[action])
-        except (FileNotFoundError, ConnectionRefusedError):
+        except FileNotFoundError:
             return 404, {"detail": f"there is no running live session {session_id}"}
-        except DeviceError as err:
+        except (DeviceError, OSError, ValueError) as err:  # refused, reset, a garbled answer
             return 503, {"detail": f"{err}: send the stop to the server's main port"}
         log.warning(
             "session %s: %s by %s via the stop listener", session_id, action, entry.username
@@ -269,32 +293,29 @@ def _route(path: str) -> tuple[int, str] | None:
     if not path.startswith(API):
         return None
     sid, _, action = path[len(API) :].partition("/")
-    if not (sid.isdigit() and len(sid) <= 18 and action in _ACTIONS):
+    if not (sid.isascii() and sid.isdigit() and len(sid) <= 18 and action in _ACTIONS):
         return None
     return int(sid), action
 
 
-def _cors(headers: dict[str, str]) -> dict[str, str]:
-    """CORS headers for a page on the listener's own host (any port), else none."""
+def _cors(headers: dict[str, str], page_port: int | None) -> dict[str, str]:
+    """CORS headers for a page of the server itself: an origin on the listener's host with the
+    server's port, or with no port (80/443 behind a proxy); else none."""
     origin, host = headers.get("origin"), headers.get("host")
     if not origin or not host:
         return {}
-    with contextlib.suppress(ValueError):
-        if urlsplit(origin).hostname == urlsplit(f"//{host}").hostname:
-            return {
-                "access-control-allow-origin": origin,
-                "access-control-allow-credentials": "true",
-                "vary": "Origin",
-            }
-    return {}
-
-
-def _cookie(header: str, name: str) -> str | None:
-    for part in header.split(";"):
-        key, _, value = part.strip().partition("=")
-        if key == name and value:
-            return value
-    return None
+    try:
+        page, here = urlsplit(origin), urlsplit(f"//{host}")
+        ok = page.hostname == here.hostname and page.port in (None, page_port)
+    except ValueError:  # a port that is not a number
+        return {}
+    if not ok:
+        return {}
+    return {
+        "access-control-allow-origin": origin,
+        "access-control-allow-credentials": "true",
+        "vary": "Origin",
+    }
 
 
 async def _answer(send: Any, status: int, body: Any, headers: dict[str, str]) -> None:

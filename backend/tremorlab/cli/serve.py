@@ -107,6 +107,7 @@ def run_serve(args: argparse.Namespace) -> int:
         )
     if settings.stop_listener_host is None:
         settings = settings.model_copy(update={"stop_listener_host": args.host})
+    settings = settings.model_copy(update={"server_port": args.port})
     # Live sessions run their per-sample work on threads; a CPU-bound thread keeps the GIL for
     # the switch interval (5 ms by default) before a waiting reader can run. 1 ms bounds that
     # wait for the sample path at a small cost in throughput (bench/live.py measures both).

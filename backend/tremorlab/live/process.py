@@ -30,6 +30,7 @@ Safety across the process boundary:
 
 import asyncio
 import contextlib
+import errno
 import json
 import logging
 import multiprocessing
@@ -37,6 +38,7 @@ import multiprocessing.connection
 import os
 import socket
 import threading
+import time
 from pathlib import Path
 from typing import Any, Literal
 
@@ -139,13 +141,17 @@ def _child(
     pusher.start()
     threading.Thread(target=serve_urgent, name="live-urgent", daemon=True).start()
     if stop_socket is not None:
-        listener = _bind_stop_socket(stop_socket)
-        threading.Thread(
-            target=_serve_stop_socket,
-            args=(listener, session),
-            name="live-stop-socket",
-            daemon=True,
-        ).start()
+        try:
+            listener = _bind_stop_socket(stop_socket)
+        except OSError as err:  # the session runs on: its stops go through the server only
+            log.error("live session %s: no stop socket at %s: %s", session_id, stop_socket, err)
+        else:
+            threading.Thread(
+                target=_serve_stop_socket,
+                args=(listener, session),
+                name="live-stop-socket",
+                daemon=True,
+            ).start()
     try:
         while True:
             try:
@@ -191,8 +197,11 @@ def _serve_stop_socket(listener: socket.socket, session: LiveSession) -> None:
     while True:
         try:
             conn, _ = listener.accept()
-        except OSError:
-            return
+        except OSError as err:
+            if err.errno in (errno.EBADF, errno.EINVAL):  # the socket was closed: the end
+                return
+            time.sleep(0.01)  # out of descriptors or memory for a moment: try again
+            continue
         with conn:
             try:
                 conn.settimeout(1.0)

@@ -10,7 +10,8 @@
 import { live } from "../api/live";
 
 let listener: string | null = null; // the stop listener's origin, once looked up
-let lookedUp = false;
+let lookedUpAt = -Infinity; // Date.now() of the last lookup; without a listener, again after:
+const LOOKUP_AGAIN_MS = 30_000; // (it starts a moment after the server; a lookup may fail)
 
 /** Look up the stop listener (once the user is signed in); its origin, or null. */
 export async function findStopListener(
@@ -58,8 +59,8 @@ export interface EstopResult {
 /** Sessions the e-stop reaches; returns the function that forgets them. */
 export function rememberSessions(ids: number[]): () => void {
   ids.forEach((id) => known.add(id));
-  if (ids.length && !lookedUp) {
-    lookedUp = true; // ahead of any e-stop, so that pressing it never waits for the lookup
+  if (ids.length && !listener && Date.now() - lookedUpAt > LOOKUP_AGAIN_MS) {
+    lookedUpAt = Date.now(); // ahead of any e-stop, so that pressing it never waits for it
     void findStopListener();
   }
   return () => ids.forEach((id) => known.delete(id));
