@@ -85,7 +85,7 @@ def test_the_image_is_built_in_stages_and_runs_unprivileged() -> None:
     # an installed package has no frontend/dist beside it: the server must be told where it is
     assert "TREMORLAB_DASHBOARD_DIR=/app/frontend/dist" in env
     assert json.loads(args["VOLUME"]) == ["/data"]
-    assert args["EXPOSE"] == "8000"
+    assert args["EXPOSE"] == "8000 8001"  # the API and dashboard, the stop listener
     assert json.loads(args["CMD"]) == ["tremorlab", "serve", "--host", "0.0.0.0", "--port", "8000"]
     # nothing runs as root after USER, and the user is set before the command
     order = [i for i, _ in runtime]
