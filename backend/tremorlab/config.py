@@ -146,8 +146,9 @@ class Settings(BaseSettings):
         ge=0,
         le=65535,
         description=(
-            "TCP port of the stop listener: e-stop and FES disable in a process of their own "
-            "at the stop paths' real-time priority, so a stop never waits for a busy server "
+            "TCP port of the stop listener: e-stop and FES disable in a process of their own, "
+            "under SCHED_FIFO just below the live readers, so a stop never waits for a busy "
+            "server "
             "(docs/live.md). None: `tremorlab serve` uses its own port + 1 and an app embedded "
             "elsewhere (tests) runs none; 0: none."
         ),

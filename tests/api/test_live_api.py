@@ -89,10 +89,10 @@ def test_closed_loop_session_end_to_end(
     st = _wait(client, sid, clinician, lambda s: s["tracking"], 10)
     if probe_realtime(11).startswith("SCHED_FIFO"):  # the default priority is permitted here
         assert st["scheduling"] == {"reader": "SCHED_FIFO 10", "stop_paths": "SCHED_FIFO 11"}
-        # in the session's process: the reader at 10; the e-stop thread, the stop socket's
-        # (the stop listener's way in), the safety monitor and the stimulator driver's ack
-        # reader at 11; every other thread normal
-        assert _realtime_threads(st["process"]["pid"]) == [10, 11, 11, 11, 11]
+        # in the session's process: the reader at 10; the e-stop thread, the safety monitor
+        # and the stimulator driver's ack reader at 11; every other thread normal (no stop
+        # listener here, so no stop socket's thread: tests/api/test_stop_listener.py)
+        assert _realtime_threads(st["process"]["pid"]) == [10, 11, 11, 11]
     assert (
         client.post(f"{API}/live/sessions/{sid}/record", headers=clinician.headers).status_code
         == 200

@@ -13,10 +13,11 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.api.test_live_api import FAST_FES
+from tests.api.test_live_api import FAST_FES, _realtime_threads
 from tests.server import Server, free_port, make_user_token
 from tremorlab.api.stopauth import StopCredential, StopCredentials
 from tremorlab.api.stoplistener import MIRROR_MAX_AGE_S, _StopApp
+from tremorlab.scheduling import probe_realtime
 from tremorlab.store.credentials import secret_hash
 
 API = "/api/v1"
@@ -81,6 +82,10 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
 
 def test_an_estop_through_the_listener_stops_the_stimulator(rig: Rig) -> None:
     sid = rig.stimulating()
+    if probe_realtime(11).startswith("SCHED_FIFO"):  # the default priorities are permitted
+        # the reader at 10; the e-stop thread, the stop socket's (the listener's way in), the
+        # safety monitor and the stimulator driver's ack reader at 11
+        assert _realtime_threads(rig.status(sid)["process"]["pid"]) == [10, 11, 11, 11, 11]
     bearer = {"Authorization": f"Bearer {rig.token}"}
     t0 = time.monotonic()
     r = rig.listener.post(f"{API}/live/sessions/{sid}/estop", headers=bearer)

@@ -125,7 +125,7 @@ def _stop_listener(
     threads of the server: they have no stop sockets)."""
     if not settings.stop_listener_port or live.stop_socket_dir is None:
         return None
-    readers = settings.live_realtime_priority
+    readers = live.reader_priority
     return StopListener(
         host=settings.stop_listener_host or "127.0.0.1",
         port=settings.stop_listener_port,

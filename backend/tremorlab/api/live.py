@@ -74,9 +74,10 @@ class LiveManager:
         self.loop = loop
         self._running: dict[int, _Running] = {}
         self._lock = threading.Lock()
-        # each session process serves stops on a socket here too (the stop listener's way in)
+        # with a stop listener, each session process also serves stops on a socket here (the
+        # listener's way in; sessions as threads of the server have none)
         self.stop_socket_dir: Path | None = None
-        if settings.live_isolation == "process":
+        if settings.live_isolation == "process" and settings.stop_listener_port:
             self.stop_socket_dir = Path(tempfile.mkdtemp(prefix="tremorlab-stops-"))  # 0700
         # e-stops and FES disables run here, not on the shared worker threads (see stop_now)
         self._stop_threads = ThreadPoolExecutor(
@@ -140,11 +141,19 @@ class LiveManager:
         if self.stop_socket_dir is not None:
             shutil.rmtree(self.stop_socket_dir, ignore_errors=True)
 
+    @property
+    def reader_priority(self) -> int:
+        """The SCHED_FIFO priority of the sessions' readers; 0 when sessions run as threads of
+        the server (an e-stop reaches them on an ordinary thread: no real-time readers there,
+        they would outrank it)."""
+        if self.settings.live_isolation != "process":
+            return 0
+        return self.settings.live_realtime_priority
+
     def _stop_thread_start(self) -> None:
-        # with sessions in their own processes, their stop paths run one above the readers;
-        # the server's end of a stop does too (as threads of the server: no real time at all)
-        if self.settings.live_isolation == "process" and self.settings.live_realtime_priority:
-            try_realtime(self.settings.live_realtime_priority + 1)
+        # the server's end of a stop runs one above the readers, as the sessions' stop paths
+        if self.reader_priority:
+            try_realtime(self.reader_priority + 1)
 
     # -- access --------------------------------------------------------------------------------
     def get(self, session_id: int) -> AnySession:
@@ -224,13 +233,7 @@ class LiveManager:
             recording_path=live_recording_path(self.store.recordings_dir, row.id),
             channel=channel,
             fes=fes,
-            # as threads of the server, an e-stop arrives on an ordinary thread: no real-time
-            # readers there (they would outrank it)
-            realtime_priority=(
-                self.settings.live_realtime_priority
-                if self.settings.live_isolation == "process"
-                else 0
-            ),
+            realtime_priority=self.reader_priority,
         )
         hub = Hub(self.loop)
         session: AnySession

@@ -303,14 +303,14 @@ async def disable_fes(session_id: IdPath, request: Request, _user: StopUser) -> 
 class StopListenerOut(BaseModel):
     port: int | None = Field(
         description="The stop listener's TCP port on this server's host (null: none runs); "
-        "POST the same stop paths there first (docs/live.md)"
+        "POST the same stop paths there as well as here, at once (docs/live.md)"
     )
 
 
 @router.get(
     "/stop-listener",
     response_model=StopListenerOut,
-    summary="Where stops go first: the stop listener's port",
+    summary="The stop listener's port (e-stops sent there too)",
 )
 def stop_listener(request: Request, _user: CurrentUser) -> StopListenerOut:
     listener = getattr(request.app.state, "stop_listener", None)
@@ -326,9 +326,10 @@ def stop_listener(request: Request, _user: CurrentUser) -> StopListenerOut:
     summary="Emergency stop (any signed-in user, viewers included)",
 )
 async def estop(session_id: IdPath, request: Request, _user: StopUser) -> LiveStatus:
-    """Latched until reset. A stop path: authorised from the credentials this server has
-    verified (no database: it works while the database is down), and carried out on the
-    live manager's own stop threads (it never waits for the shared worker threads)."""
+    """Latched until reset. A stop path: the credential is checked on threads of its own, and
+    while the database is down or slow (``stop_auth_wait_s``) one this server verified before
+    is accepted; carried out on the live manager's own stop threads (it never waits for the
+    shared worker threads). The stop listener serves the same path on its own port."""
     return LiveStatus.model_validate(await _manager(request).stop_now(session_id, "estop"))
 
 
