@@ -34,11 +34,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.signal
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, save, timed, write_docs_section
 from tremorlab.cli.track import tracked_signal
-from tremorlab.recordings import read_recording
+from tremorlab.recordings import Recording, read_recording
 from tremorlab.tracking import TRACKERS, EKFTracker, make_tracker
 from tremorlab.tracking.evaluation import (
     WindowAgreement,
@@ -132,13 +133,77 @@ def _agreement_row(label: str, a: WindowAgreement) -> dict[str, Any]:
     }
 
 
+def _zero_padded_peak_hz(x: np.ndarray, fs: float, *, window: str, nperseg: int) -> float:
+    """The 3-12 Hz top of a Welch PSD of ``x`` ``(n,)`` or of the sum of its columns ``(n, c)``,
+    zero-padded to 0.025 Hz bins, Hz."""
+    f, p = scipy.signal.welch(
+        x,
+        fs,
+        window=window,
+        nperseg=nperseg,
+        noverlap=nperseg // 2,
+        nfft=max(nperseg, round(40 * fs)),
+        detrend="constant",
+        axis=0,
+    )
+    if p.ndim > 1:
+        p = p.sum(axis=1)
+    band = (f >= 3.0) & (f <= 12.0)
+    return float(f[band][np.argmax(p[band])])
+
+
+def reference_spread(
+    rec: Recording,
+    signal: np.ndarray,
+    starts: list[float],
+    freq_peak_hz: list[float],
+    ekf_hz: np.ndarray,
+) -> dict[str, Any]:
+    """How well defined each window's "Welch peak" is: the reference beside other reasonable
+    ways of taking the peak of the same window, their span, and the EKF's median against the
+    reference in the windows where they all agree within 0.3 Hz."""
+    fs = rec.fs_hz
+    gyro3 = np.column_stack([rec.channel(c.name) for c in rec.of_kind("gyro")])
+    n = round(WINDOW_S * fs)
+    rows = []
+    for start, paradigma_hz, ekf in zip(starts, freq_peak_hz, ekf_hz, strict=True):
+        i0 = round(start * fs)
+        x = signal[i0 : i0 + n]
+        ways = {
+            "reference": window_peak_hz(signal, fs, start, window_s=WINDOW_S),
+            "zero-padded": _zero_padded_peak_hz(x, fs, window="hamming", nperseg=n),
+            "Hann": _zero_padded_peak_hz(x, fs, window="hann", nperseg=n),
+            "three axes": _zero_padded_peak_hz(gyro3[i0 : i0 + n], fs, window="hamming", nperseg=n),
+            "2 s segments": _zero_padded_peak_hz(x, fs, window="hamming", nperseg=n // 2),
+            "0.5 s earlier": window_peak_hz(signal, fs, start - 0.5, window_s=WINDOW_S),
+            "0.5 s later": window_peak_hz(signal, fs, start + 0.5, window_s=WINDOW_S),
+            "ParaDigMa freq_peak": paradigma_hz,
+        }
+        values = np.array(list(ways.values()))
+        rows.append(
+            {
+                "start_s": start,
+                "ways_hz": {k: round(float(v), 2) for k, v in ways.items()},
+                "span_hz": round(float(values.max() - values.min()), 2),
+                "ekf_hz": round(float(ekf), 2),
+                "ekf_agrees": bool(abs(ekf - ways["reference"]) <= 0.5),
+            }
+        )
+    clear = [r for r in rows if r["span_hz"] <= 0.3]
+    return {
+        "windows": rows,
+        "clear_windows": len(clear),
+        "ekf_agrees_in_clear": sum(r["ekf_agrees"] for r in clear),
+        "broad_windows": sum(r["span_hz"] > 0.9 for r in rows),
+    }
+
+
 def real_recording() -> dict[str, Any]:
     """Every tracker, and the yardsticks, against the Welch peak of ParaDigMa's tremor windows."""
     rec = read_recording(PARADIGMA / "1.prepared_data" / "imu" / "imu_meta.json")
     with (PARADIGMA / "DERIVED_tremor_windows_decoded.csv").open() as f:
-        starts = [
-            float(r["window_start_s"]) for r in csv.DictReader(f) if r["pred_tremor_checked"] == "1"
-        ]
+        flagged = [r for r in csv.DictReader(f) if r["pred_tremor_checked"] == "1"]
+    starts = [float(r["window_start_s"]) for r in flagged]
     name, signal = tracked_signal(rec, None)
     fs = rec.fs_hz
     gyro = signal[: round((max(starts) + WINDOW_S) * fs)]
@@ -152,6 +217,12 @@ def real_recording() -> dict[str, Any]:
         label = "ekf" if tracker == "ekf" else f"{tracker} (defaults)"
         label += " (H = 1)" if options else ""
         rows.append(_agreement_row(label, agree(est.frequency_hz)))
+    # the same EKF switched on later: its course through these windows should not depend on it
+    for offset_s in (2.5, 5.0, 7.5):
+        k = round(offset_s * fs)
+        late_hz = make_tracker("ekf", fs).run(gyro[k:]).frequency_hz
+        late_hz = np.concatenate([np.full(k, math.nan), late_hz])
+        rows.append(_agreement_row(f"ekf, switched on {offset_s:g} s in", agree(late_hz)))
     yardsticks = []
     for window_s in (1.0, 2.0, 4.0):
         online_hz = causal_peak_frequency(gyro, fs, window_s=window_s, interval_s=0.5)
@@ -172,6 +243,13 @@ def real_recording() -> dict[str, Any]:
                 "estimate_hz": [_finite(round(float(v), 2)) for v in moved],
             }
         )
+    spread = reference_spread(
+        rec,
+        signal,
+        starts,
+        [float(r["freq_peak_hz"]) for r in flagged],
+        np.array(rows[0]["estimate_hz"]),
+    )
     return {
         "recording": "ParaDigMa PPP test recording, wrist gyroscope (" + name + ", rad/s)",
         "window_starts_s": starts,
@@ -179,6 +257,7 @@ def real_recording() -> dict[str, Any]:
         "tolerance_hz": 0.5,
         "trackers": rows,
         "yardsticks": yardsticks,
+        "reference_spread": spread,
     }
 
 
@@ -237,8 +316,9 @@ def markdown(result: dict[str, Any]) -> str:
         )
     lines.append("")
     lines.append(
-        "The p99/max steps are the twice-a-second lock checks (three 2 s periodograms); the "
-        "default engine is filterpy's EKF (it meets the target, see docs/tracking.md)."
+        "The p99/max steps are the twice-a-second lock checks (two or three 2 s periodograms); "
+        "the default engine is filterpy's EKF. Whether the target is met, and on which machines, "
+        "is in docs/tracking.md (Speed and profile)."
     )
     real = result["real_recording"]
     lines += [
@@ -265,6 +345,26 @@ def markdown(result: dict[str, Any]) -> str:
         "The last rows are yardsticks, not trackers: the reference's own method run online, and "
         "the reference of the same window 0.5 s or 1 s earlier or later.",
     ]
+    spread = real["reference_spread"]
+    ways = list(spread["windows"][0]["ways_hz"])
+    lines += [
+        "",
+        "How well defined the reference is: the peak of each window taken in other reasonable "
+        "ways (zero-padded to 0.025 Hz bins unless it is the reference's own 0.25 Hz grid), Hz. "
+        f"{spread['broad_windows']} of {len(spread['windows'])} windows span more than 0.9 Hz; "
+        f"in the {spread['clear_windows']} that span at most 0.3 Hz the EKF agrees in "
+        f"{spread['ekf_agrees_in_clear']}.",
+        "",
+        "| window | " + " | ".join(ways) + " | span | EKF |",
+        "|---|" + "---|" * (len(ways) + 2),
+    ]
+    for r in spread["windows"]:
+        mark = "" if r["ekf_agrees"] else " (miss)"
+        lines.append(
+            f"| {r['start_s']:g} s | "
+            + " | ".join(f"{r['ways_hz'][w]:.2f}" for w in ways)
+            + f" | {r['span_hz']:.2f} | {r['ekf_hz']:.2f}{mark} |"
+        )
     return "\n".join(lines)
 
 

@@ -172,9 +172,12 @@ class Server:
 def start_virtual_session(c: httpx.Client, patient_code: str, rate_hz: float = 200.0) -> int:
     """A new patient and a live session on the virtual patient at ``rate_hz``; its id."""
     pid = c.post(f"{API}/patients", json={"code": patient_code}).json()["id"]
+    # the answer comes once the session's own process runs (spawned: it imports numpy, scipy
+    # and filterpy afresh), 7 s on a slow day's CI machine: more than httpx's default 5 s
     r = c.post(
         f"{API}/live/sessions",
         json={"patient_id": pid, "source": {"kind": "virtual", "rate_hz": rate_hz}},
+        timeout=60.0,
     )
     assert r.status_code == 201, r.text
     sid: int = r.json()["session_id"]

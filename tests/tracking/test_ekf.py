@@ -64,7 +64,59 @@ def test_relocks_after_tremor_stops_and_restarts_elsewhere() -> None:
     back = t >= 18  # three seconds after the restart
     assert np.max(np.abs(est.frequency_hz[back] - 7.5)) < 0.2
     assert accuracy_percent(s_t[back], est.s_t[back]) > 90.0
-    assert tracker.relocks >= 1
+    # through the silence the frequency's variance grew; the walk finds 7.5 Hz by itself, and
+    # no noise peak of the silence moved the tracker (the lock checks need a dominant peak)
+    assert tracker.relocks == 0
+
+
+def _jump(f1_hz: float, f2_hz: float, **options: object) -> tuple[EKFTracker, np.ndarray]:
+    """A tremor jumping from f1 to f2 at 15 s (no pause), 25 s at 100 Hz, 2% noise; returns the
+    tracker and its frequency estimate three seconds after the jump onwards."""
+    fs = 100.0
+    t = np.arange(round(25 * fs)) / fs
+    s_t = tremor_signal(np.where(t < 15, f1_hz, f2_hz), fs)
+    tracker = EKFTracker(fs, **options)  # type: ignore[arg-type]
+    est = tracker.run(s_t + 0.02 * np.random.default_rng(7).standard_normal(t.size))
+    return tracker, est.frequency_hz[t >= 18]
+
+
+def test_a_far_jump_down_is_relocked() -> None:
+    # 10 -> 3 Hz: too far for the frequency's walk, below the fundamental: the re-lock does it
+    tracker, after = _jump(10.0, 3.0)
+    assert tracker.relocks == 1 and tracker.promotions == 0
+    assert np.max(np.abs(after - 3.0)) < 0.05
+    # without the check the filter is still 0.5 Hz off three seconds later
+    _, unchecked = _jump(10.0, 3.0, relock=False)
+    assert np.max(np.abs(unchecked - 3.0)) > 0.4
+
+
+def test_a_jump_up_to_a_harmonic_is_promoted() -> None:
+    # 5 -> 16 Hz: the fundamental settles at 8 Hz with 16 Hz as its second harmonic, then the
+    # sub-harmonic check makes the harmonic the fundamental
+    tracker, after = _jump(5.0, 16.0)
+    assert tracker.promotions >= 1
+    assert np.max(np.abs(after - 16.0)) < 0.05
+    _, unchecked = _jump(5.0, 16.0, relock=False)
+    assert np.max(np.abs(unchecked - 16.0)) > 7.0  # stuck at 8 Hz
+
+
+def test_near_equal_peaks_do_not_move_the_lock() -> None:
+    # tremors at 4 and 7 Hz whose amplitudes trade places every 5 s (between 0.6 and 1): the
+    # window's peak moves between them, but neither ever stands 20 dB above the other
+    fs = 100.0
+    t = np.arange(round(60 * fs)) / fs
+    swing = 0.5 + 0.5 * np.sin(2 * np.pi * 0.1 * t)
+    s = (1 - 0.4 * swing) * tremor_signal(np.full(t.size, 4.0), fs) + (
+        1 - 0.4 * (1 - swing)
+    ) * tremor_signal(np.full(t.size, 7.0), fs)
+    s = s + 0.05 * np.random.default_rng(8).standard_normal(t.size)
+    tracker = EKFTracker(fs)
+    tracker.run(s)
+    assert tracker.relocks == 0 and tracker.promotions == 0
+    # with a 10 dB margin the same signal moves it (to and fro: 3.5 Hz with 7 Hz as harmonic)
+    loose = EKFTracker(fs, lock_dominance_db=10.0)
+    loose.run(s)
+    assert loose.relocks + loose.promotions > 0
 
 
 def test_missing_samples_are_predicted_and_no_nan_leaves() -> None:
@@ -192,3 +244,5 @@ def test_bad_options_are_refused() -> None:
         EKFTracker(100.0, voluntary_cutoff_hz=3.0)
     with pytest.raises(AnalysisError, match="sampling rate"):
         EKFTracker(0.0)
+    with pytest.raises(AnalysisError, match="dominance"):
+        EKFTracker(100.0, lock_dominance_db=math.nan)

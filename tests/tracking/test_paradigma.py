@@ -43,17 +43,36 @@ def ekf(gyro: np.ndarray, paradigma: Recording, starts: list[float]) -> WindowAg
 
 def test_ekf_frequency_in_paradigma_tremor_windows(ekf: WindowAgreement) -> None:
     assert np.isfinite(ekf.reference_hz).all()
-    # measured: 10 of 15 within 0.5 Hz, median error 0.20 Hz. The reference itself moves:
-    # the same window's peak 0.5 s later agrees with it in 11 of 15, and the same Welch peak
-    # run online over the last 4 / 2 / 1 s in 10 / 12 / 12 (bench/tracking.py, docs/tracking.md)
-    assert ekf.agree >= 10, ekf.error_hz
-    assert ekf.median_error_hz < 0.25
+    # measured: 13 of 15 within 0.5 Hz, median error 0.27 Hz. The two misses: at 172 s the
+    # Welch peak (6.9 Hz) stands 0.9 dB above a lobe at 3.7 Hz and ParaDigMa's own freq_peak
+    # is 3.5 Hz; at 280 s a movement jerk of about 20 times the tremor's amplitude (278.25 s)
+    # holds the filter near 2.8 Hz (docs/tracking.md)
+    assert ekf.agree >= 13, ekf.error_hz
+    missed = ekf.start_s[ekf.error_hz > ekf.tolerance_hz]
+    assert set(missed.tolist()) <= {172.0, 280.0}, missed
+    assert ekf.median_error_hz < 0.30
+
+
+def test_ekf_agreement_does_not_depend_on_when_the_tracker_started(
+    gyro: np.ndarray, paradigma: Recording, starts: list[float]
+) -> None:
+    # the same windows, the tracker switched on 0, 2.5, 5 or 7.5 s into the recording: the
+    # lock checks act only on a dominant peak, so the course through the weak, broad tremor of
+    # these windows is the same (before they did, these counts were 10, 10, 9, 9)
+    fs = paradigma.fs_hz
+    counts = []
+    for offset_s in (0.0, 2.5, 5.0, 7.5):
+        k = round(offset_s * fs)
+        f = EKFTracker(fs, engine="fast").run(gyro[k:]).frequency_hz
+        f = np.concatenate([np.full(k, np.nan), f])
+        counts.append(window_agreement(f, gyro, fs, starts, window_s=WINDOW_S).agree)
+    assert counts == [13, 13, 13, 13]
 
 
 def test_ekf_agrees_with_the_reference_more_often_than_every_baseline(
     ekf: WindowAgreement, gyro: np.ndarray, paradigma: Recording, starts: list[float]
 ) -> None:
-    # measured: EKF 10 of 15 (median error 0.20 Hz); WFLC 7 (0.58), BMFLC 8 (0.49),
+    # measured: EKF 13 of 15 (median error 0.27 Hz); WFLC 7 (0.58), BMFLC 8 (0.49),
     # KF-BMFLC 9 (0.45), all with their defaults
     baselines = [name for name in TRACKERS if name != EKFTracker.name]
     assert len(baselines) == 3

@@ -69,15 +69,17 @@ class EKFTracker(Tracker):
     relock : bool
         Every ``relock_interval_s`` (default 0.5 s) the last ``relock_window_s`` (2 s) are
         examined (:mod:`tremorlab.tracking.locking`): the noise levels are re-estimated, then,
-        with ``relock``, three checks run in turn. (1) Sub-harmonic lock: harmonic h carries
-        more than twice the fundamental's power and the window's peak is at h f̂: harmonic h
+        with ``relock``, two checks run in turn, both only when the window's peak stands at
+        least ``lock_dominance_db`` (20 dB) above the window's spectrum at f̂
+        (:meth:`~tremorlab.tracking.locking.WindowLevels.dominance_db`: the tracker is on
+        nothing, not on one of several near-equal peaks). (1) Sub-harmonic lock: harmonic h
+        carries more than twice the fundamental's power and the peak is at h f̂: harmonic h
         becomes the fundamental (an exact re-parametrisation of the state). (2) A peak at least
         ``relock_prominence_db`` (6 dB) above its flanks, more than ``relock_tolerance_hz``
         (0.5 Hz) from f̂, of which the tremor estimate carries less than ``relock_explained``
         (half) of the power: re-initialise the tremor states there from a least-squares fit of
-        the last ``relock_fit_s`` (0.5 s). (3) The coefficients' power differs more than
-        ``resync_power_ratio`` (2x) from such a fit at f̂, beyond the fit's noise: refit the
-        coefficients (ω kept).
+        the last ``relock_fit_s`` (0.5 s). Amplitude changes need no check: the coefficients'
+        adaptive walk (``adapt_coefficients``) follows them.
     offset_time_s : float, s
         The signal's slow mean (an exponential average over about this time) is removed before
         the filter and added back to ``s_v``: the voluntary model is zero-mean, and a sensor
@@ -125,7 +127,7 @@ class EKFTracker(Tracker):
         offset_time_s: float = 5.0,
         relock_tolerance_hz: float = 0.5,
         relock_fit_s: float = 0.5,
-        resync_power_ratio: float = 2.0,
+        lock_dominance_db: float = 20.0,
         adapt_coefficients: bool = True,
         nis_time_s: float = 0.05,
         nis_max: float = 1000.0,
@@ -142,6 +144,11 @@ class EKFTracker(Tracker):
             )
         if engine not in ("fast", "filterpy"):
             raise AnalysisError(f"the EKF engine must be 'fast' or 'filterpy', not '{engine}'")
+        if not (math.isfinite(lock_dominance_db) and lock_dominance_db >= 0):
+            raise AnalysisError(
+                f"the lock checks' dominance must be a finite number of dB >= 0, "
+                f"not {lock_dominance_db}"
+            )
         if scale is not None and not (math.isfinite(scale) and scale > 0):
             raise AnalysisError(f"the signal scale must be a positive number, not {scale}")
         self.band_hz = (lo, hi)
@@ -158,7 +165,7 @@ class EKFTracker(Tracker):
         self._offset_alpha = min(1.0, 1.0 / (offset_time_s * self.fs_hz))
         self.relock_tolerance_hz = relock_tolerance_hz
         self.n_fit = max(8, min(self.n_window, round(relock_fit_s * self.fs_hz)))
-        self.resync_power_ratio = resync_power_ratio
+        self.lock_dominance_db = float(lock_dominance_db)
         self.adapt_coefficients = adapt_coefficients
         self._nis_alpha = min(1.0, 1.0 / (nis_time_s * self.fs_hz))
         self.nis_max = nis_max
@@ -183,7 +190,6 @@ class EKFTracker(Tracker):
         self.x[m.i_w] = TWO_PI * self.initial_frequency_hz
         self.P = np.eye(m.n)
         self.relocks = 0
-        self.resyncs = 0
         self.promotions = 0
         self._nis = 1.0
         self._set_levels(None)
@@ -238,16 +244,10 @@ class EKFTracker(Tracker):
         self._set_tremor(a, b, f0)
         self._ready = True
 
-    def _set_tremor(
-        self, a: FloatArray, b: FloatArray, frequency_hz: float, *, keep_frequency: bool = False
-    ) -> None:
-        """Tremor states from a fit with φ = 0 at the current sample; their covariance afresh
-        (with ``keep_frequency``, ω and φ keep their variances: only the coefficients reset)."""
+    def _set_tremor(self, a: FloatArray, b: FloatArray, frequency_hz: float) -> None:
+        """Tremor states from a fit with φ = 0 at the current sample; their covariance afresh."""
         m = self.model
-        reset = [m.i_st, *range(1, 1 + 2 * m.H)]
-        if not keep_frequency:
-            reset += [m.i_w, m.i_phi]
-        w_var, phi_var = self.P[m.i_w, m.i_w], self.P[m.i_phi, m.i_phi]
+        reset = [m.i_st, *range(1, 1 + 2 * m.H), m.i_w, m.i_phi]
         self.x[m.i_a] = a
         self.x[m.i_b] = b
         self.x[m.i_w] = TWO_PI * frequency_hz
@@ -259,65 +259,46 @@ class EKFTracker(Tracker):
         coef_var = (0.5 * self.scale) ** 2
         for i in range(1, 1 + 2 * m.H):
             self.P[i, i] = coef_var
-        if keep_frequency:
-            # φ restarts at 0: its cross-covariances are void, its variance is kept
-            self.P[m.i_phi, :] = 0.0
-            self.P[:, m.i_phi] = 0.0
-            self.P[m.i_w, m.i_w], self.P[m.i_phi, m.i_phi] = w_var, phi_var
-        else:
-            self.P[m.i_w, m.i_w] = (TWO_PI * 0.5) ** 2
-            self.P[m.i_phi, m.i_phi] = 0.1**2
+        self.P[m.i_w, m.i_w] = (TWO_PI * 0.5) ** 2
+        self.P[m.i_phi, m.i_phi] = 0.1**2
         self._kf = None
 
     def _check_lock(self) -> None:
-        """Levels, then the three lock checks (sub-harmonic, frequency, amplitude)."""
+        """Levels, then the two lock checks (sub-harmonic, frequency)."""
         m = self.model
         z = self._window(self._z, self.n_window)
-        u = z - self._window(self._sv, self.n_window)
         levels = window_levels(z, self.fs_hz, self.band_hz)
         if levels is None:
             return
         self._set_levels(levels)
-        if not self.relock:
+        cand = levels.peak
+        if not self.relock or cand is None:
             return
         f_hat = float(self.x[m.i_w]) / TWO_PI
+        # Both checks act only on a peak that dominates the window at f̂ (the tracker is on
+        # nothing there); among near-equal peaks the filter keeps its own course.
+        if levels.dominance_db(f_hat) < self.lock_dominance_db:
+            return
         # 1. Locked on a sub-harmonic: harmonic h carries more than twice the fundamental's
         #    power and the window's spectral peak is there, at h f̂.
-        cand = levels.peak
         harmonic_power = self.x[m.i_a] ** 2 + self.x[m.i_b] ** 2
         h = int(np.argmax(harmonic_power)) + 1
         if (
             h > 1
             and harmonic_power[h - 1] > 2.0 * harmonic_power[0]
-            and cand is not None
             and abs(cand.frequency_hz - h * f_hat) <= self.relock_tolerance_hz
         ):
             self._promote_harmonic(h)
             return
-        clear = cand is not None and cand.prominence_db >= self.relock_prominence_db
         # 2. A clear peak elsewhere that the tremor estimate does not carry: re-lock there.
         if (
-            clear
-            and cand is not None
+            cand.prominence_db >= self.relock_prominence_db
             and abs(cand.frequency_hz - f_hat) > self.relock_tolerance_hz
             and explained_fraction(self._window(self._st, self.n_window), self.fs_hz, cand)
             < self.relock_explained
         ):
+            u = z - self._window(self._sv, self.n_window)
             self._relock(cand.frequency_hz, u)
-            return
-        # 3. The amplitude is off by more than the ratio (tremor started or stopped) and by more
-        #    than the noise of the fit (each coefficient's variance is about 2σ²/n): refit.
-        recent = u[-self.n_fit :]
-        a, b, _ = fit_harmonics(recent, self.fs_hz, f_hat, m.H, poly_order=0)
-        fit_power = 0.25 * float(a @ a + b @ b)
-        model_power = 0.25 * float(harmonic_power.sum())
-        ratio = self.resync_power_ratio
-        fit_noise = m.H * self.noise_std**2 / recent.size
-        if (fit_power > ratio * model_power or model_power > ratio * fit_power) and abs(
-            fit_power - model_power
-        ) > 10.0 * fit_noise:
-            self._set_tremor(a, b, f_hat, keep_frequency=True)
-            self.resyncs += 1
 
     def _promote_harmonic(self, h: int) -> None:
         """Re-parametrise a sub-harmonic lock: harmonic h becomes the fundamental.

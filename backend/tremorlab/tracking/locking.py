@@ -3,7 +3,9 @@
 The EKF starts from the Welch peak of its first second and, while it runs, looks twice a second
 at the last two seconds: if the measured tremor band has a clear peak away from the tracked
 frequency that the filter's tremor estimate does not carry, the tracker is not locked (the
-tremor stopped and restarted elsewhere, or jumped) and re-initialises there. The same window
+tremor stopped and restarted elsewhere, or jumped) and re-initialises there; but only onto a
+peak that dominates the spectrum at the tracked frequency (:meth:`WindowLevels.dominance_db`),
+so that on a broad tremor with several near-equal peaks it keeps its course. The same window
 gives the levels the EKF's noise is scaled to (tremor band RMS, white-noise floor, slow motion).
 """
 
@@ -53,12 +55,41 @@ class WindowLevels:
         exponential, median = ln 2 × mean, so ``σ² = median / ln 2 × fs / 2``.
     slow_rms : float
         RMS below the band (the voluntary motion), mean included.
+    frequency_hz, psd : (f,) arrays, Hz and signal unit²/Hz
+        The detrended window's periodogram (for :meth:`dominance_db`).
     """
 
     peak: LockCandidate | None
     band_rms: float
     noise_std: float
     slow_rms: float
+    frequency_hz: FloatArray
+    psd: FloatArray
+
+    def level_at(self, frequency_hz: float) -> float:
+        """The window's highest PSD within one bin of ``frequency_hz``, signal unit²/Hz."""
+        df = float(self.frequency_hz[1] - self.frequency_hz[0])
+        near = np.abs(self.frequency_hz - frequency_hz) <= df
+        return float(self.psd[near].max()) if near.any() else 0.0
+
+    def dominance_db(self, frequency_hz: float) -> float:
+        """How far the peak stands above the window's PSD at ``frequency_hz``, dB (each level
+        the highest bin within one bin of its frequency); 0 without a peak, inf over an empty
+        bin.
+
+        The lock checks act only on a peak that dominates the tracked frequency this way. A
+        periodogram's ordinates are exponentially distributed (χ² with 2 degrees of freedom):
+        of two bins with the same true power, one exceeds the other by a factor r with
+        probability 1 / (1 + r), 9% for 10 dB and 1% for 20 dB. On a broad, weak tremor (peaks
+        within a few dB of each other) a smaller margin moves the tracker between them at
+        random.
+        """
+        if self.peak is None:
+            return 0.0
+        top, here = self.level_at(self.peak.frequency_hz), self.level_at(frequency_hz)
+        if here <= 0:
+            return math.inf
+        return 10.0 * math.log10(top / here) if top > 0 else -math.inf
 
 
 def _detrended(x: FloatArray) -> FloatArray:
@@ -98,7 +129,14 @@ def window_levels(
             power=peak.power,
             prominence_db=prom if prom is not None else 0.0,
         )
-    return WindowLevels(peak=cand, band_rms=band_rms, noise_std=noise_std, slow_rms=slow_rms)
+    return WindowLevels(
+        peak=cand,
+        band_rms=band_rms,
+        noise_std=noise_std,
+        slow_rms=slow_rms,
+        frequency_hz=f,
+        psd=p,
+    )
 
 
 def explained_fraction(estimate: FloatArray, fs_hz: float, candidate: LockCandidate) -> float:
