@@ -9,6 +9,7 @@ from scipy import signal
 from tremorlab.errors import AnalysisError
 from tremorlab.tracking import EKFTracker, NoiseLevels
 from tremorlab.tracking.evaluation import accuracy_percent, rms, score
+from tremorlab.tracking.locking import window_levels
 from tremorlab.tracking.model import HarmonicModel
 from tremorlab.tracking.scenarios import make_scenario, tremor_signal
 
@@ -98,6 +99,24 @@ def test_a_jump_up_to_a_harmonic_is_promoted() -> None:
     assert np.max(np.abs(after - 16.0)) < 0.05
     _, unchecked = _jump(5.0, 16.0, relock=False)
     assert np.max(np.abs(unchecked - 16.0)) > 7.0  # stuck at 8 Hz
+
+
+def test_dominance_of_the_window_peak() -> None:
+    # a 6 Hz sine over 2 s at 100 Hz: the Hamming window's sidelobes are 43 dB down, so 3 Hz
+    # (where nothing is) lies far below the peak and the peak's own frequency is 0 dB
+    fs = 100.0
+    t = np.arange(200) / fs
+    sine = np.sin(2 * np.pi * 6.0 * t)
+    levels = window_levels(sine, fs, (2.0, 20.0))
+    assert levels is not None and levels.peak is not None
+    assert abs(levels.peak.frequency_hz - 6.0) < 0.01
+    assert levels.dominance_db(6.0) == 0.0
+    assert levels.dominance_db(3.0) > 40.0
+    # two sines of equal amplitude: neither dominates the other
+    both = window_levels(sine + np.sin(2 * np.pi * 9.0 * t + 1.0), fs, (2.0, 20.0))
+    assert both is not None and both.peak is not None
+    other = 6.0 if abs(both.peak.frequency_hz - 9.0) < 0.1 else 9.0
+    assert abs(both.dominance_db(other)) < 0.5
 
 
 def test_near_equal_peaks_do_not_move_the_lock() -> None:
