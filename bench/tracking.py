@@ -153,24 +153,21 @@ def _zero_padded_peak_hz(x: np.ndarray, fs: float, *, window: str, nperseg: int)
 
 
 def reference_spread(
-    rec: Recording,
-    signal: np.ndarray,
-    starts: list[float],
-    freq_peak_hz: list[float],
-    ekf_hz: np.ndarray,
+    rec: Recording, signal: np.ndarray, ekf: WindowAgreement, freq_peak_hz: list[float]
 ) -> dict[str, Any]:
-    """How well defined each window's "Welch peak" is: the reference beside other reasonable
-    ways of taking the peak of the same window, their span, and the EKF's median against the
-    reference in the windows where they all agree within 0.3 Hz."""
+    """How well defined each window's "Welch peak" is: the reference (``ekf.reference_hz``)
+    beside other reasonable ways of taking the peak of the same window, their span, and the
+    EKF's agreement with the reference in the windows where they all agree within 0.3 Hz."""
     fs = rec.fs_hz
     gyro3 = np.column_stack([rec.channel(c.name) for c in rec.of_kind("gyro")])
     n = round(WINDOW_S * fs)
     rows = []
-    for start, paradigma_hz, ekf in zip(starts, freq_peak_hz, ekf_hz, strict=True):
+    agrees = ekf.error_hz <= ekf.tolerance_hz
+    for k, (start, paradigma_hz) in enumerate(zip(ekf.start_s, freq_peak_hz, strict=True)):
         i0 = round(start * fs)
         x = signal[i0 : i0 + n]
         ways = {
-            "reference": window_peak_hz(signal, fs, start, window_s=WINDOW_S),
+            "reference": ekf.reference_hz[k],
             "zero-padded": _zero_padded_peak_hz(x, fs, window="hamming", nperseg=n),
             "Hann": _zero_padded_peak_hz(x, fs, window="hann", nperseg=n),
             "three axes": _zero_padded_peak_hz(gyro3[i0 : i0 + n], fs, window="hamming", nperseg=n),
@@ -182,11 +179,11 @@ def reference_spread(
         values = np.array(list(ways.values()))
         rows.append(
             {
-                "start_s": start,
+                "start_s": float(start),
                 "ways_hz": {k: round(float(v), 2) for k, v in ways.items()},
                 "span_hz": round(float(values.max() - values.min()), 2),
-                "ekf_hz": round(float(ekf), 2),
-                "ekf_agrees": bool(abs(ekf - ways["reference"]) <= 0.5),
+                "ekf_hz": round(float(ekf.estimate_hz[k]), 2),
+                "ekf_agrees": bool(agrees[k]),
             }
         )
     clear = [r for r in rows if r["span_hz"] <= 0.3]
@@ -212,11 +209,13 @@ def real_recording() -> dict[str, Any]:
         return window_agreement(frequency_hz, gyro, fs, starts, window_s=WINDOW_S)
 
     rows = []
+    agreements = {}
     for tracker, options in [(n, {}) for n in TRACKERS] + [("ekf", {"n_harmonics": 1})]:
         est = make_tracker(tracker, fs, **options).run(gyro)
         label = "ekf" if tracker == "ekf" else f"{tracker} (defaults)"
         label += " (H = 1)" if options else ""
-        rows.append(_agreement_row(label, agree(est.frequency_hz)))
+        agreements[label] = agree(est.frequency_hz)
+        rows.append(_agreement_row(label, agreements[label]))
     # the same EKF switched on later: its course through these windows should not depend on it
     for offset_s in (2.5, 5.0, 7.5):
         k = round(offset_s * fs)
@@ -228,7 +227,7 @@ def real_recording() -> dict[str, Any]:
         online_hz = causal_peak_frequency(gyro, fs, window_s=window_s, interval_s=0.5)
         label = f"Welch peak of the last {window_s:g} s, online"
         yardsticks.append(_agreement_row(label, agree(online_hz)))
-    reference = np.array([window_peak_hz(gyro, fs, s, window_s=WINDOW_S) for s in starts])
+    reference = agreements["ekf"].reference_hz
     for shift_s in (-1.0, -0.5, 0.5, 1.0):
         moved = np.array(
             [window_peak_hz(signal, fs, s + shift_s, window_s=WINDOW_S) for s in starts]
@@ -244,11 +243,7 @@ def real_recording() -> dict[str, Any]:
             }
         )
     spread = reference_spread(
-        rec,
-        signal,
-        starts,
-        [float(r["freq_peak_hz"]) for r in flagged],
-        np.array(rows[0]["estimate_hz"]),
+        rec, signal, agreements["ekf"], [float(r["freq_peak_hz"]) for r in flagged]
     )
     return {
         "recording": "ParaDigMa PPP test recording, wrist gyroscope (" + name + ", rad/s)",

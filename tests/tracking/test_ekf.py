@@ -1,6 +1,7 @@
 """The EKF of Bó & Poignet: the figures the issue asks for, robustness, and its own algebra."""
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -70,13 +71,13 @@ def test_relocks_after_tremor_stops_and_restarts_elsewhere() -> None:
     assert tracker.relocks == 0
 
 
-def _jump(f1_hz: float, f2_hz: float, **options: object) -> tuple[EKFTracker, np.ndarray]:
+def _jump(f1_hz: float, f2_hz: float, **options: Any) -> tuple[EKFTracker, np.ndarray]:
     """A tremor jumping from f1 to f2 at 15 s (no pause), 25 s at 100 Hz, 2% noise; returns the
     tracker and its frequency estimate three seconds after the jump onwards."""
     fs = 100.0
     t = np.arange(round(25 * fs)) / fs
     s_t = tremor_signal(np.where(t < 15, f1_hz, f2_hz), fs)
-    tracker = EKFTracker(fs, **options)  # type: ignore[arg-type]
+    tracker = EKFTracker(fs, **options)
     est = tracker.run(s_t + 0.02 * np.random.default_rng(7).standard_normal(t.size))
     return tracker, est.frequency_hz[t >= 18]
 
