@@ -9,7 +9,8 @@ Each baseline appears twice: with its defaults (published values where published
 "oracle", the best accuracy over a sweep of its parameters chosen per scenario (an upper bound
 no real setting reaches: the fairest comparison we can give them). The EKF has its defaults only.
 
-Speed: the EKF's ``step`` median over a 60 s, 100 Hz signal (each engine) and ``run`` on it.
+Speed: the EKF's ``step`` median over a 60 s, 100 Hz signal (each engine), ``run`` on it, and a
+cProfile of ``run`` (where the time goes), beside the machine's pace (``sum(range(10**6))``).
 
 Real recording: on the ParaDigMa wrist gyroscope (tests/data/paradigma_ppp), how often each
 tracker's median frequency in ParaDigMa's 15 tremor windows is within 0.5 Hz of the window's
@@ -23,10 +24,12 @@ Prints JSON; ``--write-docs`` also updates docs/benchmarks.md.
 from __future__ import annotations
 
 import argparse
+import cProfile
 import csv
 import itertools
 import json
 import math
+import pstats
 import statistics
 import sys
 import time
@@ -98,10 +101,48 @@ def oracle(name: str, sc: Scenario) -> dict[str, Any]:
     return best
 
 
+#: the functions whose cumulative share of the EKF's ``run`` the profile reports
+PROFILED = {
+    ("EKF.py", "update"): "filterpy update",
+    ("EKF.py", "predict"): "filterpy predict",
+    ("_basic.py", "inv"): "scipy.linalg.inv (1×1 S)",
+    ("copy.py", "deepcopy"): "deepcopy",
+    ("ekf.py", "_step_filterpy"): "our filterpy wrapper (incl. filterpy)",
+    ("ekf.py", "_step_fast"): "fast engine predict + update",
+    ("model.py", "transition"): "model transition",
+    ("model.py", "jacobian"): "model Jacobian",
+    ("ekf.py", "_check_lock"): "lock checks",
+}
+
+
+def profile(engine: str, x: np.ndarray) -> dict[str, float]:
+    """cProfile of ``run`` on ``x``: cumulative share (%) of the total for each PROFILED
+    function that ran (shares nest: the wrapper includes filterpy's update)."""
+    tracker = EKFTracker(FS_HZ, engine=engine)  # type: ignore[arg-type]
+    prof = cProfile.Profile()
+    prof.enable()
+    tracker.run(x)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    total = max(ct for (_f, _l, fn), (_cc, _nc, _tt, ct, _c) in stats.stats.items() if fn == "run")
+    shares: dict[str, float] = {}
+    for (file, _line, fn), (_cc, _nc, _tt, ct, _callers) in stats.stats.items():
+        label = PROFILED.get((Path(file).name, fn))
+        if label is not None:
+            shares[label] = round(100.0 * ct / total, 1)
+    return dict(sorted(shares.items(), key=lambda kv: -kv[1]))
+
+
 def speed() -> dict[str, Any]:
     sc = make_scenario("voluntary", fs_hz=FS_HZ, duration_s=60.0, seed=SEED)
-    out: dict[str, Any] = {}
-    for engine in ("filterpy", "fast"):
+    # the machine's own pace, to compare runs across machines (10-15 ms is usual; 30+ is slow)
+    out: dict[str, Any] = {
+        "python_sum_range_1e6_ms": round(
+            1e3 * timed(lambda: sum(range(10**6)), repeat=5)["median_s"], 1
+        ),
+        "engines": {},
+    }
+    for engine in ("fast", "filterpy"):
         tracker = EKFTracker(FS_HZ, engine=engine)
         run = timed(lambda tr=tracker: (tr.reset(), tr.run(sc.measured)), repeat=3)
         tracker.reset()
@@ -110,11 +151,12 @@ def speed() -> dict[str, Any]:
             t0 = time.perf_counter_ns()
             tracker.step(float(v))
             steps.append(time.perf_counter_ns() - t0)
-        out[engine] = {
+        out["engines"][engine] = {
             "step_median_us": round(statistics.median(steps) / 1000, 1),
             "step_p99_us": round(float(np.percentile(steps, 99)) / 1000, 1),
             "step_max_us": round(max(steps) / 1000, 1),
             "run_60s_100hz_s": round(run["median_s"], 3),
+            "profile_percent": profile(engine, sc.measured),
         }
     return out
 
@@ -304,17 +346,22 @@ def markdown(result: dict[str, Any]) -> str:
         "| EKF engine | step median | step p99 | step max | run, 60 s at 100 Hz | target |",
         "|---|---|---|---|---|---|",
     ]
-    for engine, r in s.items():
+    for engine, r in s["engines"].items():
         lines.append(
             f"| {engine} | {r['step_median_us']:.1f} µs | {r['step_p99_us']:.0f} µs | "
             f"{r['step_max_us']:.0f} µs | {r['run_60s_100hz_s']:.3f} s | ≤ 100 µs, < 1 s |"
         )
-    lines.append("")
-    lines.append(
-        "The p99/max steps are the twice-a-second lock checks (two or three 2 s periodograms); "
-        "the default engine is filterpy's EKF. Whether the target is met, and on which machines, "
-        "is in docs/tracking.md (Speed and profile)."
-    )
+    lines += [
+        "",
+        "The p99/max steps are the twice-a-second lock checks (two or three 2 s periodograms). "
+        "The default engine is `fast`; filterpy's EKF is the reference it is tested against. "
+        f"This machine's pace: `sum(range(10**6))` {s['python_sum_range_1e6_ms']} ms "
+        "(10-15 ms is usual). cProfile of `run`, cumulative share of the total (shares nest):",
+        "",
+    ]
+    for engine, r in s["engines"].items():
+        shares = ", ".join(f"{k} {v} %" for k, v in r["profile_percent"].items())
+        lines.append(f"- {engine}: {shares}")
     real = result["real_recording"]
     lines += [
         "",

@@ -1,10 +1,12 @@
 """The EKF of Bó & Poignet: tremor (harmonic model, carried phase) and voluntary motion at once.
 
 See :mod:`tremorlab.tracking.model` for the state vector and equations and ``docs/tracking.md``
-for the noise levels and why. The filter runs on filterpy's
-:class:`~filterpy.kalman.ExtendedKalmanFilter` (``engine="filterpy"``, the default: the profile in
-``docs/tracking.md`` shows it meets the 100 µs step target) or on a specialised update of the same
-equations (``engine="fast"``, about 30% cheaper; a test checks both agree).
+for the noise levels and why. The filter runs on a specialised update of the model's equations
+(``engine="fast"``, the default) or on filterpy's
+:class:`~filterpy.kalman.ExtendedKalmanFilter` (``engine="filterpy"``, the reference: a test
+checks both agree to 1e-7). The profile in ``docs/tracking.md`` shows why the default is not
+filterpy's: its generic update (a 1×1 matrix inverted by scipy with its checks, deep copies,
+argument handling) costs more than the 100 µs step target allows on a slow machine.
 """
 
 import math
@@ -88,9 +90,9 @@ class EKFTracker(Tracker):
         Scale the coefficients' random-walk variance by the normalised innovation squared
         ``y²/S`` averaged over ``nis_time_s`` (capped at ``nis_max``) when it exceeds 1: the
         coefficients follow a tremor that starts or stops faster than the steady walk allows.
-    engine : {"filterpy", "fast"}
-        filterpy's ExtendedKalmanFilter (default), or the specialised update of the same
-        equations (about 30% cheaper per step; a test checks both agree).
+    engine : {"fast", "filterpy"}
+        The specialised update of the model's equations (default; about 2.5 times cheaper per
+        step), or filterpy's ExtendedKalmanFilter (the reference; a test checks both agree).
 
     Notes
     -----
@@ -131,7 +133,7 @@ class EKFTracker(Tracker):
         adapt_coefficients: bool = True,
         nis_time_s: float = 0.05,
         nis_max: float = 1000.0,
-        engine: Engine = "filterpy",
+        engine: Engine = "fast",
     ) -> None:
         super().__init__(fs_hz)
         if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
@@ -195,6 +197,9 @@ class EKFTracker(Tracker):
         self._set_levels(None)
         self._kf: _FilterpyEKF | None = None
         self._zero_coef = (0.0,) * (2 * m.H)
+        # the fast engine's Jacobian: the model's constant part, row s_t rewritten every step
+        self._jac = m.base_jacobian.copy()
+        self._jac_row = [0.0] * (2 * m.H + 2)
 
     def _set_levels(self, levels: WindowLevels | None) -> None:
         """Scale, R and Q from a window's levels (None: from the scale alone)."""
@@ -209,11 +214,11 @@ class EKFTracker(Tracker):
         self.noise_std, self.voluntary_std = noise_std, voluntary_std
         self.Q = self.model.process_noise(nz, self.scale, voluntary_std)
         self.R = noise_std**2 or 1e-300
-        m = self.model
+        coef = np.arange(1, 1 + 2 * self.model.H)
+        self._coef_diag = (coef, coef)
+        self._q_coef_diag = self.Q[self._coef_diag]
         self._q_coef = np.zeros_like(self.Q)
-        for i in range(1, 1 + 2 * m.H):
-            self._q_coef[i, i] = self.Q[i, i]
-        self._I = np.eye(self.model.n)
+        self._q_coef[self._coef_diag] = self._q_coef_diag
 
     def _window(self, buf: FloatArray, n: int) -> FloatArray:
         """The last ``n`` values written to the ring buffer ``buf``, oldest first."""
@@ -340,29 +345,61 @@ class EKFTracker(Tracker):
         self.relocks += 1
 
     # --- one step ------------------------------------------------------------------------------
-    def _step_fast(self, z: float, finite: bool, q: FloatArray) -> tuple[float, float]:
+    def _step_fast(self, z: float, finite: bool, extra: float) -> tuple[float, float]:
         """Predict (and update when ``finite``) in place; returns the innovation and its
-        variance S (NaN, NaN without an update)."""
+        variance S (NaN, NaN without an update). ``extra``: the coefficients' walk variance
+        is ``(1 + extra) Q_ab`` this step.
+
+        The same equations as filterpy's engine, written for this model with as few array
+        operations as they allow (each costs a microsecond or more of call overhead at this
+        size, far more than its arithmetic): the transition's nonlinear entry and the
+        Jacobian's one non-trivial row in scalars (they share their sines); a scalar S; the
+        Joseph form expanded for a scalar measurement,
+        ``(I − K H) P (I − K H)ᵀ + K R Kᵀ = P − (K uᵀ + u Kᵀ)`` with ``u = P Hᵀ − (S/2) K``
+        (exact for any gain K, so an error in K still enters only to second order); and one
+        symmetrisation for predict and update together, ``P⁺ = (N + Nᵀ)/2`` with
+        ``N = P⁻ − 2 K uᵀ`` (the symmetric part of ``P⁻`` minus ``K uᵀ + u Kᵀ``).
+        """
         m = self.model
-        x, P = self.x, self.P
-        jac = m.jacobian(x)
-        xp = m.transition(x)
-        P = jac @ P @ jac.T + q  # P⁻ = F P Fᵀ + Q
+        n_h = m.H
+        xl = self.x.tolist()
+        # φ' = φ + ωT (wrapped); s_t' = Σ a_h sin hφ' + b_h cos hφ'; D = Σ h (a_h cos − b_h sin)
+        phi = (xl[m.i_phi] + xl[m.i_w] * m.T) % TWO_PI
+        row = self._jac_row
+        st = d = 0.0
+        for h in range(1, n_h + 1):
+            sh, ch = math.sin(h * phi), math.cos(h * phi)
+            a, b = xl[h], xl[n_h + h]
+            st += a * sh + b * ch
+            d += h * (a * ch - b * sh)
+            row[h - 1], row[n_h + h - 1] = sh, ch
+        row[2 * n_h], row[2 * n_h + 1] = d * m.T, d
+        jac = self._jac
+        jac[m.i_st, 1 : 3 + 2 * n_h] = row
+        xp = m.base_jacobian @ self.x
+        xp[m.i_st] = st
+        xp[m.i_phi] = phi
+        P = jac @ self.P @ jac.T  # P⁻ = F P Fᵀ + Q
+        P += self.Q
+        if extra > 0.0:
+            P[self._coef_diag] += extra * self._q_coef_diag
         y = s = math.nan
         if finite:
-            i, j = m.i_st, m.i_sv
-            y = z - xp[i] - xp[j]  # y = z − H x⁻, H = e_st + e_sv
-            pht = P[:, i] + P[:, j]  # P Hᵀ
-            s = pht[i] + pht[j] + self.R  # S = H P Hᵀ + R
+            j = m.i_sv
+            pht = P @ m.measurement_row  # P Hᵀ, H = e_st + e_sv
+            s = pht.item(m.i_st) + pht.item(j) + self.R  # S = H P Hᵀ + R
+            y = z - st - xp.item(j)  # y = z − H x⁻
             k = pht / s  # K = P Hᵀ / S
-            xp = xp + k * y  # x = x⁻ + K y
-            a = self._I - np.outer(k, m.measurement_row)
-            P = a @ P @ a.T + self.R * np.outer(k, k)  # Joseph form
-        self.x, self.P = xp, 0.5 * (P + P.T)
+            xp += k * y  # x = x⁻ + K y
+            P -= np.multiply.outer(k, pht + (pht - s * k))  # N = P⁻ − 2 K uᵀ
+        P += P.T  # symmetric exactly (a + b = b + a); halving is exact too
+        P *= 0.5
+        self.x, self.P = xp, P
         return y, s
 
-    def _step_filterpy(self, z: float, finite: bool, q: FloatArray) -> tuple[float, float]:
+    def _step_filterpy(self, z: float, finite: bool, extra: float) -> tuple[float, float]:
         m = self.model
+        q = self.Q + extra * self._q_coef if extra > 0.0 else self.Q
         kf = self._kf
         if kf is None:
             kf = self._kf = _FilterpyEKF(m)
@@ -402,43 +439,38 @@ class EKFTracker(Tracker):
             self.offset += self._offset_alpha * (z - self.offset)  # slow mean, EMA
         z -= self.offset
         old_x, old_p = self.x, self.P
-        q = self.Q
-        gain = self._nis
-        if gain > 1.0:
-            # adaptive coefficient noise: Q_ab × the recent normalised innovation squared
-            q = q + (min(gain, self.nis_max) - 1.0) * self._q_coef
+        # adaptive coefficient noise: Q_ab × the recent normalised innovation squared
+        extra = min(self._nis, self.nis_max) - 1.0 if self._nis > 1.0 else 0.0
         engine = self._step_fast if self.engine == "fast" else self._step_filterpy
-        y, s = engine(z, finite, q)
+        y, s = engine(z, finite, extra)
         if finite and self.adapt_coefficients:
             self._nis += self._nis_alpha * (y * y / s - self._nis)
-        x = self.x
-        w = x[m.i_w]
+        xl = self.x.tolist()
+        w = xl[m.i_w]
         if w < self._w_lo or w > self._w_hi:
-            x[m.i_w] = min(max(w, self._w_lo), self._w_hi)
-        coef = x[1 : 1 + 2 * m.H]
-        power = 0.25 * float(coef @ coef)  # P = Σ (a_h² + b_h²) / 4, eq. 3
-        if not (math.isfinite(power) and math.isfinite(float(x.sum()) + float(self.P.trace()))):
+            xl[m.i_w] = self.x[m.i_w] = min(max(w, self._w_lo), self._w_hi)
+        # every state squared finite (so is the power), and every covariance entry
+        if not math.isfinite(sum(v * v for v in xl) + float(self.P.sum())):
             self.x, self.P, y, finite, self._nis = old_x, old_p, math.nan, False, 1.0
             self._kf = None
-            x = self.x
-            coef = x[1 : 1 + 2 * m.H]
-            power = 0.25 * float(coef @ coef)
+            xl = self.x.tolist()
         self._count += 1
-        self._sv[slot] = x[m.i_sv]
-        self._z[slot] = z if finite else x[m.i_st] + x[m.i_sv]
-        self._st[slot] = x[m.i_st]
+        st, sv = xl[m.i_st], xl[m.i_sv]
+        self._sv[slot] = sv
+        self._z[slot] = z if finite else st + sv
+        self._st[slot] = st
         self._since_check += 1
         if self._since_check >= self.n_interval and self._count >= self.n_window:
             self._since_check = 0
             self._check_lock()
-            x = self.x
-            coef = x[1 : 1 + 2 * m.H]
-            power = 0.25 * float(coef @ coef)
+            xl = self.x.tolist()
+        coef = xl[1 : 1 + 2 * m.H]
+        power = 0.25 * sum(c * c for c in coef)  # P = Σ (a_h² + b_h²) / 4, eq. 3
         return Estimate(
-            float(x[m.i_st]),
-            float(x[m.i_sv]) + self.offset,
-            float(x[m.i_w]) / TWO_PI,
-            tuple(coef.tolist()),
+            xl[m.i_st],
+            xl[m.i_sv] + self.offset,
+            xl[m.i_w] / TWO_PI,
+            tuple(coef),
             power,
             2.0 * math.sqrt(power),
         )
