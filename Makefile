@@ -6,6 +6,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
+# pytest runs on this many worker processes (pytest-xdist): the suite waits on servers, ptys and
+# subprocesses as much as it computes, and CI has 2 cores. PYTEST_WORKERS=0 runs it in one.
+PYTEST_WORKERS ?= 2
 
 .PHONY: run test lint bench setup clean help
 
@@ -36,7 +39,7 @@ lint: setup
 test: lint
 	@sh frontend/check.sh build
 	@sh frontend/check.sh unit
-	$(BIN)/python -m pytest $(PYTEST_ARGS) || [ $$? -eq 5 ]
+	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist worksteal $(PYTEST_ARGS) || [ $$? -eq 5 ]
 	@TREMORLAB_BIN=$(CURDIR)/$(BIN)/tremorlab sh frontend/check.sh e2e
 
 run: setup

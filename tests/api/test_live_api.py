@@ -113,8 +113,11 @@ def test_closed_loop_session_end_to_end(
     assert r.status_code == 200 and r.json()["trial"]["index"] == 2
     r = client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=clinician.headers)
     assert r.status_code == 200, r.text
-    _wait(client, sid, clinician, lambda s: s["fes"]["controller"] == "stimulating", 15)
-    _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 18.0, 20)
+    on = _wait(client, sid, clinician, lambda s: s["fes"]["controller"] == "stimulating", 15)
+    # 8 s of stimulation in the FES trial, however long the controller took to start (on a
+    # loaded machine the pipeline lags, and an absolute end left some runs 1 s of it)
+    on_s = on["recording"]["duration_s"]
+    _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= on_s + 8.0, 30)
 
     # a viewer may not change the session, but may stop the stimulation
     assert (
