@@ -9,6 +9,7 @@ per load).
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -34,15 +35,40 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def _initialised(pid: int) -> bool:
+    """A report worker that ran its initializer, which sets nice +10 and then starts the
+    thread that watches for the server (``/proc/<pid>/stat`` field 19 is the nice value)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return False
+    return int(fields[16]) == 10
+
+
+def _listening(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
 def _wait_for_worker(server: Server) -> list[int]:
+    """The processes the server spawned (its report workers first, then its stop listener, on
+    the server's port + 1), once each has started watching for its server. A process killed
+    while still in its interpreter's start-up (more than 4 s here, far more at nice +10 on a
+    loaded machine) exits only when it gets there, later than the 10 s the test allows."""
     assert server.proc is not None
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        workers = [p for p in child_pids(server.proc.pid) if b"spawn_main" in _cmdline(p)]
-        if workers:
-            return workers
+        spawned = [p for p in child_pids(server.proc.pid) if b"spawn_main" in _cmdline(p)]
+        workers = [p for p in spawned if _initialised(p)]
+        others = [p for p in spawned if p not in workers]
+        if workers and (not others or (len(others) == 1 and _listening(server.port + 1))):
+            time.sleep(0.2)  # the watching thread starts right after the nice
+            return workers + others
         time.sleep(0.1)
-    raise AssertionError("the server started no report worker")
+    raise AssertionError("the server's report worker and stop listener did not start")
 
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")

@@ -198,6 +198,25 @@ def test_covariance_stays_symmetric_positive_definite_for_an_hour() -> None:
     assert np.isfinite(tracker.x).all()
 
 
+def test_a_high_gain_step_keeps_the_covariance_positive_definite() -> None:
+    # the signal grows 1e10-fold after the initialisation: the first updates have H P Hᵀ / R
+    # near 1e20, where P − K S Kᵀ (algebraically the Joseph form) loses definiteness (smallest
+    # over largest eigenvalue down to −1 in a review's check); the Joseph form as products keeps
+    # it at rounding level
+    fs = 100.0
+    t = np.arange(round(8 * fs)) / fs
+    x = np.sin(2 * np.pi * 6.0 * t) + 0.3 * np.sin(2 * np.pi * 0.5 * t)
+    x[400:] *= 1e10
+    tracker = EKFTracker(fs)
+    worst = np.inf
+    for v in x:
+        tracker.step(float(v))
+        eig = np.linalg.eigvalsh(tracker.P)
+        worst = min(worst, eig[0] / eig[-1])
+    assert worst > -1e-12
+    assert np.isfinite(tracker.x).all()
+
+
 def test_fast_engine_equals_filterpy() -> None:
     sc = make_scenario("voluntary", duration_s=12.0, seed=11)
     x = sc.measured.copy()
@@ -258,6 +277,8 @@ def test_bad_options_are_refused() -> None:
         EKFTracker(20.0, band_hz=(10.0, 20.0))
     with pytest.raises(AnalysisError, match="engine"):
         EKFTracker(100.0, engine="numba")  # type: ignore[arg-type]
+    with pytest.raises(AnalysisError, match="nis_max"):
+        EKFTracker(100.0, nis_max=0.5)
     with pytest.raises(AnalysisError, match="noise level 'measurement'"):
         NoiseLevels(measurement=-1.0)
     with pytest.raises(AnalysisError, match="cut-off"):

@@ -88,8 +88,9 @@ class EKFTracker(Tracker):
         offset (gyroscope bias, gravity on an accelerometer) would otherwise sit in it.
     adapt_coefficients : bool
         Scale the coefficients' random-walk variance by the normalised innovation squared
-        ``y²/S`` averaged over ``nis_time_s`` (capped at ``nis_max``) when it exceeds 1: the
-        coefficients follow a tremor that starts or stops faster than the steady walk allows.
+        ``y²/S`` averaged over ``nis_time_s`` (capped at ``nis_max``, at least 1) when it
+        exceeds 1: the coefficients follow a tremor that starts or stops faster than the
+        steady walk allows.
     engine : {"fast", "filterpy"}
         The specialised update of the model's equations (default; about 2.5 times cheaper per
         step), or filterpy's ExtendedKalmanFilter (the reference; a test checks both agree).
@@ -150,6 +151,11 @@ class EKFTracker(Tracker):
             raise AnalysisError(
                 f"the lock checks' dominance must be a finite number of dB >= 0, "
                 f"not {lock_dominance_db}"
+            )
+        if not nis_max >= 1.0:
+            raise AnalysisError(
+                f"the EKF's nis_max (the cap of the coefficients' noise gain) must be >= 1, "
+                f"not {nis_max}"
             )
         if scale is not None and not (math.isfinite(scale) and scale > 0):
             raise AnalysisError(f"the signal scale must be a positive number, not {scale}")
@@ -354,11 +360,11 @@ class EKFTracker(Tracker):
         operations as they allow (each costs a microsecond or more of call overhead at this
         size, far more than its arithmetic): the transition's nonlinear entry and the
         Jacobian's one non-trivial row in scalars (they share their sines); a scalar S; the
-        Joseph form expanded for a scalar measurement,
-        ``(I − K H) P (I − K H)ᵀ + K R Kᵀ = P − (K uᵀ + u Kᵀ)`` with ``u = P Hᵀ − (S/2) K``
-        (exact for any gain K, so an error in K still enters only to second order); and one
-        symmetrisation for predict and update together, ``P⁺ = (N + Nᵀ)/2`` with
-        ``N = P⁻ − 2 K uᵀ`` (the symmetric part of ``P⁻`` minus ``K uᵀ + u Kᵀ``).
+        Joseph form as two rank-one products, ``M = (I − K H) P⁻ = P⁻ − K (H P⁻)`` and
+        ``P⁺ = M (I − K H)ᵀ + K R Kᵀ = M − (M Hᵀ − R K) Kᵀ``, which keeps the Joseph form's
+        guard against a high-gain step (the rounding error of ``M`` along the measured
+        direction is projected out by the second product; the algebraically equal
+        ``P⁻ − K S Kᵀ`` loses definiteness there); one symmetrisation at the end.
         """
         m = self.model
         n_h = m.H
@@ -385,13 +391,17 @@ class EKFTracker(Tracker):
             P[self._coef_diag] += extra * self._q_coef_diag
         y = s = math.nan
         if finite:
-            j = m.i_sv
-            pht = P @ m.measurement_row  # P Hᵀ, H = e_st + e_sv
-            s = pht.item(m.i_st) + pht.item(j) + self.R  # S = H P Hᵀ + R
-            y = z - st - xp.item(j)  # y = z − H x⁻
-            k = pht / s  # K = P Hᵀ / S
-            xp += k * y  # x = x⁻ + K y
-            P -= np.multiply.outer(k, pht + (pht - s * k))  # N = P⁻ − 2 K uᵀ
+            row_h, j = m.measurement_row, m.i_sv  # H = e_st + e_sv
+            pht = P @ row_h  # P⁻ Hᵀ
+            s = pht.item(m.i_st) + pht.item(j) + self.R  # S = H P⁻ Hᵀ + R
+            if s > 0.0:  # always, unless P⁻ lost definiteness: then predict only
+                y = z - st - xp.item(j)  # y = z − H x⁻
+                k = pht / s  # K = P⁻ Hᵀ / S
+                xp += k * y  # x = x⁻ + K y
+                M = P - np.multiply.outer(k, row_h @ P)  # (I − K H) P⁻
+                P = M - np.multiply.outer(M @ row_h - self.R * k, k)  # M (I − K H)ᵀ + K R Kᵀ
+            else:
+                s = math.nan
         P += P.T  # symmetric exactly (a + b = b + a); halving is exact too
         P *= 0.5
         self.x, self.P = xp, P
@@ -443,7 +453,7 @@ class EKFTracker(Tracker):
         extra = min(self._nis, self.nis_max) - 1.0 if self._nis > 1.0 else 0.0
         engine = self._step_fast if self.engine == "fast" else self._step_filterpy
         y, s = engine(z, finite, extra)
-        if finite and self.adapt_coefficients:
+        if finite and self.adapt_coefficients and s > 0.0:  # s: NaN without an update
             self._nis += self._nis_alpha * (y * y / s - self._nis)
         xl = self.x.tolist()
         w = xl[m.i_w]
