@@ -45,8 +45,8 @@ def test_ekf_frequency_in_paradigma_tremor_windows(ekf: WindowAgreement) -> None
     assert np.isfinite(ekf.reference_hz).all()
     # measured: 13 of 15 within 0.5 Hz, median error 0.27 Hz. The two misses: at 172 s the
     # Welch peak (6.9 Hz) stands 0.9 dB above a lobe at 3.7 Hz and ParaDigMa's own freq_peak
-    # is 3.5 Hz; at 280 s a movement jerk of about 20 times the tremor's amplitude (278.25 s)
-    # holds the filter near 2.8 Hz (docs/tracking.md)
+    # is 3.5 Hz; at 280 s a 0.4 s movement of about 20 times the tremor's amplitude
+    # (278.1-278.5 s, mostly 2-3 Hz) holds the filter near 2.8 Hz (docs/tracking.md)
     assert ekf.agree >= 13, ekf.error_hz
     missed = ekf.start_s[ekf.error_hz > ekf.tolerance_hz]
     assert set(missed.tolist()) <= {172.0, 280.0}, missed
