@@ -179,6 +179,8 @@ class EKFTracker(Tracker):
         self.nis_max = nis_max
         self.engine: Engine = engine
         self._w_lo, self._w_hi = TWO_PI * lo, TWO_PI * hi
+        coef = np.arange(1, 1 + 2 * n_harmonics)
+        self._coef_diag = (coef, coef)  # the diagonal entries of a_1 … a_H, b_1 … b_H
         self.reset()
 
     # --- state ---------------------------------------------------------------------------------
@@ -205,7 +207,6 @@ class EKFTracker(Tracker):
         self._zero_coef = (0.0,) * (2 * m.H)
         # the fast engine's Jacobian: the model's constant part, row s_t rewritten every step
         self._jac = m.base_jacobian.copy()
-        self._jac_row = [0.0] * (2 * m.H + 2)
 
     def _set_levels(self, levels: WindowLevels | None) -> None:
         """Scale, R and Q from a window's levels (None: from the scale alone)."""
@@ -220,11 +221,7 @@ class EKFTracker(Tracker):
         self.noise_std, self.voluntary_std = noise_std, voluntary_std
         self.Q = self.model.process_noise(nz, self.scale, voluntary_std)
         self.R = noise_std**2 or 1e-300
-        coef = np.arange(1, 1 + 2 * self.model.H)
-        self._coef_diag = (coef, coef)
-        self._q_coef_diag = self.Q[self._coef_diag]
-        self._q_coef = np.zeros_like(self.Q)
-        self._q_coef[self._coef_diag] = self._q_coef_diag
+        self._q_coef_diag = self.Q[self._coef_diag]  # Q_ab, the coefficients' walk
 
     def _window(self, buf: FloatArray, n: int) -> FloatArray:
         """The last ``n`` values written to the ring buffer ``buf``, oldest first."""
@@ -359,29 +356,18 @@ class EKFTracker(Tracker):
         The same equations as filterpy's engine, written for this model with as few array
         operations as they allow (each costs a microsecond or more of call overhead at this
         size, far more than its arithmetic): the transition's nonlinear entry and the
-        Jacobian's one non-trivial row in scalars (they share their sines); a scalar S; the
-        Joseph form as two rank-one products, ``M = (I − K H) P⁻ = P⁻ − K (H P⁻)`` and
+        Jacobian's one non-trivial row in scalars (:meth:`HarmonicModel.tremor_prediction`:
+        they share their sines); a scalar S; the Joseph form as two rank-one products,
+        ``M = (I − K H) P⁻ = P⁻ − K (H P⁻)`` and
         ``P⁺ = M (I − K H)ᵀ + K R Kᵀ = M − (M Hᵀ − R K) Kᵀ``, which keeps the Joseph form's
         guard against a high-gain step (the rounding error of ``M`` along the measured
         direction is projected out by the second product; the algebraically equal
         ``P⁻ − K S Kᵀ`` loses definiteness there); one symmetrisation at the end.
         """
         m = self.model
-        n_h = m.H
-        xl = self.x.tolist()
-        # φ' = φ + ωT (wrapped); s_t' = Σ a_h sin hφ' + b_h cos hφ'; D = Σ h (a_h cos − b_h sin)
-        phi = (xl[m.i_phi] + xl[m.i_w] * m.T) % TWO_PI
-        row = self._jac_row
-        st = d = 0.0
-        for h in range(1, n_h + 1):
-            sh, ch = math.sin(h * phi), math.cos(h * phi)
-            a, b = xl[h], xl[n_h + h]
-            st += a * sh + b * ch
-            d += h * (a * ch - b * sh)
-            row[h - 1], row[n_h + h - 1] = sh, ch
-        row[2 * n_h], row[2 * n_h + 1] = d * m.T, d
+        phi, st, row = m.tremor_prediction(self.x.tolist())
         jac = self._jac
-        jac[m.i_st, 1 : 3 + 2 * n_h] = row
+        jac[m.i_st, 1 : 3 + 2 * m.H] = row
         xp = m.base_jacobian @ self.x
         xp[m.i_st] = st
         xp[m.i_phi] = phi
@@ -409,7 +395,10 @@ class EKFTracker(Tracker):
 
     def _step_filterpy(self, z: float, finite: bool, extra: float) -> tuple[float, float]:
         m = self.model
-        q = self.Q + extra * self._q_coef if extra > 0.0 else self.Q
+        q = self.Q
+        if extra > 0.0:
+            q = q.copy()
+            q[self._coef_diag] += extra * self._q_coef_diag
         kf = self._kf
         if kf is None:
             kf = self._kf = _FilterpyEKF(m)

@@ -179,26 +179,37 @@ class HarmonicModel:
         q += sigma_v**2 * np.outer(self._g_voluntary, self._g_voluntary)
         return q
 
+    def tremor_prediction(self, x: list[float]) -> tuple[float, float, list[float]]:
+        """The transition's nonlinear part at the state ``x`` (a list, for scalar speed).
+
+        Returns the predicted phase ``φ' = φ + ωT`` wrapped to [0, 2π), the predicted tremor
+        ``s_t' = Σ_h a_h sin hφ' + b_h cos hφ'``, and the Jacobian's one non-trivial row
+        ``∂s_t'/∂(a_1..a_H, b_1..b_H, ω, φ) = (sin hφ', cos hφ', T D, D)`` with
+        ``D = Σ_h h (a_h cos hφ' − b_h sin hφ')`` (the entries ``1 : 3 + 2H`` of row ``s_t``).
+        """
+        n_h, t = self.H, self.T
+        phi = (x[self.i_phi] + x[self.i_w] * t) % TWO_PI
+        row = [0.0] * (2 * n_h + 2)
+        st = d = 0.0
+        for h in range(1, n_h + 1):
+            sh, ch = math.sin(h * phi), math.cos(h * phi)
+            a, b = x[h], x[n_h + h]
+            st += a * sh + b * ch
+            d += h * (a * ch - b * sh)
+            row[h - 1], row[n_h + h - 1] = sh, ch
+        row[2 * n_h], row[2 * n_h + 1] = d * t, d
+        return phi, st, row
+
     def transition(self, x: FloatArray) -> FloatArray:
         """``f(x)``: the predicted state, ``(n,)`` (φ wrapped to [0, 2π))."""
         out = self.base_jacobian @ x
-        phi = out[self.i_phi] % TWO_PI
-        out[self.i_phi] = phi
-        hp = self.harmonic * phi
-        out[self.i_st] = float(x[self.i_a] @ np.sin(hp) + x[self.i_b] @ np.cos(hp))
+        out[self.i_phi], out[self.i_st], _ = self.tremor_prediction(x.tolist())
         return out
 
     def jacobian(self, x: FloatArray) -> FloatArray:
         """``∂f/∂x`` at ``x``, ``(n, n)``."""
         jac = self.base_jacobian.copy()
-        phi = x[self.i_phi] + x[self.i_w] * self.T
-        hp = self.harmonic * phi
-        s, c = np.sin(hp), np.cos(hp)
-        d = float(self.harmonic @ (x[self.i_a] * c - x[self.i_b] * s))
-        jac[self.i_st, self.i_a] = s
-        jac[self.i_st, self.i_b] = c
-        jac[self.i_st, self.i_w] = d * self.T
-        jac[self.i_st, self.i_phi] = d
+        jac[self.i_st, 1 : 3 + 2 * self.H] = self.tremor_prediction(x.tolist())[2]
         return jac
 
 
