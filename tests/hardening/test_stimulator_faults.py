@@ -102,7 +102,12 @@ def test_unacknowledged_commands_and_an_electrode_error_stop_stimulation(make_se
     em.report_error(-2)
     wait_for(lambda: not session.status()["fes"]["enabled"], 3, "the session to notice")
     assert not _stimulating(session)
-    assert next(e for e in em.events if e.host_time_s >= t1).kind == "error"
+    # the controller's updates may reach the device between t1 and the error; after the error
+    # the device's output stays off (nothing restarted it)
+    after = [e for e in em.events if e.host_time_s >= t1]
+    error = next(i for i, e in enumerate(after) if e.kind == "error")
+    assert all(e.kind == "update" for e in after[:error])
+    assert not any(e.output.active for e in after[error:])
     fes = session.status()["fes"]
     assert "electrode error" in fes["stop_reason"] and fes["state"] == "stopped"
     wait_for(lambda: len(_stop_events(viewer)) == 2, 2, "the second stimulation_stopped event")
