@@ -199,7 +199,11 @@ def test_estop_while_another_writer_holds_the_sqlite_database(
         assert r.json()["fes"]["state"] == "estopped"
         # the clinician's token was used just now: reading the status only reads
         st = _wait(client, sid, clinician, lambda s: not s["emulator"]["active"], 5)
-        assert st["fes"]["stop_reason"].startswith("e-stop")
+        assert st["fes"]["state"] == "estopped"
+        # the stop reason is the first one: the e-stop's, unless a guard stopped the output
+        # just before it (on a starved machine the stale-data guard once did, at 156 ms)
+        reason = st["fes"]["stop_reason"]
+        assert reason.startswith("e-stop") or reason.startswith("stale sensor data"), reason
     finally:
         holder.execute("ROLLBACK")
         holder.close()
