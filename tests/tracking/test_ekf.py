@@ -230,6 +230,82 @@ def test_fast_engine_equals_filterpy() -> None:
     np.testing.assert_allclose(slow.P, fast.P, rtol=1e-6, atol=1e-12)
 
 
+def _with_movement(seed: int, amplitude: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
+    """30 s of a 6 Hz tremor (amplitude 1, noise 0.1) with, at 10-10.4 s, one cycle of a 2.5 Hz
+    movement ``amplitude`` times as large (a jerk of the arm); returns (signal, time)."""
+    t = np.arange(0.0, 30.0, 0.01)
+    rng = np.random.default_rng(seed)
+    x = np.sin(2 * np.pi * 6.0 * t + rng.uniform(0, 2 * np.pi)) + 0.1 * rng.standard_normal(t.size)
+    jerk = (t >= 10.0) & (t < 10.4)
+    x[jerk] -= amplitude * np.sin(2 * np.pi * 2.5 * (t[jerk] - 10.0))
+    return x, t
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_brief_large_movement_is_given_back_to_the_voluntary_model(seed: int) -> None:
+    x, t = _with_movement(seed)
+    after = (t >= 11.0) & (t < 13.0)  # from 0.6 s after the movement
+    tracker = EKFTracker(100.0)
+    est = tracker.run(x)
+    assert tracker.movements == 1
+    assert np.abs(est.frequency_hz[after] - 6.0).max() < 0.1
+    np.testing.assert_allclose(est.amplitude[after], 1.0, rtol=0.2)
+    # without: the tremor model takes the movement, the frequency falls to the band's floor
+    # and the amplitude is many times the tremor's until a re-lock seconds later
+    kept = EKFTracker(100.0, reject_movements=False).run(x)
+    assert np.median(np.abs(kept.frequency_hz[after] - 6.0)) > 3.0
+    assert np.median(kept.amplitude[after]) > 5.0
+
+
+def test_a_tremor_onset_is_not_taken_for_a_movement() -> None:
+    # bursts (6 Hz switched on at full amplitude every 7 s) and every other scenario: their
+    # large innovations stay in the tremor band, so nothing is re-run
+    for name in ("bursts", "jump", "voluntary", "snr10"):
+        sc = make_scenario(name, seed=2026)
+        tracker = EKFTracker(sc.fs_hz)
+        tracker.run(sc.measured)
+        assert tracker.movements == 0, name
+
+
+def test_a_held_level_step_is_absorbed_once() -> None:
+    # a step that stays (an accelerometer turned in gravity): re-run once, the voluntary model
+    # holds the new level and the tremor model is left with the tremor
+    t = np.arange(0.0, 20.0, 0.01)
+    x = np.sin(2 * np.pi * 6.0 * t + 1.0) + 0.1 * np.random.default_rng(3).standard_normal(t.size)
+    x[t >= 10.0] += 20.0
+    tracker = EKFTracker(100.0)
+    est = tracker.run(x)
+    assert tracker.movements == 1
+    later = (t >= 11.0) & (t < 12.0)
+    np.testing.assert_allclose(est.s_v[later], 20.0, atol=1.5)
+    np.testing.assert_allclose(est.amplitude[later], 1.0, rtol=0.2)
+    assert np.isfinite(est.s_t).all()
+
+
+def test_fast_engine_equals_filterpy_through_a_movement() -> None:
+    # filterpy's engine runs a movement's re-run through the same Schmidt update
+    x, _ = _with_movement(4)
+    x[500:510] = np.nan
+    slow, fast = EKFTracker(100.0, engine="filterpy"), EKFTracker(100.0, engine="fast")
+    a, b = slow.run(x), fast.run(x)
+    assert slow.movements == fast.movements == 1
+    np.testing.assert_allclose(a.s_t, b.s_t, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(a.frequency_hz, b.frequency_hz, rtol=1e-9, atol=1e-9)
+
+
+def test_the_movement_rerun_keeps_the_covariance_positive_definite() -> None:
+    x, _ = _with_movement(5, amplitude=1e4)
+    tracker = EKFTracker(100.0)
+    worst = 1.0
+    for v in x:
+        tracker.step(v)
+        eig = np.linalg.eigvalsh(tracker.P)
+        worst = min(worst, eig[0] / eig[-1])
+    assert tracker.movements >= 1
+    assert worst > -1e-12
+    assert np.array_equal(tracker.P, tracker.P.T)
+
+
 def test_jacobian_is_the_derivative_of_the_transition() -> None:
     model = HarmonicModel(100.0, 3, 2, 1.5)
     rng = np.random.default_rng(12)
@@ -287,3 +363,9 @@ def test_bad_options_are_refused() -> None:
         EKFTracker(0.0)
     with pytest.raises(AnalysisError, match="dominance"):
         EKFTracker(100.0, lock_dominance_db=math.nan)
+    with pytest.raises(AnalysisError, match="movement_nis"):
+        EKFTracker(100.0, movement_nis=0.5)
+    with pytest.raises(AnalysisError, match="movement_ratio"):
+        EKFTracker(100.0, movement_ratio=math.inf)
+    with pytest.raises(AnalysisError, match="movement_max_s"):
+        EKFTracker(100.0, movement_max_s=0.0)

@@ -28,6 +28,10 @@ __all__ = ["EKFTracker"]
 
 Engine = Literal["fast", "filterpy"]
 _ABSURD = 1e100
+#: a movement episode ends when the smoothed NIS is back below this
+_EPISODE_END_NIS = 2.0
+#: how often the state is kept for a movement's replay, s
+_SNAPSHOT_INTERVAL_S = 0.1
 
 
 class _FilterpyEKF(ExtendedKalmanFilter):  # type: ignore[misc]
@@ -94,6 +98,21 @@ class EKFTracker(Tracker):
     engine : {"fast", "filterpy"}
         The specialised update of the model's equations (default; about 2.5 times cheaper per
         step), or filterpy's ExtendedKalmanFilter (the reference; a test checks both agree).
+    reject_movements : bool
+        A brief movement far larger than the tremor (a jerk, a reach, scratching) is taken
+        back from the tremor model once it is over. An episode opens when the smoothed NIS
+        exceeds ``movement_nis`` (25) and closes when it is back below 2; if, at some point in
+        it, at least ``movement_ratio`` (half) of the normalised innovation's recent power
+        (over ``movement_time_s``, 0.1 s) passed the voluntary model's own low-pass filter, the
+        episode was motion below the tremor band that the voluntary model did not follow in
+        time, and the filter is re-run from a state kept before the episode (at most
+        ``2 nis_time_s`` before it opened), with the episode's samples given to the voluntary
+        model alone: a Schmidt update (the tremor states' gain is zero; the Joseph form keeps
+        the covariance right for that gain), the adaptive noise inflation on the voluntary
+        model instead of the coefficients. An episode longer than ``movement_max_s`` (1 s), or
+        one whose innovation stayed in the tremor band (a tremor starting), is left as it was.
+        The estimates returned during an episode are the live ones (the tremor model's view
+        then); the state after it is the re-run's. ``movements`` counts the episodes re-run.
 
     Notes
     -----
@@ -135,6 +154,11 @@ class EKFTracker(Tracker):
         nis_time_s: float = 0.05,
         nis_max: float = 1000.0,
         engine: Engine = "fast",
+        reject_movements: bool = True,
+        movement_nis: float = 25.0,
+        movement_ratio: float = 0.5,
+        movement_max_s: float = 1.0,
+        movement_time_s: float = 0.1,
     ) -> None:
         super().__init__(fs_hz)
         if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
@@ -157,6 +181,16 @@ class EKFTracker(Tracker):
                 f"the EKF's nis_max (the cap of the coefficients' noise gain) must be >= 1, "
                 f"not {nis_max}"
             )
+        for label, value, least in (
+            ("movement_nis", movement_nis, 1.0),
+            ("movement_ratio", movement_ratio, 0.0),
+            ("movement_max_s", movement_max_s, 0.0),
+            ("movement_time_s", movement_time_s, 0.0),
+        ):
+            if not (math.isfinite(value) and value > least):
+                raise AnalysisError(
+                    f"the EKF's {label} must be a finite number above {least:g}, not {value}"
+                )
         if scale is not None and not (math.isfinite(scale) and scale > 0):
             raise AnalysisError(f"the signal scale must be a positive number, not {scale}")
         self.band_hz = (lo, hi)
@@ -178,6 +212,13 @@ class EKFTracker(Tracker):
         self._nis_alpha = min(1.0, 1.0 / (nis_time_s * self.fs_hz))
         self.nis_max = nis_max
         self.engine: Engine = engine
+        self.reject_movements = reject_movements
+        self.movement_nis = movement_nis
+        self.movement_ratio = movement_ratio
+        self.n_movement_max = max(1, round(movement_max_s * self.fs_hz))
+        self._mv_alpha = min(1.0, 1.0 / (movement_time_s * self.fs_hz))
+        self._n_lead = max(1, round(2.0 * nis_time_s * self.fs_hz))
+        self._n_snap = max(1, round(_SNAPSHOT_INTERVAL_S * self.fs_hz))
         self._w_lo, self._w_hi = TWO_PI * lo, TWO_PI * hi
         coef = np.arange(1, 1 + 2 * n_harmonics)
         self._coef_diag = (coef, coef)  # the diagonal entries of a_1 … a_H, b_1 … b_H
@@ -201,7 +242,19 @@ class EKFTracker(Tracker):
         self.P = np.eye(m.n)
         self.relocks = 0
         self.promotions = 0
+        self.movements = 0
         self._nis = 1.0
+        self._u2 = 1.0
+        self._lp2 = 0.0
+        self._lp_in = [0.0] * (m.F + 1)
+        self._lp_out = [0.0] * m.F
+        # movement rejection: the last two kept states (oldest first), the samples since the
+        # oldest (the first of them is sample number _inputs_base), the open episode as
+        # [first sample, highest low-pass share]
+        self._snaps: list[dict[str, Any]] = []
+        self._inputs: list[float] = []
+        self._inputs_base = 0
+        self._episode: list[float] | None = None
         self._set_levels(None)
         self._kf: _FilterpyEKF | None = None
         self._zero_coef = (0.0,) * (2 * m.H)
@@ -222,6 +275,7 @@ class EKFTracker(Tracker):
         self.Q = self.model.process_noise(nz, self.scale, voluntary_std)
         self.R = noise_std**2 or 1e-300
         self._q_coef_diag = self.Q[self._coef_diag]  # Q_ab, the coefficients' walk
+        self._q_vol = self.model.voluntary_noise(voluntary_std)
 
     def _window(self, buf: FloatArray, n: int) -> FloatArray:
         """The last ``n`` values written to the ring buffer ``buf``, oldest first."""
@@ -347,11 +401,30 @@ class EKFTracker(Tracker):
         self._set_tremor(a, b, frequency_hz)
         self.relocks += 1
 
+    def _low_pass_innovation(self, u: float, u2: float) -> None:
+        """The normalised innovation ``u`` (``u2 = u²``) through the voluntary model's low-pass
+        filter; the recent power of both (over ``movement_time_s``)."""
+        m = self.model
+        li, lo = self._lp_in, self._lp_out
+        li.insert(0, u)
+        li.pop()
+        v = sum(b * x for b, x in zip(m.beta, li)) - sum(a * w for a, w in zip(m.alpha[1:], lo))
+        lo.insert(0, v)
+        lo.pop()
+        a = self._mv_alpha
+        self._lp2 += a * (v * v - self._lp2)
+        self._u2 += a * (u2 - self._u2)
+
     # --- one step ------------------------------------------------------------------------------
-    def _step_fast(self, z: float, finite: bool, extra: float) -> tuple[float, float]:
+    def _step_fast(
+        self, z: float, finite: bool, extra: float, movement: bool
+    ) -> tuple[float, float]:
         """Predict (and update when ``finite``) in place; returns the innovation and its
         variance S (NaN, NaN without an update). ``extra``: the coefficients' walk variance
-        is ``(1 + extra) Q_ab`` this step.
+        is ``(1 + extra) Q_ab`` this step. ``movement``: a sample of a movement episode's
+        re-run: ``extra`` inflates the voluntary model's noise instead, and the update is a
+        Schmidt update (the tremor states' gain zero; the Joseph form below holds for any
+        gain).
 
         The same equations as filterpy's engine, written for this model with as few array
         operations as they allow (each costs a microsecond or more of call overhead at this
@@ -374,7 +447,10 @@ class EKFTracker(Tracker):
         P = jac @ self.P @ jac.T  # P⁻ = F P Fᵀ + Q
         P += self.Q
         if extra > 0.0:
-            P[self._coef_diag] += extra * self._q_coef_diag
+            if movement:
+                P += extra * self._q_vol
+            else:
+                P[self._coef_diag] += extra * self._q_coef_diag
         y = s = math.nan
         if finite:
             row_h, j = m.measurement_row, m.i_sv  # H = e_st + e_sv
@@ -383,6 +459,8 @@ class EKFTracker(Tracker):
             if s > 0.0:  # always, unless P⁻ lost definiteness: then predict only
                 y = z - st - xp.item(j)  # y = z − H x⁻
                 k = pht / s  # K = P⁻ Hᵀ / S
+                if movement:  # Schmidt: the tremor states are not updated
+                    k[: m.i_sv] = 0.0
                 xp += k * y  # x = x⁻ + K y
                 M = P - np.multiply.outer(k, row_h @ P)  # (I − K H) P⁻
                 P = M - np.multiply.outer(M @ row_h - self.R * k, k)  # M (I − K H)ᵀ + K R Kᵀ
@@ -393,9 +471,13 @@ class EKFTracker(Tracker):
         self.x, self.P = xp, P
         return y, s
 
-    def _step_filterpy(self, z: float, finite: bool, extra: float) -> tuple[float, float]:
+    def _step_filterpy(
+        self, z: float, finite: bool, extra: float, movement: bool
+    ) -> tuple[float, float]:
         m = self.model
         q = self.Q
+        if movement:  # filterpy's update has no Schmidt form: the same equations as above
+            return self._step_fast(z, finite, extra, movement)
         if extra > 0.0:
             q = q.copy()
             q[self._coef_diag] += extra * self._q_coef_diag
@@ -415,6 +497,69 @@ class EKFTracker(Tracker):
 
     def step(self, sample: float) -> Estimate:
         z = float(sample)
+        if not (self._ready and self.reject_movements):
+            return self._advance(z, False)
+        self._inputs.append(z)
+        est = self._advance(z, False)
+        self._watch_movement()
+        return est
+
+    #: the state a movement's re-run starts from: every attribute a step or a lock check changes
+    _SNAPSHOT = (
+        "x", "P", "_nis", "offset", "_count", "_since_check", "_z", "_sv", "_st", "_last_sv",
+        "scale", "noise_std", "voluntary_std", "Q", "R", "_q_coef_diag", "_q_vol", "relocks",
+        "promotions", "_u2", "_lp2", "_lp_in", "_lp_out",
+    )
+
+    def _snapshot(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name in self._SNAPSHOT:
+            v = getattr(self, name)
+            out[name] = v.copy() if isinstance(v, (np.ndarray, list)) else v
+        return out
+
+    def _restore(self, snap: dict[str, Any]) -> None:
+        for name, v in snap.items():
+            setattr(self, name, v.copy() if isinstance(v, (np.ndarray, list)) else v)
+        self._kf = None
+
+    def _watch_movement(self) -> None:
+        """Keep a state every 0.1 s outside episodes; open, follow and close an episode (see
+        ``reject_movements``), re-running it when it was a movement."""
+        ep = self._episode
+        ratio = self._lp2 / self._u2 if self._u2 > 0 else 0.0
+        if ep is None:
+            if self._snaps and self._nis > self.movement_nis:
+                start = max(self._snaps[0]["_count"], self._count - self._n_lead)
+                self._episode = [start, ratio]
+            elif not self._snaps or self._count - self._snaps[-1]["_count"] >= self._n_snap:
+                self._snaps = [*self._snaps[-1:], self._snapshot()]
+                base = self._snaps[0]["_count"]
+                del self._inputs[: base - self._inputs_base]
+                self._inputs_base = base
+            return
+        ep[1] = max(ep[1], ratio)
+        if self._nis < _EPISODE_END_NIS:
+            if ep[1] >= self.movement_ratio:
+                self._replay(int(ep[0]))
+        elif self._count - ep[0] <= self.n_movement_max:
+            return
+        self._episode = None
+        self._snaps = [self._snapshot()]
+        self._inputs.clear()
+        self._inputs_base = self._count
+
+    def _replay(self, start: int) -> None:
+        """Re-run from the oldest kept state; samples from number ``start`` on as movement."""
+        snap = self._snaps[0]
+        inputs = self._inputs[snap["_count"] - self._inputs_base :]
+        self._restore(snap)
+        for z in inputs:
+            self._advance(z, self._count >= start)
+        self.movements += 1
+
+    def _advance(self, z: float, movement: bool) -> Estimate:
+        """One sample through the filter (``movement``: as part of a movement's re-run)."""
         # non-finite: missing; beyond 1e100 (no sensor measures that in SI): missing too, so
         # that no square in the filter can overflow
         finite = math.isfinite(z) and abs(z) < _ABSURD
@@ -438,12 +583,18 @@ class EKFTracker(Tracker):
             self.offset += self._offset_alpha * (z - self.offset)  # slow mean, EMA
         z -= self.offset
         old_x, old_p = self.x, self.P
-        # adaptive coefficient noise: Q_ab × the recent normalised innovation squared
-        extra = min(self._nis, self.nis_max) - 1.0 if self._nis > 1.0 else 0.0
+        # adaptive noise: Q_ab (in a movement's re-run, the voluntary model's Q) × the recent
+        # normalised innovation squared
+        extra = 0.0
+        if self._nis > 1.0 and (self.adapt_coefficients or movement):
+            extra = min(self._nis, self.nis_max) - 1.0
         engine = self._step_fast if self.engine == "fast" else self._step_filterpy
-        y, s = engine(z, finite, extra)
-        if finite and self.adapt_coefficients and s > 0.0:  # s: NaN without an update
-            self._nis += self._nis_alpha * (y * y / s - self._nis)
+        y, s = engine(z, finite, extra, movement)
+        if finite and s > 0.0:  # s: NaN without an update
+            u2 = y * y / s
+            self._nis += self._nis_alpha * (u2 - self._nis)
+            if self.reject_movements:
+                self._low_pass_innovation(y / math.sqrt(s), u2)
         xl = self.x.tolist()
         w = xl[m.i_w]
         if w < self._w_lo or w > self._w_hi:

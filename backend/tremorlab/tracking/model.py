@@ -175,9 +175,15 @@ class HarmonicModel:
         q[self.i_b, self.i_b] = np.diag(per_h)
         q[self.i_w, self.i_w] = (TWO_PI * noise.frequency_hz_per_sqrt_s) ** 2 * t
         q[self.i_phi, self.i_phi] = noise.phase_rad_per_sqrt_s**2 * t
-        sigma_v = voluntary_std / self.voluntary_gain
-        q += sigma_v**2 * np.outer(self._g_voluntary, self._g_voluntary)
+        q += self.voluntary_noise(voluntary_std)
         return q
+
+    def voluntary_noise(self, voluntary_std: float) -> FloatArray:
+        """The voluntary model's part of Q, ``(n, n)``, for an output of stationary standard
+        deviation ``voluntary_std`` (signal unit): ``σ_v² g gᵀ``, where ν_v(k+1) enters
+        s_v(k+1) with gain β_0 and its own register with gain 1."""
+        sigma_v = voluntary_std / self.voluntary_gain
+        return sigma_v**2 * np.outer(self._g_voluntary, self._g_voluntary)
 
     def tremor_prediction(self, x: list[float]) -> tuple[float, float, list[float]]:
         """The transition's nonlinear part at the state ``x`` (a list, for scalar speed).
