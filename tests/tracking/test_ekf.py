@@ -12,7 +12,7 @@ from tremorlab.tracking import EKFTracker, NoiseLevels
 from tremorlab.tracking.evaluation import accuracy_percent, rms, score
 from tremorlab.tracking.locking import window_levels
 from tremorlab.tracking.model import HarmonicModel
-from tremorlab.tracking.scenarios import make_scenario, tremor_signal
+from tremorlab.tracking.scenarios import jerk_signal, make_scenario, tremor_signal
 
 
 def test_stationary_frequency_and_accuracy() -> None:
@@ -236,25 +236,37 @@ def _with_movement(seed: int, amplitude: float = 20.0) -> tuple[np.ndarray, np.n
     t = np.arange(0.0, 30.0, 0.01)
     rng = np.random.default_rng(seed)
     x = np.sin(2 * np.pi * 6.0 * t + rng.uniform(0, 2 * np.pi)) + 0.1 * rng.standard_normal(t.size)
-    jerk = (t >= 10.0) & (t < 10.4)
-    x[jerk] -= amplitude * np.sin(2 * np.pi * 2.5 * (t[jerk] - 10.0))
+    x += jerk_signal(t.size, 100.0, starts_s=(10.0,), amplitude=amplitude)
     return x, t
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_brief_large_movement_is_given_back_to_the_voluntary_model(seed: int) -> None:
-    x, t = _with_movement(seed)
+@pytest.mark.parametrize(("seed", "amplitude"), [(0, 20.0), (1, 20.0), (2, 5.0), (3, 100.0)])
+def test_a_brief_large_movement_is_given_back_to_the_voluntary_model(
+    seed: int, amplitude: float
+) -> None:
+    x, t = _with_movement(seed, amplitude)
     after = (t >= 11.0) & (t < 13.0)  # from 0.6 s after the movement
     tracker = EKFTracker(100.0)
     est = tracker.run(x)
     assert tracker.movements == 1
     assert np.abs(est.frequency_hz[after] - 6.0).max() < 0.1
-    np.testing.assert_allclose(est.amplitude[after], 1.0, rtol=0.2)
-    # without: the tremor model takes the movement, the frequency falls to the band's floor
-    # and the amplitude is many times the tremor's until a re-lock seconds later
-    kept = EKFTracker(100.0, reject_movements=False).run(x)
-    assert np.median(np.abs(kept.frequency_hz[after] - 6.0)) > 3.0
-    assert np.median(kept.amplitude[after]) > 5.0
+    assert np.median(est.amplitude[after]) == pytest.approx(1.0, rel=0.05)
+    # during the movement the live estimate is the tremor model's until the innovation has shown
+    # itself slow (0.2-0.45 s here), then the movement hypothesis's
+    late = (t >= 10.5) & (t < 11.0)
+    assert np.median(est.amplitude[late]) == pytest.approx(1.0, rel=0.1)
+
+
+@pytest.mark.parametrize(("amplitude", "frequency_off_hz"), [(5.0, 1.0), (20.0, 3.0)])
+def test_without_movement_rejection_the_tremor_model_takes_the_movement(
+    amplitude: float, frequency_off_hz: float
+) -> None:
+    # the frequency is pulled far off (to the band's 2 Hz floor at 20 times the tremor) and
+    # stays there until a re-lock seconds later
+    x, _ = _with_movement(2, amplitude)
+    est = EKFTracker(100.0, reject_movements=False).run(x)
+    at = round(11.0 * 100)
+    assert abs(est.frequency_hz[at] - 6.0) > frequency_off_hz
 
 
 def test_a_tremor_onset_is_not_taken_for_a_movement() -> None:
@@ -293,17 +305,23 @@ def test_fast_engine_equals_filterpy_through_a_movement() -> None:
     np.testing.assert_allclose(a.frequency_hz, b.frequency_hz, rtol=1e-9, atol=1e-9)
 
 
-def test_the_movement_rerun_keeps_the_covariance_positive_definite() -> None:
-    x, _ = _with_movement(5, amplitude=1e4)
+@pytest.mark.parametrize(("amplitude", "movements"), [(100.0, 1), (1e4, 0)])
+def test_movement_episodes_keep_the_covariance_positive_definite(
+    amplitude: float, movements: int
+) -> None:
+    # 100 times the tremor: re-run as a movement; 1e4 times: the voluntary model's inflation
+    # (capped at nis_max) cannot follow it within movement_max_s, so the live filter goes on
+    x, _ = _with_movement(5, amplitude)
     tracker = EKFTracker(100.0)
     worst = 1.0
     for v in x:
         tracker.step(v)
         eig = np.linalg.eigvalsh(tracker.P)
         worst = min(worst, eig[0] / eig[-1])
-    assert tracker.movements >= 1
+        assert np.array_equal(tracker.P, tracker.P.T)
+    assert tracker.movements == movements
     assert worst > -1e-12
-    assert np.array_equal(tracker.P, tracker.P.T)
+    assert np.isfinite(tracker.x).all()
 
 
 def test_jacobian_is_the_derivative_of_the_transition() -> None:

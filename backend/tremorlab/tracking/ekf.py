@@ -99,20 +99,21 @@ class EKFTracker(Tracker):
         The specialised update of the model's equations (default; about 2.5 times cheaper per
         step), or filterpy's ExtendedKalmanFilter (the reference; a test checks both agree).
     reject_movements : bool
-        A brief movement far larger than the tremor (a jerk, a reach, scratching) is taken
-        back from the tremor model once it is over. An episode opens when the smoothed NIS
-        exceeds ``movement_nis`` (25) and closes when it is back below 2; if, at some point in
-        it, at least ``movement_ratio`` (half) of the normalised innovation's recent power
-        (over ``movement_time_s``, 0.1 s) passed the voluntary model's own low-pass filter, the
-        episode was motion below the tremor band that the voluntary model did not follow in
-        time, and the filter is re-run from a state kept before the episode (at most
-        ``2 nis_time_s`` before it opened), with the episode's samples given to the voluntary
-        model alone: a Schmidt update (the tremor states' gain is zero; the Joseph form keeps
-        the covariance right for that gain), the adaptive noise inflation on the voluntary
-        model instead of the coefficients. An episode longer than ``movement_max_s`` (1 s), or
-        one whose innovation stayed in the tremor band (a tremor starting), is left as it was.
-        The estimates returned during an episode are the live ones (the tremor model's view
-        then); the state after it is the re-run's. ``movements`` counts the episodes re-run.
+        A brief movement far larger than the tremor (a jerk, a reach, scratching) is
+        given back to the voluntary model. An episode opens when the smoothed NIS exceeds
+        ``movement_nis`` (9). Beside the live filter a second hypothesis then runs: the filter
+        re-run from a state kept before the episode (0.1-0.2 s before it opened), the episode's
+        samples (from ``2 nis_time_s`` before it opened) given to the voluntary model alone, by
+        a Schmidt update (the tremor states' gain is zero; the Joseph form keeps the covariance
+        right for that gain) with the adaptive noise inflation on the voluntary model instead of
+        the coefficients. The episode is a movement once at least ``movement_ratio`` (half) of
+        the live innovation's recent power (over ``movement_time_s``, 0.1 s) has passed the
+        voluntary model's own low-pass filter: motion below the tremor band that the voluntary
+        model did not follow in time. From then on the estimates returned are the hypothesis's;
+        before, the live filter's. The episode ends when the smoothed NIS of both is below 2;
+        a movement's hypothesis then becomes the filter (``movements`` counts these). An
+        episode longer than ``movement_max_s`` (1 s), or one whose innovation stayed in the
+        tremor band (a tremor starting), leaves the live filter as it was.
 
     Notes
     -----
@@ -155,7 +156,7 @@ class EKFTracker(Tracker):
         nis_max: float = 1000.0,
         engine: Engine = "fast",
         reject_movements: bool = True,
-        movement_nis: float = 25.0,
+        movement_nis: float = 9.0,
         movement_ratio: float = 0.5,
         movement_max_s: float = 1.0,
         movement_time_s: float = 0.1,
@@ -255,6 +256,7 @@ class EKFTracker(Tracker):
         self._inputs: list[float] = []
         self._inputs_base = 0
         self._episode: list[float] | None = None
+        self._shadow: dict[str, Any] | None = None  # the movement hypothesis's state
         self._set_levels(None)
         self._kf: _FilterpyEKF | None = None
         self._zero_coef = (0.0,) * (2 * m.H)
@@ -408,7 +410,8 @@ class EKFTracker(Tracker):
         li, lo = self._lp_in, self._lp_out
         li.insert(0, u)
         li.pop()
-        v = sum(b * x for b, x in zip(m.beta, li)) - sum(a * w for a, w in zip(m.alpha[1:], lo))
+        v = sum(b * x for b, x in zip(m.beta, li, strict=True))
+        v -= sum(a * w for a, w in zip(m.alpha[1:], lo, strict=True))
         lo.insert(0, v)
         lo.pop()
         a = self._mv_alpha
@@ -501,14 +504,41 @@ class EKFTracker(Tracker):
             return self._advance(z, False)
         self._inputs.append(z)
         est = self._advance(z, False)
-        self._watch_movement()
-        return est
+        if self._shadow is not None:  # an open episode: the movement hypothesis beside it
+            live = self._snapshot()
+            self._restore(self._shadow)
+            moved = self._advance(z, True)
+            self._shadow = self._snapshot()
+            self._restore(live)
+        else:
+            moved = est
+        return self._watch_movement(est, moved)
 
     #: the state a movement's re-run starts from: every attribute a step or a lock check changes
     _SNAPSHOT = (
-        "x", "P", "_nis", "offset", "_count", "_since_check", "_z", "_sv", "_st", "_last_sv",
-        "scale", "noise_std", "voluntary_std", "Q", "R", "_q_coef_diag", "_q_vol", "relocks",
-        "promotions", "_u2", "_lp2", "_lp_in", "_lp_out",
+        "x",
+        "P",
+        "_nis",
+        "offset",
+        "_count",
+        "_since_check",
+        "_z",
+        "_sv",
+        "_st",
+        "_last_sv",
+        "scale",
+        "noise_std",
+        "voluntary_std",
+        "Q",
+        "R",
+        "_q_coef_diag",
+        "_q_vol",
+        "relocks",
+        "promotions",
+        "_u2",
+        "_lp2",
+        "_lp_in",
+        "_lp_out",
     )
 
     def _snapshot(self) -> dict[str, Any]:
@@ -519,44 +549,66 @@ class EKFTracker(Tracker):
         return out
 
     def _restore(self, snap: dict[str, Any]) -> None:
+        """Back to a kept state (its arrays are taken over: a state is restored once)."""
         for name, v in snap.items():
-            setattr(self, name, v.copy() if isinstance(v, (np.ndarray, list)) else v)
+            setattr(self, name, v)
         self._kf = None
 
-    def _watch_movement(self) -> None:
+    def _watch_movement(self, live: Estimate, moved: Estimate) -> Estimate:
         """Keep a state every 0.1 s outside episodes; open, follow and close an episode (see
-        ``reject_movements``), re-running it when it was a movement."""
+        ``reject_movements``). Returns the estimate to report: during an episode that has
+        turned out a movement so far, the movement hypothesis's (``moved``), else ``live``."""
         ep = self._episode
         ratio = self._lp2 / self._u2 if self._u2 > 0 else 0.0
         if ep is None:
             if self._snaps and self._nis > self.movement_nis:
                 start = max(self._snaps[0]["_count"], self._count - self._n_lead)
                 self._episode = [start, ratio]
-            elif not self._snaps or self._count - self._snaps[-1]["_count"] >= self._n_snap:
+                moved = self._open_hypothesis(start)
+                return moved if ratio >= self.movement_ratio else live
+            if not self._snaps or self._count - self._snaps[-1]["_count"] >= self._n_snap:
                 self._snaps = [*self._snaps[-1:], self._snapshot()]
                 base = self._snaps[0]["_count"]
                 del self._inputs[: base - self._inputs_base]
                 self._inputs_base = base
-            return
+            return live
         ep[1] = max(ep[1], ratio)
-        if self._nis < _EPISODE_END_NIS:
-            if ep[1] >= self.movement_ratio:
-                self._replay(int(ep[0]))
+        movement = ep[1] >= self.movement_ratio
+        assert self._shadow is not None
+        # over when both hypotheses explain the signal again (the tremor model's alone can,
+        # by having taken the movement in, while it still goes on)
+        if max(self._nis, self._shadow["_nis"]) < _EPISODE_END_NIS:
+            if movement:  # it was a movement: the hypothesis's state goes on
+                self._restore(self._shadow)
+                self.movements += 1
         elif self._count - ep[0] <= self.n_movement_max:
-            return
-        self._episode = None
+            return moved if movement else live
+        else:
+            movement = False  # too long for a movement: the live state goes on
+        self._episode = self._shadow = None
         self._snaps = [self._snapshot()]
         self._inputs.clear()
         self._inputs_base = self._count
+        return moved if movement else live
 
-    def _replay(self, start: int) -> None:
-        """Re-run from the oldest kept state; samples from number ``start`` on as movement."""
+    def _open_hypothesis(self, start: int) -> Estimate:
+        """The movement hypothesis: the filter re-run from the oldest kept state, samples from
+        number ``start`` on as movement; kept in ``_shadow``. Returns its last estimate."""
+        live = self._snapshot()
         snap = self._snaps[0]
         inputs = self._inputs[snap["_count"] - self._inputs_base :]
-        self._restore(snap)
+        self._restore(self._snapshot_copy(snap))
+        est = None
         for z in inputs:
-            self._advance(z, self._count >= start)
-        self.movements += 1
+            est = self._advance(z, self._count >= start)
+        assert est is not None
+        self._shadow = self._snapshot()
+        self._restore(live)
+        return est
+
+    @staticmethod
+    def _snapshot_copy(snap: dict[str, Any]) -> dict[str, Any]:
+        return {k: v.copy() if isinstance(v, (np.ndarray, list)) else v for k, v in snap.items()}
 
     def _advance(self, z: float, movement: bool) -> Estimate:
         """One sample through the filter (``movement``: as part of a movement's re-run)."""

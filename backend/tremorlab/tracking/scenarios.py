@@ -23,6 +23,7 @@ __all__ = [
     "SCENARIOS",
     "Scenario",
     "ScenarioName",
+    "jerk_signal",
     "make_scenario",
     "tremor_signal",
     "voluntary_signal",
@@ -38,6 +39,7 @@ ScenarioName = Literal[
     "voluntary",
     "snr20",
     "snr10",
+    "jerks",
 ]
 SCENARIOS: tuple[ScenarioName, ...] = get_args(ScenarioName)
 
@@ -118,6 +120,25 @@ def voluntary_signal(
     return np.asarray(out * (rms / out.std()), dtype=np.float64)
 
 
+def jerk_signal(
+    n: int,
+    fs_hz: float,
+    *,
+    starts_s: tuple[float, ...] = (5.0, 15.0, 25.0),
+    frequency_hz: float = 2.5,
+    amplitude: float = 20.0,
+) -> FloatArray:
+    """Brief movements (a jerk of the arm): at each of ``starts_s``, one cycle of a sine at
+    ``frequency_hz`` (0.4 s at 2.5 Hz, inside the tremor band's bottom) of ``amplitude`` (signal
+    unit; 20 times a unit tremor), swinging down first; zero elsewhere, ``(n,)``."""
+    t = np.arange(n) / fs_hz
+    out = np.zeros(n)
+    for start in starts_s:
+        on = (t >= start) & (t < start + 1.0 / frequency_hz)
+        out[on] = -amplitude * np.sin(2 * np.pi * frequency_hz * (t[on] - start))
+    return out
+
+
 def _noise_std(tremor: FloatArray, snr_db: float) -> float:
     """Noise standard deviation for ``snr_db`` relative to the tremor's RMS (where it is on)."""
     on = tremor[np.abs(tremor) > 0]
@@ -143,6 +164,8 @@ def make_scenario(
     - ``harmonics``: 5.5 Hz with a second harmonic of amplitude 0.5.
     - ``voluntary``: 5 Hz tremor plus a 0.2-1 Hz movement of RMS 3 (4.2 times the tremor's).
     - ``snr20``, ``snr10``: ``stationary`` at 20 and 10 dB.
+    - ``jerks``: 5 Hz tremor plus, every 10 s from 5 s, one cycle of a 2.5 Hz movement 20 times
+      the tremor's amplitude (:func:`jerk_signal`; the voluntary component).
 
     Raises
     ------
@@ -188,6 +211,11 @@ def make_scenario(
     elif name == "voluntary":
         s_v = voluntary_signal(n, fs_hz, rng)
         description = "5 Hz tremor + 0.2-1 Hz voluntary movement, RMS 4.2x the tremor's"
+    elif name == "jerks":
+        s_v = jerk_signal(
+            n, fs_hz, starts_s=tuple(float(v) for v in np.arange(5.0, duration_s, 10.0))
+        )
+        description = "5 Hz tremor + a 0.4 s, 2.5 Hz jerk 20x the tremor every 10 s"
     elif name == "snr20":
         snr_db = 20.0
         description = "5 Hz tremor at 20 dB SNR"
