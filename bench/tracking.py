@@ -112,13 +112,14 @@ PROFILED = {
     ("model.py", "transition"): "model transition",
     ("model.py", "jacobian"): "model Jacobian",
     ("ekf.py", "_check_lock"): "lock checks",
+    ("ekf.py", "_watch_movement"): "movement watch",
 }
 
 
-def profile(engine: str, x: np.ndarray) -> dict[str, float]:
-    """cProfile of ``run`` on ``x``: cumulative share (%) of the total for each PROFILED
-    function that ran (shares nest: the wrapper includes filterpy's update)."""
-    tracker = EKFTracker(FS_HZ, engine=engine)  # type: ignore[arg-type]
+def profile(options: dict[str, Any], x: np.ndarray) -> dict[str, float]:
+    """cProfile of ``run`` on ``x`` (an EKF with ``options``): cumulative share (%) of the total
+    for each PROFILED function that ran (shares nest: the wrapper includes filterpy's update)."""
+    tracker = EKFTracker(FS_HZ, **options)
     prof = cProfile.Profile()
     prof.enable()
     tracker.run(x)
@@ -142,8 +143,13 @@ def speed() -> dict[str, Any]:
         ),
         "engines": {},
     }
-    for engine in ("fast", "filterpy"):
-        tracker = EKFTracker(FS_HZ, engine=engine)
+    variants: dict[str, dict[str, Any]] = {
+        "fast": {"engine": "fast"},
+        "fast, no movement rejection": {"engine": "fast", "reject_movements": False},
+        "filterpy": {"engine": "filterpy"},
+    }
+    for engine, options in variants.items():
+        tracker = EKFTracker(FS_HZ, **options)
         run = timed(lambda tr=tracker: (tr.reset(), tr.run(sc.measured)), repeat=3)
         tracker.reset()
         steps = []
@@ -156,7 +162,7 @@ def speed() -> dict[str, Any]:
             "step_p99_us": round(float(np.percentile(steps, 99)) / 1000, 1),
             "step_max_us": round(max(steps) / 1000, 1),
             "run_60s_100hz_s": round(run["median_s"], 3),
-            "profile_percent": profile(engine, sc.measured),
+            "profile_percent": profile(options, sc.measured),
         }
     return out
 
@@ -252,10 +258,15 @@ def real_recording() -> dict[str, Any]:
 
     rows = []
     agreements = {}
-    for tracker, options in [(n, {}) for n in TRACKERS] + [("ekf", {"n_harmonics": 1})]:
+    runs: list[tuple[str, dict[str, Any], str]] = [
+        (n, {}, "ekf" if n == "ekf" else f"{n} (defaults)") for n in TRACKERS
+    ]
+    runs += [
+        ("ekf", {"n_harmonics": 1}, "ekf (H = 1)"),
+        ("ekf", {"reject_movements": False}, "ekf (no movement rejection)"),
+    ]
+    for tracker, options, label in runs:
         est = make_tracker(tracker, fs, **options).run(gyro)
-        label = "ekf" if tracker == "ekf" else f"{tracker} (defaults)"
-        label += " (H = 1)" if options else ""
         agreements[label] = agree(est.frequency_hz)
         rows.append(_agreement_row(label, agreements[label]))
     # the same EKF switched on later: its course through these windows should not depend on it
@@ -427,6 +438,17 @@ def main() -> None:
                 "scenarios": {n: evaluate(name, sc, {}) for n, sc in scenarios.items()},
             }
         )
+        if name == "ekf":
+            rows.append(
+                {
+                    "tracker": name,
+                    "label": "ekf (no movement rejection)",
+                    "scenarios": {
+                        n: evaluate(name, sc, {"reject_movements": False})
+                        for n, sc in scenarios.items()
+                    },
+                }
+            )
         if name in SWEEPS and not args.no_oracle:
             rows.append(
                 {

@@ -357,6 +357,14 @@ def test_voluntary_model_is_the_butterworth_filter() -> None:
     assert model.voluntary_gain == pytest.approx(float(expected[1000:].std()), rel=0.02)
 
 
+def test_the_movement_watch_low_pass_is_the_voluntary_filter() -> None:
+    tracker = EKFTracker(100.0)
+    u = np.random.default_rng(15).standard_normal(500)
+    out = [tracker._low_pass_innovation(float(v), float(v * v)) for v in u]
+    b, a = signal.butter(2, 1.5, fs=100.0)
+    np.testing.assert_allclose(out, signal.lfilter(b, a, u), atol=1e-12)
+
+
 def test_reset_repeats_exactly() -> None:
     sc = make_scenario("chirp", duration_s=8.0, seed=14)
     tracker = EKFTracker(sc.fs_hz)

@@ -220,6 +220,9 @@ class EKFTracker(Tracker):
         self._mv_alpha = min(1.0, 1.0 / (movement_time_s * self.fs_hz))
         self._n_lead = max(1, round(2.0 * nis_time_s * self.fs_hz))
         self._n_snap = max(1, round(_SNAPSHOT_INTERVAL_S * self.fs_hz))
+        # the voluntary model's filter as floats: s_v = (β/α) ν_v, α_0 = 1
+        self._lp_b = tuple(float(v) for v in self.model.beta)
+        self._lp_a = tuple(float(v) for v in self.model.alpha[1:])
         self._w_lo, self._w_hi = TWO_PI * lo, TWO_PI * hi
         coef = np.arange(1, 1 + 2 * n_harmonics)
         self._coef_diag = (coef, coef)  # the diagonal entries of a_1 … a_H, b_1 … b_H
@@ -247,8 +250,7 @@ class EKFTracker(Tracker):
         self._nis = 1.0
         self._u2 = 1.0
         self._lp2 = 0.0
-        self._lp_in = [0.0] * (m.F + 1)
-        self._lp_out = [0.0] * m.F
+        self._lp_state = [0.0] * m.F  # the low-pass filter's (transposed direct form II)
         # movement rejection: the last two kept states (oldest first), the samples since the
         # oldest (the first of them is sample number _inputs_base), the open episode as
         # [first sample, highest low-pass share]
@@ -403,20 +405,19 @@ class EKFTracker(Tracker):
         self._set_tremor(a, b, frequency_hz)
         self.relocks += 1
 
-    def _low_pass_innovation(self, u: float, u2: float) -> None:
+    def _low_pass_innovation(self, u: float, u2: float) -> float:
         """The normalised innovation ``u`` (``u2 = u²``) through the voluntary model's low-pass
-        filter; the recent power of both (over ``movement_time_s``)."""
-        m = self.model
-        li, lo = self._lp_in, self._lp_out
-        li.insert(0, u)
-        li.pop()
-        v = sum(b * x for b, x in zip(m.beta, li, strict=True))
-        v -= sum(a * w for a, w in zip(m.alpha[1:], lo, strict=True))
-        lo.insert(0, v)
-        lo.pop()
+        filter, returned; the recent power of both (over ``movement_time_s``) kept."""
+        b, a_, z = self._lp_b, self._lp_a, self._lp_state
+        v = b[0] * u + z[0]
+        last = len(z) - 1
+        for i in range(last):
+            z[i] = b[i + 1] * u + z[i + 1] - a_[i] * v
+        z[last] = b[last + 1] * u - a_[last] * v
         a = self._mv_alpha
         self._lp2 += a * (v * v - self._lp2)
         self._u2 += a * (u2 - self._u2)
+        return v
 
     # --- one step ------------------------------------------------------------------------------
     def _step_fast(
@@ -537,8 +538,7 @@ class EKFTracker(Tracker):
         "promotions",
         "_u2",
         "_lp2",
-        "_lp_in",
-        "_lp_out",
+        "_lp_state",
     )
 
     def _snapshot(self) -> dict[str, Any]:
