@@ -251,8 +251,9 @@ def test_a_brief_large_movement_is_given_back_to_the_voluntary_model(
     assert tracker.movements == 1
     assert np.abs(est.frequency_hz[after] - 6.0).max() < 0.1
     assert np.median(est.amplitude[after]) == pytest.approx(1.0, rel=0.05)
-    # during the movement the live estimate is the tremor model's until the innovation has shown
-    # itself slow (0.2-0.45 s here), then the movement hypothesis's
+    # from the jerk's start the reported estimate is the tremor model's until the innovation has
+    # shown itself slow (0.2-0.45 s here), then the movement hypothesis's (the jerk ends at
+    # 10.4 s; the episode, a little later)
     late = (t >= 10.5) & (t < 11.0)
     assert np.median(est.amplitude[late]) == pytest.approx(1.0, rel=0.1)
 
@@ -270,8 +271,8 @@ def test_without_movement_rejection_the_tremor_model_takes_the_movement(
 
 
 def test_a_tremor_onset_is_not_taken_for_a_movement() -> None:
-    # bursts (6 Hz switched on at full amplitude every 7 s) and every other scenario: their
-    # large innovations stay in the tremor band, so nothing is re-run
+    # bursts (6 Hz switched on at full amplitude every 7 s) and other scenarios: episodes open
+    # at their large innovations, but these stay in the tremor band, so no hypothesis is adopted
     for name in ("bursts", "jump", "voluntary", "snr10"):
         sc = make_scenario(name, seed=2026)
         tracker = EKFTracker(sc.fs_hz)
@@ -298,6 +299,7 @@ def test_fast_engine_equals_filterpy_through_a_movement() -> None:
     # filterpy's engine runs a movement's re-run through the same Schmidt update
     x, _ = _with_movement(4)
     x[500:510] = np.nan
+    x[1020:1023] = np.nan  # missing samples during the episode too
     slow, fast = EKFTracker(100.0, engine="filterpy"), EKFTracker(100.0, engine="fast")
     a, b = slow.run(x), fast.run(x)
     assert slow.movements == fast.movements == 1
@@ -316,9 +318,11 @@ def test_movement_episodes_keep_the_covariance_positive_definite(
     worst = 1.0
     for v in x:
         tracker.step(v)
-        eig = np.linalg.eigvalsh(tracker.P)
-        worst = min(worst, eig[0] / eig[-1])
-        assert np.array_equal(tracker.P, tracker.P.T)
+        # the live filter's covariance, and the movement hypothesis's while it runs
+        for p in [tracker.P] + ([tracker._shadow["P"]] if tracker._shadow is not None else []):
+            eig = np.linalg.eigvalsh(p)
+            worst = min(worst, eig[0] / eig[-1])
+            assert np.array_equal(p, p.T)
     assert tracker.movements == movements
     assert worst > -1e-12
     assert np.isfinite(tracker.x).all()
@@ -365,6 +369,32 @@ def test_the_movement_watch_low_pass_is_the_voluntary_filter() -> None:
     np.testing.assert_allclose(out, signal.lfilter(b, a, u), atol=1e-12)
 
 
+def test_a_timed_out_episode_does_not_reopen_on_the_same_movement() -> None:
+    # a 1e4-fold jerk outlasts movement_max_s: the live filter goes on, and no second episode
+    # opens (from a state that has already taken the jerk in) before the NIS has settled
+    x, _ = _with_movement(6, amplitude=1e4)
+    tracker = EKFTracker(100.0)
+    opened = 0
+    for v in x:
+        was_open = tracker._episode is not None
+        tracker.step(v)
+        opened += int(not was_open and tracker._episode is not None)
+    assert tracker.movements == 0
+    assert opened == 1
+
+
+def test_reset_in_an_episode_repeats_exactly() -> None:
+    x, _ = _with_movement(7)
+    tracker = EKFTracker(100.0)
+    first = tracker.run(x)
+    tracker.reset()
+    for v in x[:1010]:  # stop inside the episode
+        tracker.step(v)
+    assert tracker._episode is not None
+    tracker.reset()
+    assert np.array_equal(tracker.run(x).s_t, first.s_t)
+
+
 def test_reset_repeats_exactly() -> None:
     sc = make_scenario("chirp", duration_s=8.0, seed=14)
     tracker = EKFTracker(sc.fs_hz)
@@ -390,7 +420,9 @@ def test_bad_options_are_refused() -> None:
     with pytest.raises(AnalysisError, match="dominance"):
         EKFTracker(100.0, lock_dominance_db=math.nan)
     with pytest.raises(AnalysisError, match="movement_nis"):
-        EKFTracker(100.0, movement_nis=0.5)
+        EKFTracker(100.0, movement_nis=1.5)  # episodes end below NIS 2
+    with pytest.raises(AnalysisError, match="movement_time_s"):
+        EKFTracker(100.0, movement_time_s=-1.0)
     with pytest.raises(AnalysisError, match="movement_ratio"):
         EKFTracker(100.0, movement_ratio=math.inf)
     with pytest.raises(AnalysisError, match="movement_max_s"):

@@ -183,7 +183,7 @@ class EKFTracker(Tracker):
                 f"not {nis_max}"
             )
         for label, value, least in (
-            ("movement_nis", movement_nis, 1.0),
+            ("movement_nis", movement_nis, _EPISODE_END_NIS),
             ("movement_ratio", movement_ratio, 0.0),
             ("movement_max_s", movement_max_s, 0.0),
             ("movement_time_s", movement_time_s, 0.0),
@@ -259,6 +259,7 @@ class EKFTracker(Tracker):
         self._inputs_base = 0
         self._episode: list[float] | None = None
         self._shadow: dict[str, Any] | None = None  # the movement hypothesis's state
+        self._settle = False  # after an episode's time-out: no new one until the NIS settles
         self._set_levels(None)
         self._kf: _FilterpyEKF | None = None
         self._zero_coef = (0.0,) * (2 * m.H)
@@ -561,7 +562,9 @@ class EKFTracker(Tracker):
         ep = self._episode
         ratio = self._lp2 / self._u2 if self._u2 > 0 else 0.0
         if ep is None:
-            if self._snaps and self._nis > self.movement_nis:
+            if self._settle:
+                self._settle = self._nis >= _EPISODE_END_NIS
+            elif self._snaps and self._nis > self.movement_nis:
                 start = max(self._snaps[0]["_count"], self._count - self._n_lead)
                 self._episode = [start, ratio]
                 moved = self._open_hypothesis(start)
@@ -583,8 +586,10 @@ class EKFTracker(Tracker):
                 self.movements += 1
         elif self._count - ep[0] <= self.n_movement_max:
             return moved if movement else live
-        else:
-            movement = False  # too long for a movement: the live state goes on
+        else:  # too long for a movement: the live state goes on, and no episode re-opens on
+            # it (from a state that has already taken it in) until the NIS has settled
+            movement = False
+            self._settle = True
         self._episode = self._shadow = None
         self._snaps = [self._snapshot()]
         self._inputs.clear()
