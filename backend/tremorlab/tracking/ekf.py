@@ -34,6 +34,11 @@ _EPISODE_END_NIS = 2.0
 _SNAPSHOT_INTERVAL_S = 0.1
 
 
+def _copied(value: Any) -> Any:
+    """A kept state's own copy of ``value`` (arrays and lists copied, scalars as they are)."""
+    return value.copy() if isinstance(value, (np.ndarray, list)) else value
+
+
 class _FilterpyEKF(ExtendedKalmanFilter):  # type: ignore[misc]
     """filterpy's EKF with the nonlinear state transition of the harmonic model."""
 
@@ -280,7 +285,6 @@ class EKFTracker(Tracker):
         self.Q = self.model.process_noise(nz, self.scale, voluntary_std)
         self.R = noise_std**2 or 1e-300
         self._q_coef_diag = self.Q[self._coef_diag]  # Q_ab, the coefficients' walk
-        self._q_vol = self.model.voluntary_noise(voluntary_std)
 
     def _window(self, buf: FloatArray, n: int) -> FloatArray:
         """The last ``n`` values written to the ring buffer ``buf``, oldest first."""
@@ -452,8 +456,8 @@ class EKFTracker(Tracker):
         P = jac @ self.P @ jac.T  # P⁻ = F P Fᵀ + Q
         P += self.Q
         if extra > 0.0:
-            if movement:
-                P += extra * self._q_vol
+            if movement:  # rare (episodes only): built here rather than kept
+                P += extra * m.voluntary_noise(self.voluntary_std)
             else:
                 P[self._coef_diag] += extra * self._q_coef_diag
         y = s = math.nan
@@ -534,7 +538,6 @@ class EKFTracker(Tracker):
         "Q",
         "R",
         "_q_coef_diag",
-        "_q_vol",
         "relocks",
         "promotions",
         "_u2",
@@ -543,11 +546,7 @@ class EKFTracker(Tracker):
     )
 
     def _snapshot(self) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for name in self._SNAPSHOT:
-            v = getattr(self, name)
-            out[name] = v.copy() if isinstance(v, (np.ndarray, list)) else v
-        return out
+        return {name: _copied(getattr(self, name)) for name in self._SNAPSHOT}
 
     def _restore(self, snap: dict[str, Any]) -> None:
         """Back to a kept state (its arrays are taken over: a state is restored once)."""
@@ -602,7 +601,7 @@ class EKFTracker(Tracker):
         live = self._snapshot()
         snap = self._snaps[0]
         inputs = self._inputs[snap["_count"] - self._inputs_base :]
-        self._restore(self._snapshot_copy(snap))
+        self._restore({k: _copied(v) for k, v in snap.items()})
         est = None
         for z in inputs:
             est = self._advance(z, self._count >= start)
@@ -610,10 +609,6 @@ class EKFTracker(Tracker):
         self._shadow = self._snapshot()
         self._restore(live)
         return est
-
-    @staticmethod
-    def _snapshot_copy(snap: dict[str, Any]) -> dict[str, Any]:
-        return {k: v.copy() if isinstance(v, (np.ndarray, list)) else v for k, v in snap.items()}
 
     def _advance(self, z: float, movement: bool) -> Estimate:
         """One sample through the filter (``movement``: as part of a movement's re-run)."""
