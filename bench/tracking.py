@@ -134,6 +134,9 @@ def profile(options: dict[str, Any], x: np.ndarray) -> dict[str, float]:
     return dict(sorted(shares.items(), key=lambda kv: -kv[1]))
 
 
+STEP_PASSES = 5
+
+
 def speed() -> dict[str, Any]:
     sc = make_scenario("voluntary", fs_hz=FS_HZ, duration_s=60.0, seed=SEED)
     # the machine's own pace, to compare runs across machines (10-15 ms is usual; 30+ is slow)
@@ -151,14 +154,23 @@ def speed() -> dict[str, Any]:
     for engine, options in variants.items():
         tracker = EKFTracker(FS_HZ, **options)
         run = timed(lambda tr=tracker: (tr.reset(), tr.run(sc.measured)), repeat=3)
-        tracker.reset()
-        steps = []
-        for v in sc.measured:
-            t0 = time.perf_counter_ns()
-            tracker.step(float(v))
-            steps.append(time.perf_counter_ns() - t0)
+        # the step, timed over STEP_PASSES passes of the recording (this machine's speed
+        # drifts by up to 2x within a minute; one pass can fall in a slow spell): the median
+        # of all steps, and each pass's median beside it
+        steps: list[int] = []
+        pass_medians = []
+        for _ in range(STEP_PASSES):
+            tracker.reset()
+            one = []
+            for v in sc.measured:
+                t0 = time.perf_counter_ns()
+                tracker.step(float(v))
+                one.append(time.perf_counter_ns() - t0)
+            pass_medians.append(round(statistics.median(one) / 1000, 1))
+            steps += one
         out["engines"][engine] = {
             "step_median_us": round(statistics.median(steps) / 1000, 1),
+            "step_median_per_pass_us": pass_medians,
             "step_p99_us": round(float(np.percentile(steps, 99)) / 1000, 1),
             "step_max_us": round(max(steps) / 1000, 1),
             "run_60s_100hz_s": round(run["median_s"], 3),
@@ -354,13 +366,16 @@ def markdown(result: dict[str, Any]) -> str:
     s = result["speed"]
     lines += [
         "",
-        "| EKF engine | step median | step p99 | step max | run, 60 s at 100 Hz | target |",
-        "|---|---|---|---|---|---|",
+        f"| EKF engine | step median ({STEP_PASSES} passes) | each pass's median | step p99 "
+        "| step max | run, 60 s at 100 Hz | target |",
+        "|---|---|---|---|---|---|---|",
     ]
     for engine, r in s["engines"].items():
+        per_pass = ", ".join(f"{v:.0f}" for v in r["step_median_per_pass_us"])
         lines.append(
-            f"| {engine} | {r['step_median_us']:.1f} µs | {r['step_p99_us']:.0f} µs | "
-            f"{r['step_max_us']:.0f} µs | {r['run_60s_100hz_s']:.3f} s | ≤ 100 µs, < 1 s |"
+            f"| {engine} | {r['step_median_us']:.1f} µs | {per_pass} µs | "
+            f"{r['step_p99_us']:.0f} µs | {r['step_max_us']:.0f} µs | "
+            f"{r['run_60s_100hz_s']:.3f} s | ≤ 100 µs, < 1 s |"
         )
     lines += [
         "",
