@@ -1,5 +1,6 @@
 """Helpers of the fuzz tests: byte mutations as a hypothesis strategy, a time bound per case, the
-"one sentence" check, and a counter of the cases run (printed at the end of each test).
+"one sentence" check, and the count of the cases each test ran (checked by the test itself, so
+that it holds however pytest-xdist spreads the tests over its workers).
 
 A mutation is a short list of edits of a real file (flip, set, insert, delete, duplicate,
 truncate, splice an "interesting" token such as ``nan``, ``-1``, ``1e308``, ``0xFF``); positions
@@ -7,6 +8,7 @@ are drawn as integers and taken modulo the length, optionally inside a region (a
 TSDF metadata file), so that shrinking moves towards small edits near the start.
 """
 
+import functools
 import math
 import threading
 from collections import Counter
@@ -23,7 +25,6 @@ from tremorlab.errors import TremorLabError
 from tremorlab.recordings import Recording
 
 __all__ = [
-    "CASES",
     "CASE_TIMEOUT_S",
     "FUZZ",
     "MutationOps",
@@ -33,7 +34,6 @@ __all__ = [
     "fuzz",
     "mutate",
     "mutations",
-    "print_cases",
 ]
 
 T = TypeVar("T")
@@ -50,14 +50,6 @@ FUZZ = settings(
     print_blob=False,
 )
 
-
-def fuzz(max_examples: int) -> settings:
-    """:data:`FUZZ` with this many cases."""
-    return settings(FUZZ, max_examples=max_examples)
-
-
-CASES: Counter[str] = Counter()
-"""Cases run per fuzz target, this process."""
 
 TOKENS: tuple[bytes, ...] = (
     b"\x00",
@@ -185,10 +177,30 @@ def read_outcome(read: Callable[[], Recording], counter: Counter[str]) -> str:
     return "read"
 
 
-def print_cases(capsys: Any, name: str, outcomes: Counter[str]) -> None:
-    """Print the cases a fuzz test ran (shown even with pytest's output capture)."""
-    total = sum(outcomes.values())
-    CASES[name] += total
-    detail = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
-    with capsys.disabled():
-        print(f"\nfuzz {name}: {total} cases ({detail})")
+def fuzz(
+    max_examples: int, counter: Counter[str], outcomes: tuple[str, ...]
+) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """Above ``@given``: :data:`FUZZ` with ``max_examples`` cases, each of which counts its
+    outcome in ``counter``; the test fails unless all of them ran and each of ``outcomes``
+    came up at least once (a fuzz test that silently ran nothing, or never reached the code's
+    success path, tests little). Counted within the test, so the check holds however
+    pytest-xdist spreads the tests over its workers."""
+
+    def wrap(test: Callable[..., None]) -> Callable[..., None]:
+        cases = settings(FUZZ, max_examples=max_examples)(test)
+
+        @functools.wraps(cases)
+        def run(*args: Any, **kwargs: Any) -> None:
+            before = counter.copy()
+            cases(*args, **kwargs)
+            ran = counter - before
+            total = sum(ran.values())
+            detail = ", ".join(f"{k} {v}" for k, v in sorted(ran.items())) or "none"
+            print(f"{test.__name__}: {total} cases ({detail})")
+            assert total >= max_examples, f"{total} cases ran ({detail}), not {max_examples}"
+            missing = [k for k in outcomes if not ran[k]]
+            assert not missing, f"no case was {' or '.join(missing)} ({detail})"
+
+        return run
+
+    return wrap

@@ -17,7 +17,6 @@ from pathlib import Path
 import pytest
 
 from tests.hardening import test_fuzz_readers as readers
-from tests.hardening.fuzzing import CASES
 from tests.hardening.test_fuzz_parsers import _clean_stream
 from tests.store.samples import sine_csv
 
@@ -75,7 +74,6 @@ def test_atheris_finds_no_crash(tmp_path: Path, capsys: pytest.CaptureFixture[st
     done = re.search(r"Done (\d+) runs", proc.stderr)
     report = proc.stderr[-4000:]
     assert proc.returncode == 0 and done, report
-    CASES["atheris"] += int(done.group(1))
     cov = re.findall(r"cov: (\d+)", proc.stderr)
     with capsys.disabled():
         print(f"\nfuzz atheris: {done.group(1)} runs, coverage {cov[-1] if cov else '?'} edges")

@@ -18,11 +18,10 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
-import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tests.hardening.fuzzing import MutationOps, bounded, fuzz, mutate, mutations, print_cases
+from tests.hardening.fuzzing import MutationOps, bounded, fuzz, mutate, mutations
 from tremorlab.devices.frames import Frame, FrameProtocol
 from tremorlab.devices.protocols import (
     TLB_FRAME_BYTES,
@@ -131,7 +130,7 @@ def _run(name: str, options: dict[str, Any], data: bytes, cuts: list[int]) -> No
     OUT[name] += 1
 
 
-@fuzz(300)
+@fuzz(300, OUT, ("csv", "tlb", "witmotion"))
 @given(
     name=st.sampled_from(["tlb", "csv", "witmotion"]),
     data=st.binary(max_size=3000),
@@ -142,7 +141,7 @@ def test_random_streams(name: str, data: bytes, cuts: list[int], options: dict[s
     _run(name, options if name == "csv" else {}, data, cuts)
 
 
-@fuzz(600)
+@fuzz(600, OUT, ("csv", "tlb", "witmotion"))
 @given(
     name=st.sampled_from(["tlb", "csv", "witmotion"]),
     n=st.integers(1, 60),
@@ -161,7 +160,7 @@ def test_mutated_streams(
     _run(name, opts, data, cuts)
 
 
-@fuzz(200)
+@fuzz(200, OUT, ("csv", "tlb", "witmotion"))
 @given(
     name=st.sampled_from(["tlb", "csv", "witmotion"]),
     n=st.integers(1, 40),
@@ -203,13 +202,13 @@ def _run_sciencemode(data: bytes, cuts: list[int]) -> None:
     OUT["sciencemode2"] += 1
 
 
-@fuzz(300)
+@fuzz(300, OUT, ("sciencemode2",))
 @given(data=st.binary(max_size=2000), cuts=st.lists(st.integers(0, 3000), max_size=10))
 def test_sciencemode2_random_bytes(data: bytes, cuts: list[int]) -> None:
     _run_sciencemode(data, cuts)
 
 
-@fuzz(400)
+@fuzz(400, OUT, ("sciencemode2",))
 @given(
     packets=st.lists(
         st.tuples(
@@ -234,8 +233,3 @@ def test_sciencemode2_mutated_packets(
         assert [(p.number, p.command, list(p.data)) for p in got] == [
             (n, int(c), d) for n, c, d in packets
         ]
-
-
-def test_parser_cases_ran(capsys: pytest.CaptureFixture[str]) -> None:
-    print_cases(capsys, "frame parsers", OUT)
-    assert sum(OUT.values()) >= 1500 and len(OUT) == 4

@@ -28,7 +28,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tests.conftest import PARADIGMA
-from tests.hardening.fuzzing import MutationOps, fuzz, mutate, mutations, print_cases, read_outcome
+from tests.hardening.fuzzing import MutationOps, fuzz, mutate, mutations, read_outcome
 from tests.store.samples import sine_csv
 from tremorlab.recordings import NativeWriter, read_recording
 from tremorlab.recordings.model import Channel
@@ -182,13 +182,13 @@ def test_the_seeds_read(seeds: dict[str, Any], case: Case) -> None:
 CSV_OUT: Counter[str] = Counter()
 
 
-@fuzz(150)
+@fuzz(150, CSV_OUT, ("refused",))
 @given(data=st.binary(max_size=2048))
 def test_random_bytes_as_csv(data: bytes, case: Case) -> None:
     read_outcome(lambda: read_recording(case.file("r.csv", data)), CSV_OUT)
 
 
-@fuzz(200)
+@fuzz(200, CSV_OUT, ("refused",))
 @given(
     text=st.text(
         alphabet=st.sampled_from(list("0123456789.,-+eE#:[]_ \n\rnaifgxyz/")), max_size=600
@@ -199,7 +199,7 @@ def test_random_csv_like_text(text: str, fs: float | None, case: Case) -> None:
     read_outcome(lambda: read_recording(case.file("t.csv", text.encode()), fs_hz=fs), CSV_OUT)
 
 
-@fuzz(250)
+@fuzz(250, CSV_OUT, ("read", "refused"))
 @given(which=st.integers(0, 1), ops=mutations(), fs=st.sampled_from([None, 100.0, -1.0, 0.0]))
 def test_mutated_csv(
     which: int, ops: MutationOps, fs: float | None, seeds: dict[str, Any], case: Case
@@ -208,16 +208,11 @@ def test_mutated_csv(
     read_outcome(lambda: read_recording(case.file("m.csv", data), fs_hz=fs), CSV_OUT)
 
 
-def test_csv_cases_ran(capsys: pytest.CaptureFixture[str]) -> None:
-    print_cases(capsys, "csv reader", CSV_OUT)
-    assert sum(CSV_OUT.values()) >= 500 and CSV_OUT["read"] > 0 and CSV_OUT["refused"] > 0
-
-
 # --- EDF+ / BDF+ -------------------------------------------------------------------------------
 EDF_OUT: Counter[str] = Counter()
 
 
-@fuzz(300)
+@fuzz(300, EDF_OUT, ("read", "refused"))
 @given(fmt=st.sampled_from(["edf", "bdf"]), ops=mutations(), header=st.booleans())
 def test_mutated_edf_and_bdf(
     fmt: str, ops: MutationOps, header: bool, seeds: dict[str, Any], case: Case
@@ -229,16 +224,11 @@ def test_mutated_edf_and_bdf(
     read_outcome(lambda: read_recording(case.file(f"m.{fmt}", data)), EDF_OUT)
 
 
-@fuzz(100)
+@fuzz(100, EDF_OUT, ("refused",))
 @given(data=st.binary(max_size=1024), fmt=st.sampled_from(["edf", "bdf"]))
 def test_random_bytes_as_edf(data: bytes, fmt: str, case: Case) -> None:
     prefix = b"0       " if fmt == "edf" else b"\xffBIOSEMI"
     read_outcome(lambda: read_recording(case.file(f"r.{fmt}", prefix + data)), EDF_OUT)
-
-
-def test_edf_cases_ran(capsys: pytest.CaptureFixture[str]) -> None:
-    print_cases(capsys, "edf/bdf reader", EDF_OUT)
-    assert sum(EDF_OUT.values()) >= 300 and EDF_OUT["read"] > 0 and EDF_OUT["refused"] > 0
 
 
 # --- TSDF (directory and zip) ------------------------------------------------------------------
@@ -274,7 +264,7 @@ META_KEYS = (
 )
 
 
-@fuzz(200)
+@fuzz(200, TSDF_OUT, ("read", "refused"))
 @given(
     which=st.integers(0, 1),
     edits=st.lists(st.tuples(st.sampled_from(META_KEYS), st.integers(0, 99), JSON), max_size=4),
@@ -302,7 +292,7 @@ def _nodes(meta: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-@fuzz(200)
+@fuzz(200, TSDF_OUT, ("read", "refused"))
 @given(
     which=st.integers(0, 1),
     target=st.integers(0, 3),
@@ -323,7 +313,7 @@ def test_mutated_tsdf_files(
         read_outcome(lambda: read_recording(case.directory(files)), TSDF_OUT)
 
 
-@fuzz(100)
+@fuzz(100, TSDF_OUT, ("refused",))
 @given(which=st.integers(0, 1), ops=mutations())
 def test_mutated_tsdf_zip_archives(
     which: int, ops: MutationOps, seeds: dict[str, Any], case: Case
@@ -333,16 +323,11 @@ def test_mutated_tsdf_zip_archives(
     read_outcome(lambda: read_recording(case.file("m.zip", data), max_bytes=50 * 2**20), TSDF_OUT)
 
 
-def test_tsdf_cases_ran(capsys: pytest.CaptureFixture[str]) -> None:
-    print_cases(capsys, "tsdf reader", TSDF_OUT)
-    assert sum(TSDF_OUT.values()) >= 400 and TSDF_OUT["read"] > 0 and TSDF_OUT["refused"] > 0
-
-
 # --- native .tlrec -----------------------------------------------------------------------------
 NATIVE_OUT: Counter[str] = Counter()
 
 
-@fuzz(200)
+@fuzz(200, NATIVE_OUT, ("read", "refused"))
 @given(ops=mutations(), header=st.booleans())
 def test_mutated_native(ops: MutationOps, header: bool, seeds: dict[str, Any], case: Case) -> None:
     seed: bytes = seeds["native"]
@@ -351,7 +336,7 @@ def test_mutated_native(ops: MutationOps, header: bool, seeds: dict[str, Any], c
     read_outcome(lambda: read_recording(case.file("m.tlrec", data)), NATIVE_OUT)
 
 
-@fuzz(200)
+@fuzz(200, NATIVE_OUT, ("read", "refused"))
 @given(
     edits=st.lists(
         st.tuples(
@@ -390,9 +375,3 @@ def test_native_headers_with_a_valid_crc(
     data = NATIVE_MAGIC + struct.pack("<I", len(text)) + text
     data += struct.pack("<I", zlib.crc32(text)) + blocks
     read_outcome(lambda: read_recording(case.file("h.tlrec", data)), NATIVE_OUT)
-
-
-def test_native_cases_ran(capsys: pytest.CaptureFixture[str]) -> None:
-    print_cases(capsys, "native reader", NATIVE_OUT)
-    assert sum(NATIVE_OUT.values()) >= 300 and NATIVE_OUT["read"] > 0
-    assert NATIVE_OUT["refused"] > 0
