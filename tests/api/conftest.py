@@ -17,7 +17,7 @@ from tests.store.dbfixtures import (  # noqa: F401  (fixtures)
     postgres_schema_url,
     wipe,
 )
-from tremorlab.api import create_app
+from tremorlab.api.app import create_app
 from tremorlab.config import Settings
 from tremorlab.store import Role, Store, credentials, users
 from tremorlab.store.models import User

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from tests.api.conftest import Actor, TestClient, make_settings
-from tremorlab.api import create_app
+from tremorlab.api.app import create_app
 from tremorlab.scheduling import probe_realtime
 from tremorlab.store import Store
 

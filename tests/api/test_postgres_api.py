@@ -7,7 +7,7 @@ import pytest
 from tests.api.conftest import Actor, TestClient, make_settings
 from tests.store.dbfixtures import open_test_store, wipe
 from tests.store.samples import sine_csv
-from tremorlab.api import create_app
+from tremorlab.api.app import create_app
 from tremorlab.store import Role, Store, credentials, users
 
 API = "/api/v1"

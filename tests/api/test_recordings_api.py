@@ -10,7 +10,7 @@ from fastapi import FastAPI
 
 from tests.api.conftest import Actor, TestClient, make_settings
 from tests.store.samples import G, paradigma_zip, pyedflib_edf, sine_csv
-from tremorlab.api import create_app
+from tremorlab.api.app import create_app
 from tremorlab.recordings import read_recording, write_recording
 from tremorlab.store import Store
 

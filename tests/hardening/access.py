@@ -181,7 +181,7 @@ def write_doc(app: Any) -> None:
 
 
 if __name__ == "__main__":
-    from tremorlab.api import create_app
+    from tremorlab.api.app import create_app
     from tremorlab.config import Settings
 
     write_doc(create_app(Settings(data_dir=Path(sys.argv[1] if len(sys.argv) > 1 else "/tmp"))))

@@ -34,7 +34,7 @@ from tests.hardening.access import (
 )
 from tests.server import free_port
 from tests.store.samples import sine_csv
-from tremorlab.api import create_app
+from tremorlab.api.app import create_app
 from tremorlab.api.errors import DATABASE_UNAVAILABLE
 from tremorlab.store import Store, credentials, make_engine
 from tremorlab.store.models import ApiToken, LoginSession

@@ -100,7 +100,7 @@ def test_throttled_attempts_are_not_checked_nor_counted(
 
 def test_the_throttle_follows_the_settings(store: object) -> None:
     from tests.api.conftest import make_settings
-    from tremorlab.api import create_app
+    from tremorlab.api.app import create_app
 
     settings = make_settings(store, login_max_failures=7, login_window_s=42)  # type: ignore[arg-type]
     throttle = create_app(settings, store=store).state.login_throttle  # type: ignore[arg-type]

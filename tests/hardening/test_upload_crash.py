@@ -22,7 +22,7 @@ from fastapi import FastAPI
 from tests.api.conftest import Actor, TestClient, make_settings
 from tests.server import Server, make_user_token
 from tests.store.samples import sine_csv
-from tremorlab.api import create_app
+from tremorlab.api.app import create_app
 from tremorlab.store import Store
 from tremorlab.store.recordings import INCOMING_DIR
 

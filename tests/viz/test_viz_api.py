@@ -11,7 +11,7 @@ from fastapi import FastAPI
 from tests.api.conftest import TestClient
 from tests.store.samples import sine_csv
 from tests.viz.conftest import Actor, make_settings
-from tremorlab.api import create_app
+from tremorlab.api.app import create_app
 from tremorlab.store import Store
 
 API = "/api/v1"

@@ -1,5 +1,6 @@
-"""TremorLab's REST API (FastAPI): ``create_app()`` builds it; ``tremorlab serve`` runs it."""
+"""TremorLab's REST API (FastAPI): :func:`tremorlab.api.app.create_app` builds it; ``tremorlab
+serve`` runs it.
 
-from tremorlab.api.app import API_PREFIX, create_app
-
-__all__ = ["API_PREFIX", "create_app"]
+The package itself imports nothing: the processes the server spawns (the stop listener, the
+report workers) import only their own modules from it, not the whole application (seconds of
+start-up each)."""

@@ -34,6 +34,7 @@ from tremorlab.api.stoplistener import StopListener
 from tremorlab.api.throttle import LoginThrottle
 from tremorlab.config import Settings, get_settings
 from tremorlab.store import Store, open_store
+from tremorlab.store.credentials import prepare_password_checks
 from tremorlab.store.recordings import sweep_interrupted_uploads
 from tremorlab.viz import VizServer
 
@@ -75,6 +76,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
             if store is None:
                 app.state.store = stack.enter_context(open_store(settings))
             _sweep_uploads(app.state.store)
+            prepare_password_checks()
             compute.start(settings.report_isolation)  # the report workers, in the background
             # Long-lived resources start here (and stop in reverse order at shutdown).
             app.state.live = stack.enter_context(

@@ -99,6 +99,7 @@ class StopListener:
         # credential changes, queued in order under the credentials' lock, sent by _sender
         self._queue: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
         self._waiter: threading.Thread | None = None
+        self._stopping = False
 
     def start(self) -> None:
         """Spawn the process; a thread waits for it to listen, then starts the mirror (the
@@ -132,6 +133,9 @@ class StopListener:
             answer = ours.recv() if ready else ("error", "it did not start in time")
         except (EOFError, OSError):
             answer = ("error", "its process ended")
+        if answer[0] != "ready" and self._stopping:  # stopped before it listened
+            ours.close()
+            return
         if answer[0] != "ready":
             log.warning(
                 "the stop listener is off (%s:%s): %s; stops use the main port",
@@ -163,6 +167,11 @@ class StopListener:
         return self._conn is not None and self._proc is not None and self._proc.is_alive()
 
     def stop(self) -> None:
+        self._stopping = True
+        if self._proc is not None and self._conn is None and self._proc.is_alive():
+            # not listening yet (its process still imports, seconds on a slow machine): it
+            # holds nothing yet, so it ends now rather than after it has started
+            self._proc.kill()
         if self._waiter is not None:
             self._waiter.join(self.start_timeout_s)
         self.credentials.stop_mirror()

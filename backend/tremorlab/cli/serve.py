@@ -84,7 +84,7 @@ def run_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from tremorlab.api import create_app
+    from tremorlab.api.app import create_app
 
     if not 0 < args.port < 65536:
         print(f"tremorlab: --port must be 1-65535, not {args.port}", file=sys.stderr)

@@ -10,6 +10,7 @@
   site cannot do (double-submit, bound to the session).
 """
 
+import functools
 import hashlib
 import hmac
 import secrets
@@ -38,6 +39,7 @@ __all__ = [
     "get_api_token",
     "hash_password",
     "list_api_tokens",
+    "prepare_password_checks",
     "revoke_api_token",
     "secret_hash",
     "start_login_session",
@@ -51,7 +53,22 @@ MAX_PASSWORD_CHARS = 1024
 TOKEN_PREFIX = "tlk_"
 _LAST_USED_RESOLUTION = timedelta(seconds=60)
 _hasher = PasswordHasher()
-_DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
+
+
+@functools.cache
+def _dummy_hash() -> str:
+    """A hash to check an unknown user's password against (same time as a wrong password);
+    made on first use, not at import: a hash costs 0.1-0.3 s, and every CLI command and
+    spawned process imports this module."""
+    return _hasher.hash(secrets.token_urlsafe(16))
+
+
+def prepare_password_checks() -> None:
+    """Make the unknown user's hash now (a server calls this at start-up), so that the first
+    login with an unknown name takes no longer than one with a wrong password."""
+    _dummy_hash()
+
+
 _BAD_LOGIN = "wrong username or password"
 
 
@@ -101,7 +118,7 @@ def authenticate_password(db: Session, *, username: str, password: str) -> User:
     """
     user = db.scalar(select(User).where(User.username == username))
     if user is None:
-        verify_password(_DUMMY_HASH, password)  # same time as a wrong password
+        verify_password(_dummy_hash(), password)  # same time as a wrong password
         ok = False
     else:
         ok = verify_password(user.password_hash, password) and user.is_active
