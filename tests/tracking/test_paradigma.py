@@ -59,15 +59,15 @@ def test_ekf_frequency_in_paradigma_tremor_windows(ekf: WindowAgreement) -> None
 
 
 def test_ekf_agreement_does_not_depend_on_when_the_tracker_started(
-    gyro: np.ndarray, paradigma: Recording, starts: list[float]
+    ekf: WindowAgreement, gyro: np.ndarray, paradigma: Recording, starts: list[float]
 ) -> None:
     # the same windows, the tracker switched on 0, 2.5, 5 or 7.5 s into the recording: the
     # lock checks act only on a dominant peak, so the course through the weak, broad tremor of
     # these windows is the same (before they did, these counts were 10, 10, 9, 9; with the
     # same checks and no movement rejection, 13 each)
     fs = paradigma.fs_hz
-    counts = []
-    for offset_s in (0.0, 2.5, 5.0, 7.5):
+    counts = [ekf.agree]  # switched on at 0 s: the module's run
+    for offset_s in (2.5, 5.0, 7.5):
         k = round(offset_s * fs)
         f = EKFTracker(fs, engine="fast").run(gyro[k:]).frequency_hz
         f = np.concatenate([np.full(k, np.nan), f])
