@@ -3,6 +3,8 @@ session's process through its stop socket; the same rules of who may stop as the
 with the credentials the server mirrors to it; CORS for the server's own pages only."""
 
 import asyncio
+import logging
+import signal
 import socket
 import time
 from collections.abc import Iterator
@@ -16,7 +18,7 @@ import pytest
 from tests.api.test_live_api import FAST_FES, _realtime_threads
 from tests.server import Server, free_port, make_user_token
 from tremorlab.api.stopauth import StopCredential, StopCredentials
-from tremorlab.api.stoplistener import MIRROR_MAX_AGE_S, _StopApp
+from tremorlab.api.stoplistener import MIRROR_MAX_AGE_S, StopListener, _StopApp
 from tremorlab.scheduling import probe_realtime
 from tremorlab.store.credentials import secret_hash
 
@@ -206,6 +208,31 @@ def test_the_listener_ends_with_the_server_and_a_taken_port_leaves_stops_on_the_
         _until(lambda: c.get(f"{API}/live/stop-listener").json()["port"], 30, "the listener")
         assert httpx.post(f"http://127.0.0.1:{port}/").status_code == 404
     with pytest.raises(httpx.ConnectError):  # gone with the server
+        httpx.post(f"http://127.0.0.1:{port}/", timeout=5)
+
+
+def test_a_listener_stopped_before_it_listens_is_ended_at_once(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # a server stopped seconds after its start: the listener's process is still importing;
+    # it holds nothing yet, so it is killed rather than waited for (it had delayed every such
+    # stop by its start-up, 3 s here), and no "the stop listener is off" warning follows
+    port = free_port()
+    listener = StopListener(
+        host="127.0.0.1",
+        port=port,
+        socket_dir=tmp_path,
+        session_secret="secret-" + "x" * 32,
+        priority=0,
+        credentials=StopCredentials(),
+    )
+    with caplog.at_level(logging.INFO, logger="tremorlab"):
+        listener.start()
+        listener.stop()
+    assert listener._proc.exitcode == -signal.SIGKILL
+    assert not listener.running
+    assert not [r for r in caplog.records if "stop listener" in r.getMessage()]
+    with pytest.raises(httpx.ConnectError):
         httpx.post(f"http://127.0.0.1:{port}/", timeout=5)
 
 

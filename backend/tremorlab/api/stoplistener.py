@@ -133,7 +133,7 @@ class StopListener:
             answer = ours.recv() if ready else ("error", "it did not start in time")
         except (EOFError, OSError):
             answer = ("error", "its process ended")
-        if answer[0] != "ready" and self._stopping:  # stopped before it listened
+        if self._stopping:  # stopped before it listened (or before this thread saw it)
             ours.close()
             return
         if answer[0] != "ready":
