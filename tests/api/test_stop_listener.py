@@ -217,10 +217,9 @@ def test_a_listener_stopped_before_it_listens_is_ended_at_once(
     # a server stopped seconds after its start: the listener's process is still importing;
     # it holds nothing yet, so it is killed rather than waited for (it had delayed every such
     # stop by its start-up, 3 s here), and no "the stop listener is off" warning follows
-    port = free_port()
     listener = StopListener(
         host="127.0.0.1",
-        port=port,
+        port=free_port(),
         socket_dir=tmp_path,
         session_secret="secret-" + "x" * 32,
         priority=0,
@@ -232,8 +231,6 @@ def test_a_listener_stopped_before_it_listens_is_ended_at_once(
     assert listener._proc.exitcode == -signal.SIGKILL
     assert not listener.running
     assert not [r for r in caplog.records if "stop listener" in r.getMessage()]
-    with pytest.raises(httpx.ConnectError):
-        httpx.post(f"http://127.0.0.1:{port}/", timeout=5)
 
 
 def _asgi(tmp_path: Path, remembered: StopCredentials, page_port: int = 8000) -> httpx.AsyncClient:

@@ -184,7 +184,8 @@ def fuzz(
     outcome in ``counter``; the test fails unless all of them ran and each of ``outcomes``
     came up at least once (a fuzz test that silently ran nothing, or never reached the code's
     success path, tests little). Counted within the test, so the check holds however
-    pytest-xdist spreads the tests over its workers."""
+    pytest-xdist spreads the tests over its workers. The outermost decorator: hypothesis
+    settings above it would not reach the test it wraps."""
 
     def wrap(test: Callable[..., None]) -> Callable[..., None]:
         cases = settings(FUZZ, max_examples=max_examples)(test)

@@ -107,7 +107,7 @@ def _check(p: FrameProtocol, frames: list[Frame], fed: int) -> None:
 
 
 def _run(name: str, options: dict[str, Any], data: bytes, cuts: list[int]) -> None:
-    def case() -> None:
+    def case() -> bool:
         whole = _parser(name, options)
         frames_whole = _feed_all(whole, [data])
         _check(whole, frames_whole, len(data))
@@ -125,12 +125,13 @@ def _run(name: str, options: dict[str, Any], data: bytes, cuts: list[int]) -> No
         split.reset()
         assert split.pending_bytes == 0
         _check(split, frames_split, len(data))
+        return bool(frames_whole)
 
-    bounded(case)
-    OUT[name] += 1
+    decoded = bounded(case)
+    OUT[f"{name} {'frames' if decoded else 'no frames'}"] += 1
 
 
-@fuzz(300, OUT, ("csv", "tlb", "witmotion"))
+@fuzz(300, OUT, ("csv no frames", "tlb no frames", "witmotion no frames"))
 @given(
     name=st.sampled_from(["tlb", "csv", "witmotion"]),
     data=st.binary(max_size=3000),
@@ -141,7 +142,7 @@ def test_random_streams(name: str, data: bytes, cuts: list[int], options: dict[s
     _run(name, options if name == "csv" else {}, data, cuts)
 
 
-@fuzz(600, OUT, ("csv", "tlb", "witmotion"))
+@fuzz(600, OUT, ("csv frames", "tlb frames", "witmotion frames"))
 @given(
     name=st.sampled_from(["tlb", "csv", "witmotion"]),
     n=st.integers(1, 60),
@@ -160,7 +161,7 @@ def test_mutated_streams(
     _run(name, opts, data, cuts)
 
 
-@fuzz(200, OUT, ("csv", "tlb", "witmotion"))
+@fuzz(200, OUT, ("csv frames", "tlb frames", "witmotion frames"))
 @given(
     name=st.sampled_from(["tlb", "csv", "witmotion"]),
     n=st.integers(1, 40),
@@ -187,7 +188,7 @@ def _check_sciencemode(p: PacketParser, items: list[Packet | ParseError]) -> Non
 
 
 def _run_sciencemode(data: bytes, cuts: list[int]) -> None:
-    def case() -> None:
+    def case() -> bool:
         whole = PacketParser()
         items = whole.feed(data)
         _check_sciencemode(whole, items)
@@ -197,18 +198,19 @@ def _run_sciencemode(data: bytes, cuts: list[int]) -> None:
             items_split += split.feed(chunk)
         _check_sciencemode(split, items_split)
         assert items_split == items
+        return any(isinstance(i, Packet) for i in items)
 
-    bounded(case)
-    OUT["sciencemode2"] += 1
+    decoded = bounded(case)
+    OUT["packets" if decoded else "no packets"] += 1
 
 
-@fuzz(300, OUT, ("sciencemode2",))
+@fuzz(300, OUT, ("no packets",))
 @given(data=st.binary(max_size=2000), cuts=st.lists(st.integers(0, 3000), max_size=10))
 def test_sciencemode2_random_bytes(data: bytes, cuts: list[int]) -> None:
     _run_sciencemode(data, cuts)
 
 
-@fuzz(400, OUT, ("sciencemode2",))
+@fuzz(400, OUT, ("packets", "no packets"))
 @given(
     packets=st.lists(
         st.tuples(

@@ -100,6 +100,8 @@ class StopListener:
         self._queue: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
         self._waiter: threading.Thread | None = None
         self._stopping = False
+        # orders stop() against the waiter taking up a listener that has just started
+        self._state_lock = threading.Lock()
 
     def start(self) -> None:
         """Spawn the process; a thread waits for it to listen, then starts the mirror (the
@@ -133,9 +135,13 @@ class StopListener:
             answer = ours.recv() if ready else ("error", "it did not start in time")
         except (EOFError, OSError):
             answer = ("error", "its process ended")
-        if self._stopping:  # stopped before it listened (or before this thread saw it)
-            ours.close()
-            return
+        with self._state_lock:
+            if self._stopping:  # stopped before it listened (or before this thread saw it)
+                ours.close()
+                return
+            if answer[0] == "ready":
+                self.port = int(answer[1])
+                self._conn = ours
         if answer[0] != "ready":
             log.warning(
                 "the stop listener is off (%s:%s): %s; stops use the main port",
@@ -145,8 +151,6 @@ class StopListener:
             )
             ours.close()
             return
-        self.port = int(answer[1])
-        self._conn = ours
         threading.Thread(
             target=self._sender, args=(ours,), name="stop-listener-mirror", daemon=True
         ).start()
@@ -158,7 +162,8 @@ class StopListener:
             try:
                 conn.send(message)
             except (OSError, ValueError):  # the listener has gone: stop mirroring to it
-                log.error("the stop listener has ended; stops use the main port")
+                if not self._stopping:  # (during stop(): its pipe has just been closed)
+                    log.error("the stop listener has ended; stops use the main port")
                 self.credentials.stop_mirror()
                 return
 
@@ -167,10 +172,13 @@ class StopListener:
         return self._conn is not None and self._proc is not None and self._proc.is_alive()
 
     def stop(self) -> None:
-        self._stopping = True
-        if self._proc is not None and self._conn is None and self._proc.is_alive():
-            # not listening yet (its process still imports, seconds on a slow machine): it
-            # holds nothing yet, so it ends now rather than after it has started
+        with self._state_lock:
+            self._stopping = True
+            taken_up = self._conn is not None
+        if self._proc is not None and not taken_up and self._proc.is_alive():
+            # not taken up yet (its process still imports, seconds on a slow machine): no stop
+            # can have reached it through the server's mirror, so it ends now rather than
+            # after it has started
             self._proc.kill()
         if self._waiter is not None:
             self._waiter.join(self.start_timeout_s)
