@@ -8,7 +8,8 @@ import pytest
 from scipy import signal
 
 from tremorlab.errors import AnalysisError
-from tremorlab.tracking import EKFTracker, NoiseLevels
+from tremorlab.tracking import EKFTracker, Estimate, NoiseLevels
+from tremorlab.tracking import ekf as ekf_module
 from tremorlab.tracking.evaluation import accuracy_percent, rms, score
 from tremorlab.tracking.locking import window_levels
 from tremorlab.tracking.model import HarmonicModel
@@ -293,6 +294,42 @@ def test_a_held_level_step_is_absorbed_once() -> None:
     np.testing.assert_allclose(est.s_v[later], 20.0, atol=1.5)
     np.testing.assert_allclose(est.amplitude[later], 1.0, rtol=0.2)
     assert np.isfinite(est.s_t).all()
+
+
+class _CountingEKF(EKFTracker):
+    """Counts the samples through the filter (the live one's and the re-runs')."""
+
+    calls = 0
+
+    def _advance(self, z: float, movement: bool) -> Estimate:
+        self.calls += 1
+        return super()._advance(z, movement)
+
+
+def test_at_1_khz_a_movements_re_run_is_spread_over_steps(monkeypatch: pytest.MonkeyPatch) -> None:
+    # at 1 kHz an episode opens with up to 200 samples to re-run (here 120): at most
+    # _RERUN_PER_STEP (32) per step beside the live sample, instead of all in one step (20 ms
+    # here, against 3 ms); the hypothesis is the same computation in chunks, and it catches
+    # up before the movement is recognised, so every estimate equals the one-step re-run's
+    fs = 1000.0
+    t = np.arange(0.0, 16.0, 1.0 / fs)
+    rng = np.random.default_rng(1)
+    x = np.sin(2 * np.pi * 6.0 * t + 0.3) + 0.1 * rng.standard_normal(t.size)
+    x += jerk_signal(t.size, fs, starts_s=(10.0,), amplitude=20.0)
+    runs = {}
+    for per_step in (32, 10**9):
+        monkeypatch.setattr(ekf_module, "_RERUN_PER_STEP", per_step)
+        tracker = _CountingEKF(fs)
+        most, s_t = 0, []
+        for v in x:
+            before = tracker.calls
+            s_t.append(tracker.step(float(v)).s_t)
+            most = max(most, tracker.calls - before)
+        assert tracker.movements == 1
+        runs[per_step] = (most, np.array(s_t))
+    assert runs[32][0] == 1 + 32
+    assert runs[10**9][0] > 100  # the one-step re-run
+    np.testing.assert_array_equal(runs[32][1], runs[10**9][1])
 
 
 def test_fast_engine_equals_filterpy_through_a_movement() -> None:

@@ -32,6 +32,10 @@ _ABSURD = 1e100
 _EPISODE_END_NIS = 2.0
 #: how often the state is kept for a movement's replay, s
 _SNAPSHOT_INTERVAL_S = 0.1
+#: at most this many samples of a movement's re-run per step: at 100 Hz an episode's opening
+#: (at most two intervals between kept states, 21 samples) is re-run at once; at 1 kHz its 200
+#: samples are spread over about eight steps (a few ms each, not 20 ms in one)
+_RERUN_PER_STEP = 32
 
 
 def _copied(value: Any) -> Any:
@@ -118,7 +122,10 @@ class EKFTracker(Tracker):
         before, the live filter's. The episode ends when the smoothed NIS of both is below 2;
         a movement's hypothesis then becomes the filter (``movements`` counts these). An
         episode longer than ``movement_max_s`` (1 s), or one whose innovation stayed in the
-        tremor band (a tremor starting), leaves the live filter as it was.
+        tremor band (a tremor starting), leaves the live filter as it was. The re-run takes at
+        most 32 samples per step: at 100 Hz an episode's opening is re-run at once; at 1 kHz
+        its 200 samples are spread over about eight steps (until it has caught up, the live
+        filter's estimates are returned).
 
     Notes
     -----
@@ -510,14 +517,8 @@ class EKFTracker(Tracker):
             return self._advance(z, False)
         self._inputs.append(z)
         est = self._advance(z, False)
-        if self._shadow is not None:  # an open episode: the movement hypothesis beside it
-            live = self._snapshot()
-            self._restore(self._shadow)
-            moved = self._advance(z, True)
-            self._shadow = self._snapshot()
-            self._restore(live)
-        else:
-            moved = est
+        # an open episode: the movement hypothesis beside it
+        moved = self._follow_hypothesis(None) if self._shadow is not None else est
         return self._watch_movement(est, moved)
 
     #: the state a movement's re-run starts from: every attribute a step or a lock check changes
@@ -554,10 +555,11 @@ class EKFTracker(Tracker):
             setattr(self, name, v)
         self._kf = None
 
-    def _watch_movement(self, live: Estimate, moved: Estimate) -> Estimate:
+    def _watch_movement(self, live: Estimate, moved: Estimate | None) -> Estimate:
         """Keep a state every 0.1 s outside episodes; open, follow and close an episode (see
         ``reject_movements``). Returns the estimate to report: during an episode that has
-        turned out a movement so far, the movement hypothesis's (``moved``), else ``live``."""
+        turned out a movement so far, the movement hypothesis's (``moved``; None while its
+        re-run has not caught up with the live filter), else ``live``."""
         ep = self._episode
         ratio = self._lp2 / self._u2 if self._u2 > 0 else 0.0
         if ep is None:
@@ -566,8 +568,8 @@ class EKFTracker(Tracker):
             elif self._snaps and self._nis > self.movement_nis:
                 start = max(self._snaps[0]["_count"], self._count - self._n_lead)
                 self._episode = [start, ratio]
-                moved = self._open_hypothesis(start)
-                return moved if ratio >= self.movement_ratio else live
+                moved = self._follow_hypothesis(self._snaps[0])
+                return moved if moved is not None and ratio >= self.movement_ratio else live
             if not self._snaps or self._count - self._snaps[-1]["_count"] >= self._n_snap:
                 self._snaps = [*self._snaps[-1:], self._snapshot()]
                 base = self._snaps[0]["_count"]
@@ -579,12 +581,12 @@ class EKFTracker(Tracker):
         assert self._shadow is not None
         # over when both hypotheses explain the signal again (the tremor model's alone can,
         # by having taken the movement in, while it still goes on)
-        if max(self._nis, self._shadow["_nis"]) < _EPISODE_END_NIS:
+        if moved is not None and max(self._nis, self._shadow["_nis"]) < _EPISODE_END_NIS:
             if movement:  # it was a movement: the hypothesis's state goes on
                 self._restore(self._shadow)
                 self.movements += 1
         elif self._count - ep[0] <= self.n_movement_max:
-            return moved if movement else live
+            return moved if movement and moved is not None else live
         else:  # too long for a movement: the live state goes on, and no episode re-opens on
             # it (from a state that has already taken it in) until the NIS has settled
             movement = False
@@ -593,22 +595,32 @@ class EKFTracker(Tracker):
         self._snaps = [self._snapshot()]
         self._inputs.clear()
         self._inputs_base = self._count
-        return moved if movement else live
+        return moved if movement and moved is not None else live
 
-    def _open_hypothesis(self, start: int) -> Estimate:
-        """The movement hypothesis: the filter re-run from the oldest kept state, samples from
-        number ``start`` on as movement; kept in ``_shadow``. Returns its last estimate."""
+    def _follow_hypothesis(self, opening: dict[str, Any] | None) -> Estimate | None:
+        """The movement hypothesis, kept in ``_shadow``: the filter re-run from a kept state
+        (``opening``, when the episode opens; else the hypothesis so far), the episode's
+        samples (from its first on) as movement, at most ``_RERUN_PER_STEP`` samples this
+        step. Returns its last estimate once it has caught up with the live filter, else
+        None."""
         live = self._snapshot()
-        snap = self._snaps[0]
-        inputs = self._inputs[snap["_count"] - self._inputs_base :]
-        self._restore({k: _copied(v) for k, v in snap.items()})
+        if opening is not None:
+            self._restore({k: _copied(v) for k, v in opening.items()})
+        else:
+            assert self._shadow is not None
+            self._restore(self._shadow)
+        assert self._episode is not None
+        start, upto = self._episode[0], self._inputs_base + len(self._inputs)  # live's count
         est = None
-        for z in inputs:
+        for z in self._inputs[
+            self._count - self._inputs_base : min(upto, self._count + _RERUN_PER_STEP)
+            - self._inputs_base
+        ]:
             est = self._advance(z, self._count >= start)
-        assert est is not None
+        caught_up = self._count == upto
         self._shadow = self._snapshot()
         self._restore(live)
-        return est
+        return est if caught_up else None
 
     def _advance(self, z: float, movement: bool) -> Estimate:
         """One sample through the filter (``movement``: as part of a movement's re-run)."""
