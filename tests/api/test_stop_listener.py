@@ -6,6 +6,8 @@ import asyncio
 import logging
 import signal
 import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from dataclasses import replace
@@ -209,6 +211,22 @@ def test_the_listener_ends_with_the_server_and_a_taken_port_leaves_stops_on_the_
         assert httpx.post(f"http://127.0.0.1:{port}/").status_code == 404
     with pytest.raises(httpx.ConnectError):  # gone with the server
         httpx.post(f"http://127.0.0.1:{port}/", timeout=5)
+
+
+def test_the_listeners_process_imports_neither_the_store_nor_the_numerics() -> None:
+    # the listener's spawned process imports its module afresh: with the store, the live
+    # runtime and the numerical packages behind it, that took 3.7 s here (stops went to the
+    # main port for that long after every server start); its imports are standard library,
+    # starlette's cookie parser and four small modules, 0.2 s
+    heavy = ["numpy", "scipy", "sqlalchemy", "fastapi", "pydantic", "argon2"]
+    heavy += ["tremorlab.store", "tremorlab.live.process", "tremorlab.fes", "tremorlab.api.app"]
+    probe = (
+        f"import sys, tremorlab.api.stoplistener\nprint([m for m in {heavy!r} if m in sys.modules])"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True
+    ).stdout
+    assert out.strip() == "[]", out
 
 
 def test_a_listener_stopped_before_it_listens_is_ended_at_once(

@@ -22,6 +22,7 @@ from fastapi.requests import HTTPConnection
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
+from tremorlab.api.cookies import CSRF_COOKIE, CSRF_HEADER, SESSION_COOKIE
 from tremorlab.api.schemas.common import MAX_ID
 from tremorlab.api.stopauth import StopCredential, StopCredentials
 from tremorlab.config import Settings
@@ -52,9 +53,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-SESSION_COOKIE = "tremorlab_session"
-CSRF_COOKIE = "tremorlab_csrf"
-CSRF_HEADER = "X-CSRF-Token"
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 bearer_scheme = HTTPBearer(

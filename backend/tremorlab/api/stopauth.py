@@ -35,8 +35,8 @@ from dataclasses import dataclass, replace
 from datetime import datetime
 from typing import Any, Literal, TypeVar
 
-from tremorlab.store.credentials import secret_hash
-from tremorlab.store.types import as_utc, utcnow
+from tremorlab.clock import as_utc, utcnow
+from tremorlab.digests import secret_hash
 
 __all__ = ["StopCredential", "StopCredentials"]
 

@@ -43,12 +43,12 @@ from urllib.parse import urlsplit
 
 from starlette.requests import cookie_parser
 
-from tremorlab.api.deps import CSRF_HEADER, SESSION_COOKIE
+from tremorlab.api.cookies import CSRF_HEADER, SESSION_COOKIE
 from tremorlab.api.stopauth import StopCredentials
+from tremorlab.digests import csrf_matches
 from tremorlab.errors import DeviceError
-from tremorlab.live.process import stop_through_socket
+from tremorlab.live.stopsocket import stop_through_socket
 from tremorlab.scheduling import try_realtime
-from tremorlab.store.credentials import csrf_matches
 
 __all__ = ["StopListener"]
 

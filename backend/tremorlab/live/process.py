@@ -25,10 +25,9 @@ Safety across the process boundary:
   there (in a directory only the server's user can enter), on a thread of its own at the stop
   paths' priority: the stop listener (:mod:`tremorlab.api.stoplistener`), a process of its own,
   reaches the session through it without going through the server process
-  (:func:`stop_through_socket`, one JSON line each way).
+  (:func:`tremorlab.live.stopsocket.stop_through_socket`, one JSON line each way).
 """
 
-import asyncio
 import contextlib
 import errno
 import json
@@ -40,7 +39,7 @@ import socket
 import threading
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from tremorlab.errors import (
     AnalysisError,
@@ -54,7 +53,7 @@ from tremorlab.live.hub import Hub, encode
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.scheduling import try_realtime
 
-__all__ = ["STOP_METHODS", "ProcessSession", "stop_through_socket"]
+__all__ = ["STOP_METHODS", "ProcessSession"]
 
 log = logging.getLogger(__name__)
 
@@ -227,41 +226,6 @@ def _read_line(conn: socket.socket) -> bytes:
         if len(data) > _MAX_STOP_REQUEST:
             raise ValueError("the request is too long")
     return data
-
-
-async def stop_through_socket(
-    path: Path, method: Literal["estop", "disable_fes"], *, timeout_s: float = 0.5
-) -> dict[str, Any]:
-    """Ask the session process listening at ``path`` to stop (``method``); its status after.
-
-    Raises
-    ------
-    FileNotFoundError, ConnectionRefusedError
-        No session process listens there (it has ended, or never had this socket).
-    DeviceError
-        The process did not answer within ``timeout_s``, or answered with an error.
-    """
-    try:
-        async with asyncio.timeout(timeout_s):
-            reader, writer = await asyncio.open_unix_connection(str(path))
-            try:
-                writer.write(json.dumps({"method": method}).encode() + b"\n")
-                line = await reader.readline()
-            finally:
-                writer.close()
-    except TimeoutError:
-        raise DeviceError(
-            f"the live session process did not answer '{method}' within {timeout_s:g} s"
-        ) from None
-    try:
-        answer = json.loads(line or b"null")
-    except ValueError:
-        answer = None
-    if not isinstance(answer, dict) or not answer.get("ok"):
-        error = answer.get("error") if isinstance(answer, dict) else "no answer"
-        raise DeviceError(f"the live session process could not {method}: {error}")
-    status: dict[str, Any] = answer["status"]
-    return status
 
 
 class ProcessSession:

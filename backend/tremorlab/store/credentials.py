@@ -11,8 +11,6 @@
 """
 
 import functools
-import hashlib
-import hmac
 import secrets
 from datetime import datetime, timedelta
 
@@ -21,6 +19,7 @@ from argon2.exceptions import InvalidHashError, VerificationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from tremorlab.digests import csrf_matches, csrf_token, secret_hash
 from tremorlab.store import audit
 from tremorlab.store.errors import AuthenticationError, InvalidInputError, NotFoundError
 from tremorlab.store.models import ApiToken, LoginSession, User
@@ -70,11 +69,6 @@ def prepare_password_checks() -> None:
 
 
 _BAD_LOGIN = "wrong username or password"
-
-
-def secret_hash(secret: str) -> str:
-    """The SHA-256 (hex) a token or session secret is stored and looked up by."""
-    return hashlib.sha256(secret.encode("utf-8")).hexdigest()
 
 
 # --- passwords ----------------------------------------------------------------------------------
@@ -187,20 +181,6 @@ def end_login_session(db: Session, *, login: LoginSession) -> None:
     login.revoked_at = utcnow()
     audit.record(db, actor=login.user, action="logout", entity="user", entity_id=login.user_id)
     db.commit()
-
-
-def csrf_token(secret_key: str, session_secret: str) -> str:
-    """The CSRF token bound to a browser session: ``HMAC-SHA256(secret_key, session_secret)``."""
-    return hmac.new(
-        secret_key.encode("utf-8"), session_secret.encode("utf-8"), hashlib.sha256
-    ).hexdigest()
-
-
-def csrf_matches(secret_key: str, session_secret: str, presented: str | None) -> bool:
-    """Whether ``presented`` is the CSRF token of this session (constant-time comparison)."""
-    if not presented:
-        return False
-    return hmac.compare_digest(csrf_token(secret_key, session_secret), presented)
 
 
 # --- API tokens ---------------------------------------------------------------------------------
