@@ -213,20 +213,49 @@ def test_the_listener_ends_with_the_server_and_a_taken_port_leaves_stops_on_the_
         httpx.post(f"http://127.0.0.1:{port}/", timeout=5)
 
 
+_LISTENER_CHILD = """
+import sys
+import tremorlab.cli  # the console script's main module, re-run as __mp_main__ by spawn
+import tremorlab.api.stoplistener as listener
+import uvicorn
+from pathlib import Path
+from tremorlab.api.stopauth import StopCredentials
+app = listener._StopApp(StopCredentials(), Path("."), "s" * 40, None)
+uvicorn.Config(app, lifespan="off", ws="none").load()  # what its server loads to serve
+heavy = ["numpy", "scipy", "sqlalchemy", "fastapi", "pydantic", "argon2"]
+print(sorted(m for m in sys.modules if m.startswith("tremorlab")))
+print([m for m in heavy if m in sys.modules])
+"""
+
+
 def test_the_listeners_process_imports_neither_the_store_nor_the_numerics() -> None:
     # the listener's spawned process imports its module afresh: with the store, the live
     # runtime and the numerical packages behind it, that took 3.7 s here (stops went to the
-    # main port for that long after every server start); its imports are standard library,
-    # starlette's cookie parser and four small modules, 0.2 s
-    heavy = ["numpy", "scipy", "sqlalchemy", "fastapi", "pydantic", "argon2"]
-    heavy += ["tremorlab.store", "tremorlab.live.process", "tremorlab.fes", "tremorlab.api.app"]
-    probe = (
-        f"import sys, tremorlab.api.stoplistener\nprint([m for m in {heavy!r} if m in sys.modules])"
-    )
+    # main port for that long after every server start); now its project modules are these,
+    # and no numerics, ORM or web framework beyond starlette and uvicorn
     out = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, check=True
-    ).stdout
-    assert out.strip() == "[]", out
+        [sys.executable, "-c", _LISTENER_CHILD], capture_output=True, text=True, check=True
+    ).stdout.splitlines()
+    assert out[0] == str(
+        sorted(
+            f"tremorlab{suffix}"
+            for suffix in (
+                "",
+                ".api",
+                ".api.cookies",
+                ".api.stopauth",
+                ".api.stoplistener",
+                ".cli",
+                ".clock",
+                ".digests",
+                ".errors",
+                ".live",
+                ".live.stopsocket",
+                ".scheduling",
+            )
+        )
+    )
+    assert out[1] == "[]"
 
 
 def test_a_listener_stopped_before_it_listens_is_ended_at_once(

@@ -12,7 +12,7 @@ ahead of the per-sample work) and serves only
     POST /api/v1/live/sessions/{id}/fes/disable
 
 (the main port's paths), reaching each session's process directly through its stop socket
-(:func:`tremorlab.live.process.stop_through_socket`), not through the server process.
+(:func:`tremorlab.live.stopsocket.stop_through_socket`), not through the server process.
 
 Who may stop: as on the main port, any signed-in user, with an API token or the browser
 session (and its CSRF token). The listener has no database: the server mirrors to it every
@@ -210,6 +210,7 @@ def _listener_main(
         sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         sock.bind((host, port))
+        sock.listen(32)  # from here connections queue, while uvicorn loads what it needs
     except OSError as err:
         conn.send(("error", f"cannot listen there ({err.strerror or err})"))
         return
@@ -217,7 +218,12 @@ def _listener_main(
     app = _StopApp(credentials, Path(socket_dir), session_secret, page_port)
     server = uvicorn.Server(
         uvicorn.Config(
-            app, log_level="warning", lifespan="off", access_log=False, limit_concurrency=32
+            app,
+            log_level="warning",
+            lifespan="off",
+            access_log=False,
+            limit_concurrency=32,
+            ws="none",  # HTTP stops only
         )
     )
 

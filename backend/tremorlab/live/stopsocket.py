@@ -1,6 +1,6 @@
 """The stop listener's side of a session process's stop socket (the process serves it:
-:mod:`tremorlab.live.process`). Standard library only, so that the listener's process imports
-this and not the live runtime."""
+:mod:`tremorlab.live.process`). The standard library and the project's errors only, so that the
+listener's process imports this and not the live runtime."""
 
 import asyncio
 import json
