@@ -264,11 +264,10 @@ class EKFTracker(Tracker):
         self._lp2 = 0.0
         self._lp_state = [0.0] * m.F  # the low-pass filter's (transposed direct form II)
         # movement rejection: the last two kept states (oldest first), the samples since the
-        # oldest (the first of them is sample number _inputs_base), the open episode as
-        # [first sample, highest low-pass share]
+        # oldest (up to the live filter's: the first is sample _count - len(_inputs)), the open
+        # episode as [first sample, highest low-pass share]
         self._snaps: list[dict[str, Any]] = []
         self._inputs: list[float] = []
-        self._inputs_base = 0
         self._episode: list[float] | None = None
         self._shadow: dict[str, Any] | None = None  # the movement hypothesis's state
         self._settle = False  # after an episode's time-out: no new one until the NIS settles
@@ -572,9 +571,7 @@ class EKFTracker(Tracker):
                 return moved if moved is not None and ratio >= self.movement_ratio else live
             if not self._snaps or self._count - self._snaps[-1]["_count"] >= self._n_snap:
                 self._snaps = [*self._snaps[-1:], self._snapshot()]
-                base = self._snaps[0]["_count"]
-                del self._inputs[: base - self._inputs_base]
-                self._inputs_base = base
+                del self._inputs[: len(self._inputs) - (self._count - self._snaps[0]["_count"])]
             return live
         ep[1] = max(ep[1], ratio)
         movement = ep[1] >= self.movement_ratio
@@ -594,7 +591,6 @@ class EKFTracker(Tracker):
         self._episode = self._shadow = None
         self._snaps = [self._snapshot()]
         self._inputs.clear()
-        self._inputs_base = self._count
         return moved if movement and moved is not None else live
 
     def _follow_hypothesis(self, opening: dict[str, Any] | None) -> Estimate | None:
@@ -604,17 +600,18 @@ class EKFTracker(Tracker):
         step. Returns its last estimate once it has caught up with the live filter, else
         None."""
         live = self._snapshot()
+        upto = self._count  # the live filter's
+        first = upto - len(self._inputs)  # the sample number of _inputs[0]
         if opening is not None:
             self._restore({k: _copied(v) for k, v in opening.items()})
         else:
             assert self._shadow is not None
             self._restore(self._shadow)
         assert self._episode is not None
-        start, upto = self._episode[0], self._inputs_base + len(self._inputs)  # live's count
+        start = self._episode[0]
         est = None
         for z in self._inputs[
-            self._count - self._inputs_base : min(upto, self._count + _RERUN_PER_STEP)
-            - self._inputs_base
+            self._count - first : min(upto, self._count + _RERUN_PER_STEP) - first
         ]:
             est = self._advance(z, self._count >= start)
         caught_up = self._count == upto
