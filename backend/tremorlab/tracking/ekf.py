@@ -445,7 +445,10 @@ class EKFTracker(Tracker):
         operations as they allow (each costs a microsecond or more of call overhead at this
         size, far more than its arithmetic): the transition's nonlinear entry and the
         Jacobian's one non-trivial row in scalars (:meth:`HarmonicModel.tremor_prediction`:
-        they share their sines); a scalar S; the Joseph form as two rank-one products,
+        they share their sines); ``H v`` as the sum of two entries, rows or columns
+        (``H = e_st + e_sv``); ``ndarray.dot`` rather than ``@`` (the matmul ufunc's dispatch
+        costs about twice as much at this size: 3.5 against 1.9 µs for ``F P Fᵀ``); a scalar
+        S; the Joseph form as two rank-one products,
         ``M = (I − K H) P⁻ = P⁻ − K (H P⁻)`` and
         ``P⁺ = M (I − K H)ᵀ + K R Kᵀ = M − (M Hᵀ − R K) Kᵀ``, which keeps the Joseph form's
         guard against a high-gain step (the rounding error of ``M`` along the measured
@@ -456,10 +459,10 @@ class EKFTracker(Tracker):
         phi, st, row = m.tremor_prediction(self.x.tolist())
         jac = self._jac
         jac[m.i_st, 1 : 3 + 2 * m.H] = row
-        xp = m.base_jacobian @ self.x
+        xp = m.base_jacobian.dot(self.x)
         xp[m.i_st] = st
         xp[m.i_phi] = phi
-        P = jac @ self.P @ jac.T  # P⁻ = F P Fᵀ + Q
+        P = jac.dot(self.P).dot(jac.T)  # P⁻ = F P Fᵀ + Q
         P += self.Q
         if extra > 0.0:
             if movement:  # rare (episodes only): built here rather than kept
@@ -468,17 +471,17 @@ class EKFTracker(Tracker):
                 P[self._coef_diag] += extra * self._q_coef_diag
         y = s = math.nan
         if finite:
-            row_h, j = m.measurement_row, m.i_sv  # H = e_st + e_sv
-            pht = P @ row_h  # P⁻ Hᵀ
-            s = pht.item(m.i_st) + pht.item(j) + self.R  # S = H P⁻ Hᵀ + R
+            i, j = m.i_st, m.i_sv  # H = e_st + e_sv: H v is v_st + v_sv
+            pht = P[:, i] + P[:, j]  # P⁻ Hᵀ
+            s = pht.item(i) + pht.item(j) + self.R  # S = H P⁻ Hᵀ + R
             if s > 0.0:  # always, unless P⁻ lost definiteness: then predict only
                 y = z - st - xp.item(j)  # y = z − H x⁻
                 k = pht / s  # K = P⁻ Hᵀ / S
                 if movement:  # Schmidt: the tremor states are not updated
                     k[: m.i_sv] = 0.0
                 xp += k * y  # x = x⁻ + K y
-                M = P - np.multiply.outer(k, row_h @ P)  # (I − K H) P⁻
-                P = M - np.multiply.outer(M @ row_h - self.R * k, k)  # M (I − K H)ᵀ + K R Kᵀ
+                M = P - k[:, None] * (P[i] + P[j])  # (I − K H) P⁻
+                P = M - (M[:, i] + M[:, j] - self.R * k)[:, None] * k  # M (I − K H)ᵀ + K R Kᵀ
             else:
                 s = math.nan
         P += P.T  # symmetric exactly (a + b = b + a); halving is exact too
