@@ -12,10 +12,12 @@ answer without holding the GIL. ``"thread"`` computes in the calling thread, at 
 
 The pool is one per server process, started on first use and kept for the process's life (an
 app started and stopped many times in one process, as the tests do, reuses it); a normal exit
-stops it (``atexit``) and so does :func:`shutdown`. A server that ends otherwise — uvicorn ends a
-SIGTERMed server by re-raising the signal, so ``atexit`` never runs; SIGKILL runs nothing —
-leaves its workers orphaned: each notices within a second and exits. A worker that dies (killed,
-out of memory) fails the request with one sentence and the next request gets a fresh pool.
+stops it (``atexit``) and so does :func:`shutdown`; ``tremorlab serve`` calls it when it ends on
+SIGTERM (:func:`tremorlab.cli.serve.run_serve`: uvicorn ends a SIGTERMed server by raising the
+signal again, and the default action runs no ``atexit``). A server that ends otherwise (SIGKILL
+runs nothing) leaves its workers orphaned: each notices within a second and exits. A worker
+that dies (killed, out of memory) fails the request with one sentence and the next request gets
+a fresh pool.
 Only module-level functions and picklable arguments cross into a worker; its
 :class:`~tremorlab.errors.TremorLabError` comes back as it was raised.
 """
@@ -73,11 +75,15 @@ class _Workers:
                 self._pool = None
         pool.shutdown(wait=False, cancel_futures=True)
 
-    def shutdown(self) -> None:
+    def shutdown(self, abandon: bool) -> None:
         with self._lock:
             pool, self._pool = self._pool, None
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+        if pool is None:
+            return
+        if abandon:  # the workers' work is moot: end them rather than wait for it
+            for proc in list((pool._processes or {}).values()):
+                proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 _WORKERS = _Workers()
@@ -135,9 +141,16 @@ def _warm() -> None:
     import tremorlab.reports.build  # noqa: F401
 
 
-def shutdown() -> None:
-    """Stop the worker processes (they are started again on the next :func:`run`)."""
-    _WORKERS.shutdown()
+def shutdown(*, abandon: bool = False) -> None:
+    """Stop the worker processes (they are started again on the next :func:`run`).
+
+    ``abandon``: the process is ending, so a computation in progress (a report whose caller is
+    gone, a worker still importing) is ended (SIGTERM) rather than waited for. Either way the
+    pool's queues are closed and their semaphores released (a process that ends without this
+    leaves them to multiprocessing's resource tracker, which warns of "leaked semaphore
+    objects").
+    """
+    _WORKERS.shutdown(abandon)
 
 
 atexit.register(shutdown)

@@ -4,7 +4,9 @@ import argparse
 import ctypes
 import os
 import secrets
+import signal
 import sys
+from types import FrameType
 from typing import Any
 
 from tremorlab.config import get_settings
@@ -112,6 +114,7 @@ def run_serve(args: argparse.Namespace) -> int:
     # the switch interval (5 ms by default) before a waiting reader can run. 1 ms bounds that
     # wait for the sample path at a small cost in throughput (bench/live.py measures both).
     sys.setswitchinterval(0.001)
+    _release_workers_on_sigterm()
     uvicorn.run(
         create_app(settings),
         host=args.host,
@@ -120,6 +123,29 @@ def run_serve(args: argparse.Namespace) -> int:
         ws_per_message_deflate=settings.websocket_compression,
     )
     return 0
+
+
+def _release_workers_on_sigterm() -> None:
+    """Stop the report workers when the server ends on SIGTERM, then end as SIGTERM would.
+
+    uvicorn answers SIGTERM with its graceful shutdown (the lifespan stops every live session
+    and its stimulation first), then puts back the handler it found and raises the signal
+    again. The default action ends the process at once: no ``atexit`` runs, and the report
+    workers' queues leave five semaphores to multiprocessing's resource tracker, which warned
+    of "leaked semaphore objects" at every stop. The handler installed here is the one uvicorn
+    finds: it ends the workers (:func:`tremorlab.api.compute.shutdown`), then restores the
+    default action and raises the signal again, so the process still ends by SIGTERM (exit
+    status 143 for a shell; a clean stop for a service manager). Before uvicorn takes over
+    (while the app is imported) it ends the process the same way.
+    """
+    from tremorlab.api import compute
+
+    def on_sigterm(signum: int, _frame: FrameType | None) -> None:
+        compute.shutdown(abandon=True)
+        signal.signal(signum, signal.SIG_DFL)
+        signal.raise_signal(signum)
+
+    signal.signal(signal.SIGTERM, on_sigterm)
 
 
 _M_ARENA_MAX = -8  # glibc's malloc.h

@@ -1,0 +1,57 @@
+"""``tremorlab serve`` ended by SIGTERM (a service manager's stop, ``docker stop``): it ends as
+SIGTERM ends a process, with its report workers ended and their semaphores released."""
+
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.server import Server, child_pids
+from tremorlab.api.compute import MAX_CONCURRENT
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""  # it ended
+
+
+def _exists(pid: int) -> bool:
+    return (Path("/proc") / str(pid)).exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads Linux's /proc")
+def test_a_sigtermed_server_ends_its_report_workers_and_leaks_no_semaphore(
+    tmp_path: Path,
+) -> None:
+    server = Server(tmp_path / "data").start()
+    assert server.proc is not None
+    try:
+        # the report workers are spawned at start-up, beside the stop listener and
+        # multiprocessing's resource tracker
+        deadline = time.monotonic() + 30
+        while True:
+            spawned = [p for p in child_pids(server.proc.pid) if "spawn_main" in _cmdline(p)]
+            tracker = [p for p in child_pids(server.proc.pid) if "resource_tracker" in _cmdline(p)]
+            if len(spawned) >= MAX_CONCURRENT + 1 and tracker:
+                break
+            assert time.monotonic() < deadline, child_pids(server.proc.pid)
+            time.sleep(0.1)
+        server.proc.send_signal(signal.SIGTERM)
+        assert server.proc.wait(timeout=20) == -signal.SIGTERM  # ended by the signal, as before
+        # the server ended its workers itself (an orphaned worker would notice only within a
+        # second) ...
+        assert [p for p in spawned if _exists(p)] == []
+        # ... and released its queues' semaphores: the tracker, which ends when the server
+        # does, has nothing to warn of
+        deadline = time.monotonic() + 10
+        while _exists(tracker[0]) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        server.stop()
+    log = server.log.read_text()
+    assert "Application shutdown complete" in log, log
+    assert "leaked semaphore" not in log, log
