@@ -3,6 +3,7 @@ EKF, the FES controller and safety layer, the ScienceMode2 driver and its emulat
 recorder. Times below are bounds that separate mechanisms (our stop vs. the device's own 1.2 s
 watchdog), not speed targets; speed is measured in bench/live.py."""
 
+import math
 import os
 import threading
 import time
@@ -12,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.live.conftest import LoopThread, Viewer
+from tremorlab.devices.frames import Frame
 from tremorlab.errors import ConfigError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyState
@@ -176,17 +178,42 @@ def test_estop_reaches_the_stimulator_and_latches(make_session) -> None:  # type
     wait_for(lambda: _stimulating(session), 20, "stimulation after the reset")
 
 
-class _Failing(Tracker):
-    """Works, then raises: a bug in the per-sample work."""
+def test_frames_of_values_that_are_not_numbers_stop_stimulation(make_session) -> None:  # type: ignore[no-untyped-def]
+    # a failing sensor that still sends well-formed frames, counting on, every value NaN: the
+    # tracker only predicts, its power stays frozen, and the frames keep arriving on time.
+    # Before, the controller went on stepping on the frozen power (its integrator winding up)
+    # and every frame counted as fresh data: the stimulation ran on to the 40-minute cap
+    session, _viewer = make_session(fes=FES)
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    session.enable_fes()
+    wait_for(lambda: _stimulating(session), 20, "stimulation to start")
+    streamer = session._sources.streamer  # type: ignore[union-attr]
+    columns = len(streamer._columns)
+    streamer._frame = lambda sample: Frame(
+        sample.index, sample.t_s, math.nan, (math.nan,) * columns
+    )
+    t0 = time.monotonic()
+    wait_for(lambda: not _stimulating(session), 2.0, "stimulation to stop")
+    safety = session._safety
+    assert safety is not None and safety.state == SafetyState.STOPPED
+    assert safety.stop_reason.startswith("stale sensor data: newest valid sample")
+    assert session.status()["source"]["state"] == "streaming"  # the frames did keep coming
+    # stopped by the safety layer (150 ms of no valid sample), not by the device's watchdog
+    em = session._sources.emulator  # type: ignore[union-attr]
+    assert em.events[-1].kind != "watchdog" and em.events[-1].host_time_s - t0 < 1.0
+
+
+class _FailOnRequest(Tracker):
+    """Works until ``fail`` is set, then raises: a bug in the per-sample work."""
+
+    fail = threading.Event()
 
     def __init__(self, fs_hz: float) -> None:
         super().__init__(fs_hz)
         self.inner = make_tracker("ekf", fs_hz)
-        self.n = 0
 
     def step(self, sample: float) -> Estimate:
-        self.n += 1
-        if self.n > 800:
+        if self.fail.is_set():
             raise RuntimeError("simulated bug")
         return self.inner.step(sample)
 
@@ -195,11 +222,13 @@ class _Failing(Tracker):
 
 
 def test_a_failing_worker_stops_stimulation(make_session) -> None:  # type: ignore[no-untyped-def]
-    session, _viewer = make_session(fes=FES, tracker=_Failing)
+    _FailOnRequest.fail.clear()
+    session, _viewer = make_session(fes=FES, tracker=_FailOnRequest)
     wait_for(lambda: session.status()["tracking"], 10, "tracking")
     session.enable_fes()
-    wait_for(lambda: _stimulating(session) or session.state == "failed", 20, "stimulation")
-    wait_for(lambda: session.state == "failed", 20, "the worker to fail")
+    wait_for(lambda: _stimulating(session), 20, "stimulation")  # on before the bug strikes
+    _FailOnRequest.fail.set()
+    wait_for(lambda: session.state == "failed", 5, "the worker to fail")
     wait_for(lambda: not _stimulating(session), 1.0, "stimulation to stop")
     assert "worker failed" in session._safety.stop_reason  # type: ignore[union-attr]
     assert "internal error: simulated bug" in session.status()["error"]

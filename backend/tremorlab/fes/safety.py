@@ -369,7 +369,7 @@ class SafetyLayer:
         if age > c.stale_after_s:
             self._latch(
                 now,
-                f"stale sensor data: newest sample {age * 1000:.0f} ms old "
+                f"stale sensor data: newest valid sample {age * 1000:.0f} ms old "
                 f"(limit {c.stale_after_s * 1000:.0f} ms)",
             )
             return False

@@ -629,7 +629,12 @@ class LiveSession:
         safety, controller, fes = self._safety, self._controller, self.config.fes
         control_dt = 1.0 / self.config.control_hz
         for point in points:
-            due = point.t_s >= self._next_control_s
+            # A control step needs a measured sample: a missing one (a gap, or a frame whose
+            # values are not numbers: a failing sensor that still sends well-formed frames)
+            # only advances the tracker. Nothing then reaches the safety layer, which stops
+            # the output once its newest sample is stale (150 ms): frozen estimates must not
+            # drive the controller, nor the frames' arrival keep the output going.
+            due = point.t_s >= self._next_control_s and math.isfinite(point.raw)
             if safety is not None and controller is not None and self._fes_enabled and due:
                 self._next_control_s = point.t_s + control_dt
                 decision = controller.step(point.estimate.tremor_power, point.t_s)
