@@ -93,6 +93,8 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
             if settings.viser_enabled:
                 viz = VizServer(host=settings.viser_host, port=settings.viser_port)
                 app.state.viz = await stack.enter_async_context(viz)
+            # First of all at shutdown, before the stop listener goes: no stimulation.
+            stack.callback(app.state.live.stop_all_stimulation, "the server is shutting down")
             yield
 
     app = FastAPI(

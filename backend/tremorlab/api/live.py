@@ -130,8 +130,34 @@ class LiveManager:
                 done.append(s.id)
         return done
 
+    def stop_all_stimulation(self, reason: str) -> None:
+        """End stimulation in every running session now, in all at once (a thread each: an FES
+        disable, which kills a session process that does not answer it within its e-stop
+        timeout). The sessions go on streaming and recording. Never raises."""
+
+        def disable(session: AnySession) -> None:
+            try:
+                session.disable_fes(reason)
+            except Exception:  # a process session that did not answer was killed
+                log.exception(
+                    "live session %s: stopping its stimulation failed", session.session_id
+                )
+
+        with self._lock:
+            sessions = [r.session for r in self._running.values()]
+        threads = [
+            threading.Thread(target=disable, args=(s,), name=f"live-{s.session_id}-halt")
+            for s in sessions
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+
     def shutdown(self) -> None:
-        """Stop every session (stimulation first) and store it; called by the lifespan."""
+        """Stop every session and store it; called by the lifespan. Stimulation first, in every
+        session at once (:meth:`stop_all_stimulation`), before any session is stored."""
+        self.stop_all_stimulation("the server is shutting down")
         for session_id in list(self._running):
             try:
                 self.stop(session_id, actor_id=None)
@@ -300,13 +326,8 @@ class LiveManager:
     def _close_trial(self, db: Session, running: _Running, actor: User | None) -> None:
         """End the open trial, if any, in the runtime and in the database."""
         mark = running.session.end_trial()
-        if mark is None or mark.end_s is None:
-            return
-        trial_id = running.trial_ids.get(mark.index)
-        if trial_id is not None:
-            trial = store_sessions.get_trial(db, trial_id)
-            end_s = max(mark.end_s, (trial.start_s or 0.0) + 1e-3)
-            store_sessions.update_trial(db, actor=actor, trial=trial, changes={"end_s": end_s})
+        if mark is not None:
+            _store_trial_end(db, running, mark, actor)
 
     def enable_fes(self, session_id: int) -> dict[str, Any]:
         self.get(session_id).enable_fes()
@@ -349,11 +370,13 @@ class LiveManager:
 
     # -- stop ----------------------------------------------------------------------------------
     def stop(self, session_id: int, *, actor_id: int | None) -> dict[str, Any]:
-        """Stop the session and store everything it produced."""
+        """Stop the session and store everything it produced.
+
+        The runtime stops first, stimulation first of all, then the recording (the open
+        trial ends there too): nothing before it waits for the database, so a slow, locked or
+        failing database cannot keep a stimulator running. What it leaves is stored after.
+        """
         running = self._require(session_id)
-        with self.store.session() as db:
-            actor = db.get(User, actor_id) if actor_id is not None else None
-            self._close_trial(db, running, actor)
         outcome = running.session.stop()
         with self._lock:
             self._running.pop(session_id, None)
@@ -361,6 +384,8 @@ class LiveManager:
         with self.store.session() as db:
             actor = db.get(User, actor_id) if actor_id is not None else None
             try:
+                for mark in outcome.trials:  # the trial open at the stop ended with it
+                    _store_trial_end(db, running, mark, actor)
                 return self._persist(db, actor, running, outcome)
             except Exception as err:
                 # the runtime is stopped: whatever went wrong, the session must not stay "live"
@@ -459,6 +484,17 @@ class LiveManager:
         )
         result["state"] = "completed"
         return result
+
+
+def _store_trial_end(db: Session, running: _Running, mark: TrialMark, actor: User | None) -> None:
+    """The end of the runtime's trial ``mark`` in its stored trial, unless it has one already."""
+    trial_id = running.trial_ids.get(mark.index)
+    if mark.end_s is None or trial_id is None:
+        return
+    trial = store_sessions.get_trial(db, trial_id)
+    if trial.end_s is None:
+        end_s = max(mark.end_s, (trial.start_s or 0.0) + 1e-3)
+        store_sessions.update_trial(db, actor=actor, trial=trial, changes={"end_s": end_s})
 
 
 def _stimulation_samples(outcome: LiveOutcome) -> list[store_events.StimulationSample]:

@@ -1,15 +1,21 @@
 """``tremorlab serve``: the API (and later the dashboard) on a local port, with uvicorn."""
 
 import argparse
+import contextlib
 import ctypes
 import os
 import secrets
 import signal
 import sys
+import threading
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tremorlab.config import get_settings
+
+if TYPE_CHECKING:
+    import uvicorn
+    from fastapi import FastAPI
 
 __all__ = [
     "DEMO_PATIENT",
@@ -115,14 +121,46 @@ def run_serve(args: argparse.Namespace) -> int:
     # wait for the sample path at a small cost in throughput (bench/live.py measures both).
     sys.setswitchinterval(0.001)
     _release_workers_on_sigterm()
-    uvicorn.run(
-        create_app(settings),
+    app = create_app(settings)
+    config = uvicorn.Config(
+        app,
         host=args.host,
         port=args.port,
         log_level="info",
         ws_per_message_deflate=settings.websocket_compression,
     )
-    return 0
+    server = _stopping_server(config, app)
+    with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: uvicorn's forced exit
+        server.run()
+    return 0 if server.started else 3  # 3: uvicorn's own code for a failed start
+
+
+def _stopping_server(config: "uvicorn.Config", app: "FastAPI") -> "uvicorn.Server":
+    """A uvicorn server that ends every live session's stimulation as soon as it is told to
+    stop (SIGTERM, Ctrl-C), on a thread of its own.
+
+    uvicorn's graceful shutdown first waits for the open connections to close, however long a
+    request takes, and only then runs the lifespan's end, which stops the sessions; meanwhile
+    the main port accepts nothing, so no e-stop could reach a session run as a thread of the
+    server. The lifespan still stops and stores every session after.
+    """
+    import uvicorn
+
+    class StoppingServer(uvicorn.Server):
+        halted = False
+
+        def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+            live = getattr(app.state, "live", None)
+            if live is not None and not self.halted:
+                self.halted = True
+                threading.Thread(
+                    target=live.stop_all_stimulation,
+                    args=("the server is shutting down",),
+                    name="halt-stimulation",
+                ).start()
+            super().handle_exit(sig, frame)
+
+    return StoppingServer(config)
 
 
 def _release_workers_on_sigterm() -> None:

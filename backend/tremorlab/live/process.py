@@ -319,7 +319,15 @@ class ProcessSession:
         self._reader.start()
 
     def stop(self) -> LiveOutcome:
-        """Stop the session in its process and return what it leaves; the process exits."""
+        """Stop the session in its process and return what it leaves; the process exits.
+
+        Stimulation first, by an urgent FES disable (its own pipe, never queued behind another
+        command; a process that does not answer it within ``estop_timeout_s`` is killed, as for
+        an e-stop), then the stop itself, which closes the recording.
+        """
+        if not self._ended:
+            with contextlib.suppress(TremorLabError):  # killed, or gone: the stop says so
+                self._call("disable_fes", urgent=True, reason="the session is stopping")
         outcome: LiveOutcome = self._call("stop")
         self._ended = True
         if self._proc is not None:
@@ -357,8 +365,8 @@ class ProcessSession:
     def enable_fes(self) -> None:
         self._call("enable_fes")
 
-    def disable_fes(self) -> None:
-        self._call("disable_fes", urgent=True)
+    def disable_fes(self, reason: str = "FES disabled by the clinician") -> None:
+        self._call("disable_fes", urgent=True, reason=reason)
 
     def estop(self, reason: str = "e-stop pressed") -> None:
         """Never raises: an unanswered e-stop kills the session process (closing its ports)."""

@@ -426,11 +426,11 @@ class LiveSession:
             self._safety.arm(reason="FES enabled by the clinician")
             self._fes_enabled = True
 
-    def disable_fes(self) -> None:
+    def disable_fes(self, reason: str = "FES disabled by the clinician") -> None:
         with self._lock:
             self._fes_enabled = False
             if self._safety is not None:
-                self._safety.stop("FES disabled by the clinician")
+                self._safety.stop(reason)
 
     def estop(self, reason: str = "e-stop pressed") -> None:
         """Emergency stop: straight to zero, latched until :meth:`reset_estop`. Never raises."""

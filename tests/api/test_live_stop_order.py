@@ -1,0 +1,112 @@
+"""Stimulation ends before anything waits for the database, and as soon as the server is told
+to stop: a stop request, the server's shutdown, SIGTERM to a real server."""
+
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+import sqlalchemy.exc
+
+from tests.api.conftest import Actor, TestClient, make_settings
+from tests.api.test_live_api import API, FAST_FES, _wait
+from tests.server import Server, make_user_token
+from tremorlab.api import live as api_live
+from tremorlab.api.app import create_app
+from tremorlab.store import Store
+
+
+def _stimulating_session(client: TestClient, clinician: Actor, code: str) -> int:
+    """A virtual-patient FES session, recording, a trial open, stimulating; its id."""
+    h = clinician.headers
+    r = client.post(f"{API}/patients", json={"code": code}, headers=h)
+    assert r.status_code == 201, r.text
+    r = client.post(
+        f"{API}/live/sessions", json={"patient_id": r.json()["id"], "fes": FAST_FES}, headers=h
+    )
+    assert r.status_code == 201, r.text
+    sid: int = r.json()["session_id"]
+    _wait(client, sid, clinician, lambda s: s["tracking"], 15)
+    assert client.post(f"{API}/live/sessions/{sid}/record", headers=h).status_code == 200
+    r = client.post(f"{API}/live/sessions/{sid}/trials", json={"condition": "fes"}, headers=h)
+    assert r.status_code == 200, r.text
+    assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h).status_code == 200
+    _wait(client, sid, clinician, lambda s: (s.get("emulator") or {}).get("active"), 30)
+    return sid
+
+
+def _first_stop_reason(client: TestClient, actor: Actor, sid: int) -> str:
+    found = client.get(
+        f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}, headers=actor.headers
+    ).json()["items"]
+    stops = [e["reason"] for e in found if e["kind"] in ("stop", "estop")]
+    assert stops, found
+    return str(stops[0])
+
+
+def test_a_stop_ends_stimulation_before_it_touches_the_database(
+    client: TestClient, clinician: Actor, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sid = _stimulating_session(client, clinician, "ORDER-1")
+    session = client.app.state.live.get(sid)  # type: ignore[attr-defined]
+    alive_at_first_write: list[bool] = []
+
+    def update_trial(*_args: Any, **_kwargs: Any) -> Any:  # a database that is down or locked
+        alive_at_first_write.append(session._proc.is_alive())
+        raise sqlalchemy.exc.OperationalError("UPDATE trials", {}, Exception("database is down"))
+
+    monkeypatch.setattr(api_live.store_sessions, "update_trial", update_trial)
+    r = client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
+    # the database failed the stop's storing; before, it failed the stop itself (trial end
+    # first), and the session went on stimulating
+    assert r.status_code >= 500
+    # the session's process (stimulation off, the stimulator's port closed) had ended
+    assert alive_at_first_write == [False]
+    assert client.get(f"{API}/live/sessions/{sid}", headers=clinician.headers).status_code == 404
+
+
+def test_at_shutdown_every_session_stops_stimulating_before_any_is_stopped(
+    store: Store, clinician: Actor
+) -> None:
+    app = create_app(make_settings(store), store=store)
+    with TestClient(app) as client:
+        sids = [_stimulating_session(client, clinician, f"ORDER-{k}") for k in (2, 3)]
+    # the lifespan's end: every session's stimulation stopped at once, then each session
+    with TestClient(create_app(make_settings(store), store=store)) as client:
+        reasons = [_first_stop_reason(client, clinician, sid) for sid in sids]
+    assert reasons == ["the server is shutting down"] * 2
+
+
+def test_sigterm_ends_a_real_servers_stimulation_and_stores_the_session(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    data.mkdir()
+    headers = {"Authorization": f"Bearer {make_user_token(data)}"}
+    server = Server(data).start()
+    assert server.proc is not None
+    try:
+        with httpx.Client(base_url=server.base, headers=headers, timeout=60) as c:
+            pid = c.post(f"{API}/patients", json={"code": "TERM-1"}).json()["id"]
+            r = c.post(f"{API}/live/sessions", json={"patient_id": pid, "fes": FAST_FES})
+            assert r.status_code == 201, r.text
+            sid = r.json()["session_id"]
+            deadline = time.monotonic() + 60
+            while not c.get(f"{API}/live/sessions/{sid}").json()["tracking"]:
+                assert time.monotonic() < deadline
+                time.sleep(0.1)
+            assert c.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
+            while not (c.get(f"{API}/live/sessions/{sid}").json().get("emulator") or {}).get(
+                "active"
+            ):
+                assert time.monotonic() < deadline, "no stimulation"
+                time.sleep(0.1)
+        server.proc.send_signal(signal.SIGTERM)
+        assert server.proc.wait(timeout=60) == -signal.SIGTERM
+    finally:
+        server.stop()
+    with Server(data) as again, httpx.Client(base_url=again.base, headers=headers) as c:
+        assert c.get(f"{API}/sessions/{sid}").json()["status"] == "completed"
+        events = c.get(f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}).json()
+        stops = [e for e in events["items"] if e["kind"] in ("stop", "estop")]
+        assert stops and stops[0]["reason"] == "the server is shutting down", stops
