@@ -4,6 +4,7 @@ with the credentials the server mirrors to it; CORS for the server's own pages o
 
 import asyncio
 import logging
+import os
 import signal
 import socket
 import subprocess
@@ -18,7 +19,7 @@ import httpx
 import pytest
 
 from tests.api.test_live_api import FAST_FES, _realtime_threads
-from tests.server import Server, free_port, make_user_token
+from tests.server import Server, child_pids, free_port, make_user_token
 from tremorlab.api.stopauth import StopCredential, StopCredentials
 from tremorlab.api.stoplistener import MIRROR_MAX_AGE_S, StopListener, _StopApp
 from tremorlab.scheduling import probe_realtime
@@ -286,6 +287,27 @@ def _asgi(tmp_path: Path, remembered: StopCredentials, page_port: int = 8000) ->
     return httpx.AsyncClient(
         transport=httpx.ASGITransport(app=app), base_url="http://clinic.local:8001"
     )
+
+
+def test_ctrl_c_reaching_the_servers_children_leaves_them_to_the_servers_stop(rig: Rig) -> None:
+    # Ctrl-C in a terminal sends SIGINT to the whole process group; the server answers it by
+    # stopping every session, stimulation first. Before, its children died of it first: the
+    # session process without stopping its stimulator, the listener with a traceback
+    assert rig.server.proc is not None
+    sid = rig.stimulating()
+    children = child_pids(rig.server.proc.pid)  # the listener, the session, report workers...
+    assert len(children) >= 3, children
+    for pid in children:
+        os.kill(pid, signal.SIGINT)
+    time.sleep(0.5)
+    assert child_pids(rig.server.proc.pid) == children
+    assert rig.status(sid)["emulator"]["active"]
+    bearer = {"Authorization": f"Bearer {rig.token}"}
+    r = rig.listener.post(f"{API}/live/sessions/{sid}/estop", headers=bearer)
+    assert r.status_code == 200 and r.json()["fes"]["state"] == "estopped", r.text
+    _until(lambda: not rig.status(sid)["emulator"]["active"], 5, "the stop")
+    assert rig.main.post(f"{API}/live/sessions/{sid}/stop").status_code == 200
+    assert "KeyboardInterrupt" not in rig.server.log.read_text()
 
 
 def test_the_listeners_rules_status_codes_and_origins(tmp_path: Path) -> None:

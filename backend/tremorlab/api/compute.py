@@ -25,6 +25,7 @@ Only module-level functions and picklable arguments cross into a worker; its
 import atexit
 import multiprocessing
 import os
+import signal
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -121,8 +122,11 @@ def start(isolation: Isolation) -> None:
 
 def _worker_init(server_pid: int) -> None:
     """In a new worker: yield the CPU to the live sessions and the server (nice +10: a report
-    may wait, a sample or an e-stop should not), and exit when the server is gone."""
+    may wait, a sample or an e-stop should not), leave Ctrl-C to the server (it reaches the
+    whole process group; the server stops its workers in order), and exit when the server is
+    gone."""
     os.nice(10)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(
         target=_exit_with_server, args=(server_pid,), name="server-watch", daemon=True
     ).start()

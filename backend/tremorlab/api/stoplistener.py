@@ -30,13 +30,16 @@ The dashboard sends each e-stop here and to the main port at once; API clients m
 taken), the server logs it and runs without it.
 """
 
+import contextlib
 import json
 import logging
 import multiprocessing
 import multiprocessing.connection
 import queue
+import signal
 import socket
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal
 from urllib.parse import urlsplit
@@ -206,6 +209,16 @@ def _listener_main(
 ) -> None:
     import uvicorn
 
+    # Ctrl-C in a terminal reaches the whole process group: the listener serves on until the
+    # server, which stops every session first, ends it (uvicorn would otherwise shut it down
+    # and re-raise the signal). SIGTERM ends it at once, as the default does.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    class Server(uvicorn.Server):
+        @contextlib.contextmanager
+        def capture_signals(self) -> Iterator[None]:
+            yield
+
     try:
         sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -216,7 +229,7 @@ def _listener_main(
         return
     credentials = StopCredentials()
     app = _StopApp(credentials, Path(socket_dir), session_secret, page_port)
-    server = uvicorn.Server(
+    server = Server(
         uvicorn.Config(
             app,
             log_level="warning",

@@ -96,10 +96,20 @@ def _child(
     tracker: tuple[str, dict[str, Any]],
     stop_socket: str | None = None,
 ) -> None:
-    """The session process: start, then serve requests until "stop" or the server goes away."""
+    """The session process: start, then serve requests until "stop" or the server goes away.
+
+    Signals: Ctrl-C in a terminal reaches the whole process group; SIGINT is ignored here, since
+    the server answers it by stopping every session in order, stimulation first. SIGTERM (a
+    service manager stopping the whole service, ``kill`` by hand) ends this session's
+    stimulation at once, for good (:meth:`LiveSession.halt_stimulation`); the session goes on
+    recording until the server stops it (its own SIGTERM brings that) or goes away.
+    """
+    import signal
     import sys
 
     from tremorlab.tracking.registry import make_tracker
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     sys.setswitchinterval(0.001)  # a waiting reader gets the interpreter within 1 ms
     name, options = tracker
@@ -116,6 +126,15 @@ def _child(
         commands.send(("err", ("TremorLabError", f"the session could not start: {err}")))
         return
     commands.send(("ok", json.loads(encode(session.status()))))  # the first status
+
+    def on_sigterm(_signum: int, _frame: Any) -> None:
+        # on a thread: this handler runs on the main thread between two of its statements,
+        # which may hold the session's or the stimulator's lock
+        threading.Thread(
+            target=session.halt_stimulation, args=("SIGTERM received",), name="live-sigterm"
+        ).start()
+
+    signal.signal(signal.SIGTERM, on_sigterm)
     halt = threading.Event()
 
     def push_status() -> None:

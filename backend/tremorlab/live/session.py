@@ -432,6 +432,14 @@ class LiveSession:
             if self._safety is not None:
                 self._safety.stop(reason)
 
+    def halt_stimulation(self, reason: str) -> None:
+        """End stimulation for the rest of the session (a terminal stop: FES cannot be enabled
+        again); the session goes on streaming and recording. Any thread; never raises."""
+        self._fes_enabled = False
+        if self._safety is not None:
+            self._safety.shutdown(reason)
+            self._event("stimulation_stopped", f"Stimulation is off for good: {reason}.")
+
     def estop(self, reason: str = "e-stop pressed") -> None:
         """Emergency stop: straight to zero, latched until :meth:`reset_estop`. Never raises."""
         self._fes_enabled = False

@@ -1,0 +1,93 @@
+"""Signals to a session process (``live_isolation = "process"``, the default), with the IMU and
+the emulated RehaStim 2 in this process, as real hardware would be: what the device does is
+seen here after the session process acts, or dies."""
+
+import os
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.live.conftest import LoopThread
+from tests.live.test_session import FES, wait_for
+from tremorlab.devices.pty_stream import PtyStreamer
+from tremorlab.devices.virtual_patient import TremorParams, VirtualPatient
+from tremorlab.fes.joint import TABLE_I
+from tremorlab.fes.safety import InterlockError
+from tremorlab.fes.stimulators.emulator import ScienceMode2Emulator
+from tremorlab.live.hub import Hub
+from tremorlab.live.process import ProcessSession
+from tremorlab.live.session import LiveConfig
+from tremorlab.live.sources import SourceSpec
+
+
+@pytest.fixture
+def stimulating(
+    loop_thread: LoopThread, tmp_path: Path
+) -> Iterator[tuple[ProcessSession, ScienceMode2Emulator]]:
+    """A session process stimulating through the emulator, and the emulator."""
+    wrist = TABLE_I.with_(model="impedance", B_a=0.05, gravity_factor=0.0)
+    patient = VirtualPatient(
+        rate_hz=100.0, seed=0, wrist=wrist, tremor=TremorParams(frequency_hz=5.0)
+    )
+    with (
+        PtyStreamer(patient, "tlb", link=tmp_path / "imu", chunk_s=0.004) as streamer,
+        ScienceMode2Emulator(on_stimulation=FES.mapping.sink(patient.set_stimulation)) as em,
+    ):
+        spec = SourceSpec(
+            kind="serial",
+            protocol="tlb",
+            rate_hz=100.0,
+            port=streamer.port,
+            stimulator_port=em.port,
+        )
+        hub = Hub(loop_thread.loop)
+        ps = ProcessSession(LiveConfig(spec, tmp_path / "s.tlrec", fes=FES), hub, session_id=1)
+        ps.start()
+        try:
+            wait_for(lambda: ps.status().get("tracking"), 30, "tracking")
+            ps.enable_fes()
+            wait_for(lambda: em.stimulating, 30, "stimulation")
+            yield ps, em
+        finally:
+            if not ps._ended:
+                ps.stop()
+            hub.close()
+
+
+def test_sigterm_ends_a_session_process_stimulation_at_once_and_for_good(
+    stimulating: tuple[ProcessSession, ScienceMode2Emulator],
+) -> None:
+    # a service manager's stop sends SIGTERM to every process of the service at once; before,
+    # the session process died of it without a stop, and the device's own watchdog ended the
+    # output 1.2 s later
+    ps, em = stimulating
+    t0 = time.monotonic()
+    os.kill(ps.status()["process"]["pid"], signal.SIGTERM)
+    wait_for(lambda: not em.stimulating, 3.0, "the output to end")
+    end = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
+    assert end.kind == "stop" and end.host_time_s - t0 < 0.5  # our stop, not the watchdog
+    # the session goes on (recording, status) until the server stops it; FES stays off
+    fes = ps._call("status")["fes"]
+    assert fes["state"] == "stopped" and fes["stop_reason"] == "SIGTERM received"
+    with pytest.raises(InterlockError):
+        ps.enable_fes()
+    assert ps.stop().status["fes"]["stop_reason"] == "SIGTERM received"
+
+
+def test_sigint_leaves_a_session_process_to_the_servers_orderly_stop(
+    stimulating: tuple[ProcessSession, ScienceMode2Emulator],
+) -> None:
+    # Ctrl-C in a terminal reaches the whole process group; the server answers it by stopping
+    # every session, stimulation first. Before, the session process died of KeyboardInterrupt
+    # and the server's stop found it gone
+    ps, em = stimulating
+    os.kill(ps.status()["process"]["pid"], signal.SIGINT)
+    time.sleep(0.5)
+    assert ps._proc.is_alive() and em.stimulating
+    t0 = time.monotonic()
+    outcome = ps.stop()
+    end = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
+    assert end.kind == "stop" and outcome.status["fes"]["state"] == "stopped"
