@@ -21,12 +21,14 @@ class RecordingStimulator(Stimulator):
         super().__init__()
         self.clock = clock
         self.calls: list[Call] = []
-        self.fail_next = False
+        self.fail_next = False  # the next call fails
+        self.fail_stops = False  # every stop fails while set (a device that never confirms)
         self.running = False
         self.fault_message: str | None = None
 
     def _call(self, kind: str, command: StimulationCommand | None = None) -> None:
-        failed, self.fail_next = self.fail_next, False
+        failed = self.fail_next or (kind == "stop" and self.fail_stops)
+        self.fail_next = False
         self.calls.append(Call(kind, self.clock(), command, failed))
         if failed:
             raise DeviceError(f"injected failure of {kind}")

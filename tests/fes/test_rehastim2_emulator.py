@@ -5,8 +5,10 @@ stale-data monitor, malformed, missing and refused acknowledgements, device-repo
 import os
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
+import serial
 
 from tremorlab.errors import DeviceError
 from tremorlab.fes import (
@@ -21,7 +23,7 @@ from tremorlab.fes.stimulators import SCIENCEMODE2_LIMITS
 from tremorlab.fes.stimulators.emulator import EmulatorEvent, ScienceMode2Emulator
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.fes.stimulators.rehastim2 import RehaStim2
-from tremorlab.fes.stimulators.sciencemode2 import Command
+from tremorlab.fes.stimulators.sciencemode2 import Command, PacketParser, ParseError
 
 PATIENT = PatientConfig()
 COMMAND = PATIENT.mapping.command(0.3, 0.3 * PATIENT.antagonist_ratio)
@@ -180,6 +182,46 @@ def test_when_the_device_stops_answering_its_own_watchdog_ends_the_stimulation(
         assert emulator.wait_for(has("watchdog"), 1.2 + WAIT_S)
         event = next(e for e in emulator.events if e.kind == "watchdog")
         assert 1.2 <= event.silence_s < 1.2 + 0.5 and not emulator.stimulating
+
+
+class _LosesFirstStop:
+    """A pyserial port that loses the first StopChannelListMode frame written (a glitch)."""
+
+    def __init__(self, port: Any) -> None:
+        self._port = port
+        self.lost = 0
+
+    def write(self, data: bytes) -> int:
+        packets = [p for p in PacketParser().feed(bytes(data)) if not isinstance(p, ParseError)]
+        if not self.lost and packets and packets[0].command == Command.STOP_CHANNEL_LIST_MODE:
+            self.lost += 1
+            return len(data)
+        return int(self._port.write(data))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._port, name)
+
+
+def test_a_stop_frame_lost_on_the_line_is_sent_again_and_ends_the_output(
+    emulator: ScienceMode2Emulator,
+) -> None:
+    # before, the lost stop left the device stimulating until its own watchdog, 1.2 s
+    ports: list[_LosesFirstStop] = []
+
+    def lossy(url: str, **options: Any) -> _LosesFirstStop:
+        ports.append(_LosesFirstStop(serial.serial_for_url(url, **options)))
+        return ports[-1]
+
+    with RehaStim2(emulator.port, ack_timeout_s=0.2, serial_factory=lossy) as device:
+        safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+        safety.arm(reason="test")
+        loop(safety, 1.2)
+        assert emulator.stimulating
+        t0 = time.monotonic()
+        safety.stop("clinician")
+        assert ports[0].lost == 1 and safety.stop_confirmed and not emulator.stimulating
+        end = next(e for e in emulator.events if e.host_time_s >= t0 and not e.output.active)
+        assert end.kind == "stop" and end.host_time_s - t0 < 0.6  # one ack timeout, not 1.2 s
 
 
 def test_a_refused_command_is_a_clear_error_and_a_stop(

@@ -185,25 +185,63 @@ def test_a_device_error_stops() -> None:
     assert stim.calls[-1].kind == "stop" and safety.stop_confirmed
 
 
-def test_after_an_unconfirmed_stop_nothing_more_is_sent() -> None:
+def test_a_stop_frame_lost_is_sent_again_at_once() -> None:
+    # one frame lost on the line: before, the layer sent nothing more and the device went on
+    # stimulating until its own watchdog (1.2 s), a later e-stop included
     safety, stim, clock = make()
     safety.arm(reason="test")
     run(safety, clock, cmd((20, 200)), 0.5)
     stim.fail_next = True
     safety.stop("operator stop")
+    assert [c.failed for c in stim.sent("stop")] == [True, False]
+    assert safety.stop_confirmed and not stim.running
+    assert any("confirmed a stop sent again" in r.message for r in safety.log if r.kind == "fault")
+    safety.arm(reason="at once: the device confirmed the stop")
+    assert stim.calls[-1].kind == "start"
+
+
+def test_after_an_unconfirmed_stop_only_stops_are_sent() -> None:
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    stim.fail_stops = True  # the device confirms no stop
+    safety.stop("operator stop")
+    assert [c.failed for c in stim.sent("stop")] == [True, True]
     assert not safety.stop_confirmed
     assert any("watchdog" in r.message for r in safety.log if r.kind == "fault")
     n = len(stim.calls)
     run(safety, clock, cmd((20, 200)), 1.0)
     safety.check()
-    safety.stop("again")
-    assert len(stim.calls) == n
+    assert len(stim.calls) == n  # no update, no keep-alive: nothing feeds the watchdog
     # re-arming waits until the device's own watchdog must have acted
     with pytest.raises(InterlockError, match="did not confirm the last stop"):
         safety.arm(reason="too soon")
-    clock.advance(0.3)
-    safety.arm(reason="after the device watchdog")
+    # a later stop or e-stop sends the stop again; once confirmed, arming is allowed
+    safety.estop("button")
+    assert [c.kind for c in stim.calls[n:]] == ["stop", "stop"] and not safety.stop_confirmed
+    stim.fail_stops = False
+    safety.stop("again")
+    assert stim.calls[-1].kind == "stop" and safety.stop_confirmed
+    safety.reset_estop(reason="cleared")
+    safety.arm(reason="the device confirmed a stop")
     assert stim.calls[-1].kind == "start"
+
+
+def test_the_ramp_reaches_the_limit_though_the_pulse_width_changes_every_step() -> None:
+    # at 50 Hz each step may raise the current by 25 mA/s x 20 ms = 0.5 mA; rounded down to
+    # the device's 1 mA step after every update, the ramp stuck at its first milliampere
+    safety, stim, clock = make(ramp_s=1.0)
+    safety.arm(reason="test")
+    t_arm = clock()
+    for k in range(round(1.5 / DT)):
+        t = clock.advance(DT)
+        safety.step(cmd((20, 200 + 10 * (k % 2))), sensor_time_s=t)
+    updates = [u for u in stim.sent("update") if u.command is not None]
+    # the pulse width changed at every step (from the second on: the first rounds to off)
+    assert len(updates) >= round(1.5 / DT) - 3
+    for u in updates:  # from zero at 25 mA/s, never faster
+        assert u.command.for_channel(1).current_ma <= 25.0 * (u.time_s - t_arm) + 1e-9  # type: ignore[union-attr]
+    assert safety.applied.for_channel(1).current_ma == 20.0
 
 
 def test_a_fault_the_device_reports_stops() -> None:

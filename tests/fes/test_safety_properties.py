@@ -10,7 +10,7 @@ channels), sensor timings (fresh, repeated, late, stale, from the future), devic
    no update or keep-alive until a start that a logged arm issued, and an e-stop needs a reset
    before any arm succeeds;
 3. every stop condition does stop: the layer is not armed and the device was told to stop
-   (or, when that very call failed, nothing more is sent);
+   (a stop it does not confirm is sent again; after that, nothing but stops is sent);
 4. packets only follow a fresh sensor sample.
 
 The model below tracks the stop conditions from the *inputs* (the specification), not from the
@@ -88,9 +88,16 @@ class SafetyMachine(RuleBasedStateMachine):
     def _stop_condition(self) -> None:
         self.armed = False
 
-    def _stop_failed(self) -> None:
-        self.stop_failed_at = self.clock.t
-        self.stop_failed = True
+    def _stops_sent(self, start: int) -> None:
+        """The model after the stops sent since call ``start``: one confirmed ends an
+        unconfirmed stop; only failed ones leave (or make) the stop unconfirmed, from the
+        first."""
+        stops = [c for c in self.stim.calls[start:] if c.kind == "stop"]
+        if any(not c.failed for c in stops):
+            self.stop_failed = False
+        elif stops and not self.stop_failed:
+            self.stop_failed_at = self.clock.t
+            self.stop_failed = True
 
     # -- operator actions --------------------------------------------------------------------
     @rule(fail=st.booleans())
@@ -123,19 +130,23 @@ class SafetyMachine(RuleBasedStateMachine):
             self.newest = self.clock.t
             self.stop_failed = False
 
-    @rule(fail=st.booleans())
-    def stop(self, fail: bool) -> None:
-        self.stim.fail_next = fail
+    @rule(fail=st.sampled_from(["none", "once", "always"]))
+    def stop(self, fail: str) -> None:
+        # "once": one stop frame lost (sent again at once); "always": the device confirms none
+        self.stim.fail_next, self.stim.fail_stops = fail == "once", fail == "always"
         n = len(self.stim.calls)
         self.safety.stop("hypothesis stop")
-        if self._failed_call(n) == "stop":
-            self._stop_failed()
-        self.stim.fail_next = False
+        self._stops_sent(n)
+        self.stim.fail_next = self.stim.fail_stops = False
         self._stop_condition()
 
-    @rule()
-    def estop(self) -> None:
+    @rule(fail=st.booleans())
+    def estop(self, fail: bool) -> None:
+        self.stim.fail_stops = fail
+        n = len(self.stim.calls)
         self.safety.estop("hypothesis e-stop")
+        self._stops_sent(n)
+        self.stim.fail_stops = False
         self.estopped = True
         self._stop_condition()
 
@@ -179,8 +190,7 @@ class SafetyMachine(RuleBasedStateMachine):
             return
         newest = max(self.newest, sensor)
         if fault or sensor > now + CONFIG.future_tolerance_s or now - newest > STALE:
-            if failed == "stop":
-                self._stop_failed()
+            self._stops_sent(n)
             self._stop_condition()
             return
         self.newest = newest
@@ -215,22 +225,25 @@ class SafetyMachine(RuleBasedStateMachine):
 
     @invariant()
     def increases_are_ramped(self) -> None:
-        last_t, last_cmd = None, None
+        # Between any two updates since a channel was last off (a start, a stop, an update
+        # with it off), its current rises by at most the ramp rate times the time between them
+        # plus one device step: the ramp runs on an unrounded level, the device gets it rounded
+        # down (a channel that reads off may be ramping under its first step).
+        step = self.stim.limits.current_step_ma
+        since: dict[int, list[tuple[float, float]]] = {}
         for c in self.stim.calls:
             if c.kind in ("start", "stop"):
-                last_t, last_cmd = c.time_s, None
-            elif c.kind == "keepalive":
-                last_t = c.time_s
+                since = {ch: [(c.time_s, 0.0)] for ch in BY_CHANNEL}
             elif c.kind == "update" and c.command is not None:
-                assert last_t is not None, "an update before any start"
-                dt = min(c.time_s - last_t, STALE)
+                assert since, "an update before any start"
                 for ch in c.command.channels:
-                    prev = (
-                        last_cmd.for_channel(ch.channel) if last_cmd else ChannelCommand(ch.channel)
-                    )
-                    base = prev.current_ma if prev.active else 0.0
-                    assert ch.current_ma <= base + RAMP_MA_PER_S[ch.channel] * dt + 1e-9
-                last_t, last_cmd = c.time_s, c.command
+                    if not ch.active:
+                        since[ch.channel] = [(c.time_s, 0.0)]
+                        continue
+                    rate = RAMP_MA_PER_S[ch.channel]
+                    for t1, i1 in since[ch.channel]:
+                        assert ch.current_ma <= i1 + rate * (c.time_s - t1) + step + 1e-9
+                    since[ch.channel].append((c.time_s, ch.current_ma))
 
     @invariant()
     def nothing_stimulates_after_a_stop_until_an_explicit_arm(self) -> None:

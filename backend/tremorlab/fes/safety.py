@@ -13,7 +13,9 @@ the clock, a device error or acknowledgement timeout (any exception from the sti
 the device reports on its own, the session's stimulation time reaching ``max_stimulation_s``
 (40 min by default; terminal), SIGTERM or process exit (:mod:`tremorlab.fes.stimulators.guard`;
 terminal), an explicit :meth:`~SafetyLayer.stop`. After a stop the device did not acknowledge,
-arming is refused until the device's own watchdog (``device_watchdog_s``) must have acted.
+it is sent once more at once, and again at every later stop or e-stop until one is confirmed;
+until then arming is refused until the device's own watchdog (``device_watchdog_s``) must have
+acted.
 
 While ARMED, every command passes through, in order: hard clamps per channel (current, pulse
 width within the configured limits, which must lie inside the device's; charge per phase),
@@ -26,7 +28,7 @@ sample newer than the last one: an update when the output changes, otherwise a k
 ``keepalive_interval_s``. If the control loop hangs, nothing is sent, so the device's own
 watchdog (1.2 s on a RehaStim 2) stops it even if this process can no longer act; a monitor
 calling :meth:`~SafetyLayer.check` stops it after ``stale_after_s``. After a stop the device did
-not acknowledge, nothing more is sent, for the same reason.
+not acknowledge, nothing but stops is sent (a stop can only end the output).
 
 Every command and decision is logged (:attr:`SafetyLayer.log`) with the charge per phase of each
 channel (µC = mA × µs / 1000). Time comes from an injectable monotonic clock (seconds).
@@ -55,6 +57,8 @@ __all__ = [
 ]
 
 log = logging.getLogger("tremorlab.fes.safety")
+
+_STOP_ATTEMPTS = 2  # a stop the device does not confirm is sent once more at once
 
 
 class InterlockError(TremorLabError, RuntimeError):
@@ -189,6 +193,8 @@ class SafetyLayer:
         self._applied = self._off
         self._last_sensor_s = -math.inf
         self._last_send_s = -math.inf
+        self._last_limit_s = -math.inf
+        self._ramp_ma: dict[int, float] = {}  # each channel's ramp level, unrounded, mA
         self._last_account_s = math.nan
         self._stimulation_s = 0.0
 
@@ -267,6 +273,8 @@ class SafetyLayer:
             self._applied = self._off
             self._last_sensor_s = now  # data must arrive within stale_after_s of arming
             self._last_send_s = now
+            self._last_limit_s = now
+            self._ramp_ma.clear()
             self._last_account_s = now
             self._record(now, "arm", message=reason)
 
@@ -393,6 +401,11 @@ class SafetyLayer:
         c = self.config
         dev = self.stimulator.limits
         dt = min(max(now - self._last_send_s, 0.0), c.stale_after_s)
+        # the current's ramp runs on its own unrounded level (time since the last step): rounded
+        # down to the device's 1 mA step after each 20 ms step, a level kept in applied values
+        # gained 0.4 mA and lost it again, and stayed at 1 mA whenever the pulse width changed
+        ramp_dt = min(max(now - self._last_limit_s, 0.0), c.stale_after_s)
+        self._last_limit_s = now
         notes: list[str] = []
         known = {lim.channel for lim in c.channels}
         notes += [
@@ -404,6 +417,7 @@ class SafetyLayer:
             prev = self._applied.for_channel(lim.channel)
             cur, pw = float(req.current_ma), float(req.pulse_width_us)
             if not (math.isfinite(cur) and math.isfinite(pw)) or cur <= 0 or pw <= 0:
+                self._ramp_ma[lim.channel] = 0.0
                 out.append(ChannelCommand(lim.channel))
                 continue
             if cur > lim.max_current_ma or pw > lim.max_pulse_width_us:
@@ -412,7 +426,8 @@ class SafetyLayer:
             pw = min(max(pw, lim.min_pulse_width_us), lim.max_pulse_width_us)
             # slew limits on increases only (from 0 for a channel that was off)
             ramp = lim.max_current_ma / c.ramp_s if c.ramp_s > 0 else math.inf
-            cur = min(cur, (prev.current_ma if prev.active else 0.0) + ramp * dt)
+            cur = min(cur, self._ramp_ma.get(lim.channel, 0.0) + ramp * ramp_dt)
+            self._ramp_ma[lim.channel] = cur
             pw_prev = prev.pulse_width_us if prev.active else lim.min_pulse_width_us
             pw = min(pw, pw_prev + c.max_pulse_width_slew_us_per_s * dt)
             if lim.max_charge_per_phase_uc is not None and cur > 0:
@@ -421,7 +436,9 @@ class SafetyLayer:
             cur = math.floor(cur / dev.current_step_ma) * dev.current_step_ma
             pw = math.floor(pw / dev.pulse_width_step_us) * dev.pulse_width_step_us
             if pw < lim.min_pulse_width_us or cur <= 0:
-                out.append(ChannelCommand(lim.channel))
+                if pw < lim.min_pulse_width_us:  # off: a switch-on ramps from zero again
+                    self._ramp_ma[lim.channel] = 0.0
+                out.append(ChannelCommand(lim.channel))  # (a current under one step ramps on)
                 continue
             out.append(ChannelCommand(lim.channel, cur, pw))
         return StimulationCommand(tuple(out)), "; ".join(notes)
@@ -439,27 +456,48 @@ class SafetyLayer:
             s.state = SafetyState.ESTOPPED
         elif s.state != SafetyState.ESTOPPED:
             s.state = SafetyState.STOPPED
-        if not first and kind != "estop":
+        if not first and kind != "estop" and not s.stop_unconfirmed:
             if terminal:
                 self._record(now, kind, message=reason)
             return
         self._applied = self._off
-        if s.device_started:
-            s.stopped_at_s = now
+        if s.device_started or s.stop_unconfirmed:  # running, or perhaps still running
+            if s.device_started:
+                s.stopped_at_s = now
             s.device_started = False
+            self._send_stop(now)
+        log.warning("stimulation stopped: %s", reason)
+        self._record(now, kind, message=reason)
+
+    def _send_stop(self, now: float) -> None:
+        """The stop command, sent again at once if the device does not confirm it (a frame lost
+        on the line: the second ends the output in a fraction of the watchdog's time). A stop
+        can only end an output, so it is the one command sent after an unconfirmed stop: by
+        every later stop or e-stop too, until one is confirmed."""
+        s = self._s
+        errors = []
+        for _attempt in range(_STOP_ATTEMPTS):
             try:
                 self.stimulator.stop()
             except Exception as err:
-                s.stop_unconfirmed = True
-                s.unconfirmed_at_s = now
-                msg = (
-                    f"the device did not confirm the stop ({err}); nothing more is sent, so its "
-                    "own watchdog stops it"
+                errors.append(str(err))
+                continue
+            if s.stop_unconfirmed or errors:
+                msg = "the device confirmed a stop sent again"
+                self._record(
+                    now, "fault", message=f"{msg} ({'; '.join(errors)})" if errors else msg
                 )
-                log.error(msg)
-                self._record(now, "fault", message=msg)
-        log.warning("stimulation stopped: %s", reason)
-        self._record(now, kind, message=reason)
+            s.stop_unconfirmed = False
+            return
+        if not s.stop_unconfirmed:
+            s.stop_unconfirmed = True
+            s.unconfirmed_at_s = now
+        msg = (
+            f"the device did not confirm the stop ({'; '.join(errors)}); only stops are sent "
+            "now, and its own watchdog stops it"
+        )
+        log.error(msg)
+        self._record(now, "fault", message=msg)
 
     def _record(
         self,
