@@ -47,7 +47,7 @@ def _sha256(path: Path) -> str | None:
 
 
 def run_report(args: argparse.Namespace) -> int:
-    from tremorlab.recordings import read_recording
+    from tremorlab.recordings import marks_gaps, read_recording
     from tremorlab.reports import ReportParams, build_report
 
     if args.format == "pdf" and args.out is None:
@@ -68,7 +68,12 @@ def run_report(args: argparse.Namespace) -> int:
     )
     source = {"name": args.file.name, "sha256": _sha256(args.file)}
     report = build_report(
-        recording, params, source=source, progress=progress, include_spectra=not args.compact
+        recording,
+        params,
+        source=source,
+        progress=progress,
+        include_spectra=not args.compact,
+        gaps=marks_gaps(args.file),
     )
     if args.format == "json":
         text = json.dumps(report, indent=2, ensure_ascii=False, allow_nan=False)

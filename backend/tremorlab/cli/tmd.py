@@ -103,11 +103,11 @@ def _load_report(path: Path) -> dict[str, Any]:
         if not isinstance(data, dict):
             raise TremorLabError(f"{path.name} is not a JSON report: expected an object")
         return data
-    from tremorlab.recordings import read_recording
+    from tremorlab.recordings import marks_gaps, read_recording
     from tremorlab.reports import build_report
 
     recording = read_recording(path, max_bytes=get_settings().max_recording_bytes)
-    return build_report(recording, source={"name": path.name})
+    return build_report(recording, source={"name": path.name}, gaps=marks_gaps(path))
 
 
 def run_recommend(args: argparse.Namespace) -> int:

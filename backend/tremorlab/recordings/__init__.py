@@ -3,7 +3,13 @@
 Samples are held in SI units; each channel keeps the unit of its source for display and export.
 """
 
-from tremorlab.recordings.io import RecordingFormat, detect_format, read_recording, write_recording
+from tremorlab.recordings.io import (
+    RecordingFormat,
+    detect_format,
+    marks_gaps,
+    read_recording,
+    write_recording,
+)
 from tremorlab.recordings.model import Channel, FloatArray, Recording, infer_kind
 from tremorlab.recordings.native import NativeWriter, read_native
 from tremorlab.recordings.units import CHANNEL_KINDS, ChannelKind, known_units, lookup_unit
@@ -20,6 +26,7 @@ __all__ = [
     "infer_kind",
     "known_units",
     "lookup_unit",
+    "marks_gaps",
     "read_native",
     "read_recording",
     "write_recording",

@@ -27,6 +27,13 @@ _SUFFIXES: dict[str, RecordingFormat] = {
 }
 
 
+def marks_gaps(path: str | Path) -> bool:
+    """Whether NaN samples in ``path`` mark gaps: TremorLab's own format (.tlrec) writes a
+    sensor's outage so (the live recorder keeps the sample grid); in the other formats a NaN
+    sample is an error (see :meth:`Recording.check_finite`)."""
+    return detect_format(Path(path)) == "native"
+
+
 def detect_format(path: Path) -> RecordingFormat:
     """The format of ``path``: a TSDF directory, else by suffix, else by the first bytes."""
     if path.is_dir():

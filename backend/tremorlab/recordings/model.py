@@ -215,14 +215,16 @@ class Recording:
             )
         return replace(self, samples=self.samples[i0:i1])
 
-    def check_finite(self) -> None:
-        """Refuse NaN or infinite samples, saying how many and where.
+    def check_finite(self, *, missing_ok: bool = False) -> None:
+        """Refuse NaN or infinite samples, saying how many and where (with ``missing_ok``,
+        infinite ones only: NaN then marks a missing sample, as the live recorder writes a
+        gap).
 
         Raises
         ------
         RecordingError
         """
-        bad = ~np.isfinite(self.samples)
+        bad = np.isinf(self.samples) if missing_ok else ~np.isfinite(self.samples)
         if not bad.any():
             return
         per_channel = bad.sum(axis=0)
@@ -233,9 +235,26 @@ class Recording:
                 f"{self.channels[i].name}: {int(per_channel[i])} "
                 f"(first at sample {first}, {first / self.fs_hz:.3f} s)"
             )
+        what = "infinite" if missing_ok else "NaN or infinite"
         raise RecordingError(
-            f"the recording has {int(bad.sum())} NaN or infinite samples ({'; '.join(parts)})"
+            f"the recording has {int(bad.sum())} {what} samples ({'; '.join(parts)})"
         )
+
+    def longest_complete_stretch(self) -> tuple["Recording", int, int]:
+        """The longest run of samples with every channel finite, with its first sample and the
+        number of samples (of any channel) missing in the whole recording; the recording itself
+        when none is missing."""
+        complete = np.isfinite(self.samples).all(axis=1)
+        if complete.all():
+            return self, 0, 0
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], complete.astype(np.int8), [0]])))
+        starts, ends = edges[::2], edges[1::2]
+        missing = int(self.samples.size - np.isfinite(self.samples).sum())
+        if starts.size == 0:
+            return replace(self, samples=self.samples[:0]), 0, missing
+        k = int(np.argmax(ends - starts))
+        i0, i1 = int(starts[k]), int(ends[k])
+        return replace(self, samples=self.samples[i0:i1]), i0, missing
 
     def describe(self) -> dict[str, Any]:
         """A JSON-safe summary (no samples)."""

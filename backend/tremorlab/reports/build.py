@@ -178,6 +178,7 @@ def build_report(
     source: dict[str, Any] | None = None,
     progress: Progress | None = None,
     include_spectra: bool = True,
+    gaps: bool = False,
 ) -> dict[str, Any]:
     """The spectral tremor report of ``recording``.
 
@@ -192,11 +193,15 @@ def build_report(
         Called with a short stage name as the work advances (for a CLI progress line).
     include_spectra : bool
         Include the PSD and coherence arrays (for plots); off for a compact report.
+    gaps : bool
+        NaN samples mark gaps (TremorLab's own format writes a sensor's outage so: see
+        :func:`tremorlab.recordings.marks_gaps`): the report covers the longest stretch without
+        one and says so in its notes. Otherwise a NaN sample is an error.
 
     Raises
     ------
     RecordingError
-        NaN or infinite samples.
+        NaN (unless ``gaps``) or infinite samples.
     AnalysisError
         A rate too low for the tremor band, or a recording shorter than one analysis window.
     """
@@ -207,7 +212,7 @@ def build_report(
         rec = rec.slice_time(params.start_s, params.end_s)
     if params.channels:
         rec = rec.select(params.channels)
-    rec.check_finite()
+    rec.check_finite(missing_ok=gaps)
     t_hi = params.tremor_band_hz[1]
     if rec.fs_hz <= 2 * t_hi:
         raise AnalysisError(
@@ -215,6 +220,18 @@ def build_report(
             f"{params.tremor_band_hz[0]:g}-{t_hi:g} Hz: it must be above {2 * t_hi:g} Hz"
         )
     notes: list[str] = []
+    whole_s = rec.duration_s
+    rec, first, missing = rec.longest_complete_stretch()
+    if missing:
+        # a gap (a sensor unplugged in a live session, values that were not numbers): the
+        # spectra need evenly spaced samples, so the report covers the longest stretch
+        # without one rather than filling it in
+        t0 = (params.start_s or 0.0) + first / rec.fs_hz
+        notes.append(
+            f"The recording misses {missing} samples (a gap: the sensor unplugged, or values "
+            f"that were not numbers): this report covers its longest stretch without one, "
+            f"{t0:.2f}-{t0 + rec.duration_s:.2f} s ({rec.duration_s:.1f} of {whole_s:.1f} s)."
+        )
 
     # 1. EMG envelope at the original rate, then one resampling for every channel.
     say("preprocessing")
@@ -231,8 +248,13 @@ def build_report(
             emg_processing = "taken as an envelope (rate below 500 Hz)"
     y, fs = downsample(data, rec.fs_hz, params.target_fs_hz)
     if y.shape[0] < params.nperseg:
+        what = (
+            f"its longest stretch without a gap is {rec.duration_s:.2f} s"
+            if missing
+            else f"the recording is {rec.duration_s:.2f} s long"
+        )
         raise AnalysisError(
-            f"the recording is {rec.duration_s:.2f} s long, shorter than one analysis window "
+            f"{what}, shorter than one analysis window "
             f"({params.nperseg / fs:.2f} s = {params.nperseg} points at {fs:g} Hz)"
         )
     y = highpass(y, fs, params.highpass_hz, order=params.highpass_order)
@@ -456,7 +478,9 @@ def build_report_from_file(
     """:func:`build_report` of the recording in ``path`` (read with ``fs_hz`` for a CSV without
     a time column): plain arguments in, the report JSON out, so that a worker process can run
     it (:mod:`tremorlab.api.compute`)."""
-    from tremorlab.recordings import read_recording
+    from tremorlab.recordings import marks_gaps, read_recording
 
     samples = read_recording(path, fs_hz=fs_hz)
-    return build_report(samples, ReportParams.from_mapping(params_json), source=source)
+    return build_report(
+        samples, ReportParams.from_mapping(params_json), source=source, gaps=marks_gaps(path)
+    )

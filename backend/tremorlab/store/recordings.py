@@ -23,7 +23,7 @@ from sqlalchemy.orm import Session
 
 from tremorlab.errors import RecordingError
 from tremorlab.recordings import Recording as SampleRecording
-from tremorlab.recordings import detect_format, read_recording, write_recording
+from tremorlab.recordings import detect_format, marks_gaps, read_recording, write_recording
 from tremorlab.store import audit
 from tremorlab.store.enums import RecordingSource
 from tremorlab.store.errors import InvalidInputError, NotFoundError
@@ -196,7 +196,8 @@ def ingest_recording(
     Raises
     ------
     RecordingError
-        The file cannot be read as a recording, or holds NaN or infinite samples.
+        The file cannot be read as a recording, or holds infinite samples (or NaN ones,
+        outside TremorLab's own format, where they mark a gap).
     NotFoundError, InvalidInputError
         No such patient or session, or a session of another patient.
     """
@@ -207,8 +208,10 @@ def ingest_recording(
             "files), not the metadata file alone"
         )
     samples = read_recording(file, fs_hz=fs_hz, max_bytes=max_bytes)
-    samples.check_finite()
     fmt = detect_format(file)
+    # TremorLab's own format marks a gap (a sensor unplugged mid-session) with NaN samples:
+    # kept, and the reports cover the longest stretch without one; elsewhere NaN is refused
+    samples.check_finite(missing_ok=marks_gaps(file))
     try:
         relative: Path | None = file.resolve().relative_to(recordings_dir.resolve())
     except ValueError:
