@@ -6,6 +6,7 @@ from pathlib import Path
 
 import httpx
 
+from tests.api.test_live_api import FAST_FES
 from tests.server import API, Server, make_user_token, start_virtual_session
 
 
@@ -47,3 +48,40 @@ def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
         trials = c.get(f"{API}/trials", params={"session_id": sid}).json()["items"]
         assert len(trials) == 1 and trials[0]["recording_id"] == rec_id
         assert c.get(f"{API}/live/sessions").json() == []
+
+
+def test_sigkill_mid_stimulation_keeps_the_stimulation_log(tmp_path: Path) -> None:
+    # before, the log lived only in the session's memory and was stored at the stop: a server
+    # killed mid-session left none (the recording and the trials survived)
+    data = tmp_path / "data"
+    data.mkdir()
+    headers = {"Authorization": f"Bearer {make_user_token(data)}"}
+    server = Server(data).start()
+    try:
+        with httpx.Client(base_url=server.base, headers=headers, timeout=60) as c:
+            pid = c.post(f"{API}/patients", json={"code": "CRASH-2"}).json()["id"]
+            r = c.post(f"{API}/live/sessions", json={"patient_id": pid, "fes": FAST_FES})
+            assert r.status_code == 201, r.text
+            sid = r.json()["session_id"]
+            deadline = time.monotonic() + 60
+            while not c.get(f"{API}/live/sessions/{sid}").json()["tracking"]:
+                assert time.monotonic() < deadline
+                time.sleep(0.1)
+            assert c.post(f"{API}/live/sessions/{sid}/record").status_code == 200
+            assert c.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
+            while not (c.get(f"{API}/live/sessions/{sid}").json().get("emulator") or {}).get(
+                "active"
+            ):
+                assert time.monotonic() < deadline, "no stimulation"
+                time.sleep(0.1)
+            time.sleep(1.0)
+        server.kill9()
+    finally:
+        server.stop()
+    with Server(data) as again, httpx.Client(base_url=again.base, headers=headers) as c:
+        s = c.get(f"{API}/sessions/{sid}").json()
+        assert s["status"] == "interrupted" and s["summary"]["stimulation_records"] > 0
+        events = c.get(f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500})
+        kinds = [e["kind"] for e in events.json()["items"]]
+        assert "arm" in kinds and "update" in kinds, kinds
+    assert not list((data / "recordings" / "live").glob("*.stimulation.jsonl"))  # stored

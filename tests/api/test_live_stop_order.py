@@ -37,11 +37,21 @@ def _stimulating_session(client: TestClient, clinician: Actor, code: str) -> int
     return sid
 
 
-def _first_stop_reason(client: TestClient, actor: Actor, sid: int) -> str:
-    found = client.get(
-        f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}, headers=actor.headers
-    ).json()["items"]
-    stops = [e["reason"] for e in found if e["kind"] in ("stop", "estop")]
+def _last_stop_reason(client: TestClient, actor: Actor, sid: int) -> str:
+    """Why the stimulation last switched on stopped: the first stop after the last arm."""
+    found: list[dict[str, Any]] = []
+    while True:  # every page
+        page = client.get(
+            f"{API}/sessions/{sid}/stimulation-events",
+            params={"limit": 500, "offset": len(found)},
+            headers=actor.headers,
+        ).json()
+        found += page["items"]
+        if len(found) >= page["total"] or not page["items"]:
+            break
+    arms = [k for k, e in enumerate(found) if e["kind"] == "arm"]
+    assert arms, found
+    stops = [e["reason"] for e in found[arms[-1] :] if e["kind"] in ("stop", "estop")]
     assert stops, found
     return str(stops[0])
 
@@ -73,9 +83,14 @@ def test_at_shutdown_every_session_stops_stimulating_before_any_is_stopped(
     app = create_app(make_settings(store), store=store)
     with TestClient(app) as client:
         sids = [_stimulating_session(client, clinician, f"ORDER-{k}") for k in (2, 3)]
+        for sid in sids:  # on a loaded machine a session may have stopped for stale data
+            st = client.get(f"{API}/live/sessions/{sid}", headers=clinician.headers).json()
+            if not st["emulator"]["active"]:
+                client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=clinician.headers)
+                _wait(client, sid, clinician, lambda s: s["emulator"]["active"], 30)
     # the lifespan's end: every session's stimulation stopped at once, then each session
     with TestClient(create_app(make_settings(store), store=store)) as client:
-        reasons = [_first_stop_reason(client, clinician, sid) for sid in sids]
+        reasons = [_last_stop_reason(client, clinician, sid) for sid in sids]
     assert reasons == ["the server is shutting down"] * 2
 
 

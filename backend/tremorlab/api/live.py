@@ -14,7 +14,7 @@ import math
 import shutil
 import tempfile
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -28,7 +28,9 @@ from tremorlab.api import reporting
 from tremorlab.config import Settings
 from tremorlab.errors import RecordingError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
+from tremorlab.fes.safety import SafetyRecord
 from tremorlab.live.hub import Hub, Subscription
+from tremorlab.live.journal import journal_path, read_journal
 from tremorlab.live.process import ProcessSession
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
@@ -117,6 +119,14 @@ class LiveManager:
                     except TremorLabError as err:
                         db.rollback()
                         summary["recording_error"] = str(err)
+                # the stimulation log, as far as its journal got
+                journal = journal_path(path)
+                started_s, records = read_journal(journal)
+                if records:
+                    store_events.add_stimulation_events(
+                        db, session_id=s.id, events=_stimulation_samples(records, started_s)
+                    )
+                    summary["stimulation_records"] = len(records)
                 store_sessions.update_session(
                     db,
                     actor=None,
@@ -127,6 +137,7 @@ class LiveManager:
                         "summary": summary,
                     },
                 )
+                journal.unlink(missing_ok=True)
                 done.append(s.id)
         return done
 
@@ -437,7 +448,7 @@ class LiveManager:
                 )
         # stimulation log
         if outcome.stimulation:
-            samples = _stimulation_samples(outcome)
+            samples = _stimulation_samples(outcome.stimulation, outcome.started_monotonic_s)
             store_events.add_stimulation_events(db, session_id=session_id, events=samples)
         # one report per trial
         trial_reports: dict[int, dict[str, Any]] = {}
@@ -476,13 +487,18 @@ class LiveManager:
             "channel": outcome.status.get("channel"),
             "notes": result["notes"],
         }
+        failed = outcome.status.get("state") == "failed"  # its worker or its process died
+        if failed:
+            summary["error"] = outcome.status.get("error")
+        status = SessionStatus.interrupted if failed else SessionStatus.completed
         store_sessions.update_session(
             db,
             actor=actor,
             session=session,
-            changes={"status": SessionStatus.completed, "ended_at": utcnow(), "summary": summary},
+            changes={"status": status, "ended_at": utcnow(), "summary": summary},
         )
-        result["state"] = "completed"
+        result["state"] = status.value
+        journal_path(running.session.config.recording_path).unlink(missing_ok=True)  # stored
         return result
 
 
@@ -497,11 +513,13 @@ def _store_trial_end(db: Session, running: _Running, mark: TrialMark, actor: Use
         store_sessions.update_trial(db, actor=actor, trial=trial, changes={"end_s": end_s})
 
 
-def _stimulation_samples(outcome: LiveOutcome) -> list[store_events.StimulationSample]:
-    """The safety layer's log as stored stimulation events (times from the session start)."""
+def _stimulation_samples(
+    records: Sequence[SafetyRecord], t0: float
+) -> list[store_events.StimulationSample]:
+    """The safety layer's log as stored stimulation events (times from the session start,
+    ``t0`` on the session's clock)."""
     out: list[store_events.StimulationSample] = []
-    t0 = outcome.started_monotonic_s
-    for rec in outcome.stimulation:
+    for rec in records:
         if rec.kind not in ("arm", "update", "stop", "estop", "fault", "reset"):
             continue  # keep-alives carry no change
         for ch, charge in zip(rec.channels, rec.charge_per_phase_uc, strict=False):

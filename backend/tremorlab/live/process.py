@@ -50,6 +50,7 @@ from tremorlab.errors import (
 )
 from tremorlab.fes.safety import InterlockError
 from tremorlab.live.hub import Hub, encode
+from tremorlab.live.journal import journal_path, read_journal
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.scheduling import try_realtime
 
@@ -344,10 +345,17 @@ class ProcessSession:
         command; a process that does not answer it within ``estop_timeout_s`` is killed, as for
         an e-stop), then the stop itself, which closes the recording.
         """
+        if not self._ended and self._proc is not None and not self._proc.is_alive():
+            return self._outcome_of_the_dead()
         if not self._ended:
             with contextlib.suppress(TremorLabError):  # killed, or gone: the stop says so
                 self._call("disable_fes", urgent=True, reason="the session is stopping")
-        outcome: LiveOutcome = self._call("stop")
+        try:
+            outcome: LiveOutcome = self._call("stop")
+        except DeviceError:
+            if self._proc is not None and not self._proc.is_alive():
+                return self._outcome_of_the_dead()  # it died meanwhile
+            raise
         self._ended = True
         if self._proc is not None:
             self._proc.join(timeout=10)
@@ -357,6 +365,41 @@ class ProcessSession:
             self._reader.join(timeout=5)
         self._remove_stop_socket()
         return outcome
+
+    def _outcome_of_the_dead(self) -> LiveOutcome:
+        """What a session whose process died leaves: its recording (written as it went, up to
+        the last flush), its trials as its last status gave them (an open one ends where the
+        recording did), its stimulation log as its journal holds it."""
+        status = self.status()
+        self._ended = True
+        if self._proc is not None:
+            self._proc.join(timeout=5)
+        if self._reader is not None:
+            self._reader.join(timeout=5)
+        self._remove_stop_socket()
+        recorded_s = float((status.get("recording") or {}).get("duration_s") or 0.0)
+        trials = []
+        for t in status.get("trials") or ():
+            end_s = t.get("end_s")
+            trials.append(
+                TrialMark(
+                    int(t["index"]),
+                    str(t["task"]),
+                    t.get("side"),
+                    str(t["condition"]),
+                    float(t["start_s"]),
+                    float(end_s) if end_s is not None else max(recorded_s, float(t["start_s"])),
+                )
+            )
+        path = self.config.recording_path
+        started_s, stimulation = read_journal(journal_path(path))
+        return LiveOutcome(
+            recording_path=path if path.exists() else None,
+            trials=tuple(trials),
+            stimulation=stimulation,
+            started_monotonic_s=started_s,
+            status=status,
+        )
 
     def _kill(self) -> None:
         if self._proc is not None and self._proc.is_alive():
@@ -418,6 +461,20 @@ class ProcessSession:
         if not alive and not self._ended and status.get("state") not in ("completed",):
             status["state"] = "failed"
             status["error"] = status.get("error") or "the live session process died"
+            # what it last said of its stimulation no longer holds: its stimulator's port
+            # closed with it, and the device's own watchdog ends any output
+            if isinstance(status.get("fes"), dict):
+                status["fes"] = {
+                    **status["fes"],
+                    "enabled": False,
+                    "state": "stopped",
+                    "controller": "off",
+                    "stop_reason": "the session's process ended: its stimulator's port closed, "
+                    "and the device's own watchdog ends any output within 1.2 s",
+                    "stop_confirmed": False,
+                }
+            if isinstance(status.get("emulator"), dict):  # it ran in that process
+                status["emulator"] = {**status["emulator"], "active": False}
         return status
 
     @property

@@ -38,6 +38,7 @@ from tremorlab.fes.controller import PatientConfig, StiffnessController
 from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyRecord, SafetyState
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.live.hub import Publisher
+from tremorlab.live.journal import StimulationJournal, journal_path
 from tremorlab.live.pipeline import Pipeline, Point, TrackerFactory
 from tremorlab.live.sources import Sources, SourceSpec, open_sources
 from tremorlab.recordings.native import NativeWriter
@@ -238,6 +239,7 @@ class LiveSession:
         self._trial: TrialMark | None = None
         self._controller: StiffnessController | None = None
         self._safety: SafetyLayer | None = None
+        self._journal: StimulationJournal | None = None
         self._guard = contextlib.ExitStack()
         self._fes_enabled = False
         self._fes_lock = threading.Lock()
@@ -291,10 +293,15 @@ class LiveSession:
             )
             if c.fes is not None and self._sources.stimulator is not None:
                 self._controller = StiffnessController(c.fes)
+                # the log on disk as it happens, so that a crash does not take it along
+                self._journal = StimulationJournal(
+                    journal_path(c.recording_path), self.started_monotonic_s
+                )
                 self._safety = SafetyLayer(
                     self._sources.stimulator,
                     SafetyConfig.for_patient(c.fes),
                     clock=self.clock,
+                    on_record=self._journal.add,
                 )
                 # The monitor stops stimulation on stale data even if the worker hangs;
                 # SIGTERM is handled by the server's own shutdown path, which stops sessions.
@@ -340,6 +347,8 @@ class LiveSession:
         if self._recorder is not None:
             self._recorder.join(timeout=10.0)
         self._guard.close()
+        if self._journal is not None:
+            self._journal.close()  # its last records: the stop's
         if self._sources is not None:
             self._sources.close()
         if self._writer is not None:
@@ -743,6 +752,8 @@ class LiveSession:
     def _record_loop(self) -> None:
         while True:
             halted = self._halt.wait(0.1)
+            if self._journal is not None:
+                self._journal.flush()
             with self._buffer_lock:
                 frames, self._record_buffer = self._record_buffer, []
             writer = self._writer

@@ -1,0 +1,121 @@
+"""A live session's stimulation log on disk as it happens, beside its recording.
+
+The safety layer keeps its log in memory and the server stores it when the session stops; a
+session whose process dies, or a server killed mid-session, took it with them. The journal is
+one JSON line per :class:`~tremorlab.fes.safety.SafetyRecord` in
+``<recordings>/live/<session id>.stimulation.jsonl``, after a first line with the session's
+clock at its start (``{"started_monotonic_s": ...}``). Records are queued in memory by the safety
+layer (O(1), under the stimulator's lock: nothing slows a stop) and written by the session's
+recorder thread every 0.1 s, fsynced at least every 0.5 s, as the recording is: a crash loses at
+most the last moments. A torn last line (a writer killed mid-line) is skipped when read back.
+"""
+
+import json
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+from tremorlab.fes.safety import SafetyRecord, SafetyState
+from tremorlab.fes.stimulation import ChannelCommand
+
+__all__ = ["StimulationJournal", "journal_path", "read_journal"]
+
+log = logging.getLogger(__name__)
+
+_FSYNC_INTERVAL_S = 0.5
+
+
+def journal_path(recording_path: Path) -> Path:
+    """Where the journal of the session recording to ``recording_path`` goes."""
+    return recording_path.with_name(f"{recording_path.stem}.stimulation.jsonl")
+
+
+class StimulationJournal:
+    """Queue records (:meth:`add`, any thread), write them (:meth:`flush`, one thread)."""
+
+    def __init__(self, path: Path, started_monotonic_s: float) -> None:
+        self.path = path
+        self.started_monotonic_s = started_monotonic_s
+        self._pending: list[SafetyRecord] = []
+        self._lock = threading.Lock()
+        self._file: TextIO | None = None
+        self._synced_s = -float("inf")
+        self.failed = False
+
+    def add(self, record: SafetyRecord) -> None:
+        with self._lock:
+            self._pending.append(record)
+
+    def flush(self, *, sync: bool = False) -> None:
+        """Write what is queued; fsync when ``sync`` or 0.5 s after the last. A failing disk
+        is logged once and the journal stops (the log in memory is still stored at the stop)."""
+        with self._lock:
+            pending, self._pending = self._pending, []
+        if self.failed or not (pending or sync):
+            return
+        try:
+            if self._file is None:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._file = self.path.open("a", encoding="utf-8")
+                header = {"started_monotonic_s": self.started_monotonic_s}
+                self._file.write(json.dumps(header) + "\n")
+            self._file.write("".join(json.dumps(_encode(r)) + "\n" for r in pending))
+            self._file.flush()
+            now = time.monotonic()
+            if sync or now - self._synced_s >= _FSYNC_INTERVAL_S:
+                os.fsync(self._file.fileno())
+                self._synced_s = now
+        except OSError as err:
+            self.failed = True
+            log.error("the stimulation journal %s could not be written: %s", self.path, err)
+
+    def close(self) -> None:
+        self.flush(sync=True)
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def read_journal(path: Path) -> tuple[float, tuple[SafetyRecord, ...]]:
+    """The session clock's start and the records of the journal at ``path`` (none, and 0, if
+    there is no journal); a line that cannot be read (a torn tail) is skipped."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except FileNotFoundError:
+        return 0.0, ()
+    started_s, records = 0.0, []
+    for k, line in enumerate(lines):
+        try:
+            item = json.loads(line)
+            if k == 0:
+                started_s = float(item["started_monotonic_s"])
+            else:
+                records.append(_decode(item))
+        except (ValueError, KeyError, TypeError):
+            continue
+    return started_s, tuple(records)
+
+
+def _encode(r: SafetyRecord) -> dict[str, Any]:
+    return {
+        "t": r.time_s,
+        "kind": r.kind,
+        "state": r.state.value,
+        "channels": [[c.channel, c.current_ma, c.pulse_width_us] for c in r.channels],
+        "charge_uc": list(r.charge_per_phase_uc),
+        "message": r.message,
+    }
+
+
+def _decode(item: dict[str, Any]) -> SafetyRecord:
+    return SafetyRecord(
+        time_s=float(item["t"]),
+        kind=str(item["kind"]),
+        state=SafetyState(item["state"]),
+        channels=tuple(ChannelCommand(int(c), float(i), float(w)) for c, i, w in item["channels"]),
+        charge_per_phase_uc=tuple(float(q) for q in item["charge_uc"]),
+        message=str(item["message"]),
+    )
