@@ -313,6 +313,25 @@ def test_shutdown_is_terminal() -> None:
         safety.arm(reason="try")
 
 
+def test_a_stop_is_logged_once_and_a_later_terminal_stop_only_if_it_ends_the_session() -> None:
+    # a session's stop, then its guard's: before, both were logged (each a row per channel)
+    safety, _stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.2)
+    safety.shutdown("the session was stopped")
+    safety.shutdown("session ended")
+    assert [r.message for r in safety.log if r.kind == "stop"] == ["the session was stopped"]
+    # a plain stop first: the terminal one that follows is logged (it ends the session)
+    safety, _stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.2)
+    safety.stop("FES disabled")
+    safety.shutdown("the session was stopped")
+    safety.shutdown("session ended")
+    stops = [r.message for r in safety.log if r.kind == "stop"]
+    assert stops == ["FES disabled", "the session was stopped"]
+
+
 def test_invalid_requests_are_off_and_unknown_channels_ignored() -> None:
     safety, _stim, clock = make(ramp_s=0.0)
     safety.arm(reason="test")

@@ -14,7 +14,7 @@ import pytest
 
 from tests.live.conftest import LoopThread, Viewer
 from tremorlab.devices.frames import Frame
-from tremorlab.errors import ConfigError
+from tremorlab.errors import ConfigError, DeviceError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyState
 from tremorlab.fes.stimulation import MuscleChannel
@@ -159,6 +159,22 @@ def test_unplug_stops_stimulation_and_the_session_resumes(make_session) -> None:
     wait_for(lambda: _stimulating(session), 20, "stimulation to restart on request")
 
 
+def test_fes_waits_for_the_tracked_axis(make_session) -> None:  # type: ignore[no-untyped-def]
+    # until the principal axis is chosen no sample reaches the safety layer: before, FES armed
+    # then and stopped 150 ms later for "stale sensor data", pointing at a sensor fault
+    session, _viewer = make_session(fes=FES)
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    pipe = session._pipeline
+    assert pipe is not None
+    chosen, pipe._direction = pipe._direction, None  # as in the first second of data
+    with pytest.raises(DeviceError, match="still choosing the sensor's axis"):
+        session.enable_fes()
+    assert session._safety.state == SafetyState.DISARMED  # type: ignore[union-attr]
+    pipe._direction = chosen
+    session.enable_fes()
+    wait_for(lambda: _stimulating(session), 20, "stimulation")
+
+
 def test_estop_reaches_the_stimulator_and_latches(make_session) -> None:  # type: ignore[no-untyped-def]
     session, _viewer = make_session(fes=FES)
     wait_for(lambda: session.status()["tracking"], 10, "tracking")
@@ -167,7 +183,11 @@ def test_estop_reaches_the_stimulator_and_latches(make_session) -> None:  # type
     em = session._sources.emulator  # type: ignore[union-attr]
     t0 = time.monotonic()
     session.estop()
+    session.estop()  # the dashboard's second route: nothing more, announced once
     wait_for(lambda: not _stimulating(session), 1.0, "the e-stop")
+    wait_for(lambda: "estop" in _viewer.events(), 5.0, "the announcement")
+    time.sleep(0.2)
+    assert _viewer.events().count("estop") == 1
     stop = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
     assert stop.kind != "watchdog"
     assert session.status()["fes"]["state"] == "estopped"

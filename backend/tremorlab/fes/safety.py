@@ -448,6 +448,7 @@ class SafetyLayer:
     ) -> None:
         s = self._s
         first = s.state in (SafetyState.DISARMED, SafetyState.ARMED)  # not latched yet
+        was_terminal = s.latch.terminal
         if first:
             s.latch = _Latch(reason, terminal)
         elif terminal and not s.latch.terminal:
@@ -457,7 +458,7 @@ class SafetyLayer:
         elif s.state != SafetyState.ESTOPPED:
             s.state = SafetyState.STOPPED
         if not first and kind != "estop" and not s.stop_unconfirmed:
-            if terminal:
+            if terminal and not was_terminal:  # logged once: the stop that ended the session
                 self._record(now, kind, message=reason)
             return
         self._applied = self._off

@@ -240,6 +240,7 @@ class LiveSession:
         self._controller: StiffnessController | None = None
         self._safety: SafetyLayer | None = None
         self._journal: StimulationJournal | None = None
+        self._estop_lock = threading.Lock()  # an e-stop announced once
         self._guard = contextlib.ExitStack()
         self._fes_enabled = False
         self._fes_lock = threading.Lock()
@@ -431,6 +432,13 @@ class LiveSession:
                 raise ConfigError("this session was started without FES")
             if self._source_state != "streaming":
                 raise DeviceError(f"the IMU source is {self._source_state}: FES needs live data")
+            if self._pipeline is None or not self._pipeline.ready:
+                # before, the layer armed and then stopped 150 ms later for "stale sensor
+                # data": no sample reaches it until the tracked axis is chosen
+                raise DeviceError(
+                    "the tracker is still choosing the sensor's axis (about a second after "
+                    "the data start): enable FES once the session says it is tracking"
+                )
             self._controller = StiffnessController(self.config.fes or PatientConfig())
             self._safety.arm(reason="FES enabled by the clinician")
             self._fes_enabled = True
@@ -450,11 +458,17 @@ class LiveSession:
             self._event("stimulation_stopped", f"Stimulation is off for good: {reason}.")
 
     def estop(self, reason: str = "e-stop pressed") -> None:
-        """Emergency stop: straight to zero, latched until :meth:`reset_estop`. Never raises."""
+        """Emergency stop: straight to zero, latched until :meth:`reset_estop`. Never raises.
+
+        Announced once: the dashboard sends each e-stop by two routes at once (the stop
+        listener and the main port), and a second press changes nothing."""
         self._fes_enabled = False
-        if self._safety is not None:
-            self._safety.estop(reason)
-        self._event("estop", "Emergency stop: stimulation is off until the e-stop is reset.")
+        with self._estop_lock:
+            already = self._safety is not None and self._safety.state == SafetyState.ESTOPPED
+            if self._safety is not None:
+                self._safety.estop(reason)
+        if not already:
+            self._event("estop", "Emergency stop: stimulation is off until the e-stop is reset.")
 
     def reset_estop(self) -> None:
         if self._safety is not None:
@@ -507,7 +521,15 @@ class LiveSession:
                 "stop_confirmed": self._safety.stop_confirmed,
                 "stopped_at_s": self._safety.stopped_at_s,
                 "stimulation_s": self._safety.stimulation_time_s,
-                "controller": self._controller.state if self._controller else None,
+                # the controller's own state only while it drives the output ("stimulating"
+                # after an e-stop or an unplug read as if it still did)
+                "controller": (
+                    self._controller.state
+                    if self._controller and self._safety.state == SafetyState.ARMED
+                    else "off"
+                    if self._controller
+                    else None
+                ),
                 "limits": [
                     {
                         "channel": m.channel,
