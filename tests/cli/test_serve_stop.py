@@ -1,14 +1,17 @@
 """``tremorlab serve`` ended by SIGTERM (a service manager's stop, ``docker stop``): it ends as
 SIGTERM ends a process, with its report workers ended and their semaphores released."""
 
+import os
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
 
+import httpx
 import pytest
 
-from tests.server import Server, child_pids
+from tests.server import API, Server, child_pids, free_port, make_user_token, start_virtual_session
 from tremorlab.api.compute import MAX_CONCURRENT
 
 
@@ -55,3 +58,34 @@ def test_a_sigtermed_server_ends_its_report_workers_and_leaks_no_semaphore(
     log = server.log.read_text()
     assert "Application shutdown complete" in log, log
     assert "leaked semaphore" not in log, log
+
+
+def test_a_second_server_on_the_same_data_directory_is_refused_before_it_touches_it(
+    tmp_path: Path,
+) -> None:
+    # before, it marked the running server's live sessions interrupted and stored their
+    # partial recordings, then failed on its taken port; the first server's stop then failed
+    data = tmp_path / "data"
+    headers = {"Authorization": f"Bearer {make_user_token(data)}"}
+    with Server(data) as first, httpx.Client(base_url=first.base, headers=headers) as c:
+        sid = start_virtual_session(c, "TWO-1", rate_hz=100)
+        assert first.proc is not None
+        second = subprocess.run(
+            [sys.executable, "-m", "tremorlab", "serve", "--port", str(free_port())],
+            env={
+                **{k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"},
+                "TREMORLAB_DATA_DIR": str(data),
+            },
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+        assert second.returncode == 2, second.stderr
+        assert second.stderr.strip().splitlines() == [
+            f"tremorlab: another TremorLab server (pid {first.proc.pid}) is running on the data "
+            f"directory {data}: stop it first, or give this one a TREMORLAB_DATA_DIR of its own"
+        ]
+        assert c.get(f"{API}/sessions/{sid}").json()["status"] == "live"
+        out = c.post(f"{API}/live/sessions/{sid}/stop", timeout=60)
+        assert out.status_code == 200 and out.json()["state"] == "completed", out.text

@@ -8,6 +8,7 @@ import secrets
 import signal
 import sys
 import threading
+from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
@@ -97,6 +98,10 @@ def run_serve(args: argparse.Namespace) -> int:
     if not 0 < args.port < 65536:
         print(f"tremorlab: --port must be 1-65535, not {args.port}", file=sys.stderr)
         return 2
+    held = hold_data_dir(settings.data_dir)
+    if held is not None:
+        print(f"tremorlab: {held}", file=sys.stderr)
+        return 2
     if args.demo:
         password = ensure_demo_clinician()
         print(
@@ -184,6 +189,43 @@ def _release_workers_on_sigterm() -> None:
         signal.raise_signal(signum)
 
     signal.signal(signal.SIGTERM, on_sigterm)
+
+
+_HELD: list[Any] = []  # the data directory's lock, held for the process's life
+
+
+def hold_data_dir(data_dir: Path) -> str | None:
+    """Take the data directory for this server (an exclusive ``flock`` on
+    ``<data_dir>/.server.lock``, held until the process ends, whatever ends it); None, or why
+    not, in one sentence.
+
+    A second server on the same directory would take its sessions for a dead server's (it
+    marks every live session interrupted at start) and store their partial recordings under
+    them; it is refused before it touches the database.
+    """
+    import fcntl
+
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        f = (data_dir / ".server.lock").open("a+")
+    except OSError as err:
+        return f"cannot use the data directory {data_dir}: {err.strerror or err}"
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        pid = f.read().strip() or "?"
+        f.close()
+        return (
+            f"another TremorLab server (pid {pid}) is running on the data directory "
+            f"{data_dir}: stop it first, or give this one a TREMORLAB_DATA_DIR of its own"
+        )
+    f.seek(0)
+    f.truncate()
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    _HELD.append(f)
+    return None
 
 
 _M_ARENA_MAX = -8  # glibc's malloc.h
