@@ -90,6 +90,32 @@ def test_a_refused_setting_is_one_line(
     assert err.count("\n") == 1
 
 
+def test_an_unreachable_database_is_one_line_for_serve_and_the_other_commands(
+    tmp_path: Path,
+) -> None:
+    # before: a traceback of some 145 lines, and for serve uvicorn's "startup failed"
+    port = _free_port()  # nothing listens there
+    env = {
+        **os.environ,
+        "TREMORLAB_DATA_DIR": str(tmp_path / "data"),
+        "TREMORLAB_DATABASE_URL": f"postgresql+psycopg://clinic:s3cret@127.0.0.1:{port}/tl",
+    }
+    for command in (["serve", "--port", str(_free_port())], ["users", "list"]):
+        out = subprocess.run(
+            [sys.executable, "-m", "tremorlab", *command],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+        assert out.returncode == 2, (command, out.stderr)
+        [line] = out.stderr.strip().splitlines()
+        where = f"postgresql+psycopg://clinic:***@127.0.0.1:{port}/tl"
+        assert line.startswith(f"tremorlab: cannot reach the database {where}: "), line
+        assert "s3cret" not in line
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

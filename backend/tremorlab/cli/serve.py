@@ -102,6 +102,15 @@ def run_serve(args: argparse.Namespace) -> int:
     if held is not None:
         print(f"tremorlab: {held}", file=sys.stderr)
         return 2
+    from tremorlab.errors import TremorLabError
+    from tremorlab.store import open_store
+
+    try:  # the database reachable and its schema current, or one sentence (not a traceback)
+        with open_store(settings):
+            pass
+    except TremorLabError as err:
+        print(f"tremorlab: {err}", file=sys.stderr)
+        return 2
     if args.demo:
         password = ensure_demo_clinician()
         print(

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import sqlalchemy.exc
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
@@ -131,8 +132,13 @@ def open_store(
                 raise ConfigError(
                     f"cannot create the data directory {directory}: {err.strerror or err}"
                 ) from None
-        if migrate:
-            upgrade(engine)
+        try:
+            if migrate:
+                upgrade(engine)
+        except sqlalchemy.exc.OperationalError as err:  # unreachable, refused, no such database
+            where = engine.url.render_as_string(hide_password=True)
+            cause = str(err.orig or err).strip().splitlines()[0]
+            raise ConfigError(f"cannot reach the database {where}: {cause}") from None
         yield store
     finally:
         store.close()
