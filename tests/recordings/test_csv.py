@@ -61,6 +61,9 @@ def test_round_trip_keeps_units_and_values(tmp_path: Path) -> None:
         ("time_s,acc_x[g]\n0,1\n0.02,2\n0.01,3\n", "time goes backwards at line 4"),
         ("time_s,acc_x[g]\n0,1\n0.01,2\n0.02,x\n", "holds 'x' where a number was expected"),
         ("time_s,acc_x[g]\n0,1\n0.01,2,5\n", "line 3 has 3 fields where the header has 2"),
+        # too few: before, padded with NaN and read
+        ("time_s,acc_x[g],acc_y[g]\n0,1,2\n0.01,2\n", "line 3 has 2 fields where the header has 3"),
+        ("# c\ntime_s,acc_x[g],acc_y[g]\n0,1,2 # ok\n0.01,2\n", "line 4 has 2 fields"),
         (
             "time_s,acc_x[g]\n" + "".join(f"{i * 0.01:.2f},1\n" for i in range(10)) + "5.0,1\n",
             "jumps to 4.91 s at line 12",

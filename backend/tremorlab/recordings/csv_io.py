@@ -127,6 +127,17 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         )
     except (ValueError, pd.errors.ParserError) as err:
         raise RecordingError(_explain_parse_error(path.name, err, lines_before)) from None
+    # pandas pads a row with too few fields with NaN (one with too many is its error above);
+    # the commas tell: every row has n_cols - 1 of them (a full scan only when they do not add
+    # up, or when comments make the count unreliable)
+    if "#" in body or body.count(",") != (n_cols - 1) * len(frame):
+        for k, line in enumerate(body.splitlines(), start=1):
+            data_part = line.split("#", 1)[0]
+            if data_part.strip() and data_part.count(",") < n_cols - 1:
+                raise RecordingError(
+                    f"{path.name} line {lines_before + k} has {data_part.count(',') + 1} "
+                    f"fields where the header has {n_cols}"
+                )
     values = frame.to_numpy(dtype=np.float64)
     short = frame.isna().all(axis=1).to_numpy() if values.size else np.zeros(0, bool)
     if short.any():
