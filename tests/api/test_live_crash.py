@@ -2,6 +2,7 @@
 marked interrupted and its recording holds everything up to at most 1 s before the kill."""
 
 import time
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import httpx
@@ -31,6 +32,7 @@ def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
                 seen.append((time.monotonic(), st["recording"]["samples"]))
                 time.sleep(0.05)
         t_kill = time.monotonic()
+        killed_at = datetime.now(UTC)
         server.kill9()
     finally:
         server.stop()
@@ -40,6 +42,9 @@ def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
     with Server(data) as again, httpx.Client(base_url=again.base, headers=headers) as c:
         s = c.get(f"{API}/sessions/{sid}").json()
         assert s["status"] == "interrupted" and s["ended_at"]
+        # when it died (its files' last write), not when the server came back
+        ended = datetime.fromisoformat(s["ended_at"].replace("Z", "+00:00"))
+        assert killed_at - timedelta(seconds=2) <= ended <= killed_at + timedelta(seconds=1)
         rec_id = s["summary"]["recording_id"]
         rec = c.get(f"{API}/recordings/{rec_id}").json()
         assert rec["source"] == "live" and rec["session_id"] == sid

@@ -18,6 +18,7 @@ from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
 
@@ -127,13 +128,17 @@ class LiveManager:
                         db, session_id=s.id, events=_stimulation_samples(records, started_s)
                     )
                     summary["stimulation_records"] = len(records)
+                # when it died, as near as the files say: their last write (the recorder
+                # writes every 0.1 s); else now
+                written = [p.stat().st_mtime for p in (path, journal) if p.exists()]
+                ended = datetime.fromtimestamp(max(written), UTC) if written else utcnow()
                 store_sessions.update_session(
                     db,
                     actor=None,
                     session=s,
                     changes={
                         "status": SessionStatus.interrupted,
-                        "ended_at": utcnow(),
+                        "ended_at": ended,
                         "summary": summary,
                     },
                 )
