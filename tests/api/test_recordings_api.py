@@ -168,7 +168,9 @@ def test_oversize_uploads_get_413(store: Store, clinician: Actor) -> None:
         assert len(data) > 20_000
         r = _upload(client, clinician, "big.csv", data)
         assert r.status_code == 413
-        assert r.json()["detail"].endswith("MiB limit (TREMORLAB_MAX_RECORDING_BYTES)")
+        assert r.json()["detail"].endswith("the 19.5 KiB limit (TREMORLAB_MAX_RECORDING_BYTES)"), (
+            r.json()["detail"]
+        )
         # a Content-Length over the limit is refused before reading anything
         r = client.post(
             f"{API}/recordings",

@@ -308,7 +308,9 @@ def test_oversize_uploads(store: Store, clinician: Actor) -> None:
         r = c.post("/api/v1/recordings", files={"file": ("big.csv", big)}, headers=h)
         assert r.status_code == 413, r.text
         assert re.fullmatch(
-            r"the upload is \d+\.\d MiB, over the 0 MiB limit \(TREMORLAB_MAX_RECORDING_BYTES\)",
+            # cut off as it passed the limit, said in units a person reads (before: "the upload
+            # is 0.1 MiB", what had arrived, "over the 0 MiB limit")
+            r"the upload passed the 64\.0 KiB limit \(TREMORLAB_MAX_RECORDING_BYTES\)",
             r.json()["detail"],
         )
         boundary = uuid.uuid4().hex

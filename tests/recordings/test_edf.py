@@ -83,6 +83,17 @@ def test_truncated_edf_is_refused(tmp_path: Path) -> None:
         read_recording(bad)
 
 
+def test_an_unreadable_edf_is_named_without_its_directory(tmp_path: Path) -> None:
+    # on a server the directory is where the upload was staged: before, the sentence said it
+    staged = tmp_path / "recordings" / ".incoming" / "3f2a"
+    staged.mkdir(parents=True)
+    (staged / "good.edf").write_text("time_s,acc_x[g]\n0,1\n")
+    with pytest.raises(RecordingError) as err:
+        read_recording(staged / "good.edf")
+    assert str(err.value).startswith("good.edf is not a readable EDF/BDF file (")
+    assert str(tmp_path) not in str(err.value) and ".incoming" not in str(err.value)
+
+
 def test_edf_writer_refuses_what_edf_cannot_hold(tmp_path: Path) -> None:
     chans = (Channel.parse("acc_x", "g"),)
     with pytest.raises(RecordingError, match="EDF cannot store NaN"):

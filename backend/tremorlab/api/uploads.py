@@ -22,6 +22,7 @@ from python_multipart.exceptions import FormParserError
 from python_multipart.multipart import parse_options_header
 from starlette.requests import ClientDisconnect
 
+from tremorlab.recordings.io import human_bytes
 from tremorlab.store.errors import InvalidInputError, PayloadTooLargeError
 from tremorlab.store.recordings import clean_original_name, discard_staged
 
@@ -49,9 +50,13 @@ class ReceivedUpload:
             discard_staged(self.file)
 
 
-def _limit_sentence(size: float, limit: int) -> str:
+def _limit_sentence(size: int, limit: int, *, at_least: bool = False) -> str:
+    """``at_least``: ``size`` is what had arrived when the limit was passed (the upload was cut
+    off there), not the file's size."""
+    if at_least:
+        return f"the upload passed the {human_bytes(limit)} limit (TREMORLAB_MAX_RECORDING_BYTES)"
     return (
-        f"the upload is {size / 2**20:.1f} MiB, over the {limit / 2**20:.0f} MiB limit "
+        f"the upload is {human_bytes(size)}, over the {human_bytes(limit)} limit "
         "(TREMORLAB_MAX_RECORDING_BYTES)"
     )
 
@@ -112,7 +117,7 @@ class _Collector:
             self.upload.size_bytes += len(chunk)
             if self.upload.size_bytes > self.max_file_bytes:
                 raise PayloadTooLargeError(
-                    _limit_sentence(self.upload.size_bytes, self.max_file_bytes)
+                    _limit_sentence(self.upload.size_bytes, self.max_file_bytes, at_least=True)
                 )
             self.digest.update(chunk)
             self.pending.append(chunk)

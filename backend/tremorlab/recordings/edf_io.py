@@ -37,9 +37,10 @@ def read_edf(path: Path) -> Recording:
     try:
         reader = pyedflib.EdfReader(str(path))
     except OSError as err:
-        raise RecordingError(
-            f"{path.name} is not a readable EDF/BDF file ({_first_line(err)})"
-        ) from None
+        # the library names the file by its full path: on a server, where the upload is
+        # staged (never a client's business); the name is said once already
+        why = _first_line(err).replace(f"{path}: ", "").replace(str(path), path.name)
+        raise RecordingError(f"{path.name} is not a readable EDF/BDF file ({why})") from None
     try:
         n = reader.signals_in_file
         if n == 0:
