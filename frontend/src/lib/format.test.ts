@@ -27,6 +27,11 @@ describe("sentences and units", () => {
     expect(sentence("wrong username or password")).toBe("Wrong username or password.");
     expect(sentence("the session has expired: sign in again")).toBe("The session has expired: sign in again.");
     expect(sentence("Done.")).toBe("Done.");
+    // a name first stays as the server wrote it (before: "Inf.csv", "Empty.csv")
+    expect(sentence("inf.csv could not be read")).toBe("inf.csv could not be read.");
+    expect(sentence("empty.csv is empty")).toBe("empty.csv is empty.");
+    expect(sentence("gyro_x has 3 NaN samples")).toBe("gyro_x has 3 NaN samples.");
+    expect(sentence("another TremorLab server is running")).toBe("Another TremorLab server is running.");
     expect(sentence("")).toBe("");
     expect(withUnit(2.4133, "deg")).toBe("2.41 deg");
     expect(withUnit(null, "deg")).toBe("–");

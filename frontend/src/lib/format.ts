@@ -50,11 +50,15 @@ export function bytes(n: number | null | undefined): string {
   return i === 0 ? `${Math.round(v)} bytes` : `${v.toFixed(1)} ${units[i]}`;
 }
 
-/** A server sentence for display: capital first letter, final full stop. */
+/** A server sentence for display: capital first letter, final full stop. A sentence that
+ * starts with a name (a file's, a channel's: "inf.csv is empty", "gyro_x has ...") keeps it
+ * as it is: only a plain word is capitalised. */
 export function sentence(text: string | null | undefined): string {
   const t = (text ?? "").trim();
   if (!t) return "";
-  const s = t[0].toUpperCase() + t.slice(1);
+  const first = t.split(/\s/, 1)[0];
+  const plainWord = /^[a-z][a-z'-]*[,:;]?$/.test(first);
+  const s = plainWord ? t[0].toUpperCase() + t.slice(1) : t;
   return /[.!?…]$/.test(s) ? s : `${s}.`;
 }
 
