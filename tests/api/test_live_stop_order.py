@@ -125,3 +125,16 @@ def test_sigterm_ends_a_real_servers_stimulation_and_stores_the_session(tmp_path
         events = c.get(f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}).json()
         stops = [e for e in events["items"] if e["kind"] in ("stop", "estop")]
         assert stops and stops[0]["reason"] == "the server is shutting down", stops
+
+
+def test_the_shutdown_stop_is_for_good(client: TestClient, clinician: Actor) -> None:
+    # uvicorn waits for open requests before the lifespan's end: an FES enable among them
+    # armed the stimulator again after the shutdown's stop
+    sid = _stimulating_session(client, clinician, "ORDER-4")
+    client.app.state.live.stop_all_stimulation("the server is shutting down")  # type: ignore[attr-defined]
+    _wait(client, sid, clinician, lambda s: not s["emulator"]["active"], 5)
+    r = client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=clinician.headers)
+    assert r.status_code >= 400 and "the server is shutting down" in r.json()["detail"], r.text
+    assert not client.get(f"{API}/live/sessions/{sid}", headers=clinician.headers).json()[
+        "emulator"
+    ]["active"]

@@ -216,8 +216,11 @@ def test_after_an_unconfirmed_stop_only_stops_are_sent() -> None:
     # re-arming waits until the device's own watchdog must have acted
     with pytest.raises(InterlockError, match="did not confirm the last stop"):
         safety.arm(reason="too soon")
-    # a later stop or e-stop sends the stop again; once confirmed, arming is allowed
+    # a later stop or e-stop sends the stop again, once each (each attempt holds the lock for
+    # up to an acknowledgement timeout); a second e-stop too; once confirmed, arming is allowed
     safety.estop("button")
+    assert [c.kind for c in stim.calls[n:]] == ["stop"] and not safety.stop_confirmed
+    safety.estop("button again")
     assert [c.kind for c in stim.calls[n:]] == ["stop", "stop"] and not safety.stop_confirmed
     stim.fail_stops = False
     safety.stop("again")
@@ -225,6 +228,19 @@ def test_after_an_unconfirmed_stop_only_stops_are_sent() -> None:
     safety.reset_estop(reason="cleared")
     safety.arm(reason="the device confirmed a stop")
     assert stim.calls[-1].kind == "start"
+
+
+def test_an_unconfirmed_stop_is_not_sent_again_once_the_device_watchdog_has_acted() -> None:
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    stim.fail_stops = True
+    safety.stop("operator stop")
+    n = len(stim.calls)
+    clock.advance(1.3)  # past the device's 1.2 s watchdog: the output has ended by itself
+    safety.estop("button")
+    safety.shutdown("the session was stopped")
+    assert len(stim.calls) == n
 
 
 def test_the_ramp_reaches_the_limit_though_the_pulse_width_changes_every_step() -> None:

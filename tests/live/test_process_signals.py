@@ -21,6 +21,7 @@ from tremorlab.live.hub import Hub
 from tremorlab.live.process import ProcessSession
 from tremorlab.live.session import LiveConfig
 from tremorlab.live.sources import SourceSpec
+from tremorlab.recordings import read_recording
 
 
 @pytest.fixture
@@ -91,3 +92,20 @@ def test_sigint_leaves_a_session_process_to_the_servers_orderly_stop(
     outcome = ps.stop()
     end = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
     assert end.kind == "stop" and outcome.status["fes"]["state"] == "stopped"
+
+
+def test_after_sigterm_a_session_process_nobody_stops_ends_by_itself(
+    stimulating: tuple[ProcessSession, ScienceMode2Emulator],
+) -> None:
+    # multiprocessing's exit hook terminates its children and then waits for them: before,
+    # a session process that answered SIGTERM by halting only kept its server from exiting
+    ps, em = stimulating
+    ps.record()
+    time.sleep(1.0)
+    os.kill(ps.status()["process"]["pid"], signal.SIGTERM)
+    wait_for(lambda: not em.stimulating, 3.0, "the output to end")
+    ps._proc.join(timeout=15.0)  # its grace is 10 s
+    assert not ps._proc.is_alive() and ps._proc.exitcode == 0
+    outcome = ps.stop()  # what it left: the recording it closed, as a dead session's
+    assert outcome.status["state"] == "failed" and outcome.recording_path is not None
+    assert read_recording(outcome.recording_path).n_samples > 50

@@ -252,6 +252,11 @@ def test_a_failing_worker_stops_stimulation(make_session) -> None:  # type: igno
     wait_for(lambda: not _stimulating(session), 1.0, "stimulation to stop")
     assert "worker failed" in session._safety.stop_reason  # type: ignore[union-attr]
     assert "internal error: simulated bug" in session.status()["error"]
+    # a failed session is torn down by its stop too (before, stop() returned at once, leaving
+    # its recorder, its journal and its ports open), and stays failed
+    session.stop()
+    assert session.state == "failed"
+    assert session._recorder is not None and not session._recorder.is_alive()
 
 
 def test_latency_percentiles_are_within_one_percent_and_the_maximum_is_exact() -> None:

@@ -14,10 +14,12 @@ from tremorlab.store import (
     SessionStatus,
     Side,
     Task,
+    events,
     patients,
     sessions,
     users,
 )
+from tremorlab.store.events import StimulationSample
 from tremorlab.store.models import AuditEvent, User
 
 T0 = datetime(2025, 3, 1, 9, 0, tzinfo=UTC)
@@ -142,3 +144,25 @@ def test_trials_have_a_task_and_a_sane_span(db: Session, clinician: User) -> Non
         sessions.update_trial(db, actor=clinician, trial=t, changes={"end_s": 1})
     found = sessions.list_trials(db, limit=10, offset=0, patient_id=p.id, condition="fes")
     assert [x.id for x in found.items] == [t.id]
+
+
+def test_a_long_stop_reason_is_stored_cut_to_its_column(db: Session, clinician: User) -> None:
+    # a stop the device confirmed on neither attempt joins both errors: 338 characters on a
+    # noisy line, which PostgreSQL refused (the column holds 300), losing the whole log
+    p = patients.create_patient(db, actor=clinician, code="PD-LONG")
+    s = sessions.create_session(db, actor=clinician, patient_id=p.id, started_at=T0)
+    reason = "the device did not confirm the stop (" + "no acknowledgement; " * 20 + ")"
+    assert len(reason) > 300
+    sample = StimulationSample(
+        time_s=1.0,
+        channel="1",
+        current_ma=0.0,
+        pulse_width_us=0.0,
+        frequency_hz=30.0,
+        kind="fault",
+        reason=reason,
+    )
+    assert events.add_stimulation_events(db, session_id=s.id, events=[sample]) == 1
+    [stored] = events.list_stimulation_events(db, session_id=s.id, limit=10, offset=0).items
+    assert stored.reason is not None and len(stored.reason) == 300
+    assert stored.reason == reason[:299] + "…"

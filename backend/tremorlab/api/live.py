@@ -123,11 +123,21 @@ class LiveManager:
                 # the stimulation log, as far as its journal got
                 journal = journal_path(path)
                 started_s, records = read_journal(journal)
+                stored = not records
                 if records:
-                    store_events.add_stimulation_events(
-                        db, session_id=s.id, events=_stimulation_samples(records, started_s)
-                    )
-                    summary["stimulation_records"] = len(records)
+                    try:  # whatever fails here, the server must start: said, the journal kept
+                        store_events.add_stimulation_events(
+                            db, session_id=s.id, events=_stimulation_samples(records, started_s)
+                        )
+                        summary["stimulation_records"] = len(records)
+                        stored = True
+                    except Exception as err:
+                        db.rollback()
+                        log.exception("the stimulation log of session %s was not stored", s.id)
+                        summary["stimulation_error"] = (
+                            f"the stimulation log was not stored ({type(err).__name__}); its "
+                            f"journal is kept at {journal.name}"
+                        )
                 # when it died, as near as the files say: their last write (the recorder
                 # writes every 0.1 s); else now
                 written = [p.stat().st_mtime for p in (path, journal) if p.exists()]
@@ -142,18 +152,21 @@ class LiveManager:
                         "summary": summary,
                     },
                 )
-                journal.unlink(missing_ok=True)
+                if stored:
+                    journal.unlink(missing_ok=True)
                 done.append(s.id)
         return done
 
     def stop_all_stimulation(self, reason: str) -> None:
-        """End stimulation in every running session now, in all at once (a thread each: an FES
-        disable, which kills a session process that does not answer it within its e-stop
-        timeout). The sessions go on streaming and recording. Never raises."""
+        """End stimulation in every running session now and for good, in all at once (a thread
+        each; a session process that does not answer within its e-stop timeout is killed). A
+        terminal stop: an FES enable still in flight while the server shuts down (uvicorn
+        waits for open requests) cannot arm again. The sessions go on streaming and recording
+        until they are stopped. Never raises."""
 
         def disable(session: AnySession) -> None:
             try:
-                session.disable_fes(reason)
+                session.halt_stimulation(reason)
             except Exception:  # a process session that did not answer was killed
                 log.exception(
                     "live session %s: stopping its stimulation failed", session.session_id

@@ -160,18 +160,21 @@ def _stopping_server(config: "uvicorn.Config", app: "FastAPI") -> "uvicorn.Serve
     """
     import uvicorn
 
-    class StoppingServer(uvicorn.Server):
-        halted = False
+    told = threading.Event()
 
+    def halt() -> None:  # started now: a signal handler must not start a thread (see below)
+        told.wait()
+        live = getattr(app.state, "live", None)
+        if live is not None:
+            live.stop_all_stimulation("the server is shutting down")
+
+    threading.Thread(target=halt, name="halt-stimulation", daemon=True).start()
+
+    class StoppingServer(uvicorn.Server):
         def handle_exit(self, sig: int, frame: FrameType | None) -> None:
-            live = getattr(app.state, "live", None)
-            if live is not None and not self.halted:
-                self.halted = True
-                threading.Thread(
-                    target=live.stop_all_stimulation,
-                    args=("the server is shutting down",),
-                    name="halt-stimulation",
-                ).start()
+            # runs on the main thread between two of its statements, which may hold
+            # threading's own lock (the event loop starts worker threads): only an event here
+            told.set()
             super().handle_exit(sig, frame)
 
     return StoppingServer(config)

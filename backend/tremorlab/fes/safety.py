@@ -293,7 +293,9 @@ class SafetyLayer:
         self._estop_requested = True  # seen by a step already waiting for the lock
         with self.stimulator.lock:
             now = self.clock()
-            if self._s.state != SafetyState.ESTOPPED:
+            # a second press after a stop the device did not confirm sends the stop again
+            # (_latch decides whether it still can matter)
+            if self._s.state != SafetyState.ESTOPPED or self._s.stop_unconfirmed:
                 self._latch(now, reason, kind="estop")
 
     def reset_estop(self, *, reason: str) -> None:
@@ -457,12 +459,15 @@ class SafetyLayer:
             s.state = SafetyState.ESTOPPED
         elif s.state != SafetyState.ESTOPPED:
             s.state = SafetyState.STOPPED
-        if not first and kind != "estop" and not s.stop_unconfirmed:
+        # a stop the device did not confirm is sent again by a later stop, while that can
+        # still matter (before the device's own watchdog must have ended the output)
+        resend = s.stop_unconfirmed and now - s.unconfirmed_at_s < self.config.device_watchdog_s
+        if not first and kind != "estop" and not resend:
             if terminal and not was_terminal:  # logged once: the stop that ended the session
                 self._record(now, kind, message=reason)
             return
         self._applied = self._off
-        if s.device_started or s.stop_unconfirmed:  # running, or perhaps still running
+        if s.device_started or resend:  # running, or perhaps still running
             if s.device_started:
                 s.stopped_at_s = now
             s.device_started = False
@@ -473,11 +478,14 @@ class SafetyLayer:
     def _send_stop(self, now: float) -> None:
         """The stop command, sent again at once if the device does not confirm it (a frame lost
         on the line: the second ends the output in a fraction of the watchdog's time). A stop
-        can only end an output, so it is the one command sent after an unconfirmed stop: by
-        every later stop or e-stop too, until one is confirmed."""
+        can only end an output, so it is the one command sent after an unconfirmed stop: once
+        by every later stop or e-stop too, until one is confirmed or the device's watchdog must
+        have acted (each attempt holds the stimulator's lock for up to an acknowledgement
+        timeout)."""
         s = self._s
         errors = []
-        for _attempt in range(_STOP_ATTEMPTS):
+        attempts = 1 if s.stop_unconfirmed else _STOP_ATTEMPTS  # again: once per later stop
+        for _attempt in range(attempts):
             try:
                 self.stimulator.stop()
             except Exception as err:

@@ -65,6 +65,8 @@ _ERRORS: dict[str, type[TremorLabError]] = {
 _UPDATE, _STATUS = b"U", b"S"
 STOP_METHODS = ("estop", "disable_fes")
 _MAX_STOP_REQUEST = 4096  # bytes: one short JSON line
+_STOP_HALT_TIMEOUT_S = 2.0  # a stop's urgent halt: longer than an e-stop's before a kill
+_SIGTERM_GRACE_S = 10.0  # after SIGTERM, how long a session process waits for the server's stop
 
 
 class _PipeHub:
@@ -103,7 +105,8 @@ def _child(
     the server answers it by stopping every session in order, stimulation first. SIGTERM (a
     service manager stopping the whole service, ``kill`` by hand) ends this session's
     stimulation at once, for good (:meth:`LiveSession.halt_stimulation`); the session goes on
-    recording until the server stops it (its own SIGTERM brings that) or goes away.
+    recording until the server stops it (its own SIGTERM brings that) or goes away, or, after
+    10 s without a stop, stops its session and ends by itself.
     """
     import signal
     import sys
@@ -128,15 +131,25 @@ def _child(
         return
     commands.send(("ok", json.loads(encode(session.status()))))  # the first status
 
-    def on_sigterm(_signum: int, _frame: Any) -> None:
-        # on a thread: this handler runs on the main thread between two of its statements,
-        # which may hold the session's or the stimulator's lock
-        threading.Thread(
-            target=session.halt_stimulation, args=("SIGTERM received",), name="live-sigterm"
-        ).start()
+    halt = threading.Event()  # set once the server's stop is done
+    sigterm = threading.Event()
 
-    signal.signal(signal.SIGTERM, on_sigterm)
-    halt = threading.Event()
+    def after_sigterm() -> None:
+        # Waits on a thread started beforehand: the handler runs on the main thread between
+        # two of its statements, which may hold the session's or the stimulator's lock (or
+        # threading's own, which starting a thread there would need), so it only sets an event.
+        sigterm.wait()
+        session.halt_stimulation("SIGTERM received")
+        # the server's stop normally follows (a service manager's SIGTERM reaches it too); a
+        # process nobody stops (multiprocessing's exit hook terminates its children, then
+        # waits for them) stops its session and ends by itself
+        if not halt.wait(_SIGTERM_GRACE_S):
+            with contextlib.suppress(Exception):
+                session.stop()
+            os._exit(0)
+
+    threading.Thread(target=after_sigterm, name="live-sigterm", daemon=True).start()
+    signal.signal(signal.SIGTERM, lambda _signum, _frame: sigterm.set())
 
     def push_status() -> None:
         while not halt.wait(0.1):
@@ -348,8 +361,10 @@ class ProcessSession:
         if not self._ended and self._proc is not None and not self._proc.is_alive():
             return self._outcome_of_the_dead()
         if not self._ended:
+            # a stop, not an emergency: a process slow to answer (its stimulator slow to
+            # confirm, say) gets 2 s before it is killed (and its recording's tail with it)
             with contextlib.suppress(TremorLabError):  # killed, or gone: the stop says so
-                self._call("disable_fes", urgent=True, reason="the session is stopping")
+                self.halt_stimulation("the session is stopping", timeout_s=_STOP_HALT_TIMEOUT_S)
         try:
             outcome: LiveOutcome = self._call("stop")
         except DeviceError:
@@ -430,6 +445,11 @@ class ProcessSession:
     def disable_fes(self, reason: str = "FES disabled by the clinician") -> None:
         self._call("disable_fes", urgent=True, reason=reason)
 
+    def halt_stimulation(self, reason: str, *, timeout_s: float | None = None) -> None:
+        """:meth:`LiveSession.halt_stimulation` in the process (urgent; killed if it does not
+        answer within ``timeout_s``, by default the e-stop's)."""
+        self._call("halt_stimulation", urgent=True, reason=reason, timeout_s=timeout_s)
+
     def estop(self, reason: str = "e-stop pressed") -> None:
         """Never raises: an unanswered e-stop kills the session process (closing its ports)."""
         try:
@@ -482,13 +502,19 @@ class ProcessSession:
         return str(self.status().get("state"))
 
     # -- plumbing ------------------------------------------------------------------------------
-    def _call(self, method: str, *, urgent: bool = False, **kwargs: Any) -> Any:
+    def _call(
+        self, method: str, *, urgent: bool = False, timeout_s: float | None = None, **kwargs: Any
+    ) -> Any:
         """A request to the child; ``urgent`` ones (stops) use their own pipe, time out after
-        ``estop_timeout_s`` and then kill the child so it can send nothing more."""
+        ``timeout_s`` (default ``estop_timeout_s``) and then kill the child so it can send
+        nothing more."""
         conn = self._urgent if urgent else self._commands
         if conn is None or self._ended:
             raise ConfigError(f"the live session {self.session_id} is not running")
-        wait = self.estop_timeout_s if urgent else self.call_timeout_s
+        if timeout_s is not None:
+            wait = timeout_s
+        else:
+            wait = self.estop_timeout_s if urgent else self.call_timeout_s
         with self._urgent_lock if urgent else self._call_lock:
             try:
                 conn.send((method, kwargs))

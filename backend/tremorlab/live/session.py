@@ -241,6 +241,7 @@ class LiveSession:
         self._safety: SafetyLayer | None = None
         self._journal: StimulationJournal | None = None
         self._estop_lock = threading.Lock()  # an e-stop announced once
+        self._torn_down = False  # stop() has run (a failed session is stopped too)
         self._guard = contextlib.ExitStack()
         self._fes_enabled = False
         self._fes_lock = threading.Lock()
@@ -332,11 +333,14 @@ class LiveSession:
         self._recorder.start()
 
     def stop(self) -> LiveOutcome:
-        """Stop everything (stimulation first), close the recording; idempotent."""
+        """Stop everything (stimulation first), close the recording; idempotent. A failed
+        session (its per-sample work raised) is torn down the same way and stays "failed"."""
         with self._lock:
-            if self.state in ("stopping", "completed", "failed"):
+            if self.state in ("stopping", "completed") or self._torn_down:
                 return self._outcome()
-            self.state = "stopping"
+            self._torn_down = True
+            if self.state != "failed":
+                self.state = "stopping"
             if self._safety is not None:
                 self._safety.shutdown("the session was stopped")
             self._end_trial_locked()

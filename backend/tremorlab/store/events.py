@@ -58,6 +58,17 @@ class StimulationSample:
     charge_uc: float | None = None
 
 
+REASON_MAX = 300
+"""Characters of a stored event's reason (the column's length: PostgreSQL refuses more)."""
+
+
+def _fit(text: str | None, limit: int) -> str | None:
+    """``text`` cut to ``limit`` characters, an ellipsis marking the cut."""
+    if text is None or len(text) <= limit:
+        return text
+    return text[: limit - 1] + "…"
+
+
 def add_stimulation_events(
     db: Session, *, session_id: int, events: Iterable[StimulationSample]
 ) -> int:
@@ -86,7 +97,7 @@ def add_stimulation_events(
                 frequency_hz=e.frequency_hz,
                 charge_uc=charge,
                 kind=e.kind,
-                reason=e.reason,
+                reason=_fit(e.reason, REASON_MAX),
             )
         )
     db.add_all(rows)
