@@ -163,8 +163,15 @@ def test_stream_needs_credentials_and_a_running_session(
 ) -> None:
     from starlette.websockets import WebSocketDisconnect
 
-    with pytest.raises(WebSocketDisconnect), client.websocket_connect(f"{API}/live/1/stream") as ws:
-        ws.receive_json()
+    with client.websocket_connect(f"{API}/live/1/stream") as ws:
+        msg = ws.receive_json()  # the sentence first, then the close (1008): a browser sees both
+        assert msg == {
+            "type": "error",
+            "message": "sign in (or give an API token as ?token=) to watch a live session",
+        }
+        with pytest.raises(WebSocketDisconnect) as err:
+            ws.receive_json()
+        assert err.value.code == 1008 and err.value.reason == msg["message"]
     with client.websocket_connect(f"{API}/live/999/stream?token={clinician.token}") as ws:
         msg = ws.receive_json()
         assert msg["type"] == "error" and "no running live session 999" in msg["message"]

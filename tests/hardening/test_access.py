@@ -85,11 +85,16 @@ def _sign_in(c: TestClient, username: str = "admin") -> str:
 
 
 def _stream_refused(c: TestClient, url: str, **kw: Any) -> bool:
+    """Refused as a browser can tell: accepted, a sentence, then closed with 1008 (refused at
+    the handshake, a browser sees only 1006 and tries again)."""
     try:
         with c.websocket_connect(url, **kw) as ws:
+            msg = ws.receive_json()
+            if msg.get("type") != "error" or not msg.get("message"):
+                return False
             ws.receive_json()
     except WebSocketDisconnect as err:
-        return err.code == 1008
+        return err.code == 1008 and bool(err.reason)
     return False
 
 

@@ -383,13 +383,17 @@ async def stream(
     """About 30 updates a second of a running session (docs/live.md)."""
     app = websocket.app
     try:
-        allowed = await asyncio.to_thread(_authenticate, app, websocket, token)
+        refusal = await asyncio.to_thread(_authenticate, app, websocket, token)
     except DATABASE_ERRORS:  # accepted first, so that the viewer gets the code and reason
         await websocket.accept()
         await websocket.close(code=status.WS_1013_TRY_AGAIN_LATER, reason=DATABASE_UNAVAILABLE)
         return
-    if not allowed:
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION)
+    if refusal is not None:
+        # accepted first, so that the viewer gets the code and the sentence: refused at the
+        # handshake, a browser sees only "1006, abnormal closure" and tries again for ever
+        await websocket.accept()
+        await websocket.send_json({"type": "error", "message": refusal})
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=refusal[:120])
         return
     manager: LiveManager = app.state.live
     try:
@@ -441,22 +445,24 @@ async def _until_closed(websocket: WebSocket) -> None:
             pass
 
 
-def _authenticate(app: Any, websocket: WebSocket, token: str | None) -> bool:
-    """An API token (``?token=``), or the session cookie from a page of this server."""
+def _authenticate(app: Any, websocket: WebSocket, token: str | None) -> str | None:
+    """An API token (``?token=``), or the session cookie from a page of this server: None, or
+    why not in one sentence."""
     store = app.state.store
     with store.session() as db:
         try:
             if token:
                 verify_credential(websocket, db, token, "token")
-                return True
+                return None
             cookie = websocket.cookies.get(SESSION_COOKIE)
             if not cookie:
-                return False
+                return "sign in (or give an API token as ?token=) to watch a live session"
             origin = websocket.headers.get("origin")
             host = websocket.headers.get("host")
             if origin is not None and host is not None and origin.split("://", 1)[-1] != host:
-                return False  # a cookie sent from another site's page (cross-site WebSocket)
+                # a cookie sent from another site's page (cross-site WebSocket)
+                return "a sign-in from another site's page is not accepted here"
             verify_credential(websocket, db, cookie, "session")
-            return True
-        except TremorLabError:
-            return False
+            return None
+        except TremorLabError as err:
+            return str(err)
