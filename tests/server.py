@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import httpx
 
@@ -19,6 +20,7 @@ __all__ = [
     "free_port",
     "make_user_token",
     "python_exiting_with_parent",
+    "start_stimulating_session",
     "start_virtual_session",
 ]
 
@@ -167,6 +169,28 @@ class Server:
         self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.stop()
+
+
+def start_stimulating_session(
+    c: httpx.Client, patient_code: str, fes: dict[str, Any], *, record: bool = False
+) -> int:
+    """A new patient and a virtual-patient session with FES (``fes``: the API's fes options),
+    recording if ``record``, FES enabled and the emulated stimulator stimulating; its id."""
+    pid = c.post(f"{API}/patients", json={"code": patient_code}).json()["id"]
+    r = c.post(f"{API}/live/sessions", json={"patient_id": pid, "fes": fes}, timeout=60.0)
+    assert r.status_code == 201, r.text
+    sid: int = r.json()["session_id"]
+    deadline = time.monotonic() + 60
+    while not c.get(f"{API}/live/sessions/{sid}").json()["tracking"]:
+        assert time.monotonic() < deadline, "no tracking"
+        time.sleep(0.1)
+    if record:
+        assert c.post(f"{API}/live/sessions/{sid}/record").status_code == 200
+    assert c.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
+    while not (c.get(f"{API}/live/sessions/{sid}").json().get("emulator") or {}).get("active"):
+        assert time.monotonic() < deadline, "no stimulation"
+        time.sleep(0.1)
+    return sid
 
 
 def start_virtual_session(c: httpx.Client, patient_code: str, rate_hz: float = 200.0) -> int:

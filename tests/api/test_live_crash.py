@@ -8,7 +8,13 @@ from pathlib import Path
 import httpx
 
 from tests.api.test_live_api import FAST_FES
-from tests.server import API, Server, make_user_token, start_virtual_session
+from tests.server import (
+    API,
+    Server,
+    make_user_token,
+    start_stimulating_session,
+    start_virtual_session,
+)
 
 
 def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
@@ -64,21 +70,7 @@ def test_sigkill_mid_stimulation_keeps_the_stimulation_log(tmp_path: Path) -> No
     server = Server(data).start()
     try:
         with httpx.Client(base_url=server.base, headers=headers, timeout=60) as c:
-            pid = c.post(f"{API}/patients", json={"code": "CRASH-2"}).json()["id"]
-            r = c.post(f"{API}/live/sessions", json={"patient_id": pid, "fes": FAST_FES})
-            assert r.status_code == 201, r.text
-            sid = r.json()["session_id"]
-            deadline = time.monotonic() + 60
-            while not c.get(f"{API}/live/sessions/{sid}").json()["tracking"]:
-                assert time.monotonic() < deadline
-                time.sleep(0.1)
-            assert c.post(f"{API}/live/sessions/{sid}/record").status_code == 200
-            assert c.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
-            while not (c.get(f"{API}/live/sessions/{sid}").json().get("emulator") or {}).get(
-                "active"
-            ):
-                assert time.monotonic() < deadline, "no stimulation"
-                time.sleep(0.1)
+            sid = start_stimulating_session(c, "CRASH-2", FAST_FES, record=True)
             time.sleep(1.0)
         server.kill9()
     finally:

@@ -2,7 +2,6 @@
 to stop: a stop request, the server's shutdown, SIGTERM to a real server."""
 
 import signal
-import time
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +11,7 @@ import sqlalchemy.exc
 
 from tests.api.conftest import Actor, TestClient, make_settings
 from tests.api.test_live_api import API, FAST_FES, _wait
-from tests.server import Server, make_user_token
+from tests.server import Server, make_user_token, start_stimulating_session
 from tremorlab.api import live as api_live
 from tremorlab.api.app import create_app
 from tremorlab.store import Store
@@ -102,20 +101,7 @@ def test_sigterm_ends_a_real_servers_stimulation_and_stores_the_session(tmp_path
     assert server.proc is not None
     try:
         with httpx.Client(base_url=server.base, headers=headers, timeout=60) as c:
-            pid = c.post(f"{API}/patients", json={"code": "TERM-1"}).json()["id"]
-            r = c.post(f"{API}/live/sessions", json={"patient_id": pid, "fes": FAST_FES})
-            assert r.status_code == 201, r.text
-            sid = r.json()["session_id"]
-            deadline = time.monotonic() + 60
-            while not c.get(f"{API}/live/sessions/{sid}").json()["tracking"]:
-                assert time.monotonic() < deadline
-                time.sleep(0.1)
-            assert c.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
-            while not (c.get(f"{API}/live/sessions/{sid}").json().get("emulator") or {}).get(
-                "active"
-            ):
-                assert time.monotonic() < deadline, "no stimulation"
-                time.sleep(0.1)
+            sid = start_stimulating_session(c, "TERM-1", FAST_FES)
         server.proc.send_signal(signal.SIGTERM)
         assert server.proc.wait(timeout=60) == -signal.SIGTERM
     finally:
