@@ -104,7 +104,11 @@ def test_after_sigterm_a_session_process_nobody_stops_ends_by_itself(
     time.sleep(1.0)
     os.kill(ps.status()["process"]["pid"], signal.SIGTERM)
     wait_for(lambda: not em.stimulating, 3.0, "the output to end")
-    ps._proc.join(timeout=15.0)  # its grace is 10 s
+    # its grace is 10 s, then its own stop (recorder and journal flushed: seconds on a loaded
+    # machine: CI once took over 15 s in all)
+    t0 = time.monotonic()
+    ps._proc.join(timeout=60.0)
+    print(f"ended {time.monotonic() - t0:.1f} s after the output stopped")
     assert not ps._proc.is_alive() and ps._proc.exitcode == 0
     outcome = ps.stop()  # what it left: the recording it closed, as a dead session's
     assert outcome.status["state"] == "failed" and outcome.recording_path is not None
