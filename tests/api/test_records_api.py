@@ -71,7 +71,11 @@ def test_patient_errors_are_one_sentence(client: TestClient, clinician: Actor) -
         content=b'{"code": ',
         headers={**clinician.headers, "Content-Type": "application/json"},
     )
-    assert r.status_code == 422 and "json" in r.json()["detail"].lower()
+    # one sentence that says what is wrong and where (before: "9 in the body: jSON decode error")
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"] == (
+        "the request body is not valid JSON at character 9 (Expecting value)"
+    ), r.json()["detail"]
     assert client.get(f"{API}/patients", headers=clinician.headers).json()["total"] == 1
 
 

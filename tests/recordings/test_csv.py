@@ -77,7 +77,9 @@ def test_bad_csv_gets_one_sentence(tmp_path: Path, text: str, message: str) -> N
 
 def test_fs_argument_must_agree_with_time_column(tmp_path: Path) -> None:
     p = _write(tmp_path, "time_s,acc_x[g]\n0,1\n0.01,2\n0.02,3\n")
-    with pytest.raises(RecordingError, match="--fs says 50 Hz but the time column gives 100 Hz"):
+    with pytest.raises(
+        RecordingError, match="the sampling rate given says 50 Hz but the time column gives 100 Hz"
+    ):
         read_recording(p, fs_hz=50.0)
 
 

@@ -128,6 +128,12 @@ async def _validation_error(_request: Request, exc: Exception) -> JSONResponse:
     first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
     msg = str(first.get("msg", "")).removeprefix("Value error, ")
     sentence = f"{_where(tuple(first.get('loc', ())))}: {msg[:1].lower()}{msg[1:]}"
+    raw = exc.errors()[0] if exc.errors() else {}
+    if raw.get("type") == "json_invalid":  # before: "1 in the body: jSON decode error"
+        loc = tuple(raw.get("loc", ()))
+        at = f" at character {loc[1]}" if len(loc) > 1 else ""
+        why = str((raw.get("ctx") or {}).get("error", "")).strip()
+        sentence = f"the request body is not valid JSON{at}" + (f" ({why})" if why else "")
     if len(errors) > 1:
         sentence += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
     return _error_response(422, sentence, errors=jsonable_encoder(errors))

@@ -147,7 +147,8 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
     fs_from_meta = _float_or_none(metadata.get("fs_hz"))
     if has_time:
         rate = rate_from_times(values[:, 0], first_row=lines_before + 1, row_label="line")
-        for given, what in ((fs_hz, "--fs"), (fs_from_meta, "# fs_hz")):
+        # the rate given with the file (tremorlab's --fs, the API's fs_hz), or its own line
+        for given, what in ((fs_hz, "the sampling rate given"), (fs_from_meta, "'# fs_hz'")):
             if given is not None and abs(given - rate) > 0.01 * rate:
                 raise RecordingError(
                     f"{what} says {given:g} Hz but the time column gives {rate:.6g} Hz"
