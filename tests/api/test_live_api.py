@@ -133,6 +133,8 @@ def test_closed_loop_session_end_to_end(
     assert [rep["trial_index"] for rep in out["reports"]] == [1, 2]
     (att,) = out["attenuation"]
     assert att["trial_index"] == 2 and att["baseline_trial_index"] == 1
+    # no stimulation in the baseline trial; the FES trial began before FES was enabled
+    assert not [n for n in att["notes"] if "baseline" in n], att["notes"]
     # the virtual wrist's impedance model (B_a = 0.05) lets co-contraction damp the tremor
     assert att["power_pct"] > 10 and att["spectral_pct"] > 10
 
@@ -218,3 +220,30 @@ def test_sessions_as_threads_of_the_server_do_not_run_real_time(
             assert st["scheduling"] == {"reader": off, "stop_paths": off}
         finally:
             client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
+
+
+def test_an_attenuation_figure_says_what_contaminates_it() -> None:
+    from tremorlab.api.live import _attenuation
+    from tremorlab.live.session import TrialMark
+
+    def trial(index: int, condition: str, n: int, stimulated: int) -> TrialMark:
+        return TrialMark(
+            index,
+            "postural",
+            None,
+            condition,
+            10.0 * index,
+            10.0 * index + 9.0,
+            power_sum=0.01 * n,
+            power_n=n,
+            stimulated_n=stimulated,
+        )
+
+    clean = _attenuation((trial(1, "baseline", 500, 0), trial(2, "fes", 500, 500)), {})
+    assert clean[0]["notes"] == []
+    # stimulation left on in the baseline (FES armed before it), an e-stop halfway through
+    (row,) = _attenuation((trial(1, "baseline", 500, 100), trial(2, "fes", 500, 250)), {})
+    assert row["notes"] == [
+        "stimulation was on for 20 % of baseline trial 1",
+        "stimulation was on for only 50 % of trial 2",
+    ]

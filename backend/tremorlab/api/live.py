@@ -563,7 +563,8 @@ def _attenuation(
 
     ``power_pct = 100 (1 − P_fes / P_baseline)`` with the tracker's mean P over each trial (after
     its settling time); ``spectral_pct`` the same with the trial reports' PSD of the dominant
-    spectrum integrated over ±1 Hz around the baseline's peak (Elble's spectral method).
+    spectrum integrated over ±1 Hz around the baseline's peak (Elble's spectral method);
+    ``notes`` what makes the figure less than it looks (:func:`_contamination`).
     """
     out: list[dict[str, Any]] = []
     for fes in trials:
@@ -585,6 +586,7 @@ def _attenuation(
             "task": fes.task,
             "power_pct": None,
             "spectral_pct": None,
+            "notes": _contamination(fes, base),
         }
         p_fes, p_base = fes.mean_tremor_power, base.mean_tremor_power
         if p_fes is not None and p_base:
@@ -597,6 +599,20 @@ def _attenuation(
                 row["spectral_pct"] = 100.0 * (1.0 - bf / bb)
         out.append(row)
     return out
+
+
+def _contamination(fes: TrialMark, base: TrialMark) -> list[str]:
+    """What makes an attenuation figure less than it looks: stimulation during the baseline
+    trial, or off for part of the FES trial (an e-stop, a stop, the controller's suspension
+    below its threshold, an unplugged sensor). Shares over the trials' samples after their
+    settling time."""
+    notes = []
+    on_base, on_fes = base.stimulated_fraction, fes.stimulated_fraction
+    if on_base:
+        notes.append(f"stimulation was on for {100 * on_base:.0f} % of baseline trial {base.index}")
+    if on_fes is not None and on_fes < 0.95:
+        notes.append(f"stimulation was on for only {100 * on_fes:.0f} % of trial {fes.index}")
+    return notes
 
 
 def _dominant_band_power(report: dict[str, Any], f0: float | None) -> float | None:

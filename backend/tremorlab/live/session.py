@@ -105,10 +105,16 @@ class TrialMark:
     end_s: float | None = None
     power_sum: float = 0.0
     power_n: int = 0
+    stimulated_n: int = 0  # of those power_n samples, how many with the stimulator on
 
     @property
     def mean_tremor_power(self) -> float | None:
         return self.power_sum / self.power_n if self.power_n else None
+
+    @property
+    def stimulated_fraction(self) -> float | None:
+        """Share of the trial's samples (after its settling time) with stimulation on."""
+        return self.stimulated_n / self.power_n if self.power_n else None
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -119,6 +125,7 @@ class TrialMark:
             "start_s": self.start_s,
             "end_s": self.end_s,
             "mean_tremor_power": self.mean_tremor_power,
+            "stimulated_fraction": self.stimulated_fraction,
         }
 
 
@@ -683,18 +690,20 @@ class LiveSession:
                 decision = controller.step(point.estimate.tremor_power, point.t_s)
                 safety.step(decision.command, sensor_time_s=point.host_time_s)
             u_f = pw = 0.0
+            stimulating = False
             if safety is not None and fes is not None:
                 applied = safety.applied
                 if applied.active:
+                    stimulating = True
                     u_f = fes.mapping.activation(applied)[0]
                     pw = applied.for_channel(fes.flexor.channel).pulse_width_us
-            self._account_trial(point)
+            self._account_trial(point, stimulating)
             with self._points_lock:
                 pipe.add_point(point, u=u_f, pulse_width_us=pw)
         self._last_host_s = frame.host_time_s
         self.latency.add(self.clock() - frame.host_time_s)
 
-    def _account_trial(self, point: Point) -> None:
+    def _account_trial(self, point: Point, stimulating: bool) -> None:
         trial = self._trial
         if trial is None:
             return
@@ -703,6 +712,7 @@ class LiveSession:
             if math.isfinite(p):
                 trial.power_sum += p
                 trial.power_n += 1
+                trial.stimulated_n += int(stimulating)
 
     def _record_time_s(self) -> float:
         """The present, in s of the recording (its sample index / rate; 0 before it starts)."""

@@ -98,6 +98,9 @@ export interface LiveResult extends LiveStatus {
     task: string;
     power_pct: number | null;
     spectral_pct: number | null;
+    /** What makes the figure less than it looks (stimulation in the baseline, or off for
+     * part of the FES trial); absent in sessions stored before they were noted. */
+    notes?: string[];
   }[];
 }
 

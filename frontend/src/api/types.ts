@@ -213,6 +213,8 @@ export interface Attenuation {
   task: string;
   power_pct: number | null;
   spectral_pct: number | null;
+  /** What makes the figure less than it looks; absent in sessions stored before. */
+  notes?: string[];
 }
 
 export interface LongitudinalPoint {

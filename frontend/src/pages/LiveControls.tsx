@@ -253,6 +253,7 @@ export function ResultPanel({ result }: { result: LiveResult }) {
               <li key={a.trial_index} class="tabular">
                 Trial {a.trial_index} ({a.task}) against trial {a.baseline_trial_index}: attenuation {num(a.power_pct, 3)}% (tracker power),{" "}
                 {num(a.spectral_pct, 3)}% (spectral)
+                {a.notes?.length ? <span class="muted"> ({a.notes.join("; ")})</span> : null}
               </li>
             ))}
           </ul>

@@ -10,7 +10,7 @@ import { spectrumMarks } from "../charts/markers";
 import { colour } from "../charts/palette";
 import { type SpectrumGroup, spectrumGroups } from "../charts/spectra";
 import { ErrorBox, Figure, Legend, Loading, PageHead, useLoad } from "../components/ui";
-import { band, dateTime, duration, hz, num, pct } from "../lib/format";
+import { band, dateTime, duration, hz, num, pct, sentence } from "../lib/format";
 import { href } from "../router";
 
 function SpectrumChart({ group, frequency }: { group: SpectrumGroup; frequency: number[] }) {
@@ -322,6 +322,7 @@ export function AttenuationTable({ rows }: { rows: Attenuation[] }) {
             <th scope="col" class="num">
               Attenuation, spectral (%)
             </th>
+            <th scope="col">Notes</th>
           </tr>
         </thead>
         <tbody>
@@ -332,6 +333,7 @@ export function AttenuationTable({ rows }: { rows: Attenuation[] }) {
               <td class="num">{a.baseline_trial_index}</td>
               <td class="num">{num(a.power_pct, 3)}</td>
               <td class="num">{num(a.spectral_pct, 3)}</td>
+              <td>{a.notes?.length ? sentence(a.notes.join("; ")) : ""}</td>
             </tr>
           ))}
         </tbody>
