@@ -53,7 +53,9 @@ def test_1000_hz_for_10_s_every_frame_in_order() -> None:
         assert f.values == tuple(np.float32(written[f.counter]).astype(float).tolist())
     assert np.diff([f.device_time_s for f in got]) == pytest.approx(1e-3, abs=1e-6)
     assert all(np.diff([f.host_time_s for f in got]) >= 0)
-    assert got[-1].device_time_s - got[0].device_time_s >= 9.999
+    # 10 000 frames span 9.999 s: in floats 10.001 - 0.002 is 9.998999..., so with a margin
+    # (a reader that joined at counter 2 failed here once)
+    assert got[-1].device_time_s - got[0].device_time_s >= 9.999 - 1e-9
 
 
 def test_unplug_and_replug_behind_the_same_link(tmp_path: Path) -> None:
