@@ -18,6 +18,9 @@ if TYPE_CHECKING:
     import uvicorn
     from fastapi import FastAPI
 
+    from tremorlab.config import Settings
+    from tremorlab.store import Store
+
 __all__ = [
     "DEMO_PATIENT",
     "DEMO_USERNAME",
@@ -48,18 +51,29 @@ def register(sub: Any) -> None:
     p.set_defaults(handler=run_serve)
 
 
-def ensure_demo_clinician() -> str:
-    """Create the demo clinician, or give it a new password; returns the new one-time password.
+def ensure_demo_clinician(store: "Store | None" = None) -> str:
+    """Create the demo clinician, or give it a new password; returns the new one-time password
+    (in ``store``, by default one opened from the settings).
 
     Also creates the demo patient ``DEMO-001`` (75.4 kg, 1.75 m: the paper's 3.77 kg arm) so a
     new user can start a virtual-patient session at once. Demo only: never run with --demo on a
     server holding real patients.
     """
-    from tremorlab.store import Role, open_store, patients, users
-    from tremorlab.store.errors import ConflictError, NotFoundError
+    from tremorlab.store import open_store
 
     password = secrets.token_urlsafe(12)
-    with open_store(get_settings()) as store, store.session() as db:
+    with contextlib.ExitStack() as stack:
+        if store is None:
+            store = stack.enter_context(open_store(get_settings()))
+        _set_up_demo(store, password)
+    return password
+
+
+def _set_up_demo(store: "Store", password: str) -> None:
+    from tremorlab.store import Role, patients, users
+    from tremorlab.store.errors import ConflictError, NotFoundError
+
+    with store.session() as db:
         try:
             user = users.get_user_by_name(db, DEMO_USERNAME)
             users.update_user(db, actor=None, user=user, changes={"password": password})
@@ -83,17 +97,12 @@ def ensure_demo_clinician() -> str:
             )
         except ConflictError:
             db.rollback()
-    return password
 
 
 def run_serve(args: argparse.Namespace) -> int:
     settings = get_settings()
     # before anything else allocates from many threads (numpy's, the demo's database work)
     limit_malloc_arenas(settings.malloc_arena_max)
-
-    import uvicorn
-
-    from tremorlab.api.app import create_app
 
     if not 0 < args.port < 65536:
         print(f"tremorlab: --port must be 1-65535, not {args.port}", file=sys.stderr)
@@ -105,14 +114,23 @@ def run_serve(args: argparse.Namespace) -> int:
     from tremorlab.errors import TremorLabError
     from tremorlab.store import open_store
 
-    try:  # the database reachable and its schema current, or one sentence (not a traceback)
-        with open_store(settings):
-            pass
-    except TremorLabError as err:
-        print(f"tremorlab: {err}", file=sys.stderr)
-        return 2
+    with contextlib.ExitStack() as stack:
+        try:  # one store for the server's life: reachable and migrated, or one sentence
+            store = stack.enter_context(open_store(settings))
+        except TremorLabError as err:
+            print(f"tremorlab: {err}", file=sys.stderr)
+            return 2
+        return _serve(args, settings, store)
+
+
+def _serve(args: argparse.Namespace, settings: "Settings", store: "Store") -> int:
+    """The server on ``store`` (open, migrated; its data directory held)."""
+    import uvicorn
+
+    from tremorlab.api.app import create_app
+
     if args.demo:
-        password = ensure_demo_clinician()
+        password = ensure_demo_clinician(store)
         print(
             f"Demo clinician: user '{DEMO_USERNAME}', password '{password}' (a new one at every "
             f"demo start); demo patient {DEMO_PATIENT}: start a virtual-patient session.",
@@ -135,7 +153,7 @@ def run_serve(args: argparse.Namespace) -> int:
     # wait for the sample path at a small cost in throughput (bench/live.py measures both).
     sys.setswitchinterval(0.001)
     _release_workers_on_sigterm()
-    app = create_app(settings)
+    app = create_app(settings, store=store)
     config = uvicorn.Config(
         app,
         host=args.host,

@@ -354,9 +354,10 @@ class ProcessSession:
     def stop(self) -> LiveOutcome:
         """Stop the session in its process and return what it leaves; the process exits.
 
-        Stimulation first, by an urgent FES disable (its own pipe, never queued behind another
-        command; a process that does not answer it within ``estop_timeout_s`` is killed, as for
-        an e-stop), then the stop itself, which closes the recording.
+        Stimulation first, by an urgent halt (its own pipe, never queued behind another
+        command; a process that does not answer it within 2 s is killed), then the stop
+        itself, which closes the recording. A process that has died leaves what
+        :meth:`_outcome_of_the_dead` finds.
         """
         if not self._ended and self._proc is not None and not self._proc.is_alive():
             return self._outcome_of_the_dead()
@@ -442,8 +443,8 @@ class ProcessSession:
     def enable_fes(self) -> None:
         self._call("enable_fes")
 
-    def disable_fes(self, reason: str = "FES disabled by the clinician") -> None:
-        self._call("disable_fes", urgent=True, reason=reason)
+    def disable_fes(self) -> None:
+        self._call("disable_fes", urgent=True)
 
     def halt_stimulation(self, reason: str, *, timeout_s: float | None = None) -> None:
         """:meth:`LiveSession.halt_stimulation` in the process (urgent; killed if it does not

@@ -313,7 +313,8 @@ class LiveSession:
                     on_record=self._journal.add,
                 )
                 # The monitor stops stimulation on stale data even if the worker hangs;
-                # SIGTERM is handled by the server's own shutdown path, which stops sessions.
+                # SIGTERM is handled by the owner: the server's shutdown path, or the session
+                # process's handler (tremorlab.live.process), both of which halt stimulation.
                 self._guard.enter_context(
                     guarded(
                         self._safety,
@@ -371,6 +372,14 @@ class LiveSession:
                 self.state = "completed"
         self._event("session_stopped", "The session was stopped; its recording is closed.")
         return self._outcome()
+
+    def _controller_state(self) -> str | None:
+        """The controller's own state while it drives the output, else "off" ("stimulating"
+        after an e-stop or an unplug read as if it still did); None without FES."""
+        if self._controller is None:
+            return None
+        armed = self._safety is not None and self._safety.state == SafetyState.ARMED
+        return self._controller.state if armed else "off"
 
     def _outcome(self) -> LiveOutcome:
         return LiveOutcome(
@@ -454,19 +463,21 @@ class LiveSession:
             self._safety.arm(reason="FES enabled by the clinician")
             self._fes_enabled = True
 
-    def disable_fes(self, reason: str = "FES disabled by the clinician") -> None:
+    def disable_fes(self) -> None:
         with self._lock:
             self._fes_enabled = False
             if self._safety is not None:
-                self._safety.stop(reason)
+                self._safety.stop("FES disabled by the clinician")
 
     def halt_stimulation(self, reason: str) -> None:
         """End stimulation for the rest of the session (a terminal stop: FES cannot be enabled
         again); the session goes on streaming and recording. Any thread; never raises."""
         self._fes_enabled = False
         if self._safety is not None:
+            armed = self._safety.state == SafetyState.ARMED
             self._safety.shutdown(reason)
-            self._event("stimulation_stopped", f"Stimulation is off for good: {reason}.")
+            if armed:  # announced when it stopped something (the shutdown halts up to 3 times)
+                self._event("stimulation_stopped", f"Stimulation is off for good: {reason}.")
 
     def estop(self, reason: str = "e-stop pressed") -> None:
         """Emergency stop: straight to zero, latched until :meth:`reset_estop`. Never raises.
@@ -532,15 +543,7 @@ class LiveSession:
                 "stop_confirmed": self._safety.stop_confirmed,
                 "stopped_at_s": self._safety.stopped_at_s,
                 "stimulation_s": self._safety.stimulation_time_s,
-                # the controller's own state only while it drives the output ("stimulating"
-                # after an e-stop or an unplug read as if it still did)
-                "controller": (
-                    self._controller.state
-                    if self._controller and self._safety.state == SafetyState.ARMED
-                    else "off"
-                    if self._controller
-                    else None
-                ),
+                "controller": self._controller_state(),
                 "limits": [
                     {
                         "channel": m.channel,
