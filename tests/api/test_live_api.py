@@ -3,6 +3,7 @@ patient and the emulated stimulator (real ptys, real pyserial, the EKF)."""
 
 import os
 import time
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -155,6 +156,11 @@ def test_closed_loop_session_end_to_end(
     assert {"arm", "update", "estop"} <= kinds
     assert max(e["pulse_width_us"] for e in events["items"]) <= 300
     assert max(e["current_ma"] for e in events["items"]) <= 20
+    # each change's UTC instant, within the session's (it was null), and the device's 30 Hz
+    at = [datetime.fromisoformat(e["at"]) for e in events["items"]]
+    begun, ended = (datetime.fromisoformat(stored[k]) for k in ("started_at", "ended_at"))
+    assert begun <= min(at) and max(at) <= ended, (begun, at[0], at[-1], ended)
+    assert {e["frequency_hz"] for e in events["items"]} == {30.0}
     report = client.get(f"{API}/reports/{out['reports'][0]['report_id']}", headers=viewer.headers)
     assert report.json()["result"]["dominant"]["peak_frequency_hz"] == pytest.approx(5.0, abs=0.8)
     assert client.get(f"{API}/live/sessions/{sid}", headers=viewer.headers).status_code == 404

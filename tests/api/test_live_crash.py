@@ -81,4 +81,6 @@ def test_sigkill_mid_stimulation_keeps_the_stimulation_log(tmp_path: Path) -> No
         events = c.get(f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500})
         kinds = [e["kind"] for e in events.json()["items"]]
         assert "arm" in kinds and "update" in kinds, kinds
+        # the journal's header gives each recovered change its UTC instant and frequency
+        assert all(e["at"] and e["frequency_hz"] == 30.0 for e in events.json()["items"])
     assert not list((data / "recordings" / "live").glob("*.stimulation.jsonl"))  # stored

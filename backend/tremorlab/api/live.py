@@ -18,7 +18,7 @@ from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any, Literal
 
@@ -31,7 +31,7 @@ from tremorlab.errors import RecordingError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyRecord
 from tremorlab.live.hub import Hub, Subscription
-from tremorlab.live.journal import journal_path, read_journal
+from tremorlab.live.journal import JournalHeader, journal_path, read_journal
 from tremorlab.live.process import ProcessSession
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
@@ -122,12 +122,12 @@ class LiveManager:
                         summary["recording_error"] = str(err)
                 # the stimulation log, as far as its journal got
                 journal = journal_path(path)
-                started_s, records = read_journal(journal)
+                header, records = read_journal(journal)
                 stored = not records
                 if records:
                     try:  # whatever fails here, the server must start: said, the journal kept
                         store_events.add_stimulation_events(
-                            db, session_id=s.id, events=_stimulation_samples(records, started_s)
+                            db, session_id=s.id, events=_stimulation_samples(records, header)
                         )
                         summary["stimulation_records"] = len(records)
                         stored = True
@@ -466,7 +466,7 @@ class LiveManager:
                 )
         # stimulation log
         if outcome.stimulation:
-            samples = _stimulation_samples(outcome.stimulation, outcome.started_monotonic_s)
+            samples = _stimulation_samples(outcome.stimulation, outcome.stimulation_header)
             store_events.add_stimulation_events(db, session_id=session_id, events=samples)
         # one report per trial
         trial_reports: dict[int, dict[str, Any]] = {}
@@ -531,25 +531,37 @@ def _store_trial_end(db: Session, running: _Running, mark: TrialMark, actor: Use
         store_sessions.update_trial(db, actor=actor, trial=trial, changes={"end_s": end_s})
 
 
+_DEFAULT_STIMULATION_HZ = PatientConfig.__dataclass_fields__["frequency_hz"].default
+
 def _stimulation_samples(
-    records: Sequence[SafetyRecord], t0: float
+    records: Sequence[SafetyRecord], header: JournalHeader
 ) -> list[store_events.StimulationSample]:
-    """The safety layer's log as stored stimulation events (times from the session start,
-    ``t0`` on the session's clock)."""
+    """The safety layer's log as stored stimulation events: ``time_s`` from the session start
+    (``header.started_monotonic_s`` on the records' clock), ``at`` the UTC instant (the same
+    time on the wall clock: compare it with the recording's ``start_time`` to place an event in
+    the recording), ``frequency_hz`` the frequency the device was started at (a journal written
+    before the header held it: the patient configuration's default)."""
+    t0 = header.started_monotonic_s
+    frequency_hz = (
+        header.frequency_hz if header.frequency_hz is not None else _DEFAULT_STIMULATION_HZ
+    )
     out: list[store_events.StimulationSample] = []
     for rec in records:
         if rec.kind not in ("arm", "update", "stop", "estop", "fault", "reset"):
             continue  # keep-alives carry no change
+        time_s = max(rec.time_s - t0, 0.0)
+        at = header.started_at + timedelta(seconds=time_s) if header.started_at else None
         for ch, charge in zip(rec.channels, rec.charge_per_phase_uc, strict=False):
             out.append(
                 store_events.StimulationSample(
-                    time_s=max(rec.time_s - t0, 0.0),
+                    time_s=time_s,
                     channel=str(ch.channel),
                     current_ma=float(ch.current_ma),
                     pulse_width_us=float(ch.pulse_width_us),
-                    frequency_hz=30.0,
+                    frequency_hz=frequency_hz,
                     kind=rec.kind,
                     reason=rec.message or None,
+                    at=at,
                     charge_uc=float(charge),
                 )
             )

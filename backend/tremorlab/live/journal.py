@@ -3,8 +3,10 @@
 The safety layer keeps its log in memory and the server stores it when the session stops; a
 session whose process dies, or a server killed mid-session, took it with them. The journal is
 one JSON line per :class:`~tremorlab.fes.safety.SafetyRecord` in
-``<recordings>/live/<session id>.stimulation.jsonl``, after a first line with the session's
-clock at its start (``{"started_monotonic_s": ...}``). Records are queued in memory by the safety
+``<recordings>/live/<session id>.stimulation.jsonl``, after a first line, the
+:class:`JournalHeader`: the session's clock at its start (monotonic s, and the UTC instant it
+stands for) and the stimulation frequency, so that a journal read back gives each change its
+time from the session start, its UTC instant and its frequency. Records are queued in memory by the safety
 layer (O(1), under the stimulator's lock: nothing slows a stop) and written by the session's
 recorder thread every 0.1 s, fsynced at least every 0.5 s, as the recording is: a crash loses at
 most the last moments. A torn last line (a writer killed mid-line) is skipped when read back.
@@ -15,17 +17,54 @@ import logging
 import os
 import threading
 import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
 from tremorlab.fes.safety import SafetyRecord, SafetyState
 from tremorlab.fes.stimulation import ChannelCommand
 
-__all__ = ["StimulationJournal", "journal_path", "read_journal"]
+__all__ = ["JournalHeader", "StimulationJournal", "journal_path", "read_journal"]
 
 log = logging.getLogger(__name__)
 
 _FSYNC_INTERVAL_S = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class JournalHeader:
+    """What the safety layer's records need to be stored: their clock and the frequency.
+
+    Attributes
+    ----------
+    started_monotonic_s : float, s
+        The session's start on its monotonic clock (the records' ``time_s`` are on it).
+    started_at : datetime or None
+        The UTC instant of that start (None in a journal written before it was kept).
+    frequency_hz : float or None, Hz
+        The stimulation frequency the safety layer starts the device at (None: unknown).
+    """
+
+    started_monotonic_s: float = 0.0
+    started_at: datetime | None = None
+    frequency_hz: float | None = None
+
+    def _encode(self) -> dict[str, Any]:
+        return {
+            "started_monotonic_s": self.started_monotonic_s,
+            "started_unix_s": self.started_at.timestamp() if self.started_at else None,
+            "frequency_hz": self.frequency_hz,
+        }
+
+    @classmethod
+    def _decode(cls, item: dict[str, Any]) -> "JournalHeader":
+        unix, freq = item.get("started_unix_s"), item.get("frequency_hz")
+        return cls(
+            float(item["started_monotonic_s"]),
+            datetime.fromtimestamp(float(unix), UTC) if unix is not None else None,
+            float(freq) if freq is not None else None,
+        )
 
 
 def journal_path(recording_path: Path) -> Path:
@@ -36,9 +75,9 @@ def journal_path(recording_path: Path) -> Path:
 class StimulationJournal:
     """Queue records (:meth:`add`, any thread), write them (:meth:`flush`, one thread)."""
 
-    def __init__(self, path: Path, started_monotonic_s: float) -> None:
+    def __init__(self, path: Path, header: JournalHeader) -> None:
         self.path = path
-        self.started_monotonic_s = started_monotonic_s
+        self.header = header
         self._pending: list[SafetyRecord] = []
         self._lock = threading.Lock()
         self._file: TextIO | None = None
@@ -60,8 +99,7 @@ class StimulationJournal:
             if self._file is None:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
                 self._file = self.path.open("a", encoding="utf-8")
-                header = {"started_monotonic_s": self.started_monotonic_s}
-                self._file.write(json.dumps(header) + "\n")
+                self._file.write(json.dumps(self.header._encode()) + "\n")
             self._file.write("".join(json.dumps(_encode(r)) + "\n" for r in pending))
             self._file.flush()
             now = time.monotonic()
@@ -79,24 +117,24 @@ class StimulationJournal:
             self._file = None
 
 
-def read_journal(path: Path) -> tuple[float, tuple[SafetyRecord, ...]]:
-    """The session clock's start and the records of the journal at ``path`` (none, and 0, if
+def read_journal(path: Path) -> tuple[JournalHeader, tuple[SafetyRecord, ...]]:
+    """The header and the records of the journal at ``path`` (an empty header and none if
     there is no journal); a line that cannot be read (a torn tail) is skipped."""
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except FileNotFoundError:
-        return 0.0, ()
-    started_s, records = 0.0, []
+        return JournalHeader(), ()
+    header, records = JournalHeader(), []
     for k, line in enumerate(lines):
         try:
             item = json.loads(line)
             if k == 0:
-                started_s = float(item["started_monotonic_s"])
+                header = JournalHeader._decode(item)
             else:
                 records.append(_decode(item))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, OverflowError, OSError):
             continue
-    return started_s, tuple(records)
+    return header, tuple(records)
 
 
 def _encode(r: SafetyRecord) -> dict[str, Any]:

@@ -408,12 +408,12 @@ class ProcessSession:
                 )
             )
         path = self.config.recording_path
-        started_s, stimulation = read_journal(journal_path(path))
+        header, stimulation = read_journal(journal_path(path))
         return LiveOutcome(
             recording_path=path if path.exists() else None,
             trials=tuple(trials),
             stimulation=stimulation,
-            started_monotonic_s=started_s,
+            stimulation_header=header,
             status=status,
         )
 

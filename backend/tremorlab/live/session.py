@@ -38,7 +38,7 @@ from tremorlab.fes.controller import PatientConfig, StiffnessController
 from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyRecord, SafetyState
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.live.hub import Publisher
-from tremorlab.live.journal import StimulationJournal, journal_path
+from tremorlab.live.journal import JournalHeader, StimulationJournal, journal_path
 from tremorlab.live.pipeline import Pipeline, Point, TrackerFactory
 from tremorlab.live.sources import Sources, SourceSpec, open_sources
 from tremorlab.recordings.native import NativeWriter
@@ -136,7 +136,7 @@ class LiveOutcome:
     recording_path: Path | None
     trials: tuple[TrialMark, ...]
     stimulation: tuple[SafetyRecord, ...]
-    started_monotonic_s: float
+    stimulation_header: JournalHeader  # the records' clock and the frequency
     status: dict[str, Any]
 
 
@@ -303,12 +303,16 @@ class LiveSession:
             if c.fes is not None and self._sources.stimulator is not None:
                 self._controller = StiffnessController(c.fes)
                 # the log on disk as it happens, so that a crash does not take it along
+                safety_config = SafetyConfig.for_patient(c.fes)
                 self._journal = StimulationJournal(
-                    journal_path(c.recording_path), self.started_monotonic_s
+                    journal_path(c.recording_path),
+                    JournalHeader(
+                        self.started_monotonic_s, self.started_at, safety_config.frequency_hz
+                    ),
                 )
                 self._safety = SafetyLayer(
                     self._sources.stimulator,
-                    SafetyConfig.for_patient(c.fes),
+                    safety_config,
                     clock=self.clock,
                     on_record=self._journal.add,
                 )
@@ -386,7 +390,11 @@ class LiveSession:
             recording_path=self.config.recording_path if self._writer is not None else None,
             trials=tuple(self._trials),
             stimulation=tuple(self._safety.log) if self._safety is not None else (),
-            started_monotonic_s=self.started_monotonic_s,
+            stimulation_header=(
+                self._journal.header
+                if self._journal is not None
+                else JournalHeader(self.started_monotonic_s, self.started_at)
+            ),
             status=self.status(),
         )
 
