@@ -161,6 +161,13 @@ def test_closed_loop_session_end_to_end(
     begun, ended = (datetime.fromisoformat(stored[k]) for k in ("started_at", "ended_at"))
     assert begun <= min(at) and max(at) <= ended, (begun, at[0], at[-1], ended)
     assert {e["frequency_hz"] for e in events["items"]} == {30.0}
+    # placed in the recording (docs/live.md): FES was enabled just after the FES trial began
+    # (8.18 against 8.17 s in one run; the trial's time counts samples, `at` the wall clock:
+    # 0.5 s of slack for a loaded machine's lag; time_s, from the session start, is seconds more)
+    t_arm = min(datetime.fromisoformat(e["at"]) for e in events["items"] if e["kind"] == "arm")
+    arm_s = (t_arm - datetime.fromisoformat(rec["start_time"])).total_seconds()
+    fes_trial = trials["items"][1]
+    assert fes_trial["start_s"] - 0.5 < arm_s < fes_trial["start_s"] + 0.5, (arm_s, fes_trial)
     report = client.get(f"{API}/reports/{out['reports'][0]['report_id']}", headers=viewer.headers)
     assert report.json()["result"]["dominant"]["peak_frequency_hz"] == pytest.approx(5.0, abs=0.8)
     assert client.get(f"{API}/live/sessions/{sid}", headers=viewer.headers).status_code == 404
