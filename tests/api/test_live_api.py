@@ -163,7 +163,7 @@ def test_closed_loop_session_end_to_end(
     assert {e["frequency_hz"] for e in events["items"]} == {30.0}
     # placed in the recording (docs/live.md): FES was enabled just after the FES trial began
     # (8.18 against 8.17 s in one run; the trial's time counts samples, `at` the wall clock:
-    # 0.5 s of slack for a loaded machine's lag; time_s, from the session start, is seconds more)
+    # 0.5 s of slack for a loaded machine's lag; time_s counts from the session's start instead)
     t_arm = min(datetime.fromisoformat(e["at"]) for e in events["items"] if e["kind"] == "arm")
     arm_s = (t_arm - datetime.fromisoformat(rec["start_time"])).total_seconds()
     fes_trial = trials["items"][1]
