@@ -76,3 +76,22 @@ def test_recommendation_needs_a_build_and_a_writer(
         headers=clinician.headers,
     )
     assert r.status_code == 404
+
+
+def test_the_api_accepts_the_models_own_ranges(client: TestClient, clinician: Actor) -> None:
+    # before, the API refused what the model and the CLI accept (over 250 kg or 2.3 m, more
+    # than 8 TMDs, a mass ratio over 0.1): one place, tremorlab.biomech, says the ranges now
+    report_id = _report(client, clinician)
+    url = f"{API}/reports/{report_id}/tmd-recommendations"
+    edge = {"body_mass_kg": 300, "height_m": 2.5, "n": 10, "mass_ratio": 0.2, "position": 1.0}
+    r = client.post(url, json=edge, headers=clinician.headers)
+    assert r.status_code == 201, r.text
+    assert len(r.json()["result"]["tmds"]) == 10
+    for field, value, said in (
+        ("body_mass_kg", 300.5, "300"),
+        ("height_m", 0.99, "1"),
+        ("n", 11, "10"),
+        ("mass_ratio", 0.21, "0.2"),
+    ):
+        r = client.post(url, json={**edge, field: value}, headers=clinician.headers)
+        assert r.status_code == 422 and field in r.text and said in r.text, r.text

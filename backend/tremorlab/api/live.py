@@ -531,7 +531,8 @@ def _store_trial_end(db: Session, running: _Running, mark: TrialMark, actor: Use
         store_sessions.update_trial(db, actor=actor, trial=trial, changes={"end_s": end_s})
 
 
-_DEFAULT_STIMULATION_HZ = PatientConfig.__dataclass_fields__["frequency_hz"].default
+_DEFAULT_STIMULATION_HZ = PatientConfig().frequency_hz
+
 
 def _stimulation_samples(
     records: Sequence[SafetyRecord], header: JournalHeader

@@ -27,7 +27,9 @@ from typing import Literal
 from tremorlab.errors import AnalysisError
 
 __all__ = [
+    "BODY_MASS_RANGE_KG",
     "DE_LEVA_1996",
+    "HEIGHT_RANGE_M",
     "PAPER_ARM",
     "WINTER_2009",
     "ArmSegments",
@@ -166,11 +168,18 @@ DE_LEVA_1996: dict[Sex, dict[str, SegmentFractions]] = {
 DE_LEVA_STATURE_M: dict[Sex, float] = {"male": 1.741, "female": 1.735}
 
 
+BODY_MASS_RANGE_KG = (20.0, 300.0)
+"""The body masses the segment tables are scaled to (the API and the CLI accept these)."""
+HEIGHT_RANGE_M = (1.0, 2.5)
+"""The heights the segment tables are scaled to."""
+
+
 def _check_person(body_mass_kg: float, height_m: float) -> None:
-    if not (math.isfinite(body_mass_kg) and 20.0 <= body_mass_kg <= 300.0):
-        raise AnalysisError(f"expected a body mass of 20-300 kg, found {body_mass_kg!r}")
-    if not (math.isfinite(height_m) and 1.0 <= height_m <= 2.5):
-        raise AnalysisError(f"expected a height of 1.0-2.5 m, found {height_m!r}")
+    (m_lo, m_hi), (h_lo, h_hi) = BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
+    if not (math.isfinite(body_mass_kg) and m_lo <= body_mass_kg <= m_hi):
+        raise AnalysisError(f"expected a body mass of {m_lo:g}-{m_hi:g} kg, found {body_mass_kg!r}")
+    if not (math.isfinite(height_m) and h_lo <= height_m <= h_hi):
+        raise AnalysisError(f"expected a height of {h_lo:.1f}-{h_hi:.1f} m, found {height_m!r}")
 
 
 def arm_from_table(

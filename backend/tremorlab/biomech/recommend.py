@@ -37,6 +37,8 @@ from tremorlab.biomech.tmd import couple
 from tremorlab.errors import AnalysisError
 
 __all__ = [
+    "MAX_MASS_RATIO",
+    "MAX_TMDS",
     "SENSITIVITY_OFFSET_HZ",
     "ArmModelName",
     "Segment",
@@ -51,6 +53,8 @@ Segment = Literal["forearm", "palm"]
 TableName = Literal["winter", "de_leva"]
 SENSITIVITY_OFFSET_HZ = 0.5
 MAX_TMDS = 10
+MAX_MASS_RATIO = 0.2
+"""The largest total TMD mass as a share of the arm's (the API and the CLI accept up to it)."""
 
 
 @dataclass(frozen=True)
@@ -106,8 +110,10 @@ def build_arm(
 def _check_layout(n: int, mass_ratio: float, segment: str, position: float) -> None:
     if not (isinstance(n, int) and 1 <= n <= MAX_TMDS):
         raise AnalysisError(f"expected 1-{MAX_TMDS} TMDs, found {n!r}")
-    if not (math.isfinite(mass_ratio) and 0 < mass_ratio <= 0.2):
-        raise AnalysisError(f"expected a total mass ratio in (0, 0.2], found {mass_ratio!r}")
+    if not (math.isfinite(mass_ratio) and 0 < mass_ratio <= MAX_MASS_RATIO):
+        raise AnalysisError(
+            f"expected a total mass ratio in (0, {MAX_MASS_RATIO:g}], found {mass_ratio!r}"
+        )
     if segment not in ("forearm", "palm"):
         raise AnalysisError(f"expected segment 'forearm' or 'palm', found {segment!r}")
     if not (math.isfinite(position) and 0 < position <= 1):

@@ -6,10 +6,11 @@ one JSON line per :class:`~tremorlab.fes.safety.SafetyRecord` in
 ``<recordings>/live/<session id>.stimulation.jsonl``, after a first line, the
 :class:`JournalHeader`: the session's clock at its start (monotonic s, and the UTC instant it
 stands for) and the stimulation frequency, so that a journal read back gives each change its
-time from the session start, its UTC instant and its frequency. Records are queued in memory by the safety
-layer (O(1), under the stimulator's lock: nothing slows a stop) and written by the session's
-recorder thread every 0.1 s, fsynced at least every 0.5 s, as the recording is: a crash loses at
-most the last moments. A torn last line (a writer killed mid-line) is skipped when read back.
+time from the session start, its UTC instant and its frequency. Records are queued in memory
+by the safety layer (O(1), under the stimulator's lock: nothing slows a stop) and written by the
+session's recorder thread every 0.1 s, fsynced at least every 0.5 s, as the recording is: a
+crash loses at most the last moments. A torn last line (a writer killed mid-line) is skipped
+when read back.
 """
 
 import json

@@ -22,6 +22,11 @@ interface Form {
   position_pct: string;
 }
 
+/** The API's ranges, the model's own (tremorlab.biomech: anthropometry's BODY_MASS_RANGE_KG and
+ * HEIGHT_RANGE_M, recommend's MAX_TMDS and MAX_MASS_RATIO; tests/api/test_tmd_api.py checks the
+ * API accepts these edges). */
+export const TMD_LIMITS = { massKg: [20, 300], heightM: [1.0, 2.5], maxN: 10, maxMassRatio: 0.2 } as const;
+
 /** The request of a form (percentages to fractions); a sentence for the first bad field. */
 export function tmdRequest(f: Form): TmdRequest | string {
   const n = Number(f.n);
@@ -29,11 +34,12 @@ export function tmdRequest(f: Form): TmdRequest | string {
   const height = f.height_m.trim() ? Number(f.height_m) : undefined;
   const ratio = Number(f.mass_ratio_pct) / 100;
   const position = Number(f.position_pct) / 100;
-  if (mass !== undefined && !(mass > 20 && mass <= 250)) return "Body mass must be between 20 and 250 kg.";
-  if (height !== undefined && !(height > 1 && height <= 2.3)) return "Height must be between 1.0 and 2.3 m.";
-  if (!(Number.isInteger(n) && n >= 1 && n <= 8)) return "The number of TMDs must be a whole number from 1 to 8.";
-  if (!(ratio > 0 && ratio <= 0.1)) return "The mass ratio must be more than 0% and at most 10% of the arm.";
-  if (!(position >= 0.05 && position <= 1)) return "The position must be 5–100% of the segment's length.";
+  const { massKg, heightM, maxN, maxMassRatio } = TMD_LIMITS;
+  if (mass !== undefined && !(mass >= massKg[0] && mass <= massKg[1])) return `Body mass must be between ${massKg[0]} and ${massKg[1]} kg.`;
+  if (height !== undefined && !(height >= heightM[0] && height <= heightM[1])) return `Height must be between ${heightM[0].toFixed(1)} and ${heightM[1].toFixed(1)} m.`;
+  if (!(Number.isInteger(n) && n >= 1 && n <= maxN)) return `The number of TMDs must be a whole number from 1 to ${maxN}.`;
+  if (!(ratio > 0 && ratio <= maxMassRatio)) return `The mass ratio must be more than 0% and at most ${100 * maxMassRatio}% of the arm.`;
+  if (!(position > 0 && position <= 1)) return "The position must be more than 0% and at most 100% of the segment's length.";
   return { body_mass_kg: mass, height_m: height, n, mass_ratio: ratio, segment: f.segment, position };
 }
 
@@ -245,7 +251,7 @@ export function TmdPage({ reportId, user }: { reportId: number; user: User }) {
             </div>
             <div class="field">
               <label for="tmd-n">Number of TMDs</label>
-              <input id="tmd-n" type="number" min={1} max={8} step={1} value={form.n} onInput={set("n")} />
+              <input id="tmd-n" type="number" min={1} max={TMD_LIMITS.maxN} step={1} value={form.n} onInput={set("n")} />
             </div>
             <div class="field">
               <label for="tmd-ratio">TMD mass (% of the arm)</label>

@@ -26,6 +26,8 @@ from tremorlab.api.schemas import (
     TmdRecommendationPublic,
 )
 from tremorlab.api.schemas.common import MAX_ID
+from tremorlab.biomech.anthropometry import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
+from tremorlab.biomech.recommend import MAX_MASS_RATIO, MAX_TMDS, recommend_from_report
 from tremorlab.errors import AnalysisError
 from tremorlab.store import deletion, events, reports
 from tremorlab.store.models import Patient, Recording
@@ -144,12 +146,17 @@ class TmdRequest(BaseModel):
     """What to optimise; the patient's body mass and height are taken from the patient record
     when not given."""
 
-    body_mass_kg: float | None = Field(default=None, gt=20, le=250)
-    height_m: float | None = Field(default=None, gt=1.0, le=2.3)
-    n: int = Field(default=3, ge=1, le=8, description="number of TMDs")
-    mass_ratio: float = Field(default=0.02, gt=0, le=0.1, description="total TMD mass / arm mass")
+    # the model's own ranges (tremorlab.biomech), as the CLI's: one place says them
+    body_mass_kg: float | None = Field(
+        default=None, ge=BODY_MASS_RANGE_KG[0], le=BODY_MASS_RANGE_KG[1]
+    )
+    height_m: float | None = Field(default=None, ge=HEIGHT_RANGE_M[0], le=HEIGHT_RANGE_M[1])
+    n: int = Field(default=3, ge=1, le=MAX_TMDS, description="number of TMDs")
+    mass_ratio: float = Field(
+        default=0.02, gt=0, le=MAX_MASS_RATIO, description="total TMD mass / arm mass"
+    )
     segment: Literal["forearm", "palm"] = "palm"
-    position: float = Field(default=0.45, ge=0.05, le=1.0, description="fraction of the segment")
+    position: float = Field(default=0.45, gt=0, le=1.0, description="fraction of the segment")
 
 
 @router.post(
@@ -166,8 +173,6 @@ def create_tmd_recommendation(
     settings: SettingsDep,
     user: WriterUser,
 ) -> TmdRecommendationPublic:
-    from tremorlab.biomech.recommend import recommend_from_report
-
     report = reports.get_report(db, report_id)
     recording = db.get(Recording, report.recording_id)
     patient = db.get(Patient, recording.patient_id) if recording and recording.patient_id else None
