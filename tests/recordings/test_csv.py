@@ -60,6 +60,17 @@ def test_round_trip_keeps_units_and_values(tmp_path: Path) -> None:
         ("time_s,acc_x[g]\n0,1\n0.01,2\n0.01,3\n", "duplicated time 0.01 s at lines 3 and 4"),
         ("time_s,acc_x[g]\n0,1\n0.02,2\n0.01,3\n", "time goes backwards at line 4"),
         ("time_s,acc_x[g]\n0,1\n0.01,2\n0.02,x\n", "holds 'x' where a number was expected"),
+        # beyond float64: before, pandas' "cannot safely convert passed user dtype of float64
+        # for object dtyped data in column 1"; a missing-value word before it is not blamed
+        (
+            "time_s,acc_x[g]\n0,1\n0.01,NA\n0.02,-1e400\n",
+            "line 4 holds '-1e400', beyond the range of a 64-bit number",
+        ),
+        # a number in range that overflows in SI: before, "1 NaN or infinite samples"
+        (
+            "time_s,acc_x[g]\n0,1\n0.01,1e308\n0.02,3\n",
+            "acc_x holds 1e\\+308 g at sample 1 \\(0.010 s\\), too large to convert to m/s²",
+        ),
         ("time_s,acc_x[g]\n0,1\n0.01,2,5\n", "line 3 has 3 fields where the header has 2"),
         # too few: before, padded with NaN and read
         ("time_s,acc_x[g],acc_y[g]\n0,1,2\n0.01,2\n", "line 3 has 2 fields where the header has 3"),

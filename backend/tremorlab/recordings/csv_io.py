@@ -16,6 +16,7 @@ The convention (also in docs/formats.md)::
 """
 
 import io
+import math
 import re
 from datetime import datetime
 from pathlib import Path
@@ -126,7 +127,7 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
             on_bad_lines="error",
         )
     except (ValueError, pd.errors.ParserError) as err:
-        raise RecordingError(_explain_parse_error(path.name, err, lines_before)) from None
+        raise RecordingError(_explain_parse_error(path.name, err, lines_before, body)) from None
     # pandas pads a row with too few fields with NaN (one with too many is its error above);
     # the commas tell: every row has n_cols - 1 of them (a full scan only when they do not add
     # up, or when comments make the count unreliable)
@@ -178,6 +179,41 @@ def _float_or_none(value: Any) -> float | None:
         raise RecordingError(f"'# fs_hz: {excerpt(str(value))}' is not a number of Hz") from None
 
 
+def _overflows(field: str) -> bool:
+    """``field`` is a finite decimal number that float64 cannot hold (``1e400``)."""
+    try:
+        value = float(field)
+    except ValueError:
+        return False
+    return math.isinf(value) and "inf" not in field.lower()
+
+
+def _first_unreadable(body: str, column: int) -> tuple[int, str] | None:
+    """The first data line (1-based in ``body``) whose field ``column`` overflows float64,
+    with that field; else the first that is no number at all (pandas' missing-value words,
+    which it reads as NaN, aside); None if neither is found."""
+    other: tuple[int, str] | None = None
+    for k, line in enumerate(body.splitlines(), start=1):
+        fields = line.split("#", 1)[0].split(",")
+        field = fields[column].strip() if column < len(fields) else ""
+        if not field or field in _NA_WORDS:
+            continue
+        if _overflows(field):
+            return k, field
+        if other is None:
+            try:
+                float(field)
+            except ValueError:
+                other = k, field
+    return other
+
+
+# what pandas.read_csv reads as NaN by default (those with a '#' are comments here)
+_NA_WORDS = frozenset(
+    {"-NaN", "-nan", "<NA>", "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null"}
+)
+
+
 def _parse_start(value: Any) -> datetime | None:
     if not value:
         return None
@@ -189,8 +225,18 @@ def _parse_start(value: Any) -> datetime | None:
         ) from None
 
 
-def _explain_parse_error(name: str, err: Exception, lines_before: int) -> str:
+def _explain_parse_error(name: str, err: Exception, lines_before: int, body: str) -> str:
     msg = str(err)
+    m = re.search(r"object dtyped data in column (\d+)", msg)
+    if m:  # pandas read a field as text: a number beyond float64's range, such as 1e400
+        found = _first_unreadable(body, int(m.group(1)))
+        if found is not None:
+            k, field = found
+            return f"{name} line {lines_before + k} holds '{excerpt(field)}', " + (
+                "beyond the range of a 64-bit number (about ±1.8e308)"
+                if _overflows(field)
+                else "where a number was expected"
+            )
     m = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", msg)
     if m:
         line = int(m.group(2)) + lines_before

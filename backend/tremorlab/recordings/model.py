@@ -145,13 +145,26 @@ class Recording:
         metadata: Mapping[str, Any] | None = None,
     ) -> "Recording":
         """A recording from samples in each channel's file unit (converted to SI here)."""
-        arr = np.array(values, dtype=np.float64, copy=True)
+        arr = np.asarray(values, dtype=np.float64)  # copied below: SI, or as it is
         if arr.ndim == 1:
             arr = arr[:, None]
         if arr.ndim == 2 and arr.shape[1] == len(channels):
-            # a value near the float64 limit may overflow to inf in SI: check_finite refuses it
             with np.errstate(over="ignore"):
-                arr *= np.array([c.to_si for c in channels])
+                si = arr * np.array([c.to_si for c in channels])
+            # a value near the float64 limit overflows in SI (1e308 g is inf in m/s²): said as
+            # such, not as an infinite sample that the file does not hold
+            over = np.isfinite(arr) & ~np.isfinite(si)
+            if over.any():
+                k, i = (int(v) for v in np.argwhere(over)[0])
+                c = channels[i]
+                raise RecordingError(
+                    f"{c.name} holds {arr[k, i]:g} {c.unit} at sample {k} "
+                    f"({k / float(fs_hz):.3f} s), too large to convert to {c.si_unit} "
+                    f"({int(over.sum())} such sample{'s' if over.sum() > 1 else ''})"
+                )
+            arr = si
+        else:
+            arr = arr.copy()  # the constructor says why it is refused
         return cls(arr, float(fs_hz), tuple(channels), start_time, dict(metadata or {}))
 
     # --- views --------------------------------------------------------------------------------
