@@ -110,6 +110,24 @@ class Settings(BaseSettings):
             "glibc.malloc.arena_max tunable in the environment wins."
         ),
     )
+    fes_max_current_ma: float | None = Field(
+        default=None,
+        gt=0,
+        description=(
+            "The site's ceiling on a stimulation channel's current, mA, below the device's own "
+            "(a clinical policy; unset: the device's limit, 130 mA on a RehaStim 2). A live "
+            "session whose patient configuration asks more is refused in one sentence."
+        ),
+    )
+    fes_max_charge_per_phase_uc: float | None = Field(
+        default=None,
+        gt=0,
+        description=(
+            "The site's ceiling on the charge of one pulse phase, µC (mA × µs / 1000; unset: "
+            "none below the device's). The safety layer shortens every pulse to respect it; a "
+            "patient configuration whose shortest pulse would carry more is refused."
+        ),
+    )
     max_live_sessions: int = Field(
         default=16,
         ge=1,

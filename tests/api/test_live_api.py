@@ -260,3 +260,43 @@ def test_an_attenuation_figure_says_what_contaminates_it() -> None:
         "stimulation was on for 20 % of baseline trial 1",
         "stimulation was on for only 50 % of trial 2",
     ]
+
+
+def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Actor) -> None:
+    # TREMORLAB_FES_MAX_CURRENT_MA and _CHARGE_PER_PHASE_UC: a patient above them is refused
+    # before anything is stored or opened; under them, the session process's safety layer caps
+    # every pulse (20 mA × 300 µs would be 6 µC)
+    settings = make_settings(store, fes_max_current_ma=19.0, fes_max_charge_per_phase_uc=4.0)
+    with TestClient(create_app(settings, store=store)) as client:
+        pid = _patient(client, clinician)
+        start = {"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 100}}
+        r = client.post(
+            f"{API}/live/sessions", json={**start, "fes": FAST_FES}, headers=clinician.headers
+        )
+        assert r.status_code == 422
+        assert r.json()["detail"] == (
+            "channel 1: 20 mA is above this site's ceiling of 19 mA (TREMORLAB_FES_MAX_CURRENT_MA)"
+        )
+        assert client.get(f"{API}/sessions", headers=clinician.headers).json()["total"] == 0
+        fes = {**FAST_FES, "current_ma": [19, 19]}
+        r = client.post(
+            f"{API}/live/sessions", json={**start, "fes": fes}, headers=clinician.headers
+        )
+        assert r.status_code == 201, r.text
+        sid = r.json()["session_id"]
+        try:
+            _wait(client, sid, clinician, lambda s: s["tracking"], 10)
+            r = client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=clinician.headers)
+            assert r.status_code == 200, r.text
+            _wait(client, sid, clinician, lambda s: s["fes"]["controller"] == "stimulating", 15)
+            time.sleep(3.0)
+        finally:
+            client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
+        events = client.get(
+            f"{API}/sessions/{sid}/stimulation-events",
+            params={"limit": 500},
+            headers=clinician.headers,
+        ).json()["items"]
+        on = [e for e in events if e["current_ma"] > 0]
+        assert max(e["charge_uc"] for e in on) <= 4.0
+        assert max(e["pulse_width_us"] for e in on) == 210.0  # 4 µC / 19 mA, to the device's µs

@@ -15,8 +15,10 @@ from tremorlab.fes import (
     SafetyConfig,
     SafetyLayer,
     SafetyState,
+    SiteLimits,
     StimulationCommand,
 )
+from tremorlab.fes.stimulation import MuscleChannel
 
 LIMITS = (ChannelLimits(1, 25.0, 400.0), ChannelLimits(2, 20.0, 300.0))
 DT = 0.02
@@ -366,3 +368,31 @@ def test_for_patient_uses_the_patient_currents_and_comfort_limits() -> None:
         (2, 20.0, 400.0),
     ]
     assert cfg.stale_after_s == 0.150 and cfg.max_stimulation_s == 2400.0
+
+
+def test_a_sites_ceilings_refuse_a_patient_above_them_and_cap_every_pulse() -> None:
+    patient = PatientConfig(
+        flexor=MuscleChannel(1, 20.0, 100.0, 300.0), extensor=MuscleChannel(2, 18.0, 100.0, 300.0)
+    )
+    with pytest.raises(ConfigError, match="channel 1: 20 mA is above this site's ceiling of 19"):
+        SafetyConfig.for_patient(patient, site=SiteLimits(max_current_ma=19.0))
+    # 100 µs at 20 mA is 2 µC: the patient's comfort range cannot be kept under 1.5 µC
+    with pytest.raises(ConfigError, match="100 µs at 20 mA, carries 2 µC, above this site's"):
+        SafetyConfig.for_patient(patient, site=SiteLimits(max_charge_per_phase_uc=1.5))
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ConfigError, match="must be a positive number"):
+            SiteLimits(max_current_ma=bad)
+    cfg = SafetyConfig.for_patient(
+        patient, site=SiteLimits(max_current_ma=20.0, max_charge_per_phase_uc=4.0), ramp_s=0.0
+    )
+    assert [c.max_charge_per_phase_uc for c in cfg.channels] == [4.0, 4.0]
+    clock = Clock()
+    safety = SafetyLayer(RecordingStimulator(clock), cfg, clock=clock)
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 300), (18, 300)), 2.0)  # eq. 8's PW_max on both
+    flexor, extensor = safety.applied.for_channel(1), safety.applied.for_channel(2)
+    assert (flexor.current_ma, flexor.pulse_width_us) == (20.0, 200.0)  # 4 µC / 20 mA
+    assert (extensor.current_ma, extensor.pulse_width_us) == (18.0, 222.0)  # 4 µC / 18 mA
+    assert max(q for r in safety.log for q in r.charge_per_phase_uc) <= 4.0
+    # without a site: the device's limits only, the patient's pulse widths
+    assert SafetyConfig.for_patient(patient).channels[0].max_charge_per_phase_uc is None

@@ -27,9 +27,9 @@ from sqlalchemy.orm import Session
 
 from tremorlab.api import reporting
 from tremorlab.config import Settings
-from tremorlab.errors import RecordingError, TremorLabError
+from tremorlab.errors import ConfigError, RecordingError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
-from tremorlab.fes.safety import SafetyRecord
+from tremorlab.fes.safety import SafetyConfig, SafetyRecord, SiteLimits
 from tremorlab.live.hub import Hub, Subscription
 from tremorlab.live.journal import JournalHeader, journal_path, read_journal
 from tremorlab.live.process import ProcessSession
@@ -262,6 +262,15 @@ class LiveManager:
         DeviceError
             The source or stimulator cannot be opened; nothing is left behind.
         """
+        site = SiteLimits(
+            self.settings.fes_max_current_ma, self.settings.fes_max_charge_per_phase_uc
+        )
+        if fes is not None:  # the site's ceilings, before anything is stored or opened
+            try:
+                SafetyConfig.for_patient(fes, site=site)
+            except ConfigError as err:
+                setting = "CHARGE_PER_PHASE_UC" if "µC" in str(err) else "CURRENT_MA"
+                raise ConfigError(f"{err} (TREMORLAB_FES_MAX_{setting})") from None
         with self._lock:
             if len(self._running) >= self.settings.max_live_sessions:
                 raise ConflictError(
@@ -289,6 +298,7 @@ class LiveManager:
             channel=channel,
             fes=fes,
             realtime_priority=self.reader_priority,
+            site_limits=site,
         )
         hub = Hub(self.loop)
         session: AnySession

@@ -52,6 +52,7 @@ from tremorlab.fes.safety import (
     SafetyLayer,
     SafetyRecord,
     SafetyState,
+    SiteLimits,
 )
 from tremorlab.fes.stimulation import (
     ActivationMapping,
@@ -83,6 +84,7 @@ __all__ = [
     "SafetyLayer",
     "SafetyRecord",
     "SafetyState",
+    "SiteLimits",
     "StiffnessController",
     "StimulationCommand",
     "WristParams",

@@ -128,7 +128,9 @@ def run_trial(
         controller = StiffnessController(patient)
         stim = SimulatedStimulator(target, patient.mapping, clock=lambda: now[0])
         safety = SafetyLayer(
-            stim, SafetyConfig.for_patient(patient, **(safety_options or {})), clock=lambda: now[0]
+            stim,
+            SafetyConfig.for_patient(patient, site=None, **(safety_options or {})),
+            clock=lambda: now[0],
         )
         safety.arm(reason="simulated trial")
     w = 2 * math.pi * setup.tremor_frequency_hz

@@ -54,6 +54,7 @@ __all__ = [
     "SafetyLayer",
     "SafetyRecord",
     "SafetyState",
+    "SiteLimits",
 ]
 
 log = logging.getLogger("tremorlab.fes.safety")
@@ -95,6 +96,29 @@ class ChannelLimits:
 
 
 @dataclass(frozen=True, slots=True)
+class SiteLimits:
+    """A site's own ceilings on stimulation, below the device's: a clinical policy (None: the
+    device's own limits only). A patient configuration above them is refused
+    (:meth:`SafetyConfig.for_patient`); the charge ceiling also caps every pulse (its width is
+    shortened to respect it, as :class:`ChannelLimits` ``max_charge_per_phase_uc``).
+
+    Attributes
+    ----------
+    max_current_ma : float or None, mA
+    max_charge_per_phase_uc : float or None, µC (mA × µs / 1000)
+    """
+
+    max_current_ma: float | None = None
+    max_charge_per_phase_uc: float | None = None
+
+    def __post_init__(self) -> None:
+        for name, unit in (("max_current_ma", "mA"), ("max_charge_per_phase_uc", "µC")):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"the site's {name} must be a positive number of {unit}")
+
+
+@dataclass(frozen=True, slots=True)
 class SafetyConfig:
     """Limits and timings of the safety layer (seconds, mA, µs)."""
 
@@ -110,12 +134,38 @@ class SafetyConfig:
     log_size: int = 200_000
 
     @classmethod
-    def for_patient(cls, patient: PatientConfig, **options: float) -> "SafetyConfig":
-        """Limits at the patient's own currents and comfort pulse widths (eq. 8's PW_max)."""
+    def for_patient(
+        cls, patient: PatientConfig, *, site: SiteLimits | None = None, **options: float
+    ) -> "SafetyConfig":
+        """Limits at the patient's own currents and comfort pulse widths (eq. 8's PW_max),
+        under the ``site``'s ceilings.
+
+        Raises
+        ------
+        ConfigError
+            A patient's current is above the site's ceiling, or the shortest pulse of its
+            comfort range (``pw_min_us`` at its current) carries more charge than the site's
+            ceiling allows.
+        """
+        site = site or SiteLimits()
+        cap = site.max_charge_per_phase_uc
+        for m in (patient.flexor, patient.extensor):
+            if site.max_current_ma is not None and m.current_ma > site.max_current_ma:
+                raise ConfigError(
+                    f"channel {m.channel}: {m.current_ma:g} mA is above this site's ceiling of "
+                    f"{site.max_current_ma:g} mA"
+                )
+            charge_uc = m.current_ma * m.pw_min_us / 1000.0
+            if cap is not None and charge_uc > cap:
+                raise ConfigError(
+                    f"channel {m.channel}: its shortest pulse, {m.pw_min_us:g} µs at "
+                    f"{m.current_ma:g} mA, carries {charge_uc:g} µC, above this site's ceiling "
+                    f"of {cap:g} µC per phase"
+                )
         limits = tuple(
             sorted(
                 (
-                    ChannelLimits(m.channel, m.current_ma, m.pw_max_us)
+                    ChannelLimits(m.channel, m.current_ma, m.pw_max_us, max_charge_per_phase_uc=cap)
                     for m in (patient.flexor, patient.extensor)
                 ),
                 key=lambda c: c.channel,

@@ -24,7 +24,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
@@ -35,7 +35,7 @@ from tremorlab.devices.frames import Frame
 from tremorlab.devices.serial_source import StateChange
 from tremorlab.errors import ConfigError, DeviceError, TremorLabError
 from tremorlab.fes.controller import PatientConfig, StiffnessController
-from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyRecord, SafetyState
+from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyRecord, SafetyState, SiteLimits
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.live.hub import Publisher
 from tremorlab.live.journal import JournalHeader, StimulationJournal, journal_path
@@ -73,6 +73,7 @@ class LiveConfig:
     realtime_priority : int, SCHED_FIFO priority of the reader (frame -> tracker -> controller
         -> safety step), 1-97, with the stop paths (safety monitor, e-stop thread) one above;
         0: the normal scheduler (:mod:`tremorlab.scheduling`)
+    site_limits : SiteLimits, the site's ceilings on current and charge (the safety layer's)
     """
 
     source: SourceSpec
@@ -86,6 +87,7 @@ class LiveConfig:
     source_stale_s: float = 0.25
     trial_settle_s: float = 2.0
     realtime_priority: int = 0
+    site_limits: SiteLimits = field(default_factory=SiteLimits)
 
     @property
     def stop_path_priority(self) -> int:
@@ -303,7 +305,7 @@ class LiveSession:
             if c.fes is not None and self._sources.stimulator is not None:
                 self._controller = StiffnessController(c.fes)
                 # the log on disk as it happens, so that a crash does not take it along
-                safety_config = SafetyConfig.for_patient(c.fes)
+                safety_config = SafetyConfig.for_patient(c.fes, site=c.site_limits)
                 self._journal = StimulationJournal(
                     journal_path(c.recording_path),
                     JournalHeader(
