@@ -3,6 +3,7 @@
 import io
 import json
 import struct
+import warnings
 import zipfile
 import zlib
 from pathlib import Path
@@ -13,6 +14,7 @@ import pytest
 from tests.conftest import PARADIGMA
 from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings import Channel, NativeWriter, Recording, read_recording
+from tremorlab.recordings.model import SIOverflowError
 from tremorlab.recordings.native import NATIVE_MAGIC
 from tremorlab.store.recordings import clean_original_name
 
@@ -35,11 +37,17 @@ def test_a_csv_header_with_a_carriage_return_is_refused_in_one_line(tmp_path: Pa
     )
 
 
-def test_values_that_overflow_in_si_are_left_for_check_finite() -> None:
-    rec = Recording.from_display_units(np.array([[1e308], [1.0]]), 100.0, [Channel.parse("a", "g")])
-    assert np.isinf(rec.samples[0, 0])  # no RuntimeWarning raised on the way
-    with pytest.raises(RecordingError, match="infinite"):
-        rec.check_finite()
+def test_values_that_overflow_in_si_are_refused_as_such() -> None:
+    # before, left as inf for check_finite, which called them "infinite": the file held 1e308
+    values = np.array([[1.0], [1e308], [-1e308]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no RuntimeWarning raised on the way
+        with pytest.raises(SIOverflowError) as err:
+            Recording.from_display_units(values, 100.0, [Channel.parse("a", "g")])
+    assert str(err.value) == (
+        "sample 1 (0.010 s) holds 1e+308 g in a, too large to convert to m/s² (2 such samples)"
+    )
+    assert isinstance(err.value, RecordingError) and err.value.sample == 1
 
 
 def _zip_of_paradigma() -> bytes:

@@ -59,7 +59,10 @@ def test_round_trip_keeps_units_and_values(tmp_path: Path) -> None:
         ("time_s,acc_x[furlong]\n0,1\n", "column 2 'acc_x\\[furlong\\]': unknown unit 'furlong'"),
         ("time_s,acc_x[g]\n0,1\n0.01,2\n0.01,3\n", "duplicated time 0.01 s at lines 3 and 4"),
         ("time_s,acc_x[g]\n0,1\n0.02,2\n0.01,3\n", "time goes backwards at line 4"),
-        ("time_s,acc_x[g]\n0,1\n0.01,2\n0.02,x\n", "holds 'x' where a number was expected"),
+        (
+            "time_s,acc_x[g]\n0,1\n0.01,2\n0.02,x\n",
+            "rec.csv line 4 holds 'x' where a number was expected",
+        ),
         # beyond float64: before, pandas' "cannot safely convert passed user dtype of float64
         # for object dtyped data in column 1"; a missing-value word before it is not blamed
         (
@@ -69,7 +72,7 @@ def test_round_trip_keeps_units_and_values(tmp_path: Path) -> None:
         # a number in range that overflows in SI: before, "1 NaN or infinite samples"
         (
             "time_s,acc_x[g]\n0,1\n0.01,1e308\n0.02,3\n",
-            "acc_x holds 1e\\+308 g at sample 1 \\(0.010 s\\), too large to convert to m/s²",
+            "line 3 holds 1e\\+308 g in acc_x, too large to convert to m/s²",
         ),
         ("time_s,acc_x[g]\n0,1\n0.01,2,5\n", "line 3 has 3 fields where the header has 2"),
         # too few: before, padded with NaN and read

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from tremorlab.errors import RecordingError, excerpt
-from tremorlab.recordings.model import Channel, Recording
+from tremorlab.recordings.model import Channel, Recording, SIOverflowError
 from tremorlab.recordings.timebase import rate_from_times
 
 __all__ = ["read_csv", "write_csv"]
@@ -165,9 +165,14 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         rate = float(chosen)
         data = values
     start = _parse_start(metadata.get("start_time"))
-    return Recording.from_display_units(
-        data, rate, channels, start_time=start, metadata={"format": "csv", **metadata}
-    )
+    try:
+        return Recording.from_display_units(
+            data, rate, channels, start_time=start, metadata={"format": "csv", **metadata}
+        )
+    except SIOverflowError as err:  # its data row, as a line of the file
+        raise RecordingError(
+            f"{path.name} line {lines_before + 1 + err.sample} holds {err.what}"
+        ) from None
 
 
 def _float_or_none(value: Any) -> float | None:
@@ -243,7 +248,16 @@ def _explain_parse_error(name: str, err: Exception, lines_before: int, body: str
         return f"{name} line {line} has {m.group(3)} fields where the header has {m.group(1)}"
     m = re.search(r"could not convert string to float: '([^']*)'", msg)
     if m:
-        return f"{name} holds '{excerpt(m.group(1))}' where a number was expected"
+        bad = m.group(1)
+        where = next(
+            (
+                f" line {lines_before + k}"
+                for k, line in enumerate(body.splitlines(), start=1)
+                if bad.strip() in (f.strip() for f in line.split("#", 1)[0].split(","))
+            ),
+            "",
+        )
+        return f"{name}{where} holds '{excerpt(bad)}' where a number was expected"
     return f"{name} could not be read as CSV numbers: {excerpt(msg or repr(err), 200)}"
 
 

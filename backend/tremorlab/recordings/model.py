@@ -12,7 +12,7 @@ import numpy.typing as npt
 from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings.units import CHANNEL_KINDS, ChannelKind, UnitSpec, lookup_unit
 
-__all__ = ["Channel", "FloatArray", "Recording", "infer_kind"]
+__all__ = ["Channel", "FloatArray", "Recording", "SIOverflowError", "infer_kind"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -86,6 +86,19 @@ class Channel:
         return {"name": self.name, "unit": self.unit, "si_unit": self.si_unit, "kind": self.kind}
 
 
+class SIOverflowError(RecordingError):
+    """A finite sample too large for float64 once in SI (1e308 g is inf in m/s²); a reader with
+    line numbers says where in its own terms (:attr:`sample` from 0)."""
+
+    def __init__(self, channel: Channel, sample: int, value: float, count: int, fs_hz: float):
+        self.channel, self.sample, self.value, self.count = channel, sample, value, count
+        self.what = (
+            f"{value:g} {channel.unit} in {channel.name}, too large to convert to "
+            f"{channel.si_unit}" + (f" ({count} such samples)" if count > 1 else "")
+        )
+        super().__init__(f"sample {sample} ({sample / fs_hz:.3f} s) holds {self.what}")
+
+
 @dataclass(frozen=True, slots=True)
 class Recording:
     """A uniformly sampled multichannel recording.
@@ -156,12 +169,7 @@ class Recording:
             over = np.isfinite(arr) & ~np.isfinite(si)
             if over.any():
                 k, i = (int(v) for v in np.argwhere(over)[0])
-                c = channels[i]
-                raise RecordingError(
-                    f"{c.name} holds {arr[k, i]:g} {c.unit} at sample {k} "
-                    f"({k / float(fs_hz):.3f} s), too large to convert to {c.si_unit} "
-                    f"({int(over.sum())} such sample{'s' if over.sum() > 1 else ''})"
-                )
+                raise SIOverflowError(channels[i], k, float(arr[k, i]), int(over.sum()), fs_hz)
             arr = si
         else:
             arr = arr.copy()  # the constructor says why it is refused
