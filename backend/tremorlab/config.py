@@ -113,6 +113,7 @@ class Settings(BaseSettings):
     fes_max_current_ma: float | None = Field(
         default=None,
         gt=0,
+        allow_inf_nan=False,
         description=(
             "The site's ceiling on a stimulation channel's current, mA, below the device's own "
             "(a clinical policy; unset: the device's limit, 130 mA on a RehaStim 2). A live "
@@ -122,6 +123,7 @@ class Settings(BaseSettings):
     fes_max_charge_per_phase_uc: float | None = Field(
         default=None,
         gt=0,
+        allow_inf_nan=False,
         description=(
             "The site's ceiling on the charge of one pulse phase, µC (mA × µs / 1000; unset: "
             "none below the device's). The safety layer shortens every pulse to respect it; a "

@@ -277,6 +277,16 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
         assert r.json()["detail"] == (
             "channel 1: 20 mA is above this site's ceiling of 19 mA (TREMORLAB_FES_MAX_CURRENT_MA)"
         )
+        # 4 µC allows 210 µs at 19 mA, no longer than a shortest comfortable pulse of 250 µs
+        slow = {**FAST_FES, "current_ma": [19, 19], "pw_min_us": [250, 100]}
+        r = client.post(
+            f"{API}/live/sessions", json={**start, "fes": slow}, headers=clinician.headers
+        )
+        assert r.status_code == 422
+        assert r.json()["detail"].endswith(
+            "no longer than the shortest comfortable one (250 µs) "
+            "(TREMORLAB_FES_MAX_CHARGE_PER_PHASE_UC)"
+        )
         assert client.get(f"{API}/sessions", headers=clinician.headers).json()["total"] == 0
         fes = {**FAST_FES, "current_ma": [19, 19]}
         r = client.post(
@@ -285,7 +295,13 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
         assert r.status_code == 201, r.text
         sid = r.json()["session_id"]
         try:
-            _wait(client, sid, clinician, lambda s: s["tracking"], 10)
+            st = _wait(client, sid, clinician, lambda s: s["tracking"], 10)
+            # the patient as fitted under the ceilings: what the controller and the dashboard see
+            assert [m["pw_max_us"] for m in st["fes"]["limits"]] == [210.0, 210.0]
+            assert st["fes"]["site_limits"] == {
+                "max_current_ma": 19.0,
+                "max_charge_per_phase_uc": 4.0,
+            }
             r = client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=clinician.headers)
             assert r.status_code == 200, r.text
             _wait(client, sid, clinician, lambda s: s["fes"]["controller"] == "stimulating", 15)

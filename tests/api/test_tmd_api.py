@@ -88,10 +88,11 @@ def test_the_api_accepts_the_models_own_ranges(client: TestClient, clinician: Ac
     assert r.status_code == 201, r.text
     assert len(r.json()["result"]["tmds"]) == 10
     for field, value, said in (
-        ("body_mass_kg", 300.5, "300"),
-        ("height_m", 0.99, "1"),
-        ("n", 11, "10"),
-        ("mass_ratio", 0.21, "0.2"),
+        ("body_mass_kg", 300.5, "less than or equal to 300"),
+        ("height_m", 0.99, "greater than or equal to 1"),
+        ("n", 11, "less than or equal to 10"),
+        ("mass_ratio", 0.21, "less than or equal to 0.2"),
+        ("position", 0.0, "greater than 0"),
     ):
         r = client.post(url, json={**edge, field: value}, headers=clinician.headers)
         assert r.status_code == 422 and field in r.text and said in r.text, r.text

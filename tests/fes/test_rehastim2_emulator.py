@@ -91,7 +91,7 @@ def test_start_update_stop(emulator: ScienceMode2Emulator, device: RehaStim2, wr
 def test_the_safety_layer_drives_the_device_and_estop_reaches_it(
     emulator: ScienceMode2Emulator, device: RehaStim2
 ) -> None:
-    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT, site=None))
     safety.arm(reason="test")
     loop(safety, 1.5)  # long enough for the 1 s ramp
     assert emulator.output == safety.applied and emulator.stimulating
@@ -108,7 +108,9 @@ def test_the_safety_layer_drives_the_device_and_estop_reaches_it(
 def test_the_device_watchdog_stops_stimulation_when_our_loop_hangs(
     emulator: ScienceMode2Emulator, device: RehaStim2
 ) -> None:
-    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))  # no monitor: all is hung
+    safety = SafetyLayer(
+        device, SafetyConfig.for_patient(PATIENT, site=None)
+    )  # no monitor: all is hung
     safety.arm(reason="test")
     loop(safety, 0.5)
     assert emulator.stimulating
@@ -124,7 +126,7 @@ def test_the_device_watchdog_stops_stimulation_when_our_loop_hangs(
 def test_the_stale_data_monitor_stops_before_the_device_watchdog(
     emulator: ScienceMode2Emulator, device: RehaStim2
 ) -> None:
-    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT, site=None))
     with guarded(safety, monitor_period_s=0.02, handle_sigterm=False):
         safety.arm(reason="test")
         loop(safety, 0.5)
@@ -138,7 +140,7 @@ def test_the_stale_data_monitor_stops_before_the_device_watchdog(
 def test_a_malformed_acknowledgement_is_a_clear_error_and_a_stop(
     emulator: ScienceMode2Emulator, device: RehaStim2
 ) -> None:
-    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT, site=None))
     safety.arm(reason="test")
     loop(safety, 0.3)
     emulator.set_ack_policy(Command.START_CHANNEL_LIST_MODE, "corrupt")
@@ -153,7 +155,7 @@ def test_a_missing_acknowledgement_is_a_clear_error_and_a_stop(
     emulator: ScienceMode2Emulator,
 ) -> None:
     with RehaStim2(emulator.port, ack_timeout_s=0.2) as device:
-        safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+        safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT, site=None))
         safety.arm(reason="test")
         emulator.set_ack_policy(Command.START_CHANNEL_LIST_MODE, "drop")
         loop(safety, 0.1)
@@ -169,7 +171,7 @@ def test_when_the_device_stops_answering_its_own_watchdog_ends_the_stimulation(
     emulator: ScienceMode2Emulator,
 ) -> None:
     with RehaStim2(emulator.port, ack_timeout_s=0.2) as device:
-        safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+        safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT, site=None))
         safety.arm(reason="test")
         loop(safety, 0.5)
         assert emulator.stimulating
@@ -213,7 +215,7 @@ def test_a_stop_frame_lost_on_the_line_is_sent_again_and_ends_the_output(
         return ports[-1]
 
     with RehaStim2(emulator.port, ack_timeout_s=0.2, serial_factory=lossy) as device:
-        safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+        safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT, site=None))
         safety.arm(reason="test")
         loop(safety, 1.2)
         assert emulator.stimulating
@@ -227,7 +229,7 @@ def test_a_stop_frame_lost_on_the_line_is_sent_again_and_ends_the_output(
 def test_a_refused_command_is_a_clear_error_and_a_stop(
     emulator: ScienceMode2Emulator, device: RehaStim2
 ) -> None:
-    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT, site=None))
     safety.arm(reason="test")
     emulator.set_ack_policy(Command.START_CHANNEL_LIST_MODE, "refuse")
     loop(safety, 0.1)
@@ -238,7 +240,7 @@ def test_a_refused_command_is_a_clear_error_and_a_stop(
 def test_an_error_the_device_reports_stops_the_session(
     emulator: ScienceMode2Emulator, device: RehaStim2
 ) -> None:
-    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT))
+    safety = SafetyLayer(device, SafetyConfig.for_patient(PATIENT, site=None))
     safety.arm(reason="test")
     loop(safety, 0.3)
     emulator.report_error(-2)

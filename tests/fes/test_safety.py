@@ -15,6 +15,7 @@ from tremorlab.fes import (
     SafetyConfig,
     SafetyLayer,
     SafetyState,
+    SiteLimitError,
     SiteLimits,
     StimulationCommand,
 )
@@ -362,7 +363,7 @@ def test_invalid_requests_are_off_and_unknown_channels_ignored() -> None:
 
 
 def test_for_patient_uses_the_patient_currents_and_comfort_limits() -> None:
-    cfg = SafetyConfig.for_patient(PatientConfig())
+    cfg = SafetyConfig.for_patient(PatientConfig(), site=None)
     assert [(c.channel, c.max_current_ma, c.max_pulse_width_us) for c in cfg.channels] == [
         (1, 20.0, 400.0),
         (2, 20.0, 400.0),
@@ -374,25 +375,41 @@ def test_a_sites_ceilings_refuse_a_patient_above_them_and_cap_every_pulse() -> N
     patient = PatientConfig(
         flexor=MuscleChannel(1, 20.0, 100.0, 300.0), extensor=MuscleChannel(2, 18.0, 100.0, 300.0)
     )
-    with pytest.raises(ConfigError, match="channel 1: 20 mA is above this site's ceiling of 19"):
+    with pytest.raises(
+        SiteLimitError, match="channel 1: 20 mA is above this site's ceiling of 19"
+    ) as err:
         SafetyConfig.for_patient(patient, site=SiteLimits(max_current_ma=19.0))
-    # 100 µs at 20 mA is 2 µC: the patient's comfort range cannot be kept under 1.5 µC
-    with pytest.raises(ConfigError, match="100 µs at 20 mA, carries 2 µC, above this site's"):
-        SafetyConfig.for_patient(patient, site=SiteLimits(max_charge_per_phase_uc=1.5))
+    assert err.value.ceiling == "max_current_ma" and isinstance(err.value, ConfigError)
+    # 2 µC allows 100 µs at 20 mA: no range left above the shortest comfortable pulse
+    with pytest.raises(
+        SiteLimitError, match="allows pulses up to 100 µs at 20 mA, no longer"
+    ) as err:
+        SafetyConfig.for_patient(patient, site=SiteLimits(max_charge_per_phase_uc=2.0))
+    assert err.value.ceiling == "max_charge_per_phase_uc"
     for bad in (0.0, -1.0, math.nan, math.inf):
         with pytest.raises(ConfigError, match="must be a positive number"):
             SiteLimits(max_current_ma=bad)
-    cfg = SafetyConfig.for_patient(
-        patient, site=SiteLimits(max_current_ma=20.0, max_charge_per_phase_uc=4.0), ramp_s=0.0
-    )
-    assert [c.max_charge_per_phase_uc for c in cfg.channels] == [4.0, 4.0]
+    site = SiteLimits(max_current_ma=20.0, max_charge_per_phase_uc=4.0)
+    # eq. 8's comfort limit shortened to the ceiling, so that the controller's activation spans
+    # what is delivered (capping only the pulses left the flexor at u = 0.5 and the extensor at
+    # 0.61 for the same command); the same twice
+    fitted = site.apply(patient)
+    assert (fitted.flexor.pw_max_us, fitted.extensor.pw_max_us) == (200.0, 222.0)
+    assert site.apply(fitted) == fitted and fitted.flexor.pw_min_us == 100.0
+    cfg = SafetyConfig.for_patient(patient, site=site, ramp_s=0.0)
+    assert [(c.max_pulse_width_us, c.max_charge_per_phase_uc) for c in cfg.channels] == [
+        (200.0, 4.0),
+        (222.0, 4.0),
+    ]
     clock = Clock()
     safety = SafetyLayer(RecordingStimulator(clock), cfg, clock=clock)
     safety.arm(reason="test")
-    run(safety, clock, cmd((20, 300), (18, 300)), 2.0)  # eq. 8's PW_max on both
+    run(safety, clock, cmd((20, 300), (18, 300)), 2.0)  # eq. 8's old PW_max on both
     flexor, extensor = safety.applied.for_channel(1), safety.applied.for_channel(2)
     assert (flexor.current_ma, flexor.pulse_width_us) == (20.0, 200.0)  # 4 µC / 20 mA
     assert (extensor.current_ma, extensor.pulse_width_us) == (18.0, 222.0)  # 4 µC / 18 mA
     assert max(q for r in safety.log for q in r.charge_per_phase_uc) <= 4.0
+    assert fitted.flexor.activation(flexor) == fitted.extensor.activation(extensor) == 1.0
     # without a site: the device's limits only, the patient's pulse widths
-    assert SafetyConfig.for_patient(patient).channels[0].max_charge_per_phase_uc is None
+    plain = SafetyConfig.for_patient(patient, site=None).channels[0]
+    assert plain.max_charge_per_phase_uc is None and plain.max_pulse_width_us == 300.0

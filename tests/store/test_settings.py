@@ -44,3 +44,14 @@ def test_production_refuses_the_development_secret() -> None:
     assert prod.secure_cookies is True
     assert Settings().secure_cookies is False
     assert Settings(cookie_secure=True).secure_cookies is True
+
+
+@pytest.mark.parametrize("value", ["inf", "nan", "1e400", "0", "-5"])
+def test_a_site_ceiling_that_no_session_could_meet_stops_the_server_from_starting(
+    value: str,
+) -> None:
+    # before, inf and 1e400 were accepted, and every live session was then refused (even one
+    # without FES) with a sentence naming an attribute, not the setting
+    with pytest.raises(ConfigError, match="^TREMORLAB_FES_MAX_CURRENT_MA: Input should be"):
+        load_settings(fes_max_current_ma=value)
+    assert load_settings(fes_max_charge_per_phase_uc="4.5").fes_max_charge_per_phase_uc == 4.5

@@ -29,7 +29,7 @@ from tremorlab.api import reporting
 from tremorlab.config import Settings
 from tremorlab.errors import ConfigError, RecordingError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
-from tremorlab.fes.safety import SafetyConfig, SafetyRecord, SiteLimits
+from tremorlab.fes.safety import SafetyRecord, SiteLimitError, SiteLimits
 from tremorlab.live.hub import Hub, Subscription
 from tremorlab.live.journal import JournalHeader, journal_path, read_journal
 from tremorlab.live.process import ProcessSession
@@ -265,12 +265,11 @@ class LiveManager:
         site = SiteLimits(
             self.settings.fes_max_current_ma, self.settings.fes_max_charge_per_phase_uc
         )
-        if fes is not None:  # the site's ceilings, before anything is stored or opened
+        if fes is not None:  # under the site's ceilings, before anything is stored or opened
             try:
-                SafetyConfig.for_patient(fes, site=site)
-            except ConfigError as err:
-                setting = "CHARGE_PER_PHASE_UC" if "µC" in str(err) else "CURRENT_MA"
-                raise ConfigError(f"{err} (TREMORLAB_FES_MAX_{setting})") from None
+                fes = site.apply(fes)  # the controller's eq. 8 spans what is delivered
+            except SiteLimitError as err:
+                raise ConfigError(f"{err} (TREMORLAB_FES_{err.ceiling.upper()})") from None
         with self._lock:
             if len(self._running) >= self.settings.max_live_sessions:
                 raise ConflictError(

@@ -52,6 +52,7 @@ from tremorlab.fes.safety import (
     SafetyLayer,
     SafetyRecord,
     SafetyState,
+    SiteLimitError,
     SiteLimits,
 )
 from tremorlab.fes.stimulation import (
@@ -84,6 +85,7 @@ __all__ = [
     "SafetyLayer",
     "SafetyRecord",
     "SafetyState",
+    "SiteLimitError",
     "SiteLimits",
     "StiffnessController",
     "StimulationCommand",

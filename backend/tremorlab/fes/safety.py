@@ -39,7 +39,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from tremorlab.errors import ConfigError, TremorLabError
@@ -54,6 +54,7 @@ __all__ = [
     "SafetyLayer",
     "SafetyRecord",
     "SafetyState",
+    "SiteLimitError",
     "SiteLimits",
 ]
 
@@ -95,12 +96,21 @@ class ChannelLimits:
     max_charge_per_phase_uc: float | None = None
 
 
+class SiteLimitError(ConfigError):
+    """A patient configuration above a site's ceiling; :attr:`ceiling` names which (a field of
+    :class:`SiteLimits`)."""
+
+    def __init__(self, message: str, ceiling: str) -> None:
+        super().__init__(message)
+        self.ceiling = ceiling
+
+
 @dataclass(frozen=True, slots=True)
 class SiteLimits:
     """A site's own ceilings on stimulation, below the device's: a clinical policy (None: the
-    device's own limits only). A patient configuration above them is refused
-    (:meth:`SafetyConfig.for_patient`); the charge ceiling also caps every pulse (its width is
-    shortened to respect it, as :class:`ChannelLimits` ``max_charge_per_phase_uc``).
+    device's own limits only). :meth:`apply` fits a patient configuration under them (or refuses
+    it); the charge ceiling also caps every pulse in the safety layer (its width is shortened to
+    respect it, as :class:`ChannelLimits` ``max_charge_per_phase_uc``).
 
     Attributes
     ----------
@@ -116,6 +126,47 @@ class SiteLimits:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"the site's {name} must be a positive number of {unit}")
+
+    def apply(self, patient: PatientConfig) -> PatientConfig:
+        """``patient`` under these ceilings: each muscle's comfort limit (eq. 8's PW_max)
+        shortened to the longest whole-µs pulse the charge ceiling allows at its current, so
+        that the controller's eq. 8 spans what the device delivers (a cap applied only to the
+        pulses would leave the controller commanding activations the muscles never get, one
+        muscle's more than the other's in a co-contraction).
+
+        Raises
+        ------
+        SiteLimitError
+            A muscle's current is above the current ceiling, or the charge ceiling leaves it
+            no pulse longer than its shortest comfortable one (``pw_min_us``).
+        """
+        cap = self.max_charge_per_phase_uc
+        muscles = []
+        for m in (patient.flexor, patient.extensor):
+            if self.max_current_ma is not None and m.current_ma > self.max_current_ma:
+                raise SiteLimitError(
+                    f"channel {m.channel}: {m.current_ma:g} mA is above this site's ceiling of "
+                    f"{self.max_current_ma:g} mA",
+                    "max_current_ma",
+                )
+            if cap is not None:
+                longest_us = math.floor(cap * 1000.0 / m.current_ma + 1e-9)
+                if longest_us <= m.pw_min_us:
+                    raise SiteLimitError(
+                        f"channel {m.channel}: this site's ceiling of {cap:g} µC per phase "
+                        f"allows pulses up to {longest_us:g} µs at {m.current_ma:g} mA, no "
+                        f"longer than the shortest comfortable one ({m.pw_min_us:g} µs)",
+                        "max_charge_per_phase_uc",
+                    )
+                m = replace(m, pw_max_us=min(m.pw_max_us, float(longest_us)))
+            muscles.append(m)
+        return replace(patient, flexor=muscles[0], extensor=muscles[1])
+
+    def as_dict(self) -> dict[str, float | None]:
+        return {
+            "max_current_ma": self.max_current_ma,
+            "max_charge_per_phase_uc": self.max_charge_per_phase_uc,
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,33 +186,20 @@ class SafetyConfig:
 
     @classmethod
     def for_patient(
-        cls, patient: PatientConfig, *, site: SiteLimits | None = None, **options: float
+        cls, patient: PatientConfig, *, site: SiteLimits | None, **options: float
     ) -> "SafetyConfig":
         """Limits at the patient's own currents and comfort pulse widths (eq. 8's PW_max),
-        under the ``site``'s ceilings.
+        under the ``site``'s ceilings (:meth:`SiteLimits.apply`; None: the device's only,
+        said explicitly by the caller).
 
         Raises
         ------
-        ConfigError
-            A patient's current is above the site's ceiling, or the shortest pulse of its
-            comfort range (``pw_min_us`` at its current) carries more charge than the site's
-            ceiling allows.
+        SiteLimitError
+            The patient configuration is above the site's ceilings.
         """
         site = site or SiteLimits()
+        patient = site.apply(patient)
         cap = site.max_charge_per_phase_uc
-        for m in (patient.flexor, patient.extensor):
-            if site.max_current_ma is not None and m.current_ma > site.max_current_ma:
-                raise ConfigError(
-                    f"channel {m.channel}: {m.current_ma:g} mA is above this site's ceiling of "
-                    f"{site.max_current_ma:g} mA"
-                )
-            charge_uc = m.current_ma * m.pw_min_us / 1000.0
-            if cap is not None and charge_uc > cap:
-                raise ConfigError(
-                    f"channel {m.channel}: its shortest pulse, {m.pw_min_us:g} µs at "
-                    f"{m.current_ma:g} mA, carries {charge_uc:g} µC, above this site's ceiling "
-                    f"of {cap:g} µC per phase"
-                )
         limits = tuple(
             sorted(
                 (

@@ -73,7 +73,9 @@ class LiveConfig:
     realtime_priority : int, SCHED_FIFO priority of the reader (frame -> tracker -> controller
         -> safety step), 1-97, with the stop paths (safety monitor, e-stop thread) one above;
         0: the normal scheduler (:mod:`tremorlab.scheduling`)
-    site_limits : SiteLimits, the site's ceilings on current and charge (the safety layer's)
+    site_limits : SiteLimits, the site's ceilings on current and charge: ``fes`` is fitted
+        under them (:meth:`SiteLimits.apply`, eq. 8's PW_max shortened to the charge ceiling),
+        and the safety layer caps every pulse by them
     """
 
     source: SourceSpec
@@ -88,6 +90,12 @@ class LiveConfig:
     trial_settle_s: float = 2.0
     realtime_priority: int = 0
     site_limits: SiteLimits = field(default_factory=SiteLimits)
+
+    def __post_init__(self) -> None:
+        # the patient under the site's ceilings, whoever built this: the controller, the
+        # safety layer and the status all read this one (SiteLimitError if it cannot be)
+        if self.fes is not None:
+            object.__setattr__(self, "fes", self.site_limits.apply(self.fes))
 
     @property
     def stop_path_priority(self) -> int:
@@ -554,6 +562,7 @@ class LiveSession:
                 "stopped_at_s": self._safety.stopped_at_s,
                 "stimulation_s": self._safety.stimulation_time_s,
                 "controller": self._controller_state(),
+                "site_limits": self.config.site_limits.as_dict(),
                 "limits": [
                     {
                         "channel": m.channel,
