@@ -12,6 +12,7 @@ import httpx
 import pytest
 
 from tests.server import API, Server, child_pids, free_port, make_user_token, start_virtual_session
+from tests.store.dbfixtures import postgres_schema_url  # noqa: F401  (fixture)
 from tremorlab.api.compute import MAX_CONCURRENT
 
 
@@ -89,3 +90,32 @@ def test_a_second_server_on_the_same_data_directory_is_refused_before_it_touches
         assert c.get(f"{API}/sessions/{sid}").json()["status"] == "live"
         out = c.post(f"{API}/live/sessions/{sid}/stop", timeout=60)
         assert out.status_code == 200 and out.json()["state"] == "completed", out.text
+
+
+def test_a_second_server_on_the_same_postgresql_database_is_refused_before_it_migrates(
+    tmp_path: Path,
+    postgres_schema_url: str,  # noqa: F811  (the fixture)
+) -> None:
+    # the data directories differ, so their locks do not meet: before, the second server marked
+    # the first's live sessions interrupted, as on one data directory (docs/deployment.md said
+    # only "do not"); now an advisory lock on the database's schema refuses it
+    env = {"TREMORLAB_DATABASE_URL": postgres_schema_url}
+    with Server(tmp_path / "one", env=env) as first:
+        second = subprocess.run(
+            [sys.executable, "-m", "tremorlab", "serve", "--port", str(free_port())],
+            env={**os.environ, **env, "TREMORLAB_DATA_DIR": str(tmp_path / "two")},
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+        assert second.returncode == 2, second.stderr
+        (line,) = second.stderr.strip().splitlines()
+        assert line.startswith(
+            "tremorlab: another TremorLab server is running on the database postgresql+psycopg://"
+        ), line
+        assert "(schema tl_test_" in line and "its connection from 127.0.0.1, opened 20" in line
+        assert line.endswith("stop it first, or give this one a database of its own")
+        assert httpx.get(f"{first.base}/health").status_code == 200
+    with Server(tmp_path / "two", env=env) as again:  # released when the first one ended
+        assert httpx.get(f"{again.base}/health").status_code == 200

@@ -115,8 +115,8 @@ def run_serve(args: argparse.Namespace) -> int:
     from tremorlab.store import open_store
 
     with contextlib.ExitStack() as stack:
-        try:  # one store for the server's life: reachable and migrated, or one sentence
-            store = stack.enter_context(open_store(settings))
+        try:  # one store for the server's life: reachable, ours, migrated, or one sentence
+            store = stack.enter_context(open_store(settings, hold=True))
         except TremorLabError as err:
             print(f"tremorlab: {err}", file=sys.stderr)
             return 2

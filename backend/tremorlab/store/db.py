@@ -9,11 +9,12 @@ Engines hide SQL parameters from error messages and logs: they hold patient fiel
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from datetime import UTC
 from pathlib import Path
 from typing import Any
 
 import sqlalchemy.exc
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Connection, Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
@@ -101,9 +102,66 @@ class Store:
         self.engine.dispose()
 
 
+# the first key of the server's advisory lock ("tl"); the second is the schema's hash
+_SERVER_LOCK_KEY = 0x746C
+
+
+def _hold_for_server(engine: Engine) -> Connection | None:
+    """On PostgreSQL, take the database (its current schema) for this server: a session-level
+    advisory lock on a connection of its own, held as long as that connection (the caller
+    keeps it open for the server's life; a process that ends, however, ends it). None on
+    SQLite, whose default file lies in the data directory that the server's own lock holds.
+
+    A second server on the same database would take the first's live sessions for a dead
+    server's (it marks every live session interrupted at start), as on one data directory.
+
+    Raises
+    ------
+    ConfigError
+        Another connection holds the lock: one sentence, saying whose where PostgreSQL says.
+    """
+    if engine.dialect.name != "postgresql":
+        return None
+    conn = engine.connect()
+    try:
+        key = {"k": _SERVER_LOCK_KEY}
+        got = conn.execute(
+            text("SELECT pg_try_advisory_lock(:k, hashtext(current_schema()))"), key
+        ).scalar()
+        if got:
+            conn.commit()  # the lock is the connection's, not the transaction's
+            return conn
+        holder = conn.execute(
+            text(
+                "SELECT host(a.client_addr), a.backend_start, current_schema() "
+                "FROM pg_locks l JOIN pg_stat_activity a ON a.pid = l.pid "
+                "WHERE l.locktype = 'advisory' AND l.granted AND l.classid = :k "
+                "AND l.objid::bigint = (hashtext(current_schema())::bigint & 4294967295) "
+                "AND l.database = (SELECT oid FROM pg_database WHERE datname = current_database())"
+            ),
+            key,
+        ).first()
+    except BaseException:
+        conn.close()
+        raise
+    conn.close()
+    where = engine.url.render_as_string(hide_password=True)
+    whose = ""
+    if holder is not None:
+        addr, since, schema = holder
+        whose = (
+            f" (schema {schema}; its connection from {addr or 'a local socket'}, opened "
+            f"{since.astimezone(UTC):%Y-%m-%d %H:%M:%S} UTC)"
+        )
+    raise ConfigError(
+        f"another TremorLab server is running on the database {where}{whose}: stop it first, "
+        "or give this one a database of its own"
+    )
+
+
 @contextmanager
 def open_store(
-    settings: Settings, *, url: str | None = None, migrate: bool = True
+    settings: Settings, *, url: str | None = None, migrate: bool = True, hold: bool = False
 ) -> Iterator[Store]:
     """Connect to the database of ``settings``, bring its schema up to date, yield the store.
 
@@ -114,6 +172,14 @@ def open_store(
         Override the database URL (tests pass a fresh PostgreSQL schema here).
     migrate : bool
         Apply the Alembic migrations first (``upgrade head``), as every start-up does.
+    hold : bool
+        Take the database for this process first, before the migrations
+        (:func:`_hold_for_server`: ``tremorlab serve`` does); released when the store closes.
+
+    Raises
+    ------
+    ConfigError
+        The database is unreachable, or (``hold``) another server holds it.
     """
     from tremorlab.store.migrate import upgrade
 
@@ -132,13 +198,20 @@ def open_store(
                 raise ConfigError(
                     f"cannot create the data directory {directory}: {err.strerror or err}"
                 ) from None
+        held = None
         try:
+            if hold:
+                held = _hold_for_server(engine)
             if migrate:
                 upgrade(engine)
         except sqlalchemy.exc.OperationalError as err:  # unreachable, refused, no such database
             where = engine.url.render_as_string(hide_password=True)
             cause = str(err.orig or err).strip().splitlines()[0]
             raise ConfigError(f"cannot reach the database {where}: {cause}") from None
-        yield store
+        try:
+            yield store
+        finally:
+            if held is not None:
+                held.close()
     finally:
         store.close()
