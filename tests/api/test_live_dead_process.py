@@ -19,13 +19,15 @@ def test_a_dead_session_process_is_said_so_and_can_be_stopped_and_stored(
     sid = r.json()["session_id"]
     _wait(client, sid, clinician, lambda s: s["tracking"], 30)
     assert client.post(f"{API}/live/sessions/{sid}/record", headers=h).status_code == 200
-    trial = {"task": "rest", "condition": "fes"}
-    assert (
-        client.post(f"{API}/live/sessions/{sid}/trials", json=trial, headers=h).status_code == 200
-    )
+    for condition in ("baseline", "fes"):  # a baseline long enough for a report, then FES
+        trial = {"task": "rest", "condition": condition}
+        r = client.post(f"{API}/live/sessions/{sid}/trials", json=trial, headers=h)
+        assert r.status_code == 200, r.text
+        if condition == "baseline":
+            _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 6.5, 30)
     assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h).status_code == 200
     st = _wait(client, sid, clinician, lambda s: (s.get("emulator") or {}).get("active"), 30)
-    _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 6.0, 30)
+    _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 13.0, 30)
     os.kill(st["process"]["pid"], signal.SIGKILL)
     st = _wait(client, sid, clinician, lambda s: not s["process"]["alive"], 10)
     # before, the status went on saying "armed", "stimulating", and an e-stop answered so
@@ -38,11 +40,18 @@ def test_a_dead_session_process_is_said_so_and_can_be_stopped_and_stored(
     out = client.post(f"{API}/live/sessions/{sid}/stop", headers=h)
     assert out.status_code == 200, out.text
     assert out.json()["state"] == "interrupted" and out.json()["recording_id"] is not None
+    # its trials keep their power sums and stimulated counts from the last status: before,
+    # they were rebuilt without them, and the FES trial's tracker figure was lost
+    (att,) = out.json()["attenuation"]
+    assert att["trial_index"] == 2 and att["baseline_trial_index"] == 1
+    assert att["power_pct"] is not None and att["spectral_pct"] is not None, att
+    assert not [n for n in att["notes"] if "baseline" in n], att["notes"]
     assert client.get(f"{API}/live/sessions", headers=h).json() == []
     stored = client.get(f"{API}/sessions/{sid}", headers=h).json()
     assert stored["status"] == "interrupted" and "died" in stored["summary"]["error"]
-    [t] = client.get(f"{API}/trials", params={"session_id": sid}, headers=h).json()["items"]
-    assert t["recording_id"] == out.json()["recording_id"] and t["end_s"] >= 5.0
+    base, t = client.get(f"{API}/trials", params={"session_id": sid}, headers=h).json()["items"]
+    assert base["end_s"] == t["start_s"]  # 6.6 and 6.61 before: the time was read twice
+    assert t["recording_id"] == out.json()["recording_id"] and t["end_s"] >= 12.0
     # the stimulation log, from its journal (before, it died with the process)
     events = client.get(
         f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}, headers=h

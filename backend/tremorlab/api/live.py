@@ -340,10 +340,11 @@ class LiveManager:
         condition: str,
     ) -> dict[str, Any]:
         running = self._require(session_id)
-        self._close_trial(db, running, actor)
+        # the runtime ends the open trial where this one starts (one reading of the time)
         mark = running.session.start_trial(
             task=task.value, side=side.value if side else None, condition=condition
         )
+        _store_trial_end(db, running, mark.index - 1, mark.start_s, actor)
         trial = store_sessions.create_trial(
             db,
             actor=actor,
@@ -364,8 +365,8 @@ class LiveManager:
     def _close_trial(self, db: Session, running: _Running, actor: User | None) -> None:
         """End the open trial, if any, in the runtime and in the database."""
         mark = running.session.end_trial()
-        if mark is not None:
-            _store_trial_end(db, running, mark, actor)
+        if mark is not None and mark.end_s is not None:
+            _store_trial_end(db, running, mark.index, mark.end_s, actor)
 
     def enable_fes(self, session_id: int) -> dict[str, Any]:
         self.get(session_id).enable_fes()
@@ -423,7 +424,8 @@ class LiveManager:
             actor = db.get(User, actor_id) if actor_id is not None else None
             try:
                 for mark in outcome.trials:  # the trial open at the stop ended with it
-                    _store_trial_end(db, running, mark, actor)
+                    if mark.end_s is not None:
+                        _store_trial_end(db, running, mark.index, mark.end_s, actor)
                 return self._persist(db, actor, running, outcome)
             except Exception as err:
                 # the runtime is stopped: whatever went wrong, the session must not stay "live"
@@ -529,14 +531,17 @@ class LiveManager:
         return result
 
 
-def _store_trial_end(db: Session, running: _Running, mark: TrialMark, actor: User | None) -> None:
-    """The end of the runtime's trial ``mark`` in its stored trial, unless it has one already."""
-    trial_id = running.trial_ids.get(mark.index)
-    if mark.end_s is None or trial_id is None:
+def _store_trial_end(
+    db: Session, running: _Running, index: int, end_s: float, actor: User | None
+) -> None:
+    """``end_s`` as the end of the runtime's trial ``index`` in its stored trial, unless that
+    has one already (or there is none)."""
+    trial_id = running.trial_ids.get(index)
+    if trial_id is None:
         return
     trial = store_sessions.get_trial(db, trial_id)
     if trial.end_s is None:
-        end_s = max(mark.end_s, (trial.start_s or 0.0) + 1e-3)
+        end_s = max(end_s, (trial.start_s or 0.0) + 1e-3)
         store_sessions.update_trial(db, actor=actor, trial=trial, changes={"end_s": end_s})
 
 

@@ -394,19 +394,8 @@ class ProcessSession:
             self._reader.join(timeout=5)
         self._remove_stop_socket()
         recorded_s = float((status.get("recording") or {}).get("duration_s") or 0.0)
-        trials = []
-        for t in status.get("trials") or ():
-            end_s = t.get("end_s")
-            trials.append(
-                TrialMark(
-                    int(t["index"]),
-                    str(t["task"]),
-                    t.get("side"),
-                    str(t["condition"]),
-                    float(t["start_s"]),
-                    float(end_s) if end_s is not None else max(recorded_s, float(t["start_s"])),
-                )
-            )
+        # with their power sums and stimulated counts: the attenuation figures are made too
+        trials = [TrialMark.from_dict(t, open_end_s=recorded_s) for t in status.get("trials") or ()]
         path = self.config.recording_path
         header, stimulation = read_journal(journal_path(path))
         return LiveOutcome(

@@ -136,7 +136,26 @@ class TrialMark:
             "end_s": self.end_s,
             "mean_tremor_power": self.mean_tremor_power,
             "stimulated_fraction": self.stimulated_fraction,
+            # the counts behind both (a dead session process's trials are rebuilt from these)
+            "power_samples": self.power_n,
+            "stimulated_samples": self.stimulated_n,
         }
+
+    @classmethod
+    def from_dict(cls, t: dict[str, Any], *, open_end_s: float) -> "TrialMark":
+        """A trial as :meth:`as_dict` gave it (an open one ends at ``open_end_s``)."""
+        end_s, n = t.get("end_s"), int(t.get("power_samples") or 0)
+        return cls(
+            int(t["index"]),
+            str(t["task"]),
+            t.get("side"),
+            str(t["condition"]),
+            float(t["start_s"]),
+            float(end_s) if end_s is not None else max(open_end_s, float(t["start_s"])),
+            power_sum=float(t.get("mean_tremor_power") or 0.0) * n,
+            power_n=n,
+            stimulated_n=int(t.get("stimulated_samples") or 0),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -365,7 +384,7 @@ class LiveSession:
                 self.state = "stopping"
             if self._safety is not None:
                 self._safety.shutdown("the session was stopped")
-            self._end_trial_locked()
+            self._end_trial_locked(self._record_time_s())
         if self._sources is not None and self._sources.imu is not None:
             self._sources.imu.close()  # no more frames: the reader thread ends
         self._halt.set()
@@ -441,8 +460,9 @@ class LiveSession:
             self._require_running()
             if self._writer is None:
                 raise ConfigError("start recording before marking a trial")
-            self._end_trial_locked()
-            mark = TrialMark(len(self._trials) + 1, task, side, condition, self._record_time_s())
+            now_s = self._record_time_s()  # read once: the next trial starts where this ends
+            self._end_trial_locked(now_s)
+            mark = TrialMark(len(self._trials) + 1, task, side, condition, now_s)
             self._trials.append(mark)
             self._trial = mark
         self._event("trial_started", f"Trial {mark.index} ({task}, {condition}) started.")
@@ -452,14 +472,14 @@ class LiveSession:
         """End the current trial at the present sample; returns it (None if there was none)."""
         with self._lock:
             ended = self._trial
-            self._end_trial_locked()
+            self._end_trial_locked(self._record_time_s())
         if ended is not None:
             self._event("trial_ended", f"Trial {ended.index} ended.")
         return ended
 
-    def _end_trial_locked(self) -> None:
+    def _end_trial_locked(self, end_s: float) -> None:
         if self._trial is not None:
-            self._trial.end_s = self._record_time_s()
+            self._trial.end_s = end_s
             self._trial = None
 
     def enable_fes(self) -> None:
