@@ -296,8 +296,10 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
         sid = r.json()["session_id"]
         try:
             st = _wait(client, sid, clinician, lambda s: s["tracking"], 10)
-            # the patient as fitted under the ceilings: what the controller and the dashboard see
-            assert [m["pw_max_us"] for m in st["fes"]["limits"]] == [210.0, 210.0]
+            # the patient under the ceilings: its ranges, and the controller's ceiling such that
+            # the extensor (u_e = 2.79 u_f) stays at or below 0.55 of its range, 210 µs = 4 µC
+            assert [m["pw_max_us"] for m in st["fes"]["limits"]] == [300.0, 300.0]
+            assert st["fes"]["u_ceiling"] == pytest.approx(0.55)
             assert st["fes"]["site_limits"] == {
                 "max_current_ma": 19.0,
                 "max_charge_per_phase_uc": 4.0,
@@ -315,4 +317,6 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
         ).json()["items"]
         on = [e for e in events if e["current_ma"] > 0]
         assert max(e["charge_uc"] for e in on) <= 4.0
+        # and the flexor at eq. 7's share of it, u_f = 0.55 / 2.79: 139 µs
+        assert max(e["pulse_width_us"] for e in on if e["channel"] == "1") <= 140.0
         assert max(e["pulse_width_us"] for e in on) == 210.0  # 4 µC / 19 mA, to the device's µs

@@ -12,7 +12,12 @@ import httpx
 import pytest
 
 from tests.server import API, Server, child_pids, free_port, make_user_token, start_virtual_session
-from tests.store.dbfixtures import postgres_schema_url  # noqa: F401  (fixture)
+from tests.store.dbfixtures import (  # noqa: F401  (a fixture)
+    POSTGRES_ENV,
+    _with_search_path,
+    postgres_schema_url,
+    postgres_url,
+)
 from tremorlab.api.compute import MAX_CONCURRENT
 
 
@@ -119,3 +124,25 @@ def test_a_second_server_on_the_same_postgresql_database_is_refused_before_it_mi
         assert httpx.get(f"{first.base}/health").status_code == 200
     with Server(tmp_path / "two", env=env) as again:  # released when the first one ended
         assert httpx.get(f"{again.base}/health").status_code == 200
+
+
+def test_a_search_path_naming_no_schema_is_said_so(tmp_path: Path) -> None:
+    # before the check, no lock was taken (its key NULL) and the refusal said "another server"
+    url = postgres_url()
+    if url is None:
+        pytest.skip(f"{POSTGRES_ENV} is not set: PostgreSQL tests skipped")
+    out = subprocess.run(
+        [sys.executable, "-m", "tremorlab", "serve", "--port", str(free_port())],
+        env={
+            **os.environ,
+            "TREMORLAB_DATA_DIR": str(tmp_path / "data"),
+            "TREMORLAB_DATABASE_URL": _with_search_path(url, "tl_no_such_schema"),
+        },
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert out.returncode == 2, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert line.endswith("has no schema to use: the search_path names none that exists"), line

@@ -17,6 +17,7 @@ from tremorlab.fes import (
     SafetyState,
     SiteLimitError,
     SiteLimits,
+    StiffnessController,
     StimulationCommand,
 )
 from tremorlab.fes.stimulation import MuscleChannel
@@ -390,26 +391,41 @@ def test_a_sites_ceilings_refuse_a_patient_above_them_and_cap_every_pulse() -> N
         with pytest.raises(ConfigError, match="must be a positive number"):
             SiteLimits(max_current_ma=bad)
     site = SiteLimits(max_current_ma=20.0, max_charge_per_phase_uc=4.0)
-    # eq. 8's comfort limit shortened to the ceiling, so that the controller's activation spans
-    # what is delivered (capping only the pulses left the flexor at u = 0.5 and the extensor at
-    # 0.61 for the same command); the same twice
+    # the longest pulses allowed, 200 µs at 20 mA and 222 µs at 18 mA, are activations 0.5 and
+    # 0.61 of eq. 8's ranges; with eq. 7 (u_e = 2.79 u_f, Table I) the extensor's binds first:
+    # the controller's ceiling becomes 0.61 of the largest zero-torque co-contraction, the
+    # patient's ranges and moments unchanged (the co-contraction stays eq. 7's); the same twice
     fitted = site.apply(patient)
-    assert (fitted.flexor.pw_max_us, fitted.extensor.pw_max_us) == (200.0, 222.0)
-    assert site.apply(fitted) == fitted and fitted.flexor.pw_min_us == 100.0
+    assert fitted.u_ceiling == pytest.approx(0.61)
+    assert (fitted.flexor, fitted.extensor, fitted.M_f) == (
+        patient.flexor,
+        patient.extensor,
+        patient.M_f,
+    )
+    assert site.apply(fitted) == fitted
+    controller = StiffnessController(fitted)
+    for k in range(500):  # a strong tremor: the controller at its ceiling
+        out = controller.step(100.0, k * DT)
+    assert out.u_e == pytest.approx(0.61) and out.u_e == pytest.approx(
+        patient.antagonist_ratio * out.u_f
+    )
+    flexor_cmd, extensor_cmd = out.command.for_channel(1), out.command.for_channel(2)
+    assert extensor_cmd.pulse_width_us == pytest.approx(222.0)  # 4 µC at 18 mA
+    assert flexor_cmd.charge_per_phase_uc < 4.0 and extensor_cmd.charge_per_phase_uc <= 4.0 + 1e-9
+    # the safety layer caps every pulse too, whatever it is asked
     cfg = SafetyConfig.for_patient(patient, site=site, ramp_s=0.0)
     assert [(c.max_pulse_width_us, c.max_charge_per_phase_uc) for c in cfg.channels] == [
-        (200.0, 4.0),
-        (222.0, 4.0),
+        (300.0, 4.0),
+        (300.0, 4.0),
     ]
     clock = Clock()
     safety = SafetyLayer(RecordingStimulator(clock), cfg, clock=clock)
     safety.arm(reason="test")
-    run(safety, clock, cmd((20, 300), (18, 300)), 2.0)  # eq. 8's old PW_max on both
+    run(safety, clock, cmd((20, 300), (18, 300)), 2.0)  # eq. 8's PW_max on both
     flexor, extensor = safety.applied.for_channel(1), safety.applied.for_channel(2)
     assert (flexor.current_ma, flexor.pulse_width_us) == (20.0, 200.0)  # 4 µC / 20 mA
     assert (extensor.current_ma, extensor.pulse_width_us) == (18.0, 222.0)  # 4 µC / 18 mA
     assert max(q for r in safety.log for q in r.charge_per_phase_uc) <= 4.0
-    assert fitted.flexor.activation(flexor) == fitted.extensor.activation(extensor) == 1.0
     # without a site: the device's limits only, the patient's pulse widths
     plain = SafetyConfig.for_patient(patient, site=None).channels[0]
     assert plain.max_charge_per_phase_uc is None and plain.max_pulse_width_us == 300.0

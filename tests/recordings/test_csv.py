@@ -70,9 +70,9 @@ def test_round_trip_keeps_units_and_values(tmp_path: Path) -> None:
             "line 4 holds '-1e400', beyond the range of a 64-bit number",
         ),
         # a number in range that overflows in SI: before, "1 NaN or infinite samples"
-        (
-            "time_s,acc_x[g]\n0,1\n0.01,1e308\n0.02,3\n",
-            "line 3 holds 1e\\+308 g in acc_x, too large to convert to m/s²",
+        (  # its line, comment and blank lines counted
+            "time_s,acc_x[g]\n# a note\n0,1\n\n0.01,1e308\n0.02,3\n",
+            "line 5 holds 1e\\+308 g in acc_x, too large to convert to m/s²",
         ),
         ("time_s,acc_x[g]\n0,1\n0.01,2,5\n", "line 3 has 3 fields where the header has 2"),
         # too few: before, padded with NaN and read

@@ -64,7 +64,7 @@ def test_a_csv_becomes_a_recording_with_its_file_and_hash(db: Session, store: St
 @pytest.mark.parametrize(
     ("name", "data", "message"),
     [
-        ("bad.csv", b"time_s,acc_x[g]\n0,1\n0.01,oops\n", "bad.csv holds 'oops'"),
+        ("bad.csv", b"time_s,acc_x[g]\n0,1\n0.01,oops\n", "bad.csv line 3 holds 'oops'"),
         (
             "nan.csv",
             b"time_s,acc_x[g]\n" + b"".join(b"%.2f,nan\n" % (i / 100) for i in range(300)),

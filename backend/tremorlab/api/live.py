@@ -66,6 +66,7 @@ class _Running:
     hub: Hub
     patient_id: int
     trial_ids: dict[int, int]  # trial index -> stored trial id
+    open_trial: int | None = None  # the runtime's open trial, as this manager marked it
 
 
 class LiveManager:
@@ -267,7 +268,7 @@ class LiveManager:
         )
         if fes is not None:  # under the site's ceilings, before anything is stored or opened
             try:
-                fes = site.apply(fes)  # the controller's eq. 8 spans what is delivered
+                fes = site.apply(fes)  # the controller's ceiling: both muscles under it
             except SiteLimitError as err:
                 raise ConfigError(f"{err} (TREMORLAB_FES_{err.ceiling.upper()})") from None
         with self._lock:
@@ -341,10 +342,13 @@ class LiveManager:
     ) -> dict[str, Any]:
         running = self._require(session_id)
         # the runtime ends the open trial where this one starts (one reading of the time)
+        was_open = running.open_trial
         mark = running.session.start_trial(
             task=task.value, side=side.value if side else None, condition=condition
         )
-        _store_trial_end(db, running, mark.index - 1, mark.start_s, actor)
+        running.open_trial = mark.index
+        if was_open is not None:  # else it ended earlier, at its own end, stored then or at stop
+            _store_trial_end(db, running, was_open, mark.start_s, actor)
         trial = store_sessions.create_trial(
             db,
             actor=actor,
@@ -365,6 +369,7 @@ class LiveManager:
     def _close_trial(self, db: Session, running: _Running, actor: User | None) -> None:
         """End the open trial, if any, in the runtime and in the database."""
         mark = running.session.end_trial()
+        running.open_trial = None
         if mark is not None and mark.end_s is not None:
             _store_trial_end(db, running, mark.index, mark.end_s, actor)
 

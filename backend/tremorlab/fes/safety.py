@@ -41,6 +41,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from typing import Any
 
 from tremorlab.errors import ConfigError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
@@ -104,6 +105,9 @@ class SiteLimitError(ConfigError):
         super().__init__(message)
         self.ceiling = ceiling
 
+    def __reduce__(self) -> tuple[Any, ...]:  # across a process boundary intact
+        return (type(self), (str(self), self.ceiling))
+
 
 @dataclass(frozen=True, slots=True)
 class SiteLimits:
@@ -128,11 +132,15 @@ class SiteLimits:
                 raise ConfigError(f"the site's {name} must be a positive number of {unit}")
 
     def apply(self, patient: PatientConfig) -> PatientConfig:
-        """``patient`` under these ceilings: each muscle's comfort limit (eq. 8's PW_max)
-        shortened to the longest whole-µs pulse the charge ceiling allows at its current, so
-        that the controller's eq. 8 spans what the device delivers (a cap applied only to the
-        pulses would leave the controller commanding activations the muscles never get, one
-        muscle's more than the other's in a co-contraction).
+        """``patient`` under these ceilings, by the controller's own ceiling ``u_ceiling``.
+
+        Each muscle's longest pulse under the charge ceiling (whole µs at its current) is an
+        activation ``a`` of its eq. 8 range; the flexor's input is bounded so that both muscles
+        stay within theirs, ``u_f ≤ a_f`` and ``u_e = (M_f / M_e) u_f ≤ a_e``. The eq. 8
+        ranges and M_f, M_e are the patient's, as identified: the co-contraction stays the
+        zero-torque one of eq. 7 (shortening PW_max instead would change what an activation
+        means for one muscle and not the other, and so the balance; capping only the pulses
+        in the safety layer, which stays as the backstop, would too). The same result twice.
 
         Raises
         ------
@@ -141,7 +149,7 @@ class SiteLimits:
             no pulse longer than its shortest comfortable one (``pw_min_us``).
         """
         cap = self.max_charge_per_phase_uc
-        muscles = []
+        share: list[float] = []  # each muscle's activation at its longest allowed pulse
         for m in (patient.flexor, patient.extensor):
             if self.max_current_ma is not None and m.current_ma > self.max_current_ma:
                 raise SiteLimitError(
@@ -158,9 +166,13 @@ class SiteLimits:
                         f"longer than the shortest comfortable one ({m.pw_min_us:g} µs)",
                         "max_charge_per_phase_uc",
                     )
-                m = replace(m, pw_max_us=min(m.pw_max_us, float(longest_us)))
-            muscles.append(m)
-        return replace(patient, flexor=muscles[0], extensor=muscles[1])
+                span = m.pw_max_us - m.pw_min_us
+                share.append(min(1.0, (longest_us - m.pw_min_us) / span) if span > 0 else 1.0)
+        if not share:
+            return patient
+        u_f_allowed = min(share[0], share[1] / patient.antagonist_ratio)
+        ceiling = min(patient.u_ceiling, u_f_allowed / patient.u_f_max)
+        return replace(patient, u_ceiling=ceiling)
 
     def as_dict(self) -> dict[str, float | None]:
         return {

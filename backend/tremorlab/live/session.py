@@ -74,8 +74,8 @@ class LiveConfig:
         -> safety step), 1-97, with the stop paths (safety monitor, e-stop thread) one above;
         0: the normal scheduler (:mod:`tremorlab.scheduling`)
     site_limits : SiteLimits, the site's ceilings on current and charge: ``fes`` is fitted
-        under them (:meth:`SiteLimits.apply`, eq. 8's PW_max shortened to the charge ceiling),
-        and the safety layer caps every pulse by them
+        under them (:meth:`SiteLimits.apply`: the controller's ``u_ceiling`` keeps both muscles'
+        pulses under the charge ceiling), and the safety layer caps every pulse by them
     """
 
     source: SourceSpec
@@ -583,6 +583,8 @@ class LiveSession:
                 "stimulation_s": self._safety.stimulation_time_s,
                 "controller": self._controller_state(),
                 "site_limits": self.config.site_limits.as_dict(),
+                # the controller's ceiling on the co-contraction, the site's ceilings included
+                "u_ceiling": p.u_ceiling,
                 "limits": [
                     {
                         "channel": m.channel,

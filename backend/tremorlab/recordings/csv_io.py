@@ -170,9 +170,8 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
             data, rate, channels, start_time=start, metadata={"format": "csv", **metadata}
         )
     except SIOverflowError as err:  # its data row, as a line of the file
-        raise RecordingError(
-            f"{path.name} line {lines_before + 1 + err.sample} holds {err.what}"
-        ) from None
+        at_line = _line_of_row(body, err.sample, lines_before)
+        raise RecordingError(f"{path.name} line {at_line} holds {err.what}") from None
 
 
 def _float_or_none(value: Any) -> float | None:
@@ -182,6 +181,18 @@ def _float_or_none(value: Any) -> float | None:
         return float(value)
     except ValueError:
         raise RecordingError(f"'# fs_hz: {excerpt(str(value))}' is not a number of Hz") from None
+
+
+def _line_of_row(body: str, row: int, lines_before: int) -> int:
+    """The file's line number of data row ``row`` (from 0) of ``body``, counting the blank and
+    comment-only lines that pandas skips."""
+    seen = -1
+    for k, line in enumerate(body.splitlines(), start=1):
+        if line.split("#", 1)[0].strip():
+            seen += 1
+            if seen == row:
+                return lines_before + k
+    return lines_before + 1 + row  # not found (cannot happen for a row pandas read)
 
 
 def _overflows(field: str) -> bool:

@@ -92,11 +92,15 @@ class SIOverflowError(RecordingError):
 
     def __init__(self, channel: Channel, sample: int, value: float, count: int, fs_hz: float):
         self.channel, self.sample, self.value, self.count = channel, sample, value, count
+        self._fs_hz = fs_hz
         self.what = (
             f"{value:g} {channel.unit} in {channel.name}, too large to convert to "
             f"{channel.si_unit}" + (f" ({count} such samples)" if count > 1 else "")
         )
         super().__init__(f"sample {sample} ({sample / fs_hz:.3f} s) holds {self.what}")
+
+    def __reduce__(self) -> tuple[Any, ...]:  # back from a report worker process intact
+        return (type(self), (self.channel, self.sample, self.value, self.count, self._fs_hz))
 
 
 @dataclass(frozen=True, slots=True)

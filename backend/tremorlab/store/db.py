@@ -62,7 +62,19 @@ def make_engine(url: str) -> Engine:
         return engine
     if parsed.get_backend_name() == "postgresql":
         return create_engine(
-            parsed, pool_pre_ping=True, pool_size=10, max_overflow=10, hide_parameters=True
+            parsed,
+            pool_pre_ping=True,
+            pool_size=10,
+            max_overflow=10,
+            hide_parameters=True,
+            # TCP keepalives (libpq's): a connection idle for long, as the server's lock
+            # connection is, is not dropped unseen by a firewall's idle timeout
+            connect_args={
+                "keepalives": 1,
+                "keepalives_idle": 60,
+                "keepalives_interval": 10,
+                "keepalives_count": 3,
+            },
         )
     raise ConfigError(
         f"unsupported database '{parsed.get_backend_name()}': expected sqlite or postgresql"
@@ -125,17 +137,24 @@ def _hold_for_server(engine: Engine) -> Connection | None:
     conn = engine.connect()
     try:
         key = {"k": _SERVER_LOCK_KEY}
-        got = conn.execute(
-            text("SELECT pg_try_advisory_lock(:k, hashtext(current_schema()))"), key
-        ).scalar()
+        schema, got = conn.execute(
+            text("SELECT current_schema(), pg_try_advisory_lock(:k, hashtext(current_schema()))"),
+            key,
+        ).one()
+        if schema is None:  # no lock taken (its key would be NULL): the migrations would fail
+            raise ConfigError(
+                f"the database {engine.url.render_as_string(hide_password=True)} has no "
+                "schema to use: the search_path names none that exists"
+            )
         if got:
             conn.commit()  # the lock is the connection's, not the transaction's
             return conn
         holder = conn.execute(
             text(
-                "SELECT host(a.client_addr), a.backend_start, current_schema() "
+                "SELECT host(a.client_addr), a.backend_start "
                 "FROM pg_locks l JOIN pg_stat_activity a ON a.pid = l.pid "
-                "WHERE l.locktype = 'advisory' AND l.granted AND l.classid = :k "
+                "WHERE l.locktype = 'advisory' AND l.granted AND l.objsubid = 2 "
+                "AND l.classid = :k "
                 "AND l.objid::bigint = (hashtext(current_schema())::bigint & 4294967295) "
                 "AND l.database = (SELECT oid FROM pg_database WHERE datname = current_database())"
             ),
@@ -146,13 +165,17 @@ def _hold_for_server(engine: Engine) -> Connection | None:
         raise
     conn.close()
     where = engine.url.render_as_string(hide_password=True)
-    whose = ""
-    if holder is not None:
-        addr, since, schema = holder
-        whose = (
-            f" (schema {schema}; its connection from {addr or 'a local socket'}, opened "
-            f"{since.astimezone(UTC):%Y-%m-%d %H:%M:%S} UTC)"
-        )
+    if holder is not None:  # its address and start: NULL to a role that may not see them
+        addr, since = holder
+        whose = f" (schema {schema}"
+        if since is not None:
+            whose += (
+                f"; its connection from {addr or 'a local socket'}, opened "
+                f"{since.astimezone(UTC):%Y-%m-%d %H:%M:%S} UTC"
+            )
+        whose += ")"
+    else:
+        whose = f" (schema {schema})"
     raise ConfigError(
         f"another TremorLab server is running on the database {where}{whose}: stop it first, "
         "or give this one a database of its own"
@@ -190,6 +213,7 @@ def open_store(
         reports_dir=settings.reports_dir,
         max_recording_bytes=settings.max_recording_bytes,
     )
+    held: Connection | None = None
     try:
         for directory in (store.recordings_dir, store.reports_dir):
             try:
@@ -198,7 +222,6 @@ def open_store(
                 raise ConfigError(
                     f"cannot create the data directory {directory}: {err.strerror or err}"
                 ) from None
-        held = None
         try:
             if hold:
                 held = _hold_for_server(engine)
@@ -208,10 +231,9 @@ def open_store(
             where = engine.url.render_as_string(hide_password=True)
             cause = str(err.orig or err).strip().splitlines()[0]
             raise ConfigError(f"cannot reach the database {where}: {cause}") from None
-        try:
-            yield store
-        finally:
-            if held is not None:
-                held.close()
+        yield store
     finally:
+        if held is not None:  # its connection closed, not pooled: the lock goes with it
+            held.invalidate()
+            held.close()
         store.close()
