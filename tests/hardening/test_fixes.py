@@ -224,3 +224,17 @@ def test_reports_are_computed_in_a_worker_process(tmp_path: Path) -> None:
     path = write_recording(rec, tmp_path / "paper.edf", fmt="edf")
     result = compute.run(build_report_from_file, "process", str(path), None, {}, {"name": "p"})
     assert abs(result["dominant"]["peak_frequency_hz"] - 6.6) < 0.1
+
+
+def test_the_errors_with_fields_cross_a_process_boundary_intact() -> None:
+    # a report worker process sends its error back pickled: before, these two could not be
+    # unpickled (their constructors take more than the message), breaking the worker pool
+    import pickle
+
+    from tremorlab.fes.safety import SiteLimitError
+
+    err = pickle.loads(pickle.dumps(SiteLimitError("channel 1: too much", "max_current_ma")))
+    assert str(err) == "channel 1: too much" and err.ceiling == "max_current_ma"
+    over = SIOverflowError(Channel.parse("acc_x", "g"), 3, 1e308, 1, 100.0)
+    back = pickle.loads(pickle.dumps(over))
+    assert str(back) == str(over) and back.sample == 3 and back.what == over.what
