@@ -170,14 +170,17 @@ def test_a_browser_session_needs_its_csrf_token_and_the_servers_own_origin(rig: 
     assert "X-CSRF-Token" in pre.headers["access-control-allow-headers"]
     foreign = {"Origin": "http://evil.example"}
     assert rig.listener.options(url, headers=foreign).status_code == 403
-    r = rig.listener.post(url, headers={**page, **cookie})
-    assert r.status_code == 403 and "CSRF" in r.json()["detail"]
+    # when the database does not answer within TREMORLAB_STOP_AUTH_WAIT_S (20 ms), the listener
+    # accepts only credentials it has seen verified: a new sign-in gets 401 until its mirror
+    # has it (a loaded machine, make test on 2026-12-23, failed the first request so)
     r = _until(
         lambda x: x.status_code != 401,
         5,
         "the mirror",
-        lambda: rig.listener.post(url, headers={**page, **cookie, "X-CSRF-Token": csrf}),
+        lambda: rig.listener.post(url, headers={**page, **cookie}),
     )
+    assert r.status_code == 403 and "CSRF" in r.json()["detail"]
+    r = rig.listener.post(url, headers={**page, **cookie, "X-CSRF-Token": csrf})
     assert r.status_code == 404 and r.headers["access-control-allow-origin"] == rig.server.base
     r = rig.listener.post(url, headers={**foreign, **cookie, "X-CSRF-Token": csrf})
     assert "access-control-allow-origin" not in r.headers  # the browser keeps the answer

@@ -32,6 +32,26 @@ def _exists(pid: int) -> bool:
     return (Path("/proc") / str(pid)).exists()
 
 
+def _refused_start(data_dir: Path, database_url: str | None = None) -> str:
+    """``tremorlab serve`` on ``data_dir`` (and ``database_url``; default SQLite there), which
+    must be refused: its one line on stderr."""
+    env = {k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"}
+    env["TREMORLAB_DATA_DIR"] = str(data_dir)
+    if database_url is not None:
+        env["TREMORLAB_DATABASE_URL"] = database_url
+    out = subprocess.run(
+        [sys.executable, "-m", "tremorlab", "serve", "--port", str(free_port())],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert out.returncode == 2, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    return line
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads Linux's /proc")
 def test_a_sigtermed_server_ends_its_report_workers_and_leaks_no_semaphore(
     tmp_path: Path,
@@ -76,22 +96,10 @@ def test_a_second_server_on_the_same_data_directory_is_refused_before_it_touches
     with Server(data) as first, httpx.Client(base_url=first.base, headers=headers) as c:
         sid = start_virtual_session(c, "TWO-1", rate_hz=100)
         assert first.proc is not None
-        second = subprocess.run(
-            [sys.executable, "-m", "tremorlab", "serve", "--port", str(free_port())],
-            env={
-                **{k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"},
-                "TREMORLAB_DATA_DIR": str(data),
-            },
-            capture_output=True,
-            text=True,
-            timeout=120,
-            check=False,
-        )
-        assert second.returncode == 2, second.stderr
-        assert second.stderr.strip().splitlines() == [
+        assert _refused_start(data) == (
             f"tremorlab: another TremorLab server (pid {first.proc.pid}) is running on the data "
             f"directory {data}: stop it first, or give this one a TREMORLAB_DATA_DIR of its own"
-        ]
+        )
         assert c.get(f"{API}/sessions/{sid}").json()["status"] == "live"
         out = c.post(f"{API}/live/sessions/{sid}/stop", timeout=60)
         assert out.status_code == 200 and out.json()["state"] == "completed", out.text
@@ -106,16 +114,7 @@ def test_a_second_server_on_the_same_postgresql_database_is_refused_before_it_mi
     # only "do not"); now an advisory lock on the database's schema refuses it
     env = {"TREMORLAB_DATABASE_URL": postgres_schema_url}
     with Server(tmp_path / "one", env=env) as first:
-        second = subprocess.run(
-            [sys.executable, "-m", "tremorlab", "serve", "--port", str(free_port())],
-            env={**os.environ, **env, "TREMORLAB_DATA_DIR": str(tmp_path / "two")},
-            capture_output=True,
-            text=True,
-            timeout=120,
-            check=False,
-        )
-        assert second.returncode == 2, second.stderr
-        (line,) = second.stderr.strip().splitlines()
+        line = _refused_start(tmp_path / "two", postgres_schema_url)
         assert line.startswith(
             "tremorlab: another TremorLab server is running on the database postgresql+psycopg://"
         ), line
@@ -131,18 +130,5 @@ def test_a_search_path_naming_no_schema_is_said_so(tmp_path: Path) -> None:
     url = postgres_url()
     if url is None:
         pytest.skip(f"{POSTGRES_ENV} is not set: PostgreSQL tests skipped")
-    out = subprocess.run(
-        [sys.executable, "-m", "tremorlab", "serve", "--port", str(free_port())],
-        env={
-            **os.environ,
-            "TREMORLAB_DATA_DIR": str(tmp_path / "data"),
-            "TREMORLAB_DATABASE_URL": _with_search_path(url, "tl_no_such_schema"),
-        },
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert out.returncode == 2, out.stderr
-    (line,) = out.stderr.strip().splitlines()
+    line = _refused_start(tmp_path / "data", _with_search_path(url, "tl_no_such_schema"))
     assert line.endswith("has no schema to use: the search_path names none that exists"), line
