@@ -58,6 +58,11 @@ def test_round_trip_keeps_units_and_values(tmp_path: Path) -> None:
         ("time_s,acc_x\n0,1\n", "column 2 'acc_x' is not of the form name\\[unit\\]"),
         ("time_s,acc_x[furlong]\n0,1\n", "column 2 'acc_x\\[furlong\\]': unknown unit 'furlong'"),
         ("time_s,acc_x[g]\n0,1\n0.01,2\n0.01,3\n", "duplicated time 0.01 s at lines 3 and 4"),
+        # the line, blank and comment lines counted (before: "lines 3 and 4")
+        (
+            "time_s,acc_x[g]\n0,1\n# c\n\n0.01,2\n0.01,3\n",
+            "duplicated time 0.01 s at lines 5 and 6",
+        ),
         ("time_s,acc_x[g]\n0,1\n0.02,2\n0.01,3\n", "time goes backwards at line 4"),
         (
             "time_s,acc_x[g]\n0,1\n0.01,2\n0.02,x\n",

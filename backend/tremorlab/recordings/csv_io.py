@@ -147,7 +147,11 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         )
     fs_from_meta = _float_or_none(metadata.get("fs_hz"))
     if has_time:
-        rate = rate_from_times(values[:, 0], first_row=lines_before + 1, row_label="line")
+        rate = rate_from_times(
+            values[:, 0],
+            row_label="line",
+            row_number=lambda i: _line_of_row(body, i, lines_before),
+        )
         # the rate given with the file (tremorlab's --fs, the API's fs_hz), or its own line
         for given, what in ((fs_hz, "the sampling rate given"), (fs_from_meta, "'# fs_hz'")):
             if given is not None and abs(given - rate) > 0.01 * rate:

@@ -1,5 +1,7 @@
 """Sampling rate from a column of sample times, with the checks a clinician's file needs."""
 
+from collections.abc import Callable
+
 import numpy as np
 import numpy.typing as npt
 
@@ -11,7 +13,13 @@ __all__ = ["rate_from_times"]
 _MAX_JITTER = 0.5
 
 
-def rate_from_times(time_s: npt.ArrayLike, *, first_row: int = 0, row_label: str = "row") -> float:
+def rate_from_times(
+    time_s: npt.ArrayLike,
+    *,
+    first_row: int = 0,
+    row_label: str = "row",
+    row_number: Callable[[int], int] | None = None,
+) -> float:
     """The mean sampling rate of strictly increasing, near-uniform sample times.
 
     Parameters
@@ -21,6 +29,9 @@ def rate_from_times(time_s: npt.ArrayLike, *, first_row: int = 0, row_label: str
         Number to give the first sample in messages (a CSV file's line number, for example).
     row_label : str
         What a position is called in messages ("line", "row").
+    row_number : callable, optional
+        The number to give sample i in messages, when not ``first_row + i`` (a CSV file with
+        blank or comment lines among its rows); asked only for a message.
 
     Returns
     -------
@@ -34,6 +45,7 @@ def rate_from_times(time_s: npt.ArrayLike, *, first_row: int = 0, row_label: str
         On fewer than two samples, non-finite times, duplicated or decreasing times, or a gap
         (an interval more than 50% away from the median interval).
     """
+    at = row_number or (lambda i: first_row + i)
     t = np.asarray(time_s, dtype=np.float64)
     if t.ndim != 1 or t.size < 2:
         raise RecordingError("the time column needs at least two samples to give a sampling rate")
@@ -42,18 +54,18 @@ def rate_from_times(time_s: npt.ArrayLike, *, first_row: int = 0, row_label: str
         i = int(np.argmax(bad))
         raise RecordingError(
             f"the time column has {int(bad.sum())} missing or non-numeric values "
-            f"(first at {row_label} {first_row + i})"
+            f"(first at {row_label} {at(i)})"
         )
     dt = np.diff(t)
     if (dt == 0).any():
         i = int(np.argmax(dt == 0))
         raise RecordingError(
-            f"duplicated time {t[i]:.6g} s at {row_label}s {first_row + i} and {first_row + i + 1}"
+            f"duplicated time {t[i]:.6g} s at {row_label}s {at(i)} and {at(i + 1)}"
         )
     if (dt < 0).any():
         i = int(np.argmax(dt < 0))
         raise RecordingError(
-            f"time goes backwards at {row_label} {first_row + i + 1} "
+            f"time goes backwards at {row_label} {at(i + 1)} "
             f"({t[i + 1]:.6g} s after {t[i]:.6g} s): times must increase"
         )
     median = float(np.median(dt))
@@ -61,7 +73,7 @@ def rate_from_times(time_s: npt.ArrayLike, *, first_row: int = 0, row_label: str
     if off.any():
         i = int(np.argmax(off))
         raise RecordingError(
-            f"the sample interval jumps to {dt[i]:.6g} s at {row_label} {first_row + i + 1} "
+            f"the sample interval jumps to {dt[i]:.6g} s at {row_label} {at(i + 1)} "
             f"(typical {median:.6g} s): the recording has a gap or an irregular clock; "
             "split it or resample it uniformly"
         )
