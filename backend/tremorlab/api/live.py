@@ -266,9 +266,9 @@ class LiveManager:
         site = SiteLimits(
             self.settings.fes_max_current_ma, self.settings.fes_max_charge_per_phase_uc
         )
-        if fes is not None:  # under the site's ceilings, before anything is stored or opened
-            try:
-                fes = site.apply(fes)  # the controller's ceiling: both muscles under it
+        if fes is not None:  # refused here, before anything is stored or opened, in a
+            try:  # sentence naming the setting (LiveConfig fits the patient under them)
+                site.apply(fes)
             except SiteLimitError as err:
                 raise ConfigError(f"{err} (TREMORLAB_FES_{err.ceiling.upper()})") from None
         with self._lock:

@@ -210,7 +210,7 @@ class SafetyConfig:
             The patient configuration is above the site's ceilings.
         """
         site = site or SiteLimits()
-        patient = site.apply(patient)
+        site.apply(patient)  # refuses a patient above the ceilings (the fit is LiveConfig's)
         cap = site.max_charge_per_phase_uc
         limits = tuple(
             sorted(

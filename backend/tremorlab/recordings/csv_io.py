@@ -18,6 +18,7 @@ The convention (also in docs/formats.md)::
 import io
 import math
 import re
+from collections.abc import Iterator
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -132,11 +133,10 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
     # the commas tell: every row has n_cols - 1 of them (a full scan only when they do not add
     # up, or when comments make the count unreliable)
     if "#" in body or body.count(",") != (n_cols - 1) * len(frame):
-        for k, line in enumerate(body.splitlines(), start=1):
-            data_part = line.split("#", 1)[0]
-            if data_part.strip() and data_part.count(",") < n_cols - 1:
+        for k, fields in _data_lines(body):
+            if len(fields) < n_cols:
                 raise RecordingError(
-                    f"{path.name} line {lines_before + k} has {data_part.count(',') + 1} "
+                    f"{path.name} line {lines_before + k} has {len(fields)} "
                     f"fields where the header has {n_cols}"
                 )
     values = frame.to_numpy(dtype=np.float64)
@@ -187,15 +187,20 @@ def _float_or_none(value: Any) -> float | None:
         raise RecordingError(f"'# fs_hz: {excerpt(str(value))}' is not a number of Hz") from None
 
 
-def _line_of_row(body: str, row: int, lines_before: int) -> int:
-    """The file's line number of data row ``row`` (from 0) of ``body``, counting the blank and
-    comment-only lines that pandas skips."""
-    seen = -1
+def _data_lines(body: str) -> Iterator[tuple[int, list[str]]]:
+    """The lines of ``body`` that hold data, as pandas reads them (a comment cut off, blank and
+    comment-only lines skipped): each line's number (1-based in ``body``) and its fields."""
     for k, line in enumerate(body.splitlines(), start=1):
-        if line.split("#", 1)[0].strip():
-            seen += 1
-            if seen == row:
-                return lines_before + k
+        data = line.split("#", 1)[0]
+        if data.strip():
+            yield k, data.split(",")
+
+
+def _line_of_row(body: str, row: int, lines_before: int) -> int:
+    """The file's line number of data row ``row`` (from 0) of ``body``."""
+    for seen, (k, _) in enumerate(_data_lines(body)):
+        if seen == row:
+            return lines_before + k
     return lines_before + 1 + row  # not found (cannot happen for a row pandas read)
 
 
@@ -213,8 +218,7 @@ def _first_unreadable(body: str, column: int) -> tuple[int, str] | None:
     with that field; else the first that is no number at all (pandas' missing-value words,
     which it reads as NaN, aside); None if neither is found."""
     other: tuple[int, str] | None = None
-    for k, line in enumerate(body.splitlines(), start=1):
-        fields = line.split("#", 1)[0].split(",")
+    for k, fields in _data_lines(body):
         field = fields[column].strip() if column < len(fields) else ""
         if not field or field in _NA_WORDS:
             continue
@@ -267,8 +271,8 @@ def _explain_parse_error(name: str, err: Exception, lines_before: int, body: str
         where = next(
             (
                 f" line {lines_before + k}"
-                for k, line in enumerate(body.splitlines(), start=1)
-                if bad.strip() in (f.strip() for f in line.split("#", 1)[0].split(","))
+                for k, fields in _data_lines(body)
+                if bad.strip() in (f.strip() for f in fields)
             ),
             "",
         )

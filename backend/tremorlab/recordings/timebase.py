@@ -16,7 +16,6 @@ _MAX_JITTER = 0.5
 def rate_from_times(
     time_s: npt.ArrayLike,
     *,
-    first_row: int = 0,
     row_label: str = "row",
     row_number: Callable[[int], int] | None = None,
 ) -> float:
@@ -25,13 +24,11 @@ def rate_from_times(
     Parameters
     ----------
     time_s : (n,) array, s
-    first_row : int
-        Number to give the first sample in messages (a CSV file's line number, for example).
     row_label : str
         What a position is called in messages ("line", "row").
     row_number : callable, optional
-        The number to give sample i in messages, when not ``first_row + i`` (a CSV file with
-        blank or comment lines among its rows); asked only for a message.
+        The number to give sample i in messages (a CSV file's line number, counting its
+        header, blank and comment lines); default i. Asked only for a message.
 
     Returns
     -------
@@ -45,7 +42,7 @@ def rate_from_times(
         On fewer than two samples, non-finite times, duplicated or decreasing times, or a gap
         (an interval more than 50% away from the median interval).
     """
-    at = row_number or (lambda i: first_row + i)
+    at = row_number or (lambda i: i)
     t = np.asarray(time_s, dtype=np.float64)
     if t.ndim != 1 or t.size < 2:
         raise RecordingError("the time column needs at least two samples to give a sampling rate")
