@@ -81,9 +81,16 @@ def _env(data_dir: Path, extra: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-def make_user_token(data_dir: Path, username: str = "clin", role: str = "clinician") -> str:
-    """Create a user with the CLI and return a new API token for it."""
-    env = _env(data_dir)
+def make_user_token(
+    data_dir: Path,
+    username: str = "clin",
+    role: str = "clinician",
+    *,
+    env: dict[str, str] | None = None,
+) -> str:
+    """Create a user with the CLI and return a new API token for it (``env``: extra
+    environment variables, as a :class:`Server`'s: a database URL...)."""
+    env = _env(data_dir, env)
     subprocess.run(
         [
             sys.executable,

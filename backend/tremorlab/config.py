@@ -45,6 +45,17 @@ class Settings(BaseSettings):
             "are read as psycopg)."
         ),
     )
+    database_lock_check_s: float = Field(
+        default=10.0,
+        gt=0.0,
+        le=3600.0,
+        description=(
+            "How often `tremorlab serve` checks, on PostgreSQL, that it still holds its "
+            "database (the advisory lock that keeps a second server off it). A lock lost with "
+            "its connection (a PostgreSQL restart, idle_session_timeout) is taken again; if "
+            "another server took it meanwhile, this one stops its stimulation and exits."
+        ),
+    )
     environment: Literal["development", "production"] = Field(
         default="development",
         description="production refuses the development session secret and sets Secure cookies.",

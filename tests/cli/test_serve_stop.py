@@ -10,8 +10,18 @@ from pathlib import Path
 
 import httpx
 import pytest
+from sqlalchemy import Connection, create_engine, text
 
-from tests.server import API, Server, child_pids, free_port, make_user_token, start_virtual_session
+from tests.api.test_live_api import FAST_FES
+from tests.server import (
+    API,
+    Server,
+    child_pids,
+    free_port,
+    make_user_token,
+    start_stimulating_session,
+    start_virtual_session,
+)
 from tests.store.dbfixtures import (  # noqa: F401  (a fixture)
     POSTGRES_ENV,
     _with_search_path,
@@ -132,3 +142,88 @@ def test_a_search_path_naming_no_schema_is_said_so(tmp_path: Path) -> None:
         pytest.skip(f"{POSTGRES_ENV} is not set: PostgreSQL tests skipped")
     line = _refused_start(tmp_path / "data", _with_search_path(url, "tl_no_such_schema"))
     assert line.endswith("has no schema to use: the search_path names none that exists"), line
+
+
+# the server's advisory lock on its schema, as pg_locks shows it (tremorlab.store.db)
+_LOCK_HOLDER = text(
+    "SELECT pid FROM pg_locks WHERE locktype = 'advisory' AND granted AND objsubid = 2 "
+    "AND classid = 29804 AND objid::bigint = (hashtext(current_schema())::bigint & 4294967295)"
+)
+
+
+def _lock_holder(conn: Connection) -> int | None:
+    pid = conn.execute(_LOCK_HOLDER).scalar()
+    return None if pid is None else int(pid)
+
+
+def _wait_for_holder(conn: Connection, other_than: int | None, timeout_s: float) -> int:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        pid = _lock_holder(conn)
+        if pid is not None and pid != other_than:
+            return pid
+        assert time.monotonic() < deadline, f"no new holder of the lock (was {other_than})"
+        time.sleep(0.05)
+
+
+def test_a_server_whose_database_lock_was_lost_takes_it_again(
+    tmp_path: Path,
+    postgres_schema_url: str,  # noqa: F811  (the fixture)
+) -> None:
+    # the lock goes with its connection (a PostgreSQL restart, idle_session_timeout); before,
+    # nothing took it again, and a second server then started on the same database
+    env = {"TREMORLAB_DATABASE_URL": postgres_schema_url, "TREMORLAB_DATABASE_LOCK_CHECK_S": "0.2"}
+    admin = create_engine(postgres_schema_url, isolation_level="AUTOCOMMIT")
+    try:
+        with Server(tmp_path / "one", env=env) as first, admin.connect() as conn:
+            held = _wait_for_holder(conn, None, 10)
+            assert conn.execute(text("SELECT pg_terminate_backend(:p)"), {"p": held}).scalar()
+            again = _wait_for_holder(conn, held, 10)  # taken again, on a new connection
+            assert again != held
+            line = _refused_start(tmp_path / "two", postgres_schema_url)
+            assert line.startswith("tremorlab: another TremorLab server is running"), line
+            assert httpx.get(f"{first.base}/health").status_code == 200
+        log = first.log.read_text()
+        assert "the database lock's connection was lost; taking the lock again" in log, log
+        assert "the database lock was taken again" in log, log
+    finally:
+        admin.dispose()
+
+
+def test_a_server_whose_database_another_took_ends_stimulation_and_stops(
+    tmp_path: Path,
+    postgres_schema_url: str,  # noqa: F811  (the fixture)
+) -> None:
+    # another server took the lock in the moment the first had lost it: it has marked the
+    # first's live sessions interrupted; the first ends its stimulation, says why and exits
+    env = {"TREMORLAB_DATABASE_URL": postgres_schema_url, "TREMORLAB_DATABASE_LOCK_CHECK_S": "0.5"}
+    data = tmp_path / "one"
+    data.mkdir()
+    headers = {"Authorization": f"Bearer {make_user_token(data, env=env)}"}
+    admin = create_engine(postgres_schema_url, isolation_level="AUTOCOMMIT")
+    server = Server(data, env=env).start()
+    assert server.proc is not None
+    try:
+        with httpx.Client(base_url=server.base, headers=headers, timeout=60) as c:
+            sid = start_stimulating_session(c, "TAKEN-1", FAST_FES)
+        with admin.connect() as conn:
+            held = _wait_for_holder(conn, None, 10)
+            conn.execute(text("SELECT pg_terminate_backend(:p)"), {"p": held})
+            assert conn.execute(
+                text("SELECT pg_try_advisory_lock(29804, hashtext(current_schema()))")
+            ).scalar()
+            assert server.proc.wait(timeout=60) == 2
+        log = server.log.read_text()
+        assert (
+            "tremorlab: this server lost its database lock and another TremorLab server is "
+            "running on the database postgresql+psycopg://"
+        ) in log, log
+        assert "Application shutdown complete" in log, log  # its sessions stopped and stored
+    finally:
+        server.stop()
+        admin.dispose()
+    with Server(data, env=env) as again, httpx.Client(base_url=again.base, headers=headers) as c:
+        assert c.get(f"{API}/sessions/{sid}").json()["status"] == "completed"
+        events = c.get(f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}).json()
+        stops = [e for e in events["items"] if e["kind"] in ("stop", "estop")]
+        assert stops and stops[0]["reason"] == "another server took the database", stops

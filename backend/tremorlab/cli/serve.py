@@ -3,6 +3,7 @@
 import argparse
 import contextlib
 import ctypes
+import logging
 import os
 import secrets
 import signal
@@ -20,6 +21,7 @@ if TYPE_CHECKING:
 
     from tremorlab.config import Settings
     from tremorlab.store import Store
+    from tremorlab.store.db import ServerLock
 
 __all__ = [
     "DEMO_PATIENT",
@@ -29,6 +31,8 @@ __all__ = [
     "register",
     "run_serve",
 ]
+
+log = logging.getLogger(__name__)
 
 DEMO_USERNAME = "demo"
 DEMO_PATIENT = "DEMO-001"
@@ -162,9 +166,55 @@ def _serve(args: argparse.Namespace, settings: "Settings", store: "Store") -> in
         ws_per_message_deflate=settings.websocket_compression,
     )
     server = _stopping_server(config, app)
-    with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: uvicorn's forced exit
-        server.run()
+    done = threading.Event()
+    taken: list[str] = []  # why the database was lost to another server, if it was
+    if store.server_lock is not None:
+        threading.Thread(
+            target=_watch_database,
+            args=(store.server_lock, settings.database_lock_check_s, app, server, done, taken),
+            name="database-lock",
+            daemon=True,
+        ).start()
+    try:
+        with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: uvicorn's forced exit
+            server.run()
+    finally:
+        done.set()
+    if taken:
+        print(f"tremorlab: {taken[0]}", file=sys.stderr)
+        return 2
     return 0 if server.started else 3  # 3: uvicorn's own code for a failed start
+
+
+def _watch_database(
+    lock: "ServerLock",
+    interval_s: float,
+    app: "FastAPI",
+    server: "uvicorn.Server",
+    done: threading.Event,
+    taken: list[str],
+) -> None:
+    """Every ``interval_s`` until ``done``: check that this server still holds its database
+    (:meth:`ServerLock.check`: a lock lost with its connection is taken again). If another
+    server took it meanwhile, that server has marked this one's live sessions interrupted and
+    will take them for a dead server's: this one ends every stimulation at once, says why in
+    ``taken`` and stops (its sessions are stopped and stored as at any stop)."""
+    from tremorlab.store.db import DatabaseTakenError
+
+    while not done.wait(interval_s):
+        try:
+            lock.check()
+        except DatabaseTakenError as err:
+            reason = f"this server lost its database lock and {err}"
+            log.error("%s; stopping", reason)
+            live = getattr(app.state, "live", None)
+            if live is not None:
+                live.stop_all_stimulation("another server took the database")
+            taken.append(reason)
+            server.should_exit = True  # not handle_exit: uvicorn would re-raise its signal
+            return
+        except Exception:  # the monitor must not die of a surprise: logged, asked again
+            log.exception("checking the database lock failed")
 
 
 def _stopping_server(config: "uvicorn.Config", app: "FastAPI") -> "uvicorn.Server":

@@ -6,6 +6,10 @@ its pooled connections checked before use (a restarted server is reconnected to 
 Engines hide SQL parameters from error messages and logs: they hold patient fields and hashes.
 """
 
+import contextlib
+import dataclasses
+import logging
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -21,7 +25,9 @@ from sqlalchemy.orm import Session
 from tremorlab.config import Settings
 from tremorlab.errors import ConfigError
 
-__all__ = ["Store", "make_engine", "open_store"]
+__all__ = ["DatabaseTakenError", "ServerLock", "Store", "make_engine", "open_store"]
+
+log = logging.getLogger(__name__)
 
 SQLITE_BUSY_TIMEOUT_MS = 10_000
 
@@ -94,12 +100,15 @@ class Store:
         ``<data_dir>/reports``: rendered HTML and PDF reports.
     max_recording_bytes : int
         The upload size limit, bytes.
+    server_lock : ServerLock or None
+        The database taken for this server (``open_store(hold=True)`` on PostgreSQL).
     """
 
     engine: Engine
     recordings_dir: Path
     reports_dir: Path
     max_recording_bytes: int
+    server_lock: "ServerLock | None" = None
 
     def session(self) -> Session:
         """A new unit of work (use as a context manager; commit explicitly)."""
@@ -116,70 +125,155 @@ class Store:
 
 # the first key of the server's advisory lock ("tl"); the second is the schema's hash
 _SERVER_LOCK_KEY = 0x746C
+_TAKE = "SELECT current_schema(), pg_try_advisory_lock(:k, hashtext(current_schema()))"
+# true while this connection's session holds the lock (a session cannot lose a lock it holds
+# while it lives; this reads it from pg_locks rather than trusting that a ping says so)
+_STILL_HELD = (
+    "SELECT EXISTS (SELECT 1 FROM pg_locks WHERE pid = pg_backend_pid() "
+    "AND locktype = 'advisory' AND granted AND objsubid = 2 AND classid = :k "
+    "AND objid::bigint = (hashtext(current_schema())::bigint & 4294967295))"
+)
+_HOLDER = (
+    "SELECT host(a.client_addr), a.backend_start "
+    "FROM pg_locks l JOIN pg_stat_activity a ON a.pid = l.pid "
+    "WHERE l.locktype = 'advisory' AND l.granted AND l.objsubid = 2 "
+    "AND l.classid = :k "
+    "AND l.objid::bigint = (hashtext(current_schema())::bigint & 4294967295) "
+    "AND l.database = (SELECT oid FROM pg_database WHERE datname = current_database())"
+)
 
 
-def _hold_for_server(engine: Engine) -> Connection | None:
-    """On PostgreSQL, take the database (its current schema) for this server: a session-level
-    advisory lock on a connection of its own, held as long as that connection (the caller
-    keeps it open for the server's life; a process that ends, however, ends it). None on
-    SQLite, whose default file lies in the data directory that the server's own lock holds.
+class DatabaseTakenError(ConfigError):
+    """Another TremorLab server holds the database (schema): the sentence says whose."""
+
+
+class ServerLock:
+    """The database (its current schema) taken for one server, on PostgreSQL: a session-level
+    advisory lock on a connection of its own, held as long as that connection (the server
+    keeps it for its life; a process that ends, however it ends, ends it).
 
     A second server on the same database would take the first's live sessions for a dead
     server's (it marks every live session interrupted at start), as on one data directory.
 
-    Raises
-    ------
-    ConfigError
-        Another connection holds the lock: one sentence, saying whose where PostgreSQL says.
+    The lock goes with its connection: a PostgreSQL restart, an ``idle_session_timeout``, a
+    ``pg_terminate_backend`` or a dropped network path ends it. :meth:`check` (the server calls
+    it every ``TREMORLAB_DATABASE_LOCK_CHECK_S``) finds that and takes the lock again on a new
+    connection; if another server took it meanwhile, it raises :class:`DatabaseTakenError`.
+    Its query also keeps the connection from ever being idle for long.
     """
-    if engine.dialect.name != "postgresql":
-        return None
-    conn = engine.connect()
-    try:
-        key = {"k": _SERVER_LOCK_KEY}
-        schema, got = conn.execute(
-            text("SELECT current_schema(), pg_try_advisory_lock(:k, hashtext(current_schema()))"),
-            key,
-        ).one()
-        if schema is None:  # no lock taken (its key would be NULL): the migrations would fail
-            raise ConfigError(
-                f"the database {engine.url.render_as_string(hide_password=True)} has no "
-                "schema to use: the search_path names none that exists"
-            )
-        if got:
-            conn.commit()  # the lock is the connection's, not the transaction's
-            return conn
-        holder = conn.execute(
-            text(
-                "SELECT host(a.client_addr), a.backend_start "
-                "FROM pg_locks l JOIN pg_stat_activity a ON a.pid = l.pid "
-                "WHERE l.locktype = 'advisory' AND l.granted AND l.objsubid = 2 "
-                "AND l.classid = :k "
-                "AND l.objid::bigint = (hashtext(current_schema())::bigint & 4294967295) "
-                "AND l.database = (SELECT oid FROM pg_database WHERE datname = current_database())"
-            ),
-            key,
-        ).first()
-    except BaseException:
-        conn.close()
-        raise
-    conn.close()
-    where = engine.url.render_as_string(hide_password=True)
-    if holder is not None:  # its address and start: NULL to a role that may not see them
-        addr, since = holder
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self.schema = ""
+        self.retakes = 0  # how often the lock was lost and taken again
+        self._conn: Connection | None = None
+        self._lock = threading.Lock()  # check (the monitor) against release (the server's end)
+        self._released = False
+
+    def take(self) -> None:
+        """Take the lock on a new connection.
+
+        Raises
+        ------
+        ConfigError
+            The search_path names no schema.
+        DatabaseTakenError
+            Another connection holds the lock: one sentence, saying whose where PostgreSQL
+            says.
+        sqlalchemy.exc.OperationalError
+            The database is unreachable.
+        """
+        conn = self.engine.connect()
+        try:
+            key = {"k": _SERVER_LOCK_KEY}
+            schema, got = conn.execute(text(_TAKE), key).one()
+            if schema is None:  # no lock taken (its key would be NULL): the migrations would fail
+                raise ConfigError(
+                    f"the database {self.engine.url.render_as_string(hide_password=True)} has "
+                    "no schema to use: the search_path names none that exists"
+                )
+            if got:
+                conn.commit()  # the lock is the connection's, not the transaction's
+                self._conn, self.schema = conn, schema
+                return
+            holder = conn.execute(text(_HOLDER), key).first()
+        except BaseException:
+            _discard(conn)
+            raise
+        _discard(conn)
+        raise DatabaseTakenError(self._taken_sentence(schema, holder))
+
+    def _taken_sentence(self, schema: str, holder: Any) -> str:
+        where = self.engine.url.render_as_string(hide_password=True)
         whose = f" (schema {schema}"
-        if since is not None:
-            whose += (
-                f"; its connection from {addr or 'a local socket'}, opened "
-                f"{since.astimezone(UTC):%Y-%m-%d %H:%M:%S} UTC"
-            )
+        if holder is not None:  # its address and start: NULL to a role that may not see them
+            addr, since = holder
+            if since is not None:
+                whose += (
+                    f"; its connection from {addr or 'a local socket'}, opened "
+                    f"{since.astimezone(UTC):%Y-%m-%d %H:%M:%S} UTC"
+                )
         whose += ")"
-    else:
-        whose = f" (schema {schema})"
-    raise ConfigError(
-        f"another TremorLab server is running on the database {where}{whose}: stop it first, "
-        "or give this one a database of its own"
-    )
+        return (
+            f"another TremorLab server is running on the database {where}{whose}: stop it "
+            "first, or give this one a database of its own"
+        )
+
+    def check(self) -> bool:
+        """Whether the lock is held now: confirmed on its connection, or, where that connection
+        is gone, taken again on a new one (True; ``retakes`` counts these). False while the
+        database cannot be reached (the caller asks again later) or after :meth:`release`.
+
+        Raises
+        ------
+        DatabaseTakenError
+            The lock was lost and another server has taken it.
+        """
+        with self._lock:
+            if self._released:
+                return False
+            conn = self._conn
+            if conn is not None:
+                try:
+                    held = bool(
+                        conn.execute(text(_STILL_HELD), {"k": _SERVER_LOCK_KEY}).scalar_one()
+                    )
+                    conn.commit()
+                    if held:
+                        return True
+                except sqlalchemy.exc.SQLAlchemyError:
+                    pass  # the connection is gone, and its lock with it
+                _discard(conn)
+                self._conn = None
+                log.warning("the database lock's connection was lost; taking the lock again")
+            try:
+                self.take()
+            except sqlalchemy.exc.DBAPIError as err:
+                log.warning("the database lock cannot be taken again yet: %s", _first_line(err))
+                return False
+            self.retakes += 1
+            log.warning("the database lock was taken again (schema %s)", self.schema)
+            return True
+
+    def release(self) -> None:
+        """Close the lock's connection (not to the pool: the lock goes with it)."""
+        with self._lock:
+            self._released = True
+            if self._conn is not None:
+                _discard(self._conn)
+                self._conn = None
+
+
+def _discard(conn: Connection) -> None:
+    """Close ``conn`` for good: invalidated, so the pool does not keep it (nor a lock on it)."""
+    with contextlib.suppress(Exception):
+        conn.invalidate()
+    with contextlib.suppress(Exception):
+        conn.close()
+
+
+def _first_line(err: sqlalchemy.exc.DBAPIError) -> str:
+    return str(err.orig or err).strip().splitlines()[0]
 
 
 @contextmanager
@@ -196,8 +290,10 @@ def open_store(
     migrate : bool
         Apply the Alembic migrations first (``upgrade head``), as every start-up does.
     hold : bool
-        Take the database for this process first, before the migrations
-        (:func:`_hold_for_server`: ``tremorlab serve`` does); released when the store closes.
+        Take the database for this process first, before the migrations (a
+        :class:`ServerLock`, on PostgreSQL; ``tremorlab serve`` does, and checks it while it
+        runs): ``store.server_lock``, released when the store closes. On SQLite the default
+        file lies in the data directory, which the server's own lock holds.
 
     Raises
     ------
@@ -213,7 +309,7 @@ def open_store(
         reports_dir=settings.reports_dir,
         max_recording_bytes=settings.max_recording_bytes,
     )
-    held: Connection | None = None
+    lock: ServerLock | None = None
     try:
         for directory in (store.recordings_dir, store.reports_dir):
             try:
@@ -223,17 +319,17 @@ def open_store(
                     f"cannot create the data directory {directory}: {err.strerror or err}"
                 ) from None
         try:
-            if hold:
-                held = _hold_for_server(engine)
+            if hold and engine.dialect.name == "postgresql":
+                lock = ServerLock(engine)
+                lock.take()
+                store = dataclasses.replace(store, server_lock=lock)
             if migrate:
                 upgrade(engine)
         except sqlalchemy.exc.OperationalError as err:  # unreachable, refused, no such database
             where = engine.url.render_as_string(hide_password=True)
-            cause = str(err.orig or err).strip().splitlines()[0]
-            raise ConfigError(f"cannot reach the database {where}: {cause}") from None
+            raise ConfigError(f"cannot reach the database {where}: {_first_line(err)}") from None
         yield store
     finally:
-        if held is not None:  # its connection closed, not pooled: the lock goes with it
-            held.invalidate()
-            held.close()
+        if lock is not None:
+            lock.release()
         store.close()

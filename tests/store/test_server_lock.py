@@ -1,0 +1,64 @@
+"""The database taken for one server (``ServerLock``, PostgreSQL's advisory lock): checked,
+taken again when its connection is gone, refused when another holds it."""
+
+import time
+from pathlib import Path
+
+import pytest
+from sqlalchemy import create_engine, text
+
+from tests.server import free_port
+from tests.store.dbfixtures import postgres_schema_url  # noqa: F401  (a fixture)
+from tremorlab.config import Settings
+from tremorlab.store import open_store
+from tremorlab.store.db import DatabaseTakenError, ServerLock, make_engine
+
+
+def test_an_unreachable_database_is_asked_again_later_not_raised() -> None:
+    # the monitor thread asks every few seconds while PostgreSQL restarts
+    lock = ServerLock(make_engine(f"postgresql+psycopg://postgres@127.0.0.1:{free_port()}/x"))
+    try:
+        assert lock.check() is False
+        assert lock.retakes == 0
+    finally:
+        lock.engine.dispose()
+
+
+def test_the_lock_is_confirmed_taken_again_and_refused_to_another(
+    tmp_path: Path,
+    postgres_schema_url: str,  # noqa: F811  (the fixture)
+) -> None:
+    admin = create_engine(postgres_schema_url, isolation_level="AUTOCOMMIT")
+    settings = Settings(data_dir=tmp_path)
+    try:
+        with open_store(settings, url=postgres_schema_url, hold=True) as store:
+            lock = store.server_lock
+            assert lock is not None and lock.schema.startswith("tl_test_")
+            assert lock.check() is True and lock.retakes == 0
+            with admin.connect() as conn:
+                (pid,) = conn.execute(
+                    text(
+                        "SELECT pid FROM pg_locks WHERE locktype = 'advisory' AND granted "
+                        "AND classid = 29804 AND objid::bigint = "
+                        "(hashtext(current_schema())::bigint & 4294967295)"
+                    )
+                ).one()
+                conn.execute(text("SELECT pg_terminate_backend(:p)"), {"p": pid})
+            assert lock.check() is True and lock.retakes == 1  # a new connection holds it
+            with pytest.raises(DatabaseTakenError, match="another TremorLab server is running"):
+                ServerLock(store.engine).take()  # a second server
+        assert lock.check() is False  # released with the store
+        # released: another may take it now (once PostgreSQL has ended the closed connection's
+        # backend, a moment after the close)
+        other = ServerLock(admin)
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                other.take()
+                break
+            except DatabaseTakenError:
+                assert time.monotonic() < deadline, "the lock was not released"
+                time.sleep(0.05)
+        other.release()
+    finally:
+        admin.dispose()
