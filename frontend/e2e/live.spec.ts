@@ -39,6 +39,8 @@ test("virtual patient: data check, live charts, e-stop from the keyboard, stop a
   await page.getByLabel("Simulated tremor (Hz)").fill(String(SIMULATED_HZ));
   await page.getByLabel(/Closed-loop FES available/).check();
   await expect(page.getByLabel("Flexor current (mA)")).toHaveValue("20");
+  // the stimulation frequency asked for; the status says what the stimulator's timing gives
+  await page.getByLabel("Stimulation frequency (Hz)").fill("33");
   await shoot(page, "new-session");
   await page.getByRole("button", { name: "Connect and check the data" }).click();
 
@@ -77,6 +79,7 @@ test("virtual patient: data check, live charts, e-stop from the keyboard, stop a
   // FES on (the stimulator arms) for a second trial, compared with the baseline at the stop.
   await page.getByRole("button", { name: "Enable FES" }).click();
   await expect(page.getByTestId("fes-state")).toHaveText("armed");
+  await expect(page.getByTestId("fes-frequency")).toHaveText("33 Hz asked; the stimulator gives 32.79 Hz.");
   await page.getByLabel("Condition").fill("fes");
   await page.getByRole("button", { name: "Next trial" }).click();
   await expect(page.getByText(/trial 2/)).toBeVisible();

@@ -156,11 +156,12 @@ def test_closed_loop_session_end_to_end(
     assert {"arm", "update", "estop"} <= kinds
     assert max(e["pulse_width_us"] for e in events["items"]) <= 300
     assert max(e["current_ma"] for e in events["items"]) <= 20
-    # each change's UTC instant, within the session's (it was null), and the device's 30 Hz
+    # each change's UTC instant, within the session's (it was null), and the frequency the
+    # device gives for 30 Hz: a 33.5 ms period (it said 30, the one asked for)
     at = [datetime.fromisoformat(e["at"]) for e in events["items"]]
     begun, ended = (datetime.fromisoformat(stored[k]) for k in ("started_at", "ended_at"))
     assert begun <= min(at) and max(at) <= ended, (begun, at[0], at[-1], ended)
-    assert {e["frequency_hz"] for e in events["items"]} == {30.0}
+    assert {e["frequency_hz"] for e in events["items"]} == {1000 / 33.5}
     # placed in the recording (docs/live.md): FES was enabled just after the FES trial began
     # (8.18 against 8.17 s in one run; the trial's time counts samples, `at` the wall clock:
     # 0.5 s of slack for a loaded machine's lag; time_s counts from the session's start instead)
@@ -320,3 +321,41 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
         # and the flexor at eq. 7's share of it, u_f = 0.55 / 2.79: 139 µs
         assert max(e["pulse_width_us"] for e in on if e["channel"] == "1") <= 140.0
         assert max(e["pulse_width_us"] for e in on) == 210.0  # 4 µC / 19 mA, to the device's µs
+
+
+def test_the_stimulation_frequency_is_asked_for_and_the_log_says_what_the_device_gives(
+    client: TestClient, clinician: Actor
+) -> None:
+    # before, every API session stimulated at 30 Hz (FesIn had no frequency) and its log said
+    # 30 Hz, where the device's 0.5 ms period grid gives 29.85
+    pid = _patient(client, clinician)
+    start = {"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 100}}
+    for bad in (5, 150, "fast"):
+        r = client.post(
+            f"{API}/live/sessions",
+            json={**start, "fes": {**FAST_FES, "frequency_hz": bad}},
+            headers=clinician.headers,
+        )
+        assert r.status_code == 422 and "frequency_hz" in r.text, r.text
+    assert client.get(f"{API}/sessions", headers=clinician.headers).json()["total"] == 0
+    r = client.post(
+        f"{API}/live/sessions",
+        json={**start, "fes": {**FAST_FES, "frequency_hz": 33}},
+        headers=clinician.headers,
+    )
+    assert r.status_code == 201, r.text
+    sid = r.json()["session_id"]
+    try:
+        st = _wait(client, sid, clinician, lambda s: s["tracking"], 10)
+        # 33 Hz is a 30.30 ms period; the RehaStim 2 gives 30.5 ms (code 59): 32.79 Hz
+        assert st["fes"]["frequency_hz"] == 33.0
+        assert st["fes"]["delivered_frequency_hz"] == pytest.approx(32.787, abs=1e-3)
+        r = client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=clinician.headers)
+        assert r.status_code == 200, r.text
+        _wait(client, sid, clinician, lambda s: (s.get("emulator") or {}).get("active"), 15)
+    finally:
+        client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
+    events = client.get(
+        f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}, headers=clinician.headers
+    ).json()["items"]
+    assert events and {e["frequency_hz"] for e in events} == {1000 / 30.5}

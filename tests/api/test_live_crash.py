@@ -82,5 +82,5 @@ def test_sigkill_mid_stimulation_keeps_the_stimulation_log(tmp_path: Path) -> No
         kinds = [e["kind"] for e in events.json()["items"]]
         assert "arm" in kinds and "update" in kinds, kinds
         # the journal's header gives each recovered change its UTC instant and frequency
-        assert all(e["at"] and e["frequency_hz"] == 30.0 for e in events.json()["items"])
+        assert all(e["at"] and e["frequency_hz"] == 1000 / 33.5 for e in events.json()["items"])
     assert not list((data / "recordings" / "live").glob("*.stimulation.jsonl"))  # stored

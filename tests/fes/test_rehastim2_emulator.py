@@ -71,6 +71,16 @@ def loop(safety: SafetyLayer, seconds: float, command: StimulationCommand = COMM
         time.sleep(0.02)
 
 
+def test_the_frequency_given_is_on_the_devices_period_grid(
+    emulator: ScienceMode2Emulator, device: RehaStim2
+) -> None:
+    # 0.5 ms steps: 33 Hz (30.30 ms) is given as 30.5 ms, and the driver says so before it starts
+    assert device.delivered_frequency_hz(33.0) == 1000 / 30.5
+    device.start([1, 2], 33.0)
+    assert device.achieved_frequency_hz == 1000 / 30.5
+    assert [e.detail for e in emulator.events if e.kind == "init"] == ["channels (1, 2), 30.5 ms"]
+
+
 def test_start_update_stop(emulator: ScienceMode2Emulator, device: RehaStim2, wrist: Wrist) -> None:
     device.start([1, 2], 30.0)
     assert device.achieved_frequency_hz == pytest.approx(1000 / 33.5)

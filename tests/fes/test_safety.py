@@ -57,6 +57,13 @@ def test_configured_limits_must_lie_inside_the_device_limits() -> None:
             SafetyLayer(stim, SafetyConfig(bad))
     with pytest.raises(ConfigError, match="stale_after_s"):
         SafetyLayer(stim, SafetyConfig(LIMITS, stale_after_s=0.0))
+    # the ScienceMode2 main interval: 8-1025 ms
+    with pytest.raises(
+        ConfigError,
+        match="the stimulation frequency must be within the device's 0.976-125 Hz, not 200 Hz",
+    ):
+        SafetyLayer(stim, SafetyConfig(LIMITS, frequency_hz=200.0))
+    SafetyLayer(stim, SafetyConfig(LIMITS, frequency_hz=125.0))
 
 
 def test_nothing_is_sent_before_arming() -> None:

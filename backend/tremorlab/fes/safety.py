@@ -666,5 +666,10 @@ def _validate(config: SafetyConfig, stimulator: Stimulator) -> None:
         value = getattr(config, name)
         if not (math.isfinite(value) and value > 0):
             raise ConfigError(f"{name} must be a positive number, not {value}")
+    if not dev.min_frequency_hz <= config.frequency_hz <= dev.max_frequency_hz:
+        raise ConfigError(
+            f"the stimulation frequency must be within the device's {dev.min_frequency_hz:.3g}-"
+            f"{dev.max_frequency_hz:.3g} Hz, not {config.frequency_hz:g} Hz"
+        )
     if config.ramp_s < 0 or config.max_pulse_width_slew_us_per_s <= 0:
         raise ConfigError("ramp_s must be ≥ 0 and the pulse-width slew limit positive")

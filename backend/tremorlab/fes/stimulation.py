@@ -116,6 +116,9 @@ class DeviceLimits:
         Range of the pulse width of an active channel.
     current_step_ma, pulse_width_step_us : float
         Resolution; drivers round *down* to it, so a command never exceeds what was asked.
+    min_frequency_hz, max_frequency_hz : float, Hz
+        Range of the stimulation frequency (the device's own grid within it:
+        :meth:`~tremorlab.fes.stimulators.base.Stimulator.delivered_frequency_hz`).
     """
 
     channels: tuple[int, ...]
@@ -124,6 +127,8 @@ class DeviceLimits:
     max_pulse_width_us: float
     current_step_ma: float = 1.0
     pulse_width_step_us: float = 1.0
+    min_frequency_hz: float = 1.0
+    max_frequency_hz: float = 100.0
 
     def quantise(self, command: "StimulationCommand") -> "StimulationCommand":
         """Round every channel down to the device's resolution (off stays off)."""

@@ -336,7 +336,9 @@ class LiveSession:
                 self._journal = StimulationJournal(
                     journal_path(c.recording_path),
                     JournalHeader(
-                        self.started_monotonic_s, self.started_at, safety_config.frequency_hz
+                        self.started_monotonic_s,
+                        self.started_at,
+                        self._sources.stimulator.delivered_frequency_hz(safety_config.frequency_hz),
                     ),
                 )
                 self._safety = SafetyLayer(
@@ -585,6 +587,11 @@ class LiveSession:
                 "site_limits": self.config.site_limits.as_dict(),
                 # the controller's ceiling on the co-contraction, the site's ceilings included
                 "u_ceiling": p.u_ceiling,
+                # asked for, and what the device's timing gives (a RehaStim 2: 29.85 Hz for 30)
+                "frequency_hz": p.frequency_hz,
+                "delivered_frequency_hz": self._safety.stimulator.delivered_frequency_hz(
+                    p.frequency_hz
+                ),
                 "limits": [
                     {
                         "channel": m.channel,

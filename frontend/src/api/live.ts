@@ -24,6 +24,8 @@ export interface FesConfig {
   current_ma: [number, number];
   pw_min_us: [number, number];
   pw_max_us: [number, number];
+  /** Hz, 10-100 (the API's default: 30) */
+  frequency_hz?: number;
 }
 
 export interface LiveStart {
@@ -83,6 +85,9 @@ export interface LiveStatus {
     stop_reason: string;
     stimulation_s: number;
     limits: FesLimit[];
+    /** asked for, and what the device's timing gives (a RehaStim 2: 29.85 Hz for 30) */
+    frequency_hz: number;
+    delivered_frequency_hz: number;
   };
   counters: Counters;
   started_at: string;

@@ -167,6 +167,9 @@ export function FesPanel({ status, writer, onStatus }: { status: LiveStatus; wri
           </li>
         ))}
       </ul>
+      <p class="small tabular" data-testid="fes-frequency">
+        {num(fes.frequency_hz, 3)} Hz asked; the stimulator gives {num(fes.delivered_frequency_hz, 4)} Hz.
+      </p>
       <p class="small muted" style={{ marginTop: "0.5rem" }}>
         Stimulated for {duration(fes.stimulation_s)} this session.
       </p>

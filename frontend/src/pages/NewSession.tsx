@@ -54,7 +54,7 @@ export function NewSession({ patientId, user }: { patientId: number | null; user
   const [channel, setChannel] = useState("");
   const [useFes, setUseFes] = useState(false);
   const [stimPort, setStimPort] = useState("");
-  const [fes, setFes] = useState({ flexor_ma: "20", extensor_ma: "20", pw_min: "100", pw_max: "300" });
+  const [fes, setFes] = useState({ flexor_ma: "20", extensor_ma: "20", pw_min: "100", pw_max: "300", frequency_hz: "30" });
   const [invalid, setInvalid] = useState<string | null>(null);
   const [started, setStarted] = useState<LiveStatus | null>(null);
 
@@ -85,9 +85,11 @@ export function NewSession({ patientId, user }: { patientId: number | null; user
     if (source === "virtual" && !(simulatedHz >= 3 && simulatedHz <= 12)) return setInvalid("The simulated tremor must be between 3 and 12 Hz.");
     const limits = [fes.flexor_ma, fes.extensor_ma, fes.pw_min, fes.pw_max].map(Number);
     if (useFes && (limits.some((v) => !(v > 0)) || limits[2] >= limits[3])) return setInvalid("FES needs positive currents and a minimum pulse width below the maximum.");
+    const stimulationHz = Number(fes.frequency_hz);
+    if (useFes && !(stimulationHz >= 10 && stimulationHz <= 100)) return setInvalid("The stimulation frequency must be between 10 and 100 Hz.");
     setInvalid(null);
     const fesConfig: FesConfig | null = useFes
-      ? { current_ma: [limits[0], limits[1]], pw_min_us: [limits[2], limits[2]], pw_max_us: [limits[3], limits[3]] }
+      ? { current_ma: [limits[0], limits[1]], pw_min_us: [limits[2], limits[2]], pw_max_us: [limits[3], limits[3]], frequency_hz: stimulationHz }
       : null;
     const body: LiveStart = {
       patient_id: Number(patient),
@@ -238,6 +240,10 @@ export function NewSession({ patientId, user }: { patientId: number | null; user
               <div class="field">
                 <label for="ns-pwmax">Pulse width, max (µs)</label>
                 <input id="ns-pwmax" inputMode="decimal" value={fes.pw_max} onInput={(e) => setFes({ ...fes, pw_max: e.currentTarget.value })} />
+              </div>
+              <div class="field">
+                <label for="ns-fes-hz">Stimulation frequency (Hz)</label>
+                <input id="ns-fes-hz" inputMode="decimal" value={fes.frequency_hz} onInput={(e) => setFes({ ...fes, frequency_hz: e.currentTarget.value })} />
               </div>
             </div>
           ) : null}

@@ -82,6 +82,14 @@ class FesIn(_Input):
     pw_min_us: tuple[float, float] = (100.0, 100.0)
     pw_max_us: tuple[float, float] = (300.0, 300.0)
     channels: tuple[int, int] = (1, 2)
+    frequency_hz: float = Field(
+        default=30.0,
+        ge=10,
+        le=100,
+        description="stimulation frequency, Hz (30 in Bó & Poignet); the device gives the "
+        "nearest its timing can (a RehaStim 2: 29.85 Hz for 30), and the status and the "
+        "stimulation log say which",
+    )
     m_ratio: float | None = Field(
         default=None, gt=0.05, lt=20, description="M_f / M_e from the active identification"
     )
@@ -120,6 +128,7 @@ class FesIn(_Input):
             extensor=extensor,
             M_f=base.M_f,
             M_e=base.M_f / ratio,
+            frequency_hz=self.frequency_hz,
             on_threshold=self.on_threshold,
             off_threshold=self.off_threshold,
             power_ref=self.power_ref,

@@ -25,6 +25,9 @@ SCIENCEMODE2_LIMITS = DeviceLimits(
     max_current_ma=130.0,
     min_pulse_width_us=20.0,
     max_pulse_width_us=500.0,
+    # main interval 8-1025 ms (sciencemode2.main_interval_ms)
+    min_frequency_hz=1000.0 / 1025.0,
+    max_frequency_hz=125.0,
 )
 
 
@@ -45,6 +48,11 @@ class Stimulator(ABC):
     @abstractmethod
     def start(self, channels: Sequence[int], frequency_hz: float) -> None:
         """Configure ``channels`` (ascending) at ``frequency_hz``; the output stays off."""
+
+    def delivered_frequency_hz(self, frequency_hz: float) -> float:
+        """The frequency the device stimulates at when started at ``frequency_hz`` (in
+        ``limits``' range): the nearest its own timing can give. This one: exactly that."""
+        return frequency_hz
 
     @abstractmethod
     def update(self, command: StimulationCommand) -> None:

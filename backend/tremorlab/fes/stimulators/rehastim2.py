@@ -156,7 +156,11 @@ class RehaStim2(Stimulator):
             data = encode_channel_list_init(chans, frequency_hz)
             self._transact(Command.INIT_CHANNEL_LIST_MODE, data)
             self._channels = chans
-            self.achieved_frequency_hz = 1000.0 / main_interval_ms(frequency_hz)[1]
+            self.achieved_frequency_hz = self.delivered_frequency_hz(frequency_hz)
+
+    def delivered_frequency_hz(self, frequency_hz: float) -> float:
+        """The main interval's period grid, 0.5 ms steps (30 Hz: 33.5 ms, 29.85 Hz)."""
+        return 1000.0 / main_interval_ms(frequency_hz)[1]
 
     def update(self, command: StimulationCommand) -> None:
         with self.lock:
