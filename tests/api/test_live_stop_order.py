@@ -124,3 +124,49 @@ def test_the_shutdown_stop_is_for_good(client: TestClient, clinician: Actor) -> 
     assert not client.get(f"{API}/live/sessions/{sid}", headers=clinician.headers).json()[
         "emulator"
     ]["active"]
+
+
+def test_a_trial_whose_stored_end_failed_keeps_its_own_end(
+    store: Store, clinician: Actor, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # ending a trial closes it in the session at once; its stored end may fail (the database
+    # down). The next trial then must not write its own start as that trial's end (the trial
+    # had ended earlier): the stop stores the end the session marked
+    h = clinician.headers
+    with TestClient(
+        create_app(make_settings(store), store=store), raise_server_exceptions=False
+    ) as client:
+        r = client.post(f"{API}/patients", json={"code": "TRIAL-END"}, headers=h)
+        sid = client.post(
+            f"{API}/live/sessions",
+            json={"patient_id": r.json()["id"], "source": {"kind": "virtual", "rate_hz": 100}},
+            headers=h,
+        ).json()["session_id"]
+        _wait(client, sid, clinician, lambda s: s["tracking"], 15)
+        assert client.post(f"{API}/live/sessions/{sid}/record", headers=h).status_code == 200
+        r = client.post(f"{API}/live/sessions/{sid}/trials", json={"condition": "one"}, headers=h)
+        assert r.status_code == 200, r.text
+        _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 1.0, 15)
+        real_update = api_live.store_sessions.update_trial
+
+        def update_trial(*_args: Any, **_kwargs: Any) -> Any:  # the database is down
+            raise sqlalchemy.exc.OperationalError("UPDATE trials", {}, Exception("database down"))
+
+        monkeypatch.setattr(api_live.store_sessions, "update_trial", update_trial)
+        r = client.post(f"{API}/live/sessions/{sid}/trials/end", headers=h)
+        assert r.status_code >= 500
+        monkeypatch.setattr(api_live.store_sessions, "update_trial", real_update)
+        st = client.get(f"{API}/live/sessions/{sid}", headers=h).json()
+        (one,) = st["trials"]
+        assert st["trial"] is None and one["end_s"] is not None  # ended in the session
+        _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 2.5, 15)
+        r = client.post(f"{API}/live/sessions/{sid}/trials", json={"condition": "two"}, headers=h)
+        assert r.status_code == 200, r.text
+        two_start = r.json()["trial"]["start_s"]
+        assert two_start > one["end_s"] + 1.0
+        r = client.post(f"{API}/live/sessions/{sid}/stop", headers=h)
+        assert r.status_code == 200, r.text
+        trials = client.get(f"{API}/trials", params={"session_id": sid}, headers=h).json()
+    first, second = trials["items"]
+    assert first["end_s"] == pytest.approx(one["end_s"])  # not two_start
+    assert second["start_s"] == pytest.approx(two_start)
