@@ -170,3 +170,34 @@ def test_a_trial_whose_stored_end_failed_keeps_its_own_end(
     first, second = trials["items"]
     assert first["end_s"] == pytest.approx(one["end_s"])  # not two_start
     assert second["start_s"] == pytest.approx(two_start)
+
+
+def test_after_the_stop_for_good_no_session_starts_and_one_starting_is_halted(
+    client: TestClient, clinician: Actor, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the stop for good (shutdown, or the database taken by another server) halted only the
+    # sessions running at that moment: one whose start was in flight (a session process takes
+    # seconds to start) could then be armed, and new ones could start
+    h = clinician.headers
+    manager = client.app.state.live  # type: ignore[attr-defined]
+    real_start = api_live.ProcessSession.start
+
+    def start_then_halt_all(self: Any) -> None:  # the stop comes while this one starts
+        real_start(self)
+        manager.stop_all_stimulation("another server took the database")
+
+    monkeypatch.setattr(api_live.ProcessSession, "start", start_then_halt_all)
+    r = client.post(f"{API}/patients", json={"code": "LATCH-1"}, headers=h)
+    start = {"patient_id": r.json()["id"], "fes": FAST_FES}
+    r = client.post(f"{API}/live/sessions", json=start, headers=h)
+    assert r.status_code == 201, r.text
+    sid = r.json()["session_id"]
+    _wait(client, sid, clinician, lambda s: s["tracking"], 15)
+    r = client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h)
+    assert r.status_code >= 400 and "another server took the database" in r.text, r.text
+    st = client.get(f"{API}/live/sessions/{sid}", headers=h).json()
+    assert not st["fes"]["enabled"] and not st["emulator"]["active"]
+    monkeypatch.setattr(api_live.ProcessSession, "start", real_start)
+    r = client.post(f"{API}/live/sessions", json=start, headers=h)
+    assert r.status_code == 409, r.text
+    assert r.json()["detail"] == ("no live session can start now: another server took the database")

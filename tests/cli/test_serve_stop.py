@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -135,6 +136,24 @@ def test_a_second_server_on_the_same_postgresql_database_is_refused_before_it_mi
         assert httpx.get(f"{again.base}/health").status_code == 200
 
 
+def test_a_second_server_on_the_same_sqlite_file_is_refused(tmp_path: Path) -> None:
+    # a database file named by TREMORLAB_DATABASE_URL outside both data directories: their
+    # locks do not meet, and before, the second server started on it (and marked the first's
+    # live sessions interrupted)
+    db = tmp_path / "shared" / "clinic.db"
+    url = f"sqlite:///{db}"
+    env = {"TREMORLAB_DATABASE_URL": url}
+    with Server(tmp_path / "one", env=env) as first:
+        assert first.proc is not None
+        assert _refused_start(tmp_path / "two", url) == (
+            f"tremorlab: another TremorLab server (pid {first.proc.pid}) is running on the "
+            f"database {db}: stop it first, or give this one a database of its own"
+        )
+        assert httpx.get(f"{first.base}/health").status_code == 200
+    with Server(tmp_path / "two", env=env) as again:  # released when the first one ended
+        assert httpx.get(f"{again.base}/health").status_code == 200
+
+
 def test_a_search_path_naming_no_schema_is_said_so(tmp_path: Path) -> None:
     # before the check, no lock was taken (its key NULL) and the refusal said "another server"
     url = postgres_url()
@@ -177,7 +196,8 @@ def test_a_server_whose_database_lock_was_lost_takes_it_again(
     try:
         with Server(tmp_path / "one", env=env) as first, admin.connect() as conn:
             held = _wait_for_holder(conn, None, 10)
-            assert conn.execute(text("SELECT pg_terminate_backend(:p)"), {"p": held}).scalar()
+            # (the second argument: wait up to 5 s for the backend to end)
+            assert conn.execute(text("SELECT pg_terminate_backend(:p, 5000)"), {"p": held}).scalar()
             again = _wait_for_holder(conn, held, 10)  # taken again, on a new connection
             assert again != held
             line = _refused_start(tmp_path / "two", postgres_schema_url)
@@ -206,13 +226,26 @@ def test_a_server_whose_database_another_took_ends_stimulation_and_stops(
     try:
         with httpx.Client(base_url=server.base, headers=headers, timeout=60) as c:
             sid = start_stimulating_session(c, "TAKEN-1", FAST_FES)
-        with admin.connect() as conn:
+        with admin.connect() as conn, admin.connect() as other:
             held = _wait_for_holder(conn, None, 10)
-            conn.execute(text("SELECT pg_terminate_backend(:p)"), {"p": held})
-            assert conn.execute(
-                text("SELECT pg_try_advisory_lock(29804, hashtext(current_schema()))")
-            ).scalar()
+            # "another server" waits for the lock before the first's is ended: a waiter is
+            # granted it as it is released, ahead of the first server's next try
+            waiting = threading.Thread(
+                target=other.execute,
+                args=(text("SELECT pg_advisory_lock(29804, hashtext(current_schema()))"),),
+            )
+            waiting.start()
+            deadline = time.monotonic() + 10
+            while not conn.execute(
+                text("SELECT count(*) FROM pg_locks WHERE classid = 29804 AND NOT granted")
+            ).scalar():
+                assert time.monotonic() < deadline, "the second connection is not waiting"
+                time.sleep(0.02)
+            conn.execute(text("SELECT pg_terminate_backend(:p, 5000)"), {"p": held})
+            waiting.join(timeout=10)
+            assert _lock_holder(conn) == other.execute(text("SELECT pg_backend_pid()")).scalar()
             assert server.proc.wait(timeout=60) == 2
+            other.execute(text("SELECT pg_advisory_unlock(29804, hashtext(current_schema()))"))
         log = server.log.read_text()
         assert (
             "tremorlab: this server lost its database lock and another TremorLab server is "
@@ -225,5 +258,6 @@ def test_a_server_whose_database_another_took_ends_stimulation_and_stops(
     with Server(data, env=env) as again, httpx.Client(base_url=again.base, headers=headers) as c:
         assert c.get(f"{API}/sessions/{sid}").json()["status"] == "completed"
         events = c.get(f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}).json()
-        stops = [e for e in events["items"] if e["kind"] in ("stop", "estop")]
-        assert stops and stops[0]["reason"] == "another server took the database", stops
+        reasons = [e["reason"] for e in events["items"] if e["kind"] in ("stop", "estop")]
+        # (on a loaded machine an earlier stop may be the safety layer's, for stale data)
+        assert "another server took the database" in reasons, reasons

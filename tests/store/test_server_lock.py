@@ -43,7 +43,7 @@ def test_the_lock_is_confirmed_taken_again_and_refused_to_another(
                         "(hashtext(current_schema())::bigint & 4294967295)"
                     )
                 ).one()
-                conn.execute(text("SELECT pg_terminate_backend(:p)"), {"p": pid})
+                conn.execute(text("SELECT pg_terminate_backend(:p, 5000)"), {"p": pid})
             assert lock.check() is True and lock.retakes == 1  # a new connection holds it
             with pytest.raises(DatabaseTakenError, match="another TremorLab server is running"):
                 ServerLock(store.engine).take()  # a second server
@@ -62,3 +62,28 @@ def test_the_lock_is_confirmed_taken_again_and_refused_to_another(
         other.release()
     finally:
         admin.dispose()
+
+
+def test_its_own_old_backend_still_holding_the_lock_is_ended_not_taken_for_another(
+    tmp_path: Path,
+    postgres_schema_url: str,  # noqa: F811  (the fixture)
+) -> None:
+    # after a cut network path the client side of the lock's connection is gone while its
+    # backend still holds the lock (until PostgreSQL's own keepalives give up, hours by
+    # default); before, the retake found the lock held and took this server's own old
+    # backend for another server's: it stopped every stimulation and exited
+    with open_store(Settings(data_dir=tmp_path), url=postgres_schema_url, hold=True) as store:
+        lock = store.server_lock
+        assert lock is not None
+        stale = lock._conn  # the client side forgotten, the backend left holding the lock
+        lock._conn = None
+        assert stale is not None
+        try:
+            assert lock.check() is False  # the old backend ended, the lock not yet free
+            deadline = time.monotonic() + 10
+            while not lock.check():
+                assert time.monotonic() < deadline, "the lock was not taken again"
+                time.sleep(0.05)
+            assert lock.retakes == 1
+        finally:
+            stale.invalidate()

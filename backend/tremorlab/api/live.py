@@ -78,6 +78,9 @@ class LiveManager:
         self.loop = loop
         self._running: dict[int, _Running] = {}
         self._lock = threading.Lock()
+        # why stimulation ended for good in every session (stop_all_stimulation): no session
+        # starts after it, and one whose start was in flight is halted as it registers
+        self._halted: str | None = None
         # with a stop listener, each session process also serves stops on a socket here (the
         # listener's way in; sessions as threads of the server have none)
         self.stop_socket_dir: Path | None = None
@@ -162,7 +165,8 @@ class LiveManager:
         """End stimulation in every running session now and for good, in all at once (a thread
         each; a session process that does not answer within its e-stop timeout is killed). A
         terminal stop: an FES enable still in flight while the server shuts down (uvicorn
-        waits for open requests) cannot arm again. The sessions go on streaming and recording
+        waits for open requests) cannot arm again, no new session starts, and one whose start
+        is in flight is halted as it registers. The sessions go on streaming and recording
         until they are stopped. Never raises."""
 
         def disable(session: AnySession) -> None:
@@ -174,6 +178,8 @@ class LiveManager:
                 )
 
         with self._lock:
+            if self._halted is None:
+                self._halted = reason
             sessions = [r.session for r in self._running.values()]
         threads = [
             threading.Thread(target=disable, args=(s,), name=f"live-{s.session_id}-halt")
@@ -272,6 +278,8 @@ class LiveManager:
             except SiteLimitError as err:
                 raise ConfigError(f"{err} (TREMORLAB_FES_{err.ceiling.upper()})") from None
         with self._lock:
+            if self._halted is not None:
+                raise ConflictError(f"no live session can start now: {self._halted}")
             if len(self._running) >= self.settings.max_live_sessions:
                 raise ConflictError(
                     f"{len(self._running)} live sessions are running, the most this server "
@@ -323,6 +331,12 @@ class LiveManager:
             raise
         with self._lock:
             self._running[row.id] = _Running(session, hub, patient_id, {})
+            halted = self._halted  # stimulation ended for good while this one was starting
+        if halted is not None:
+            try:
+                session.halt_stimulation(halted)
+            except Exception:  # a process session that did not answer was killed
+                log.exception("live session %s: stopping its stimulation failed", row.id)
         return self.status(row.id)
 
     # -- commands --------------------------------------------------------------------------------

@@ -168,18 +168,22 @@ def _serve(args: argparse.Namespace, settings: "Settings", store: "Store") -> in
     server = _stopping_server(config, app)
     done = threading.Event()
     taken: list[str] = []  # why the database was lost to another server, if it was
+    monitor = None
     if store.server_lock is not None:
-        threading.Thread(
+        monitor = threading.Thread(
             target=_watch_database,
             args=(store.server_lock, settings.database_lock_check_s, app, server, done, taken),
             name="database-lock",
             daemon=True,
-        ).start()
+        )
+        monitor.start()
     try:
         with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: uvicorn's forced exit
             server.run()
     finally:
         done.set()
+        if monitor is not None:  # a check in progress may yet find the lock taken
+            monitor.join(timeout=15.0)
     if taken:
         print(f"tremorlab: {taken[0]}", file=sys.stderr)
         return 2

@@ -6,7 +6,8 @@ saturates at physiological and comfort limits). The controlled input is the flex
 the extensor follows eq. 7, ``u_e = (M_f / M_e) u_f``, for zero net torque. Both stay in [0, 1],
 so ``u_f`` saturates at ``min(1, M_e / M_f)``: with Table I (M_f > M_e) the extensor reaches 1
 when the flexor is at 0.358, and that is where the flexor input saturates. Pulse widths follow
-eq. 8 with the current fixed per channel, at a fixed frequency (30 Hz).
+eq. 8 with the current fixed per channel, at the patient's fixed frequency (30 Hz by default,
+as in the paper).
 
 Two rules complete the regulator:
 

@@ -44,7 +44,9 @@ class JournalHeader:
     started_at : datetime or None
         The UTC instant of that start (None in a journal written before it was kept).
     frequency_hz : float or None, Hz
-        The stimulation frequency the safety layer starts the device at (None: unknown).
+        The stimulation frequency the device gives (``Stimulator.delivered_frequency_hz`` of
+        the one the safety layer starts it at; a journal written before 2026-12-23 holds the
+        one asked for; None: unknown).
     """
 
     started_monotonic_s: float = 0.0

@@ -9,13 +9,14 @@ Engines hide SQL parameters from error messages and logs: they hold patient fiel
 import contextlib
 import dataclasses
 import logging
+import os
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import sqlalchemy.exc
 from sqlalchemy import Connection, Engine, create_engine, event, text
@@ -76,6 +77,7 @@ def make_engine(url: str) -> Engine:
             # TCP keepalives (libpq's): a connection idle for long, as the server's lock
             # connection is, is not dropped unseen by a firewall's idle timeout
             connect_args={
+                "connect_timeout": 10,
                 "keepalives": 1,
                 "keepalives_idle": 60,
                 "keepalives_interval": 10,
@@ -125,26 +127,40 @@ class Store:
 
 # the first key of the server's advisory lock ("tl"); the second is the schema's hash
 _SERVER_LOCK_KEY = 0x746C
-_TAKE = "SELECT current_schema(), pg_try_advisory_lock(:k, hashtext(current_schema()))"
+# the schema: current_schema() at the first take, the same name at every later one
+_TAKE = (
+    "SELECT current_schema(), pg_backend_pid(), "
+    "(SELECT backend_start FROM pg_stat_activity WHERE pid = pg_backend_pid()), "
+    "pg_try_advisory_lock(:k, hashtext(coalesce(:schema, current_schema())))"
+)
 # true while this connection's session holds the lock (a session cannot lose a lock it holds
 # while it lives; this reads it from pg_locks rather than trusting that a ping says so)
 _STILL_HELD = (
     "SELECT EXISTS (SELECT 1 FROM pg_locks WHERE pid = pg_backend_pid() "
     "AND locktype = 'advisory' AND granted AND objsubid = 2 AND classid = :k "
-    "AND objid::bigint = (hashtext(current_schema())::bigint & 4294967295))"
+    "AND objid::bigint = (hashtext(:schema)::bigint & 4294967295))"
 )
 _HOLDER = (
-    "SELECT host(a.client_addr), a.backend_start "
-    "FROM pg_locks l JOIN pg_stat_activity a ON a.pid = l.pid "
+    "SELECT l.pid, host(a.client_addr), a.backend_start "
+    "FROM pg_locks l LEFT JOIN pg_stat_activity a ON a.pid = l.pid "
     "WHERE l.locktype = 'advisory' AND l.granted AND l.objsubid = 2 "
     "AND l.classid = :k "
-    "AND l.objid::bigint = (hashtext(current_schema())::bigint & 4294967295) "
+    "AND l.objid::bigint = (hashtext(:schema)::bigint & 4294967295) "
     "AND l.database = (SELECT oid FROM pg_database WHERE datname = current_database())"
 )
 
 
 class DatabaseTakenError(ConfigError):
-    """Another TremorLab server holds the database (schema): the sentence says whose."""
+    """Another TremorLab server holds the database (schema): the sentence says whose;
+    ``holder`` is its PostgreSQL backend, (process id, start), where PostgreSQL says (else
+    None; the start None where the role may not see it)."""
+
+    def __init__(self, message: str, holder: "tuple[int, Any] | None" = None) -> None:
+        super().__init__(message)
+        self.holder = holder
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (str(self), self.holder))
 
 
 class ServerLock:
@@ -156,10 +172,13 @@ class ServerLock:
     server's (it marks every live session interrupted at start), as on one data directory.
 
     The lock goes with its connection: a PostgreSQL restart, an ``idle_session_timeout``, a
-    ``pg_terminate_backend`` or a dropped network path ends it. :meth:`check` (the server calls
-    it every ``TREMORLAB_DATABASE_LOCK_CHECK_S``) finds that and takes the lock again on a new
+    ``pg_terminate_backend`` or a cut network path ends it. :meth:`check` (the server calls it
+    every ``TREMORLAB_DATABASE_LOCK_CHECK_S``) finds that and takes the lock again on a new
     connection; if another server took it meanwhile, it raises :class:`DatabaseTakenError`.
-    Its query also keeps the connection from ever being idle for long.
+    Where the holder is this lock's own old connection (PostgreSQL has not ended its backend
+    yet, or, after a cut network path, will not until its own keepalives give up), that
+    backend is ended and the lock taken at a later check. Its query also keeps the connection
+    from ever being idle for long.
     """
 
     def __init__(self, engine: Engine) -> None:
@@ -167,6 +186,8 @@ class ServerLock:
         self.schema = ""
         self.retakes = 0  # how often the lock was lost and taken again
         self._conn: Connection | None = None
+        # the PostgreSQL backend of the lock's connection: (process id, start)
+        self._backend: tuple[int, Any] | None = None
         self._lock = threading.Lock()  # check (the monitor) against release (the server's end)
         self._released = False
 
@@ -185,8 +206,9 @@ class ServerLock:
         """
         conn = self.engine.connect()
         try:
-            key = {"k": _SERVER_LOCK_KEY}
-            schema, got = conn.execute(text(_TAKE), key).one()
+            key = {"k": _SERVER_LOCK_KEY, "schema": self.schema or None}
+            schema, backend_pid, backend_start, got = conn.execute(text(_TAKE), key).one()
+            schema = self.schema or schema
             if schema is None:  # no lock taken (its key would be NULL): the migrations would fail
                 raise ConfigError(
                     f"the database {self.engine.url.render_as_string(hide_password=True)} has "
@@ -195,19 +217,23 @@ class ServerLock:
             if got:
                 conn.commit()  # the lock is the connection's, not the transaction's
                 self._conn, self.schema = conn, schema
+                self._backend = (int(backend_pid), backend_start)
                 return
-            holder = conn.execute(text(_HOLDER), key).first()
+            holder = conn.execute(text(_HOLDER), {**key, "schema": schema}).first()
         except BaseException:
             _discard(conn)
             raise
         _discard(conn)
-        raise DatabaseTakenError(self._taken_sentence(schema, holder))
+        raise DatabaseTakenError(
+            self._taken_sentence(schema, holder),
+            None if holder is None else (int(holder[0]), holder[2]),
+        )
 
     def _taken_sentence(self, schema: str, holder: Any) -> str:
         where = self.engine.url.render_as_string(hide_password=True)
         whose = f" (schema {schema}"
         if holder is not None:  # its address and start: NULL to a role that may not see them
-            addr, since = holder
+            _pid, addr, since = holder
             if since is not None:
                 whose += (
                     f"; its connection from {addr or 'a local socket'}, opened "
@@ -222,7 +248,8 @@ class ServerLock:
     def check(self) -> bool:
         """Whether the lock is held now: confirmed on its connection, or, where that connection
         is gone, taken again on a new one (True; ``retakes`` counts these). False while the
-        database cannot be reached (the caller asks again later) or after :meth:`release`.
+        database cannot be reached or the old connection's backend still holds the lock (the
+        caller asks again later), and after :meth:`release`.
 
         Raises
         ------
@@ -236,7 +263,9 @@ class ServerLock:
             if conn is not None:
                 try:
                     held = bool(
-                        conn.execute(text(_STILL_HELD), {"k": _SERVER_LOCK_KEY}).scalar_one()
+                        conn.execute(
+                            text(_STILL_HELD), {"k": _SERVER_LOCK_KEY, "schema": self.schema}
+                        ).scalar_one()
                     )
                     conn.commit()
                     if held:
@@ -246,22 +275,96 @@ class ServerLock:
                 _discard(conn)
                 self._conn = None
                 log.warning("the database lock's connection was lost; taking the lock again")
+            old = self._backend
             try:
                 self.take()
             except sqlalchemy.exc.DBAPIError as err:
                 log.warning("the database lock cannot be taken again yet: %s", _first_line(err))
                 return False
+            except DatabaseTakenError as err:
+                if not _same_backend(old, err.holder):
+                    raise
+                assert old is not None
+                self._end_backend(old[0])
+                return False
             self.retakes += 1
             log.warning("the database lock was taken again (schema %s)", self.schema)
             return True
 
+    def _end_backend(self, pid: int) -> None:
+        """End this lock's own old backend, which still holds the lock (its client side gone)."""
+        log.warning("the database lock is still held by its old connection's backend %d", pid)
+        try:
+            with self.engine.connect() as conn:
+                conn.execute(text("SELECT pg_terminate_backend(:p)"), {"p": pid})
+                conn.commit()
+        except sqlalchemy.exc.DBAPIError as err:  # not permitted, or unreachable again
+            log.warning("ending that backend failed: %s", _first_line(err))
+
     def release(self) -> None:
-        """Close the lock's connection (not to the pool: the lock goes with it)."""
-        with self._lock:
+        """Close the lock's connection (not to the pool: the lock goes with it). Waits at most
+        5 s for a check in progress (a database that stopped answering): after that the lock's
+        connection is left to the process's end, which closes it."""
+        got = self._lock.acquire(timeout=5.0)
+        try:
             self._released = True
-            if self._conn is not None:
+            if got and self._conn is not None:
                 _discard(self._conn)
                 self._conn = None
+        finally:
+            if got:
+                self._lock.release()
+
+
+def _same_backend(a: "tuple[int, Any] | None", b: "tuple[int, Any] | None") -> bool:
+    """Whether two (pid, start) name one PostgreSQL backend (by pid alone where a start is
+    not known)."""
+    if a is None or b is None or a[0] != b[0]:
+        return False
+    return a[1] is None or b[1] is None or a[1] == b[1]
+
+
+def _hold_sqlite_file(engine: Engine) -> IO[str] | None:
+    """Take a SQLite database file for this server: an exclusive ``flock`` on
+    ``<file>.server.lock`` beside it, held until the returned file is closed (or the process
+    ends, whatever ends it). None for an in-memory database. The default file lies in the data
+    directory, which the server holds already; a file named by TREMORLAB_DATABASE_URL may be
+    shared by servers of different data directories, and this refuses the second.
+
+    Raises
+    ------
+    ConfigError
+        The lock file cannot be opened.
+    DatabaseTakenError
+        Another process holds it: one sentence with its pid.
+    """
+    import fcntl
+
+    database = engine.url.database
+    if not database or database == ":memory:":
+        return None
+    path = Path(f"{database}.server.lock")
+    try:
+        f = path.open("a+")
+    except OSError as err:
+        raise ConfigError(
+            f"cannot open the database's lock file {path}: {err.strerror or err}"
+        ) from None
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        pid = f.read().strip() or "?"
+        f.close()
+        raise DatabaseTakenError(
+            f"another TremorLab server (pid {pid}) is running on the database {database}: stop "
+            "it first, or give this one a database of its own"
+        ) from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    return f
 
 
 def _discard(conn: Connection) -> None:
@@ -290,10 +393,10 @@ def open_store(
     migrate : bool
         Apply the Alembic migrations first (``upgrade head``), as every start-up does.
     hold : bool
-        Take the database for this process first, before the migrations (a
-        :class:`ServerLock`, on PostgreSQL; ``tremorlab serve`` does, and checks it while it
-        runs): ``store.server_lock``, released when the store closes. On SQLite the default
-        file lies in the data directory, which the server's own lock holds.
+        Take the database for this process first, before the migrations (``tremorlab serve``
+        does); released when the store closes. On PostgreSQL a :class:`ServerLock`
+        (``store.server_lock``; the server checks it while it runs), on SQLite a lock file
+        beside the database file.
 
     Raises
     ------
@@ -310,6 +413,7 @@ def open_store(
         max_recording_bytes=settings.max_recording_bytes,
     )
     lock: ServerLock | None = None
+    held_file: IO[str] | None = None
     try:
         for directory in (store.recordings_dir, store.reports_dir):
             try:
@@ -323,6 +427,8 @@ def open_store(
                 lock = ServerLock(engine)
                 lock.take()
                 store = dataclasses.replace(store, server_lock=lock)
+            elif hold:
+                held_file = _hold_sqlite_file(engine)
             if migrate:
                 upgrade(engine)
         except sqlalchemy.exc.OperationalError as err:  # unreachable, refused, no such database
@@ -332,4 +438,6 @@ def open_store(
     finally:
         if lock is not None:
             lock.release()
+        if held_file is not None:
+            held_file.close()  # the flock with it
         store.close()
