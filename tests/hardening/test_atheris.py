@@ -2,8 +2,10 @@
 
 The program is ``tests/hardening/atheris_fuzz.py`` (a longer run: its docstring). Seeded from
 the same real files as the hypothesis tests; libFuzzer's own seed is fixed, so the run is the
-same each time. A crash (any exception but a one-line TremorLabError) fails the test with the
-program's report.
+same each time for the same code (a change to any tremorlab module it instruments changes the
+coverage it is guided by, and so the inputs it tries: on 2026-12-23 a change to the stimulator
+interface led it to a zip name that is not UTF-8, a real bug; tests/hardening/test_fixes.py).
+A crash (any exception but a one-line TremorLabError) fails the test with the program's report.
 """
 
 import io

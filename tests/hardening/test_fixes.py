@@ -69,6 +69,26 @@ def test_a_zip_with_damaged_compressed_data_is_a_recording_error(tmp_path: Path)
         read_recording(path)
 
 
+def test_a_zip_member_name_that_is_not_utf8_is_a_recording_error(tmp_path: Path) -> None:
+    # found by atheris (2026-12-23): a local file header flagged UTF-8 whose name is not; before,
+    # zipfile's UnicodeDecodeError escaped the reader
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as archive:
+        archive.writestr("x_meta.json", b"{}")
+    data = bytearray(buf.getvalue())
+    assert data[:4] == b"PK\x03\x04"  # the local header: its flags at 6, its name at 30
+    data[6:8] = struct.pack("<H", struct.unpack_from("<H", data, 6)[0] | 0x800)
+    data[30:32] = b"\xcf\x28"  # not UTF-8
+    path = tmp_path / "names.zip"
+    path.write_bytes(bytes(data))
+    with pytest.raises(
+        RecordingError,
+        match=r"^names\.zip could not be unpacked: a damaged zip archive\? \(a file name in it "
+        r"is not valid UTF-8\)$",
+    ):
+        read_recording(path)
+
+
 def _native(tmp_path: Path, header: object) -> Path:
     seed = tmp_path / "seed.tlrec"
     with NativeWriter(seed, CHANNELS, 100.0) as w:

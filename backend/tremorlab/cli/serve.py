@@ -287,27 +287,18 @@ def hold_data_dir(data_dir: Path) -> str | None:
     marks every live session interrupted at start) and store their partial recordings under
     them; it is refused before it touches the database.
     """
-    import fcntl
+    from tremorlab.locks import hold_lock_file
 
     try:
         data_dir.mkdir(parents=True, exist_ok=True)
-        f = (data_dir / ".server.lock").open("a+")
+        f, holder = hold_lock_file(data_dir / ".server.lock")
     except OSError as err:
         return f"cannot use the data directory {data_dir}: {err.strerror or err}"
-    try:
-        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        f.seek(0)
-        pid = f.read().strip() or "?"
-        f.close()
+    if f is None:
         return (
-            f"another TremorLab server (pid {pid}) is running on the data directory "
+            f"another TremorLab server (pid {holder}) is running on the data directory "
             f"{data_dir}: stop it first, or give this one a TREMORLAB_DATA_DIR of its own"
         )
-    f.seek(0)
-    f.truncate()
-    f.write(f"{os.getpid()}\n")
-    f.flush()
     _HELD.append(f)
     return None
 

@@ -173,6 +173,11 @@ def _extract_zip(path: Path, dest: Path, *, max_bytes: int | None) -> Path:
                     shutil.copyfileobj(src, out)
     except zipfile.BadZipFile:
         raise RecordingError(f"{path.name} is not a readable zip archive") from None
+    except UnicodeDecodeError:  # a member's local header says UTF-8, its name is not
+        raise RecordingError(
+            f"{path.name} could not be unpacked: a damaged zip archive? (a file name in it is "
+            "not valid UTF-8)"
+        ) from None
     except (zlib.error, EOFError, OSError) as err:  # damaged data, offsets outside the file
         raise RecordingError(
             f"{path.name} could not be unpacked: a damaged zip archive? "

@@ -9,7 +9,6 @@ Engines hide SQL parameters from error messages and logs: they hold patient fiel
 import contextlib
 import dataclasses
 import logging
-import os
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -338,32 +337,23 @@ def _hold_sqlite_file(engine: Engine) -> IO[str] | None:
     DatabaseTakenError
         Another process holds it: one sentence with its pid.
     """
-    import fcntl
+    from tremorlab.locks import hold_lock_file
 
     database = engine.url.database
     if not database or database == ":memory:":
         return None
     path = Path(f"{database}.server.lock")
     try:
-        f = path.open("a+")
+        f, holder = hold_lock_file(path)
     except OSError as err:
         raise ConfigError(
             f"cannot open the database's lock file {path}: {err.strerror or err}"
         ) from None
-    try:
-        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        f.seek(0)
-        pid = f.read().strip() or "?"
-        f.close()
+    if f is None:
         raise DatabaseTakenError(
-            f"another TremorLab server (pid {pid}) is running on the database {database}: stop "
-            "it first, or give this one a database of its own"
-        ) from None
-    f.seek(0)
-    f.truncate()
-    f.write(f"{os.getpid()}\n")
-    f.flush()
+            f"another TremorLab server (pid {holder}) is running on the database {database}: "
+            "stop it first, or give this one a database of its own"
+        )
     return f
 
 
