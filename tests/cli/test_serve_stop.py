@@ -26,6 +26,7 @@ from tests.server import (
 from tests.store.dbfixtures import (  # noqa: F401  (a fixture)
     POSTGRES_ENV,
     _with_search_path,
+    lock_holder,
     postgres_schema_url,
     postgres_url,
 )
@@ -163,22 +164,10 @@ def test_a_search_path_naming_no_schema_is_said_so(tmp_path: Path) -> None:
     assert line.endswith("has no schema to use: the search_path names none that exists"), line
 
 
-# the server's advisory lock on its schema, as pg_locks shows it (tremorlab.store.db)
-_LOCK_HOLDER = text(
-    "SELECT pid FROM pg_locks WHERE locktype = 'advisory' AND granted AND objsubid = 2 "
-    "AND classid = 29804 AND objid::bigint = (hashtext(current_schema())::bigint & 4294967295)"
-)
-
-
-def _lock_holder(conn: Connection) -> int | None:
-    pid = conn.execute(_LOCK_HOLDER).scalar()
-    return None if pid is None else int(pid)
-
-
 def _wait_for_holder(conn: Connection, other_than: int | None, timeout_s: float) -> int:
     deadline = time.monotonic() + timeout_s
     while True:
-        pid = _lock_holder(conn)
+        pid = lock_holder(conn)
         if pid is not None and pid != other_than:
             return pid
         assert time.monotonic() < deadline, f"no new holder of the lock (was {other_than})"
@@ -243,7 +232,7 @@ def test_a_server_whose_database_another_took_ends_stimulation_and_stops(
                 time.sleep(0.02)
             conn.execute(text("SELECT pg_terminate_backend(:p, 5000)"), {"p": held})
             waiting.join(timeout=10)
-            assert _lock_holder(conn) == other.execute(text("SELECT pg_backend_pid()")).scalar()
+            assert lock_holder(conn) == other.execute(text("SELECT pg_backend_pid()")).scalar()
             assert server.proc.wait(timeout=60) == 2
             other.execute(text("SELECT pg_advisory_unlock(29804, hashtext(current_schema()))"))
         log = server.log.read_text()

@@ -15,7 +15,7 @@ from urllib.parse import quote
 
 import pytest
 from argon2 import PasswordHasher
-from sqlalchemy import create_engine, delete, text
+from sqlalchemy import Connection, create_engine, delete, text
 from sqlalchemy.orm import Session
 
 from tremorlab.config import Settings
@@ -104,3 +104,17 @@ def store(backend_store: Store) -> Iterator[Store]:
 def db(store: Store) -> Iterator[Session]:
     with store.session() as session:
         yield session
+
+
+# the server's advisory lock on the connection's schema, as pg_locks shows it
+# (tremorlab.store.db.ServerLock: keys 0x746C and the schema's hash)
+_LOCK_HOLDER = text(
+    "SELECT pid FROM pg_locks WHERE locktype = 'advisory' AND granted AND objsubid = 2 "
+    "AND classid = 29804 AND objid::bigint = (hashtext(current_schema())::bigint & 4294967295)"
+)
+
+
+def lock_holder(conn: Connection) -> int | None:
+    """The backend pid that holds the server's lock on ``conn``'s schema, if one does."""
+    pid = conn.execute(_LOCK_HOLDER).scalar()
+    return None if pid is None else int(pid)

@@ -8,7 +8,10 @@ import pytest
 from sqlalchemy import create_engine, text
 
 from tests.server import free_port
-from tests.store.dbfixtures import postgres_schema_url  # noqa: F401  (a fixture)
+from tests.store.dbfixtures import (  # noqa: F401  (a fixture)
+    lock_holder,
+    postgres_schema_url,
+)
 from tremorlab.config import Settings
 from tremorlab.store import open_store
 from tremorlab.store.db import DatabaseTakenError, ServerLock, make_engine
@@ -36,13 +39,8 @@ def test_the_lock_is_confirmed_taken_again_and_refused_to_another(
             assert lock is not None and lock.schema.startswith("tl_test_")
             assert lock.check() is True and lock.retakes == 0
             with admin.connect() as conn:
-                (pid,) = conn.execute(
-                    text(
-                        "SELECT pid FROM pg_locks WHERE locktype = 'advisory' AND granted "
-                        "AND classid = 29804 AND objid::bigint = "
-                        "(hashtext(current_schema())::bigint & 4294967295)"
-                    )
-                ).one()
+                pid = lock_holder(conn)
+                assert pid is not None
                 conn.execute(text("SELECT pg_terminate_backend(:p, 5000)"), {"p": pid})
             assert lock.check() is True and lock.retakes == 1  # a new connection holds it
             with pytest.raises(DatabaseTakenError, match="another TremorLab server is running"):

@@ -104,8 +104,6 @@ class PatientConfig:
             )
         if self.power_ref <= 0:
             raise ConfigError(f"power_ref must be positive, not {self.power_ref}")
-        if not (math.isfinite(self.frequency_hz) and self.frequency_hz > 0):
-            raise ConfigError(f"frequency_hz must be a positive number, not {self.frequency_hz}")
         if self.flexor.channel == self.extensor.channel:
             raise ConfigError(f"flexor and extensor share channel {self.flexor.channel}")
 

@@ -587,10 +587,11 @@ class LiveSession:
                 "site_limits": self.config.site_limits.as_dict(),
                 # the controller's ceiling on the co-contraction, the site's ceilings included
                 "u_ceiling": p.u_ceiling,
-                # asked for, and what the device's timing gives (a RehaStim 2: 29.85 Hz for 30)
+                # asked for, and what the device's timing gives (a RehaStim 2: 29.85 Hz for 30),
+                # as the journal's header holds it
                 "frequency_hz": p.frequency_hz,
-                "delivered_frequency_hz": self._safety.stimulator.delivered_frequency_hz(
-                    p.frequency_hz
+                "delivered_frequency_hz": (
+                    self._journal.header.frequency_hz if self._journal is not None else None
                 ),
                 "limits": [
                     {
