@@ -5,6 +5,7 @@ import pytest
 
 from tremorlab.errors import AnalysisError
 from tremorlab.signals import band_power, find_peak, welch_psd
+from tremorlab.signals.peaks import median
 from tremorlab.signals.spectrum import periodogram_psd
 from tremorlab.signals.synthetic import sine
 
@@ -66,3 +67,15 @@ def test_one_window_periodogram_refuses_short_or_multichannel_input() -> None:
         periodogram_psd(np.ones(7), 100.0)
     with pytest.raises(AnalysisError, match="one channel"):
         periodogram_psd(np.ones((100, 2)), 100.0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 36, 37, 1000])
+def test_median_is_numpys(n: int) -> None:
+    values = np.random.default_rng(n).exponential(size=n)
+    assert median(values) == float(np.median(values))
+    values[n // 2] = np.nan
+    assert np.isnan(median(values))
+
+
+def test_median_of_nothing_is_nan() -> None:
+    assert np.isnan(median(np.array([])))

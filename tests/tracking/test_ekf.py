@@ -11,7 +11,7 @@ from tremorlab.errors import AnalysisError
 from tremorlab.tracking import EKFTracker, Estimate, NoiseLevels
 from tremorlab.tracking import ekf as ekf_module
 from tremorlab.tracking.evaluation import accuracy_percent, rms, score
-from tremorlab.tracking.locking import window_levels
+from tremorlab.tracking.locking import _detrended, window_levels
 from tremorlab.tracking.model import HarmonicModel
 from tremorlab.tracking.scenarios import jerk_signal, make_scenario, tremor_signal
 
@@ -464,3 +464,15 @@ def test_bad_options_are_refused() -> None:
         EKFTracker(100.0, movement_ratio=math.inf)
     with pytest.raises(AnalysisError, match="movement_max_s"):
         EKFTracker(100.0, movement_max_s=0.0)
+
+
+@pytest.mark.parametrize("n", [8, 200, 201])
+def test_the_lock_checks_detrending_is_the_least_squares_quadratics_residual(n: int) -> None:
+    # a projection onto an orthonormal basis of the quadratics, made once per window length:
+    # the residual of numpy's least-squares fit, and nothing of a quadratic left
+    x = np.random.default_rng(n).standard_normal(n)
+    t = np.linspace(-1.0, 1.0, n)
+    fit = np.polynomial.polynomial.polyfit(t, x, 2)
+    expected = x - np.polynomial.polynomial.polyval(t, fit)
+    assert np.allclose(_detrended(x), expected, rtol=0, atol=1e-12)
+    assert np.abs(_detrended(3.0 - 2.0 * t + 5.0 * t**2)).max() < 1e-12

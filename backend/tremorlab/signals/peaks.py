@@ -15,6 +15,7 @@ __all__ = [
     "half_power_band",
     "interpolate_log_parabola",
     "local_maxima",
+    "median",
     "prominence_db",
 ]
 
@@ -44,6 +45,19 @@ class Peak:
     index: int
     density: float
     power: float
+
+
+def median(values: FloatArray) -> float:
+    """The median of a 1-D array, the value ``np.median`` gives (NaN when one is NaN or the
+    array is empty), at a tenth of its cost on the few dozen bins of a spectrum's band (a sort;
+    ``np.median``'s checks and dispatch cost about 20 µs a call, and the tracker's lock checks
+    make three twice a second)."""
+    ordered = np.sort(values)  # NaN sorts last
+    n = ordered.size
+    if n == 0 or math.isnan(ordered[-1]):
+        return math.nan
+    k = n // 2
+    return float(ordered[k]) if n % 2 else 0.5 * (float(ordered[k - 1]) + float(ordered[k]))
 
 
 def interpolate_log_parabola(
@@ -135,7 +149,7 @@ def prominence_db(
     right = p[(d >= inner_hz) & (d <= outer_hz)]
     if left.size == 0 or right.size == 0 or peak.density <= 0:
         return None
-    level = max(float(np.median(left)), float(np.median(right)))
+    level = max(median(left), median(right))
     return 10.0 * math.log10(peak.density / level) if level > 0 else None
 
 
@@ -206,7 +220,7 @@ def find_harmonics(
     idx = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))
     if idx.size == 0:
         return []
-    threshold = float(np.median(p[idx])) * 10 ** (min_snr_db / 10)
+    threshold = median(p[idx]) * 10 ** (min_snr_db / 10)
     df = float(f[1] - f[0])
     found: list[Peak] = []
     for h in range(2, n_harmonics + 1):

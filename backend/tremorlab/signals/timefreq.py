@@ -8,7 +8,7 @@ from scipy import signal
 
 from tremorlab.errors import AnalysisError
 from tremorlab.signals._types import BoolArray, FloatArray
-from tremorlab.signals.peaks import find_peak, prominence_db
+from tremorlab.signals.peaks import find_peak, median, prominence_db
 
 __all__ = ["FrequencyTrack", "frequency_over_time"]
 
@@ -105,7 +105,7 @@ def frequency_over_time(
         if peak is None:
             continue
         freq[j] = peak.frequency_hz
-        floor = float(np.median(col[analysis]))
+        floor = median(col[analysis])
         if floor > 0 and peak.density > 0:
             snr[j] = 10.0 * np.log10(peak.density / floor)
         pr = prominence_db(f, col, peak)

@@ -136,8 +136,8 @@ class EKFTracker(Tracker):
     The tremor power is ``P = Σ_h (a_h² + b_h²) / 4`` (Bó & Poignet eq. 3), half the tremor's
     variance; the amplitude ``2 sqrt(P)``.
 
-    The lock checks cost about 1 ms at 100 Hz, twice a second: the median step is unaffected,
-    the 99th percentile is that cost (``bench/tracking.py``).
+    The lock checks cost about 0.25 ms at 100 Hz (0.5 ms on a slow machine), twice a second:
+    the median step is unaffected, the 99th percentile is that cost (``bench/tracking.py``).
     """
 
     name = "ekf"
@@ -290,7 +290,10 @@ class EKFTracker(Tracker):
         self.noise_std, self.voluntary_std = noise_std, voluntary_std
         self.Q = self.model.process_noise(nz, self.scale, voluntary_std)
         self.R = noise_std**2 or 1e-300
-        self._q_coef_diag = self.Q[self._coef_diag]  # Q_ab, the coefficients' walk
+        # Q_ab, the coefficients' walk, as a whole matrix (zero elsewhere): one addition of
+        # (n, n) costs less than an indexed one of its 2H entries
+        self._q_coef = np.zeros_like(self.Q)
+        self._q_coef[self._coef_diag] = self.Q[self._coef_diag]
 
     def _window(self, buf: FloatArray, n: int) -> FloatArray:
         """The last ``n`` values written to the ring buffer ``buf``, oldest first."""
@@ -468,7 +471,7 @@ class EKFTracker(Tracker):
             if movement:  # rare (episodes only): built here rather than kept
                 P += extra * m.voluntary_noise(self.voluntary_std)
             else:
-                P[self._coef_diag] += extra * self._q_coef_diag
+                P += extra * self._q_coef
         y = s = math.nan
         if finite:
             i, j = m.i_st, m.i_sv  # H = e_st + e_sv: H v is v_st + v_sv
@@ -480,7 +483,7 @@ class EKFTracker(Tracker):
                 if movement:  # Schmidt: the tremor states are not updated
                     k[: m.i_sv] = 0.0
                 xp += k * y  # x = x⁻ + K y
-                M = P - k[:, None] * (P[i] + P[j])  # (I − K H) P⁻
+                M = P - k[:, None] * pht  # (I − K H) P⁻, with H P⁻ = (P⁻ Hᵀ)ᵀ
                 P = M - (M[:, i] + M[:, j] - self.R * k)[:, None] * k  # M (I − K H)ᵀ + K R Kᵀ
             else:
                 s = math.nan
@@ -497,8 +500,7 @@ class EKFTracker(Tracker):
         if movement:  # filterpy's update has no Schmidt form: the same equations as above
             return self._step_fast(z, finite, extra, movement)
         if extra > 0.0:
-            q = q.copy()
-            q[self._coef_diag] += extra * self._q_coef_diag
+            q = q + extra * self._q_coef
         kf = self._kf
         if kf is None:
             kf = self._kf = _FilterpyEKF(m)
@@ -540,7 +542,7 @@ class EKFTracker(Tracker):
         "voluntary_std",
         "Q",
         "R",
-        "_q_coef_diag",
+        "_q_coef",
         "relocks",
         "promotions",
         "_u2",
@@ -664,7 +666,7 @@ class EKFTracker(Tracker):
         if w < self._w_lo or w > self._w_hi:
             xl[m.i_w] = self.x[m.i_w] = min(max(w, self._w_lo), self._w_hi)
         # every state squared finite (so is the power), and every covariance entry
-        if not math.isfinite(sum(v * v for v in xl) + float(self.P.sum())):
+        if not math.isfinite(self.x.dot(self.x) + self.P.sum()):
             self.x, self.P, y, finite, self._nis = old_x, old_p, math.nan, False, 1.0
             self._kf = None
             xl = self.x.tolist()

@@ -9,12 +9,13 @@ so that on a broad tremor with several near-equal peaks it keeps its course. The
 gives the levels the EKF's noise is scaled to (tremor band RMS, white-noise floor, slow motion).
 """
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from tremorlab.signals.peaks import find_peak, prominence_db
+from tremorlab.signals.peaks import find_peak, median, prominence_db
 from tremorlab.signals.spectrum import periodogram_psd
 from tremorlab.tracking.base import FloatArray
 
@@ -92,11 +93,22 @@ class WindowLevels:
         return 10.0 * math.log10(top / here) if top > 0 else -math.inf
 
 
+@functools.lru_cache(maxsize=16)
+def _quadratics(n: int) -> FloatArray:
+    """An orthonormal basis ``(n, 3)`` of the quadratics on ``n`` equally spaced points (made
+    once per window length: the lock checks use one or two lengths)."""
+    t = np.linspace(-1.0, 1.0, n)
+    basis, _ = np.linalg.qr(np.vander(t, 3))
+    basis = np.asarray(basis, dtype=np.float64)
+    basis.setflags(write=False)
+    return basis
+
+
 def _detrended(x: FloatArray) -> FloatArray:
-    """``x`` less its least-squares quadratic (slow voluntary motion leaks less into the band)."""
-    t = np.linspace(-1.0, 1.0, x.size)
-    coef = np.polynomial.polynomial.polyfit(t, x, 2)
-    return np.asarray(x - np.polynomial.polynomial.polyval(t, coef), dtype=np.float64)
+    """``x`` less its least-squares quadratic (slow voluntary motion leaks less into the band):
+    the residual of the projection onto the quadratics, ``x − Q (Qᵀ x)``."""
+    q = _quadratics(x.size)
+    return np.asarray(x - q.dot(x.dot(q)), dtype=np.float64)
 
 
 def window_levels(
@@ -115,7 +127,7 @@ def window_levels(
     df = spectrum.df_hz
     in_band = (f >= band_hz[0]) & (f <= band_hz[1])
     band_rms = math.sqrt(float(p[in_band].sum()) * df)
-    noise_std = math.sqrt(float(np.median(p[in_band])) / math.log(2.0) * fs_hz / 2.0)
+    noise_std = math.sqrt(median(p[in_band]) / math.log(2.0) * fs_hz / 2.0)
     s_arr = x if slow is None or not np.isfinite(slow).all() else slow
     raw = periodogram_psd(s_arr, fs_hz)
     below = raw.frequency_hz < band_hz[0]
