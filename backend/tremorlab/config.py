@@ -141,6 +141,17 @@ class Settings(BaseSettings):
             "patient configuration whose shortest pulse would carry more is refused."
         ),
     )
+    fes_max_frequency_hz: float | None = Field(
+        default=None,
+        gt=0,
+        allow_inf_nan=False,
+        description=(
+            "The site's ceiling on the stimulation frequency, Hz (unset: the device's range). "
+            "A live session that asks more is refused in one sentence, and so is one whose "
+            "frequency the stimulator would give above it (a RehaStim 2's 0.5 ms period grid "
+            "gives 45.45 Hz for 45)."
+        ),
+    )
     max_live_sessions: int = Field(
         default=16,
         ge=1,

@@ -267,7 +267,9 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
     # TREMORLAB_FES_MAX_CURRENT_MA and _CHARGE_PER_PHASE_UC: a patient above them is refused
     # before anything is stored or opened; under them, the session process's safety layer caps
     # every pulse (20 mA × 300 µs would be 6 µC)
-    settings = make_settings(store, fes_max_current_ma=19.0, fes_max_charge_per_phase_uc=4.0)
+    settings = make_settings(
+        store, fes_max_current_ma=19.0, fes_max_charge_per_phase_uc=4.0, fes_max_frequency_hz=45.0
+    )
     with TestClient(create_app(settings, store=store)) as client:
         pid = _patient(client, clinician)
         start = {"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 100}}
@@ -288,7 +290,24 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
             "no longer than the shortest comfortable one (250 µs) "
             "(TREMORLAB_FES_MAX_CHARGE_PER_PHASE_UC)"
         )
+        # TREMORLAB_FES_MAX_FREQUENCY_HZ: on the frequency asked, and, in the session process's
+        # safety layer, on the one the stimulator gives for it (45 Hz is 45.45 Hz on the
+        # RehaStim 2's grid); neither start leaves a session or a file behind
+        under = {**FAST_FES, "current_ma": [19, 19]}
+        for frequency_hz, detail in (
+            (50, "a stimulation frequency of 50 Hz is above this site's ceiling of 45 Hz"),
+            (45, "the stimulator gives 45.45 Hz for the 45 Hz asked, above this site's ceiling"),
+        ):
+            r = client.post(
+                f"{API}/live/sessions",
+                json={**start, "fes": {**under, "frequency_hz": frequency_hz}},
+                headers=clinician.headers,
+            )
+            assert r.status_code == 422, r.text
+            assert r.json()["detail"].startswith(detail), r.json()["detail"]
+            assert r.json()["detail"].endswith(" (TREMORLAB_FES_MAX_FREQUENCY_HZ)")
         assert client.get(f"{API}/sessions", headers=clinician.headers).json()["total"] == 0
+        assert not any(store.recordings_dir.rglob("*")), list(store.recordings_dir.rglob("*"))
         fes = {**FAST_FES, "current_ma": [19, 19]}
         r = client.post(
             f"{API}/live/sessions", json={**start, "fes": fes}, headers=clinician.headers
@@ -304,6 +323,7 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
             assert st["fes"]["site_limits"] == {
                 "max_current_ma": 19.0,
                 "max_charge_per_phase_uc": 4.0,
+                "max_frequency_hz": 45.0,
             }
             r = client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=clinician.headers)
             assert r.status_code == 200, r.text

@@ -21,6 +21,7 @@ from tremorlab.fes import (
     StimulationCommand,
 )
 from tremorlab.fes.stimulation import MuscleChannel
+from tremorlab.fes.stimulators.sciencemode2 import main_interval_ms
 
 LIMITS = (ChannelLimits(1, 25.0, 400.0), ChannelLimits(2, 20.0, 300.0))
 DT = 0.02
@@ -436,3 +437,50 @@ def test_a_sites_ceilings_refuse_a_patient_above_them_and_cap_every_pulse() -> N
     # without a site: the device's limits only, the patient's pulse widths
     plain = SafetyConfig.for_patient(patient, site=None).channels[0]
     assert plain.max_charge_per_phase_uc is None and plain.max_pulse_width_us == 300.0
+
+
+class _GridStimulator(RecordingStimulator):
+    """A stimulator that gives the frequency of a RehaStim 2's period grid (0.5 ms steps)."""
+
+    def delivered_frequency_hz(self, frequency_hz: float) -> float:
+        return 1000.0 / main_interval_ms(frequency_hz)[1]
+
+
+def test_a_sites_frequency_ceiling_holds_on_what_is_asked_and_on_what_the_device_gives() -> None:
+    patient = PatientConfig(
+        flexor=MuscleChannel(1, 20.0, 100.0, 300.0),
+        extensor=MuscleChannel(2, 18.0, 100.0, 300.0),
+        frequency_hz=50.0,
+    )
+    site = SiteLimits(max_frequency_hz=40.0)
+    with pytest.raises(
+        SiteLimitError,
+        match="^a stimulation frequency of 50 Hz is above this site's ceiling of 40 Hz$",
+    ) as err:
+        site.apply(patient)
+    assert err.value.ceiling == "max_frequency_hz"
+    with pytest.raises(SiteLimitError, match="of 50 Hz is above"):
+        SafetyConfig.for_patient(patient, site=site)
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ConfigError, match="max_frequency_hz must be a positive number of Hz"):
+            SiteLimits(max_frequency_hz=bad)
+    assert SiteLimits(max_frequency_hz=40.0).as_dict()["max_frequency_hz"] == 40.0
+    # at the ceiling: allowed as asked; the safety layer holds the ceiling on what the device
+    # gives: 45 Hz is a 22.22 ms period, on the grid 22 ms, 45.45 Hz; 50 Hz is 20 ms exactly
+    clock = Clock()
+    for asked_hz, ceiling_hz, refused in ((45.0, 45.0, True), (50.0, 50.0, False)):
+        p = PatientConfig(flexor=patient.flexor, extensor=patient.extensor, frequency_hz=asked_hz)
+        cfg = SafetyConfig.for_patient(p, site=SiteLimits(max_frequency_hz=ceiling_hz))
+        assert cfg.max_frequency_hz == ceiling_hz
+        if refused:
+            with pytest.raises(
+                SiteLimitError,
+                match="^the stimulator gives 45.45 Hz for the 45 Hz asked, above this site's "
+                "ceiling of 45 Hz$",
+            ) as err:
+                SafetyLayer(_GridStimulator(clock), cfg, clock=clock)
+            assert err.value.ceiling == "max_frequency_hz"
+        else:
+            SafetyLayer(_GridStimulator(clock), cfg, clock=clock)
+    # no site ceiling: the device's range only
+    assert SafetyConfig.for_patient(patient, site=None).max_frequency_hz is None

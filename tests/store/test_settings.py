@@ -55,3 +55,10 @@ def test_a_site_ceiling_that_no_session_could_meet_stops_the_server_from_startin
     with pytest.raises(ConfigError, match="^TREMORLAB_FES_MAX_CURRENT_MA: Input should be"):
         load_settings(fes_max_current_ma=value)
     assert load_settings(fes_max_charge_per_phase_uc="4.5").fes_max_charge_per_phase_uc == 4.5
+
+
+def test_the_sites_frequency_ceiling_is_a_positive_number_of_hz() -> None:
+    assert load_settings(fes_max_frequency_hz="45").fes_max_frequency_hz == 45.0
+    assert load_settings().fes_max_frequency_hz is None
+    with pytest.raises(ConfigError, match="^TREMORLAB_FES_MAX_FREQUENCY_HZ: Input should be"):
+        load_settings(fes_max_frequency_hz=0)

@@ -270,7 +270,9 @@ class LiveManager:
             The source or stimulator cannot be opened; nothing is left behind.
         """
         site = SiteLimits(
-            self.settings.fes_max_current_ma, self.settings.fes_max_charge_per_phase_uc
+            max_current_ma=self.settings.fes_max_current_ma,
+            max_charge_per_phase_uc=self.settings.fes_max_charge_per_phase_uc,
+            max_frequency_hz=self.settings.fes_max_frequency_hz,
         )
         if fes is not None:  # refused here, before anything is stored or opened, in a
             try:  # sentence naming the setting (LiveConfig fits the patient under them)
@@ -324,10 +326,12 @@ class LiveManager:
             )
         try:
             session.start()
-        except BaseException:
+        except BaseException as exc:
             hub.close()
             db.delete(row)  # a failed start leaves nothing (the audit trail keeps both events)
             db.commit()
+            if isinstance(exc, SiteLimitError):  # the device's own frequency, above a ceiling
+                raise ConfigError(f"{exc} (TREMORLAB_FES_{exc.ceiling.upper()})") from None
             raise
         with self._lock:
             self._running[row.id] = _Running(session, hub, patient_id, {})

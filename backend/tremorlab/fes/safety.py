@@ -120,13 +120,22 @@ class SiteLimits:
     ----------
     max_current_ma : float or None, mA
     max_charge_per_phase_uc : float or None, µC (mA × µs / 1000)
+    max_frequency_hz : float or None, Hz
+        On the frequency asked (:meth:`apply`) and on the one the stimulator gives for it (its
+        period grid can put it above the asked one: a RehaStim 2 gives 45.45 Hz for 45), which
+        the safety layer checks (:class:`SafetyConfig` ``max_frequency_hz``).
     """
 
     max_current_ma: float | None = None
     max_charge_per_phase_uc: float | None = None
+    max_frequency_hz: float | None = None
 
     def __post_init__(self) -> None:
-        for name, unit in (("max_current_ma", "mA"), ("max_charge_per_phase_uc", "µC")):
+        for name, unit in (
+            ("max_current_ma", "mA"),
+            ("max_charge_per_phase_uc", "µC"),
+            ("max_frequency_hz", "Hz"),
+        ):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"the site's {name} must be a positive number of {unit}")
@@ -145,9 +154,17 @@ class SiteLimits:
         Raises
         ------
         SiteLimitError
-            A muscle's current is above the current ceiling, or the charge ceiling leaves it
-            no pulse longer than its shortest comfortable one (``pw_min_us``).
+            A muscle's current is above the current ceiling, the charge ceiling leaves it no
+            pulse longer than its shortest comfortable one (``pw_min_us``), or the frequency
+            is above the frequency ceiling.
         """
+        top_hz = self.max_frequency_hz
+        if top_hz is not None and patient.frequency_hz > top_hz:
+            raise SiteLimitError(
+                f"a stimulation frequency of {patient.frequency_hz:g} Hz is above this site's "
+                f"ceiling of {top_hz:g} Hz",
+                "max_frequency_hz",
+            )
         cap = self.max_charge_per_phase_uc
         share: list[float] = []  # each muscle's activation at its longest allowed pulse
         for m in (patient.flexor, patient.extensor):
@@ -178,15 +195,19 @@ class SiteLimits:
         return {
             "max_current_ma": self.max_current_ma,
             "max_charge_per_phase_uc": self.max_charge_per_phase_uc,
+            "max_frequency_hz": self.max_frequency_hz,
         }
 
 
 @dataclass(frozen=True, slots=True)
 class SafetyConfig:
-    """Limits and timings of the safety layer (seconds, mA, µs)."""
+    """Limits and timings of the safety layer (seconds, mA, µs, Hz). ``max_frequency_hz``: a
+    site's ceiling on the frequency the stimulator gives for ``frequency_hz`` (None: the
+    device's range only)."""
 
     channels: tuple[ChannelLimits, ...]
     frequency_hz: float = 30.0
+    max_frequency_hz: float | None = None
     stale_after_s: float = 0.150
     keepalive_interval_s: float = 0.5
     max_stimulation_s: float = 40 * 60.0
@@ -221,7 +242,12 @@ class SafetyConfig:
                 key=lambda c: c.channel,
             )
         )
-        return cls(channels=limits, frequency_hz=patient.frequency_hz, **options)  # type: ignore[arg-type]
+        return cls(
+            channels=limits,
+            frequency_hz=patient.frequency_hz,
+            max_frequency_hz=site.max_frequency_hz,
+            **options,  # type: ignore[arg-type]
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,7 +296,9 @@ class SafetyLayer:
     Raises
     ------
     ConfigError
-        If a channel's limits are outside the device's, or a timing is not positive.
+        If a channel's limits are outside the device's, or a timing is not positive; a
+        :class:`SiteLimitError` if the frequency the stimulator gives is above the site's
+        ceiling.
     """
 
     def __init__(
@@ -671,5 +699,14 @@ def _validate(config: SafetyConfig, stimulator: Stimulator) -> None:
             f"the stimulation frequency must be within the device's {dev.min_frequency_hz:.3g}-"
             f"{dev.max_frequency_hz:.3g} Hz, not {config.frequency_hz:g} Hz"
         )
+    top_hz = config.max_frequency_hz
+    if top_hz is not None:  # on what the device gives: its period grid can round upwards
+        given_hz = stimulator.delivered_frequency_hz(config.frequency_hz)
+        if given_hz > top_hz:
+            raise SiteLimitError(
+                f"the stimulator gives {given_hz:.4g} Hz for the {config.frequency_hz:g} Hz "
+                f"asked, above this site's ceiling of {top_hz:g} Hz",
+                "max_frequency_hz",
+            )
     if config.ramp_s < 0 or config.max_pulse_width_slew_us_per_s <= 0:
         raise ConfigError("ramp_s must be ≥ 0 and the pulse-width slew limit positive")

@@ -48,7 +48,7 @@ from tremorlab.errors import (
     RecordingError,
     TremorLabError,
 )
-from tremorlab.fes.safety import InterlockError
+from tremorlab.fes.safety import InterlockError, SiteLimitError
 from tremorlab.live.hub import Hub, encode
 from tremorlab.live.journal import journal_path, read_journal
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
@@ -124,7 +124,7 @@ def _child(
     try:
         session.start()
     except TremorLabError as err:
-        commands.send(("err", (type(err).__name__, str(err))))
+        commands.send(("err", _described(err)))
         return
     except Exception as err:
         commands.send(("err", ("TremorLabError", f"the session could not start: {err}")))
@@ -201,7 +201,7 @@ def _child(
                 # the status after the command comes with its result (the pushed one may lag)
                 commands.send(("ok", (result, json.loads(encode(session.status())))))
             except TremorLabError as err:
-                commands.send(("err", (type(err).__name__, str(err))))
+                commands.send(("err", _described(err)))
             except Exception as err:
                 log.exception("live session %s: %s failed", session_id, method)
                 commands.send(("err", ("TremorLabError", f"{method} failed: {err}")))
@@ -559,6 +559,16 @@ class ProcessSession:
             self._proc.join(timeout=2)
 
 
-def _rebuild(payload: tuple[str, str]) -> TremorLabError:
-    name, message = payload
+def _described(err: TremorLabError) -> tuple[str, ...]:
+    """An error as the pipe carries it: its class's name and its sentence (and which ceiling,
+    for a site's limit)."""
+    if isinstance(err, SiteLimitError):
+        return (SiteLimitError.__name__, str(err), err.ceiling)
+    return (type(err).__name__, str(err))
+
+
+def _rebuild(payload: tuple[str, ...]) -> TremorLabError:
+    name, message, *more = payload
+    if name == SiteLimitError.__name__ and more:
+        return SiteLimitError(message, more[0])
     return _ERRORS.get(name, TremorLabError)(message)

@@ -73,9 +73,10 @@ class LiveConfig:
     realtime_priority : int, SCHED_FIFO priority of the reader (frame -> tracker -> controller
         -> safety step), 1-97, with the stop paths (safety monitor, e-stop thread) one above;
         0: the normal scheduler (:mod:`tremorlab.scheduling`)
-    site_limits : SiteLimits, the site's ceilings on current and charge: ``fes`` is fitted
-        under them (:meth:`SiteLimits.apply`: the controller's ``u_ceiling`` keeps both muscles'
-        pulses under the charge ceiling), and the safety layer caps every pulse by them
+    site_limits : SiteLimits, the site's ceilings on current, charge and frequency: ``fes`` is
+        fitted under them (:meth:`SiteLimits.apply`: the controller's ``u_ceiling`` keeps both
+        muscles' pulses under the charge ceiling), the safety layer caps every pulse by them
+        and refuses to start on a frequency the stimulator would give above the ceiling
     """
 
     source: SourceSpec
