@@ -15,6 +15,7 @@ Prints JSON; ``--write-docs`` also updates docs/benchmarks.md. The PostgreSQL UR
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import secrets
@@ -124,6 +125,10 @@ def seed(settings: Settings, url: str | None) -> str:
         return token
 
 
+def _checked(call: Callable[[], httpx.Response]) -> None:
+    call().raise_for_status()
+
+
 def _timed(fn: Callable[[], Any], runs: int, warmup: int = 3) -> list[float]:
     for _ in range(warmup):
         fn()
@@ -184,7 +189,7 @@ def bench_backend(name: str, url: str | None, edf_files: list[Path]) -> dict[str
             for label, call in cases.items():
                 check = call()
                 check.raise_for_status()
-                times = _timed(lambda call=call: call().raise_for_status(), LIST_RUNS)
+                times = _timed(functools.partial(_checked, call), LIST_RUNS)
                 lists[label] = {**percentiles(times), "total": check.json()["total"]}
     worst_p99 = max(v["p99_ms"] for v in lists.values())
     up = percentiles(totals)

@@ -64,7 +64,7 @@ def estop_latency(n: int) -> dict[str, float]:
     out = []
     for _ in range(n):
         with ScienceMode2Emulator() as emu, RehaStim2(emu.port, ack_timeout_s=0.5) as dev:
-            safety = SafetyLayer(dev, SafetyConfig.for_patient(PATIENT))
+            safety = SafetyLayer(dev, SafetyConfig.for_patient(PATIENT, site=None))
             safety.arm(reason="bench")
             _loop(safety, 0.3)
             t0 = time.monotonic()
@@ -77,7 +77,7 @@ def stale_latency(n: int) -> dict[str, float]:
     out = []
     for _ in range(n):
         with ScienceMode2Emulator() as emu, RehaStim2(emu.port, ack_timeout_s=0.5) as dev:
-            safety = SafetyLayer(dev, SafetyConfig.for_patient(PATIENT))
+            safety = SafetyLayer(dev, SafetyConfig.for_patient(PATIENT, site=None))
             with guarded(safety, monitor_period_s=0.02, handle_sigterm=False):
                 safety.arm(reason="bench")
                 last = _loop(safety, 0.3)
@@ -89,7 +89,7 @@ def watchdog(n: int) -> dict[str, float]:
     out = []
     for _ in range(n):
         with ScienceMode2Emulator() as emu, RehaStim2(emu.port, ack_timeout_s=0.5) as dev:
-            safety = SafetyLayer(dev, SafetyConfig.for_patient(PATIENT))
+            safety = SafetyLayer(dev, SafetyConfig.for_patient(PATIENT, site=None))
             safety.arm(reason="bench")
             _loop(safety, 0.3)
             _first(emu, "watchdog", 0.0)

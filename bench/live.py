@@ -550,8 +550,8 @@ def _one_stop(
         while True:
             status = c.get(url).json()
             em = status["emulator"]
-            stops = [t for t in em["stops_s"] if t >= t0]
-            if stops and not em["active"]:
+            seen = [t for t in em["stops_s"] if t >= t0]
+            if seen and not em["active"]:
                 break
             if time.monotonic() > deadline:
                 return {
@@ -573,12 +573,12 @@ def _one_stop(
                 "kind": kind,
                 "outcome": "stopped by the safety layer first",
                 "stop_reason": reason,
-                "after_request_ms": (stops[0] - t0) * 1000,
+                "after_request_ms": (seen[0] - t0) * 1000,
             }
-        out: dict[str, Any] = {"latency_ms": (stops[0] - t0) * 1000}
+        out: dict[str, Any] = {"latency_ms": (seen[0] - t0) * 1000}
         at = f.get("stopped_at_s")
-        if at is not None and t0 <= at <= stops[0]:
-            out["split_ms"] = ((at - t0) * 1000, (stops[0] - at) * 1000)
+        if at is not None and t0 <= at <= seen[0]:
+            out["split_ms"] = ((at - t0) * 1000, (seen[0] - at) * 1000)
         return out
     finally:
         c.post(f"{url}/stop")

@@ -38,7 +38,7 @@ def one_hour_recording(seed: int = 0) -> Recording:
     phase = rng.uniform(0, 2 * np.pi, n // 2 + 1)
 
     def res(f: np.ndarray) -> np.ndarray:
-        return 1.0 / ((5.2**2 - f**2) ** 2 + (2 * 0.04 * 5.2 * f) ** 2)
+        return np.asarray(1.0 / ((5.2**2 - f**2) ** 2 + (2 * 0.04 * 5.2 * f) ** 2))
 
     tremor = shaped_noise(n, fs, res, phase)
     acc = tremor[:, None] * np.array([0.3, 1.0, 0.6]) * 1.5 + 0.02 * rng.standard_normal((n, 3))

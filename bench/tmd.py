@@ -12,6 +12,7 @@ Prints JSON; ``--write-docs`` also updates docs/benchmarks.md.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
@@ -33,7 +34,7 @@ def main() -> None:
     args = parser.parse_args()
     result: dict[str, Any] = {"benchmark": "tmd", "machine": machine()}
     for n, target in ((3, 1.0), (5, 3.0)):
-        stats = timed(lambda n=n: _recommend(n), repeat=5)
+        stats = timed(functools.partial(_recommend, n), repeat=5)
         rec = _recommend(n)
         result[f"recommend_{n}"] = {
             **stats,

@@ -124,10 +124,11 @@ def profile(options: dict[str, Any], x: np.ndarray) -> dict[str, float]:
     prof.enable()
     tracker.run(x)
     prof.disable()
-    stats = pstats.Stats(prof)
-    total = max(ct for (_f, _l, fn), (_cc, _nc, _tt, ct, _c) in stats.stats.items() if fn == "run")
+    # pstats' table (file, line, function) -> (calls, primitive calls, own s, cumulative s, ...)
+    table: dict[tuple[str, int, str], tuple[Any, ...]] = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    total = max(ct for (_f, _l, fn), (_cc, _nc, _tt, ct, _c) in table.items() if fn == "run")
     shares: dict[str, float] = {}
-    for (file, _line, fn), (_cc, _nc, _tt, ct, _callers) in stats.stats.items():
+    for (file, _line, fn), (_cc, _nc, _tt, ct, _callers) in table.items():
         label = PROFILED.get((Path(file).name, fn))
         if label is not None:
             shares[label] = round(100.0 * ct / total, 1)
@@ -153,7 +154,12 @@ def speed() -> dict[str, Any]:
     }
     for engine, options in variants.items():
         tracker = EKFTracker(FS_HZ, **options)
-        run = timed(lambda tr=tracker: (tr.reset(), tr.run(sc.measured)), repeat=3)
+
+        def whole_run(tr: EKFTracker = tracker) -> None:
+            tr.reset()
+            tr.run(sc.measured)
+
+        run = timed(whole_run, repeat=3)
         # the step, timed over STEP_PASSES passes of the recording (this machine's speed
         # drifts by up to 2x within a minute; one pass can fall in a slow spell): the median
         # of all steps, and each pass's median beside it
@@ -221,7 +227,7 @@ def reference_spread(
     fs = rec.fs_hz
     gyro3 = np.column_stack([rec.channel(c.name) for c in rec.of_kind("gyro")])
     n = round(WINDOW_S * fs)
-    rows = []
+    rows: list[dict[str, Any]] = []
     agrees = ekf.error_hz <= ekf.tolerance_hz
     for k, (start, paradigma_hz) in enumerate(zip(ekf.start_s, freq_peak_hz, strict=True)):
         i0 = round(start * fs)

@@ -296,7 +296,7 @@ def test_the_sites_ceilings_hold_in_a_live_session(store: Store, clinician: Acto
         under = {**FAST_FES, "current_ma": [19, 19]}
         for frequency_hz, detail in (
             (50, "a stimulation frequency of 50 Hz is above this site's ceiling of 45 Hz"),
-            (45, "the stimulator gives 45.45 Hz for the 45 Hz asked, above this site's ceiling"),
+            (45, "the stimulator gives 45.4545 Hz for the 45 Hz asked, above this site's ceiling"),
         ):
             r = client.post(
                 f"{API}/live/sessions",

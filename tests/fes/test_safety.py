@@ -475,12 +475,15 @@ def test_a_sites_frequency_ceiling_holds_on_what_is_asked_and_on_what_the_device
         if refused:
             with pytest.raises(
                 SiteLimitError,
-                match="^the stimulator gives 45.45 Hz for the 45 Hz asked, above this site's "
+                match="^the stimulator gives 45.4545 Hz for the 45 Hz asked, above this site's "
                 "ceiling of 45 Hz$",
             ) as err:
                 SafetyLayer(_GridStimulator(clock), cfg, clock=clock)
             assert err.value.ceiling == "max_frequency_hz"
         else:
             SafetyLayer(_GridStimulator(clock), cfg, clock=clock)
-    # no site ceiling: the device's range only
+    # no site ceiling: the device's range only; a configuration's own ceiling must be a number
     assert SafetyConfig.for_patient(patient, site=None).max_frequency_hz is None
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ConfigError, match="^max_frequency_hz must be a positive number of Hz"):
+            SafetyLayer(_GridStimulator(clock), SafetyConfig(LIMITS, max_frequency_hz=bad))

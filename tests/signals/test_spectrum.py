@@ -77,5 +77,7 @@ def test_median_is_numpys(n: int) -> None:
     assert np.isnan(median(values))
 
 
-def test_median_of_nothing_is_nan() -> None:
+def test_median_of_nothing_is_nan_and_of_a_table_is_of_all_its_values() -> None:
     assert np.isnan(median(np.array([])))
+    table = np.random.default_rng(3).normal(size=(6, 5))
+    assert median(table) == float(np.median(table))

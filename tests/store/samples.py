@@ -55,7 +55,7 @@ def pyedflib_edf(
     t = np.arange(n) / fs_hz
     gx = amplitude_deg_s * np.sin(2 * np.pi * freq_hz * t) + 0.05 * rng.standard_normal(n)
     gy = 0.05 * rng.standard_normal(n)
-    headers = []
+    headers: list[dict[str, str | int | float | None]] = []
     for name in ("gyro_x", "gyro_y"):
         headers.append(
             {

@@ -446,8 +446,9 @@ def test_bad_options_are_refused() -> None:
         EKFTracker(20.0, band_hz=(10.0, 20.0))
     with pytest.raises(AnalysisError, match="engine"):
         EKFTracker(100.0, engine="numba")  # type: ignore[arg-type]
-    with pytest.raises(AnalysisError, match="nis_max"):
-        EKFTracker(100.0, nis_max=0.5)
+    for bad in (0.5, math.inf, math.nan):
+        with pytest.raises(AnalysisError, match="nis_max .* must be a finite number >= 1"):
+            EKFTracker(100.0, nis_max=bad)
     with pytest.raises(AnalysisError, match="noise level 'measurement'"):
         NoiseLevels(measurement=-1.0)
     with pytest.raises(AnalysisError, match="cut-off"):

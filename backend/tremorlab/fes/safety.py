@@ -701,11 +701,13 @@ def _validate(config: SafetyConfig, stimulator: Stimulator) -> None:
         )
     top_hz = config.max_frequency_hz
     if top_hz is not None:  # on what the device gives: its period grid can round upwards
+        if not (math.isfinite(top_hz) and top_hz > 0):
+            raise ConfigError(f"max_frequency_hz must be a positive number of Hz, not {top_hz}")
         given_hz = stimulator.delivered_frequency_hz(config.frequency_hz)
         if given_hz > top_hz:
             raise SiteLimitError(
-                f"the stimulator gives {given_hz:.4g} Hz for the {config.frequency_hz:g} Hz "
-                f"asked, above this site's ceiling of {top_hz:g} Hz",
+                f"the stimulator gives {given_hz:.6g} Hz for the {config.frequency_hz:.6g} Hz "
+                f"asked, above this site's ceiling of {top_hz:.6g} Hz",
                 "max_frequency_hz",
             )
     if config.ramp_s < 0 or config.max_pulse_width_slew_us_per_s <= 0:

@@ -167,7 +167,7 @@ def _child(
                 getattr(session, method)(**kwargs)
                 urgent.send(("ok", (None, json.loads(encode(session.status())))))
             except Exception as err:
-                urgent.send(("err", (type(err).__name__, str(err))))
+                urgent.send(("err", _described(err)))
 
     pusher = threading.Thread(target=push_status, name="live-status", daemon=True)
     pusher.start()
@@ -559,7 +559,7 @@ class ProcessSession:
             self._proc.join(timeout=2)
 
 
-def _described(err: TremorLabError) -> tuple[str, ...]:
+def _described(err: Exception) -> tuple[str, ...]:
     """An error as the pipe carries it: its class's name and its sentence (and which ceiling,
     for a site's limit)."""
     if isinstance(err, SiteLimitError):

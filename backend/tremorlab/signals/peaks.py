@@ -47,12 +47,12 @@ class Peak:
     power: float
 
 
-def median(values: FloatArray) -> float:
-    """The median of a 1-D array, the value ``np.median`` gives (NaN when one is NaN or the
-    array is empty), at a tenth of its cost on the few dozen bins of a spectrum's band (a sort;
-    ``np.median``'s checks and dispatch cost about 20 µs a call, and the tracker's lock checks
-    make three twice a second)."""
-    ordered = np.sort(values)  # NaN sorts last
+def median(values: npt.ArrayLike) -> float:
+    """The median of all of ``values`` (flattened), the value ``np.median`` gives (NaN when one
+    is NaN or there is none), at a tenth of its cost on the few dozen bins of a spectrum's band
+    (a sort; ``np.median``'s checks and dispatch cost about 20 µs a call, and the tracker's lock
+    checks make three twice a second)."""
+    ordered = np.sort(np.asarray(values, dtype=np.float64), axis=None)  # NaN sorts last
     n = ordered.size
     if n == 0 or math.isnan(ordered[-1]):
         return math.nan

@@ -189,10 +189,10 @@ class EKFTracker(Tracker):
                 f"the lock checks' dominance must be a finite number of dB >= 0, "
                 f"not {lock_dominance_db}"
             )
-        if not nis_max >= 1.0:
+        if not (math.isfinite(nis_max) and nis_max >= 1.0):
             raise AnalysisError(
-                f"the EKF's nis_max (the cap of the coefficients' noise gain) must be >= 1, "
-                f"not {nis_max}"
+                f"the EKF's nis_max (the cap of the coefficients' noise gain) must be a finite "
+                f"number >= 1, not {nis_max}"
             )
         for label, value, least in (
             ("movement_nis", movement_nis, _EPISODE_END_NIS),
@@ -665,8 +665,9 @@ class EKFTracker(Tracker):
         w = xl[m.i_w]
         if w < self._w_lo or w > self._w_hi:
             xl[m.i_w] = self.x[m.i_w] = min(max(w, self._w_lo), self._w_hi)
-        # every state squared finite (so is the power), and every covariance entry
-        if not math.isfinite(self.x.dot(self.x) + self.P.sum()):
+        # every state squared finite (so is the power), and every covariance entry (the squares
+        # in Python floats: they overflow to inf without numpy's overflow warning)
+        if not math.isfinite(sum(v * v for v in xl) + float(self.P.sum())):
             self.x, self.P, y, finite, self._nis = old_x, old_p, math.nan, False, 1.0
             self._kf = None
             xl = self.x.tolist()
