@@ -12,9 +12,10 @@ import sqlalchemy.exc
 from tests.api.conftest import Actor, TestClient, make_settings
 from tests.api.test_live_api import API, FAST_FES, _wait
 from tests.server import Server, make_user_token, start_stimulating_session
+from tests.store.samples import sine_csv
 from tremorlab.api import live as api_live
 from tremorlab.api.app import create_app
-from tremorlab.store import Store
+from tremorlab.store import Store, Task, patients, recordings, sessions
 
 
 def _stimulating_session(client: TestClient, clinician: Actor, code: str) -> int:
@@ -201,3 +202,35 @@ def test_after_the_stop_for_good_no_session_starts_and_one_starting_is_halted(
     r = client.post(f"{API}/live/sessions", json=start, headers=h)
     assert r.status_code == 409, r.text
     assert r.json()["detail"] == ("no live session can start now: another server took the database")
+
+
+def test_a_trial_that_starts_where_the_recording_ends_is_kept_without_it(store: Store) -> None:
+    # a stop within a sample period of a trial's start leaves that trial no sample: linking it
+    # to the recording failed ("the trial starts at 20.0 s but recording 1 lasts 20.000 s"),
+    # and the whole stop's storing with it (the session stored as interrupted); now it stays
+    # without the recording, said in a note, and the trials before it are linked
+    with store.session() as db:
+        patient = patients.create_patient(db, actor=None, code="PD-EMPTY")
+        session = sessions.create_session(db, actor=None, patient_id=patient.id)
+        path = recordings.staging_path(store.recordings_dir, "live.csv")
+        path.write_bytes(sine_csv(duration_s=20.0))
+        rec = recordings.ingest_recording(
+            db,
+            recordings_dir=store.recordings_dir,
+            actor=None,
+            file=path,
+            original_name="live.csv",
+            session_id=session.id,
+        )
+        made = {
+            i: sessions.create_trial(
+                db, actor=None, session_id=session.id, task=Task.rest, start_s=start_s
+            ).id
+            for i, start_s in ((1, 2.0), (2, rec.duration_s))
+        }
+        notes = api_live._attach_recording(db, None, made, rec)
+        assert notes == [
+            "Trial 2 holds no sample: it starts at 20.000 s, where the recording ends (20.000 s)"
+        ]
+        one, two = (sessions.get_trial(db, made[i]) for i in (1, 2))
+        assert (one.recording_id, two.recording_id) == (rec.id, None)

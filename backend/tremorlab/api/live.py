@@ -43,7 +43,7 @@ from tremorlab.store import recordings as store_recordings
 from tremorlab.store import sessions as store_sessions
 from tremorlab.store.enums import RecordingSource, SessionStatus, Side, Task
 from tremorlab.store.errors import ConflictError, NotFoundError
-from tremorlab.store.models import ClinicalSession, Trial, User
+from tremorlab.store.models import ClinicalSession, Recording, Trial, User
 from tremorlab.store.types import utcnow
 from tremorlab.tracking.registry import make_tracker
 
@@ -493,11 +493,7 @@ class LiveManager:
         result["recording_id"] = recording_id
         # trials: attach the recording
         if recording_id is not None:
-            for trial_id in running.trial_ids.values():
-                trial = store_sessions.get_trial(db, trial_id)
-                store_sessions.update_trial(
-                    db, actor=actor, trial=trial, changes={"recording_id": recording_id}
-                )
+            result["notes"] += _attach_recording(db, actor, running.trial_ids, rec)
         # stimulation log
         if outcome.stimulation:
             samples = _stimulation_samples(outcome.stimulation, outcome.stimulation_header)
@@ -552,6 +548,28 @@ class LiveManager:
         result["state"] = status.value
         journal_path(running.session.config.recording_path).unlink(missing_ok=True)  # stored
         return result
+
+
+def _attach_recording(
+    db: Session, actor: User | None, trial_ids: dict[int, int], recording: Recording
+) -> list[str]:
+    """Link each stored trial (runtime index -> trial id) to the session's ``recording``; a
+    trial that starts where the recording ends (the session stopped within a sample period of
+    its start) holds no sample: it stays without a recording, and the note returned says so
+    (before, linking it failed, and the session was stored as interrupted)."""
+    notes = []
+    for index, trial_id in trial_ids.items():
+        trial = store_sessions.get_trial(db, trial_id)
+        if trial.start_s is not None and trial.start_s >= recording.duration_s:
+            notes.append(
+                f"Trial {index} holds no sample: it starts at {trial.start_s:.3f} s, where "
+                f"the recording ends ({recording.duration_s:.3f} s)"
+            )
+            continue
+        store_sessions.update_trial(
+            db, actor=actor, trial=trial, changes={"recording_id": recording.id}
+        )
+    return notes
 
 
 def _store_trial_end(
