@@ -36,7 +36,6 @@ from tremorlab.live.process import ProcessSession
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
 from tremorlab.scheduling import try_realtime
-from tremorlab.signals import band_power
 from tremorlab.store import Store
 from tremorlab.store import events as store_events
 from tremorlab.store import recordings as store_recordings
@@ -45,7 +44,6 @@ from tremorlab.store.enums import RecordingSource, SessionStatus, Side, Task
 from tremorlab.store.errors import ConflictError, NotFoundError
 from tremorlab.store.models import ClinicalSession, Recording, Trial, User
 from tremorlab.store.types import utcnow
-from tremorlab.tracking.registry import make_tracker
 
 __all__ = ["LiveManager", "live_recording_path"]
 
@@ -320,7 +318,9 @@ class LiveManager:
                 session_id=row.id,
                 stop_socket=None if sockets is None else sockets / f"{row.id}.sock",
             )
-        else:
+        else:  # (the tracker's numerics are imported here: a server only imports them for this)
+            from tremorlab.tracking.registry import make_tracker
+
             session = LiveSession(
                 config, hub, lambda fs: make_tracker("ekf", fs, engine="fast"), session_id=row.id
             )
@@ -693,6 +693,8 @@ def _dominant_band_power(report: dict[str, Any], f0: float | None) -> float | No
     if not psd or not freqs:
         return None
     import numpy as np
+
+    from tremorlab.signals import band_power
 
     f = np.array(freqs, dtype=np.float64)
     p = np.array([v if v is not None else 0.0 for v in psd], dtype=np.float64)

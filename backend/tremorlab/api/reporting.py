@@ -5,6 +5,9 @@ checking the parameters (:class:`~tremorlab.reports.ReportParams`), computing a 
 not stored yet (:func:`~tremorlab.reports.build_report`, seconds of numerical work, done in a
 worker process by :mod:`tremorlab.api.compute`: call these from a worker thread, never from the
 event loop), and rendering HTML and PDF once.
+
+The report pipeline (numpy, scipy.signal, matplotlib) is imported on the first request that needs
+it, not when the server starts: a server imports this module, its report workers compute.
 """
 
 import threading
@@ -15,7 +18,6 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from tremorlab.api import compute
-from tremorlab.reports import ReportParams, build_report_from_file
 from tremorlab.store import reports
 from tremorlab.store.models import Report, User
 from tremorlab.store.recordings import read_arguments
@@ -40,6 +42,8 @@ def prepare_report(
     AnalysisError
         Parameters the report pipeline refuses (unknown names, empty bands, unknown window).
     """
+    from tremorlab.reports.params import ReportParams
+
     recording, trial, values = reports.resolve_target(
         db, recording_id=recording_id, values=values, trial_id=trial_id
     )
@@ -71,6 +75,8 @@ def create_report(
     result = reports.same_content_result(db, request)
     db.commit()  # end the read transaction before the long computation
     if result is None:
+        from tremorlab.reports.build import build_report_from_file
+
         path, fs_hz = read_arguments(recordings_dir, request.recording)
         result = compute.run(
             build_report_from_file,

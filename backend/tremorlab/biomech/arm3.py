@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy import integrate, optimize
 
 from tremorlab.biomech.anthropometry import PAPER_ARM, ArmSegments
 from tremorlab.biomech.linear import Attachment, FloatArray, LinearModel
@@ -254,6 +253,8 @@ class Arm3:
             return np.concatenate([y[3:], self.acceleration(y[:3], y[3:], tau)])
 
         y0 = np.concatenate([_vec3(theta0_rad, "theta0_rad"), _vec3(omega0_rad_s, "omega0")])
+        from scipy import integrate  # here: the server imports this package
+
         sol = integrate.solve_ivp(
             rhs, (float(t[0]), float(t[-1])), y0, method="DOP853", t_eval=t, rtol=rtol, atol=atol
         )
@@ -279,6 +280,8 @@ class Arm3:
         """
         tau = _vec3(torque_n_m, "torque_n_m")
         x0 = np.asarray(self.rest_angles_rad) if guess_rad is None else _vec3(guess_rad, "guess")
+        from scipy import optimize  # here: the server imports this package
+
         sol = optimize.root(
             lambda th: self.gravity_torque(th) + tau - self.passive_torque(th, np.zeros(3)),
             x0,

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy import linalg
 
 from tremorlab.errors import AnalysisError
 
@@ -206,6 +205,8 @@ class LinearModel:
 
     def undamped_frequencies_hz(self) -> FloatArray:
         """Natural frequencies of ``K − ω² M`` (Hz), ascending (NaN for negative stiffness)."""
+        from scipy import linalg  # here: the server imports this package
+
         lam = linalg.eigh(self.stiffness, self.mass, eigvals_only=True)
         with np.errstate(invalid="ignore"):
             return np.asarray(np.sqrt(np.where(lam >= 0, lam, np.nan)) / (2 * np.pi))

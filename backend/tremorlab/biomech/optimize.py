@@ -23,8 +23,6 @@ from dataclasses import dataclass
 from typing import Literal, cast
 
 import numpy as np
-from scipy import optimize
-from scipy.stats import qmc
 
 from tremorlab.biomech.excitation import Excitation
 from tremorlab.biomech.linear import Attachment, FloatArray, LinearModel
@@ -105,6 +103,8 @@ def peak_response(
     if not refine or f.size < 3:
         return best
     inner = np.flatnonzero((vals[1:-1] >= vals[:-2]) & (vals[1:-1] >= vals[2:])) + 1
+    from scipy import optimize  # here: the server imports this package
+
     for i in inner:
         if vals[i] < 0.98 * best:
             continue
@@ -187,6 +187,8 @@ def _initial_population(
     mass_split: MassSplit,
 ) -> FloatArray:
     """Latin hypercube plus frequency spreads over the band at a few damping levels."""
+    from scipy.stats import qmc  # here: the server imports this package
+
     dim = lows.size
     lhs = qmc.LatinHypercube(d=dim, seed=rng).random(size)
     pop = lows + lhs * (highs - lows)
@@ -265,6 +267,8 @@ def optimize_tmds(
     )
     # With vectorized=True DE passes (dim, P) and expects (P,): the stubs know only scalars.
     fun = cast(Callable[[FloatArray], float], obj)
+    from scipy import optimize  # here: the server imports this package
+
     de = optimize.differential_evolution(
         fun,
         bounds=optimize.Bounds(lows, highs),

@@ -20,8 +20,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from scipy import optimize as sp_optimize
-
 from tremorlab.biomech.anthropometry import PAPER_ARM, ArmSegments
 from tremorlab.biomech.arm3 import Arm3, PassiveJoint
 from tremorlab.biomech.excitation import PAPER_BAND_HZ, Excitation, flat_band
@@ -90,6 +88,8 @@ def _wrist_stiffness_for_mode(
         other = PassiveJoint.from_k_c(k_other, 0.0)
         arm = Arm3(segments, (other, other, PassiveJoint.from_k_c(k3, 0.0)))
         return float(arm.linearize().undamped_frequencies_hz()[-1]) - frequency_hz
+
+    from scipy import optimize as sp_optimize  # here: the server imports this package
 
     return float(sp_optimize.brentq(gap, 0.1, 10.0, xtol=1e-10))
 

@@ -12,58 +12,61 @@ that touches serial ports).
   :mod:`~tremorlab.fes.bandpower` a band-power tracker used there until the EKF is wired in
 """
 
-from tremorlab.fes.active_id import (
-    ActiveIdentification,
-    ActiveTrial,
-    identify_active,
-    simulate_active_test,
-)
-from tremorlab.fes.attenuation import (
-    active_damping_for_attenuation,
-    attenuation_pct,
-    full_cocontraction,
-)
-from tremorlab.fes.controller import (
-    ControllerEvent,
-    ControlOutput,
-    PatientConfig,
-    StiffnessController,
-)
-from tremorlab.fes.joint import (
-    TABLE_I,
-    JointModel,
-    WristParams,
-    WristSimulator,
-    equilibrium_angle_rad,
-    frequency_response,
-    linear_stiffness,
-    natural_frequency_hz,
-)
-from tremorlab.fes.passive_id import (
-    PassiveIdentification,
-    PendulumTrial,
-    identify_passive,
-    simulate_pendulum_test,
-)
-from tremorlab.fes.safety import (
-    ChannelLimits,
-    InterlockError,
-    SafetyConfig,
-    SafetyLayer,
-    SafetyRecord,
-    SafetyState,
-    SiteLimitError,
-    SiteLimits,
-)
-from tremorlab.fes.stimulation import (
-    ActivationMapping,
-    ChannelCommand,
-    DeviceLimits,
-    MuscleChannel,
-    StimulationCommand,
-    charge_per_phase_uc,
-    pulse_width_us,
-)
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from tremorlab.fes.active_id import (
+        ActiveIdentification,
+        ActiveTrial,
+        identify_active,
+        simulate_active_test,
+    )
+    from tremorlab.fes.attenuation import (
+        active_damping_for_attenuation,
+        attenuation_pct,
+        full_cocontraction,
+    )
+    from tremorlab.fes.controller import (
+        ControllerEvent,
+        ControlOutput,
+        PatientConfig,
+        StiffnessController,
+    )
+    from tremorlab.fes.joint import (
+        TABLE_I,
+        JointModel,
+        WristParams,
+        WristSimulator,
+        equilibrium_angle_rad,
+        frequency_response,
+        linear_stiffness,
+        natural_frequency_hz,
+    )
+    from tremorlab.fes.passive_id import (
+        PassiveIdentification,
+        PendulumTrial,
+        identify_passive,
+        simulate_pendulum_test,
+    )
+    from tremorlab.fes.safety import (
+        ChannelLimits,
+        InterlockError,
+        SafetyConfig,
+        SafetyLayer,
+        SafetyRecord,
+        SafetyState,
+        SiteLimitError,
+        SiteLimits,
+    )
+    from tremorlab.fes.stimulation import (
+        ActivationMapping,
+        ChannelCommand,
+        DeviceLimits,
+        MuscleChannel,
+        StimulationCommand,
+        charge_per_phase_uc,
+        pulse_width_us,
+    )
 
 __all__ = [
     "TABLE_I",
@@ -105,3 +108,76 @@ __all__ = [
     "simulate_active_test",
     "simulate_pendulum_test",
 ]
+
+# Each public name is imported from its module on first use, so that importing one module of this
+# package (the server imports the controller and the safety layer) does not import them all and
+# the scipy and filterpy behind them.
+_SUBMODULES = {
+    **dict.fromkeys(
+        ("ActiveIdentification", "ActiveTrial", "identify_active", "simulate_active_test"),
+        "active_id",
+    ),
+    **dict.fromkeys(
+        ("active_damping_for_attenuation", "attenuation_pct", "full_cocontraction"),
+        "attenuation",
+    ),
+    **dict.fromkeys(
+        ("ControllerEvent", "ControlOutput", "PatientConfig", "StiffnessController"),
+        "controller",
+    ),
+    **dict.fromkeys(
+        (
+            "TABLE_I",
+            "JointModel",
+            "WristParams",
+            "WristSimulator",
+            "equilibrium_angle_rad",
+            "frequency_response",
+            "linear_stiffness",
+            "natural_frequency_hz",
+        ),
+        "joint",
+    ),
+    **dict.fromkeys(
+        ("PassiveIdentification", "PendulumTrial", "identify_passive", "simulate_pendulum_test"),
+        "passive_id",
+    ),
+    **dict.fromkeys(
+        (
+            "ChannelLimits",
+            "InterlockError",
+            "SafetyConfig",
+            "SafetyLayer",
+            "SafetyRecord",
+            "SafetyState",
+            "SiteLimitError",
+            "SiteLimits",
+        ),
+        "safety",
+    ),
+    **dict.fromkeys(
+        (
+            "ActivationMapping",
+            "ChannelCommand",
+            "DeviceLimits",
+            "MuscleChannel",
+            "StimulationCommand",
+            "charge_per_phase_uc",
+            "pulse_width_us",
+        ),
+        "stimulation",
+    ),
+}
+
+
+def __getattr__(name: str) -> Any:
+    submodule = _SUBMODULES.get(name)
+    if submodule is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(__import__(f"{__name__}.{submodule}", fromlist=[name]), name)
+    globals()[name] = value  # imported once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -21,7 +21,6 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy import optimize
 
 __all__ = [
     "TABLE_I",
@@ -112,6 +111,8 @@ def equilibrium_angle_rad(p: WristParams, u_f: float = 0.0, u_e: float = 0.0) ->
     lo, hi = -math.pi / 2, math.pi / 2
     if moment(lo) * moment(hi) > 0:
         return lo if moment(lo) < 0 else hi
+    from scipy import optimize  # here: the controller and the virtual wrist import this module
+
     return float(optimize.brentq(moment, lo, hi, xtol=1e-12))
 
 

@@ -12,19 +12,20 @@ decimated to at most ``max_points`` per update.
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tremorlab.devices.frames import Frame
 from tremorlab.errors import DeviceError
 from tremorlab.recordings import Channel
-from tremorlab.signals import principal_axis
-from tremorlab.tracking.base import Estimate, Tracker
+
+if TYPE_CHECKING:  # (the server imports this module; only a session needs the numerics)
+    from tremorlab.tracking.base import Estimate, Tracker
 
 __all__ = ["POINT_FIELDS", "Pipeline", "Point"]
 
-TrackerFactory = Callable[[float], Tracker]
+TrackerFactory = Callable[[float], "Tracker"]
 
 POINT_FIELDS = (
     "t_s",
@@ -48,7 +49,7 @@ class Point:
 
     t_s: float
     raw: float
-    estimate: Estimate
+    estimate: "Estimate"
     angle_rad: float
     host_time_s: float
 
@@ -135,6 +136,11 @@ class Pipeline:
             self.channel_name = f"{kind}_principal"
             self.unit = self.channels[self._columns[0]].si_unit
         self._axis_n = max(int(axis_seconds * self.fs_hz), 16)
+        # the axis is chosen in the sample path: its numerics (scipy.signal) are imported here,
+        # before the first sample, not by every process that imports this module (the server)
+        from tremorlab.signals import principal_axis
+
+        self._principal_axis = principal_axis
         self._pending: list[Frame] = []
         self._first_counter: int | None = None
         self._first_device_s = 0.0
@@ -176,7 +182,9 @@ class Pipeline:
             block = block[np.isfinite(block).all(axis=1)]
             if block.shape[0] >= 16 and block.shape[1] >= 2:
                 try:
-                    self._direction = principal_axis(block, self.fs_hz, self.band_hz).direction
+                    self._direction = self._principal_axis(
+                        block, self.fs_hz, self.band_hz
+                    ).direction
                 except Exception:  # too little data for the filter: take the first axis
                     self._direction = np.eye(block.shape[1])[0]
             else:
