@@ -18,15 +18,21 @@ from tremorlab.fes.joint import TABLE_I
 from tremorlab.fes.safety import InterlockError
 from tremorlab.fes.stimulators.emulator import ScienceMode2Emulator
 from tremorlab.live.hub import Hub
-from tremorlab.live.process import ProcessSession
+from tremorlab.live.process import _SIGTERM_GRACE_S, ProcessSession
 from tremorlab.live.session import LiveConfig
 from tremorlab.live.sources import SourceSpec
 from tremorlab.recordings import read_recording
 
 
 @pytest.fixture
+def sigterm_grace_s() -> float:
+    """How long the session process waits for a stop after SIGTERM (its default)."""
+    return _SIGTERM_GRACE_S
+
+
+@pytest.fixture
 def stimulating(
-    loop_thread: LoopThread, tmp_path: Path
+    loop_thread: LoopThread, tmp_path: Path, sigterm_grace_s: float
 ) -> Iterator[tuple[ProcessSession, ScienceMode2Emulator]]:
     """A session process stimulating through the emulator, and the emulator."""
     wrist = TABLE_I.with_(model="impedance", B_a=0.05, gravity_factor=0.0)
@@ -45,7 +51,12 @@ def stimulating(
             stimulator_port=em.port,
         )
         hub = Hub(loop_thread.loop)
-        ps = ProcessSession(LiveConfig(spec, tmp_path / "s.tlrec", fes=FES), hub, session_id=1)
+        ps = ProcessSession(
+            LiveConfig(spec, tmp_path / "s.tlrec", fes=FES),
+            hub,
+            session_id=1,
+            sigterm_grace_s=sigterm_grace_s,
+        )
         ps.start()
         try:
             wait_for(lambda: ps.status().get("tracking"), 30, "tracking")
@@ -94,6 +105,8 @@ def test_sigint_leaves_a_session_process_to_the_servers_orderly_stop(
     assert end.kind == "stop" and outcome.status["fes"]["state"] == "stopped"
 
 
+# its grace, 10 s by default, shortened: what ends it is the same
+@pytest.mark.parametrize("sigterm_grace_s", [2.0])
 def test_after_sigterm_a_session_process_nobody_stops_ends_by_itself(
     stimulating: tuple[ProcessSession, ScienceMode2Emulator],
 ) -> None:
@@ -104,8 +117,8 @@ def test_after_sigterm_a_session_process_nobody_stops_ends_by_itself(
     time.sleep(1.0)
     os.kill(ps.status()["process"]["pid"], signal.SIGTERM)
     wait_for(lambda: not em.stimulating, 3.0, "the output to end")
-    # its grace is 10 s, then its own stop (recorder and journal flushed: seconds on a loaded
-    # machine: CI once took over 15 s in all)
+    # its grace (2 s here), then its own stop (recorder and journal flushed: seconds on a
+    # loaded machine: CI once took over 15 s in all, with the default grace of 10 s)
     t0 = time.monotonic()
     ps._proc.join(timeout=60.0)
     print(f"ended {time.monotonic() - t0:.1f} s after the output stopped")

@@ -98,6 +98,7 @@ def _child(
     session_id: int,
     tracker: tuple[str, dict[str, Any]],
     stop_socket: str | None = None,
+    sigterm_grace_s: float = _SIGTERM_GRACE_S,
 ) -> None:
     """The session process: start, then serve requests until "stop" or the server goes away.
 
@@ -106,7 +107,7 @@ def _child(
     service manager stopping the whole service, ``kill`` by hand) ends this session's
     stimulation at once, for good (:meth:`LiveSession.halt_stimulation`); the session goes on
     recording until the server stops it (its own SIGTERM brings that) or goes away, or, after
-    10 s without a stop, stops its session and ends by itself.
+    ``sigterm_grace_s`` (10 s) without a stop, stops its session and ends by itself.
     """
     import signal
     import sys
@@ -143,7 +144,7 @@ def _child(
         # the server's stop normally follows (a service manager's SIGTERM reaches it too); a
         # process nobody stops (multiprocessing's exit hook terminates its children, then
         # waits for them) stops its session and ends by itself
-        if not halt.wait(_SIGTERM_GRACE_S):
+        if not halt.wait(sigterm_grace_s):
             with contextlib.suppress(Exception):
                 session.stop()
             os._exit(0)
@@ -265,7 +266,9 @@ class ProcessSession:
     """A :class:`LiveSession` run in a child process (see the module docstring).
 
     Parameters mirror LiveSession's; ``tracker`` is a name and options for
-    :func:`tremorlab.tracking.registry.make_tracker` (a factory cannot cross processes).
+    :func:`tremorlab.tracking.registry.make_tracker` (a factory cannot cross processes);
+    ``sigterm_grace_s``: how long the process waits for a stop after SIGTERM before it stops its
+    session and ends by itself (see ``_child``).
     """
 
     def __init__(
@@ -279,6 +282,7 @@ class ProcessSession:
         call_timeout_s: float = 30.0,
         estop_timeout_s: float = 0.5,
         stop_socket: Path | None = None,
+        sigterm_grace_s: float = _SIGTERM_GRACE_S,
     ) -> None:
         self.config = config
         self.stop_socket = stop_socket
@@ -288,6 +292,7 @@ class ProcessSession:
         self.start_timeout_s = start_timeout_s
         self.call_timeout_s = call_timeout_s
         self.estop_timeout_s = estop_timeout_s
+        self.sigterm_grace_s = sigterm_grace_s
         self._ctx = multiprocessing.get_context("spawn")
         self._proc: Any = None
         self._commands: multiprocessing.connection.Connection | None = None
@@ -322,6 +327,7 @@ class ProcessSession:
                 self.session_id,
                 self.tracker,
                 None if self.stop_socket is None else str(self.stop_socket),
+                self.sigterm_grace_s,
             ),
             name=f"tremorlab-live-{self.session_id}",
             daemon=True,
