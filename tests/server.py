@@ -81,40 +81,37 @@ def _env(data_dir: Path, extra: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
+# `tremorlab users create NAME --role ROLE --password-stdin`, then `tremorlab tokens create
+# --user NAME`, in one process (each command alone is a second of interpreter start-up and
+# imports): what the first prints goes to stderr, the token alone to stdout
+_USER_AND_TOKEN = """
+import contextlib, sys
+from tremorlab.cli import main
+name, role = sys.argv[1:]
+with contextlib.redirect_stdout(sys.stderr):
+    created = main(["users", "create", name, "--role", role, "--password-stdin"])
+sys.exit(created or main(["tokens", "create", "--user", name]))
+"""
+
+
 def make_user_token(
     data_dir: Path,
     username: str = "clin",
     role: str = "clinician",
     *,
     env: dict[str, str] | None = None,
+    password: str = "correct horse battery",
 ) -> str:
     """Create a user with the CLI and return a new API token for it (``env``: extra
     environment variables, as a :class:`Server`'s: a database URL...)."""
-    env = _env(data_dir, env)
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "tremorlab",
-            "users",
-            "create",
-            username,
-            "--role",
-            role,
-            "--password-stdin",
-        ],
-        input="correct horse battery\n",
-        text=True,
-        env=env,
-        check=True,
-        capture_output=True,
-    )
     out = subprocess.run(
-        [sys.executable, "-m", "tremorlab", "tokens", "create", "--user", username],
+        [sys.executable, "-c", _USER_AND_TOKEN, username, role],
+        input=password + "\n",
         text=True,
-        env=env,
+        env=_env(data_dir, env),
         check=True,
         capture_output=True,
+        timeout=120,
     )
     return out.stdout.strip()
 

@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 from types import TracebackType
 
-from tests.server import Server, free_port
+from tests.server import Server, free_port, make_user_token
 
 __all__ = ["EnvServer", "PrivatePostgres", "cli", "find_postgres_bin", "user_token"]
 
@@ -130,10 +130,9 @@ def user_token(
     password: str = "correct horse battery",
     env: dict[str, str] | None = None,
 ) -> str:
-    """Create a user with the CLI and return a new API token for it."""
-    cli(data_dir, "users", "create", username, "--role", role, "--password-stdin", env=env,
-        stdin=password + "\n")  # fmt: skip
-    return cli(data_dir, "tokens", "create", "--user", username, env=env).strip()
+    """Create a user with the CLI and return a new API token for it (both commands in one
+    process: :func:`tests.server.make_user_token`)."""
+    return make_user_token(data_dir, username, role, env=env, password=password)
 
 
 class EnvServer(Server):
