@@ -165,9 +165,9 @@ def test_a_trial_whose_stored_end_failed_keeps_its_own_end(
         assert r.status_code == 200, r.text
         two_start = r.json()["trial"]["start_s"]
         assert two_start > one["end_s"] + 1.0
-        # a sample into trial two before the stop: a stop within the same sample period left
-        # trial two empty, and storing the session failed on it ("the trial starts at 2.55 s
-        # but recording 1 lasts 2.550 s"), 2 runs in 32 here; not what this test is about
+        # a sample into trial two before the stop: a stop within the same sample period leaves
+        # trial two empty, kept without the recording (the test below); not what this test is
+        # about
         _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] > two_start, 15)
         r = client.post(f"{API}/live/sessions/{sid}/stop", headers=h)
         assert r.status_code == 200, r.text
