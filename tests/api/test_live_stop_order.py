@@ -20,6 +20,13 @@ from tremorlab.store import Store, Task, patients, recordings, sessions
 
 def _stimulating_session(client: TestClient, clinician: Actor, code: str) -> int:
     """A virtual-patient FES session, recording, a trial open, stimulating; its id."""
+    sid = _fes_session(client, clinician, code)
+    _stimulate(client, clinician, sid)
+    return sid
+
+
+def _fes_session(client: TestClient, clinician: Actor, code: str) -> int:
+    """A new patient and a virtual-patient FES session just started; its id."""
     h = clinician.headers
     r = client.post(f"{API}/patients", json={"code": code}, headers=h)
     assert r.status_code == 201, r.text
@@ -28,13 +35,18 @@ def _stimulating_session(client: TestClient, clinician: Actor, code: str) -> int
     )
     assert r.status_code == 201, r.text
     sid: int = r.json()["session_id"]
+    return sid
+
+
+def _stimulate(client: TestClient, clinician: Actor, sid: int) -> None:
+    """Session ``sid`` recording, a trial open, stimulating."""
+    h = clinician.headers
     _wait(client, sid, clinician, lambda s: s["tracking"], 15)
     assert client.post(f"{API}/live/sessions/{sid}/record", headers=h).status_code == 200
     r = client.post(f"{API}/live/sessions/{sid}/trials", json={"condition": "fes"}, headers=h)
     assert r.status_code == 200, r.text
     assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h).status_code == 200
     _wait(client, sid, clinician, lambda s: (s.get("emulator") or {}).get("active"), 30)
-    return sid
 
 
 def _last_stop_reason(client: TestClient, actor: Actor, sid: int) -> str:
@@ -82,7 +94,11 @@ def test_at_shutdown_every_session_stops_stimulating_before_any_is_stopped(
 ) -> None:
     app = create_app(make_settings(store), store=store)
     with TestClient(app) as client:
-        sids = [_stimulating_session(client, clinician, f"ORDER-{k}") for k in (2, 3)]
+        # both started, then both brought to stimulation (the second's axis is chosen while
+        # the first is brought to stimulation, not after)
+        sids = [_fes_session(client, clinician, f"ORDER-{k}") for k in (2, 3)]
+        for sid in sids:
+            _stimulate(client, clinician, sid)
         for sid in sids:  # on a loaded machine a session may have stopped for stale data
             st = client.get(f"{API}/live/sessions/{sid}", headers=clinician.headers).json()
             if not st["emulator"]["active"]:
