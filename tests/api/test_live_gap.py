@@ -37,7 +37,9 @@ def test_an_unplugged_sensors_gap_is_stored_and_reported_around(
     assert client.post(f"{API}/live/sessions/{sid}/virtual/replug", headers=h).status_code == 200
     _wait(client, sid, clinician, lambda s: s["counters"]["missing_samples"] > 0, 30)
     st = _wait(client, sid, clinician, lambda s: s["source"]["state"] == "streaming", 30)
-    done_s = st["recording"]["duration_s"] + 12.0
+    # 8 s after the gap: the trial's longest stretch without one (4 s before it), and longer
+    # than one analysis window (5.12 s)
+    done_s = st["recording"]["duration_s"] + 8.0
     _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= done_s, 40)
     out = client.post(f"{API}/live/sessions/{sid}/stop", headers=h).json()
     # before, the recording was refused for its NaN samples and left on disk unregistered
