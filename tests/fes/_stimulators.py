@@ -25,12 +25,15 @@ class RecordingStimulator(Stimulator):
         self.fail_stops = False  # every stop fails while set (a device that never confirms)
         self.running = False
         self.fault_message: str | None = None
+        # reported by the device while the failing call was on its way (after the layer's check)
+        self.fault_on_failure: str | None = None
 
     def _call(self, kind: str, command: StimulationCommand | None = None) -> None:
         failed = self.fail_next or (kind == "stop" and self.fail_stops)
         self.fail_next = False
         self.calls.append(Call(kind, self.clock(), command, failed))
         if failed:
+            self.fault_message, self.fault_on_failure = self.fault_on_failure, None
             raise DeviceError(f"injected failure of {kind}")
 
     def start(self, channels: Sequence[int], frequency_hz: float) -> None:

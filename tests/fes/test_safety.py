@@ -6,7 +6,7 @@ import math
 import pytest
 
 from tests.fes._stimulators import Clock, RecordingStimulator
-from tremorlab.errors import ConfigError
+from tremorlab.errors import ConfigError, DeviceError
 from tremorlab.fes import (
     ChannelCommand,
     ChannelLimits,
@@ -279,6 +279,25 @@ def test_a_fault_the_device_reports_stops() -> None:
     stim.fault_message = "electrode error (-2)"
     safety.check()
     assert safety.state == SafetyState.STOPPED and "electrode error" in safety.stop_reason
+
+
+def test_a_fault_reported_while_a_command_was_on_its_way_is_named_first() -> None:
+    # an electrode error arrived after the step's fault check, and the device then refused the
+    # update that was already on its way ("wrong mode"): the stop reason names the cause
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    stim.fail_next, stim.fault_on_failure = True, "electrode error (-2)"
+    run(safety, clock, cmd((20, 300)), DT)
+    assert safety.state == SafetyState.STOPPED and stim.calls[-1].kind == "stop"
+    assert safety.stop_reason == (
+        "device fault: electrode error (-2); then device error: injected failure of update"
+    )
+    safety, stim, clock = make()
+    stim.fail_next = True  # with no fault pending, the error alone is the reason
+    with pytest.raises(DeviceError):
+        safety.arm(reason="again")
+    assert safety.stop_reason == "device error at start: injected failure of start"
 
 
 def test_estop_goes_straight_to_zero_and_needs_an_explicit_reset() -> None:

@@ -393,7 +393,7 @@ class SafetyLayer:
             try:
                 self.stimulator.start(channels, self.config.frequency_hz)
             except Exception as err:
-                self._latch(now, f"device error at start: {err}")
+                self._latch(now, self._device_failure("device error at start", err))
                 raise
             s.device_started = True
             s.stop_unconfirmed = False
@@ -467,7 +467,7 @@ class SafetyLayer:
                     self._last_send_s = now
                     self._record(now, "keepalive", target)
             except Exception as err:
-                self._latch(now, f"device error: {err}")
+                self._latch(now, self._device_failure("device error", err))
             return self._applied
 
     def check(self) -> SafetyState:
@@ -484,6 +484,21 @@ class SafetyLayer:
             return self._s.state
 
     # -- internals (called with the lock held) -------------------------------------------------
+    def _device_failure(self, what: str, err: Exception) -> str:
+        """The stop reason for a command that failed: the device's own fault report first.
+
+        A device that reports a fault (an electrode error, say) refuses the commands that follow
+        it ("wrong mode"); when a command was already on its way, its refusal is what fails here,
+        and the report that explains it is pending. The reason names both, cause first.
+        """
+        try:
+            fault = self.stimulator.fault()
+        except Exception:
+            fault = None
+        if fault:
+            return f"device fault: {fault}; then {what}: {err}"
+        return f"{what}: {err}"
+
     def _healthy(self, now: float, sensor_time_s: float | None) -> bool:
         c = self.config
         try:
