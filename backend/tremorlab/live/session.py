@@ -501,11 +501,15 @@ class LiveSession:
                     "the data start): enable FES once the session says it is tracking"
                 )
             self._controller = StiffnessController(self.config.fes or PatientConfig())
-            self._safety.arm(reason="FES enabled by the clinician")
-            self._fes_enabled = True
+            with self._fes_lock:  # ordered with disable_fes, which does not take self._lock
+                self._safety.arm(reason="FES enabled by the clinician")
+                self._fes_enabled = True
 
     def disable_fes(self) -> None:
-        with self._lock:
+        """Stop stimulation until the next enable_fes. Any thread; a stop path: it never waits
+        for the session's lock (a command holding it, as record() creating its file on a slow
+        disk), only for an enable under way (its arm) and the stimulator."""
+        with self._fes_lock:
             self._fes_enabled = False
             if self._safety is not None:
                 self._safety.stop("FES disabled by the clinician")

@@ -1,0 +1,114 @@
+"""A live session's stop paths against the session's own locks, without ports: the safety layer
+drives a RecordingStimulator, the threads are ordered by events (the joins' timeouts only bound
+a hang, they time nothing)."""
+
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.fes._stimulators import Clock, RecordingStimulator
+from tests.live.test_session import FES
+from tremorlab.fes.controller import StiffnessController
+from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyState
+from tremorlab.live.session import LiveConfig, LiveSession
+from tremorlab.live.sources import SourceSpec
+from tremorlab.tracking.registry import make_tracker
+
+
+class _Hub:
+    published = 0
+    viewers = 0
+
+    def __init__(self) -> None:
+        self.updates: list[dict[str, Any]] = []
+
+    def publish(self, update: dict[str, Any]) -> None:
+        self.updates.append(update)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.fixture
+def armed(tmp_path: Path) -> Iterator[tuple[LiveSession, RecordingStimulator]]:
+    """A session stimulating through its safety layer (as after enable_fes), not started."""
+    clock = Clock()
+    stim = RecordingStimulator(clock)
+    cfg = LiveConfig(SourceSpec(kind="virtual", rate_hz=100.0), tmp_path / "s.tlrec", fes=FES)
+    session = LiveSession(cfg, _Hub(), lambda fs: make_tracker("ekf", fs), session_id=1)
+    assert cfg.fes is not None
+    session._safety = SafetyLayer(stim, SafetyConfig.for_patient(cfg.fes, site=None), clock=clock)
+    session._controller = StiffnessController(cfg.fes)
+    session.state = "recording"
+    session._safety.arm(reason="test")
+    session._fes_enabled = True
+    yield session, stim
+
+
+def test_fes_disable_does_not_wait_behind_a_command_holding_the_session(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # A command holds the session's lock (record() does while it creates the recording: a
+    # mkdir, two fsyncs, on a slow disk for long). FES disable is a stop path: in a session
+    # process it is served on the urgent thread so that it never waits behind a command, and
+    # the server kills a process that does not answer it within 0.5 s. Before, disable_fes
+    # took that lock first: the output ran on until the command ended (or the process was
+    # killed, its recording's tail with it, and the device's own watchdog ended the output).
+    session, stim = armed
+    held, release = threading.Event(), threading.Event()
+
+    def command() -> None:
+        with session._lock:
+            held.set()
+            release.wait(20)
+
+    holder = threading.Thread(target=command, daemon=True)
+    holder.start()
+    assert held.wait(10)
+    stopper = threading.Thread(target=session.disable_fes, daemon=True)
+    stopper.start()
+    stopper.join(5)  # bounds a hang: the disable waits for nothing that is not a stop's own
+    try:
+        assert not stopper.is_alive(), "FES disable waited for a command holding the session"
+        assert session._safety is not None and session._safety.state == SafetyState.STOPPED
+        assert session._safety.stop_reason == "FES disabled by the clinician"
+        assert stim.calls[-1].kind == "stop" and not session._fes_enabled
+    finally:
+        release.set()
+        holder.join(10)
+        stopper.join(10)
+
+
+def test_a_disable_during_an_enable_leaves_fes_disabled(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # the order of FES enable and disable is kept: a disable that arrives while an enable is
+    # arming (its stimulator slow to acknowledge the start) ends it once the arm is done
+    session, stim = armed
+    assert session._safety is not None
+    session._safety.stop("stopped before the enable")
+    session._pipeline = type("Ready", (), {"ready": True})()  # type: ignore[assignment]
+    session._source_state = "streaming"
+    starting, finish = threading.Event(), threading.Event()
+    start = stim.start
+
+    def slow_start(channels: Any, frequency_hz: float) -> None:
+        starting.set()
+        finish.wait(30)
+        start(channels, frequency_hz)
+
+    stim.start = slow_start  # type: ignore[method-assign]
+    enabler = threading.Thread(target=session.enable_fes, daemon=True)
+    enabler.start()
+    assert starting.wait(10)
+    stopper = threading.Thread(target=session.disable_fes, daemon=True)
+    stopper.start()
+    finish.set()
+    enabler.join(10)
+    stopper.join(10)
+    assert not enabler.is_alive() and not stopper.is_alive()
+    assert session._safety.state == SafetyState.STOPPED and not session._fes_enabled
+    assert [c.kind for c in stim.calls[-2:]] == ["start", "stop"]
