@@ -242,6 +242,33 @@ def test_after_an_unconfirmed_stop_only_stops_are_sent() -> None:
     assert stim.calls[-1].kind == "start"
 
 
+def test_a_stop_interrupted_on_its_way_is_unconfirmed_and_sent_again() -> None:
+    # On the main thread (docs/fes.md's loop under guarded()), Ctrl-C's KeyboardInterrupt or the
+    # guard's SIGTERM handler's SystemExit can be raised inside the stimulator's stop, while it
+    # waits for the acknowledgement (or before its frame left). Before, the layer had already
+    # marked the device stopped: the stop counted as confirmed, and the end of the guarded block
+    # (its shutdown) sent nothing, so a lost frame left the output to the device's watchdog.
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    stop = stim.stop
+
+    def interrupted() -> None:
+        stim.stop = stop  # type: ignore[method-assign]
+        raise KeyboardInterrupt
+
+    stim.stop = interrupted  # type: ignore[method-assign]
+    n = len(stim.calls)
+    with pytest.raises(KeyboardInterrupt):
+        safety.stop("operator stop")
+    assert not safety.stop_confirmed
+    with pytest.raises(InterlockError, match="did not confirm the last stop"):
+        safety.arm(reason="too soon")
+    safety.shutdown("session ended")  # guarded()'s end of the block
+    assert [c.kind for c in stim.calls[n:]] == ["stop"] and safety.stop_confirmed
+    assert safety.state == SafetyState.STOPPED and safety.stop_reason.startswith("operator stop")
+
+
 def test_an_unconfirmed_stop_is_not_sent_again_once_the_device_watchdog_has_acted() -> None:
     safety, stim, clock = make()
     safety.arm(reason="test")

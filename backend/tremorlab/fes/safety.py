@@ -634,6 +634,11 @@ class SafetyLayer:
             except Exception as err:
                 errors.append(str(err))
                 continue
+            except BaseException:  # interrupted on its way (Ctrl-C, SIGTERM's exit): unknown,
+                if not s.stop_unconfirmed:  # so a later stop (guarded()'s end) sends it again
+                    s.stop_unconfirmed = True
+                    s.unconfirmed_at_s = now
+                raise
             if s.stop_unconfirmed or errors:
                 msg = "the device confirmed a stop sent again"
                 self._record(
