@@ -13,7 +13,7 @@ from tests.fes._stimulators import Clock, RecordingStimulator
 from tests.live.test_session import FES
 from tremorlab.fes.controller import StiffnessController
 from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyState
-from tremorlab.live.session import LiveConfig, LiveSession
+from tremorlab.live.session import LiveConfig, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
 from tremorlab.tracking.registry import make_tracker
 
@@ -112,3 +112,24 @@ def test_a_disable_during_an_enable_leaves_fes_disabled(
     assert not enabler.is_alive() and not stopper.is_alive()
     assert session._safety.state == SafetyState.STOPPED and not session._fes_enabled
     assert [c.kind for c in stim.calls[-2:]] == ["start", "stop"]
+
+
+def test_a_trial_ending_while_the_status_is_read_does_not_fail_it(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # status() read the open trial twice ("self._trial.as_dict() if self._trial"): an
+    # end_trial() on the command thread between the two reads raised AttributeError. The
+    # ticker, which builds the status for every update, then failed the session (stimulation
+    # off for good, "internal error: 'NoneType' object has no attribute 'as_dict'"); the urgent
+    # thread answered an e-stop or FES disable that had been done with that error.
+    session, _stim = armed
+
+    class EndedMeanwhile(TrialMark):
+        def __bool__(self) -> bool:
+            session._trial = None  # end_trial(), between the status's two reads
+            return True
+
+    session._trial = EndedMeanwhile(1, "rest", None, "baseline", 0.0)
+    status = session.status()
+    assert status["trial"]["index"] == 1
+    assert status["fes"]["state"] == "armed"

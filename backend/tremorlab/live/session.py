@@ -565,6 +565,7 @@ class LiveSession:
         per-update path)."""
         src = self._sources.imu if self._sources is not None else None
         pipe = self._pipeline
+        trial = self._trial  # read once: end_trial() may end it on another thread meanwhile
         parser = src.parser_stats if src is not None else None
         counters: dict[str, Any] = {
             "frames_good": parser.frames_good if parser else 0,
@@ -638,7 +639,7 @@ class LiveSession:
                 if src is not None and self.stop_path_priority
                 else dict(self.scheduling)
             ),
-            "trial": self._trial.as_dict() if self._trial else None,
+            "trial": trial.as_dict() if trial else None,
             "trials": [t.as_dict() for t in self._trials],
             "fes": fes,
             "counters": counters,
