@@ -282,6 +282,30 @@ def test_an_unconfirmed_stop_is_not_sent_again_once_the_device_watchdog_has_acte
     assert len(stim.calls) == n
 
 
+def test_a_failed_rearm_is_logged_with_the_fault_that_explains_it() -> None:
+    # a re-arm (FES enabled again after a stop) whose start fails: before, the layer, already
+    # stopped, kept the earlier stop's reason and logged nothing, and the fault the device had
+    # reported (read, and so cleared, to explain the failure) was lost with it
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.2)
+    safety.stop("FES disabled by the clinician")
+    clock.advance(1.0)
+    stim.fail_next = True
+    stim.fault_on_failure = "the stimulator port failed: [Errno 5] Input/output error"
+    with pytest.raises(DeviceError, match="injected failure of start"):
+        safety.arm(reason="FES enabled again")
+    want = (
+        "device fault: the stimulator port failed: [Errno 5] Input/output error; then device "
+        "error at start: injected failure of start"
+    )
+    assert safety.state == SafetyState.STOPPED and safety.stop_reason == want
+    assert safety.log[-1].kind == "stop" and safety.log[-1].message == want
+    assert [c.kind for c in stim.calls[-2:]] == ["stop", "start"]  # nothing sent after it
+    safety.arm(reason="the device answers again")
+    assert safety.state == SafetyState.ARMED
+
+
 def test_the_ramp_reaches_the_limit_though_the_pulse_width_changes_every_step() -> None:
     # at 50 Hz each step may raise the current by 25 mA/s x 20 ms = 0.5 mA; rounded down to
     # the device's 1 mA step after every update, the ramp stuck at its first milliampere

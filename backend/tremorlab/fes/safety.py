@@ -392,8 +392,8 @@ class SafetyLayer:
             channels = [c.channel for c in self.config.channels]
             try:
                 self.stimulator.start(channels, self.config.frequency_hz)
-            except Exception as err:
-                self._latch(now, self._device_failure("device error at start", err))
+            except Exception as err:  # why it is stopped now, after an earlier stop too
+                self._latch(now, self._device_failure("device error at start", err), fresh=True)
                 raise
             s.device_started = True
             s.stop_unconfirmed = False
@@ -589,10 +589,17 @@ class SafetyLayer:
         return StimulationCommand(tuple(out)), "; ".join(notes)
 
     def _latch(
-        self, now: float, reason: str, *, terminal: bool = False, kind: str = "stop"
+        self,
+        now: float,
+        reason: str,
+        *,
+        terminal: bool = False,
+        kind: str = "stop",
+        fresh: bool = False,
     ) -> None:
         s = self._s
-        first = s.state in (SafetyState.DISARMED, SafetyState.ARMED)  # not latched yet
+        # not latched yet (fresh: a failed arm, whose stop is its own, not the earlier one's)
+        first = fresh or s.state in (SafetyState.DISARMED, SafetyState.ARMED)
         was_terminal = s.latch.terminal
         if first:
             s.latch = _Latch(reason, terminal)
