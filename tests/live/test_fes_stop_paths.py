@@ -133,3 +133,23 @@ def test_a_trial_ending_while_the_status_is_read_does_not_fail_it(
     status = session.status()
     assert status["trial"]["index"] == 1
     assert status["fes"]["state"] == "armed"
+
+
+def test_a_stop_announced_after_a_new_enable_armed_leaves_fes_enabled(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # The ticker (or the IMU's reader thread) saw the layer stopped and announces it; before its
+    # announcement took the FES lock, the clinician enabled FES again and the layer armed. Before,
+    # the announcement cleared "FES enabled" while the layer stimulated: the controller's updates
+    # stopped, and the layer stopped itself for stale data a moment later.
+    session, _stim = armed
+    safety = session._safety
+    assert safety is not None
+    safety.stop("stale sensor data")  # the stop the ticker saw
+    safety.arm(reason="FES enabled by the clinician")  # the enable that came in between
+    session._fes_enabled = True
+    session._fes_stopped("Stimulation stopped: stale sensor data.")
+    assert session._fes_enabled and safety.state == SafetyState.ARMED
+    safety.stop("FES disabled by the clinician")  # with no new arm, the stop is announced
+    session._fes_stopped("Stimulation stopped.")
+    assert not session._fes_enabled

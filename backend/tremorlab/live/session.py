@@ -696,9 +696,14 @@ class LiveSession:
         self._event("stimulation_stopped", "The session failed; stimulation is off.")
 
     def _fes_stopped(self, message: str) -> None:
-        """FES is no longer enabled because the safety layer stopped: say so once."""
-        with self._fes_lock:
-            if not self._fes_enabled:
+        """FES is no longer enabled because the safety layer stopped: say so once.
+
+        Not when the layer is armed again: an enable came in after the stop was seen (the stop
+        it answers is over, and clearing the flag would starve the new arm of updates).
+        """
+        with self._fes_lock:  # held by enable_fes across its arm
+            safety = self._safety
+            if not self._fes_enabled or (safety is not None and safety.state == SafetyState.ARMED):
                 return
             self._fes_enabled = False
         self._event("stimulation_stopped", message)
