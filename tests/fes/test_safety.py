@@ -351,6 +351,24 @@ def test_a_fault_reported_while_a_command_was_on_its_way_is_named_first() -> Non
     assert safety.stop_reason == "device error at start: injected failure of start"
 
 
+def test_a_fault_reported_while_stopped_refuses_the_next_arm_once() -> None:
+    # before, the arm started the device and the first step stopped it again with the old fault
+    # as its reason, as though it had just happened
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.2)
+    safety.stop("FES disabled by the clinician")
+    stim.fault_message = "the stimulator reported: electrode error (-2)"
+    clock.advance(1.0)
+    n = len(stim.calls)
+    with pytest.raises(InterlockError, match=r"while stimulation was off \(the stimulator"):
+        safety.arm(reason="FES enabled again")
+    assert len(stim.calls) == n and safety.state == SafetyState.STOPPED  # nothing was sent
+    assert safety.log[-1].kind == "refused" and "electrode error" in safety.log[-1].message
+    safety.arm(reason="electrodes checked")
+    assert safety.state == SafetyState.ARMED and stim.calls[-1].kind == "start"
+
+
 def test_estop_goes_straight_to_zero_and_needs_an_explicit_reset() -> None:
     safety, stim, clock = make()
     safety.arm(reason="test")

@@ -103,14 +103,17 @@ class SafetyMachine(RuleBasedStateMachine):
     @rule(fail=st.booleans())
     def arm(self, fail: bool) -> None:
         n = len(self.stim.calls)
+        fault = self.stim.fault_message  # reported while stopped: refuses this arm, once
         self.stim.fail_next = fail
         try:
             self.safety.arm(reason="hypothesis")
         except InterlockError:
             waited = self.clock.t - self.stop_failed_at
             near = abs(waited - CONFIG.device_watchdog_s) < 1e-6
-            assert self.estopped or (
-                self.stop_failed and (waited < CONFIG.device_watchdog_s or near)
+            assert (
+                self.estopped
+                or (self.stop_failed and (waited < CONFIG.device_watchdog_s or near))
+                or (fault and not self.armed)
             )
             assert not any(c.kind == "start" for c in self.stim.calls[n:])
             self.stim.fail_next = False

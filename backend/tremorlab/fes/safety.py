@@ -365,7 +365,8 @@ class SafetyLayer:
         Raises
         ------
         InterlockError
-            While an e-stop is latched, or after a stop that ends the session.
+            While an e-stop is latched, after a stop that ends the session, or once for a fault
+            the device reported while stimulation was off (the next arm may start it).
         DeviceError
             If the device cannot be started (the layer stays stopped).
         """
@@ -388,6 +389,13 @@ class SafetyLayer:
                 raise InterlockError(
                     "the device did not confirm the last stop: wait "
                     f"{wait:.1f} s for its own watchdog before arming again"
+                )
+            fault = self._pending_fault()
+            if fault:  # reported while stimulation was off: say it now, not at the first step
+                self._record(now, "refused", message=f"arm refused, device fault: {fault}")
+                raise InterlockError(
+                    f"the stimulator reported a fault while stimulation was off ({fault}): "
+                    "check it, then enable again"
                 )
             channels = [c.channel for c in self.config.channels]
             try:
@@ -484,6 +492,13 @@ class SafetyLayer:
             return self._s.state
 
     # -- internals (called with the lock held) -------------------------------------------------
+    def _pending_fault(self) -> str | None:
+        """The fault the device reported since the last call, read once (then it is cleared)."""
+        try:
+            return self.stimulator.fault()
+        except Exception as err:
+            return f"fault query failed: {err}"
+
     def _device_failure(self, what: str, err: Exception) -> str:
         """The stop reason for a command that failed: the device's own fault report first.
 
@@ -491,20 +506,14 @@ class SafetyLayer:
         it ("wrong mode"); when a command was already on its way, its refusal is what fails here,
         and the report that explains it is pending. The reason names both, cause first.
         """
-        try:
-            fault = self.stimulator.fault()
-        except Exception:
-            fault = None
+        fault = self._pending_fault()
         if fault:
             return f"device fault: {fault}; then {what}: {err}"
         return f"{what}: {err}"
 
     def _healthy(self, now: float, sensor_time_s: float | None) -> bool:
         c = self.config
-        try:
-            fault = self.stimulator.fault()
-        except Exception as err:
-            fault = f"fault query failed: {err}"
+        fault = self._pending_fault()
         if fault:
             self._latch(now, f"device fault: {fault}")
             return False
