@@ -146,3 +146,21 @@ def test_bad_parameters(capsys: pytest.CaptureFixture[str]) -> None:
     assert "must be below the tremor band" in line
     line = _fail(capsys, ["report", str(PARADIGMA_PREPARED), "--channels", "emg_x"])
     assert "no channel named 'emg_x'" in line
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "name"),
+    [
+        ("--start", "nan", "start_s"),
+        ("--start", "inf", "start_s"),
+        ("--end", "inf", "end_s"),
+        ("--target-fs", "nan", "target_fs_hz"),
+        ("--highpass", "nan", "highpass_hz"),
+    ],
+)
+def test_non_finite_parameters_are_refused(
+    capsys: pytest.CaptureFixture[str], option: str, value: str, name: str
+) -> None:
+    # argparse's float() takes "nan" and "inf": NaN passes every range check, inf has no sample
+    line = _fail(capsys, ["report", str(PARADIGMA_PREPARED), option, value])
+    assert f"the report parameter {name} must be finite, not {value}" in line

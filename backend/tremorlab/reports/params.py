@@ -1,5 +1,6 @@
 """Parameters of a spectral tremor report, with Gebai et al.'s defaults."""
 
+import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -39,6 +40,12 @@ class ReportParams:
     channels: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
+        for f in fields(self):  # NaN passes every comparison below; inf breaks the slicing
+            value = getattr(self, f.name)
+            numbers = value if f.name.endswith("_band_hz") else (value,)
+            if any(isinstance(v, float) and not math.isfinite(v) for v in numbers):
+                shown = list(value) if isinstance(value, tuple) else value
+                raise AnalysisError(f"the report parameter {f.name} must be finite, not {shown}")
         lo, hi = self.analysis_band_hz
         tlo, thi = self.tremor_band_hz
         if not 0 <= lo < hi:
