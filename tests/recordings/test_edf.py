@@ -109,3 +109,40 @@ def test_length_survives_padding_to_whole_data_records(tmp_path: Path) -> None:
     back = read_recording(path)
     assert back.n_samples == 1256
     np.testing.assert_allclose(back.samples, values, atol=float(np.ptp(values)) / 2**15)
+
+
+def _two_rate_edf(path: Path, rates: tuple[int, int], seconds: int = 10) -> Path:
+    headers: list[dict[str, str | int | float | None]] = [
+        {
+            "label": f"GYRO {k}",
+            "dimension": "deg/s",
+            "sample_frequency": rate,
+            "physical_min": -100,
+            "physical_max": 100,
+            "digital_min": -32768,
+            "digital_max": 32767,
+            "transducer": "",
+            "prefilter": "",
+        }
+        for k, rate in enumerate(rates)
+    ]
+    signals = [50 * np.sin(2 * np.pi * 5 * np.arange(seconds * r) / r) for r in rates]
+    with pyedflib.EdfWriter(str(path), 2, file_type=pyedflib.FILETYPE_EDFPLUS) as w:
+        w.setSignalHeaders(headers)
+        w.writeSamples(signals)
+    return path
+
+
+def test_mixed_rates_whose_ratio_is_not_a_small_fraction(tmp_path: Path) -> None:
+    # 2048/2047 has no approximation with a denominator up to 1000 that keeps the length:
+    # the slower signal must still be brought to exactly 2048 samples per second
+    rec = read_recording(_two_rate_edf(tmp_path / "odd.edf", (2048, 2047)))
+    assert rec.fs_hz == 2048.0 and rec.n_samples == 10 * 2048
+    assert rec.metadata["resampled_channels"] == ["GYRO 1"]
+    t = np.arange(rec.n_samples) / 2048.0
+    mid = slice(2048, 8 * 2048)
+    expected = np.radians(50 * np.sin(2 * np.pi * 5 * t[mid]))
+    np.testing.assert_allclose(rec.channel("GYRO 1")[mid], expected, atol=2e-3)
+    # a ratio no small polyphase filter holds (70001/70000 samples per record) is refused by name
+    with pytest.raises(RecordingError, match=r"signal 2 'GYRO 1' at 70000 Hz cannot be brought"):
+        read_recording(_two_rate_edf(tmp_path / "odder.edf", (70001, 70000), seconds=1))

@@ -23,6 +23,9 @@ from tremorlab.recordings.model import Channel, FloatArray, Recording
 
 __all__ = ["read_edf", "write_edf"]
 
+# largest up- or down-sampling factor of a signal brought to the fastest one's rate: the polyphase
+# filter has 20 taps per unit of it (2^16: 10 MiB of taps, any whole-Hz rates up to 65 kHz)
+_MAX_RESAMPLE_FACTOR = 2**16
 _ASCII_UNIT = {"m/s²": "m/s^2", "µV": "uV", "N·m": "N.m", "1": ""}
 
 
@@ -69,14 +72,23 @@ def read_edf(path: Path) -> Recording:
     finally:
         reader.close()
     fs_hz = max(rates)
+    fastest = len(columns[rates.index(fs_hz)])
     resampled = [channels[i].name for i, r in enumerate(rates) if r != fs_hz]
     n_out = min(round(len(c) * fs_hz / r) for c, r in zip(columns, rates, strict=True))
     if written_n is not None and 0 < written_n <= n_out:
         n_out = written_n  # EDF pads the last data record; TremorLab notes the true length
     data = np.empty((n_out, n))
     for i, (col, rate) in enumerate(zip(columns, rates, strict=True)):
-        if rate != fs_hz:
-            ratio = Fraction(fs_hz / rate).limit_denominator(1000)
+        if rate != fs_hz and len(col):
+            # every signal has the same data records, so the ratio of the sample counts is the
+            # exact ratio of the rates (2048/2047 Hz too: no rounding that shortens a column)
+            ratio = Fraction(fastest, len(col))
+            if max(ratio.numerator, ratio.denominator) > _MAX_RESAMPLE_FACTOR:
+                raise RecordingError(
+                    f"{path.name} signal {i + 1} '{excerpt(labels[i])}' at {rate:g} Hz cannot be "
+                    f"brought to the {fs_hz:g} Hz of the fastest signal: the ratio of their "
+                    f"rates is {ratio.numerator}/{ratio.denominator}, not a simple fraction"
+                )
             col = signal.resample_poly(col, ratio.numerator, ratio.denominator)
         data[:, i] = col[:n_out]
     metadata: dict[str, Any] = {"format": "edf", "annotations": annotations}
