@@ -85,3 +85,25 @@ def test_bad_input_exits_2_with_one_sentence(
 
 def test_cli_offers_every_tracker_of_the_registry() -> None:
     assert TRACKER_NAMES == TRACKERS
+
+
+@pytest.mark.parametrize(
+    ("rows", "complete"),
+    [
+        # a short recording of a 2-axis gyroscope: fewer samples than the band-pass's padding
+        ("".join(f"{i / 100:.2f},{np.sin(i):.4f},{np.cos(i):.4f}\n" for i in range(20)), 20),
+        # one axis all NaN: no sample has every axis
+        ("".join(f"{i / 100:.2f},nan,{np.cos(i):.4f}\n" for i in range(500)), 0),
+    ],
+)
+def test_too_few_complete_samples_for_the_principal_axis(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], rows: str, complete: int
+) -> None:
+    src = tmp_path / "two_axes.csv"
+    src.write_text("time_s,gyro_x[deg/s],gyro_y[deg/s]\n" + rows)
+    line = _fail(capsys, ["track", str(src)])
+    assert (
+        f"cannot find the principal axis of gyro_x, gyro_y from their {complete} samples "
+        "without a gap (a principal axis in 3-12 Hz needs more than 27 samples, found "
+        f"{complete}); track one of them with --channel"
+    ) in line

@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tremorlab.config import get_settings
-from tremorlab.errors import TremorLabError
+from tremorlab.errors import AnalysisError, TremorLabError
 
 if TYPE_CHECKING:
     from tremorlab.recordings import Recording
@@ -77,7 +77,14 @@ def tracked_signal(
         if data.shape[1] == 1:
             return names[0], data[:, 0]
         good = np.isfinite(data).all(axis=1)
-        axis = principal_axis(data[good], recording.fs_hz)
+        try:
+            axis = principal_axis(data[good], recording.fs_hz)
+        except AnalysisError as err:
+            raise AnalysisError(
+                f"cannot find the principal axis of {', '.join(names)} from their "
+                f"{int(good.sum())} samples without a gap ({err}); track one of them with "
+                "--channel"
+            ) from None
         return f"{kind}_principal", np.asarray(data @ axis.direction, dtype=np.float64)
     raise TremorLabError(
         "the recording has no gyroscope or accelerometer channel to track; choose one with "

@@ -51,6 +51,13 @@ def principal_axis(
             f"{fs_hz:g} Hz is too slow for the band {band_hz[0]:g}-{band_hz[1]:g} Hz"
         )
     sos = signal.butter(order, (band_hz[0], hi), btype="bandpass", fs=fs_hz, output="sos")
+    # sosfiltfilt pads each end by 3 filter lengths (its default padlen) and needs more samples
+    edge = 3 * (2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum())))
+    if arr.shape[0] <= edge:
+        raise AnalysisError(
+            f"a principal axis in {band_hz[0]:g}-{hi:g} Hz needs more than {edge} samples, "
+            f"found {arr.shape[0]}"
+        )
     filtered = np.asarray(signal.sosfiltfilt(sos, arr - arr.mean(axis=0), axis=0))
     cov = filtered.T @ filtered / max(1, filtered.shape[0])
     values, vectors = np.linalg.eigh(cov)
