@@ -70,3 +70,32 @@ def test_bad_tsdf(tmp_path: Path) -> None:
 def test_size_limit_is_enforced_before_reading(tmp_path: Path) -> None:
     with pytest.raises(RecordingError, match=r"imu is 3.9 MiB, over the 1.0 MiB limit"):
         read_recording(PARADIGMA_PREPARED.parent, max_bytes=2**20)
+
+
+def _tsdf_naming(tmp_path: Path, values_name: str) -> Path:
+    """A TSDF directory ``t`` whose value binary is given by ``values_name`` in its metadata."""
+    d = tmp_path / "t"
+    shutil.copytree(PARADIGMA_PREPARED.parent, d)
+    meta = json.loads(PARADIGMA_PREPARED.read_text())
+    meta["sensors"][1]["file_name"] = values_name
+    (d / "imu_meta.json").write_text(json.dumps(meta), encoding="utf-8")
+    return d
+
+
+@pytest.mark.parametrize("how", ["absolute", "relative"])
+def test_a_binary_outside_the_metadata_folder_is_not_read(tmp_path: Path, how: str) -> None:
+    # any file of the right size would otherwise become the samples (an upload's are
+    # downloadable again as CSV): a file of the server, named by an uploaded zip
+    secret = tmp_path / "secret.bin"
+    shutil.copy(PARADIGMA_PREPARED.parent / "imu_values.bin", secret)
+    name = str(secret) if how == "absolute" else "../secret.bin"
+    d = _tsdf_naming(tmp_path, name)
+    (d / "imu_values.bin").unlink()
+    with pytest.raises(RecordingError, match="is not in the folder of its metadata"):
+        read_recording(d)
+    archive = tmp_path / "upload.zip"
+    with zipfile.ZipFile(archive, "w") as z:
+        for f in d.iterdir():
+            z.write(f, f.name)
+    with pytest.raises(RecordingError, match="is not in the folder of its metadata"):
+        read_recording(archive)

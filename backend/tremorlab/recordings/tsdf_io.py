@@ -129,6 +129,15 @@ def _name(meta: Any) -> str:
 
 
 def _load(meta: Any) -> FloatArray:
+    folder = Path(meta.file_dir_path).resolve()
+    path = (folder / str(meta.file_name)).resolve()
+    if not path.is_relative_to(folder):
+        # an absolute or ../ name would read any file of the server (an upload's samples are
+        # downloadable as CSV)
+        raise RecordingError(
+            f"the TSDF binary {_name(meta)} is not in the folder of its metadata: "
+            "expected a file name such as imu_values.bin"
+        )
     try:
         return np.asarray(tsdf.load_ndarray_from_binary(meta))
     except FileNotFoundError:
