@@ -51,7 +51,9 @@ def test_bad_tsdf(tmp_path: Path) -> None:
     d = tmp_path / "t"
     shutil.copytree(PARADIGMA_PREPARED.parent, d)
     (d / "imu_values.bin").write_bytes((d / "imu_values.bin").read_bytes()[:1000])
-    with pytest.raises(RecordingError, match="imu_values.bin does not match its metadata"):
+    with pytest.raises(
+        RecordingError, match="imu_values.bin holds 1000 bytes but its metadata declares 72947 rows"
+    ):
         read_recording(d / "imu_meta.json")
     (d / "imu_meta.json").write_text("{not json", encoding="utf-8")
     with pytest.raises(RecordingError, match="imu_meta.json is not valid JSON"):
@@ -99,3 +101,21 @@ def test_a_binary_outside_the_metadata_folder_is_not_read(tmp_path: Path, how: s
             z.write(f, f.name)
     with pytest.raises(RecordingError, match="is not in the folder of its metadata"):
         read_recording(archive)
+
+
+@pytest.mark.parametrize(
+    ("rows", "declared"),
+    [(100, "100 rows of 1 64-bit values (800 bytes)"), (10**12, "(7450.6 GiB)")],
+)
+def test_declared_rows_must_match_the_binaries(tmp_path: Path, rows: int, declared: str) -> None:
+    # fewer rows than the binaries hold were read as a shorter recording without a word;
+    # a huge count was refused as "does not match its metadata ()"
+    d = tmp_path / "t"
+    shutil.copytree(PARADIGMA_PREPARED.parent, d)
+    meta = json.loads(PARADIGMA_PREPARED.read_text())
+    meta["rows"] = rows
+    (d / "imu_meta.json").write_text(json.dumps(meta), encoding="utf-8")
+    with pytest.raises(RecordingError) as err:
+        read_recording(d)
+    assert str(err.value).startswith("the TSDF binary imu_time.bin holds 569.9 KiB but its ")
+    assert declared in str(err.value)

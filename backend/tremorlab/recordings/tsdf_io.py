@@ -139,9 +139,24 @@ def _load(meta: Any) -> FloatArray:
             "expected a file name such as imu_values.bin"
         )
     try:
+        if path.is_file():
+            # the library reads the rows the metadata declares: a longer binary would be cut
+            # without a word, and a huge declared count sizes the read before the file does
+            size = path.stat().st_size
+            declared = int(meta.rows) * len(meta.channels) * int(meta.bits) // 8
+            if size != declared:
+                from tremorlab.recordings.io import human_bytes
+
+                raise RecordingError(
+                    f"the TSDF binary {_name(meta)} holds {human_bytes(size)} but its metadata "
+                    f"declares {int(meta.rows)} rows of {len(meta.channels)} {int(meta.bits)}-bit "
+                    f"values ({human_bytes(max(0, declared))})"
+                )
         return np.asarray(tsdf.load_ndarray_from_binary(meta))
     except FileNotFoundError:
         raise RecordingError(f"the TSDF binary {_name(meta)} is missing") from None
+    except RecordingError:
+        raise
     except Exception as err:
         raise RecordingError(
             f"the TSDF binary {_name(meta)} does not match its metadata ({excerpt(str(err), 200)})"
