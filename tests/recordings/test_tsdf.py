@@ -119,3 +119,18 @@ def test_declared_rows_must_match_the_binaries(tmp_path: Path, rows: int, declar
         read_recording(d)
     assert str(err.value).startswith("the TSDF binary imu_time.bin holds 569.9 KiB but its ")
     assert declared in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "factors", [[1, 1, 1, 1, 1, "a"], [1, 1, 1, 1, 1, None], 5, [[1]] * 6], ids=str
+)
+def test_scale_factors_must_be_a_list_of_numbers(tmp_path: Path, factors: object) -> None:
+    # "a", 5 and [[1]]*6 were bare ValueError/TypeError tracebacks (a 500 on upload); null
+    # became NaN samples without a word
+    d = tmp_path / "t"
+    shutil.copytree(PARADIGMA_PREPARED.parent, d)
+    meta = json.loads(PARADIGMA_PREPARED.read_text())
+    meta["sensors"][1]["scale_factors"] = factors
+    (d / "imu_meta.json").write_text(json.dumps(meta), encoding="utf-8")
+    with pytest.raises(RecordingError, match=r"imu_values.bin: scale factors must be a list of"):
+        read_recording(d)

@@ -9,6 +9,7 @@ Times may be ``relative_s``, ``relative_ms``, ``time_delta_ms`` (per-sample delt
 """
 
 import json
+import math
 import shutil
 import tempfile
 import zipfile
@@ -93,13 +94,22 @@ def read_tsdf(path: Path, *, max_bytes: int | None = None) -> Recording:
             raise RecordingError(
                 f"{_name(meta)} has {values.shape[0]} rows but the time binary has {t_s.size}"
             )
-        scale = list(getattr(meta, "scale_factors", []) or [])
-        if scale:
-            if len(scale) != values.shape[1]:
+        scale = getattr(meta, "scale_factors", None)
+        if scale is not None and not (isinstance(scale, list) and not scale):
+            try:
+                factors = np.asarray(scale, dtype=np.float64)
+            except (TypeError, ValueError):
+                factors = np.array([math.nan])
+            if factors.ndim != 1 or not np.isfinite(factors).all():
                 raise RecordingError(
-                    f"{_name(meta)}: {len(scale)} scale factors for {values.shape[1]} channels"
+                    f"{_name(meta)}: scale factors must be a list of numbers, not "
+                    f"{excerpt(str(scale))}"
                 )
-            values = values * np.asarray(scale, dtype=np.float64)
+            if factors.size != values.shape[1]:
+                raise RecordingError(
+                    f"{_name(meta)}: {factors.size} scale factors for {values.shape[1]} channels"
+                )
+            values = values * factors
         for j, (name, unit_text) in enumerate(zip(meta.channels, meta.units, strict=True)):
             try:
                 channels.append(Channel.parse(str(name), str(unit_text)))
