@@ -26,13 +26,14 @@ def test_excerpt_keeps_a_quoted_fragment_on_one_printable_line() -> None:
     assert excerpt("x" * 100, 10) == "x" * 9 + "…"
 
 
-def test_a_csv_header_with_a_carriage_return_is_refused_in_one_line(tmp_path: Path) -> None:
+def test_a_csv_header_with_a_control_character_is_refused_in_one_line(tmp_path: Path) -> None:
+    # (a carriage return is a line end: classic Mac files end their lines in one)
     path = tmp_path / "r.csv"
-    path.write_bytes(b"0\r0\n1\n")
+    path.write_bytes(b"0\x0b0\n1\n")
     with pytest.raises(RecordingError) as err:
         read_recording(path)
     assert str(err.value) == (
-        "column 1 '0\\r0' is not of the form name[unit] (such as acc_x[g], gyro_z[deg/s], "
+        "column 1 '0\\x0b0' is not of the form name[unit] (such as acc_x[g], gyro_z[deg/s], "
         "emg_ecr[mV])"
     )
 

@@ -108,3 +108,20 @@ def test_nan_cells_are_kept_for_the_caller_to_judge(tmp_path: Path) -> None:
     assert np.isnan(rec.samples[1, 0])
     with pytest.raises(RecordingError, match="1 NaN or infinite samples"):
         rec.check_finite()
+
+
+@pytest.mark.parametrize("newline", ["\r", "\r\n"])
+def test_classic_mac_and_windows_line_ends(tmp_path: Path, newline: str) -> None:
+    # a lone "\r" ends a line in Excel's "CSV (Macintosh)": before, the whole file was one
+    # header line, refused as "column 2 'acc_x[g]\r0' is not of the form name[unit]"
+    rows = [f"{i / 100:.2f},{np.sin(i / 10):.6f}" for i in range(300)]
+    text = newline.join(["# fs_hz: 100", "time_s,acc_x[g]", *rows]) + newline
+    p = tmp_path / "mac.csv"
+    p.write_bytes(text.encode())
+    rec = read_recording(p)
+    assert (rec.n_samples, rec.fs_hz, rec.channel_names) == (300, pytest.approx(100.0), ["acc_x"])
+    assert rec.samples[-1, 0] == pytest.approx(np.sin(29.9) * 9.80665, rel=1e-5)
+    bad = text.replace(f"{newline}0.05,", f"{newline}0.05,x", 1)
+    p.write_bytes(bad.encode())
+    with pytest.raises(RecordingError, match="mac.csv line 8 holds 'x0"):
+        read_recording(p)

@@ -88,7 +88,9 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         ) from None
     metadata: dict[str, Any] = {}
     lines_before = 0
-    stream = io.StringIO(text)
+    # universal newlines: a classic Mac (Excel "CSV (Macintosh)") file ends its lines in a lone
+    # "\r", which would otherwise make the whole file one header line
+    stream = io.StringIO(text, newline=None)
     header = ""
     for line in stream:
         lines_before += 1
