@@ -80,6 +80,14 @@ def test_round_trip_keeps_units_and_values(tmp_path: Path) -> None:
             "line 5 holds 1e\\+308 g in acc_x, too large to convert to m/s²",
         ),
         ("time_s,acc_x[g]\n0,1\n0.01,2,5\n", "line 3 has 3 fields where the header has 2"),
+        # another locale's export: before, "time_s;acc_x" was taken as one channel in g and
+        # the rows refused as "line 2 has 2 fields where the header has 1" (their decimal comma)
+        (
+            "time_s;acc_x[g]\n0;0,5\n0,01;1,5\n",
+            "the CSV header separates its columns with semicolons: expected commas",
+        ),
+        ("acc_x[g];acc_y[g]\n0,5;1\n", "separates its columns with semicolons"),
+        ("time_s\tacc_x[g]\n0\t1\n0.01\t2\n", "separates its columns with tabs"),
         # too few: before, padded with NaN and read
         ("time_s,acc_x[g],acc_y[g]\n0,1,2\n0.01,2\n", "line 3 has 2 fields where the header has 3"),
         ("# c\ntime_s,acc_x[g],acc_y[g]\n0,1,2 # ok\n0.01,2\n", "line 4 has 2 fields"),

@@ -40,6 +40,12 @@ def _parse_header(line: str) -> tuple[bool, list[Channel]]:
     fields = [f.strip() for f in line.rstrip("\r\n").split(",")]
     if not any(fields):
         raise RecordingError("the CSV header line is empty: expected columns such as acc_x[g]")
+    for sep, what in ((";", "semicolons"), ("\t", "tabs")):
+        if len(fields) == 1 and sep in fields[0]:  # a spreadsheet's export with another locale
+            raise RecordingError(
+                f"the CSV header separates its columns with {what}: expected commas (and a "
+                "decimal point), such as time_s,acc_x[g]"
+            )
     has_time = fields[0].replace(" ", "").lower() in _TIME_NAMES
     channels: list[Channel] = []
     for pos, text in enumerate(fields[1:] if has_time else fields, start=2 if has_time else 1):
