@@ -164,3 +164,19 @@ def test_non_finite_parameters_are_refused(
     # argparse's float() takes "nan" and "inf": NaN passes every range check, inf has no sample
     line = _fail(capsys, ["report", str(PARADIGMA_PREPARED), option, value])
     assert f"the report parameter {name} must be finite, not {value}" in line
+
+
+def test_a_time_span_is_named_as_such(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # before: "the time span 100.0-None s holds no samples", and a 2 s span of a 20 s recording
+    # refused as "the recording is 2.00 s long"
+    path = _csv(tmp_path, "s.csv", "time_s,acc_x[g]\n" + _tone_rows(100, 20))
+    line = _fail(capsys, ["report", path, "--start", "100"])
+    assert "the time span from 100 s to the end holds no samples of this 20.000 s recording" in line
+    line = _fail(capsys, ["report", path, "--start", "18"])
+    assert (
+        "the time span from 18 s to the end of the 20.00 s recording holds 2.00 s, shorter than "
+        "one analysis window (5.12 s = 256 points at 50 Hz)"
+    ) in line
+    assert "the time span 1-3 s of the 20.00 s" in _fail(
+        capsys, ["report", path, "--start", "1", "--end", "3"]
+    )

@@ -12,7 +12,7 @@ import numpy.typing as npt
 from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings.units import CHANNEL_KINDS, ChannelKind, UnitSpec, lookup_unit
 
-__all__ = ["Channel", "FloatArray", "Recording", "SIOverflowError", "infer_kind"]
+__all__ = ["Channel", "FloatArray", "Recording", "SIOverflowError", "infer_kind", "span_text"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -101,6 +101,13 @@ class SIOverflowError(RecordingError):
 
     def __reduce__(self) -> tuple[Any, ...]:  # back from a report worker process intact
         return (type(self), (self.channel, self.sample, self.value, self.count, self._fs_hz))
+
+
+def span_text(start_s: float | None, end_s: float | None) -> str:
+    """A time span as a message says it: ``5-10 s``, ``from 5 s to the end``."""
+    if end_s is None:
+        return f"from {start_s or 0:g} s to the end"
+    return f"{start_s or 0:g}-{end_s:g} s"
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,7 +242,7 @@ class Recording:
         )
         if i1 <= i0:
             raise RecordingError(
-                f"the time span {start_s}-{end_s} s holds no samples of this "
+                f"the time span {span_text(start_s, end_s)} holds no samples of this "
                 f"{self.duration_s:.3f} s recording"
             )
         return replace(self, samples=self.samples[i0:i1])

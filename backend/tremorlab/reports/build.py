@@ -24,6 +24,7 @@ import numpy as np
 from tremorlab import __version__
 from tremorlab.errors import AnalysisError
 from tremorlab.recordings import Channel, FloatArray, Recording
+from tremorlab.recordings.model import span_text
 from tremorlab.reports.params import ReportParams
 from tremorlab.signals import (
     angle_amplitude_deg,
@@ -248,11 +249,15 @@ def build_report(
             emg_processing = "taken as an envelope (rate below 500 Hz)"
     y, fs = downsample(data, rec.fs_hz, params.target_fs_hz)
     if y.shape[0] < params.nperseg:
-        what = (
-            f"its longest stretch without a gap is {rec.duration_s:.2f} s"
-            if missing
-            else f"the recording is {rec.duration_s:.2f} s long"
-        )
+        if missing:
+            what = f"its longest stretch without a gap is {rec.duration_s:.2f} s"
+        elif params.start_s is not None or params.end_s is not None:
+            what = (
+                f"the time span {span_text(params.start_s, params.end_s)} of the "
+                f"{recording.duration_s:.2f} s recording holds {rec.duration_s:.2f} s"
+            )
+        else:
+            what = f"the recording is {rec.duration_s:.2f} s long"
         raise AnalysisError(
             f"{what}, shorter than one analysis window "
             f"({params.nperseg / fs:.2f} s = {params.nperseg} points at {fs:g} Hz)"
