@@ -133,3 +133,15 @@ def test_classic_mac_and_windows_line_ends(tmp_path: Path, newline: str) -> None
     p.write_bytes(bad.encode())
     with pytest.raises(RecordingError, match="mac.csv line 8 holds 'x0"):
         read_recording(p)
+
+
+@pytest.mark.parametrize(("header", "step"), [("time[ms]", 10.0), ("t [us]", 1e4)])
+def test_a_time_column_in_ms_or_us_gives_the_rate(tmp_path: Path, header: str, step: float) -> None:
+    # before: "time" became a data channel in ms, and without --fs the file was refused as
+    # having "no time_s column"
+    rows = "".join(f"{i * step:g},{np.sin(i / 10):.6f}\n" for i in range(200))
+    rec = read_recording(_write(tmp_path, f"{header},gyro_x[deg/s]\n" + rows))
+    assert rec.fs_hz == pytest.approx(100.0)
+    assert rec.channel_names == ["gyro_x"]
+    with pytest.raises(RecordingError, match="says 50 Hz but the time column gives 100 Hz"):
+        read_recording(_write(tmp_path, f"{header},gyro_x[deg/s]\n" + rows, "b.csv"), fs_hz=50)

@@ -9,8 +9,9 @@ The convention (also in docs/formats.md)::
     ...
 
 - The first non-comment line is the header; commas separate fields.
-- ``time_s`` (or ``time[s]``) as the first column is optional; when present it gives the rate
-  (the mean of near-uniform intervals). Without it, the rate comes from ``--fs`` or ``# fs_hz``.
+- ``time_s`` (or ``time[s]``; ``time[ms]``, ``time[us]`` in those units) as the first column is
+  optional; when present it gives the rate (the mean of near-uniform intervals). Without it,
+  the rate comes from ``--fs`` or ``# fs_hz``.
 - Every other column is ``name[unit]``; the unit says the kind (g or m/s^2: acc; deg/s or rad/s:
   gyro; V, mV, uV: emg; deg or rad: angle; others: other).
 """
@@ -29,6 +30,7 @@ import pandas as pd
 from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings.model import Channel, Recording, SIOverflowError
 from tremorlab.recordings.timebase import rate_from_times
+from tremorlab.recordings.units import lookup_unit
 
 __all__ = ["read_csv", "write_csv"]
 
@@ -36,7 +38,22 @@ _COLUMN = re.compile(r"^\s*([^\[\]]*?)\s*\[([^\[\]]*)\]\s*$")
 _TIME_NAMES = ("time_s", "time[s]", "t_s", "t[s]")
 
 
-def _parse_header(line: str) -> tuple[bool, list[Channel]]:
+def _time_to_s(field: str) -> float | None:
+    """The factor to s of a time column's header (``time_s``, ``time[ms]``, ``t[us]``), or None
+    when ``field`` is no time column."""
+    if field.replace(" ", "").lower() in _TIME_NAMES:
+        return 1.0
+    m = _COLUMN.match(field)
+    if m is None or m.group(1).lower() not in ("time", "t", "timestamp"):
+        return None
+    try:
+        spec = lookup_unit(m.group(2))
+    except RecordingError:
+        return None
+    return spec.to_si if spec.si_unit == "s" else None
+
+
+def _parse_header(line: str) -> tuple[float | None, list[Channel]]:
     fields = [f.strip() for f in line.rstrip("\r\n").split(",")]
     if not any(fields):
         raise RecordingError("the CSV header line is empty: expected columns such as acc_x[g]")
@@ -46,7 +63,8 @@ def _parse_header(line: str) -> tuple[bool, list[Channel]]:
                 f"the CSV header separates its columns with {what}: expected commas (and a "
                 "decimal point), such as time_s,acc_x[g]"
             )
-    has_time = fields[0].replace(" ", "").lower() in _TIME_NAMES
+    time_to_s = _time_to_s(fields[0])
+    has_time = time_to_s is not None
     channels: list[Channel] = []
     for pos, text in enumerate(fields[1:] if has_time else fields, start=2 if has_time else 1):
         m = _COLUMN.match(text)
@@ -65,7 +83,7 @@ def _parse_header(line: str) -> tuple[bool, list[Channel]]:
             raise RecordingError(f"column {pos} '{excerpt(text)}': {err}") from None
     if not channels:
         raise RecordingError("the CSV has a time column but no data columns")
-    return has_time, channels
+    return time_to_s, channels
 
 
 def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
@@ -114,7 +132,8 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         break
     if not header:
         raise RecordingError(f"{path.name} has no header line: expected columns such as acc_x[g]")
-    has_time, channels = _parse_header(header)
+    time_to_s, channels = _parse_header(header)
+    has_time = time_to_s is not None
     n_cols = len(channels) + int(has_time)
     body = "".join(stream)  # the rest of the file, after the header
     if not body.strip():
@@ -154,9 +173,9 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
             f"{path.name} has an empty row at data row {int(np.argmax(short)) + 1}"
         )
     fs_from_meta = _float_or_none(metadata.get("fs_hz"))
-    if has_time:
+    if time_to_s is not None:
         rate = rate_from_times(
-            values[:, 0],
+            values[:, 0] * time_to_s,
             row_label="line",
             row_number=lambda i: _line_of_row(body, i, lines_before),
         )
