@@ -145,3 +145,17 @@ def test_a_time_column_in_ms_or_us_gives_the_rate(tmp_path: Path, header: str, s
     assert rec.channel_names == ["gyro_x"]
     with pytest.raises(RecordingError, match="says 50 Hz but the time column gives 100 Hz"):
         read_recording(_write(tmp_path, f"{header},gyro_x[deg/s]\n" + rows, "b.csv"), fs_hz=50)
+
+
+def test_a_rate_above_1_mhz_is_refused(tmp_path: Path) -> None:
+    # a time column in ns steps (1 GHz): before, read, and its report then asked for an
+    # anti-aliasing filter of 4e8 taps (a MemoryError traceback, a 500 from the API)
+    rows = "".join(f"{i * 1e-9:.12f},{np.sin(i):.4f}\n" for i in range(300))
+    with pytest.raises(
+        RecordingError, match="sampling rate must be a positive number of Hz up to 1e\\+06, not 1e"
+    ):
+        read_recording(_write(tmp_path, "time_s,acc_x[g]\n" + rows))
+    body = "acc_x[g]\n" + "".join("0.1\n" for _ in range(20))
+    with pytest.raises(RecordingError, match="up to 1e\\+06, not 2e\\+06"):
+        read_recording(_write(tmp_path, body, "b.csv"), fs_hz=2e6)
+    assert read_recording(_write(tmp_path, body, "c.csv"), fs_hz=1e6).fs_hz == 1e6

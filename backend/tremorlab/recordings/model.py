@@ -12,9 +12,20 @@ import numpy.typing as npt
 from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings.units import CHANNEL_KINDS, ChannelKind, UnitSpec, lookup_unit
 
-__all__ = ["Channel", "FloatArray", "Recording", "SIOverflowError", "infer_kind", "span_text"]
+__all__ = [
+    "MAX_FS_HZ",
+    "Channel",
+    "FloatArray",
+    "Recording",
+    "SIOverflowError",
+    "infer_kind",
+    "span_text",
+]
 
 FloatArray = npt.NDArray[np.float64]
+
+MAX_FS_HZ = 1e6
+"""Highest sampling rate of a recording, Hz (the native header's and the API's bound too)."""
 
 _KIND_HINTS: tuple[tuple[ChannelKind, tuple[str, ...]], ...] = (
     ("gyro", ("gyro", "rotation", "angular_rate", "angvel", "rate_")),
@@ -150,8 +161,12 @@ class Recording:
             )
         if not len(self.channels):
             raise RecordingError("a recording needs at least one channel")
-        if not (math.isfinite(self.fs_hz) and self.fs_hz > 0):
-            raise RecordingError(f"sampling rate must be a positive number of Hz, not {self.fs_hz}")
+        if not (math.isfinite(self.fs_hz) and 0 < self.fs_hz <= MAX_FS_HZ):
+            # above it, the analyses' anti-aliasing filters alone would not fit in memory
+            raise RecordingError(
+                f"sampling rate must be a positive number of Hz up to {MAX_FS_HZ:g}, "
+                f"not {self.fs_hz:g}"
+            )
         names = [c.name for c in self.channels]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:

@@ -40,7 +40,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tremorlab.errors import RecordingError, excerpt
-from tremorlab.recordings.model import Channel, FloatArray, Recording
+from tremorlab.recordings.model import MAX_FS_HZ, Channel, FloatArray, Recording
 
 __all__ = [
     "BLOCK_MAGIC",
@@ -57,8 +57,6 @@ NATIVE_MAGIC = b"TLREC01\n"
 BLOCK_MAGIC = b"TLBK"
 FORMAT_NAME = "tremorlab-native"
 FORMAT_VERSION = 1
-MAX_FS_HZ = 1e6
-"""Highest nominal rate a header may give, Hz."""
 MAX_FILL_VALUES = 2**26
 """Most NaN values the reader fills into the gaps of one file (512 MiB of float64)."""
 _U32 = struct.Struct("<I")
