@@ -108,6 +108,11 @@ def test_fs_argument_must_agree_with_time_column(tmp_path: Path) -> None:
         RecordingError, match="the sampling rate given says 50 Hz but the time column gives 100 Hz"
     ):
         read_recording(p, fs_hz=50.0)
+    # NaN (tremorlab report --fs nan) passed the comparison and was ignored without a word
+    with pytest.raises(RecordingError, match="the sampling rate given says nan Hz but the time"):
+        read_recording(p, fs_hz=float("nan"))
+    with pytest.raises(RecordingError, match="'# fs_hz' says nan Hz but the time column"):
+        read_recording(_write(tmp_path, "# fs_hz: nan\n" + p.read_text(), "b.csv"))
 
 
 def test_nan_cells_are_kept_for_the_caller_to_judge(tmp_path: Path) -> None:

@@ -181,7 +181,7 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         )
         # the rate given with the file (tremorlab's --fs, the API's fs_hz), or its own line
         for given, what in ((fs_hz, "the sampling rate given"), (fs_from_meta, "'# fs_hz'")):
-            if given is not None and abs(given - rate) > 0.01 * rate:
+            if given is not None and not abs(given - rate) <= 0.01 * rate:  # NaN too
                 raise RecordingError(
                     f"{what} says {given:g} Hz but the time column gives {rate:.6g} Hz"
                 )
