@@ -164,3 +164,13 @@ def test_a_rate_above_1_mhz_is_refused(tmp_path: Path) -> None:
     with pytest.raises(RecordingError, match="up to 1e\\+06, not 2e\\+06"):
         read_recording(_write(tmp_path, body, "b.csv"), fs_hz=2e6)
     assert read_recording(_write(tmp_path, body, "c.csv"), fs_hz=1e6).fs_hz == 1e6
+
+
+def test_quoted_header_names(tmp_path: Path) -> None:
+    # R's write.csv(row.names = FALSE) quotes every name: before, refused as "column 1
+    # '"time_s"' is not of the form name[unit]"
+    rows = "".join(f'{i / 100:.2f},"{np.sin(i / 10):.6f}",{i}\n' for i in range(50))
+    rec = read_recording(_write(tmp_path, '"time_s","acc_x[g]","gyro_z[deg/s]"\n' + rows))
+    assert (rec.fs_hz, rec.channel_names) == (pytest.approx(100.0), ["acc_x", "gyro_z"])
+    assert rec.samples[10, 0] == pytest.approx(np.sin(1.0) * 9.80665, rel=1e-5)
+    assert rec.samples[10, 1] == pytest.approx(np.radians(10.0))

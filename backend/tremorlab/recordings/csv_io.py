@@ -38,6 +38,13 @@ _COLUMN = re.compile(r"^\s*([^\[\]]*?)\s*\[([^\[\]]*)\]\s*$")
 _TIME_NAMES = ("time_s", "time[s]", "t_s", "t[s]")
 
 
+def _unquote(field: str) -> str:
+    """``"acc_x[g]"`` -> ``acc_x[g]``: a CSV field without its surrounding double quotes."""
+    if len(field) >= 2 and field[0] == field[-1] == '"':
+        return field[1:-1].replace('""', '"').strip()
+    return field
+
+
 def _time_to_s(field: str) -> float | None:
     """The factor to s of a time column's header (``time_s``, ``time[ms]``, ``t[us]``), or None
     when ``field`` is no time column."""
@@ -54,7 +61,9 @@ def _time_to_s(field: str) -> float | None:
 
 
 def _parse_header(line: str) -> tuple[float | None, list[Channel]]:
-    fields = [f.strip() for f in line.rstrip("\r\n").split(",")]
+    # R's write.csv and spreadsheets quote header names ("time_s","acc_x[g]"); pandas reads the
+    # quoted cells of the rows as numbers the same way
+    fields = [_unquote(f.strip()) for f in line.rstrip("\r\n").split(",")]
     if not any(fields):
         raise RecordingError("the CSV header line is empty: expected columns such as acc_x[g]")
     for sep, what in ((";", "semicolons"), ("\t", "tabs")):
