@@ -88,22 +88,25 @@ def test_cli_offers_every_tracker_of_the_registry() -> None:
 
 
 @pytest.mark.parametrize(
-    ("rows", "complete"),
+    ("rows", "found"),
     [
         # a short recording of a 2-axis gyroscope: fewer samples than the band-pass's padding
-        ("".join(f"{i / 100:.2f},{np.sin(i):.4f},{np.cos(i):.4f}\n" for i in range(20)), 20),
+        ("".join(f"{i / 100:.2f},{np.sin(i):.4f},{np.cos(i):.4f}\n" for i in range(20)), ": "),
         # one axis all NaN: no sample has every axis
-        ("".join(f"{i / 100:.2f},nan,{np.cos(i):.4f}\n" for i in range(500)), 0),
+        (
+            "".join(f"{i / 100:.2f},nan,{np.cos(i):.4f}\n" for i in range(500)),
+            " (0 of 500 samples have every axis): ",
+        ),
     ],
 )
 def test_too_few_complete_samples_for_the_principal_axis(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], rows: str, complete: int
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], rows: str, found: str
 ) -> None:
     src = tmp_path / "two_axes.csv"
     src.write_text("time_s,gyro_x[deg/s],gyro_y[deg/s]\n" + rows)
     line = _fail(capsys, ["track", str(src)])
+    n = 20 if found == ": " else 0
     assert (
-        f"cannot find the principal axis of gyro_x, gyro_y from their {complete} samples "
-        "without a gap (a principal axis in 3-12 Hz needs more than 27 samples, found "
-        f"{complete}); track one of them with --channel"
+        f"cannot find the principal axis of gyro_x, gyro_y{found}a principal axis in 3-12 Hz "
+        f"needs more than 27 samples, found {n}; track one of them with --channel"
     ) in line

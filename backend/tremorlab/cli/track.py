@@ -80,10 +80,11 @@ def tracked_signal(
         try:
             axis = principal_axis(data[good], recording.fs_hz)
         except AnalysisError as err:
+            n_all = int(good.sum())
+            gaps = "" if good.all() else f" ({n_all} of {good.size} samples have every axis)"
             raise AnalysisError(
-                f"cannot find the principal axis of {', '.join(names)} from their "
-                f"{int(good.sum())} samples without a gap ({err}); track one of them with "
-                "--channel"
+                f"cannot find the principal axis of {', '.join(names)}{gaps}: {err}; track one "
+                "of them with --channel"
             ) from None
         return f"{kind}_principal", np.asarray(data @ axis.direction, dtype=np.float64)
     raise TremorLabError(
