@@ -180,3 +180,12 @@ def test_a_time_span_is_named_as_such(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "the time span 1-3 s of the 20.00 s" in _fail(
         capsys, ["report", path, "--start", "1", "--end", "3"]
     )
+
+
+def test_a_negative_time_span_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    # before: --start -5 was clipped to 0 by the slicing while the gap notes of a native file's
+    # report added -5 s to their times
+    line = _fail(capsys, ["report", str(PARADIGMA_PREPARED), "--start", "-5"])
+    assert "start_s counts seconds from the recording's start: it cannot be negative (-5)" in line
+    line = _fail(capsys, ["report", str(PARADIGMA_PREPARED), "--end", "-1"])
+    assert "end_s counts seconds" in line

@@ -66,6 +66,13 @@ class ReportParams:
                 f"the high-pass cut-off {self.highpass_hz:g} Hz must be below the tremor band "
                 f"({tlo:g} Hz)"
             )
+        for name in ("start_s", "end_s"):  # seconds from the recording's start
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise AnalysisError(
+                    f"the report parameter {name} counts seconds from the recording's start: "
+                    f"it cannot be negative ({value:g})"
+                )
         if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
             raise AnalysisError("the time span must end after it starts")
         if not 0 < self.emg_band_hz[0] < self.emg_band_hz[1]:
