@@ -7,6 +7,7 @@ import pytest
 from tremorlab.errors import RecordingError
 from tremorlab.recordings import Channel, Recording, read_recording, write_recording
 from tremorlab.recordings.synthetic import paper_shaped_recording
+from tremorlab.reports.build import build_report
 
 
 @pytest.mark.parametrize("suffix", [".edf", ".bdf"])
@@ -146,3 +147,53 @@ def test_mixed_rates_whose_ratio_is_not_a_small_fraction(tmp_path: Path) -> None
     # a ratio no small polyphase filter holds (70001/70000 samples per record) is refused by name
     with pytest.raises(RecordingError, match=r"signal 2 'GYRO 1' at 70000 Hz cannot be brought"):
         read_recording(_two_rate_edf(tmp_path / "odder.edf", (70001, 70000), seconds=1))
+
+
+def _edf_with_units(path: Path, units: list[tuple[str, str]]) -> Path:
+    headers = [
+        {
+            "label": label,
+            "dimension": unit,
+            "sample_frequency": 100,
+            "physical_min": -100,
+            "physical_max": 100,
+            "digital_min": -32768,
+            "digital_max": 32767,
+            "transducer": "",
+            "prefilter": "",
+        }
+        for label, unit in units
+    ]
+    t = np.arange(2000) / 100.0
+    signals = [(k + 1) * 10 * np.sin(2 * np.pi * 5 * t) for k in range(len(units))]
+    with pyedflib.EdfWriter(str(path), len(units), file_type=pyedflib.FILETYPE_EDFPLUS) as w:
+        w.setSignalHeaders(headers)
+        w.writeSamples(signals)
+    return path
+
+
+def test_signals_in_units_tremorlab_does_not_read_are_skipped_and_named(tmp_path: Path) -> None:
+    # a clinical EDF carries side signals (a skin temperature in degC, SpO2 in %); before, the
+    # whole file was refused for the first of them
+    path = _edf_with_units(
+        tmp_path / "clinic.edf", [("Temp", "degC"), ("GYRO X", "deg/s"), ("SpO2", "%")]
+    )
+    rec = read_recording(path)
+    assert [c.name for c in rec.channels] == ["GYRO X"] and rec.channels[0].kind == "gyro"
+    t = np.arange(rec.n_samples) / 100.0
+    expected = np.radians(20 * np.sin(2 * np.pi * 5 * t))  # the second signal's samples
+    np.testing.assert_allclose(rec.samples[:, 0], expected, atol=1e-3)
+    skipped = rec.metadata["skipped_signals"]
+    assert [(s["signal"], s["label"], s["unit"]) for s in skipped] == [
+        (1, "Temp", "degC"),
+        (3, "SpO2", "%"),
+    ]
+    assert all("unknown unit" in s["reason"] for s in skipped)
+    # the report says what it leaves out
+    notes = build_report(rec)["notes"]
+    assert "Not in this report: the file's signals Temp (degC), SpO2 (%), in units" in notes[0]
+    # with no signal left, the file is refused, naming the first one
+    with pytest.raises(
+        RecordingError, match=r"no signal in a unit TremorLab reads \(signal 1 'Temp'"
+    ):
+        read_recording(_edf_with_units(tmp_path / "side.edf", [("Temp", "degC"), ("SpO2", "%")]))

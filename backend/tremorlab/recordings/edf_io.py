@@ -48,19 +48,36 @@ def read_edf(path: Path) -> Recording:
         n = reader.signals_in_file
         if n == 0:
             raise RecordingError(f"{path.name} holds no signals")
-        labels = [str(label).strip() for label in reader.getSignalLabels()]
-        rates = [float(r) for r in reader.getSampleFrequencies()]
+        all_labels = [str(label).strip() for label in reader.getSignalLabels()]
+        all_rates = [float(r) for r in reader.getSampleFrequencies()]
+        numbers: list[int] = []  # of the signals read, in the file (1-based)
+        labels: list[str] = []
+        rates: list[float] = []
         channels: list[Channel] = []
         columns: list[FloatArray] = []
+        skipped: list[dict[str, Any]] = []
+        first_refusal = ""
         for i in range(n):
             unit = reader.getPhysicalDimension(i).strip()
             try:
-                channels.append(Channel.parse(labels[i] or f"signal_{i + 1}", unit))
+                channel = Channel.parse(all_labels[i] or f"signal_{i + 1}", unit)
             except RecordingError as err:
-                raise RecordingError(
-                    f"{path.name} signal {i + 1} '{excerpt(labels[i])}': {err}"
-                ) from None
+                # a clinical EDF carries side signals in units TremorLab does not convert
+                # (a temperature in degC, SpO2 in %): skipped and named, the rest is read
+                first_refusal = first_refusal or f"signal {i + 1} '{excerpt(all_labels[i])}': {err}"
+                skipped.append(
+                    {"signal": i + 1, "label": all_labels[i], "unit": unit, "reason": str(err)}
+                )
+                continue
+            channels.append(channel)
+            numbers.append(i + 1)
+            labels.append(all_labels[i])
+            rates.append(all_rates[i])
             columns.append(np.asarray(reader.readSignal(i), dtype=np.float64))
+        if not channels:
+            raise RecordingError(
+                f"{path.name} has no signal in a unit TremorLab reads ({first_refusal})"
+            )
         start: datetime | None = reader.getStartdatetime()
         onsets, durations, texts = reader.readAnnotations()
         annotations = [
@@ -77,7 +94,7 @@ def read_edf(path: Path) -> Recording:
     n_out = min(round(len(c) * fs_hz / r) for c, r in zip(columns, rates, strict=True))
     if written_n is not None and 0 < written_n <= n_out:
         n_out = written_n  # EDF pads the last data record; TremorLab notes the true length
-    data = np.empty((n_out, n))
+    data = np.empty((n_out, len(channels)))
     for i, (col, rate) in enumerate(zip(columns, rates, strict=True)):
         if rate != fs_hz and len(col):
             # every signal has the same data records, so the ratio of the sample counts is the
@@ -85,9 +102,10 @@ def read_edf(path: Path) -> Recording:
             ratio = Fraction(fastest, len(col))
             if max(ratio.numerator, ratio.denominator) > _MAX_RESAMPLE_FACTOR:
                 raise RecordingError(
-                    f"{path.name} signal {i + 1} '{excerpt(labels[i])}' at {rate:g} Hz cannot be "
-                    f"brought to the {fs_hz:g} Hz of the fastest signal: the ratio of their "
-                    f"rates is {ratio.numerator}/{ratio.denominator}, not a simple fraction"
+                    f"{path.name} signal {numbers[i]} '{excerpt(labels[i])}' at {rate:g} Hz "
+                    f"cannot be brought to the {fs_hz:g} Hz of the fastest signal: the ratio "
+                    f"of their rates is {ratio.numerator}/{ratio.denominator}, not a simple "
+                    "fraction"
                 )
             col = signal.resample_poly(col, ratio.numerator, ratio.denominator)
         data[:, i] = col[:n_out]
@@ -96,6 +114,8 @@ def read_edf(path: Path) -> Recording:
         metadata["equipment"] = equipment
     if resampled:
         metadata["resampled_channels"] = resampled
+    if skipped:
+        metadata["skipped_signals"] = skipped
     return Recording.from_display_units(data, fs_hz, channels, start_time=start, metadata=metadata)
 
 

@@ -221,6 +221,15 @@ def build_report(
             f"{params.tremor_band_hz[0]:g}-{t_hi:g} Hz: it must be above {2 * t_hi:g} Hz"
         )
     notes: list[str] = []
+    skipped = recording.metadata.get("skipped_signals") or []
+    if skipped:  # an EDF's side signals (a temperature, SpO2) in units TremorLab does not read
+        named = ", ".join(
+            f"{s['label'] or s['signal']} ({s['unit'] or 'no unit'})" for s in skipped
+        )
+        notes.append(
+            f"Not in this report: the file's {'signal' if len(skipped) == 1 else 'signals'} "
+            f"{named}, in units TremorLab does not read."
+        )
     whole_s = rec.duration_s
     rec, first, missing = rec.longest_complete_stretch()
     if missing:
