@@ -295,3 +295,20 @@ def test_cli_emulator_serves_a_port(capsys: pytest.CaptureFixture[str]) -> None:
 
     assert main(["fes", "emulator", "--seconds", "0.1"]) == 0
     assert capsys.readouterr().out.startswith("ScienceMode2 emulator on /dev/")
+
+
+def test_two_faults_before_one_read_are_both_kept_first_first() -> None:
+    # before, the second overwrote the first: an electrode error followed by the device's
+    # restart read as the restart alone
+    device = RehaStim2("loop://")
+    device._set_fault("the stimulator reported: electrode error (-2)")
+    device._set_fault("the stimulator restarted (it sent Init during stimulation)")
+    assert device.fault() == (
+        "the stimulator reported: electrode error (-2); then the stimulator restarted (it sent "
+        "Init during stimulation)"
+    )
+    assert device.fault() is None
+    for _ in range(500):  # a device repeating itself
+        device._set_fault("the stimulator reported: electrode error (-2)")
+    message = device.fault()
+    assert message is not None and len(message) < 1100

@@ -203,8 +203,13 @@ class RehaStim2(Stimulator):
         return msg
 
     def _set_fault(self, message: str) -> None:
+        """Keep ``message`` until :meth:`fault` reads it; one that arrives before that read (two
+        within the monitor's period) is added after it, so the first cause is not lost."""
         with self._fault_lock:
-            self._fault = message
+            if self._fault is None:
+                self._fault = message
+            elif len(self._fault) < 1000:  # a device repeating itself fills no memory
+                self._fault = f"{self._fault}; then {message}"
 
     # -- internals -----------------------------------------------------------------------------
     def _next_number(self) -> int:
