@@ -81,3 +81,33 @@ def test_median_of_nothing_is_nan_and_of_a_table_is_of_all_its_values() -> None:
     assert np.isnan(median(np.array([])))
     table = np.random.default_rng(3).normal(size=(6, 5))
     assert median(table) == float(np.median(table))
+
+
+@pytest.mark.parametrize(
+    ("f_hz", "band_hz"),
+    [
+        (3.0, (3.0, 12.0)),  # PD rest tremor at the band's lower edge: its top bin is 2.93 Hz
+        (6.6, (3.0, 6.6)),  # the paper's 6.6 Hz at a band's upper edge: its top bin is 6.64 Hz
+    ],
+)
+def test_a_sine_on_the_band_edge_is_found_at_its_frequency(
+    f_hz: float, band_hz: tuple[float, float]
+) -> None:
+    # The sine lies in the (closed) band, but the bin nearest it lies just outside: the peak is
+    # the sine (A²/2 in its lobe), not a side lobe or nothing.
+    fs = 50.0
+    x = sine(fs, 60.0, f_hz, 2.0, phase_rad=0.3)
+    spec = welch_psd(x, fs)
+    peak = find_peak(spec.frequency_hz, spec.psd[:, 0], band_hz)
+    assert peak is not None
+    assert peak.frequency_hz == pytest.approx(f_hz, abs=0.02)
+    assert peak.power == pytest.approx(2.0**2 / 2, rel=0.005)
+
+
+def test_a_peak_just_outside_the_band_is_not_moved_into_it() -> None:
+    fs = 50.0
+    x = sine(fs, 60.0, 2.9, 2.0, phase_rad=0.3)
+    spec = welch_psd(x, fs)
+    peak = find_peak(spec.frequency_hz, spec.psd[:, 0], (3.0, 12.0))
+    # whatever remains in the band is not the 2.9 Hz sine's lobe
+    assert peak is None or peak.power < 1e-3

@@ -106,13 +106,16 @@ def find_peak(
     local_max : bool
         Only accept a true local maximum (neighbours may lie outside the band). A spectrum that
         merely falls through the band (voluntary motion leaking in at its low edge) then has no
-        peak, instead of a "peak" at the band edge. With False, the largest bin is taken.
+        peak, instead of a "peak" at the band edge. A maximum on the first bin outside the band
+        is accepted too when its interpolated frequency lies inside: a sine at 3.0 Hz has its top
+        bin at 2.93 Hz (50 Hz, 256 points) and belongs to a 3-12 Hz band. With False, the
+        largest bin inside the band is taken.
     """
     f = np.asarray(frequency_hz, dtype=np.float64)
     p = np.asarray(psd, dtype=np.float64)
     idx = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))
     if local_max:
-        idx = local_maxima(p, idx)
+        idx = np.union1d(local_maxima(p, idx), _edge_maxima(f, p, idx, band_hz))
     if idx.size == 0 or not np.any(p[idx] > 0):
         return None
     k = int(idx[np.argmax(p[idx])])
@@ -126,6 +129,22 @@ def find_peak(
     in_lobe = np.abs(f - f0) <= (lobe_bins + 0.5) * df
     power = float(p[in_lobe].sum() * df)
     return Peak(frequency_hz=f0, index=k, density=height, power=power)
+
+
+def _edge_maxima(
+    f: FloatArray, p: FloatArray, inside: npt.NDArray[np.intp], band_hz: tuple[float, float]
+) -> npt.NDArray[np.intp]:
+    """The local maxima on the bins just outside ``band_hz`` (``inside`` are the bins in it)
+    whose log-parabola frequency lies inside the band."""
+    if inside.size == 0 or f.size < 3:
+        return np.empty(0, dtype=np.intp)
+    edge = local_maxima(p, np.array([inside[0] - 1, inside[-1] + 1], dtype=np.intp))
+    if edge.size == 0:
+        return edge
+    delta, _ = interpolate_log_parabola(p[edge - 1], p[edge], p[edge + 1])
+    f0 = f[edge] + delta * (f[1] - f[0])
+    keep = (f0 >= band_hz[0]) & (f0 <= band_hz[1])
+    return np.asarray(edge[keep], dtype=np.intp)
 
 
 def prominence_db(
