@@ -1,5 +1,7 @@
 """Reports of pure sines: numbers against their closed forms."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -22,3 +24,48 @@ def test_a_tremor_on_the_band_edge_is_reported_at_its_frequency() -> None:
     m = _channel_report(20.0 * np.sin(2 * np.pi * 3.0 * T), "gyro_x", "deg/s")
     assert m["peak_frequency_hz"] == pytest.approx(3.0, abs=0.02)
     assert m["tremor_detected"]
+
+
+@pytest.mark.parametrize(
+    ("name", "unit", "amplitude", "expected", "expected_unit"),
+    [
+        # displacement |a| / (2π f)², in cm, of 0.1 g at 5 Hz (g = 9.80665 m/s²)
+        ("acc_x", "g", 0.1, 100 * 0.1 * 9.80665 / (2 * math.pi * 5.0) ** 2, "cm"),
+        ("acc_x", "m/s²", 0.5, 100 * 0.5 / (2 * math.pi * 5.0) ** 2, "cm"),
+        # angle |ω| / (2π f), in degrees, of 20 deg/s at 5 Hz
+        ("gyro_x", "deg/s", 20.0, 20.0 / (2 * math.pi * 5.0), "deg"),
+        ("gyro_x", "rad/s", 0.3, math.degrees(0.3 / (2 * math.pi * 5.0)), "deg"),
+        ("angle", "deg", 2.0, 2.0, "deg"),
+    ],
+)
+def test_amplitude_in_clinical_units(
+    name: str, unit: str, amplitude: float, expected: float, expected_unit: str
+) -> None:
+    m = _channel_report(amplitude * np.sin(2 * np.pi * 5.0 * T), name, unit)
+    assert m["amplitude_unit"] == expected_unit
+    assert m["amplitude"] == pytest.approx(expected, rel=0.01)
+
+
+@pytest.mark.parametrize(
+    ("name", "unit"),
+    [
+        ("acc_x", "1"),
+        ("acc_x", "a.u."),
+        ("acc_x", "N"),
+        ("gyro_rate_x", "1"),
+        ("theta", "1"),
+        ("angle", "mm"),
+    ],
+)
+def test_a_unit_that_is_not_the_kinds_keeps_the_amplitude_in_that_unit(
+    name: str, unit: str
+) -> None:
+    # The kind comes from the name when the unit does not say (acc_x[1]); a dimensionless or
+    # force signal is no acceleration in m/s², and an angle in mm no angle in rad: their
+    # amplitude had been converted as such (100 a.u. at 5 Hz read as 10.1 cm; theta[1] as
+    # 5729°). It is the sine's amplitude in the channel's own unit.
+    ch = Channel.parse(name, unit)
+    m = _channel_report(100.0 * np.sin(2 * np.pi * 5.0 * T), name, unit)
+    assert m["kind"] in ("acc", "gyro", "angle")
+    assert m["amplitude_unit"] == ch.unit
+    assert m["amplitude"] == pytest.approx(100.0, rel=0.01)

@@ -71,14 +71,20 @@ def _num(x: float | None) -> float | None:
     return x if math.isfinite(x) else None
 
 
+# The SI unit each clinical conversion assumes. A channel whose kind comes from its name while its
+# unit says otherwise (acc_x[1], theta[1], an "angle" in mm) keeps its own unit.
+_CLINICAL_SI_UNIT = {"acc": "m/s²", "gyro": "rad/s", "angle": "rad"}
+
+
 def _amplitude(channel: Channel, power_si: float, f_hz: float | None) -> tuple[float | None, str]:
     """Clinical amplitude of a tremor with this band power at this frequency."""
     a = equivalent_sine_amplitude(power_si)
-    if channel.kind == "acc":
+    clinical = _CLINICAL_SI_UNIT.get(channel.kind) == channel.si_unit
+    if clinical and channel.kind == "acc":
         return (_num(displacement_amplitude_cm(a, f_hz)) if f_hz else None), "cm"
-    if channel.kind == "gyro":
+    if clinical and channel.kind == "gyro":
         return (_num(angle_amplitude_deg(a, f_hz)) if f_hz else None), "deg"
-    if channel.kind == "angle":
+    if clinical and channel.kind == "angle":
         return _num(math.degrees(a)), "deg"
     return _num(a / channel.to_si), channel.unit
 
