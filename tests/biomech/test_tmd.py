@@ -55,6 +55,22 @@ def test_tmd_properties() -> None:
         TMD(0.0, 1.0, 0.0, Attachment((1.0,)))
 
 
+@pytest.mark.parametrize(
+    ("frequency_hz", "damping_ratio", "match"),
+    [
+        (0.0, 0.05, "frequency above 0 Hz"),  # had been a loose mass reading ζ = 0
+        (-6.6, 0.0, "frequency above 0 Hz"),  # had been a 6.6 Hz TMD
+        (math.nan, 0.05, "frequency above 0 Hz"),
+        (6.6, -0.05, "damping ratio >= 0"),
+    ],
+)
+def test_a_degenerate_tuning_is_refused(
+    frequency_hz: float, damping_ratio: float, match: str
+) -> None:
+    with pytest.raises(AnalysisError, match=match):
+        TMD.from_tuning(0.02, frequency_hz, damping_ratio, Attachment((1.0,)))
+
+
 def test_impedance_limits() -> None:
     w = np.array([1.0, 10.0])
     rigid = absorber_impedance(w, 0.1, 1e12, 0.0)  # a stiff spring: the mass moves with the host

@@ -68,7 +68,18 @@ class TMD:
     def from_tuning(
         cls, mass_kg: float, frequency_hz: float, damping_ratio: float, attachment: Attachment
     ) -> "TMD":
-        """A TMD tuned to ``frequency_hz`` (Hz) with damping ratio ``c / (2 sqrt(k m))``."""
+        """A TMD tuned to ``frequency_hz`` (Hz) with damping ratio ``c / (2 sqrt(k m))``.
+
+        Raises
+        ------
+        AnalysisError
+            If the frequency is not above 0 Hz (0 Hz would be a loose mass, with no spring
+            for the damping ratio to refer to) or the damping ratio is negative.
+        """
+        if not (math.isfinite(frequency_hz) and frequency_hz > 0):
+            raise AnalysisError(f"expected a TMD frequency above 0 Hz, found {frequency_hz!r}")
+        if not (math.isfinite(damping_ratio) and damping_ratio >= 0):
+            raise AnalysisError(f"expected a TMD damping ratio >= 0, found {damping_ratio!r}")
         w = 2.0 * math.pi * frequency_hz
         return cls(mass_kg, mass_kg * w**2, 2.0 * damping_ratio * mass_kg * w, attachment)
 
