@@ -24,6 +24,16 @@ def test_a_tremor_on_the_band_edge_is_reported_at_its_frequency() -> None:
     m = _channel_report(20.0 * np.sin(2 * np.pi * 3.0 * T), "gyro_x", "deg/s")
     assert m["peak_frequency_hz"] == pytest.approx(3.0, abs=0.02)
     assert m["tremor_detected"]
+    # and at its amplitude, |ω| / (2π f): the band alone holds 38 % of the sine's power (the
+    # amplitude had read 0.33° for 1.06°); the peak's main lobe holds it all
+    assert m["amplitude"] == pytest.approx(20.0 / (2 * math.pi * 3.0), rel=0.02)
+
+
+@pytest.mark.parametrize("f_hz", [3.1, 11.9, 12.0])
+def test_a_tremor_near_either_band_edge_keeps_its_amplitude(f_hz: float) -> None:
+    m = _channel_report(0.3 * np.sin(2 * np.pi * f_hz * T), "gyro_x", "rad/s")
+    assert m["peak_frequency_hz"] == pytest.approx(f_hz, abs=0.02)
+    assert m["amplitude"] == pytest.approx(math.degrees(0.3 / (2 * math.pi * f_hz)), rel=0.02)
 
 
 @pytest.mark.parametrize(

@@ -154,7 +154,9 @@ def _spectrum_metrics(
         min_snr_db=params.harmonic_snr_db,
         lobe_bins=lobe,
     )
-    amplitude, amplitude_unit = _amplitude(channel, bp, f0)
+    # a peak on the band's edge (a 3 Hz tremor in the 3-12 Hz band) has part of its main lobe
+    # outside the band (at 3.0 Hz the band held 38 % of the sine's power): the lobe holds it all
+    amplitude, amplitude_unit = _amplitude(channel, max(bp, peak.power), f0)
     out.update(
         peak_frequency_hz=_num(f0),
         peak_power=_num(peak.power),
