@@ -39,6 +39,7 @@ __all__ = [
     "AdminUser",
     "CurrentUser",
     "IdPath",
+    "LiveSessionIds",
     "PageDep",
     "PageParams",
     "Principal",
@@ -83,6 +84,15 @@ def get_store(request: Request) -> Store:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
+
+
+def live_session_ids(request: Request) -> frozenset[int]:
+    """The ids of the sessions running live on this server (none before its start-up)."""
+    live = getattr(request.app.state, "live", None)
+    return frozenset() if live is None else frozenset(live.running_ids())
+
+
+LiveSessionIds = Annotated[frozenset[int], Depends(live_session_ids)]
 
 
 def get_db(store: StoreDep) -> Iterator[Session]:

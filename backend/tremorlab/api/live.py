@@ -234,6 +234,11 @@ class LiveManager:
         if running is not None:
             running.hub.unsubscribe(sub)
 
+    def running_ids(self) -> frozenset[int]:
+        """The ids of the sessions running now (their rows must stay until they stop)."""
+        with self._lock:
+            return frozenset(self._running)
+
     def statuses(self) -> list[dict[str, Any]]:
         return [self._status(r) for r in list(self._running.values())]
 

@@ -8,7 +8,7 @@ rendered reports) are removed after the commit, so a failed delete leaves everyt
 """
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -63,6 +63,18 @@ def _refuse(what: str, dependents: dict[str, list[int]]) -> None:
     if found:
         listed = ", ".join(f"{k} ({n})" for k, n in found.items())
         raise ConflictError(f"{what} still has {listed}: delete those first or pass cascade=true")
+
+
+def _refuse_live(what: str, session_ids: Sequence[int], live: Collection[int]) -> None:
+    """A session running live cannot lose its row or trials: its stop stores the recording,
+    the trials' ends and the stimulation log there (before, a delete went through, the stop
+    answered 404 and the recording was left unregistered in ``recordings/live/``)."""
+    running = sorted(i for i in session_ids if i in live)
+    if running:
+        raise ConflictError(
+            f"cannot delete {what} while live session {running[0]} runs: stop it first "
+            f"(POST /api/v1/live/sessions/{running[0]}/stop)"
+        )
 
 
 def _finish(
@@ -142,9 +154,12 @@ def delete_patient(
     cascade: bool,
     recordings_dir: Path,
     reports_dir: Path,
+    live: Collection[int] = (),
 ) -> Deletion:
-    """Delete a patient (with ``cascade``: its sessions, trials, recordings and reports)."""
+    """Delete a patient (with ``cascade``: its sessions, trials, recordings and reports);
+    refused while one of its sessions runs live (ids in ``live``)."""
     sessions = _ids(db, select(ClinicalSession.id).where(ClinicalSession.patient_id == patient.id))
+    _refuse_live(f"patient {patient.id}", sessions, live)
     recordings = _ids(
         db,
         select(Recording.id).where(
@@ -181,8 +196,11 @@ def delete_session(
     cascade: bool,
     recordings_dir: Path,
     reports_dir: Path,
+    live: Collection[int] = (),
 ) -> Deletion:
-    """Delete a session (with ``cascade``: its trials, recordings, reports, stimulation events)."""
+    """Delete a session (with ``cascade``: its trials, recordings, reports, stimulation events);
+    refused while it runs live (its id in ``live``)."""
+    _refuse_live(f"session {session.id}", [session.id], live)
     trials = _ids(db, select(Trial.id).where(Trial.session_id == session.id))
     recordings = _ids(db, select(Recording.id).where(Recording.session_id == session.id))
     events = _ids(db, select(StimulationEvent.id).where(StimulationEvent.session_id == session.id))
@@ -216,8 +234,11 @@ def delete_trial(
     trial: Trial,
     recordings_dir: Path,
     reports_dir: Path,
+    live: Collection[int] = (),
 ) -> Deletion:
-    """Delete a trial (reports made for it stay, detached: they are reports of the recording)."""
+    """Delete a trial (reports made for it stay, detached: they are reports of the recording);
+    refused while its session runs live (ids in ``live``)."""
+    _refuse_live(f"trial {trial.id}", [trial.session_id], live)
     result = Deletion("trial", trial.id)
     result.deleted = {"trials": [trial.id]}
     return _finish(

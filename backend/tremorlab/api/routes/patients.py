@@ -4,7 +4,15 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
-from tremorlab.api.deps import CurrentUser, IdPath, PageDep, SessionDep, StoreDep, WriterUser
+from tremorlab.api.deps import (
+    CurrentUser,
+    IdPath,
+    LiveSessionIds,
+    PageDep,
+    SessionDep,
+    StoreDep,
+    WriterUser,
+)
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.schemas import (
     DeletionPublic,
@@ -90,6 +98,7 @@ def delete_patient(
     db: SessionDep,
     store: StoreDep,
     user: WriterUser,
+    live: LiveSessionIds,
     cascade: Cascade = False,
 ) -> DeletionPublic:
     patient = patients.get_patient(db, patient_id)
@@ -100,6 +109,7 @@ def delete_patient(
         cascade=cascade,
         recordings_dir=store.recordings_dir,
         reports_dir=store.reports_dir,
+        live=live,
     )
     return DeletionPublic.model_validate(done)
 

@@ -4,7 +4,15 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
-from tremorlab.api.deps import CurrentUser, IdPath, PageDep, SessionDep, StoreDep, WriterUser
+from tremorlab.api.deps import (
+    CurrentUser,
+    IdPath,
+    LiveSessionIds,
+    PageDep,
+    SessionDep,
+    StoreDep,
+    WriterUser,
+)
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.routes.patients import Cascade
 from tremorlab.api.schemas import (
@@ -98,6 +106,7 @@ def delete_session(
     db: SessionDep,
     store: StoreDep,
     user: WriterUser,
+    live: LiveSessionIds,
     cascade: Cascade = False,
 ) -> DeletionPublic:
     session = sessions.get_session(db, session_id)
@@ -108,6 +117,7 @@ def delete_session(
         cascade=cascade,
         recordings_dir=store.recordings_dir,
         reports_dir=store.reports_dir,
+        live=live,
     )
     return DeletionPublic.model_validate(done)
 

@@ -4,7 +4,15 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
-from tremorlab.api.deps import CurrentUser, IdPath, PageDep, SessionDep, StoreDep, WriterUser
+from tremorlab.api.deps import (
+    CurrentUser,
+    IdPath,
+    LiveSessionIds,
+    PageDep,
+    SessionDep,
+    StoreDep,
+    WriterUser,
+)
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.schemas import DeletionPublic, Page, TrialCreate, TrialPublic, TrialUpdate
 from tremorlab.api.schemas.common import MAX_ID, SearchText
@@ -79,11 +87,11 @@ def update_trial(
 @router.delete(
     "/{trial_id}",
     response_model=DeletionPublic,
-    responses=error_responses(404),
+    responses=error_responses(404, 409),
     summary="Delete a trial (audited; its reports stay as reports of the recording)",
 )
 def delete_trial(
-    trial_id: IdPath, db: SessionDep, store: StoreDep, user: WriterUser
+    trial_id: IdPath, db: SessionDep, store: StoreDep, user: WriterUser, live: LiveSessionIds
 ) -> DeletionPublic:
     trial = sessions.get_trial(db, trial_id)
     done = deletion.delete_trial(
@@ -92,5 +100,6 @@ def delete_trial(
         trial=trial,
         recordings_dir=store.recordings_dir,
         reports_dir=store.reports_dir,
+        live=live,
     )
     return DeletionPublic.model_validate(done)
