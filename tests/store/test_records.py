@@ -67,6 +67,18 @@ def test_updates_are_audited_field_by_field(db: Session, clinician: User) -> Non
         patients.update_patient(db, actor=clinician, patient=p, changes={"id": 7})
 
 
+def test_the_code_prefix_search_ignores_case_on_every_backend(db: Session, clinician: User) -> None:
+    """``q`` matched "PD-7" for "pd" on SQLite (LIKE ignores ASCII case there) but not on
+    PostgreSQL (LIKE is case-sensitive): the same request found other patients."""
+    for code in ("PD-7", "pd-8", "Pd_9", "ET-1"):
+        patients.create_patient(db, actor=clinician, code=code)
+    codes = [p.code for p in patients.list_patients(db, limit=50, offset=0, q="pd").items]
+    assert sorted(codes) == ["PD-7", "Pd_9", "pd-8"]
+    codes = [p.code for p in patients.list_patients(db, limit=50, offset=0, q="PD-").items]
+    assert sorted(codes) == ["PD-7", "pd-8"]  # '-' and '_' are literal, not wildcards
+    assert patients.list_patients(db, limit=50, offset=0, q="et-1").total == 1
+
+
 def test_session_needs_an_existing_patient_and_a_sane_span(db: Session, clinician: User) -> None:
     with pytest.raises(NotFoundError, match="there is no patient 99"):
         sessions.create_session(db, actor=clinician, patient_id=99)

@@ -127,10 +127,11 @@ def list_patients(
     q: str | None = None,
     diagnosis: str | None = None,
 ) -> Page[Patient]:
-    """Patients by code; ``q`` matches the start of the code, ``diagnosis`` a part of it."""
+    """Patients by code; ``q`` matches the start of the code, ``diagnosis`` a part of it (both
+    ignoring case, on every backend)."""
     query = select(Patient).order_by(Patient.code)
     if q:
-        query = query.where(Patient.code.startswith(q, autoescape=True))
+        query = query.where(Patient.code.istartswith(q, autoescape=True))
     if diagnosis:
         query = query.where(Patient.diagnosis.icontains(diagnosis, autoescape=True))
     return paginate(db, query, limit=limit, offset=offset)
