@@ -1,5 +1,7 @@
 """Users, tokens and the audit trail over HTTP."""
 
+from fastapi import FastAPI
+
 from tests.api.conftest import PASSWORD, Actor, TestClient
 
 API = "/api/v1"
@@ -110,3 +112,60 @@ def test_the_audit_trail_says_who_did_what(
     assert events[0]["detail"]["record"]["code"] == "PD-1"
     r = client.get(f"{API}/audit?action=delete", headers=admin.headers)
     assert r.json()["total"] == 1
+
+
+def _browser(app: FastAPI, username: str, password: str) -> tuple[TestClient, str]:
+    """A separate browser signed in as ``username`` (its own cookie jar); returns its CSRF."""
+    browser = TestClient(app)
+    r = browser.post(f"{API}/auth/login", json={"username": username, "password": password})
+    assert r.status_code == 200, r.text
+    return browser, r.json()["csrf_token"]
+
+
+def test_a_password_reset_ends_the_users_browser_sessions(
+    app: FastAPI, client: TestClient, admin: Actor, clinician: Actor
+) -> None:
+    """Before, an admin's reset (PATCH /users/{id} with a password) left every browser
+    signed in with the old password signed in, for up to TREMORLAB_SESSION_TTL_S."""
+    elsewhere, _ = _browser(app, "clinician", PASSWORD)
+    assert elsewhere.get(f"{API}/auth/me").status_code == 200
+    r = client.patch(
+        f"{API}/users/{clinician.user.id}",
+        json={"password": "a new long password"},
+        headers=admin.headers,
+    )
+    assert r.status_code == 200, r.text
+    r = elsewhere.get(f"{API}/auth/me")
+    assert r.status_code == 401 and r.json() == {"detail": "the session has ended: sign in again"}
+    fresh, _ = _browser(app, "clinician", "a new long password")
+    assert fresh.get(f"{API}/auth/me").status_code == 200
+    # a change that is not a password leaves the sessions alone
+    r = client.patch(
+        f"{API}/users/{clinician.user.id}", json={"full_name": "Dr C"}, headers=admin.headers
+    )
+    assert r.status_code == 200 and fresh.get(f"{API}/auth/me").status_code == 200
+
+
+def test_changing_ones_password_ends_ones_other_browser_sessions(
+    app: FastAPI, viewer: Actor
+) -> None:
+    """Before, the other browsers (another computer, a stolen cookie) stayed signed in."""
+    here, csrf = _browser(app, "viewer", PASSWORD)
+    there, _ = _browser(app, "viewer", PASSWORD)
+    r = here.post(
+        f"{API}/users/me/password",
+        json={"current_password": PASSWORD, "new_password": "another long one"},
+        headers={"X-CSRF-Token": csrf},
+    )
+    assert r.status_code == 200, r.text
+    assert here.get(f"{API}/auth/me").status_code == 200  # the browser that changed it
+    r = there.get(f"{API}/auth/me")
+    assert r.status_code == 401 and r.json() == {"detail": "the session has ended: sign in again"}
+    # with an API token (no browser session of its own) every browser session ends
+    r = TestClient(app).post(
+        f"{API}/users/me/password",
+        json={"current_password": "another long one", "new_password": "a third long one"},
+        headers=viewer.headers,
+    )
+    assert r.status_code == 200, r.text
+    assert here.get(f"{API}/auth/me").status_code == 401

@@ -35,6 +35,7 @@ __all__ = [
     "csrf_matches",
     "csrf_token",
     "end_login_session",
+    "end_user_sessions",
     "get_api_token",
     "hash_password",
     "list_api_tokens",
@@ -181,6 +182,22 @@ def end_login_session(db: Session, *, login: LoginSession) -> None:
     login.revoked_at = utcnow()
     audit.record(db, actor=login.user, action="logout", entity="user", entity_id=login.user_id)
     db.commit()
+
+
+def end_user_sessions(db: Session, *, user_id: int, keep: LoginSession | None = None) -> int:
+    """Revoke every open browser session of a user but ``keep`` (a new password's holder);
+    returns how many ended. Nothing is committed here."""
+    query = select(LoginSession).where(
+        LoginSession.user_id == user_id, LoginSession.revoked_at.is_(None)
+    )
+    now = utcnow()
+    ended = 0
+    for login in db.scalars(query):
+        if keep is not None and login.id == keep.id:
+            continue
+        login.revoked_at = now
+        ended += 1
+    return ended
 
 
 # --- API tokens ---------------------------------------------------------------------------------

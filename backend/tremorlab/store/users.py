@@ -12,10 +12,10 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from tremorlab.store import audit
-from tremorlab.store.credentials import hash_password, verify_password
+from tremorlab.store.credentials import end_user_sessions, hash_password, verify_password
 from tremorlab.store.enums import Role
 from tremorlab.store.errors import ConflictError, InvalidInputError, NotFoundError
-from tremorlab.store.models import User
+from tremorlab.store.models import LoginSession, User
 from tremorlab.store.pagination import Page, paginate
 
 __all__ = [
@@ -125,7 +125,8 @@ def _active_admins(db: Session) -> int:
 
 
 def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping[str, Any]) -> User:
-    """Change a user's full name, role, activation or password (``password`` key).
+    """Change a user's full name, role, activation or password (``password`` key); a new
+    password ends the user's browser sessions (whoever signed in with the old one).
 
     Raises
     ------
@@ -149,9 +150,11 @@ def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping
             value = Role(changes[key]) if key == "role" else changes[key]
             diff[key] = [getattr(user, key), value]
             setattr(user, key, value)
+    ended = 0
     if changes.get("password"):
         user.password_hash = hash_password(str(changes["password"]))
         diff["password"] = "changed"
+        ended = end_user_sessions(db, user_id=user.id)
     if diff:
         audit.record(
             db,
@@ -159,7 +162,10 @@ def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping
             action="update",
             entity="user",
             entity_id=user.id,
-            detail={"changes": {k: _plain(v) for k, v in diff.items()}},
+            detail={
+                "changes": {k: _plain(v) for k, v in diff.items()},
+                **({"sessions_ended": ended} if ended else {}),
+            },
         )
     db.commit()
     return user
@@ -171,8 +177,16 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def change_password(db: Session, *, user: User, current_password: str, new_password: str) -> User:
-    """A user changes their own password (the current one is checked).
+def change_password(
+    db: Session,
+    *,
+    user: User,
+    current_password: str,
+    new_password: str,
+    keep: LoginSession | None = None,
+) -> User:
+    """A user changes their own password (the current one is checked); their other browser
+    sessions end, all but ``keep`` (the session that made the change, if it was one).
 
     Raises
     ------
@@ -182,13 +196,14 @@ def change_password(db: Session, *, user: User, current_password: str, new_passw
     if not verify_password(user.password_hash, current_password):
         raise InvalidInputError("the current password is wrong")
     user.password_hash = hash_password(new_password)
+    ended = end_user_sessions(db, user_id=user.id, keep=keep)
     audit.record(
         db,
         actor=user,
         action="update",
         entity="user",
         entity_id=user.id,
-        detail={"changes": {"password": "changed"}},
+        detail={"changes": {"password": "changed"}, **({"sessions_ended": ended} if ended else {})},
     )
     db.commit()
     return user

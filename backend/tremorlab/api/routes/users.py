@@ -6,9 +6,9 @@ from fastapi import APIRouter, Query, status
 
 from tremorlab.api.deps import (
     AdminUser,
-    CurrentUser,
     IdPath,
     PageDep,
+    PrincipalDep,
     SessionDep,
     StopCredentialsDep,
 )
@@ -63,13 +63,18 @@ def create_user(body: UserCreate, db: SessionDep, admin: AdminUser) -> UserPubli
 @router.post(
     "/me/password",
     response_model=UserPublic,
-    summary="Change one's own password",
+    summary="Change one's own password (one's other browser sessions end)",
 )
 def change_password(
-    body: PasswordChange, db: SessionDep, user: CurrentUser, remembered: StopCredentialsDep
+    body: PasswordChange, db: SessionDep, principal: PrincipalDep, remembered: StopCredentialsDep
 ) -> UserPublic:
+    user = principal.user
     changed = users.change_password(
-        db, user=user, current_password=body.current_password, new_password=body.new_password
+        db,
+        user=user,
+        current_password=body.current_password,
+        new_password=body.new_password,
+        keep=principal.login,
     )
     remembered.forget_user(user.id)
     return UserPublic.model_validate(changed)
