@@ -96,3 +96,18 @@ def test_the_api_accepts_the_models_own_ranges(client: TestClient, clinician: Ac
     ):
         r = client.post(url, json={**edge, field: value}, headers=clinician.headers)
         assert r.status_code == 422 and field in r.text and said in r.text, r.text
+
+
+def test_a_misspelt_parameter_is_refused_not_ignored(client: TestClient, clinician: Actor) -> None:
+    """Before, ``mass_ration`` (for ``mass_ratio``) was dropped without a word and the
+    recommendation was made, stored and audited with the default 2 % mass ratio."""
+    report_id = _report(client, clinician)
+    r = client.post(
+        f"{API}/reports/{report_id}/tmd-recommendations",
+        json={"body_mass_kg": 70, "height_m": 1.7, "mass_ration": 0.1},
+        headers=clinician.headers,
+    )
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"] == "mass_ration in the body: extra inputs are not permitted"
+    listed = client.get(f"{API}/reports/{report_id}/tmd-recommendations", headers=clinician.headers)
+    assert listed.json()["total"] == 0

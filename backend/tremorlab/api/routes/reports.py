@@ -4,7 +4,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Response, status
 from fastapi.responses import FileResponse, HTMLResponse
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from tremorlab.api import compute, reporting
 from tremorlab.api.deps import (
@@ -25,7 +25,7 @@ from tremorlab.api.schemas import (
     ReportSummary,
     TmdRecommendationPublic,
 )
-from tremorlab.api.schemas.common import MAX_ID
+from tremorlab.api.schemas.common import MAX_ID, InputModel
 from tremorlab.biomech.anthropometry import BODY_MASS_RANGE_KG, HEIGHT_RANGE_M
 from tremorlab.biomech.recommend import MAX_MASS_RATIO, MAX_TMDS, recommend_from_report
 from tremorlab.errors import AnalysisError
@@ -142,9 +142,9 @@ def list_tmd_recommendations(
     return Page[TmdRecommendationPublic].model_validate(found)
 
 
-class TmdRequest(BaseModel):
+class TmdRequest(InputModel):
     """What to optimise; the patient's body mass and height are taken from the patient record
-    when not given."""
+    when not given. Unknown keys are refused, as in every request body."""
 
     # the model's own ranges (tremorlab.biomech), as the CLI's: one place says them
     body_mass_kg: float | None = Field(
