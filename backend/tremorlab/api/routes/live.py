@@ -10,7 +10,7 @@ from typing import Annotated, Any, Literal
 
 import anyio
 from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect, status
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from tremorlab.api.deps import (
     SESSION_COOKIE,
@@ -28,7 +28,7 @@ from tremorlab.api.errors import (
     error_responses,
 )
 from tremorlab.api.live import LiveManager
-from tremorlab.api.schemas.common import MAX_ID
+from tremorlab.api.schemas.common import MAX_ID, InputModel
 from tremorlab.devices.ports import list_serial_ports
 from tremorlab.devices.protocols import PROTOCOL_NAMES
 from tremorlab.errors import TremorLabError
@@ -49,8 +49,9 @@ def _manager(request: Request) -> LiveManager:
 
 
 # --- schemas ------------------------------------------------------------------------------------
-class _Input(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class _Input(InputModel):
+    """A live request body: as every other (unknown keys, NaN, infinity and NUL characters
+    refused; strings stripped). Before, NUL reached PostgreSQL, which cannot store it (500)."""
 
 
 class SourceIn(_Input):
@@ -153,6 +154,12 @@ class TrialIn(_Input):
     task: Task = Task.postural
     side: Side | None = None
     condition: str = Field(default="baseline", min_length=1, max_length=64)
+
+    @field_validator("condition", mode="after")
+    @classmethod
+    def _lower(cls, value: str) -> str:
+        """Stored lower-case, as POST /trials stores it (the ?condition= filter lower-cases)."""
+        return value.lower()
 
 
 class LiveStatus(BaseModel):
