@@ -2,15 +2,18 @@
 
 from pathlib import Path
 
-from sqlalchemy import text
+from sqlalchemy import Engine, text
+from sqlalchemy.orm import Session
 
 from tremorlab.config import Settings
-from tremorlab.store import Store, open_store
+from tremorlab.store import Store, credentials, deletion, open_store, patients, sessions, users
+from tremorlab.store.db import make_engine
+from tremorlab.store.enums import Role
 from tremorlab.store.migrate import current_revision, head_revision, pending_changes, upgrade
 
 
 def test_database_is_at_the_newest_migration(store: Store) -> None:
-    assert head_revision() == "0002"
+    assert head_revision() == "0003"
     assert current_revision(store.engine) == head_revision()
 
 
@@ -32,3 +35,87 @@ def test_sqlite_default_location_wal_and_foreign_keys(tmp_path: Path) -> None:
         assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
         assert store.recordings_dir.is_dir() and store.reports_dir.is_dir()
+
+
+def _rows(engine: Engine) -> dict[str, list[tuple[object, ...]]]:
+    with engine.connect() as conn:
+        names = [
+            r[0]
+            for r in conn.exec_driver_sql(
+                "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' "
+                "AND name != 'alembic_version' ORDER BY name"
+            )
+        ]
+        return {n: list(conn.exec_driver_sql(f'SELECT * FROM "{n}" ORDER BY id')) for n in names}
+
+
+def _schema(engine: Engine, kind: str) -> dict[str, str]:
+    with engine.connect() as conn:
+        return dict(
+            conn.exec_driver_sql(
+                "SELECT name, sql FROM sqlite_master WHERE type = ? AND sql IS NOT NULL", (kind,)
+            ).all()
+        )
+
+
+def test_a_sqlite_database_of_0002_keeps_every_row_and_reference_through_0003(
+    tmp_path: Path,
+) -> None:
+    # 0003 rebuilds every SQLite table (AUTOINCREMENT ids). Dropping an old table with foreign
+    # keys on would have run the ON DELETE actions that point at it: a user's tokens and
+    # sign-ins deleted, the audit trail's users set to NULL
+    engine = make_engine(f"sqlite:///{tmp_path / 'old.db'}")
+    try:
+        upgrade(engine, "0002")
+        with Session(engine) as db:
+            admin = users.create_user(
+                db, actor=None, username="root", password="a long password 1", role=Role.admin
+            )
+            credentials.create_api_token(db, actor=admin, user=admin, label="ci")
+            credentials.start_login_session(db, user=admin, ttl_s=3600)
+            first = patients.create_patient(db, actor=admin, code="PD-1")
+            patients.create_patient(db, actor=admin, code="PD-2")
+            sessions.create_session(db, actor=admin, patient_id=first.id)
+            db.commit()
+        before = _rows(engine)
+        indexes = set(_schema(engine, "index"))
+        assert before["api_tokens"] and before["login_sessions"] and before["sessions"]
+        assert any(r[2] is not None for r in before["audit_events"])  # user_id, kept below
+        upgrade(engine)
+        assert current_revision(engine) == head_revision()
+        assert _rows(engine) == before  # every row, ids and references included
+        assert set(_schema(engine, "index")) == indexes
+        tables = _schema(engine, "table")
+        for name in before:
+            assert "id INTEGER NOT NULL PRIMARY KEY AUTOINCREMENT" in tables[name], name
+            assert "_v0003_" not in tables[name]
+        assert not [n for n in tables if n.startswith("_v0003_")]
+        with engine.connect() as conn:
+            assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+            assert conn.exec_driver_sql("PRAGMA foreign_key_check").all() == []
+            assert conn.exec_driver_sql("PRAGMA integrity_check").scalar() == "ok"
+        assert pending_changes(engine) == []
+    finally:
+        engine.dispose()
+
+
+def test_a_deleted_id_never_comes_round_again(store: Store) -> None:
+    # before 0003, SQLite gave the next patient the id of the newest one deleted, and the audit
+    # trail read "create, delete, create" as one patient's
+    with store.session() as db:
+        admin = users.create_user(
+            db, actor=None, username="root", password="a long password 1", role=Role.admin
+        )
+        patients.create_patient(db, actor=admin, code="PD-1")
+        newest = patients.create_patient(db, actor=admin, code="PD-2")
+        gone = newest.id
+        deletion.delete_patient(
+            db,
+            actor=admin,
+            patient=newest,
+            cascade=False,
+            recordings_dir=store.recordings_dir,
+            reports_dir=store.reports_dir,
+        )
+        again = patients.create_patient(db, actor=admin, code="PD-3")
+        assert again.id > gone

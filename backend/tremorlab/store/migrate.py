@@ -36,9 +36,38 @@ def _config(connection: Connection | None = None) -> Config:
 
 
 def upgrade(engine: Engine, revision: str = "head") -> None:
-    """Bring the schema of ``engine``'s database to ``revision`` (default: the newest)."""
-    with engine.begin() as connection:
-        command.upgrade(_config(connection), revision)
+    """Bring the schema of ``engine``'s database to ``revision`` (default: the newest).
+
+    On SQLite the foreign keys are off while the migrations run (a table is changed by building
+    it anew and dropping the old one, whose ON DELETE actions would otherwise run: 0003), and
+    every reference is checked before the transaction commits.
+
+    Raises
+    ------
+    RuntimeError
+        A migration left a reference to a row that does not exist (nothing is committed).
+    """
+    if engine.dialect.name != "sqlite":
+        with engine.begin() as connection:
+            command.upgrade(_config(connection), revision)
+        return
+    with engine.connect() as connection:
+        # outside a transaction: SQLite ignores this pragma inside one
+        connection.exec_driver_sql("PRAGMA foreign_keys=OFF")
+        connection.commit()
+        try:
+            with connection.begin():
+                command.upgrade(_config(connection), revision)
+                broken = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+                if broken:
+                    raise RuntimeError(
+                        f"the migration left {len(broken)} reference(s) to missing rows (first: "
+                        f"{tuple(broken[0])}): nothing was changed"
+                    )
+        finally:
+            connection.rollback()  # what a failure left open, before the pragma
+            connection.exec_driver_sql("PRAGMA foreign_keys=ON")
+            connection.commit()
 
 
 def head_revision() -> str | None:

@@ -287,3 +287,9 @@ class AuditEvent(Base):
     entity: Mapped[str] = mapped_column(String(32))
     entity_id: Mapped[int | None] = mapped_column(BigInteger)
     detail: Mapped[dict[str, Any]] = mapped_column(default=dict)
+
+
+# SQLite gives every table's id AUTOINCREMENT (migration 0003): an id, once deleted, never comes
+# round again, as with PostgreSQL's sequences (the audit trail names records by id)
+for _table in Base.metadata.tables.values():
+    _table.dialect_options["sqlite"]["autoincrement"] = True
