@@ -193,7 +193,7 @@ def test_stream_needs_credentials_and_a_running_session(
         assert msg["type"] == "error" and "no running live session 999" in msg["message"]
 
 
-def test_bad_starts_change_nothing(client: TestClient, clinician: Actor) -> None:
+def test_bad_starts_change_nothing(client: TestClient, clinician: Actor, admin: Actor) -> None:
     pid = _patient(client, clinician)
     r = client.post(
         f"{API}/live/sessions",
@@ -211,6 +211,12 @@ def test_bad_starts_change_nothing(client: TestClient, clinician: Actor) -> None
     )
     assert r.status_code == 422
     assert client.get(f"{API}/sessions", headers=clinician.headers).json()["total"] == 0
+    # the start that failed at its port had made its session's row: the trail says it went, why
+    trail = client.get(f"{API}/audit?entity=session", headers=admin.headers)
+    events = trail.json()["items"]  # newest first
+    assert [e["action"] for e in events] == ["delete", "create"]
+    assert events[0]["entity_id"] == events[1]["entity_id"]
+    assert "did not start: the IMU port /dev/nonexistent does not exist" in str(events[0]["detail"])
 
 
 def test_sessions_as_threads_of_the_server_do_not_run_real_time(

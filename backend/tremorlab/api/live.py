@@ -333,8 +333,10 @@ class LiveManager:
             session.start()
         except BaseException as exc:
             hub.close()
-            db.delete(row)  # a failed start leaves nothing (the audit trail keeps both events)
-            db.commit()
+            # a failed start leaves no session, and the audit trail says why it went
+            store_sessions.discard_unstarted_session(
+                db, actor=actor, session=row, reason=f"the live session did not start: {exc}"
+            )
             if isinstance(exc, SiteLimitError):  # the device's own frequency, above a ceiling
                 raise ConfigError(f"{exc} (TREMORLAB_FES_{exc.ceiling.upper()})") from None
             raise

@@ -20,6 +20,7 @@ __all__ = [
     "TRIAL_FIELDS",
     "create_session",
     "create_trial",
+    "discard_unstarted_session",
     "get_session",
     "get_trial",
     "list_sessions",
@@ -110,6 +111,23 @@ def create_session(
     )
     db.commit()
     return session
+
+
+def discard_unstarted_session(
+    db: Session, *, actor: User | None, session: ClinicalSession, reason: str
+) -> None:
+    """Remove a live session's row whose start failed (it holds nothing yet), audited with why:
+    the trail then reads "create, delete" for that id, not a session that never ended."""
+    audit.record(
+        db,
+        actor=actor,
+        action="delete",
+        entity="session",
+        entity_id=session.id,
+        detail={"patient_id": session.patient_id, "reason": reason[:300]},
+    )
+    db.delete(session)
+    db.commit()
 
 
 def get_session(db: Session, session_id: int) -> ClinicalSession:
