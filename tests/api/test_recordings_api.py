@@ -226,3 +226,37 @@ def test_assign_and_delete_a_recording(client: TestClient, clinician: Actor, sto
     assert r.status_code == 200 and r.json()["deleted"]["reports"] == [report["id"]]
     assert [p for p in store.recordings_dir.rglob("*") if p.is_file()] == []
     assert list(store.reports_dir.iterdir()) == []
+
+
+def test_a_recording_holding_trials_does_not_move_to_another_session(
+    client: TestClient, clinician: Actor
+) -> None:
+    # before, the move was accepted and the trials of session 1 went on pointing at a recording
+    # of session 2 (or of another patient)
+    h = clinician.headers
+    p = client.post(f"{API}/patients", json={"code": "A"}, headers=h).json()
+    s1, s2 = (
+        client.post(f"{API}/sessions", json={"patient_id": p["id"]}, headers=h).json()
+        for _ in range(2)
+    )
+    rec = _upload(client, clinician, "w.csv", sine_csv(), session_id=s1["id"]).json()
+    trial = client.post(
+        f"{API}/trials",
+        json={"session_id": s1["id"], "task": "rest", "recording_id": rec["id"], "start_s": 1.0},
+        headers=h,
+    )
+    assert trial.status_code == 201, trial.text
+    r = client.patch(f"{API}/recordings/{rec['id']}", json={"session_id": s2["id"]}, headers=h)
+    assert r.status_code == 409
+    assert r.json()["detail"] == (
+        f"recording {rec['id']} holds 1 trial(s) of session {s1['id']} (trial "
+        f"{trial.json()['id']}): delete them, or give them another recording, before it moves"
+    )
+    got = client.get(f"{API}/recordings/{rec['id']}", headers=h).json()
+    assert got["session_id"] == s1["id"]  # nothing changed
+    # its notes still change, and once the trial is gone it moves
+    r = client.patch(f"{API}/recordings/{rec['id']}", json={"notes": "ok"}, headers=h)
+    assert r.status_code == 200
+    assert client.delete(f"{API}/trials/{trial.json()['id']}", headers=h).status_code == 200
+    r = client.patch(f"{API}/recordings/{rec['id']}", json={"session_id": s2["id"]}, headers=h)
+    assert r.status_code == 200 and r.json()["session_id"] == s2["id"]

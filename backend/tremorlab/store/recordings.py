@@ -26,8 +26,8 @@ from tremorlab.recordings import Recording as SampleRecording
 from tremorlab.recordings import detect_format, marks_gaps, read_recording, write_recording
 from tremorlab.store import audit
 from tremorlab.store.enums import RecordingSource
-from tremorlab.store.errors import InvalidInputError, NotFoundError
-from tremorlab.store.models import ClinicalSession, Patient, Recording, User
+from tremorlab.store.errors import ConflictError, InvalidInputError, NotFoundError
+from tremorlab.store.models import ClinicalSession, Patient, Recording, Trial, User
 from tremorlab.store.pagination import Page, paginate
 from tremorlab.store.records import apply_changes, fetch
 from tremorlab.store.types import as_utc
@@ -321,6 +321,16 @@ def update_recording(
             changes.get("session_id", recording.session_id),
         )
         changes["patient_id"], changes["session_id"] = patient_id, session_id
+        trials = db.scalars(
+            select(Trial).where(Trial.recording_id == recording.id).order_by(Trial.id)
+        ).all()
+        others = [t for t in trials if t.session_id != session_id]
+        if others:  # they would hold another session's (or patient's) recording
+            raise ConflictError(
+                f"recording {recording.id} holds {len(others)} trial(s) of session "
+                f"{others[0].session_id} (trial {', '.join(str(t.id) for t in others[:5])}): "
+                "delete them, or give them another recording, before it moves"
+            )
     apply_changes(
         db,
         recording,

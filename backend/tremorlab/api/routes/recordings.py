@@ -209,7 +209,7 @@ def get_recording(recording_id: IdPath, db: SessionDep, _user: CurrentUser) -> R
 @router.patch(
     "/{recording_id}",
     response_model=RecordingPublic,
-    responses=error_responses(404),
+    responses=error_responses(404, 409),
     summary="Assign a recording to a patient or session, or change its notes",
 )
 def update_recording(
