@@ -245,7 +245,13 @@ def test_what_viewers_may_do(
     mine = client.get("/api/v1/tokens", headers=viewer.headers).json()["items"][0]["id"]
     theirs = client.get("/api/v1/tokens", headers=clinician.headers).json()["items"][0]["id"]
     r = client.delete(f"/api/v1/tokens/{theirs}", headers=viewer.headers)
-    assert r.status_code == 403 and "only admins" in r.json()["detail"]
+    # as for a token that does not exist (it was 403 "only admins...": another user's token ids
+    # could be told from ids that do not exist)
+    assert r.status_code == 404 and r.json()["detail"] == f"there is no API token {theirs}"
+    assert (
+        client.get("/api/v1/tokens", headers=clinician.headers).json()["items"][0]["revoked_at"]
+        is None
+    )
     assert client.delete(f"/api/v1/tokens/{mine}", headers=viewer.headers).status_code == 200
 
 

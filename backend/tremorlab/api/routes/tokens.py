@@ -15,7 +15,7 @@ from tremorlab.api.deps import (
 from tremorlab.api.errors import AUTH_ERRORS, error_responses
 from tremorlab.api.schemas import Page, TokenCreate, TokenCreated, TokenPublic
 from tremorlab.api.schemas.common import MAX_ID
-from tremorlab.store import PermissionDeniedError, Role, credentials, users
+from tremorlab.store import NotFoundError, PermissionDeniedError, Role, credentials, users
 
 __all__ = ["router"]
 
@@ -73,7 +73,8 @@ def revoke_token(
     """Revoke one of one's own tokens (admins: anyone's). Revoking twice is harmless."""
     token = credentials.get_api_token(db, token_id)
     if token.user_id != user.id and user.role != Role.admin:
-        raise PermissionDeniedError("only admins can revoke another user's token")
+        # the same answer as for no token: another user's token ids are not to be probed
+        raise NotFoundError(f"there is no API token {token_id}")
     revoked = credentials.revoke_api_token(db, actor=user, token=token)
     remembered.forget_hash(revoked.token_hash)
     return TokenPublic.model_validate(revoked)
