@@ -88,7 +88,7 @@ def test_tokens_are_shown_once_and_can_be_revoked(
     )
     assert r.status_code == 201 and r.json()["user_id"] == viewer.user.id
     r = client.delete(f"{API}/tokens/{made['id']}", headers=viewer.headers)
-    assert r.status_code == 403
+    assert r.status_code == 404  # another user's token: as though it did not exist
     r = client.delete(f"{API}/tokens/{made['id']}", headers=clinician.headers)
     assert r.status_code == 200 and r.json()["revoked_at"] is not None
     assert client.get(f"{API}/auth/me", headers=bearer).status_code == 401
