@@ -3,7 +3,7 @@
 // figures in large type; trials, recording, FES and the device's state; the e-stop, always on
 // screen and on the Esc key; the 3D arm.
 
-import { useEffect, useMemo, useRef, useState } from "preact/hooks";
+import { useCallback, useEffect, useMemo, useRef, useState } from "preact/hooks";
 import { get } from "../api/client";
 import { type EventMessage, live, type LiveResult, type LiveStatus, streamUrl, type UpdateMessage } from "../api/live";
 import type { Patient, User } from "../api/types";
@@ -154,6 +154,13 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   const drawsRef = useRef(0);
 
   const s = status ?? first.data ?? null;
+  // A status the server has just given (an answer to a control, the e-stop, a new stream's
+  // hello) is newer than the last update's: it wins until the next update arrives. Without
+  // this, a stream that stopped delivering kept the bar at "stimulation armed" after an e-stop.
+  const applyStatus = useCallback((next: LiveStatus) => {
+    setStatus(next);
+    setLive(null);
+  }, []);
   const patient = useLoad((signal) => (s?.patient_id ? get<Patient>(`patients/${s.patient_id}`, signal) : Promise.resolve(undefined)), [s?.patient_id]);
 
   useEffect(() => {
@@ -172,9 +179,9 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
         if (!r.sessions.includes(id)) return;
         const failed = r.failed.find((f) => f.session === id);
         setEstopNotice(failed ? `E-stop FAILED: ${failed.message}` : `E-stop sent at ${new Date(r.at).toLocaleTimeString()}.`);
-        live.status(id).then(setStatus, () => undefined);
+        live.status(id).then(applyStatus, () => undefined);
       }),
-    [id],
+    [id, applyStatus],
   );
 
   // Trial markers from the status. Trials are timed in the recording (s from its first
@@ -200,7 +207,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
     const stream = new LiveStream(streamUrl(id), {
       state: (state, detail) => setConn({ state, detail }),
       hello: (msg) => {
-        setStatus(msg.status);
+        applyStatus(msg.status);
         const unit = msg.status.channel?.unit ?? null;
         const d = dataRef.current;
         const capacity = LiveData.capacityFor(BUFFER_S, msg.fs_hz, msg.update_hz);
@@ -233,7 +240,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
       },
       event: (msg) => {
         setEvents((e) => [msg, ...e].slice(0, 50));
-        if (msg.kind !== "source_lost" && msg.kind !== "source_resumed") live.status(id).then(setStatus, () => undefined);
+        if (msg.kind !== "source_lost" && msg.kind !== "source_resumed") live.status(id).then(applyStatus, () => undefined);
         markersRef.current = [...markersRef.current, ...(msg.kind === "estop" || msg.kind === "stimulation_stopped" ? [{ t_s: msg.t_s, label: msg.kind === "estop" ? "e-stop" : "stim. stopped", kind: "event" as const }] : [])];
       },
     });
@@ -311,14 +318,13 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
       <RecordPanel
         status={s}
         writer={writer}
-        onStatus={setStatus}
+        onStatus={applyStatus}
         onResult={(r) => {
           setResult(r);
-          setStatus(r);
-          setLive(null);
+          applyStatus(r);
         }}
       />
-      <FesPanel status={s} writer={writer} onStatus={setStatus} />
+      <FesPanel status={s} writer={writer} onStatus={applyStatus} />
     </>
   );
   return (
@@ -431,7 +437,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
           </div>
           <aside>
             {narrow ? null : controls}
-            <TrialPanel status={s} writer={writer} onStatus={setStatus} />
+            <TrialPanel status={s} writer={writer} onStatus={applyStatus} />
             <CountersPanel
               counters={counters ?? s.counters}
               display={{ fps: fps.fps(), p95: latency.p95(), missed: streamRef.current?.stats.missed ?? 0, reconnects: streamRef.current?.stats.reconnects ?? 0 }}

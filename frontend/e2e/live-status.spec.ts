@@ -1,0 +1,53 @@
+// What the live page says about stimulation while its stream is down: the server's answer to
+// the e-stop (and any other REST status) must win over the last update the stream delivered.
+
+import { expect, test } from "@playwright/test";
+import { api, signIn } from "./helpers";
+
+test("an e-stop while the stream reconnects: the bar says e-stopped, not armed", async ({ page }) => {
+  // The stream goes through the real server until `cut`; then the page's socket is closed
+  // abnormally and its reconnection is answered by a socket that never says anything.
+  let cut = false;
+  let pageSide: { close: (o?: { code?: number; reason?: string }) => Promise<void> } | null = null;
+  await page.routeWebSocket(/\/api\/v1\/live\/\d+\/stream$/, (ws) => {
+    if (cut) return; // open, silent: the stream stays "reconnecting"
+    pageSide = ws;
+    const server = ws.connectToServer();
+    server.onMessage((m) => {
+      if (!cut) ws.send(m);
+    });
+  });
+  await signIn(page);
+  const patient = await api<{ id: number }>(page, "POST", "patients", { code: "STALE-0001" });
+  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
+    patient_id: patient.id,
+    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
+    channel: null,
+    task: "postural",
+    side: "right",
+    fes: { current_ma: [20, 20], pw_min_us: [100, 100], pw_max_us: [300, 300], frequency_hz: 30 },
+    notes: "",
+  });
+  const id = started.session_id;
+  try {
+    await page.goto(`/#/live/${id}`);
+    const bar = page.getByRole("region", { name: "Live session status and emergency stop" });
+    await expect(bar.getByText(/^stimulation /i)).toHaveText("stimulation disarmed");
+    await expect
+      .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
+      .toBe(true);
+    expect((await api<{ fes: { state: string } }>(page, "POST", `live/sessions/${id}/fes/enable`, {})).fes.state).toBe("armed");
+    await expect(bar.getByText(/^stimulation /i)).toHaveText("stimulation armed"); // from the stream's updates
+
+    cut = true;
+    await pageSide!.close({ code: 1011, reason: "test: connection lost" });
+    await expect(page.getByText("Connection lost: reconnecting…")).toBeVisible();
+
+    await bar.getByTestId("estop").click();
+    await expect(page.getByTestId("fes-state")).toHaveText("e-stopped"); // the server's answer arrived
+    await expect(bar.getByText(/^stimulation /i)).toHaveText("stimulation e-stopped");
+    await expect(page.getByTestId("stimulation-stopped")).toBeVisible();
+  } finally {
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});
