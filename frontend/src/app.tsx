@@ -22,7 +22,8 @@ import { href, navigate, type Route, useRoute } from "./router";
 
 const RUNNING = new Set(["previewing", "recording", "stopping"]);
 
-/** The running live sessions, polled every few seconds (none when the server has no live API). */
+/** The running live sessions, polled every few seconds (none when the server has no live API;
+ * after a failed poll, the ones last seen). */
 function useRunningSessions(enabled: boolean): LiveStatus[] {
   const [running, setRunning] = useState<LiveStatus[]>([]);
   useEffect(() => {
@@ -34,7 +35,8 @@ function useRunningSessions(enabled: boolean): LiveStatus[] {
         const all = await live.list();
         if (!stopped) setRunning(all.filter((s) => RUNNING.has(s.state)));
       } catch {
-        if (!stopped) setRunning([]);
+        // Keep the sessions last seen running: a failed poll (the database unavailable, a
+        // network blip) says nothing about them, and their e-stop may well still work.
       }
       if (!stopped) timer = setTimeout(poll, 3000);
     };

@@ -1,0 +1,48 @@
+// The e-stop strip on the other pages while a live session runs: a poll of the running
+// sessions that fails (the database unavailable: 503, which an e-stop does not need) must not
+// take the strip, or the Esc key, away.
+
+import { expect, test } from "@playwright/test";
+import { api, signIn } from "./helpers";
+
+test("a failed poll of the running sessions keeps the e-stop strip and the Esc key", async ({ page }) => {
+  await signIn(page);
+  const patient = await api<{ id: number }>(page, "POST", "patients", { code: "STRIP-0001" });
+  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
+    patient_id: patient.id,
+    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
+    channel: null,
+    task: "postural",
+    side: "right",
+    fes: null,
+    notes: "",
+  });
+  const id = started.session_id;
+  try {
+    await page.goto("/#/patients");
+    const strip = page.getByRole("region", { name: "Running live sessions and emergency stop" });
+    await expect(strip.getByRole("link", { name: `session ${id}` })).toBeVisible();
+
+    const isList = (url: string | URL) => new URL(url).pathname === "/api/v1/live/sessions";
+    await page.route(isList, (route) =>
+      route.fulfill({
+        status: 503,
+        contentType: "application/json",
+        headers: { "Retry-After": "5" },
+        body: JSON.stringify({ detail: "the database is unavailable for the moment: try again in a few seconds" }),
+      }),
+    );
+    // Two failed polls: the first one's answer has been handled once the second is sent.
+    await page.waitForResponse((r) => isList(r.url()) && r.status() === 503, { timeout: 10_000 });
+    await page.waitForRequest((r) => isList(r.url()), { timeout: 10_000 });
+
+    await expect(strip.getByTestId("estop")).toBeVisible();
+    const sent = page.waitForRequest((r) => r.method() === "POST" && r.url().endsWith(`/live/sessions/${id}/estop`), { timeout: 5_000 });
+    await page.getByLabel("Search by code").focus();
+    await page.keyboard.press("Escape");
+    await sent;
+  } finally {
+    await page.unrouteAll();
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});
