@@ -51,3 +51,33 @@ test("an e-stop while the stream reconnects: the bar says e-stopped, not armed",
     await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("the live page has its e-stop while its first status is still loading", async ({ page }) => {
+  await signIn(page);
+  const patient = await api<{ id: number }>(page, "POST", "patients", { code: "SLOW-0001" });
+  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
+    patient_id: patient.id,
+    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
+    channel: null,
+    task: "postural",
+    side: "right",
+    fes: null,
+    notes: "",
+  });
+  const id = started.session_id;
+  try {
+    // A busy server: the session's status and its stream do not answer yet.
+    await page.route((url) => url.pathname === `/api/v1/live/sessions/${id}`, () => undefined);
+    await page.routeWebSocket(/\/api\/v1\/live\/\d+\/stream$/, () => undefined);
+    await page.goto(`/#/live/${id}`);
+    await expect(page.getByText("Connecting to the live session…")).toBeVisible();
+    const estop = page.getByTestId("estop");
+    await expect(estop).toBeVisible();
+    const answered = page.waitForResponse((r) => r.request().method() === "POST" && new URL(r.url()).pathname === `/api/v1/live/sessions/${id}/estop`);
+    await estop.click();
+    expect((await answered).status()).toBe(200);
+  } finally {
+    await page.unrouteAll({ behavior: "ignoreErrors" });
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});

@@ -4,7 +4,7 @@
 // screen and on the Esc key; the 3D arm.
 
 import { useCallback, useEffect, useMemo, useRef, useState } from "preact/hooks";
-import { get } from "../api/client";
+import { ApiError, get } from "../api/client";
 import { type EventMessage, live, type LiveResult, type LiveStatus, streamUrl, type UpdateMessage } from "../api/live";
 import type { Patient, User } from "../api/types";
 import { colour } from "../charts/palette";
@@ -286,21 +286,38 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
     };
   }, [id]);
 
+  // Until the first status arrives (a busy server) or when it could not be read (other than
+  // "no such live session"), the session may be running: its e-stop stays on screen.
+  const waitingBar = (
+    <div class="live-bar" role="region" aria-label="Live session status and emergency stop">
+      <div class="inner">
+        <span class="title">Live session {id}</span>
+        <span style={{ flex: 1 }} />
+        <EstopButton sessions={[id]} large />
+      </div>
+    </div>
+  );
   if (first.error && !status) {
     return (
-      <main id="main">
-        <ErrorBox error={first.error} />
-        <p>
-          <a href={href({ page: "session", id })}>Open the stored session {id}</a>.
-        </p>
-      </main>
+      <>
+        {first.error instanceof ApiError && first.error.status === 404 ? null : waitingBar}
+        <main id="main">
+          <ErrorBox error={first.error} />
+          <p>
+            <a href={href({ page: "session", id })}>Open the stored session {id}</a>.
+          </p>
+        </main>
+      </>
     );
   }
   if (!s) {
     return (
-      <main id="main">
-        <Loading what="Connecting to the live session" />
-      </main>
+      <>
+        {waitingBar}
+        <main id="main">
+          <Loading what="Connecting to the live session" />
+        </main>
+      </>
     );
   }
   const data = dataRef.current;
