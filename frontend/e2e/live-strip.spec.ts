@@ -46,3 +46,34 @@ test("a failed poll of the running sessions keeps the e-stop strip and the Esc k
     await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("a narrow window and the longest patient code: the page does not scroll sideways, the e-stop stays on screen", async ({ page }) => {
+  await page.setViewportSize({ width: 360, height: 740 });
+  await signIn(page);
+  const code = `${"L".repeat(32)}${"0".repeat(32)}`; // 64 characters, the most a code may have
+  const patient = await api<{ id: number }>(page, "POST", "patients", { code });
+  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
+    patient_id: patient.id,
+    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
+    channel: null,
+    task: "postural",
+    side: "right",
+    fes: null,
+    notes: "",
+  });
+  const id = started.session_id;
+  try {
+    for (const url of [`/#/patients/${patient.id}`, `/#/live/${id}?arm=0`]) {
+      await page.goto(url);
+      await expect(page.getByText(code).first()).toBeVisible(); // the code is on the page
+      const widths = await page.evaluate(() => ({ page: document.documentElement.scrollWidth, window: window.innerWidth }));
+      expect(widths.page, `${url} is wider than the window`).toBeLessThanOrEqual(widths.window);
+      await page.evaluate(() => window.scrollTo(10_000, 0));
+      const box = (await page.getByTestId("estop").boundingBox())!;
+      expect(box.x, `${url}: the e-stop is off the screen's left edge`).toBeGreaterThanOrEqual(0);
+      expect(box.x + box.width, `${url}: the e-stop is off the screen's right edge`).toBeLessThanOrEqual(widths.window);
+    }
+  } finally {
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});
