@@ -3,10 +3,12 @@
 import argparse
 import contextlib
 import ctypes
+import errno
 import logging
 import os
 import secrets
 import signal
+import socket
 import sys
 import threading
 from pathlib import Path
@@ -26,6 +28,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DEMO_PATIENT",
     "DEMO_USERNAME",
+    "cannot_listen",
     "ensure_demo_clinician",
     "limit_malloc_arenas",
     "register",
@@ -114,6 +117,10 @@ def run_serve(args: argparse.Namespace) -> int:
     held = hold_data_dir(settings.data_dir)
     if held is not None:
         print(f"tremorlab: {held}", file=sys.stderr)
+        return 2
+    unavailable = cannot_listen(args.host, args.port)
+    if unavailable is not None:  # before the database is opened and the app started
+        print(f"tremorlab: {unavailable}", file=sys.stderr)
         return 2
     from tremorlab.errors import TremorLabError
     from tremorlab.store import open_store
@@ -273,6 +280,33 @@ def _release_workers_on_sigterm() -> None:
         signal.raise_signal(signum)
 
     signal.signal(signal.SIGTERM, on_sigterm)
+
+
+def cannot_listen(host: str, port: int) -> str | None:
+    """Why the server could not listen on ``host:port`` (the port in use, an address not of
+    this machine, a name that does not resolve), in one sentence; None if it can.
+
+    Binds and closes a socket for every address ``host`` resolves to, as asyncio's
+    ``create_server`` (uvicorn's) will (``SO_REUSEADDR``; IPv6 only on IPv6 sockets).
+    Otherwise the refusal would come from uvicorn after the database was migrated and the app
+    started, as log lines among its start and shutdown ones, and exit code 3.
+    """
+    where = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+    try:
+        infos = socket.getaddrinfo(
+            host or None, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
+        )
+        for family, kind, proto, _name, address in infos:
+            with socket.socket(family, kind, proto) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                if family == socket.AF_INET6:
+                    probe.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 1)
+                probe.bind(address)
+    except OSError as err:
+        if err.errno == errno.EADDRINUSE:
+            return f"cannot listen on {where}: the port is in use (give --port another one)"
+        return f"cannot listen on {where}: {err.strerror or err}"
+    return None
 
 
 _HELD: list[Any] = []  # the data directory's lock, held for the process's life

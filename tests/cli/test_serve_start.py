@@ -1,0 +1,49 @@
+"""``tremorlab serve`` refusing to start: one line on stderr, exit code 2, nothing touched."""
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+
+def _serve(data_dir: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"}
+    env["TREMORLAB_DATA_DIR"] = str(data_dir)
+    env["TREMORLAB_VISER_ENABLED"] = "false"
+    return subprocess.run(
+        [sys.executable, "-m", "tremorlab", "serve", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_a_port_in_use_is_one_line_before_the_database_is_touched(tmp_path: Path) -> None:
+    # Before, the server opened and migrated the database, started its app (crash recovery,
+    # the report workers, the stop listener), then uvicorn logged the bind error among its
+    # start and shutdown lines and the command exited 3.
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = _serve(tmp_path / "data", "--port", str(port))
+    assert out.returncode == 2, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert line.startswith("tremorlab: ") and f"127.0.0.1:{port}" in line
+    assert "in use" in line
+    assert not (tmp_path / "data" / "tremorlab.db").exists()
+
+
+def test_an_address_not_of_this_machine_is_one_line(tmp_path: Path) -> None:
+    host = "192.0.2.1"  # TEST-NET-1: never an address of this machine
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = _serve(tmp_path / "data", "--host", host, "--port", str(port))
+    assert out.returncode == 2, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert line.startswith("tremorlab: cannot listen on ") and host in line
+    assert not (tmp_path / "data" / "tremorlab.db").exists()
