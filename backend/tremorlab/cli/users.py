@@ -35,8 +35,14 @@ def read_password(from_stdin: bool) -> str:
         return line.rstrip("\r\n")
     if not sys.stdin.isatty():
         raise TremorLabError("give --password-stdin to read the password from a pipe")
-    first = getpass.getpass("Password: ")
-    if getpass.getpass("Again: ") != first:
+    try:
+        first = getpass.getpass("Password: ")
+        again = getpass.getpass("Again: ")
+    except EOFError:  # Ctrl-D at the prompt
+        if sys.stderr.isatty():
+            print(file=sys.stderr)  # end the prompt's line
+        raise TremorLabError("no password given (end of input at the prompt)") from None
+    if again != first:
         raise TremorLabError("the two passwords differ")
     return first
 
