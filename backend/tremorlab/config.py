@@ -6,6 +6,9 @@ Per-analysis parameters (window length, bands) are not settings: they travel wit
 (:class:`tremorlab.reports.ReportParams`).
 """
 
+import difflib
+import os
+from collections.abc import Mapping
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal, Self
@@ -15,7 +18,13 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from tremorlab.errors import ConfigError
 
-__all__ = ["DEVELOPMENT_SECRET", "Settings", "get_settings", "load_settings"]
+__all__ = [
+    "DEVELOPMENT_SECRET",
+    "Settings",
+    "get_settings",
+    "load_settings",
+    "misspelt_setting",
+]
 
 MIB = 1024 * 1024
 DEVELOPMENT_SECRET = "tremorlab-development-secret-do-not-use-in-production"
@@ -304,8 +313,38 @@ class Settings(BaseSettings):
         return self.environment == "production"
 
 
+_PREFIX = "TREMORLAB_"
+
+
+def misspelt_setting(environ: Mapping[str, str]) -> str | None:
+    """Why a variable of ``environ`` looks like a misspelt setting (``TREMORLAB_DATABSE_URL``),
+    in one sentence naming the one meant; None if none does.
+
+    pydantic-settings ignores a ``TREMORLAB_`` name that is no field, so a typo would leave a
+    site's FES ceiling unset or put the server on a new SQLite database instead of PostgreSQL
+    without a word. Only a name close to a setting's is refused: other ``TREMORLAB_`` variables
+    (the test harness's ``TREMORLAB_TEST_POSTGRES_URL``, ``TREMORLAB_BIN``) are not settings.
+    """
+    known = sorted(name.upper() for name in Settings.model_fields)
+    for variable in sorted(environ):
+        name = variable.upper().removeprefix(_PREFIX)
+        if not variable.upper().startswith(_PREFIX) or name in known:
+            continue
+        close = difflib.get_close_matches(name, known, n=1, cutoff=0.8)
+        if close:
+            return (
+                f"{variable}: not a setting; did you mean {_PREFIX}{close[0]}? "
+                "(a misspelt setting would be ignored)"
+            )
+    return None
+
+
 def load_settings(**overrides: object) -> Settings:
-    """Settings from the environment (and ``overrides``), refusals as one :class:`ConfigError`."""
+    """Settings from the environment (and ``overrides``), refusals as one :class:`ConfigError`
+    (a misspelt ``TREMORLAB_`` variable too: :func:`misspelt_setting`)."""
+    misspelt = misspelt_setting(os.environ)
+    if misspelt is not None:
+        raise ConfigError(misspelt)
     try:
         return Settings(**overrides)  # type: ignore[arg-type]
     except ValidationError as err:

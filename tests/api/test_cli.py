@@ -177,3 +177,18 @@ def test_serve_demo_runs_a_real_server(tmp_path: Path) -> None:
     )
     renewed = again.stdout.strip()
     assert renewed and renewed != match.group(1)
+
+
+def test_a_misspelt_setting_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], data_dir: Path
+) -> None:
+    # before: the misspelt URL was ignored and the command ran on a new SQLite database
+    monkeypatch.setenv("TREMORLAB_DATABSE_URL", "postgresql://clinic@db.example:5432/tl")
+    get_settings.cache_clear()
+    assert _run(["users", "list"], monkeypatch) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        "tremorlab: TREMORLAB_DATABSE_URL: not a setting; did you mean TREMORLAB_DATABASE_URL? "
+        "(a misspelt setting would be ignored)\n"
+    )
+    assert not data_dir.exists()

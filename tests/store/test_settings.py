@@ -62,3 +62,29 @@ def test_the_sites_frequency_ceiling_is_a_positive_number_of_hz() -> None:
     assert load_settings().fes_max_frequency_hz is None
     with pytest.raises(ConfigError, match="^TREMORLAB_FES_MAX_FREQUENCY_HZ: Input should be"):
         load_settings(fes_max_frequency_hz=0)
+
+
+@pytest.mark.parametrize(
+    ("given", "meant"),
+    [
+        ("TREMORLAB_FES_MAX_CURENT_MA", "TREMORLAB_FES_MAX_CURRENT_MA"),
+        ("TREMORLAB_DATABSE_URL", "TREMORLAB_DATABASE_URL"),
+        ("tremorlab_session_secrets", "TREMORLAB_SESSION_SECRET"),
+    ],
+)
+def test_a_misspelt_setting_is_refused_naming_the_one_meant(
+    monkeypatch: pytest.MonkeyPatch, given: str, meant: str
+) -> None:
+    # before, it was ignored without a word: a site's current ceiling left unset, the
+    # PostgreSQL database replaced by a new SQLite file in the data directory
+    monkeypatch.setenv(given, "40")
+    with pytest.raises(ConfigError, match=f"^{given}: not a setting; did you mean {meant}\\?"):
+        load_settings()
+
+
+def test_the_test_harness_variables_are_not_taken_for_misspelt_settings(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    for name in ("TREMORLAB_TEST_POSTGRES_URL", "TREMORLAB_BIN", "TREMORLAB_ATHERIS_RUNS"):
+        monkeypatch.setenv(name, "x")
+    assert load_settings().database_url is None
