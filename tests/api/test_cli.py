@@ -192,3 +192,59 @@ def test_a_misspelt_setting_is_one_line(
         "(a misspelt setting would be ignored)\n"
     )
     assert not data_dir.exists()
+
+
+def _one_line_refusal(env: dict[str, str], command: list[str]) -> str:
+    out = subprocess.run(
+        [sys.executable, "-m", "tremorlab", *command],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert out.returncode == 2, (command, out.stderr)
+    [line] = out.stderr.strip().splitlines()
+    return line
+
+
+@pytest.mark.parametrize(
+    ("url", "said"),
+    [
+        # before: a ValueError traceback from SQLAlchemy's URL parser, exit code 1
+        (
+            "postgresql://clinic:s3cret@[::1:5432/tl",
+            "tremorlab: TREMORLAB_DATABASE_URL is not a database URL: ",
+        ),
+        # before: psycopg's ProgrammingError as a traceback of some 120 lines, exit code 1
+        (
+            "postgresql://clinic:s3cret@127.0.0.1:5432/tl?sslmod=require",
+            "tremorlab: cannot reach the database postgresql+psycopg://clinic:***@127.0.0.1:5432/"
+            'tl?sslmod=require: invalid connection option "sslmod"',
+        ),
+    ],
+)
+def test_a_malformed_database_url_is_one_line(tmp_path: Path, url: str, said: str) -> None:
+    env = {**os.environ, "TREMORLAB_DATA_DIR": str(tmp_path / "data")}
+    env["TREMORLAB_DATABASE_URL"] = url
+    for command in (["users", "list"], ["serve", "--port", str(_free_port())]):
+        line = _one_line_refusal(env, command)
+        assert line.startswith(said), (command, line)
+        assert "s3cret" not in line
+
+
+def test_a_search_path_naming_no_schema_is_one_line_for_the_other_commands(
+    tmp_path: Path,
+) -> None:
+    # serve said so already; before, users and tokens printed a traceback of the migration's
+    # "no schema has been selected to create in" and exited 1
+    from tests.store.dbfixtures import POSTGRES_ENV, _with_search_path, postgres_url
+
+    url = postgres_url()
+    if url is None:
+        pytest.skip(f"{POSTGRES_ENV} is not set: PostgreSQL tests skipped")
+    env = {**os.environ, "TREMORLAB_DATA_DIR": str(tmp_path / "data")}
+    env["TREMORLAB_DATABASE_URL"] = _with_search_path(url, "tl_no_such_schema")
+    for command in (["users", "list"], ["tokens", "list"]):
+        line = _one_line_refusal(env, command)
+        assert line.endswith("has no schema to use: the search_path names none that exists"), line

@@ -49,9 +49,16 @@ def make_engine(url: str) -> Engine:
     Raises
     ------
     ConfigError
-        An unsupported database or a SQLite file whose directory cannot be created.
+        A URL that does not parse, an unsupported database or a SQLite file whose directory
+        cannot be created.
     """
-    parsed = make_url(url)
+    try:
+        parsed = make_url(url)
+    except (ValueError, sqlalchemy.exc.ArgumentError):  # their text would quote the password
+        raise ConfigError(
+            "TREMORLAB_DATABASE_URL is not a database URL: expected "
+            "postgresql://user:password@host:5432/db or sqlite:////path/to/file.db"
+        ) from None
     if parsed.get_backend_name() == "sqlite":
         if parsed.database and parsed.database != ":memory:":
             try:
@@ -209,10 +216,7 @@ class ServerLock:
             schema, backend_pid, backend_start, got = conn.execute(text(_TAKE), key).one()
             schema = self.schema or schema
             if schema is None:  # no lock taken (its key would be NULL): the migrations would fail
-                raise ConfigError(
-                    f"the database {self.engine.url.render_as_string(hide_password=True)} has "
-                    "no schema to use: the search_path names none that exists"
-                )
+                raise ConfigError(_no_schema_sentence(self.engine))
             if got:
                 conn.commit()  # the lock is the connection's, not the transaction's
                 self._conn, self.schema = conn, schema
@@ -365,6 +369,16 @@ def _discard(conn: Connection) -> None:
         conn.close()
 
 
+_INVALID_SCHEMA_NAME = "3F000"  # PostgreSQL's SQLSTATE: "no schema has been selected"
+
+
+def _no_schema_sentence(engine: Engine) -> str:
+    return (
+        f"the database {engine.url.render_as_string(hide_password=True)} has no schema to "
+        "use: the search_path names none that exists"
+    )
+
+
 def _first_line(err: sqlalchemy.exc.DBAPIError) -> str:
     return str(err.orig or err).strip().splitlines()[0]
 
@@ -421,9 +435,17 @@ def open_store(
                 held_file = _hold_sqlite_file(engine)
             if migrate:
                 upgrade(engine)
-        except sqlalchemy.exc.OperationalError as err:  # unreachable, refused, no such database
+        except sqlalchemy.exc.DBAPIError as err:
             where = engine.url.render_as_string(hide_password=True)
-            raise ConfigError(f"cannot reach the database {where}: {_first_line(err)}") from None
+            if getattr(err.orig, "sqlstate", None) == _INVALID_SCHEMA_NAME:  # the migrations'
+                raise ConfigError(_no_schema_sentence(engine)) from None
+            # unreachable, refused, no such database; an option libpq does not know (raised
+            # as a ProgrammingError at connect, so no statement)
+            if isinstance(err, sqlalchemy.exc.OperationalError) or err.statement is None:
+                raise ConfigError(
+                    f"cannot reach the database {where}: {_first_line(err)}"
+                ) from None
+            raise
         yield store
     finally:
         if lock is not None:
