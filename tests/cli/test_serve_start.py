@@ -7,16 +7,20 @@ import sys
 from pathlib import Path
 
 
-def _serve(data_dir: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"}
-    env["TREMORLAB_DATA_DIR"] = str(data_dir)
-    env["TREMORLAB_VISER_ENABLED"] = "false"
+def _serve(
+    data_dir: Path, *args: str, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    """``tremorlab serve ARGS``, which must end by itself (a refusal) within a minute."""
+    environ = {k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"}
+    environ["TREMORLAB_DATA_DIR"] = str(data_dir)
+    environ["TREMORLAB_VISER_ENABLED"] = "false"
+    environ.update(env or {})
     return subprocess.run(
         [sys.executable, "-m", "tremorlab", "serve", *args],
-        env=env,
+        env=environ,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=60,
         check=False,
     )
 
@@ -46,4 +50,24 @@ def test_an_address_not_of_this_machine_is_one_line(tmp_path: Path) -> None:
     assert out.returncode == 2, out.stderr
     (line,) = out.stderr.strip().splitlines()
     assert line.startswith("tremorlab: cannot listen on ") and host in line
+    assert not (tmp_path / "data" / "tremorlab.db").exists()
+
+
+def test_a_dashboard_directory_without_the_built_dashboard_is_one_line(tmp_path: Path) -> None:
+    # Before, the server started and answered / with a page saying to run `make run` (no
+    # help in an installed package or an image), and nothing on the terminal said so.
+    empty = tmp_path / "dist"
+    empty.mkdir()
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = _serve(
+        tmp_path / "data", "--port", str(port), env={"TREMORLAB_DASHBOARD_DIR": str(empty)}
+    )
+    assert out.returncode == 2, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert line == (
+        f"tremorlab: TREMORLAB_DASHBOARD_DIR: {empty} holds no built dashboard (index.html); "
+        "build it (cd frontend && npm ci && npm run build) or unset the setting"
+    )
     assert not (tmp_path / "data" / "tremorlab.db").exists()

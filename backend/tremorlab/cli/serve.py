@@ -118,6 +118,15 @@ def run_serve(args: argparse.Namespace) -> int:
     if held is not None:
         print(f"tremorlab: {held}", file=sys.stderr)
         return 2
+    built = (settings.dashboard_dir / "index.html").is_file()
+    if not built and "dashboard_dir" in settings.model_fields_set:  # a path given, and wrong
+        print(
+            f"tremorlab: TREMORLAB_DASHBOARD_DIR: {settings.dashboard_dir} holds no built "
+            "dashboard (index.html); build it (cd frontend && npm ci && npm run build) or "
+            "unset the setting",
+            file=sys.stderr,
+        )
+        return 2
     unavailable = cannot_listen(args.host, args.port)
     if unavailable is not None:  # before the database is opened and the app started
         print(f"tremorlab: {unavailable}", file=sys.stderr)
@@ -152,6 +161,14 @@ def _serve(args: argparse.Namespace, settings: "Settings", store: "Store") -> in
         f"{settings.data_dir.resolve()})",
         flush=True,
     )
+    if not (settings.dashboard_dir / "index.html").is_file():  # the default, not built
+        print(
+            f"tremorlab: the dashboard is not built ({settings.dashboard_dir} has no "
+            "index.html): / says so and the API works; build it with make run, or "
+            "cd frontend && npm ci && npm run build",
+            file=sys.stderr,
+            flush=True,
+        )
     if settings.stop_listener_port is None:  # the stop listener beside the main port
         settings = settings.model_copy(
             update={"stop_listener_port": args.port + 1 if args.port < 65535 else 0}
