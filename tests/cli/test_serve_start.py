@@ -6,6 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from tremorlab.cli import main
+
 
 def _serve(
     data_dir: Path, *args: str, env: dict[str, str] | None = None
@@ -71,3 +75,14 @@ def test_a_dashboard_directory_without_the_built_dashboard_is_one_line(tmp_path:
         "build it (cd frontend && npm ci && npm run build) or unset the setting"
     )
     assert not (tmp_path / "data" / "tremorlab.db").exists()
+
+
+def test_the_help_says_demo_gives_a_new_password_at_every_start(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # before: "create the demo clinician 'demo' if absent and print its password once",
+    # while an existing 'demo' gets a new password at every --demo start (docs/api.md)
+    with pytest.raises(SystemExit):
+        main(["serve", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "a new password at every start" in text

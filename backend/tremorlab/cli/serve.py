@@ -53,7 +53,9 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--demo",
         action="store_true",
-        help=f"create the demo clinician '{DEMO_USERNAME}' if absent and print its password once",
+        help=f"create the demo clinician '{DEMO_USERNAME}' and patient {DEMO_PATIENT} if absent, "
+        "give the clinician a new password at every start and print it (never on a server "
+        "with real patients)",
     )
     p.set_defaults(handler=run_serve)
 
