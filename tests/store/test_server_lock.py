@@ -5,7 +5,7 @@ import time
 from pathlib import Path
 
 import pytest
-from sqlalchemy import create_engine, text
+from sqlalchemy import create_engine, event, text
 
 from tests.server import free_port
 from tests.store.dbfixtures import (  # noqa: F401  (a fixture)
@@ -85,3 +85,31 @@ def test_its_own_old_backend_still_holding_the_lock_is_ended_not_taken_for_anoth
             assert lock.retakes == 1
         finally:
             stale.invalidate()
+
+
+def test_a_holder_gone_between_the_take_and_the_holders_query_leaves_the_lock_to_take(
+    postgres_schema_url: str,  # noqa: F811  (the fixture)
+) -> None:
+    # The lock was held when the take tried it, and its holder ended before the query that
+    # names the holder (an old backend being ended, as in the test above): no holder was found,
+    # and the take raised "another TremorLab server is running" for a lock that was free.
+    first = ServerLock(make_engine(postgres_schema_url))
+    second = ServerLock(make_engine(postgres_schema_url))
+    try:
+        first.take()
+        holder_conn = first._conn
+        assert holder_conn is not None
+        released = []
+
+        def release_first(_conn, _cursor, statement, *_args) -> None:  # type: ignore[no-untyped-def]
+            if "FROM pg_locks l LEFT JOIN" in statement and not released:
+                released.append(True)
+                holder_conn.execute(text("SELECT pg_advisory_unlock_all()"))  # it lets go
+
+        event.listen(second.engine, "before_cursor_execute", release_first)
+        second.take()  # found held, then free: taken
+        assert released and second.check() is True
+    finally:
+        for lock in (first, second):
+            lock.release()
+            lock.engine.dispose()

@@ -213,16 +213,22 @@ class ServerLock:
         conn = self.engine.connect()
         try:
             key = {"k": _SERVER_LOCK_KEY, "schema": self.schema or None}
-            schema, backend_pid, backend_start, got = conn.execute(text(_TAKE), key).one()
-            schema = self.schema or schema
-            if schema is None:  # no lock taken (its key would be NULL): the migrations would fail
-                raise ConfigError(_no_schema_sentence(self.engine))
-            if got:
-                conn.commit()  # the lock is the connection's, not the transaction's
-                self._conn, self.schema = conn, schema
-                self._backend = (int(backend_pid), backend_start)
-                return
-            holder = conn.execute(text(_HOLDER), {**key, "schema": schema}).first()
+            # twice at most: a holder that ends between the two queries (an old backend being
+            # ended, check()) leaves no holder to name, and the lock free to take
+            for _attempt in range(2):
+                schema, backend_pid, backend_start, got = conn.execute(text(_TAKE), key).one()
+                schema = self.schema or schema
+                if schema is None:  # no lock taken (its key would be NULL): migrations would fail
+                    raise ConfigError(_no_schema_sentence(self.engine))
+                if got:
+                    conn.commit()  # the lock is the connection's, not the transaction's
+                    self._conn, self.schema = conn, schema
+                    self._backend = (int(backend_pid), backend_start)
+                    return
+                holder = conn.execute(text(_HOLDER), {**key, "schema": schema}).first()
+                if holder is not None:
+                    break
+                conn.rollback()
         except BaseException:
             _discard(conn)
             raise
