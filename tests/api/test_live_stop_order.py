@@ -76,7 +76,7 @@ def test_a_stop_ends_stimulation_before_it_touches_the_database(
     alive_at_first_write: list[bool] = []
 
     def update_trial(*_args: Any, **_kwargs: Any) -> Any:  # a database that is down or locked
-        alive_at_first_write.append(session._proc.is_alive())
+        alive_at_first_write.append(session._alive())
         raise sqlalchemy.exc.OperationalError("UPDATE trials", {}, Exception("database is down"))
 
     monkeypatch.setattr(api_live.store_sessions, "update_trial", update_trial)

@@ -98,7 +98,7 @@ def test_sigint_leaves_a_session_process_to_the_servers_orderly_stop(
     ps, em = stimulating
     os.kill(ps.status()["process"]["pid"], signal.SIGINT)
     time.sleep(0.5)
-    assert ps._proc.is_alive() and em.stimulating
+    assert ps._alive() and em.stimulating
     t0 = time.monotonic()
     outcome = ps.stop()
     end = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
@@ -120,9 +120,9 @@ def test_after_sigterm_a_session_process_nobody_stops_ends_by_itself(
     # its grace (2 s here), then its own stop (recorder and journal flushed: seconds on a
     # loaded machine: CI once took over 15 s in all, with the default grace of 10 s)
     t0 = time.monotonic()
-    ps._proc.join(timeout=60.0)
+    ps._join(60.0)  # (the pipe's reader reaps it too: one reaper at a time)
     print(f"ended {time.monotonic() - t0:.1f} s after the output stopped")
-    assert not ps._proc.is_alive() and ps._proc.exitcode == 0
+    assert not ps._alive() and ps._proc.exitcode == 0
     outcome = ps.stop()  # what it left: the recording it closed, as a dead session's
     assert outcome.status["state"] == "failed" and outcome.recording_path is not None
     assert read_recording(outcome.recording_path).n_samples > 50

@@ -302,6 +302,10 @@ class ProcessSession:
         self._call_lock = threading.Lock()
         self._urgent_lock = threading.Lock()
         self._lock = threading.Lock()  # the status
+        # one thread at a time asks whether the process runs (and reaps it): multiprocessing's
+        # is_alive() and join() are no safer than waitpid, and the loser of two threads' waitpid
+        # calls gets ECHILD, reads a reaped process as running and may signal its pid
+        self._reap_lock = threading.Lock()
         self._status: dict[str, Any] = {"session_id": session_id, "state": "starting"}
         self._ended = False
 
@@ -348,7 +352,7 @@ class ProcessSession:
             self._kill()
             raise DeviceError("the live session process died while starting") from None
         if status != "ok":
-            self._proc.join(timeout=5)
+            self._join(5)
             raise _rebuild(payload)
         with self._lock:
             self._status = payload
@@ -365,7 +369,7 @@ class ProcessSession:
         itself, which closes the recording. A process that has died leaves what
         :meth:`_outcome_of_the_dead` finds.
         """
-        if not self._ended and self._proc is not None and not self._proc.is_alive():
+        if not self._ended and self._proc is not None and not self._alive():
             return self._outcome_of_the_dead()
         if not self._ended:
             # a stop, not an emergency: a process slow to answer (its stimulator slow to
@@ -375,13 +379,13 @@ class ProcessSession:
         try:
             outcome: LiveOutcome = self._call("stop")
         except DeviceError:
-            if self._proc is not None and not self._proc.is_alive():
+            if self._proc is not None and not self._alive():
                 return self._outcome_of_the_dead()  # it died meanwhile
             raise
         self._ended = True
         if self._proc is not None:
-            self._proc.join(timeout=10)
-            if self._proc.is_alive():
+            self._join(10)
+            if self._alive():
                 self._kill()
         if self._reader is not None:
             self._reader.join(timeout=5)
@@ -394,8 +398,7 @@ class ProcessSession:
         recording did), its stimulation log as its journal holds it."""
         status = self.status()
         self._ended = True
-        if self._proc is not None:
-            self._proc.join(timeout=5)
+        self._join(5)
         if self._reader is not None:
             self._reader.join(timeout=5)
         self._remove_stop_socket()
@@ -413,10 +416,29 @@ class ProcessSession:
         )
 
     def _kill(self) -> None:
-        if self._proc is not None and self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(timeout=5)
+        if self._proc is not None:
+            with self._reap_lock:
+                if self._proc.is_alive():  # not reaped: its pid is still its own
+                    self._proc.kill()
+            self._join(5)
         self._remove_stop_socket()
+
+    def _alive(self) -> bool:
+        """Whether the session process runs (any thread; reaps it once it has ended)."""
+        if self._proc is None:
+            return False
+        with self._reap_lock:
+            return bool(self._proc.is_alive())
+
+    def _join(self, timeout_s: float) -> None:
+        """Wait at most ``timeout_s`` for the process to end, and reap it if it did (any thread;
+        the wait itself holds no lock, so status() is not held up)."""
+        proc = self._proc
+        if proc is None:
+            return
+        if multiprocessing.connection.wait([proc.sentinel], timeout_s):
+            with self._reap_lock:  # ending: its sentinel closed, its exit a moment away
+                proc.join(timeout=5)
 
     def _remove_stop_socket(self) -> None:
         if self.stop_socket is not None:
@@ -472,7 +494,7 @@ class ProcessSession:
         status["counters"] = counters
         if not latency:
             status.pop("latency", None)
-        alive = self._proc is not None and self._proc.is_alive()
+        alive = self._alive()
         status["process"] = {"pid": self._proc.pid if self._proc else None, "alive": alive}
         if not alive and not self._ended and status.get("state") not in ("completed",):
             status["state"] = "failed"
@@ -561,8 +583,7 @@ class ProcessSession:
                     "t_s": 0.0,
                 }
             )
-        if self._proc is not None:  # reap it, so status() can say it died
-            self._proc.join(timeout=2)
+        self._join(2)  # reap it, so status() can say it died
 
 
 def _described(err: Exception) -> tuple[str, ...]:
