@@ -74,6 +74,23 @@ export async function api<T>(page: Page, method: string, path: string, body?: un
   return (await r.json()) as T;
 }
 
+/** A new patient with this code and a live session of the virtual patient (6 Hz tremor at
+ * 100 Hz; with ``fes``, closed-loop FES on the emulated stimulator): the session's id and the
+ * patient's. */
+export async function startVirtualSession(page: Page, code: string, fes: unknown = null): Promise<{ id: number; patientId: number }> {
+  const patient = await api<{ id: number }>(page, "POST", "patients", { code });
+  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
+    patient_id: patient.id,
+    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
+    channel: null,
+    task: "postural",
+    side: "right",
+    fes,
+    notes: "",
+  });
+  return { id: started.session_id, patientId: patient.id };
+}
+
 /** The ParaDigMa recording (TSDF) as the .zip the upload takes. */
 export function paradigmaZip(info: TestInfo): string {
   const src = resolve(here, "../../tests/data/paradigma_ppp/1.prepared_data/imu");

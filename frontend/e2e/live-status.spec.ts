@@ -2,7 +2,7 @@
 // the e-stop (and any other REST status) must win over the last update the stream delivered.
 
 import { expect, test } from "@playwright/test";
-import { api, signIn } from "./helpers";
+import { api, signIn, startVirtualSession } from "./helpers";
 
 test("an e-stop while the stream reconnects: the bar says e-stopped, not armed", async ({ page }) => {
   // The stream goes through the real server until `cut`; then the page's socket is closed
@@ -18,17 +18,7 @@ test("an e-stop while the stream reconnects: the bar says e-stopped, not armed",
     });
   });
   await signIn(page);
-  const patient = await api<{ id: number }>(page, "POST", "patients", { code: "STALE-0001" });
-  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
-    patient_id: patient.id,
-    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
-    channel: null,
-    task: "postural",
-    side: "right",
-    fes: { current_ma: [20, 20], pw_min_us: [100, 100], pw_max_us: [300, 300], frequency_hz: 30 },
-    notes: "",
-  });
-  const id = started.session_id;
+  const { id } = await startVirtualSession(page, "STALE-0001", { current_ma: [20, 20], pw_min_us: [100, 100], pw_max_us: [300, 300], frequency_hz: 30 });
   try {
     await page.goto(`/#/live/${id}`);
     const bar = page.getByRole("region", { name: "Live session status and emergency stop" });
@@ -54,17 +44,7 @@ test("an e-stop while the stream reconnects: the bar says e-stopped, not armed",
 
 test("the live page has its e-stop while its first status is still loading", async ({ page }) => {
   await signIn(page);
-  const patient = await api<{ id: number }>(page, "POST", "patients", { code: "SLOW-0001" });
-  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
-    patient_id: patient.id,
-    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
-    channel: null,
-    task: "postural",
-    side: "right",
-    fes: null,
-    notes: "",
-  });
-  const id = started.session_id;
+  const { id } = await startVirtualSession(page, "SLOW-0001");
   try {
     // A busy server: the session's status and its stream do not answer yet.
     await page.route((url) => url.pathname === `/api/v1/live/sessions/${id}`, () => undefined);

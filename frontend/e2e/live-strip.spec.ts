@@ -3,21 +3,11 @@
 // take the strip, or the Esc key, away.
 
 import { expect, test } from "@playwright/test";
-import { api, signIn } from "./helpers";
+import { api, signIn, startVirtualSession } from "./helpers";
 
 test("a failed poll of the running sessions keeps the e-stop strip and the Esc key", async ({ page }) => {
   await signIn(page);
-  const patient = await api<{ id: number }>(page, "POST", "patients", { code: "STRIP-0001" });
-  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
-    patient_id: patient.id,
-    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
-    channel: null,
-    task: "postural",
-    side: "right",
-    fes: null,
-    notes: "",
-  });
-  const id = started.session_id;
+  const { id } = await startVirtualSession(page, "STRIP-0001");
   try {
     await page.goto("/#/patients");
     const strip = page.getByRole("region", { name: "Running live sessions and emergency stop" });
@@ -51,19 +41,9 @@ test("a narrow window and the longest patient code: the page does not scroll sid
   await page.setViewportSize({ width: 360, height: 740 });
   await signIn(page);
   const code = `${"L".repeat(32)}${"0".repeat(32)}`; // 64 characters, the most a code may have
-  const patient = await api<{ id: number }>(page, "POST", "patients", { code });
-  const started = await api<{ session_id: number }>(page, "POST", "live/sessions", {
-    patient_id: patient.id,
-    source: { kind: "virtual", protocol: "tlb", rate_hz: 100, tremor_hz: 6 },
-    channel: null,
-    task: "postural",
-    side: "right",
-    fes: null,
-    notes: "",
-  });
-  const id = started.session_id;
+  const { id, patientId } = await startVirtualSession(page, code);
   try {
-    for (const url of [`/#/patients/${patient.id}`, `/#/live/${id}?arm=0`]) {
+    for (const url of [`/#/patients/${patientId}`, `/#/live/${id}?arm=0`]) {
       await page.goto(url);
       await expect(page.getByText(code).first()).toBeVisible(); // the code is on the page
       const widths = await page.evaluate(() => ({ page: document.documentElement.scrollWidth, window: window.innerWidth }));

@@ -112,11 +112,12 @@ def test_length_survives_padding_to_whole_data_records(tmp_path: Path) -> None:
     np.testing.assert_allclose(back.samples, values, atol=float(np.ptp(values)) / 2**15)
 
 
-def _two_rate_edf(path: Path, rates: tuple[int, int], seconds: int = 10) -> Path:
+def _edf(path: Path, signals: list[tuple[str, str, int, np.ndarray]]) -> Path:
+    """An EDF+ written with pyedflib: each signal's (label, unit, rate in Hz, samples)."""
     headers: list[dict[str, str | int | float | None]] = [
         {
-            "label": f"GYRO {k}",
-            "dimension": "deg/s",
+            "label": label,
+            "dimension": unit,
             "sample_frequency": rate,
             "physical_min": -100,
             "physical_max": 100,
@@ -125,13 +126,22 @@ def _two_rate_edf(path: Path, rates: tuple[int, int], seconds: int = 10) -> Path
             "transducer": "",
             "prefilter": "",
         }
-        for k, rate in enumerate(rates)
+        for label, unit, rate, _samples in signals
     ]
-    signals = [50 * np.sin(2 * np.pi * 5 * np.arange(seconds * r) / r) for r in rates]
-    with pyedflib.EdfWriter(str(path), 2, file_type=pyedflib.FILETYPE_EDFPLUS) as w:
+    with pyedflib.EdfWriter(str(path), len(signals), file_type=pyedflib.FILETYPE_EDFPLUS) as w:
         w.setSignalHeaders(headers)
-        w.writeSamples(signals)
+        w.writeSamples([samples for *_head, samples in signals])
     return path
+
+
+def _two_rate_edf(path: Path, rates: tuple[int, int], seconds: int = 10) -> Path:
+    return _edf(
+        path,
+        [
+            (f"GYRO {k}", "deg/s", r, 50 * np.sin(2 * np.pi * 5 * np.arange(seconds * r) / r))
+            for k, r in enumerate(rates)
+        ],
+    )
 
 
 def test_mixed_rates_whose_ratio_is_not_a_small_fraction(tmp_path: Path) -> None:
@@ -150,26 +160,14 @@ def test_mixed_rates_whose_ratio_is_not_a_small_fraction(tmp_path: Path) -> None
 
 
 def _edf_with_units(path: Path, units: list[tuple[str, str]]) -> Path:
-    headers = [
-        {
-            "label": label,
-            "dimension": unit,
-            "sample_frequency": 100,
-            "physical_min": -100,
-            "physical_max": 100,
-            "digital_min": -32768,
-            "digital_max": 32767,
-            "transducer": "",
-            "prefilter": "",
-        }
-        for label, unit in units
-    ]
     t = np.arange(2000) / 100.0
-    signals = [(k + 1) * 10 * np.sin(2 * np.pi * 5 * t) for k in range(len(units))]
-    with pyedflib.EdfWriter(str(path), len(units), file_type=pyedflib.FILETYPE_EDFPLUS) as w:
-        w.setSignalHeaders(headers)
-        w.writeSamples(signals)
-    return path
+    return _edf(
+        path,
+        [
+            (label, unit, 100, (k + 1) * 10 * np.sin(2 * np.pi * 5 * t))
+            for k, (label, unit) in enumerate(units)
+        ],
+    )
 
 
 def test_signals_in_units_tremorlab_does_not_read_are_skipped_and_named(tmp_path: Path) -> None:
