@@ -132,3 +132,13 @@ def test_changing_a_password_needs_the_current_one(db: Session) -> None:
         db, user=user, current_password="correct horse", new_password="new secret"
     )
     assert credentials.verify_password(user.password_hash, "new secret")
+
+
+def test_a_deactivated_user_gets_no_token(db: Session) -> None:
+    # before, the token was made and shown once, and its every use refused with 401
+    admin = _user(db, "root", Role.admin)
+    ana = _user(db)
+    users.update_user(db, actor=admin, user=ana, changes={"is_active": False})
+    with pytest.raises(InvalidInputError, match="the user ana is deactivated"):
+        credentials.create_api_token(db, actor=admin, user=ana, label="matlab")
+    assert db.scalars(select(ApiToken).where(ApiToken.user_id == ana.id)).all() == []

@@ -212,6 +212,10 @@ def create_api_token(
     """A new API token for ``user``; returns the row and the token (shown once, never stored)."""
     if expires_at is not None and as_utc(expires_at) <= utcnow():
         raise InvalidInputError("a token's expiry must be in the future")
+    if not user.is_active:  # its every use would be refused (401)
+        raise InvalidInputError(
+            f"the user {user.username} is deactivated: activate it before giving it a token"
+        )
     secret = TOKEN_PREFIX + secrets.token_urlsafe(32)
     token = ApiToken(
         user_id=user.id,
