@@ -134,3 +134,13 @@ def test_scale_factors_must_be_a_list_of_numbers(tmp_path: Path, factors: object
     (d / "imu_meta.json").write_text(json.dumps(meta), encoding="utf-8")
     with pytest.raises(RecordingError, match=r"imu_values.bin: scale factors must be a list of"):
         read_recording(d)
+
+
+def test_a_folder_that_is_no_tsdf_recording_is_named_as_such(tmp_path: Path) -> None:
+    # before: a folder of other files (tremorlab report /tmp) was sized whole and refused as
+    # "tmp is 5.5 GiB, over the limit" instead of as no recording
+    other = tmp_path / "downloads"
+    other.mkdir()
+    (other / "big.bin").write_bytes(b"\0" * 4096)
+    with pytest.raises(RecordingError, match=r"downloads must hold exactly one \*_meta.json"):
+        read_recording(other, max_bytes=1024)

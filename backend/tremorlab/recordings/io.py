@@ -69,8 +69,10 @@ def human_bytes(n: int) -> str:
 
 def _size_bytes(path: Path) -> int:
     """Bytes a read would load: a TSDF metadata file counts with the binaries beside it."""
-    if path.is_dir():
-        return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    if path.is_dir():  # the files beside its one metadata file, not all the folder holds
+        from tremorlab.recordings.tsdf_io import find_meta
+
+        path = find_meta(path)
     if path.name.endswith("_meta.json"):
         return sum(p.stat().st_size for p in path.parent.iterdir() if p.is_file())
     return path.stat().st_size

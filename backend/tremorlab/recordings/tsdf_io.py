@@ -25,7 +25,7 @@ from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings.model import Channel, FloatArray, Recording
 from tremorlab.recordings.timebase import rate_from_times
 
-__all__ = ["read_tsdf", "write_tsdf"]
+__all__ = ["find_meta", "read_tsdf", "write_tsdf"]
 
 _TIME_TO_S = {
     "relative_s": 1.0,
@@ -51,7 +51,7 @@ def read_tsdf(path: Path, *, max_bytes: int | None = None) -> Recording:
         with tempfile.TemporaryDirectory(prefix="tremorlab-tsdf-") as tmp:
             root = _extract_zip(path, Path(tmp), max_bytes=max_bytes)
             return read_tsdf(root)
-    meta_path = _find_meta(path)
+    meta_path = find_meta(path)
     try:
         streams = tsdf.load_metadata_from_path(meta_path)
     except json.JSONDecodeError as err:
@@ -173,7 +173,8 @@ def _load(meta: Any) -> FloatArray:
         ) from None
 
 
-def _find_meta(path: Path) -> Path:
+def find_meta(path: Path) -> Path:
+    """The TSDF metadata file of ``path`` (itself, or the one *_meta.json a folder holds)."""
     if path.is_dir():
         metas = sorted(path.rglob("*_meta.json"))
         if len(metas) != 1:
