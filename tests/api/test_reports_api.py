@@ -141,3 +141,28 @@ def test_delete_a_report(client: TestClient, clinician: Actor) -> None:
     assert client.get(f"{API}/reports/{made['id']}", headers=clinician.headers).status_code == 404
     r = client.get(f"{API}/reports/{made['id']}/tmd-recommendations", headers=clinician.headers)
     assert r.status_code == 404
+
+
+def test_the_same_bytes_read_at_another_rate_are_reported_at_that_rate(
+    client: TestClient, clinician: Actor
+) -> None:
+    # A CSV without a time column is read at the fs_hz given at upload: the same bytes at 50 Hz
+    # hold a 4 Hz sine where at 100 Hz they hold an 8 Hz one (f × 50/100), for twice as long.
+    data = sine_csv(freq_hz=8.0, fs_hz=100.0, time_column=False)
+    peaks = {}
+    for fs_hz in (100.0, 50.0):
+        up = client.post(
+            f"{API}/recordings",
+            files={"file": ("w.csv", data)},
+            data={"fs_hz": str(fs_hz)},
+            headers=clinician.headers,
+        )
+        assert up.status_code == 201, up.text
+        r = client.post(f"{API}/recordings/{up.json()['id']}/reports", headers=clinician.headers)
+        assert r.status_code == 201, r.text
+        result = r.json()["result"]
+        assert result["recording"]["fs_hz"] == pytest.approx(fs_hz)
+        assert result["recording"]["duration_s"] == pytest.approx(20.0 * 100.0 / fs_hz)
+        peaks[fs_hz] = r.json()["peak_frequency_hz"]
+    assert peaks[100.0] == pytest.approx(8.0, abs=0.05)
+    assert peaks[50.0] == pytest.approx(4.0, abs=0.05)

@@ -106,16 +106,18 @@ def stored_report(db: Session, request: ReportRequest) -> Report | None:
 
 
 def same_content_result(db: Session, request: ReportRequest) -> dict[str, Any] | None:
-    """A copy of the result of another recording with the same bytes and parameters, if any
-    (its ``recording.source`` renamed to this recording)."""
-    twin = db.scalar(
-        select(Report)
+    """A copy of the result of another recording with the same bytes, read the same way (a CSV
+    without a time column at the same ``fs_hz``), and the same parameters, if any (its
+    ``recording.source`` renamed to this recording)."""
+    twins = db.execute(
+        select(Report, Recording.read_options)
+        .join(Recording, Recording.id == Report.recording_id)
         .where(
             Report.recording_sha256 == request.recording.sha256,
             Report.params_hash == request.params_hash,
         )
-        .limit(1)
-    )
+    ).tuples()
+    twin = next((r for r, options in twins if options == request.recording.read_options), None)
     if twin is None:
         return None
     result = copy.deepcopy(twin.result)
