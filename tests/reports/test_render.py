@@ -37,3 +37,21 @@ def test_params_refuse_unknown_windows_and_bad_bands() -> None:
         ReportParams(window="hanning-ish")
     with pytest.raises(AnalysisError, match="the EMG band 450.0-20.0 Hz must have 0 < low < high"):
         ReportParams(emg_band_hz=(450.0, 20.0))
+
+
+@pytest.mark.parametrize("name", ["acc_x$^$", "emg_$\\frac$"])
+def test_names_with_dollar_signs_are_drawn_as_text_not_parsed_as_mathtext(name: str) -> None:
+    # matplotlib reads text between two '$' as mathtext: a channel (or file) named so had made
+    # both renderings fail (ValueError: ParseSyntaxException; a traceback from the CLI)
+    import numpy as np
+
+    from tremorlab.recordings import Channel
+
+    t = np.arange(3000) / 100.0
+    rec = Recording.from_display_units(
+        np.sin(2 * np.pi * 6.0 * t)[:, None], 100.0, [Channel.parse(name, "g")]
+    )
+    report = build_report(rec, source={"name": f"{name}.csv"})
+    assert report["channels"][0]["name"] == name
+    assert f"{name} [g]" in render_html(report)
+    assert render_pdf(report).startswith(b"%PDF")

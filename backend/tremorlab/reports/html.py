@@ -6,7 +6,7 @@ from typing import Any
 
 import matplotlib.pyplot as plt
 
-from tremorlab.reports.plots import report_figures
+from tremorlab.reports.plots import plain_text, report_figures
 from tremorlab.reports.tables import METRIC_HEADERS, fmt, metric_rows, summary_lines
 
 __all__ = ["render_html"]
@@ -76,8 +76,9 @@ def render_html(report: dict[str, Any], *, title: str | None = None) -> str:
             ),
             "</tbody></table>",
         ]
-    for caption, fig in report_figures(report):
-        parts.append(f'<figure aria-label="{esc(caption)}">{_svg(fig)}</figure>')
+    with plain_text():
+        for caption, fig in report_figures(report):
+            parts.append(f'<figure aria-label="{esc(caption)}">{_svg(fig)}</figure>')
     a = report["analysis"]
     parts += [
         "<h2>Analysis</h2>",

@@ -7,7 +7,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
 
-from tremorlab.reports.plots import report_figures
+from tremorlab.reports.plots import plain_text, report_figures
 from tremorlab.reports.tables import METRIC_HEADERS, metric_rows, summary_lines
 
 __all__ = ["render_pdf"]
@@ -20,7 +20,10 @@ def render_pdf(report: dict[str, Any], *, title: str | None = None) -> bytes:
     name = report["recording"].get("source", {}).get("name") or "recording"
     heading = title or f"Tremor report: {name}"
     buf = io.BytesIO()
-    with PdfPages(buf, metadata={"Title": heading, "Creator": report["generator"]}) as pdf:
+    with (
+        plain_text(),
+        PdfPages(buf, metadata={"Title": heading, "Creator": report["generator"]}) as pdf,
+    ):
         fig = plt.figure(figsize=_A4_LANDSCAPE_IN)
         fig.text(0.05, 0.94, heading, fontsize=16, weight="bold")
         y = 0.89

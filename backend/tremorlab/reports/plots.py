@@ -1,6 +1,7 @@
 """Matplotlib figures of a report (PSD with peak and half-power band, frequency over time,
 coherence). Built from the report's JSON only, so a stored report can be re-rendered."""
 
+from contextlib import AbstractContextManager
 from typing import Any
 
 import matplotlib
@@ -9,7 +10,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
-__all__ = ["coherence_figure", "frequency_figure", "psd_figure"]
+__all__ = ["coherence_figure", "frequency_figure", "plain_text", "psd_figure"]
+
+
+def plain_text() -> AbstractContextManager[None]:
+    """Around the making of a rendering's figures: channel and file names are text, not
+    mathtext (matplotlib parses what stands between two '$': ``acc$^$`` failed to render)."""
+    return plt.rc_context({"text.parse_math": False})
+
 
 _COLORS = ("#1f5fa8", "#c2410c", "#15803d", "#7c3aed", "#b91c1c", "#0f766e", "#a16207")
 
