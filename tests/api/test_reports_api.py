@@ -8,6 +8,7 @@ from tests.api.conftest import Actor, TestClient
 from tests.store.samples import sine_csv
 from tremorlab.api.schemas import ReportCreate
 from tremorlab.reports import ReportParams
+from tremorlab.store import Store
 
 API = "/api/v1"
 
@@ -166,3 +167,51 @@ def test_the_same_bytes_read_at_another_rate_are_reported_at_that_rate(
         peaks[fs_hz] = r.json()["peak_frequency_hz"]
     assert peaks[100.0] == pytest.approx(8.0, abs=0.05)
     assert peaks[50.0] == pytest.approx(4.0, abs=0.05)
+
+
+def test_a_kept_rendering_follows_its_sessions_date_and_its_recordings_move(
+    client: TestClient, clinician: Actor, store: Store
+) -> None:
+    # The page and the PDF are rendered once and kept; their title names the session and its
+    # date. Corrected afterwards (the session's start, the recording moved to another session),
+    # the kept page had gone on saying the old session and date.
+    patient = client.post(f"{API}/patients", json={"code": "PD-9"}, headers=clinician.headers)
+    sessions = [
+        client.post(
+            f"{API}/sessions",
+            json={"patient_id": patient.json()["id"], "started_at": f"{day}T09:00:00Z"},
+            headers=clinician.headers,
+        ).json()
+        for day in ("2025-05-01", "2025-07-01")
+    ]
+    rec = _recording(client, clinician, session_id=sessions[0]["id"])
+    made = client.post(f"{API}/recordings/{rec['id']}/reports", headers=clinician.headers).json()
+    page = f"{API}/reports/{made['id']}.html"
+    assert (
+        f"session {sessions[0]['id']}, 2025-05-01"
+        in client.get(page, headers=clinician.headers).text
+    )
+    assert (
+        client.get(f"{API}/reports/{made['id']}.pdf", headers=clinician.headers).status_code == 200
+    )
+    r = client.patch(
+        f"{API}/sessions/{sessions[0]['id']}",
+        json={"started_at": "2025-06-01T09:00:00Z"},
+        headers=clinician.headers,
+    )
+    assert r.status_code == 200, r.text
+    text = client.get(page, headers=clinician.headers).text
+    assert f"session {sessions[0]['id']}, 2025-06-01" in text and "2025-05-01" not in text
+    r = client.patch(
+        f"{API}/recordings/{rec['id']}",
+        json={"session_id": sessions[1]["id"]},
+        headers=clinician.headers,
+    )
+    assert r.status_code == 200, r.text
+    assert (
+        f"session {sessions[1]['id']}, 2025-07-01"
+        in client.get(page, headers=clinician.headers).text
+    )
+    # one kept file per rendering, the stale ones gone
+    kept = sorted(p.suffix for p in store.reports_dir.iterdir())
+    assert kept == [".html", ".pdf"]

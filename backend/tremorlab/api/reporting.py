@@ -90,11 +90,12 @@ def create_report(
 
 
 def rendered_report(db: Session, *, reports_dir: Path, report: Report, kind: RenderKind) -> Path:
-    """The HTML page or PDF of ``report``, rendered on first request and kept."""
-    kept = reports.kept_rendering(reports_dir, report, kind)
+    """The HTML page or PDF of ``report``, rendered on first request and kept (rendered again
+    when its title, the session and its date, changed)."""
+    title = reports.report_title(db, report)
+    kept = reports.kept_rendering(reports_dir, report, kind, title)
     if kept is not None:
         return kept
-    title = reports.report_title(db, report)
     db.commit()
     with _RENDER_LOCK:
         if kind == "html":
@@ -105,4 +106,6 @@ def rendered_report(db: Session, *, reports_dir: Path, report: Report, kind: Ren
             from tremorlab.reports.pdf import render_pdf
 
             data = render_pdf(report.result, title=title)
-    return reports.keep_rendering(db, reports_dir=reports_dir, report=report, kind=kind, data=data)
+    return reports.keep_rendering(
+        db, reports_dir=reports_dir, report=report, kind=kind, title=title, data=data
+    )

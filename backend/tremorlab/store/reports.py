@@ -232,23 +232,35 @@ def _column(kind: RenderKind) -> str:
     return "html_path" if kind == "html" else "pdf_path"
 
 
-def kept_rendering(reports_dir: Path, report: Report, kind: RenderKind) -> Path | None:
-    """The kept HTML or PDF of ``report``, if it was rendered before and is still on disk."""
+def _rendering_name(report: Report, kind: RenderKind, title: str) -> str:
+    """``<id>-<digest of the title>.<kind>``: a rendering whose title (the session, its date)
+    changed since it was kept is not the one to serve."""
+    digest = hashlib.sha256(title.encode("utf-8")).hexdigest()[:12]
+    return f"{report.id}-{digest}.{kind}"
+
+
+def kept_rendering(reports_dir: Path, report: Report, kind: RenderKind, title: str) -> Path | None:
+    """The kept HTML or PDF of ``report`` under ``title``, if it was rendered so before and is
+    still on disk."""
     stored: str | None = getattr(report, _column(kind))
-    if stored is not None and (reports_dir / stored).is_file():
+    if stored == _rendering_name(report, kind, title) and (reports_dir / stored).is_file():
         return reports_dir / stored
     return None
 
 
 def keep_rendering(
-    db: Session, *, reports_dir: Path, report: Report, kind: RenderKind, data: bytes
+    db: Session, *, reports_dir: Path, report: Report, kind: RenderKind, title: str, data: bytes
 ) -> Path:
-    """Write a rendering atomically to ``<reports_dir>/<id>.<kind>`` and record it."""
-    name = f"{report.id}.{kind}"
+    """Write a rendering atomically to ``<reports_dir>/<id>-<title digest>.<kind>``, record it,
+    and remove the one it replaces."""
+    name = _rendering_name(report, kind, title)
     reports_dir.mkdir(parents=True, exist_ok=True)
     tmp = reports_dir / f".{name}.{os.getpid()}.{threading.get_ident()}.part"
     tmp.write_bytes(data)
     os.replace(tmp, reports_dir / name)
+    previous: str | None = getattr(report, _column(kind))
     setattr(report, _column(kind), name)
     db.commit()
+    if previous is not None and previous != name:
+        (reports_dir / previous).unlink(missing_ok=True)
     return reports_dir / name
