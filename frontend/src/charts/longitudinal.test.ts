@@ -42,4 +42,29 @@ describe("longitudinal series", () => {
     const s = longitudinalSeries([point("2026-01-01T00:00:00Z", "rest", 5, 2, "deg"), point("2026-01-02T00:00:00Z", "rest", 5, 0.3, "cm")], "amplitude");
     expect(s.units).toEqual(["deg", "cm"]);
   });
+  it("averages several reports of one task at one instant, each counted once", () => {
+    // three reports (trials, channel selections) of one session: the mean of 4, 5 and 9 is 6;
+    // a running average of pairs had shown ((4 + 5) / 2 + 9) / 2 = 6.75
+    const at = "2026-01-01T10:00:00Z";
+    const s = longitudinalSeries([point(at, "rest", 4.0), point(at, "rest", 5.0), point(at, "rest", 9.0)], "peak_frequency_hz");
+    expect(s.ys).toEqual([[6.0]]);
+  });
+  it("never averages or joins values of different units", () => {
+    // the same session reported on its accelerometer (cm) and on an EMG channel alone (mV): one
+    // value per unit, in a series of its own, not the mean (0.3 + 2) / 2 = 1.15 of cm and mV
+    const s = longitudinalSeries(
+      [
+        point("2026-01-01T00:00:00Z", "rest", 5, 0.3, "cm"),
+        point("2026-01-01T00:00:00Z", "rest", 5, 2.0, "mV"),
+        point("2026-02-01T00:00:00Z", "rest", 5, 0.2, "cm"),
+      ],
+      "amplitude",
+    );
+    expect(s.tasks).toEqual(["rest", "rest"]);
+    expect(s.seriesUnits).toEqual(["cm", "mV"]);
+    expect(s.ys).toEqual([
+      [0.3, 0.2],
+      [2.0, null],
+    ]);
+  });
 });

@@ -1,5 +1,6 @@
-// The longitudinal view's data: one series per task over the sessions' dates, on a shared
-// x axis (uPlot's aligned data), with gaps where a task has no report at that instant.
+// The longitudinal view's data: one series per task (and per unit, where the reports' units
+// differ) over the sessions' dates, on a shared x axis (uPlot's aligned data), with gaps where a
+// series has no report at that instant.
 
 import type { LongitudinalPoint } from "../api/types";
 
@@ -8,8 +9,11 @@ export type Metric = "peak_frequency_hz" | "band_power" | "amplitude";
 export interface LongitudinalSeries {
   /** Unix seconds, ascending, one per distinct instant. */
   xs: number[];
+  /** The task of each series (a task appears once per unit its reports are in). */
   tasks: string[];
-  /** Per task, the value at each x (null where that task has none). */
+  /** The unit of each series' values. */
+  seriesUnits: string[];
+  /** Per series, the value at each x (null where that series has none). */
   ys: (number | null)[][];
   /** The unit(s) of the metric across the points ("Hz" for the frequency). */
   units: string[];
@@ -17,18 +21,24 @@ export interface LongitudinalSeries {
 
 export function longitudinalSeries(points: LongitudinalPoint[], metric: Metric): LongitudinalSeries {
   const usable = points.filter((p) => p[metric] !== null && p[metric] !== undefined && !Number.isNaN(Date.parse(p.at)));
-  const xs = [...new Set(usable.map((p) => Date.parse(p.at) / 1000))].sort((a, b) => a - b);
-  const index = new Map(xs.map((x, i) => [x, i]));
-  const tasks = [...new Set(usable.map((p) => p.task ?? "unassigned"))].sort();
-  const ys = tasks.map(() => xs.map(() => null as number | null));
-  for (const p of usable) {
-    const row = ys[tasks.indexOf(p.task ?? "unassigned")];
-    const i = index.get(Date.parse(p.at) / 1000)!;
-    // Several reports of one task at one instant (channels, trials): show their mean.
-    row[i] = row[i] === null ? (p[metric] as number) : ((row[i] as number) + (p[metric] as number)) / 2;
-  }
   const unitOf = (p: LongitudinalPoint) =>
     metric === "peak_frequency_hz" ? "Hz" : metric === "band_power" ? p.band_power_unit ?? "" : p.amplitude_unit ?? "";
   const units = [...new Set(usable.map(unitOf))];
-  return { xs, tasks, ys, units };
+  const xs = [...new Set(usable.map((p) => Date.parse(p.at) / 1000))].sort((a, b) => a - b);
+  const index = new Map(xs.map((x, i) => [x, i]));
+  // A series per task and unit: values in different units are neither averaged nor joined.
+  const keyOf = (p: LongitudinalPoint) => JSON.stringify([p.task ?? "unassigned", units.indexOf(unitOf(p))]);
+  const keys = [...new Set(usable.map(keyOf))].sort();
+  const parsed = keys.map((k) => JSON.parse(k) as [string, number]);
+  const sums = keys.map(() => xs.map(() => 0));
+  const counts = keys.map(() => xs.map(() => 0));
+  for (const p of usable) {
+    const k = keys.indexOf(keyOf(p));
+    const i = index.get(Date.parse(p.at) / 1000)!;
+    // Several reports of one series at one instant (channels, trials): show their mean.
+    sums[k][i] += p[metric] as number;
+    counts[k][i] += 1;
+  }
+  const ys = sums.map((row, k) => row.map((sum, i) => (counts[k][i] ? sum / counts[k][i] : null)));
+  return { xs, tasks: parsed.map(([t]) => t), seriesUnits: parsed.map(([, u]) => units[u]), ys, units };
 }

@@ -37,6 +37,7 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
   const s = longitudinalSeries(points, metric);
   if (!s.xs.length) return null;
   const unit = s.units.length === 1 ? s.units[0] : "mixed units";
+  const labels = s.tasks.map((t, k) => (TASK_LABELS[t] ?? t) + (s.units.length > 1 ? ` (${s.seriesUnits[k]})` : ""));
   const options: Omit<uPlot.Options, "width"> = {
     height: 200,
     legend: { show: false },
@@ -45,8 +46,8 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
     axes: [axis("Session date"), axis(`${title} (${unit})`, { size: 64 })],
     series: [
       {},
-      ...s.tasks.map((t) => ({
-        label: TASK_LABELS[t] ?? t,
+      ...s.tasks.map((t, k) => ({
+        label: labels[k],
         stroke: TASK_COLOURS[t] ?? CHANNEL_COLOURS[6],
         width: 2,
         spanGaps: true,
@@ -58,13 +59,13 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
     <div>
       <h3 class="chart-title">{title}</h3>
       <Chart
-        key={`${metric}-${s.xs.length}-${s.tasks.join()}`}
+        key={`${metric}-${s.xs.length}-${labels.join()}`}
         options={options}
         data={[s.xs, ...s.ys] as uPlot.AlignedData}
-        label={`${title} per task over time: ${s.tasks.map((t) => TASK_LABELS[t] ?? t).join(", ")}`}
+        label={`${title} per task over time: ${labels.join(", ")}`}
       />
-      <Legend items={s.tasks.map((t) => ({ label: TASK_LABELS[t] ?? t, colour: TASK_COLOURS[t] ?? CHANNEL_COLOURS[6] }))} />
-      {s.units.length > 1 ? <p class="muted small">The reports differ in their dominant sensor, so their units differ.</p> : null}
+      <Legend items={s.tasks.map((t, k) => ({ label: labels[k], colour: TASK_COLOURS[t] ?? CHANNEL_COLOURS[6] }))} />
+      {s.units.length > 1 ? <p class="muted small">The reports differ in their dominant sensor, so their units differ: one line per unit.</p> : null}
     </div>
   );
 }
