@@ -79,3 +79,23 @@ def test_a_unit_that_is_not_the_kinds_keeps_the_amplitude_in_that_unit(
     assert m["kind"] in ("acc", "gyro", "angle")
     assert m["amplitude_unit"] == ch.unit
     assert m["amplitude"] == pytest.approx(100.0, rel=0.01)
+
+
+def test_the_analysed_spans_start_time_is_its_first_samples() -> None:
+    # docs/api.md: recording.start_time describes the analysed recording (after any time span);
+    # a report from 12.5 s had said the recording's own start, 12.5 s early (and so did one of
+    # the longest stretch after a gap, here from sample 2010: 20.1 s after the span's start)
+    from datetime import UTC, datetime, timedelta
+
+    start = datetime(2025, 5, 1, 9, 0, tzinfo=UTC)
+    x = np.sin(2 * np.pi * 6.0 * T)[:, None]
+    rec = Recording.from_display_units(x, FS, [Channel.parse("acc_x", "g")], start_time=start)
+    from tremorlab.reports import ReportParams
+
+    report = build_report(rec, ReportParams(start_s=12.5), include_spectra=False)
+    assert report["recording"]["start_time"] == (start + timedelta(seconds=12.5)).isoformat()
+    x = x.copy()
+    x[3250:3260] = np.nan  # samples 2000-2009 of the span from 12.5 s
+    rec = Recording.from_display_units(x, FS, [Channel.parse("acc_x", "g")], start_time=start)
+    report = build_report(rec, ReportParams(start_s=12.5), include_spectra=False, gaps=True)
+    assert report["recording"]["start_time"] == (start + timedelta(seconds=32.6)).isoformat()

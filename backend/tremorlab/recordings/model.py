@@ -3,7 +3,7 @@
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from datetime import datetime
+from datetime import datetime, timedelta
 from typing import Any
 
 import numpy as np
@@ -248,7 +248,8 @@ class Recording:
         )
 
     def slice_time(self, start_s: float | None = None, end_s: float | None = None) -> "Recording":
-        """The part between ``start_s`` (inclusive) and ``end_s`` (exclusive), s from the start."""
+        """The part between ``start_s`` (inclusive) and ``end_s`` (exclusive), s from the start
+        (its ``start_time`` that of its first sample)."""
         i0 = 0 if start_s is None else max(0, math.ceil(start_s * self.fs_hz - 1e-9))
         i1 = (
             self.n_samples
@@ -260,7 +261,14 @@ class Recording:
                 f"the time span {span_text(start_s, end_s)} holds no samples of this "
                 f"{self.duration_s:.3f} s recording"
             )
-        return replace(self, samples=self.samples[i0:i1])
+        return self._from_sample(i0, i1)
+
+    def _from_sample(self, i0: int, i1: int) -> "Recording":
+        """Samples ``i0:i1``, their ``start_time`` that of sample ``i0``."""
+        start = self.start_time
+        if start is not None and i0:
+            start += timedelta(seconds=i0 / self.fs_hz)
+        return replace(self, samples=self.samples[i0:i1], start_time=start)
 
     def check_finite(self, *, missing_ok: bool = False) -> None:
         """Refuse NaN or infinite samples, saying how many and where (with ``missing_ok``,
@@ -301,7 +309,7 @@ class Recording:
             return replace(self, samples=self.samples[:0]), 0, missing
         k = int(np.argmax(ends - starts))
         i0, i1 = int(starts[k]), int(ends[k])
-        return replace(self, samples=self.samples[i0:i1]), i0, missing
+        return self._from_sample(i0, i1), i0, missing
 
     def describe(self) -> dict[str, Any]:
         """A JSON-safe summary (no samples)."""
