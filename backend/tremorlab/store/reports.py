@@ -116,7 +116,7 @@ def same_content_result(db: Session, request: ReportRequest) -> dict[str, Any] |
             Report.recording_sha256 == request.recording.sha256,
             Report.params_hash == request.params_hash,
         )
-    ).tuples()
+    ).all()
     twin = next((r for r, options in twins if options == request.recording.read_options), None)
     if twin is None:
         return None
