@@ -62,6 +62,23 @@ def test_a_long_outage_restarts_the_tracker() -> None:
     assert pipe.restarts == 1 and pipe.missing == 300
 
 
+def test_a_device_restart_goes_on_tracking_at_the_next_sample() -> None:
+    # the device's counter starts again at 0 (it restarted: an Arduino resets when its port is
+    # opened again). Before, every frame until the counter passed its old value was taken for
+    # a repeated one and dropped: 3 s here, the rest of the session after an hour's recording
+    pipe = _pipeline(channel="gyro_y")
+    frames = _frames(800)
+    points = []
+    for f in frames[:500]:
+        points += pipe.feed(f)
+    for f in frames[500:]:
+        points += pipe.feed(f._replace(counter=f.counter - 500))
+    assert len(points) == 800 and pipe.samples == 800 and pipe.missing == 0
+    assert pipe.restarts == 1  # how long the device was away is unknown: a fresh tracker
+    assert [p.t_s for p in points[499:502]] == pytest.approx([4.99, 5.00, 5.01])
+    assert pipe.feed(frames[-1]._replace(counter=299)) == []  # a repeated frame is dropped
+
+
 def test_updates_are_decimated_and_json_safe() -> None:
     pipe = _pipeline(channel="gyro_y", max_points=50)
     for f in _frames(1000):

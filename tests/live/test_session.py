@@ -124,6 +124,35 @@ def test_streams_tracks_and_records_the_virtual_patient(make_session) -> None:  
     wait_for(lambda: viewer.events()[-1:] == ["session_stopped"], 2, "the session_stopped event")
 
 
+def test_a_device_restart_mid_recording_goes_on_tracking_and_timing(make_session) -> None:  # type: ignore[no-untyped-def]
+    # the IMU restarts during the recording: its counter begins again at 0 over the same pty.
+    # Before, the pipeline dropped every frame until the counter passed its old value (no
+    # sample tracked, the viewers' charts and FES starved), and the recording's duration (and
+    # so every trial's start) was counted from the new counter: negative here
+    session, _viewer = make_session()
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    session.record()
+    wait_for(lambda: session.status()["recording"]["samples"] >= 300, 20, "3 s of recording")
+    streamer = session._sources.streamer  # type: ignore[union-attr]
+    restart_at = streamer.patient.n_samples
+    original = streamer._frame
+    streamer._frame = lambda sample: original(sample)._replace(counter=sample.index - restart_at)
+    tracked = session.status()["counters"]["samples"]
+    recorded = session.status()["recording"]["samples"]
+    # the recorder gets frames after the tracker: 150 recorded since means 150 tracked, all
+    # still below the counter the device had before it restarted
+    wait_for(lambda: session.status()["recording"]["samples"] >= recorded + 150, 20, "150 frames")
+    assert session.status()["counters"]["samples"] >= tracked + 150
+    session.start_trial(task="rest", side="right", condition="baseline")
+    out = session.stop()
+    assert out.recording_path is not None
+    rec = read_recording(out.recording_path)
+    assert len(rec.metadata["discontinuities"]) == 1  # the restart: a segment appended
+    assert rec.n_samples == out.status["recording"]["samples"]
+    assert out.status["recording"]["duration_s"] == pytest.approx(rec.n_samples / rec.fs_hz)
+    assert 0 < out.trials[0].start_s <= rec.duration_s
+
+
 def _stimulating(session: LiveSession) -> bool:
     em = session._sources.emulator  # type: ignore[union-attr]
     return bool(em.events) and em.events[-1].output.active

@@ -145,6 +145,8 @@ class Pipeline:
         self._first_counter: int | None = None
         self._first_device_s = 0.0
         self._last_counter: int | None = None
+        self._last_seen: int | None = None  # the last frame's counter, rebased
+        self._rebase = 0  # added to a device's counter after it restarted (went backwards)
         self._angle = 0.0
         self.samples = 0  # tracked samples, missing ones included
         self.missing = 0
@@ -170,7 +172,19 @@ class Pipeline:
     # -- processing ------------------------------------------------------------------------------
     def feed(self, frame: Frame) -> list[Point]:
         """Process one frame; returns the points it produced (more than one after a gap or
-        when the principal axis has just been chosen, none while it is being chosen)."""
+        when the principal axis has just been chosen, none while it is being chosen).
+
+        A counter that goes backwards (the device restarted, as an Arduino does when its port
+        is opened again) continues the session's time at the next sample, as the recording's
+        reader appends it, and restarts the tracker (how long the device was away is unknown);
+        a repeated counter is dropped."""
+        if self._last_seen is not None and frame.counter + self._rebase < self._last_seen:
+            self._rebase = self._last_seen + 1 - frame.counter
+            self.restarts += 1
+            self.tracker = self._factory(self.fs_hz)
+        if self._rebase:
+            frame = frame._replace(counter=frame.counter + self._rebase)
+        self._last_seen = frame.counter  # (not below the last: rebased above)
         if self._first_counter is None:
             self._first_counter = frame.counter
             self._first_device_s = frame.device_time_s

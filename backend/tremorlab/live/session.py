@@ -733,8 +733,13 @@ class LiveSession:
         if self._writer is not None:
             with self._buffer_lock:
                 self._record_buffer.append(frame)
+            last = self._record_last_counter
             if self._record_first_counter is None:
                 self._record_first_counter = frame.counter
+            elif last is not None and frame.counter <= last:
+                # the device restarted (or repeated a frame): the recording's reader appends
+                # these rows after the others, so the recording's time goes on from there
+                self._record_first_counter -= last + 1 - frame.counter
             self._record_last_counter = frame.counter
         points = pipe.feed(frame)
         if not points:
