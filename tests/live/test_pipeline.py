@@ -79,6 +79,30 @@ def test_a_device_restart_goes_on_tracking_at_the_next_sample() -> None:
     assert pipe.feed(frames[-1]._replace(counter=299)) == []  # a repeated frame is dropped
 
 
+def test_infinite_or_huge_values_on_the_principal_axis_are_a_missing_sample() -> None:
+    # tremor on gyro_x and gyro_y together: the principal axis weighs both. A frame reading
+    # +inf on one and -inf on the other (a failing sensor, saturated) or values whose weighted
+    # sum overflows (a csv line of 1.7e308s) made math.fsum raise: the session failed on it
+    rng = np.random.default_rng(0)
+    pipe = _pipeline()
+    for k in range(300):
+        values = list(0.01 * rng.standard_normal(6))
+        tremor = 1.5 * math.sin(2 * math.pi * 5.0 * k / FS)
+        values[3] += tremor
+        values[4] += tremor
+        pipe.feed(Frame(k, k / FS, 0.0, tuple(values)))
+    assert pipe.direction is not None and abs(pipe.direction[0]) > 0.6
+    sign = math.copysign(1.0, pipe.direction[0] * pipe.direction[1])
+    bad = [
+        (0.0, 0.0, 9.8, math.inf, -sign * math.inf, 0.0),
+        (0.0, 0.0, 9.8, 1.7e308, sign * 1.7e308, 0.0),
+    ]
+    for k, values in enumerate(bad, start=300):
+        (point,) = pipe.feed(Frame(k, k / FS, 0.0, values))
+        assert math.isnan(point.raw) and math.isfinite(point.estimate.s_t)
+    assert pipe.samples == 302
+
+
 def test_updates_are_decimated_and_json_safe() -> None:
     pipe = _pipeline(channel="gyro_y", max_points=50)
     for f in _frames(1000):

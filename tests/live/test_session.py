@@ -252,6 +252,28 @@ def test_frames_of_values_that_are_not_numbers_stop_stimulation(make_session) ->
     assert em.events[-1].kind != "watchdog" and em.events[-1].host_time_s - t0 < 1.0
 
 
+def test_frames_of_opposite_infinities_are_missing_samples_not_a_failure(make_session) -> None:  # type: ignore[no-untyped-def]
+    # a saturated sensor sends +inf and -inf on the gyroscope's axes, which the principal
+    # axis weighs with signs that make inf - inf. Before, math.fsum raised on it in the
+    # per-sample work and the session failed ("internal error: -inf + inf in fsum")
+    session, _viewer = make_session()
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    d = session.status()["channel"]["direction"]
+    streamer = session._sources.streamer  # type: ignore[union-attr]
+    original = streamer._frame
+    bad = (0.0, 0.0, 9.8, math.copysign(math.inf, d[0]), -math.copysign(math.inf, d[1]), 0.0)
+    streamer._frame = lambda sample: original(sample)._replace(values=bad)
+    before = session.status()["counters"]
+    # the parser counts the frames before the per-sample work sees them (one read's worth)
+    wait_for(
+        lambda: session.status()["counters"]["frames_good"] >= before["frames_good"] + 60,
+        20,
+        "60 frames",
+    )
+    assert session.status()["error"] == "" and session.state == "previewing"
+    assert session.status()["counters"]["samples"] >= before["samples"] + 50
+
+
 class _FailOnRequest(Tracker):
     """Works until ``fail`` is set, then raises: a bug in the per-sample work."""
 

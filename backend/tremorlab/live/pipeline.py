@@ -232,7 +232,10 @@ class Pipeline:
             return out
         values = [frame.values[i] for i in self._columns]
         # a plain-Python dot product: for 3 values it is cheaper than a NumPy call
-        raw = math.fsum(d * v for d, v in zip(self._weights, values, strict=True))
+        try:
+            raw = math.fsum(d * v for d, v in zip(self._weights, values, strict=True))
+        except (ValueError, OverflowError):  # fsum raises on inf − inf and on an overflow
+            raw = math.nan
         if not math.isfinite(raw):
             raw = math.nan
         out.append(self._step(raw, self.time_of(frame), frame.host_time_s))
