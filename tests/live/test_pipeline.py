@@ -103,6 +103,38 @@ def test_infinite_or_huge_values_on_the_principal_axis_are_a_missing_sample() ->
     assert pipe.samples == 302
 
 
+@pytest.mark.parametrize(("channel", "expected_rad"), [("gyro_y", 0.05), ("pitch", 0.05)])
+def test_the_tremor_angle_is_an_angle_whatever_the_tracked_unit(
+    channel: str, expected_rad: float
+) -> None:
+    # a WitMotion wrist flexing 0.05 rad at 5 Hz: its gyroscope reads the rate, its pitch the
+    # angle. angle_rad (what the 3D arm turns the wrist by) is 0.05 rad from either; before,
+    # the pitch's s_t (rad) was integrated too, giving 0.05 / (2π 5) = 0.0016 "rad"
+    from tremorlab.devices.protocols import WitMotionProtocol
+
+    channels = WitMotionProtocol().channels
+    pipe = Pipeline(channels, FS, lambda fs: make_tracker("ekf", fs), channel=channel)
+    w = 2 * math.pi * 5.0
+    angles = []
+    for k in range(1000):
+        t = k / FS
+        values = [0.0] * 9
+        values[4] = 0.05 * w * math.cos(w * t)  # gyro_y, rad/s
+        values[7] = 0.05 * math.sin(w * t)  # pitch, rad
+        angles += [p.angle_rad for p in pipe.feed(Frame(k, t, 0.0, tuple(values)))]
+    assert max(abs(a) for a in angles[-100:]) == pytest.approx(expected_rad, rel=0.2)
+
+
+def test_an_acceleration_has_no_tremor_angle() -> None:
+    # ∫ s_t dt of an accelerometer is a velocity (m/s), which was published as angle_rad and
+    # drawn by the 3D arm as radians; now it is null
+    pipe = _pipeline(channel="acc_z")
+    for f in _frames(200):
+        for p in pipe.feed(f):
+            pipe.add_point(p)
+    assert pipe.take_points()["angle_rad"] == [None] * 50
+
+
 def test_updates_are_decimated_and_json_safe() -> None:
     pipe = _pipeline(channel="gyro_y", max_points=50)
     for f in _frames(1000):

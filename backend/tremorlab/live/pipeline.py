@@ -243,10 +243,16 @@ class Pipeline:
 
     def _step(self, raw: float, t_s: float, host_time_s: float) -> Point:
         est = self.tracker.step(raw)
-        # tremor angle: dθ/dt = s_t − θ/τ (leaky integral of the tremor's rate)
-        self._angle += (est.s_t - self._angle / _ANGLE_LEAK_S) * self.dt_s
+        if self.unit == "rad/s":
+            # tremor angle: dθ/dt = s_t − θ/τ (leaky integral of the tremor's rate)
+            self._angle += (est.s_t - self._angle / _ANGLE_LEAK_S) * self.dt_s
+            angle = self._angle
+        elif self.unit == "rad":  # an angle channel (WitMotion's roll, pitch, yaw): s_t is it
+            angle = est.s_t
+        else:  # an acceleration's integral is a velocity, not an angle
+            angle = math.nan
         self.samples += 1
-        point = Point(t_s, raw, est, self._angle, host_time_s)
+        point = Point(t_s, raw, est, angle, host_time_s)
         self.last = point
         return point
 
