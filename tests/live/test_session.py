@@ -143,6 +143,7 @@ def test_a_device_restart_mid_recording_goes_on_tracking_and_timing(make_session
     # still below the counter the device had before it restarted
     wait_for(lambda: session.status()["recording"]["samples"] >= recorded + 150, 20, "150 frames")
     assert session.status()["counters"]["samples"] >= tracked + 150
+    assert session.status()["counters"]["device_restarts"] == 1  # said in the status
     session.start_trial(task="rest", side="right", condition="baseline")
     out = session.stop()
     assert out.recording_path is not None

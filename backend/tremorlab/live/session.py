@@ -572,6 +572,9 @@ class LiveSession:
             "checksum_failures": parser.checksum_failures if parser else 0,
             "resyncs": parser.resyncs if parser else 0,
             "sequence_gaps": parser.sequence_gaps if parser else 0,
+            # the device's counter went backwards or repeated (it restarted: an Arduino does
+            # when its port is opened again); the session's time goes on at the next sample
+            "device_restarts": parser.counter_resets if parser else 0,
             "queue_dropped": src.stats.queue_dropped if src else 0,
             "samples": pipe.samples if pipe else 0,
             "missing_samples": pipe.missing if pipe else 0,

@@ -45,6 +45,8 @@ export interface Counters {
   checksum_failures: number;
   resyncs: number;
   sequence_gaps: number;
+  /** The device's counter went backwards (it restarted); absent from servers before 2026-12-24. */
+  device_restarts?: number;
   samples: number;
   missing_samples: number;
   updates_published: number;

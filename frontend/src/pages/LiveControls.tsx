@@ -203,6 +203,7 @@ export function CountersPanel({ counters, display }: { counters: Counters; displ
     ["Checksum failures", String(counters.checksum_failures)],
     ["Resynchronisations", String(counters.resyncs)],
     ["Sequence gaps", String(counters.sequence_gaps)],
+    ["Device restarts", String(counters.device_restarts ?? 0)],
     ["Missing samples", String(counters.missing_samples)],
     ["Viewers", String(counters.viewers)],
     ["Updates missed here", String(display.missed)],
