@@ -64,14 +64,21 @@ export function Upload({ patientId, user }: { patientId: number | null; user: Us
     } finally {
       abort.current = null;
     }
+    await report(recording);
+  }
+
+  /** The report of a stored recording; after a failure, asked again for the same recording
+   * (sending the file again would store a second copy). */
+  async function report(recording: Recording) {
     setPhase({ step: "reporting", recording });
     try {
-      const report = await post<Report>(`recordings/${recording.id}/reports`, {});
-      navigate({ page: "report", id: report.id });
+      const made = await post<Report>(`recordings/${recording.id}/reports`, {});
+      navigate({ page: "report", id: made.id });
     } catch (err) {
       setPhase({ step: "failed", message: `The recording was stored, but its report could not be made: ${errorText(err)}`, recording });
     }
   }
+  const stored = phase.step === "failed" ? phase.recording : undefined;
 
   const progress = phase.step === "uploading" ? phase.progress : null;
   const pct = progress && progress.total ? Math.round((100 * progress.loaded) / progress.total) : null;
@@ -157,9 +164,15 @@ export function Upload({ patientId, user }: { patientId: number | null; user: Us
           </Alert>
         ) : null}
         <div class="row">
-          <button class="primary" type="submit" disabled={!file || busy}>
-            {phase.step === "uploading" ? "Uploading…" : phase.step === "reporting" ? "Computing the report…" : "Upload and report"}
-          </button>
+          {stored ? (
+            <button class="primary" type="button" onClick={() => void report(stored)}>
+              Make the report again
+            </button>
+          ) : (
+            <button class="primary" type="submit" disabled={!file || busy}>
+              {phase.step === "uploading" ? "Uploading…" : phase.step === "reporting" ? "Computing the report…" : "Upload and report"}
+            </button>
+          )}
           {phase.step === "uploading" ? (
             <button type="button" onClick={() => abort.current?.()}>
               Cancel
