@@ -119,3 +119,28 @@ def test_a_deleted_id_never_comes_round_again(store: Store) -> None:
         )
         again = patients.create_patient(db, actor=admin, code="PD-3")
         assert again.id > gone
+
+
+def test_a_reference_broken_before_does_not_stop_the_server_from_migrating(
+    tmp_path: Path,
+) -> None:
+    # a trial pointing at a session that another tool deleted with foreign keys off: the
+    # check after the migrations refuses only what they would break
+    engine = make_engine(f"sqlite:///{tmp_path / 'old.db'}")
+    try:
+        upgrade(engine, "0002")
+        with engine.connect() as conn:
+            conn.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            conn.exec_driver_sql(
+                "INSERT INTO trials (session_id, task, condition, created_at, updated_at) "
+                "VALUES (99, 'rest', 'baseline', '2026-01-01', '2026-01-01')"
+            )
+            conn.commit()
+            conn.exec_driver_sql("PRAGMA foreign_keys=ON")
+            conn.commit()
+        upgrade(engine)
+        assert current_revision(engine) == head_revision()
+        with engine.connect() as conn:
+            assert len(conn.exec_driver_sql("PRAGMA foreign_key_check").all()) == 1  # kept
+    finally:
+        engine.dispose()

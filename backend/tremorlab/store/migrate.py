@@ -20,6 +20,8 @@ from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, Engine
 
+from tremorlab.errors import ConfigError
+
 __all__ = ["SCRIPT_LOCATION", "current_revision", "head_revision", "pending_changes", "upgrade"]
 
 SCRIPT_LOCATION = "tremorlab.store:migrations"
@@ -44,8 +46,9 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
 
     Raises
     ------
-    RuntimeError
-        A migration left a reference to a row that does not exist (nothing is committed).
+    ConfigError
+        A migration would leave a reference to a row that does not exist (nothing is
+        committed).
     """
     if engine.dialect.name != "sqlite":
         with engine.begin() as connection:
@@ -57,12 +60,15 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
         connection.commit()
         try:
             with connection.begin():
+                # references broken before (by another tool) are not the migrations' to mend
+                before = set(connection.exec_driver_sql("PRAGMA foreign_key_check").all())
                 command.upgrade(_config(connection), revision)
-                broken = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+                after = connection.exec_driver_sql("PRAGMA foreign_key_check").all()
+                broken = [tuple(row) for row in after if row not in before]
                 if broken:
-                    raise RuntimeError(
-                        f"the migration left {len(broken)} reference(s) to missing rows (first: "
-                        f"{tuple(broken[0])}): nothing was changed"
+                    raise ConfigError(
+                        f"the database's migration would leave {len(broken)} reference(s) to "
+                        f"missing rows (first: {broken[0]}): nothing was changed"
                     )
         finally:
             connection.rollback()  # what a failure left open, before the pragma
