@@ -150,3 +150,25 @@ def test_updates_are_decimated_and_json_safe() -> None:
 def test_unknown_channel_is_one_sentence() -> None:
     with pytest.raises(DeviceError, match="the source has no channel 'emg'"):
         _pipeline(channel="emg")
+
+
+def test_the_devices_own_clock_gives_its_rate() -> None:
+    # A device sending 200 samples per second of its clock to a session started at 100 Hz:
+    # every frequency the session tracks is halved and every time doubled, and before nothing
+    # said so. Its rate comes from its clock once 5 s of it have passed
+    pipe = _pipeline(channel="gyro_y")
+    frames = [f._replace(device_time_s=f.counter / 200.0) for f in _frames(1200)]
+    for f in frames[:999]:  # 4.99 s of its clock
+        pipe.feed(f)
+    assert pipe.device_rate_hz is None
+    for f in frames[999:]:
+        pipe.feed(f)
+    assert pipe.device_rate_hz == pytest.approx(200.0)
+    # a restart (the counter and the clock from 0 again) measures afresh
+    pipe.feed(frames[0])
+    assert pipe.device_rate_hz is None
+    # a device at its nominal rate
+    nominal = _pipeline(channel="gyro_y")
+    for f in _frames(600):
+        nominal.feed(f)
+    assert nominal.device_rate_hz == pytest.approx(FS)

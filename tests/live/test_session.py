@@ -154,6 +154,23 @@ def test_a_device_restart_mid_recording_goes_on_tracking_and_timing(make_session
     assert 0 < out.trials[0].start_s <= rec.duration_s
 
 
+def test_a_device_at_another_rate_than_the_sessions_is_said(make_session) -> None:  # type: ignore[no-untyped-def]
+    # the device's clock runs at 200 samples a second in a session started at 100 Hz (its
+    # frequencies halved, its times doubled): said once, as an event and in the status
+    session, viewer = make_session()
+    streamer = session._sources.streamer  # type: ignore[union-attr]
+    original = streamer._frame
+    streamer._frame = lambda sample: original(sample)._replace(device_time_s=sample.index / 200)
+    wait_for(lambda: "rate_mismatch" in viewer.events(), 20, "the rate's event")
+    said = [m for m in viewer.of_type("event") if m["kind"] == "rate_mismatch"]
+    assert len(said) == 1
+    assert said[0]["message"].startswith("The IMU's own clock gives 200 Hz, not the 100 Hz")
+    assert session.status()["source"]["device_rate_hz"] == pytest.approx(200.0, rel=1e-3)
+    time.sleep(0.5)  # more ticks: said once
+    assert viewer.events().count("rate_mismatch") == 1
+    session.stop()
+
+
 def _stimulating(session: LiveSession) -> bool:
     em = session._sources.emulator  # type: ignore[union-attr]
     return bool(em.events) and em.events[-1].output.active

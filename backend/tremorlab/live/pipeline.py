@@ -23,7 +23,7 @@ from tremorlab.recordings import Channel
 if TYPE_CHECKING:  # (the server imports this module; only a session needs the numerics)
     from tremorlab.tracking.base import Estimate, Tracker
 
-__all__ = ["POINT_FIELDS", "Pipeline", "Point"]
+__all__ = ["POINT_FIELDS", "RATE_CHECK_S", "RATE_TOLERANCE", "Pipeline", "Point"]
 
 TrackerFactory = Callable[[float], "Tracker"]
 
@@ -40,6 +40,11 @@ POINT_FIELDS = (
     "pulse_width_us",
 )
 
+RATE_CHECK_S = 5.0
+"""Seconds of the device's clock before its rate is measured (:attr:`Pipeline.device_rate_hz`)."""
+RATE_TOLERANCE = 0.05
+"""A device rate this far (relative) from the session's nominal one is said (a crystal clock is
+within 0.01 %)."""
 _ANGLE_LEAK_S = 1.0  # the tremor angle is ∫ s_t dt with a 1 s leak, so voluntary drift fades
 
 
@@ -147,6 +152,10 @@ class Pipeline:
         self._last_counter: int | None = None
         self._last_seen: int | None = None  # the last frame's counter, rebased
         self._rebase = 0  # added to a device's counter after it restarted (went backwards)
+        # the device's own clock against its counter, from the first frame or a restart on
+        # (counter, device time s): the rate the device really sends at
+        self._clock_from: tuple[int, float] | None = None
+        self._clock_last: tuple[int, float] | None = None
         self._angle = 0.0
         self.samples = 0  # tracked samples, missing ones included
         self.missing = 0
@@ -163,6 +172,21 @@ class Pipeline:
     @property
     def direction(self) -> list[float] | None:
         return None if self._direction is None else [float(v) for v in self._direction]
+
+    @property
+    def device_rate_hz(self) -> float | None:
+        """The rate the device's own clock gives, Hz: samples counted per second of its clock
+        over at least ``RATE_CHECK_S`` since the first frame (or its restart). None before
+        that, and for a clock that does not advance. A session trusts its nominal rate; this
+        says when the device sends at another (200 Hz to a session started at 100 Hz halves
+        every frequency and doubles every time)."""
+        if self._clock_from is None or self._clock_last is None:
+            return None
+        (c0, t0), (c1, t1) = self._clock_from, self._clock_last
+        span = t1 - t0
+        if not span >= RATE_CHECK_S:  # NaN too
+            return None
+        return (c1 - c0) / span
 
     def time_of(self, frame: Frame) -> float:
         """A frame's time from the session's first frame, s (device counter / rate)."""
@@ -182,9 +206,13 @@ class Pipeline:
             self._rebase = self._last_seen + 1 - frame.counter
             self.restarts += 1
             self.tracker = self._factory(self.fs_hz)
+            self._clock_from = None  # its clock restarted too
         if self._rebase:
             frame = frame._replace(counter=frame.counter + self._rebase)
         self._last_seen = frame.counter  # (not below the last: rebased above)
+        self._clock_last = (frame.counter, frame.device_time_s)
+        if self._clock_from is None:
+            self._clock_from = self._clock_last
         if self._first_counter is None:
             self._first_counter = frame.counter
             self._first_device_s = frame.device_time_s

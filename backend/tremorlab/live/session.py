@@ -39,7 +39,7 @@ from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyRecord, Safety
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.live.hub import Publisher
 from tremorlab.live.journal import JournalHeader, StimulationJournal, journal_path
-from tremorlab.live.pipeline import Pipeline, Point, TrackerFactory
+from tremorlab.live.pipeline import RATE_TOLERANCE, Pipeline, Point, TrackerFactory
 from tremorlab.live.sources import Sources, SourceSpec, open_sources
 from tremorlab.recordings.native import NativeWriter
 from tremorlab.scheduling import MAX_PRIORITY, check_priority, probe_realtime
@@ -282,6 +282,7 @@ class LiveSession:
         self._guard = contextlib.ExitStack()
         self._fes_enabled = False
         self._fes_lock = threading.Lock()
+        self._rate_said = False  # a device rate other than the nominal one, announced
         self._seq = 0
         self._next_publish_s = 0.0
         self._last_host_s = math.nan
@@ -623,6 +624,8 @@ class LiveSession:
                 "port": src.port_path if src is not None else spec.port,
                 "protocol": spec.protocol,
                 "rate_hz": spec.rate_hz,
+                # what the device's own clock gives (None for its first 5 s)
+                "device_rate_hz": pipe.device_rate_hz if pipe else None,
                 "state": self._source_state,
                 "description": spec.describe(),
             },
@@ -711,6 +714,24 @@ class LiveSession:
             self._fes_enabled = False
         self._event("stimulation_stopped", message)
 
+    def _watch_rate(self) -> None:
+        """Say once when the device's own clock gives another rate than the session's: its
+        frequencies, times and recording would all be off by their ratio."""
+        pipe = self._pipeline
+        if self._rate_said or pipe is None:
+            return
+        rate = pipe.device_rate_hz
+        nominal = pipe.fs_hz
+        if rate is None or abs(rate / nominal - 1) <= RATE_TOLERANCE:
+            return
+        self._rate_said = True
+        self._event(
+            "rate_mismatch",
+            f"The IMU's own clock gives {rate:.4g} Hz, not the {nominal:g} Hz this session was "
+            f"started with: its frequencies and times are off by a factor of "
+            f"{nominal / rate:.3g}. Stop, and start a session at the device's rate.",
+        )
+
     def _watch_safety(self) -> None:
         """A stop the safety layer made by itself (the stimulator stopped answering or reported
         a fault, stale data, the time limit) ends "FES enabled" and is announced; the session
@@ -724,6 +745,7 @@ class LiveSession:
         while not self._halt.wait(max(0.0, self._next_publish_s - self.clock())):
             try:
                 self._watch_safety()
+                self._watch_rate()
                 self._maybe_publish(period)
             except Exception as err:
                 self._fail(err)
