@@ -139,10 +139,12 @@ def test_a_device_restart_mid_recording_goes_on_tracking_and_timing(make_session
     streamer._frame = lambda sample: original(sample)._replace(counter=sample.index - restart_at)
     tracked = session.status()["counters"]["samples"]
     recorded = session.status()["recording"]["samples"]
-    # the recorder gets frames after the tracker: 150 recorded since means 150 tracked, all
-    # still below the counter the device had before it restarted
+    # 150 frames recorded since, all with counters below the device's before it restarted
+    # (1.5 s of the ~5 s it takes to pass them): they must have been tracked too. Before, none
+    # was. A frame is handed to the recorder just before the tracker, so the recorder may be
+    # one frame ahead when its buffer is written in between: 149
     wait_for(lambda: session.status()["recording"]["samples"] >= recorded + 150, 20, "150 frames")
-    assert session.status()["counters"]["samples"] >= tracked + 150
+    assert session.status()["counters"]["samples"] >= tracked + 149
     assert session.status()["counters"]["device_restarts"] == 1  # said in the status
     session.start_trial(task="rest", side="right", condition="baseline")
     out = session.stop()
