@@ -148,14 +148,12 @@ class Pipeline:
         self._principal_axis = principal_axis
         self._pending: list[Frame] = []
         self._first_counter: int | None = None
-        self._first_device_s = 0.0
-        self._last_counter: int | None = None
-        self._last_seen: int | None = None  # the last frame's counter, rebased
+        self._last_counter: int | None = None  # of the last frame tracked
         self._rebase = 0  # added to a device's counter after it restarted (went backwards)
-        # the device's own clock against its counter, from the first frame or a restart on
-        # (counter, device time s): the rate the device really sends at
-        self._clock_from: tuple[int, float] | None = None
+        # (counter rebased, device time s) of the last frame fed, and of the first since the
+        # device (re)started: its own clock against its counter, the rate it really sends at
         self._clock_last: tuple[int, float] | None = None
+        self._clock_from: tuple[int, float] | None = None
         self._angle = 0.0
         self.samples = 0  # tracked samples, missing ones included
         self.missing = 0
@@ -202,20 +200,19 @@ class Pipeline:
         is opened again) continues the session's time at the next sample, as the recording's
         reader appends it, and restarts the tracker (how long the device was away is unknown);
         a repeated counter is dropped."""
-        if self._last_seen is not None and frame.counter + self._rebase < self._last_seen:
-            self._rebase = self._last_seen + 1 - frame.counter
+        last = self._clock_last
+        if last is not None and frame.counter + self._rebase < last[0]:
+            self._rebase = last[0] + 1 - frame.counter
             self.restarts += 1
             self.tracker = self._factory(self.fs_hz)
             self._clock_from = None  # its clock restarted too
         if self._rebase:
             frame = frame._replace(counter=frame.counter + self._rebase)
-        self._last_seen = frame.counter  # (not below the last: rebased above)
-        self._clock_last = (frame.counter, frame.device_time_s)
+        self._clock_last = (frame.counter, frame.device_time_s)  # (not below the last: rebased)
         if self._clock_from is None:
             self._clock_from = self._clock_last
         if self._first_counter is None:
             self._first_counter = frame.counter
-            self._first_device_s = frame.device_time_s
         if self._direction is None:
             self._pending.append(frame)
             if len(self._pending) < self._axis_n:

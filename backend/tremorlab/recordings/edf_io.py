@@ -51,7 +51,6 @@ def read_edf(path: Path) -> Recording:
         all_labels = [str(label).strip() for label in reader.getSignalLabels()]
         all_rates = [float(r) for r in reader.getSampleFrequencies()]
         numbers: list[int] = []  # of the signals read, in the file (1-based)
-        labels: list[str] = []
         rates: list[float] = []
         channels: list[Channel] = []
         columns: list[FloatArray] = []
@@ -71,7 +70,6 @@ def read_edf(path: Path) -> Recording:
                 continue
             channels.append(channel)
             numbers.append(i + 1)
-            labels.append(all_labels[i])
             rates.append(all_rates[i])
             columns.append(np.asarray(reader.readSignal(i), dtype=np.float64))
         if not channels:
@@ -102,7 +100,8 @@ def read_edf(path: Path) -> Recording:
             ratio = Fraction(fastest, len(col))
             if max(ratio.numerator, ratio.denominator) > _MAX_RESAMPLE_FACTOR:
                 raise RecordingError(
-                    f"{path.name} signal {numbers[i]} '{excerpt(labels[i])}' at {rate:g} Hz "
+                    f"{path.name} signal {numbers[i]} '{excerpt(all_labels[numbers[i] - 1])}' at "
+                    f"{rate:g} Hz "
                     f"cannot be brought to the {fs_hz:g} Hz of the fastest signal: the ratio "
                     f"of their rates is {ratio.numerator}/{ratio.denominator}, not a simple "
                     "fraction"

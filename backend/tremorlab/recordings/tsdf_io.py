@@ -22,6 +22,7 @@ import numpy as np
 import tsdf
 
 from tremorlab.errors import RecordingError, excerpt
+from tremorlab.recordings.io import human_bytes
 from tremorlab.recordings.model import Channel, FloatArray, Recording
 from tremorlab.recordings.timebase import rate_from_times
 
@@ -155,8 +156,6 @@ def _load(meta: Any) -> FloatArray:
             size = path.stat().st_size
             declared = int(meta.rows) * len(meta.channels) * int(meta.bits) // 8
             if size != declared:
-                from tremorlab.recordings.io import human_bytes
-
                 raise RecordingError(
                     f"the TSDF binary {_name(meta)} holds {human_bytes(size)} but its metadata "
                     f"declares {int(meta.rows)} rows of {len(meta.channels)} {int(meta.bits)}-bit "

@@ -79,12 +79,12 @@ _CLINICAL_SI_UNIT = {"acc": "m/s²", "gyro": "rad/s", "angle": "rad"}
 def _amplitude(channel: Channel, power_si: float, f_hz: float | None) -> tuple[float | None, str]:
     """Clinical amplitude of a tremor with this band power at this frequency."""
     a = equivalent_sine_amplitude(power_si)
-    clinical = _CLINICAL_SI_UNIT.get(channel.kind) == channel.si_unit
-    if clinical and channel.kind == "acc":
+    kind = channel.kind if _CLINICAL_SI_UNIT.get(channel.kind) == channel.si_unit else None
+    if kind == "acc":
         return (_num(displacement_amplitude_cm(a, f_hz)) if f_hz else None), "cm"
-    if clinical and channel.kind == "gyro":
+    if kind == "gyro":
         return (_num(angle_amplitude_deg(a, f_hz)) if f_hz else None), "deg"
-    if clinical and channel.kind == "angle":
+    if kind == "angle":
         return _num(math.degrees(a)), "deg"
     return _num(a / channel.to_si), channel.unit
 

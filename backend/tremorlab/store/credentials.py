@@ -190,14 +190,13 @@ def end_user_sessions(db: Session, *, user_id: int, keep: LoginSession | None = 
     query = select(LoginSession).where(
         LoginSession.user_id == user_id, LoginSession.revoked_at.is_(None)
     )
+    if keep is not None:
+        query = query.where(LoginSession.id != keep.id)
     now = utcnow()
-    ended = 0
-    for login in db.scalars(query):
-        if keep is not None and login.id == keep.id:
-            continue
+    ended = db.scalars(query).all()
+    for login in ended:
         login.revoked_at = now
-        ended += 1
-    return ended
+    return len(ended)
 
 
 # --- API tokens ---------------------------------------------------------------------------------

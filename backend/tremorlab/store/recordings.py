@@ -321,10 +321,12 @@ def update_recording(
             changes.get("session_id", recording.session_id),
         )
         changes["patient_id"], changes["session_id"] = patient_id, session_id
-        trials = db.scalars(
-            select(Trial).where(Trial.recording_id == recording.id).order_by(Trial.id)
+        # (with no session given: every trial of it; "!= None" is IS NOT NULL)
+        others = db.scalars(
+            select(Trial)
+            .where(Trial.recording_id == recording.id, Trial.session_id != session_id)
+            .order_by(Trial.id)
         ).all()
-        others = [t for t in trials if t.session_id != session_id]
         if others:  # they would hold another session's (or patient's) recording
             raise ConflictError(
                 f"recording {recording.id} holds {len(others)} trial(s) of session "

@@ -109,15 +109,16 @@ def same_content_result(db: Session, request: ReportRequest) -> dict[str, Any] |
     """A copy of the result of another recording with the same bytes, read the same way (a CSV
     without a time column at the same ``fs_hz``), and the same parameters, if any (its
     ``recording.source`` renamed to this recording)."""
-    twins = db.execute(
-        select(Report, Recording.read_options)
+    twins = db.execute(  # ids only: the results are read for the one taken
+        select(Report.id, Recording.read_options)
         .join(Recording, Recording.id == Report.recording_id)
         .where(
             Report.recording_sha256 == request.recording.sha256,
             Report.params_hash == request.params_hash,
         )
     ).all()
-    twin = next((r for r, options in twins if options == request.recording.read_options), None)
+    twin_id = next((i for i, options in twins if options == request.recording.read_options), None)
+    twin = db.get(Report, twin_id) if twin_id is not None else None
     if twin is None:
         return None
     result = copy.deepcopy(twin.result)
