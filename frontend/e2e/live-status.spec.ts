@@ -61,3 +61,31 @@ test("the live page has its e-stop while its first status is still loading", asy
     await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("a device at another rate than the session's: the live page says so and what to do", async ({ page }) => {
+  // The real server's status, with the warning a device at 200 Hz in a 100 Hz session gets
+  // (the server side is tested in tests/api/test_live_api.py, with the virtual IMU's clock
+  // made to run fast).
+  const warning = "The IMU's own clock gives 200 Hz, not the 100 Hz this session was started with: its frequencies and times are off by a factor of 0.5.";
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "RATE-0001");
+  try {
+    await page.goto(`/#/live/${id}`);
+    await expect(page.getByTestId("source-state")).toBeVisible();
+    await expect(page.getByTestId("rate-warning")).toHaveCount(0); // the virtual IMU's own rate
+    await page.route(
+      (url) => url.pathname === `/api/v1/live/sessions/${id}`,
+      async (route) => {
+        const response = await route.fetch();
+        const status = await response.json();
+        await route.fulfill({ response, json: { ...status, source: { ...status.source, device_rate_hz: 200, rate_warning: warning } } });
+      },
+    );
+    await page.reload();
+    await expect(page.getByTestId("rate-warning")).toHaveText(warning);
+    await expect(page.getByText("Stop, and start a session at the device's rate.")).toBeVisible();
+  } finally {
+    await page.unrouteAll({ behavior: "ignoreErrors" });
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});

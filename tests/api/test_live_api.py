@@ -385,3 +385,28 @@ def test_the_stimulation_frequency_is_asked_for_and_the_log_says_what_the_device
         f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}, headers=clinician.headers
     ).json()["items"]
     assert events and {e["frequency_hz"] for e in events} == {1000 / 30.5}
+
+
+def test_a_device_at_another_rate_is_noted_in_the_stored_session(
+    store: Store, clinician: Actor
+) -> None:
+    # the virtual IMU's clock made to run at 200 samples a second in a 100 Hz session: the
+    # status says so while it runs, and the stored session's notes keep it (every figure of its
+    # reports is off by the same factor)
+    app = create_app(make_settings(store, live_isolation="thread"), store=store)
+    with TestClient(app) as client:
+        start = {"patient_id": _patient(client, clinician), "source": {"kind": "virtual"}}
+        r = client.post(f"{API}/live/sessions", json=start, headers=clinician.headers)
+        assert r.status_code == 201, r.text
+        sid = r.json()["session_id"]
+        session = app.state.live._running[sid].session
+        streamer = session._sources.streamer
+        original = streamer._frame
+        streamer._frame = lambda s: original(s)._replace(device_time_s=s.index / 200)
+        st = _wait(client, sid, clinician, lambda s: s["source"]["rate_warning"], 30)
+        warning = st["source"]["rate_warning"]
+        assert warning.startswith("The IMU's own clock gives 200 Hz, not the 100 Hz"), warning
+        out = client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers).json()
+        assert warning in out["notes"]
+        stored = client.get(f"{API}/sessions/{sid}", headers=clinician.headers).json()
+        assert warning in stored["summary"]["notes"]

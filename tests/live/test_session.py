@@ -167,9 +167,25 @@ def test_a_device_at_another_rate_than_the_sessions_is_said(make_session) -> Non
     said = [m for m in viewer.of_type("event") if m["kind"] == "rate_mismatch"]
     assert len(said) == 1
     assert said[0]["message"].startswith("The IMU's own clock gives 200 Hz, not the 100 Hz")
-    assert session.status()["source"]["device_rate_hz"] == pytest.approx(200.0, rel=1e-3)
+    assert said[0]["message"].endswith("Stop, and start a session at the device's rate.")
+    source = session.status()["source"]
+    assert source["device_rate_hz"] == pytest.approx(200.0, rel=1e-3)
+    # the status says it throughout (a page opened later shows it), without the advice
+    assert source["rate_warning"] == (
+        "The IMU's own clock gives 200 Hz, not the 100 Hz this session was started with: its "
+        "frequencies and times are off by a factor of 0.5."
+    )
     time.sleep(0.5)  # more ticks: said once
     assert viewer.events().count("rate_mismatch") == 1
+    session.stop()
+
+
+def test_a_device_at_the_sessions_rate_has_no_rate_warning(make_session) -> None:  # type: ignore[no-untyped-def]
+    session, _viewer = make_session()
+    wait_for(lambda: session.status()["source"]["device_rate_hz"] is not None, 20, "the rate")
+    source = session.status()["source"]
+    assert source["device_rate_hz"] == pytest.approx(100.0, rel=1e-3)
+    assert source["rate_warning"] is None
     session.stop()
 
 

@@ -480,6 +480,10 @@ class LiveManager:
         session_id = running.session.session_id
         result: dict[str, Any] = {**outcome.status, "patient_id": running.patient_id}
         result.update(recording_id=None, reports=[], attenuation=[], notes=[])
+        # a device that sent at another rate than the session's: every figure stored is off
+        rate_warning = (outcome.status.get("source") or {}).get("rate_warning")
+        if rate_warning:
+            result["notes"].append(rate_warning)
         recording_id: int | None = None
         if outcome.recording_path is not None and outcome.recording_path.exists():
             try:

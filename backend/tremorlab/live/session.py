@@ -626,6 +626,7 @@ class LiveSession:
                 "rate_hz": spec.rate_hz,
                 # what the device's own clock gives (None for its first 5 s)
                 "device_rate_hz": pipe.device_rate_hz if pipe else None,
+                "rate_warning": self.rate_warning(),
                 "state": self._source_state,
                 "description": spec.describe(),
             },
@@ -714,23 +715,29 @@ class LiveSession:
             self._fes_enabled = False
         self._event("stimulation_stopped", message)
 
-    def _watch_rate(self) -> None:
-        """Say once when the device's own clock gives another rate than the session's: its
-        frequencies, times and recording would all be off by their ratio."""
+    def rate_warning(self) -> str | None:
+        """One sentence when the device's own clock gives another rate than the session's (more
+        than ``RATE_TOLERANCE`` off): its frequencies, times and recording are all off by their
+        ratio. None while the rate is not yet measured, and when it agrees."""
         pipe = self._pipeline
-        if self._rate_said or pipe is None:
+        rate = pipe.device_rate_hz if pipe is not None else None
+        if pipe is None or rate is None or abs(rate / pipe.fs_hz - 1) <= RATE_TOLERANCE:
+            return None
+        return (
+            f"The IMU's own clock gives {rate:.4g} Hz, not the {pipe.fs_hz:g} Hz this session was "
+            f"started with: its frequencies and times are off by a factor of "
+            f"{pipe.fs_hz / rate:.3g}."
+        )
+
+    def _watch_rate(self) -> None:
+        """Say once, as an event, what :meth:`rate_warning` says (the status says it throughout)."""
+        if self._rate_said:
             return
-        rate = pipe.device_rate_hz
-        nominal = pipe.fs_hz
-        if rate is None or abs(rate / nominal - 1) <= RATE_TOLERANCE:
+        warning = self.rate_warning()
+        if warning is None:
             return
         self._rate_said = True
-        self._event(
-            "rate_mismatch",
-            f"The IMU's own clock gives {rate:.4g} Hz, not the {nominal:g} Hz this session was "
-            f"started with: its frequencies and times are off by a factor of "
-            f"{nominal / rate:.3g}. Stop, and start a session at the device's rate.",
-        )
+        self._event("rate_mismatch", f"{warning} Stop, and start a session at the device's rate.")
 
     def _watch_safety(self) -> None:
         """A stop the safety layer made by itself (the stimulator stopped answering or reported

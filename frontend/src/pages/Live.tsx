@@ -379,6 +379,11 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
             The sensor stopped sending data ({source}). {s.fes ? "Stimulation is stopped while the data are stale." : ""}
           </Alert>
         ) : null}
+        {s.source.rate_warning ? (
+          <Alert kind="warn">
+            <span data-testid="rate-warning">{s.source.rate_warning}</span> Stop, and start a session at the device's rate.
+          </Alert>
+        ) : null}
         {fesState === "stopped" || fesState === "estopped" ? (
           <Alert kind="error">
             <strong data-testid="stimulation-stopped">Stimulation stopped</strong>
