@@ -57,7 +57,7 @@ function Page({ route, user }: { route: Route; user: User }) {
     case "patient":
       return <PatientPage id={route.id} user={user} />;
     case "session":
-      return <SessionPage id={route.id} />;
+      return <SessionPage id={route.id} user={user} />;
     case "new-live":
       return <NewSession patientId={route.patientId} user={user} />;
     case "live":

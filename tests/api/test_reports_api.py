@@ -133,6 +133,49 @@ def test_trial_reports_feed_the_longitudinal_view(
     assert client.get(f"{API}/patients/999/longitudinal", headers=viewer.headers).status_code == 404
 
 
+def test_a_trials_report_made_before_its_span_changed_is_superseded(
+    client: TestClient, clinician: Actor, viewer: Actor
+) -> None:
+    # a trial of 0-19 s gets its report; its span is then changed to 5-15 s. Before, the old
+    # report stayed in the trend under the trial's task, and the session page showed it as the
+    # trial's figure
+    h = clinician.headers
+    patient = client.post(f"{API}/patients", json={"code": "PD-9"}, headers=h).json()
+    s = client.post(f"{API}/sessions", json={"patient_id": patient["id"]}, headers=h).json()
+    rec = _recording(client, clinician, session_id=s["id"])
+    span = {"recording_id": rec["id"], "start_s": 0, "end_s": 19}
+    trial = client.post(
+        f"{API}/trials", json={"session_id": s["id"], "task": "rest", **span}, headers=h
+    ).json()
+    reports_url = f"{API}/recordings/{rec['id']}/reports"
+    old = client.post(reports_url, json={"trial_id": trial["id"]}, headers=h).json()
+    assert old["superseded"] is False
+
+    def state() -> tuple[dict[int, bool], list[int], int]:
+        listed = client.get(f"{API}/reports?trial_id={trial['id']}", headers=viewer.headers)
+        trend = client.get(f"{API}/patients/{patient['id']}/longitudinal", headers=viewer.headers)
+        body = trend.json()
+        return (
+            {r["id"]: r["superseded"] for r in listed.json()["items"]},
+            [p["report_id"] for p in body["points"]],
+            body["superseded_reports"],
+        )
+
+    assert state() == ({old["id"]: False}, [old["id"]], 0)
+    patch = client.patch(f"{API}/trials/{trial['id']}", json={"start_s": 5, "end_s": 15}, headers=h)
+    assert patch.status_code == 200, patch.text
+    assert state() == ({old["id"]: True}, [], 1)
+    got = client.get(f"{API}/reports/{old['id']}", headers=viewer.headers).json()
+    assert got["superseded"] is True
+    assert (got["params"]["start_s"], got["params"]["end_s"]) == (0, 19)  # the span it describes
+    new = client.post(reports_url, json={"trial_id": trial["id"]}, headers=h).json()
+    assert new["id"] != old["id"] and new["superseded"] is False
+    assert state() == ({old["id"]: True, new["id"]: False}, [new["id"]], 1)
+    # the span back as it was: the first report describes the trial again
+    client.patch(f"{API}/trials/{trial['id']}", json={"start_s": 0, "end_s": 19}, headers=h)
+    assert state() == ({old["id"]: False, new["id"]: True}, [old["id"]], 1)
+
+
 def test_delete_a_report(client: TestClient, clinician: Actor) -> None:
     rec = _recording(client, clinician)
     made = client.post(f"{API}/recordings/{rec['id']}/reports", headers=clinician.headers).json()

@@ -206,8 +206,8 @@ def test_longitudinal_view_orders_reports_by_session_date(db: Session, store: St
             db, recordings_dir=store.recordings_dir, actor=None, request=request
         )
         freqs[days] = f_hz
-    points = longitudinal.longitudinal(db, patient_id=patient.id)
+    points = longitudinal.longitudinal(db, patient_id=patient.id).points
     assert [p.at for p in points] == sorted(p.at for p in points)
     assert [p.peak_frequency_hz for p in points] == pytest.approx([6.0, 5.0, 4.5], abs=0.05)
     assert {p.task for p in points} == {Task.postural}
-    assert longitudinal.longitudinal(db, patient_id=patient.id, task=Task.rest) == []
+    assert longitudinal.longitudinal(db, patient_id=patient.id, task=Task.rest).points == []

@@ -2,6 +2,9 @@
 
 One point per stored report of the patient's recordings, dated by its session's start (else the
 recording's own start, else when it was stored), with the task, side and condition of its trial.
+A report made for a trial whose span or recording has changed since
+(:attr:`~tremorlab.store.models.Report.superseded`) is left out and counted: it no longer
+describes the trial whose task and condition it would be plotted under.
 """
 
 from dataclasses import dataclass
@@ -15,7 +18,7 @@ from tremorlab.store.models import ClinicalSession, Patient, Recording, Report, 
 from tremorlab.store.records import fetch
 from tremorlab.store.types import as_utc
 
-__all__ = ["LongitudinalPoint", "longitudinal"]
+__all__ = ["Longitudinal", "LongitudinalPoint", "longitudinal"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,10 +47,17 @@ class LongitudinalPoint:
     tremor_detected: bool | None
 
 
-def longitudinal(
-    db: Session, *, patient_id: int, task: Task | None = None
-) -> list[LongitudinalPoint]:
-    """Every report of a patient in time order (optionally of one task).
+@dataclass(frozen=True, slots=True)
+class Longitudinal:
+    """A patient's points, and how many superseded reports were left out."""
+
+    patient_id: int
+    points: list[LongitudinalPoint]
+    superseded_reports: int
+
+
+def longitudinal(db: Session, *, patient_id: int, task: Task | None = None) -> Longitudinal:
+    """Every report of a patient in time order (optionally of one task), but the superseded.
 
     Raises
     ------
@@ -67,7 +77,11 @@ def longitudinal(
     if task is not None:
         query = query.where(Trial.task == task)
     points = []
+    superseded = 0
     for report, recording, started_at, trial in db.execute(query):
+        if report.superseded:  # its trial, loaded by the join, from the identity map
+            superseded += 1
+            continue
         at = started_at or recording.start_time or recording.created_at
         points.append(
             LongitudinalPoint(
@@ -89,4 +103,4 @@ def longitudinal(
                 tremor_detected=report.tremor_detected,
             )
         )
-    return points
+    return Longitudinal(patient_id, points, superseded)

@@ -236,6 +236,22 @@ class Report(Base):
     pdf_path: Mapped[str | None] = mapped_column(String(255))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     created_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"))
+    trial: Mapped[Trial | None] = relationship(lazy="select")
+
+    @property
+    def superseded(self) -> bool:
+        """Made for its trial as the trial was then: the trial's span or recording has changed
+        since, so this report no longer describes it (it still describes the span it names in
+        its parameters). False for a report without a trial."""
+        trial = self.trial
+        if trial is None:
+            return False
+        if trial.recording_id is not None and trial.recording_id != self.recording_id:
+            return True
+        return (self.params.get("start_s"), self.params.get("end_s")) != (
+            trial.start_s,
+            trial.end_s,
+        )
 
 
 class TmdRecommendation(Base):

@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 from sqlalchemy import Select, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from tremorlab.store import audit
 from tremorlab.store.errors import InvalidInputError
@@ -202,7 +202,7 @@ def list_reports(
     patient_id: int | None = None,
 ) -> Page[Report]:
     """Reports, newest first, filtered."""
-    query: Select[Report] = select(Report)
+    query: Select[Report] = select(Report).options(selectinload(Report.trial))  # .superseded
     if session_id is not None or patient_id is not None:
         query = query.join(Recording, Recording.id == Report.recording_id)
     if session_id is not None:

@@ -119,6 +119,9 @@ export interface ReportSummary {
   amplitude_unit: string | null;
   tremor_detected: boolean | null;
   created_at: string;
+  /** Made for its trial before the trial's span or recording changed (absent from servers
+   * before 2026-12-24): it describes the span in its parameters, no longer the trial. */
+  superseded?: boolean;
 }
 
 type Band = [number | null, number | null];

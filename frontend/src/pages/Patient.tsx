@@ -75,7 +75,7 @@ export function PatientPage({ id, user }: { id: number; user: User }) {
   const sessions = useLoad((signal) => get<Page<ClinicalSession>>(`sessions${query({ patient_id: id, limit: 100 })}`, signal), [id]);
   const recordings = useLoad((signal) => get<Page<Recording>>(`recordings${query({ patient_id: id, limit: 100 })}`, signal), [id]);
   const reports = useLoad((signal) => get<Page<ReportSummary>>(`reports${query({ patient_id: id, limit: 200 })}`, signal), [id]);
-  const trend = useLoad((signal) => get<{ points: LongitudinalPoint[] }>(`patients/${id}/longitudinal`, signal), [id]);
+  const trend = useLoad((signal) => get<{ points: LongitudinalPoint[]; superseded_reports?: number }>(`patients/${id}/longitudinal`, signal), [id]);
   const p = patient.data;
   const writer = user.role !== "viewer";
   const reportsByRecording = new Map<number, ReportSummary[]>();
@@ -124,6 +124,12 @@ export function PatientPage({ id, user }: { id: number; user: User }) {
                 <LongitudinalChart points={points} metric="amplitude" title="Amplitude" />
               </div>
             ) : null}
+            {trend.data?.superseded_reports ? (
+              <p class="muted small" data-testid="trend-superseded">
+                {trend.data.superseded_reports === 1 ? "One report is" : `${trend.data.superseded_reports} reports are`} not plotted: made for a trial before its span or
+                recording changed.
+              </p>
+            ) : null}
           </section>
           <section class="card" aria-labelledby="recordings-title">
             <h2 id="recordings-title">Recordings and reports</h2>
@@ -163,6 +169,7 @@ export function PatientPage({ id, user }: { id: number; user: User }) {
                               <a href={href({ page: "report", id: rep.id })}>
                                 Report {rep.id}: {hz(rep.peak_frequency_hz)}, {withUnit(rep.amplitude, rep.amplitude_unit)}
                               </a>
+                              {rep.superseded ? <span class="muted small"> (made before its trial's span changed)</span> : null}
                             </div>
                           ))}
                           {!(reportsByRecording.get(r.id) ?? []).length ? <span class="muted">none</span> : null}

@@ -9,7 +9,7 @@ import { axis, Chart, decades } from "../charts/Chart";
 import { spectrumMarks } from "../charts/markers";
 import { colour } from "../charts/palette";
 import { type SpectrumGroup, spectrumGroups } from "../charts/spectra";
-import { ErrorBox, Figure, Legend, Loading, PageHead, useLoad } from "../components/ui";
+import { Alert, ErrorBox, Figure, Legend, Loading, PageHead, useLoad } from "../components/ui";
 import { band, dateTime, duration, hz, num, pct, sentence } from "../lib/format";
 import { href } from "../router";
 
@@ -216,6 +216,14 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
           </a>
         ) : null}
       </PageHead>
+      {r.superseded ? (
+        <Alert kind="warn">
+          <span data-testid="report-superseded">
+            Made for its trial before the trial's span or recording changed: it describes {num(Number(r.params.start_s ?? 0), 4)}–
+            {r.params.end_s === null || r.params.end_s === undefined ? "the end" : `${num(Number(r.params.end_s), 4)} s`} of this recording, no longer the trial.
+          </span>
+        </Alert>
+      ) : null}
       <section class="card" aria-labelledby="dominant-title">
         <h2 id="dominant-title">
           Dominant tremor <span class="muted small">({d.channel ?? "no channel"})</span>{" "}

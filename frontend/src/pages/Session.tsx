@@ -1,7 +1,8 @@
 // A stored session: its trials, recordings with their reports, and the stimulation log.
 
-import { get, query } from "../api/client";
-import type { ClinicalSession, Page, Patient, Recording, ReportSummary, Trial } from "../api/types";
+import { useState } from "preact/hooks";
+import { get, post, query } from "../api/client";
+import type { ClinicalSession, Page, Patient, Recording, ReportSummary, Trial, User } from "../api/types";
 import { ErrorBox, Loading, PageHead, useLoad } from "../components/ui";
 import { dateTime, duration, hz, num, withUnit } from "../lib/format";
 import { href } from "../router";
@@ -18,7 +19,33 @@ interface StimulationEvent {
   reason: string | null;
 }
 
-export function SessionPage({ id }: { id: number }) {
+/** A trial's report made again for its current span (its span or recording changed since). */
+function RemakeReport({ trial, recordingId, onMade }: { trial: Trial; recordingId: number; onMade: () => void }) {
+  const [busy, setBusy] = useState(false);
+  const [error, setError] = useState<unknown>(null);
+  const remake = async () => {
+    setBusy(true);
+    setError(null);
+    try {
+      await post<ReportSummary>(`recordings/${trial.recording_id ?? recordingId}/reports`, { trial_id: trial.id });
+      onMade();
+    } catch (e) {
+      setError(e);
+    } finally {
+      setBusy(false);
+    }
+  };
+  return (
+    <>
+      <button type="button" onClick={remake} disabled={busy}>
+        {busy ? "Making the report…" : "Make the report again"}
+      </button>
+      <ErrorBox error={error} />
+    </>
+  );
+}
+
+export function SessionPage({ id, user }: { id: number; user: User }) {
   const session = useLoad((signal) => get<ClinicalSession>(`sessions/${id}`, signal), [id]);
   const patientId = session.data?.patient_id;
   const patient = useLoad((signal) => (patientId ? get<Patient>(`patients/${patientId}`, signal) : Promise.resolve(undefined)), [patientId]);
@@ -39,7 +66,11 @@ export function SessionPage({ id }: { id: number }) {
         <Loading what="Loading the session" />
       </main>
     );
-  const reportFor = (trialId: number) => reports.data?.items.find((r) => r.trial_id === trialId);
+  // A trial's report of its current span, else (its span changed since) the newest one, marked.
+  const reportFor = (trialId: number) => {
+    const mine = reports.data?.items.filter((r) => r.trial_id === trialId) ?? [];
+    return mine.find((r) => !r.superseded) ?? mine[0];
+  };
   return (
     <main id="main">
       <PageHead
@@ -90,6 +121,12 @@ export function SessionPage({ id }: { id: number }) {
                         ) : (
                           <span class="muted">none</span>
                         )}
+                        {r?.superseded ? (
+                          <div class="muted small" data-testid="superseded">
+                            made before the trial's span changed{" "}
+                            {user.role !== "viewer" ? <RemakeReport trial={t} recordingId={r.recording_id} onMade={reports.reload} /> : null}
+                          </div>
+                        ) : null}
                       </td>
                     </tr>
                   );

@@ -126,5 +126,6 @@ def get_longitudinal(
     _user: CurrentUser,
     task: Annotated[Task | None, Query()] = None,
 ) -> LongitudinalPublic:
-    points = longitudinal.longitudinal(db, patient_id=patient_id, task=task)
-    return LongitudinalPublic.model_validate({"patient_id": patient_id, "points": points})
+    return LongitudinalPublic.model_validate(
+        longitudinal.longitudinal(db, patient_id=patient_id, task=task)
+    )

@@ -156,6 +156,12 @@ class ReportSummary(PublicModel):
     tremor_detected: bool | None
     created_at: datetime
     created_by_id: int | None
+    superseded: bool = Field(
+        default=False,
+        description="Made for its trial before the trial's span or recording was changed: it "
+        "describes the span in its parameters, no longer the trial (make the trial's report "
+        "again).",
+    )
 
 
 class ReportPublic(ReportSummary):
@@ -185,6 +191,9 @@ class LongitudinalPointPublic(PublicModel):
 class LongitudinalPublic(PublicModel):
     patient_id: int
     points: list[LongitudinalPointPublic]
+    superseded_reports: int = Field(
+        description="Reports left out: made for a trial before its span or recording changed."
+    )
 
 
 # --- live and therapy records -------------------------------------------------------------------
