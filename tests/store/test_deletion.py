@@ -124,6 +124,9 @@ def test_dependents_block_a_delete_and_nothing_changes(db: Session, store: Store
 
 def test_a_cascade_removes_rows_and_files_and_is_audited(db: Session, store: Store) -> None:
     ids = _world(db, store)
+    tmds = list(db.scalars(select(TmdRecommendation.id)))
+    stimulation = list(db.scalars(select(StimulationEvent.id)))
+    assert len(tmds) == 1 and len(stimulation) == 1
     done = deletion.delete_patient(
         db,
         actor=None,
@@ -138,6 +141,8 @@ def test_a_cascade_removes_rows_and_files_and_is_audited(db: Session, store: Sto
         "trials": [ids["trial"]],
         "recordings": [ids["recording"]],
         "reports": [ids["report"]],
+        "tmd_recommendations": tmds,
+        "stimulation_events": stimulation,
     }
     for model in (
         Patient,
@@ -157,6 +162,30 @@ def test_a_cascade_removes_rows_and_files_and_is_audited(db: Session, store: Sto
         event is not None and event.entity == "patient" and event.detail["record"]["code"] == "PD-1"
     )
     assert event.detail["cascade"]["recordings"] == [ids["recording"]]
+    # everything that went with the patient is named, down to the report's TMD recommendation
+    assert event.detail["cascade"]["tmd_recommendations"] == tmds
+    assert event.detail["cascade"]["stimulation_events"] == stimulation
+
+
+def test_a_recording_cascade_names_its_reports_tmd_recommendations(
+    db: Session, store: Store
+) -> None:
+    ids = _world(db, store)
+    tmds = list(db.scalars(select(TmdRecommendation.id)))
+    done = deletion.delete_recording(
+        db,
+        actor=None,
+        recording=db.get(Recording, ids["recording"]),
+        cascade=True,
+        recordings_dir=store.recordings_dir,
+        reports_dir=store.reports_dir,
+    )
+    assert done.deleted == {
+        "recordings": [ids["recording"]],
+        "reports": [ids["report"]],
+        "tmd_recommendations": tmds,
+    }
+    assert _count(db, TmdRecommendation) == 0
 
 
 def test_deleting_a_trial_keeps_its_report(db: Session, store: Store) -> None:

@@ -92,6 +92,22 @@ def _finish(
     recording_ids = ids.get("recordings", [])
     trial_ids = ids.get("trials", [])
     session_ids = ids.get("sessions", [])
+    # what goes with them is named too (the answer and the audit event list every id deleted):
+    # the reports' TMD recommendations and the sessions' stimulation events
+    if report_ids:
+        ids["tmd_recommendations"] = _ids(
+            db,
+            select(TmdRecommendation.id)
+            .where(TmdRecommendation.report_id.in_(report_ids))
+            .order_by(TmdRecommendation.id),
+        )
+    if session_ids:
+        ids["stimulation_events"] = _ids(
+            db,
+            select(StimulationEvent.id)
+            .where(StimulationEvent.session_id.in_(session_ids))
+            .order_by(StimulationEvent.id),
+        )
     files: list[Path] = []
     if report_ids:
         for html, pdf in db.execute(
