@@ -191,6 +191,9 @@ def test_stream_needs_credentials_and_a_running_session(
     with client.websocket_connect(f"{API}/live/999/stream?token={clinician.token}") as ws:
         msg = ws.receive_json()
         assert msg["type"] == "error" and "no running live session 999" in msg["message"]
+        with pytest.raises(WebSocketDisconnect) as err:  # the same sentence as the close reason
+            ws.receive_json()
+        assert err.value.code == 1008 and err.value.reason == msg["message"]
 
 
 def test_bad_starts_change_nothing(client: TestClient, clinician: Actor, admin: Actor) -> None:

@@ -424,7 +424,7 @@ async def stream(
     except TremorLabError as err:
         await websocket.accept()
         await websocket.send_json({"type": "error", "message": str(err)})
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION)
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(err)[:120])
         return
     await websocket.accept()
     try:
