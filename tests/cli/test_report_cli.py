@@ -189,3 +189,16 @@ def test_a_negative_time_span_is_refused(capsys: pytest.CaptureFixture[str]) -> 
     assert "start_s counts seconds from the recording's start: it cannot be negative (-5)" in line
     line = _fail(capsys, ["report", str(PARADIGMA_PREPARED), "--end", "-1"])
     assert "end_s counts seconds" in line
+
+
+@pytest.mark.parametrize("command", ["report", "track"])
+def test_the_help_names_every_format_the_readers_take(
+    command: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``tremorlab report FILE.tlrec`` works (tremorlab record writes it): its help says so."""
+    with pytest.raises(SystemExit) as done:
+        main([command, "--help"])
+    assert done.value.code == 0
+    usage = " ".join(capsys.readouterr().out.split())
+    for suffix in (".csv", ".edf", ".bdf", ".tlrec", "_meta.json", ".zip"):
+        assert suffix in usage, (command, suffix)

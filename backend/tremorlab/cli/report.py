@@ -21,7 +21,7 @@ def register(sub: Any) -> None:
         description="Spectral tremor report of a recording. JSON on stdout by default.",
     )
     p.add_argument(
-        "file", type=Path, help="recording: .csv, .edf, .bdf, TSDF *_meta.json, dir or .zip"
+        "file", type=Path, help="recording: .csv, .edf, .bdf, .tlrec, TSDF *_meta.json, dir or .zip"
     )
     p.add_argument("--format", choices=("json", "html", "pdf"), default="json")
     p.add_argument("--out", type=Path, help="output file (default: stdout; PDF: FILE.report.pdf)")

@@ -38,7 +38,9 @@ def register(sub: Any) -> None:
             f"{','.join(COLUMNS)} (SI units) as CSV."
         ),
     )
-    p.add_argument("file", type=Path, help="recording: .csv, .edf, .bdf, TSDF *_meta.json")
+    p.add_argument(
+        "file", type=Path, help="recording: .csv, .edf, .bdf, .tlrec, TSDF *_meta.json, dir or .zip"
+    )
     p.add_argument(
         "--channel",
         help="channel to track (default: the gyroscope's principal tremor axis, else the "
