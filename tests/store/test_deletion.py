@@ -142,8 +142,8 @@ def test_a_cascade_removes_rows_and_files_and_is_audited(db: Session, store: Sto
         "recordings": [ids["recording"]],
         "reports": [ids["report"]],
         "tmd_recommendations": tmds,
-        "stimulation_events": stimulation,
     }
+    assert done.counted == {"stimulation_events": len(stimulation)}
     for model in (
         Patient,
         ClinicalSession,
@@ -164,7 +164,7 @@ def test_a_cascade_removes_rows_and_files_and_is_audited(db: Session, store: Sto
     assert event.detail["cascade"]["recordings"] == [ids["recording"]]
     # everything that went with the patient is named, down to the report's TMD recommendation
     assert event.detail["cascade"]["tmd_recommendations"] == tmds
-    assert event.detail["cascade"]["stimulation_events"] == stimulation
+    assert event.detail["counted"] == {"stimulation_events": 1}
 
 
 def test_a_recording_cascade_names_its_reports_tmd_recommendations(

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import delete, or_, select, update
+from sqlalchemy import delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from tremorlab.store import audit
@@ -43,11 +43,14 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class Deletion:
-    """What a delete removed: ids per entity, and the files to remove once committed."""
+    """What a delete removed: ids per entity, log rows counted (``stimulation_events``: a
+    closed-loop session logs tens of thousands, one per output change), and the files to remove
+    once committed."""
 
     entity: str
     id: int
     deleted: dict[str, list[int]] = field(default_factory=dict)
+    counted: dict[str, int] = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
 
     def counts(self) -> dict[str, int]:
@@ -93,7 +96,7 @@ def _finish(
     trial_ids = ids.get("trials", [])
     session_ids = ids.get("sessions", [])
     # what goes with them is named too (the answer and the audit event list every id deleted):
-    # the reports' TMD recommendations and the sessions' stimulation events
+    # the reports' TMD recommendations; the sessions' stimulation log is counted
     if report_ids:
         ids["tmd_recommendations"] = _ids(
             db,
@@ -102,12 +105,13 @@ def _finish(
             .order_by(TmdRecommendation.id),
         )
     if session_ids:
-        ids["stimulation_events"] = _ids(
-            db,
-            select(StimulationEvent.id)
+        logged = db.scalar(
+            select(func.count())
+            .select_from(StimulationEvent)
             .where(StimulationEvent.session_id.in_(session_ids))
-            .order_by(StimulationEvent.id),
         )
+        if logged:
+            result.counted["stimulation_events"] = int(logged)
     files: list[Path] = []
     if report_ids:
         for html, pdf in db.execute(
@@ -143,7 +147,11 @@ def _finish(
         action="delete",
         entity=result.entity,
         entity_id=result.id,
-        detail={"record": snapshot, "cascade": cascade},
+        detail={
+            "record": snapshot,
+            "cascade": cascade,
+            **({"counted": result.counted} if result.counted else {}),
+        },
     )
     db.commit()
     for path in files:

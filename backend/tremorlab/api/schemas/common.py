@@ -93,3 +93,8 @@ class DeletionPublic(PublicModel):
     entity: str
     id: int
     deleted: dict[str, list[int]]
+    counted: dict[str, int] = Field(
+        default_factory=dict,
+        description="Log rows deleted with them, counted rather than listed: "
+        "stimulation_events (one per FES output change).",
+    )
