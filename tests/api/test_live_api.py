@@ -413,3 +413,12 @@ def test_a_device_at_another_rate_is_noted_in_the_stored_session(
         assert warning in out["notes"]
         stored = client.get(f"{API}/sessions/{sid}", headers=clinician.headers).json()
         assert warning in stored["summary"]["notes"]
+
+
+def test_a_close_reason_fits_its_123_bytes_at_a_characters_end() -> None:
+    from tremorlab.api.routes.live import _close_reason
+
+    assert _close_reason("no running live session 999") == "no running live session 999"
+    long = "é" * 100  # 200 bytes of UTF-8
+    cut = _close_reason(long)
+    assert len(cut.encode()) <= 123 and cut == "é" * 61

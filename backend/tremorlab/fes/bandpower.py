@@ -1,4 +1,4 @@
-"""A narrow-band tremor power estimator behind the Tracker interface (a stand-in for the EKF).
+"""A narrow-band tremor power estimator behind the Tracker interface (a reference beside the EKF).
 
 Band-pass the signal around the tremor band (Butterworth, second-order sections, causal), keep an
 exponential mean of its square, and report ``P = mean(y²) / 2``: for ``y = a sin + b cos`` the
@@ -8,8 +8,9 @@ same exponential means, ``ω T = arccos(1 − mean(Δy²) / (2 mean(y²)))``, ex
 
 It does not separate voluntary motion from tremor (``s_v`` is simply what lies outside the band)
 nor estimate harmonics or phase (``coefficients`` is ``(2 sqrt(P), 0)``: the amplitude of the
-single sine with power P). It exists so the FES closed loop can run before the EKF tracker is
-available, and as an honest baseline; it is not a substitute for the EKF.
+single sine with power P). ``tremorlab fes simulate --tracker bandpower`` runs the closed loop
+on it, as a baseline for the EKF the loop runs on by default and live; it is not a substitute
+for the EKF.
 """
 
 import math

@@ -9,8 +9,8 @@ import { Alert, errorText, PageHead, useLoad } from "../components/ui";
 import { bytes, duration, num } from "../lib/format";
 import { href, navigate } from "../router";
 
-const ACCEPT = ".csv,.txt,.edf,.bdf,.zip";
-const KNOWN = /\.(csv|txt|edf|bdf|zip)$/i;
+const ACCEPT = ".csv,.txt,.edf,.bdf,.zip,.tlrec";
+const KNOWN = /\.(csv|txt|edf|bdf|zip|tlrec)$/i;
 
 type Phase =
   | { step: "idle" }
@@ -42,7 +42,7 @@ export function Upload({ patientId, user }: { patientId: number | null; user: Us
     const f = files?.[0];
     if (!f) return;
     setFile(f);
-    setPhase(KNOWN.test(f.name) ? { step: "idle" } : { step: "failed", message: `“${f.name}” is not a CSV, EDF+, BDF or TSDF (.zip) file; the server will say if it can read it.` });
+    setPhase(KNOWN.test(f.name) ? { step: "idle" } : { step: "failed", message: `“${f.name}” is not a CSV, EDF+, BDF, TSDF (.zip) or TremorLab (.tlrec) file; the server will say if it can read it.` });
   }
 
   async function send(e: Event) {
@@ -84,7 +84,7 @@ export function Upload({ patientId, user }: { patientId: number | null; user: Us
   const pct = progress && progress.total ? Math.round((100 * progress.loaded) / progress.total) : null;
   return (
     <main id="main">
-      <PageHead title="Upload a recording" sub="CSV, EDF+ or BDF, or a TSDF recording as a .zip of its _meta.json and .bin files." />
+      <PageHead title="Upload a recording" sub="CSV, EDF+ or BDF, a TSDF recording as a .zip of its _meta.json and .bin files, or a TremorLab recording (.tlrec, from tremorlab record)." />
       <form class="card" onSubmit={send} aria-labelledby="upload-title">
         <h2 id="upload-title" class="visually-hidden">
           Recording to upload

@@ -390,6 +390,12 @@ def virtual_replug(session_id: IdPath, request: Request, _user: WriterUser) -> L
 
 
 # --- the stream ---------------------------------------------------------------------------------
+def _close_reason(sentence: str) -> str:
+    """``sentence`` cut to a WebSocket close reason's 123 bytes of UTF-8 (at a character's end:
+    a reason cut inside a multi-byte character, or longer, fails the close)."""
+    return sentence.encode()[:123].decode(errors="ignore")
+
+
 @router.websocket("/{session_id}/stream")
 async def stream(
     websocket: WebSocket,
@@ -409,7 +415,7 @@ async def stream(
         # handshake, a browser sees only "1006, abnormal closure" and tries again for ever
         await websocket.accept()
         await websocket.send_json({"type": "error", "message": refusal})
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=refusal[:120])
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=_close_reason(refusal))
         return
     manager: LiveManager = app.state.live
     try:
@@ -424,7 +430,7 @@ async def stream(
     except TremorLabError as err:
         await websocket.accept()
         await websocket.send_json({"type": "error", "message": str(err)})
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(err)[:120])
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=_close_reason(str(err)))
         return
     await websocket.accept()
     try:
