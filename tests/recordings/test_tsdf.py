@@ -144,3 +144,20 @@ def test_a_folder_that_is_no_tsdf_recording_is_named_as_such(tmp_path: Path) -> 
     (other / "big.bin").write_bytes(b"\0" * 4096)
     with pytest.raises(RecordingError, match=r"downloads must hold exactly one \*_meta.json"):
         read_recording(other, max_bytes=1024)
+
+
+@pytest.mark.parametrize("metas", [0, 2])
+def test_a_zip_without_one_metadata_file_is_named_as_the_zip(tmp_path: Path, metas: int) -> None:
+    # before: "tremorlab-tsdf-si7qk_fb must hold exactly one ...", the temporary folder the
+    # archive was unpacked into, a name the uploader never saw
+    archive = tmp_path / "session3.zip"
+    with zipfile.ZipFile(archive, "w") as z:
+        z.writestr("notes.txt", "no recording here")
+        for i in range(metas):
+            z.write(PARADIGMA_PREPARED, f"part{i}_meta.json")
+    with pytest.raises(
+        RecordingError,
+        match=rf"^session3\.zip must hold exactly one \*_meta\.json TSDF metadata file, "
+        rf"found {metas}$",
+    ):
+        read_recording(archive)

@@ -51,8 +51,13 @@ def read_tsdf(path: Path, *, max_bytes: int | None = None) -> Recording:
     if path.suffix.lower() == ".zip":
         with tempfile.TemporaryDirectory(prefix="tremorlab-tsdf-") as tmp:
             root = _extract_zip(path, Path(tmp), max_bytes=max_bytes)
-            return read_tsdf(root)
-    meta_path = find_meta(path)
+            # named as the archive: its temporary folder means nothing to whoever sent it
+            return _read_meta(find_meta(root, shown=path.name))
+    return _read_meta(find_meta(path))
+
+
+def _read_meta(meta_path: Path) -> Recording:
+    """The recording a TSDF metadata file describes (its binaries beside it)."""
     try:
         streams = tsdf.load_metadata_from_path(meta_path)
     except json.JSONDecodeError as err:
@@ -172,13 +177,14 @@ def _load(meta: Any) -> FloatArray:
         ) from None
 
 
-def find_meta(path: Path) -> Path:
-    """The TSDF metadata file of ``path`` (itself, or the one *_meta.json a folder holds)."""
+def find_meta(path: Path, *, shown: str | None = None) -> Path:
+    """The TSDF metadata file of ``path`` (itself, or the one *_meta.json a folder holds);
+    ``shown`` names the folder in a refusal (the archive a temporary folder was unpacked from)."""
     if path.is_dir():
         metas = sorted(path.rglob("*_meta.json"))
         if len(metas) != 1:
             raise RecordingError(
-                f"{path.name} must hold exactly one *_meta.json TSDF metadata file, "
+                f"{shown or path.name} must hold exactly one *_meta.json TSDF metadata file, "
                 f"found {len(metas)}"
             )
         return metas[0]
