@@ -1,3 +1,4 @@
+import re
 from pathlib import Path
 
 import numpy as np
@@ -80,8 +81,32 @@ def test_truncated_edf_is_refused(tmp_path: Path) -> None:
     data = path.read_bytes()
     bad = tmp_path / "cut.edf"
     bad.write_bytes(data[:300])
-    with pytest.raises(RecordingError, match="cut.edf is not a readable EDF/BDF file"):
+    with pytest.raises(RecordingError, match=r"^cut.edf is truncated: its header alone is"):
         read_recording(bad)
+
+
+@pytest.mark.parametrize("kind", ["edf", "bdf"])
+def test_a_file_cut_short_is_said_so_and_nothing_reaches_stdout(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str], kind: str
+) -> None:
+    # before: "cut.edf is not a readable EDF/BDF file (the file is not EDF(+) or BDF(+)
+    # compliant (Filesize))", and pyedflib's C library printed "filesize 1234 != 1000*5+768" on
+    # standard output, into the JSON of `tremorlab report cut.edf > report.json`
+    rec, _ = paper_shaped_recording(seed=3, duration_s=5.0, fs_hz=500.0)
+    data = write_recording(rec, tmp_path / f"x.{kind}").read_bytes()
+    bad = tmp_path / f"cut.{kind}"
+    bad.write_bytes(data[: len(data) // 2 + 7])
+    with pytest.raises(RecordingError) as err:
+        read_recording(bad)
+    assert re.fullmatch(
+        rf"cut\.{kind} is truncated: its header declares \d+ data records \([\d.]+ KiB\), the "
+        r"file holds [\d.]+ KiB \(\d+ whole records\); copy it again from its source",
+        str(err.value),
+    ), err.value
+    assert capfd.readouterr().out == ""
+    padded = tmp_path / f"padded.{kind}"  # a longer file pyedflib reads is still read
+    padded.write_bytes(data + b"\0" * 10)
+    assert read_recording(padded).n_samples == rec.n_samples
 
 
 def test_an_unreadable_edf_is_named_without_its_directory(tmp_path: Path) -> None:

@@ -19,6 +19,7 @@ import pyedflib
 from scipy import signal
 
 from tremorlab.errors import RecordingError, excerpt
+from tremorlab.recordings.io import human_bytes
 from tremorlab.recordings.model import Channel, FloatArray, Recording
 
 __all__ = ["read_edf", "write_edf"]
@@ -37,6 +38,7 @@ def read_edf(path: Path) -> Recording:
     RecordingError
         If pyedflib cannot open the file (truncated, not EDF) or it has no signals.
     """
+    _check_size(path)
     try:
         reader = pyedflib.EdfReader(str(path))
     except OSError as err:
@@ -222,6 +224,49 @@ def _round_out(x: float, *, down: bool) -> float:
         if len(str(y)) <= 8:
             return y
     raise RecordingError(f"EDF cannot hold the physical value {x:g} in 8 characters")
+
+
+def _check_size(path: Path) -> None:
+    """Refuse a file shorter than its header declares (a copy cut short), in one sentence.
+
+    pyedflib refuses it too, but as "not EDF(+) or BDF(+) compliant (Filesize)" or "a read
+    error occurred", and its C library prints "filesize 25390 != 1650*30+1280" on the process's
+    standard output, into the JSON of ``tremorlab report file.edf > report.json``. A header
+    this cannot parse is left to pyedflib to refuse (a longer file pyedflib reads).
+    """
+    try:
+        size = path.stat().st_size
+        with path.open("rb") as f:
+            head = f.read(256)
+            fields = head.decode("latin-1")  # a BDF begins with the byte 0xff
+            header_bytes = int(fields[184:192])
+            n_records = int(fields[236:244])
+            n_signals = int(fields[252:256])
+            if not 0 < n_signals <= 4096 or header_bytes != 256 * (n_signals + 1):
+                return
+            f.seek(256 + 216 * n_signals)  # each signal's samples per data record, 8 chars each
+            counts = [f.read(8) for _ in range(n_signals)]
+            complete = all(len(c) == 8 for c in counts)
+            per_record = sum(int(c.decode("ascii")) for c in counts) if complete else 0
+    except (OSError, UnicodeDecodeError, ValueError):
+        return
+    if size < header_bytes:
+        raise RecordingError(
+            f"{path.name} is truncated: its header alone is {human_bytes(header_bytes)} "
+            f"({n_signals} signals), the file holds {human_bytes(size)}; copy it again from "
+            "its source"
+        )
+    if n_records <= 0 or per_record <= 0:  # -1: a recording in progress, its length unknown
+        return
+    record_bytes = per_record * (3 if head[:1] == b"\xff" else 2)  # BDF 24-bit, EDF 16-bit
+    declared = header_bytes + n_records * record_bytes
+    if size < declared:
+        whole = (size - header_bytes) // record_bytes
+        raise RecordingError(
+            f"{path.name} is truncated: its header declares {n_records} data records "
+            f"({human_bytes(declared)}), the file holds {human_bytes(size)} "
+            f"({whole} whole records); copy it again from its source"
+        )
 
 
 def _first_line(err: BaseException) -> str:
