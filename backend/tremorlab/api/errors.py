@@ -22,6 +22,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from tremorlab.api.schemas.common import ErrorBody
 from tremorlab.errors import AnalysisError, ConfigError, RecordingError, TremorLabError
+from tremorlab.fes.safety import InterlockError
 from tremorlab.store.errors import (
     AuthenticationError,
     ConflictError,
@@ -56,6 +57,9 @@ ERROR_STATUS: tuple[tuple[type[TremorLabError], int], ...] = (
     (PermissionDeniedError, 403),
     (NotFoundError, 404),
     (ConflictError, 409),
+    # FES enable while the e-stop is latched: the session's state refuses it, not a device
+    # (before, 400, the status of a port that cannot be opened)
+    (InterlockError, 409),
     (PayloadTooLargeError, 413),
     (InvalidInputError, 422),
     (RecordingError, 422),
@@ -163,7 +167,10 @@ _DESCRIPTIONS = {
     401: "Not authenticated: missing, wrong, expired or revoked credentials.",
     403: "Not allowed for this role, or a browser change without its CSRF token.",
     404: "No such record.",
-    409: "Conflicts with what is stored (a taken name, dependent records).",
+    409: (
+        "Conflicts with what is stored (a taken name, dependent records) or with a live "
+        "session's state (FES enable while the e-stop is latched)."
+    ),
     413: "The upload is over the size limit.",
     422: "Invalid input: one sentence in detail (and pydantic's list in errors).",
     429: "Too many failed sign-ins: wait for the seconds in the Retry-After header.",

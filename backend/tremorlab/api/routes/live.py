@@ -298,7 +298,7 @@ def end_trial(session_id: IdPath, request: Request, db: SessionDep, user: Writer
 @router.post(
     "/sessions/{session_id}/fes/enable",
     response_model=LiveStatus,
-    responses=error_responses(400, 404, 422),
+    responses=error_responses(400, 404, 409, 422),
     summary="Enable closed-loop FES (arms the safety layer)",
 )
 def enable_fes(session_id: IdPath, request: Request, _user: WriterUser) -> LiveStatus:
