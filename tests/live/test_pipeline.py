@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tremorlab.devices.frames import IMU6_CHANNELS, Frame
-from tremorlab.errors import DeviceError
+from tremorlab.errors import ConfigError, DeviceError
 from tremorlab.live.pipeline import Pipeline
 from tremorlab.tracking.registry import make_tracker
 
@@ -147,9 +147,12 @@ def test_updates_are_decimated_and_json_safe() -> None:
     assert pipe.take_points()["t_s"] == []
 
 
-def test_unknown_channel_is_one_sentence() -> None:
-    with pytest.raises(DeviceError, match="the source has no channel 'emg'"):
+def test_unknown_channel_is_one_sentence_about_the_input() -> None:
+    # a ConfigError, so that POST /live/sessions answers 422 (invalid input) as docs/api.md
+    # says; before, a DeviceError, the 400 of a port that cannot be opened
+    with pytest.raises(ConfigError, match="the source has no channel 'emg'") as err:
         _pipeline(channel="emg")
+    assert not isinstance(err.value, DeviceError)
 
 
 def test_the_devices_own_clock_gives_its_rate() -> None:

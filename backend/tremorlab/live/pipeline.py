@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tremorlab.devices.frames import Frame
-from tremorlab.errors import DeviceError
+from tremorlab.errors import ConfigError, DeviceError
 from tremorlab.recordings import Channel
 
 if TYPE_CHECKING:  # (the server imports this module; only a session needs the numerics)
@@ -125,7 +125,8 @@ class Pipeline:
         self._columns: list[int]
         if channel is not None:
             if channel not in names:
-                raise DeviceError(
+                # the start's input names it, not the device (the API's 422, not a device's 400)
+                raise ConfigError(
                     f"the source has no channel '{channel}': it has {', '.join(names)}"
                 )
             self._columns = [names.index(channel)]
