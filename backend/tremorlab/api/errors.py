@@ -57,8 +57,8 @@ ERROR_STATUS: tuple[tuple[type[TremorLabError], int], ...] = (
     (PermissionDeniedError, 403),
     (NotFoundError, 404),
     (ConflictError, 409),
-    # FES enable while the e-stop is latched: the session's state refuses it, not a device
-    # (before, 400, the status of a port that cannot be opened)
+    # FES enable the safety layer refuses (a latched e-stop, a terminal stop, a reported
+    # fault): the session's state refuses it, not a device (before, 400, a port's status)
     (InterlockError, 409),
     (PayloadTooLargeError, 413),
     (InvalidInputError, 422),
