@@ -126,3 +126,58 @@ def test_after_sigterm_a_session_process_nobody_stops_ends_by_itself(
     outcome = ps.stop()  # what it left: the recording it closed, as a dead session's
     assert outcome.status["state"] == "failed" and outcome.recording_path is not None
     assert read_recording(outcome.recording_path).n_samples > 50
+
+
+class _StoppedSession:
+    """What the stop socket needs of a session: the stops and the status after them."""
+
+    stop_path_priority = 0
+
+    def __init__(self) -> None:
+        self.state = "armed"
+
+    def estop(self) -> None:
+        self.state = "estopped"
+
+    def disable_fes(self) -> None:
+        self.state = "stopped"
+
+    def status(self) -> dict[str, object]:
+        return {"fes": {"state": self.state}}
+
+
+def test_a_stop_through_the_stop_socket_pushes_its_status_to_the_server(tmp_path: Path) -> None:
+    # the server's copy of the status is pushed every 0.1 s; a page that asked the main port
+    # right after the stop listener's answer read "armed" from it. The status after the stop
+    # now goes to the server too, once the answer is sent
+    import json
+    import socket
+    import threading
+
+    from tremorlab.live.process import _bind_stop_socket, _serve_stop_socket
+
+    path = tmp_path / "s.sock"
+    listener = _bind_stop_socket(str(path))
+    pushed: list[str] = []
+    session = _StoppedSession()
+    serving = threading.Thread(
+        target=_serve_stop_socket, args=(listener, session, pushed.append), daemon=True
+    )
+    serving.start()
+    try:
+        for method, state in (("estop", "estopped"), ("bogus", None)):
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
+                conn.connect(str(path))
+                conn.sendall(json.dumps({"method": method}).encode() + b"\n")
+                reply = json.loads(conn.makefile().readline())
+            if state is None:  # a refused request changes nothing and pushes nothing
+                assert reply["ok"] is False and len(pushed) == 1
+            else:
+                assert reply == {"ok": True, "status": {"fes": {"state": state}}}
+                wait_for(lambda: len(pushed) == 1, 5, "the push")
+                assert json.loads(pushed[0]) == reply["status"]
+    finally:
+        listener.shutdown(socket.SHUT_RDWR)  # wakes its accept(): the thread ends
+        listener.close()
+        serving.join(5)
+    assert not serving.is_alive()

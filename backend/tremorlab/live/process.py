@@ -38,6 +38,7 @@ import os
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -181,7 +182,7 @@ def _child(
         else:
             threading.Thread(
                 target=_serve_stop_socket,
-                args=(listener, session),
+                args=(listener, session, lambda text: hub.send(_STATUS, text)),
                 name="live-stop-socket",
                 daemon=True,
             ).start()
@@ -222,10 +223,16 @@ def _bind_stop_socket(path: str) -> socket.socket:
     return listener
 
 
-def _serve_stop_socket(listener: socket.socket, session: LiveSession) -> None:
+def _serve_stop_socket(
+    listener: socket.socket, session: LiveSession, push: Callable[[str], None] = lambda _t: None
+) -> None:
     """E-stop and FES disable from the stop listener: one JSON line in, one out, per connection
     (``{"method": "estop"}`` -> ``{"ok": true, "status": {...}}`` or ``{"ok": false, "error":
-    "..."}``); nothing else is served."""
+    "..."}``); nothing else is served.
+
+    The status after a stop is also pushed to the server (``push``, once the answer is sent, so
+    that a slow pipe never delays it): the server's copy, pushed every 0.1 s otherwise, said
+    "armed" to a page that asked the main port right after the listener's answer."""
     try_realtime(session.stop_path_priority)  # as the urgent pipe's thread; never raises
     while True:
         try:
@@ -243,11 +250,15 @@ def _serve_stop_socket(listener: socket.socket, session: LiveSession) -> None:
                 if method not in STOP_METHODS:
                     raise ValueError(f"only {' and '.join(STOP_METHODS)} are served here")
                 getattr(session, method)()
-                reply = {"ok": True, "status": json.loads(encode(session.status()))}
+                status = encode(session.status())
+                reply = {"ok": True, "status": json.loads(status)}
             except Exception as err:
-                reply = {"ok": False, "error": str(err)}
+                status, reply = None, {"ok": False, "error": str(err)}
             with contextlib.suppress(OSError):
                 conn.sendall(encode(reply).encode() + b"\n")
+            if status is not None:
+                with contextlib.suppress(Exception):
+                    push(status)
 
 
 def _read_line(conn: socket.socket) -> bytes:
