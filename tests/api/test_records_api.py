@@ -135,7 +135,18 @@ def test_session_and_trial_rules(client: TestClient, clinician: Actor) -> None:
         headers=clinician.headers,
     )
     assert r.status_code == 422 and "cannot end" in r.json()["detail"]
-    s = _post(client, clinician, "/sessions", {"patient_id": p["id"], "status": "live"})
+    # "live" is the server's alone: set by hand, the next start took the session for one a
+    # crash left behind and marked it interrupted
+    live = "status in the body: a session is live only while the server runs it: start one"
+    r = client.post(
+        f"{API}/sessions", json={"patient_id": p["id"], "status": "live"}, headers=clinician.headers
+    )
+    assert r.status_code == 422 and r.json()["detail"].startswith(live), r.json()
+    s = _post(client, clinician, "/sessions", {"patient_id": p["id"], "status": "imported"})
+    r = client.patch(
+        f"{API}/sessions/{s['id']}", json={"status": "live"}, headers=clinician.headers
+    )
+    assert r.status_code == 422 and r.json()["detail"].startswith(live), r.json()
     r = client.patch(
         f"{API}/sessions/{s['id']}",
         json={"status": "completed", "ended_at": "2099-01-01T00:00:00Z"},

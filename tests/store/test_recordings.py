@@ -13,6 +13,7 @@ from tremorlab.errors import RecordingError
 from tremorlab.recordings import read_recording
 from tremorlab.store import (
     InvalidInputError,
+    NotFoundError,
     RecordingSource,
     Store,
     patients,
@@ -106,6 +107,17 @@ def test_session_and_patient_must_agree(db: Session, store: Store) -> None:
     b = patients.create_patient(db, actor=None, code="B")
     s = sessions.create_session(db, actor=None, patient_id=a.id)
     staged = _staged(store, "w.csv", sine_csv())
+    # a patient that does not exist is said as such (it was "belongs to patient 1, not to 99")
+    with pytest.raises(NotFoundError, match="there is no patient 99"):
+        recordings.ingest_recording(
+            db,
+            recordings_dir=store.recordings_dir,
+            actor=None,
+            file=staged,
+            original_name="w.csv",
+            patient_id=99,
+            session_id=s.id,
+        )
     with pytest.raises(
         InvalidInputError, match=f"belongs to patient {a.id}, not to patient {b.id}"
     ):

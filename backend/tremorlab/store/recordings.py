@@ -152,6 +152,8 @@ def _owners(
     db: Session, patient_id: int | None, session_id: int | None
 ) -> tuple[int | None, int | None]:
     """The (patient, session) of a recording, checked: a session implies its patient."""
+    if patient_id is not None:  # first: a patient that does not exist is said as such
+        fetch(db, Patient, patient_id, "patient")
     if session_id is not None:
         session = fetch(db, ClinicalSession, session_id, "session")
         if patient_id is not None and patient_id != session.patient_id:
@@ -160,8 +162,6 @@ def _owners(
                 f"not to patient {patient_id}"
             )
         return session.patient_id, session_id
-    if patient_id is not None:
-        fetch(db, Patient, patient_id, "patient")
     return patient_id, None
 
 

@@ -73,12 +73,26 @@ class SessionBase(InputModel):
     notes: str | None = Notes
 
 
-class SessionCreate(SessionBase):
+class _NotLive(InputModel):
+    @field_validator("status", mode="after", check_fields=False)
+    @classmethod
+    def _not_live(cls, value: SessionStatus | None) -> SessionStatus | None:
+        # "live" is the server's word for a session it runs; set by hand, the next start of the
+        # server took it for one a crash left behind and marked it interrupted
+        if value == SessionStatus.live:
+            raise ValueError(
+                "a session is live only while the server runs it: start one with "
+                "POST /api/v1/live/sessions"
+            )
+        return value
+
+
+class SessionCreate(SessionBase, _NotLive):
     patient_id: int = Field(ge=1, le=MAX_ID)
     status: SessionStatus = SessionStatus.completed
 
 
-class SessionUpdate(SessionBase):
+class SessionUpdate(SessionBase, _NotLive):
     status: SessionStatus | None = None
 
 
