@@ -422,3 +422,35 @@ def test_a_close_reason_fits_its_123_bytes_at_a_characters_end() -> None:
     long = "é" * 100  # 200 bytes of UTF-8
     cut = _close_reason(long)
     assert len(cut.encode()) <= 123 and cut == "é" * 61
+
+
+def test_a_recording_without_a_sample_leaves_no_file(store: Store, clinician: Actor) -> None:
+    # a serial IMU that sends nothing: recording is asked for, no frame comes. Before, the stop
+    # said the recording could not be stored and left the empty file in recordings/live/, on
+    # no record, through a cascade delete of its session
+    import pty
+
+    master, slave = pty.openpty()
+    try:
+        app = create_app(make_settings(store, live_isolation="thread"), store=store)
+        with TestClient(app) as client:
+            source = {"kind": "serial", "port": os.ttyname(slave), "protocol": "tlb"}
+            r = client.post(
+                f"{API}/live/sessions",
+                json={"patient_id": _patient(client, clinician), "source": source},
+                headers=clinician.headers,
+            )
+            assert r.status_code == 201, r.text
+            sid = r.json()["session_id"]
+            r = client.post(f"{API}/live/sessions/{sid}/record", headers=clinician.headers)
+            assert r.status_code == 200, r.text
+            path = Path(r.json()["recording"]["path"])
+            assert path.exists()
+            out = client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
+            body = out.json()
+            assert body["recording_id"] is None
+            assert any(n.startswith("No samples were recorded") for n in body["notes"]), body
+            assert not path.exists()
+    finally:
+        os.close(master)
+        os.close(slave)

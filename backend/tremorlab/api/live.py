@@ -500,7 +500,17 @@ class LiveManager:
                 recording_id = rec.id
             except RecordingError as err:
                 db.rollback()
-                result["notes"].append(f"The recording could not be stored: {err}")
+                if not (outcome.status.get("recording") or {}).get("samples"):
+                    # nothing was recorded (no frame came): no file is left unregistered
+                    outcome.recording_path.unlink(missing_ok=True)
+                    result["notes"].append(
+                        f"No samples were recorded, so nothing was stored: {err}"
+                    )
+                else:  # samples the store refused: the file stays where it is, and says so
+                    result["notes"].append(
+                        f"The recording could not be stored: {err}; its file is kept at "
+                        f"{outcome.recording_path}"
+                    )
         result["recording_id"] = recording_id
         # trials: attach the recording
         if recording_id is not None:
