@@ -444,3 +444,10 @@ def test_a_real_time_priority_out_of_range_is_one_sentence(tmp_path: Path) -> No
     cfg = LiveConfig(SourceSpec(), tmp_path / "s.tlrec", realtime_priority=98)
     with pytest.raises(ConfigError, match="real-time priority is 0 \\(off\\) to 97, not 98"):
         LiveSession(cfg, Hub(None), lambda fs: make_tracker("ekf", fs), session_id=1)  # type: ignore[arg-type]
+
+
+def test_the_status_writes_its_start_as_the_api_writes_utc(make_session) -> None:  # type: ignore[no-untyped-def]
+    session, _viewer = make_session()
+    started = session.status()["started_at"]
+    assert started.endswith("Z") and "+00:00" not in started, started
+    session.stop()

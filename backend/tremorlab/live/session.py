@@ -652,7 +652,8 @@ class LiveSession:
             "counters": counters,
             "latency": self.latency.percentiles() if latency else None,
             "emulator": self._emulator_status(),
-            "started_at": self.started_at.isoformat(),
+            # as the rest of the API writes UTC instants (pydantic): ...Z, not ...+00:00
+            "started_at": self.started_at.isoformat().replace("+00:00", "Z"),
         }
 
     def _emulator_status(self) -> dict[str, Any] | None:
