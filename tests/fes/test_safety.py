@@ -2,6 +2,7 @@
 
 import itertools
 import math
+import threading
 
 import pytest
 
@@ -575,3 +576,95 @@ def test_a_sites_frequency_ceiling_holds_on_what_is_asked_and_on_what_the_device
     for bad in (0.0, -1.0, math.nan):
         with pytest.raises(ConfigError, match="^max_frequency_hz must be a positive number of Hz"):
             SafetyLayer(_GridStimulator(clock), SafetyConfig(LIMITS, max_frequency_hz=bad))
+
+
+def test_a_repeated_sample_sends_nothing_even_when_the_command_changes() -> None:
+    # "Packets reach the device only from step, and only when it brings a sensor sample newer
+    # than the last one": a loop that re-runs the controller on the sample it already used (a
+    # frozen source) must not change the output either, only a new sample may
+    safety, stim, clock = make(ramp_s=0.0)
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    assert safety.applied.for_channel(1).pulse_width_us == 200.0
+    n, last_t = len(stim.calls), clock.t
+    clock.advance(DT)
+    safety.step(cmd((10, 100)), sensor_time_s=last_t)  # the same sample, another command
+    assert len(stim.calls) == n and safety.applied.for_channel(1).pulse_width_us == 200.0
+    t = clock.advance(DT)
+    safety.step(cmd((10, 100)), sensor_time_s=t)  # a new sample: the decrease goes out at once
+    assert stim.calls[-1].kind == "update" and safety.applied.for_channel(1).current_ma == 10.0
+
+
+def test_the_future_timestamp_tolerance_is_50_ms() -> None:
+    # SafetyConfig.future_tolerance_s (50 ms): a sensor time further ahead of the clock than
+    # that is a broken timebase and stops; within it, the sample is taken
+    safety, _stim, clock = make()
+    safety.arm(reason="test")
+    safety.step(cmd((20, 200)), sensor_time_s=clock.advance(DT) + 0.04)
+    assert safety.state == SafetyState.ARMED
+    safety.step(cmd((20, 200)), sensor_time_s=clock.advance(DT) + 0.06)
+    assert safety.state == SafetyState.STOPPED and "ahead of the clock" in safety.stop_reason
+
+
+class _ContendedStimulator(RecordingStimulator):
+    """Its lock says when a second thread starts waiting for it (no timing involved)."""
+
+    def __init__(self, clock: Clock) -> None:
+        super().__init__(clock)
+        inner, self.contended = threading.RLock(), threading.Event()
+
+        class _Lock:
+            def __enter__(self) -> None:
+                if not inner.acquire(blocking=False):
+                    outer.contended.set()
+                    inner.acquire()
+
+            def __exit__(self, *exc: object) -> None:
+                inner.release()
+
+        outer = self
+        self.lock = _Lock()  # type: ignore[assignment]
+
+
+def test_an_arm_behind_which_an_e_stop_waits_is_refused() -> None:
+    # estop() says it is coming before it waits for the device's lock (a step or a slow
+    # acknowledgement holding it): an arm made while it waits must be refused, not start
+    # the device for the e-stop to stop again
+    clock = Clock()
+    stim = _ContendedStimulator(clock)
+    safety = SafetyLayer(stim, SafetyConfig(LIMITS), clock=clock)
+    pressed = threading.Thread(target=safety.estop, args=("e-stop pressed",), daemon=True)
+    with stim.lock:  # the layer busy on this thread
+        pressed.start()
+        assert stim.contended.wait(10)  # the e-stop is waiting for the lock
+        with pytest.raises(InterlockError, match="e-stop is latched"):
+            safety.arm(reason="test")
+    pressed.join(10)
+    assert not pressed.is_alive()
+    assert safety.state == SafetyState.ESTOPPED and stim.sent("start") == []
+    assert [r.kind for r in safety.log] == ["refused", "estop"]
+
+
+def test_a_channel_cut_off_by_the_charge_cap_ramps_from_zero_when_it_comes_back() -> None:
+    # 4 µC at the 50 µs minimum allows at most 80 mA: the ramp towards 100 mA cuts the
+    # channel off past it. When a lower request brings it back, that is a switch-on, and every
+    # switch-on ramps from 0 at max_current / ramp_s (100 mA/s: 2 mA per 20 ms step)
+    clock = Clock()
+    stim = RecordingStimulator(clock)
+    limits = (ChannelLimits(1, 100.0, 300.0, min_pulse_width_us=50.0, max_charge_per_phase_uc=4.0),)
+    safety = SafetyLayer(stim, SafetyConfig(limits, ramp_s=1.0), clock=clock)
+    safety.arm(reason="test")
+    high = StimulationCommand((ChannelCommand(1, 100.0, 300.0),))
+    peak_ma = 0.0
+    for _ in range(round(2.0 / DT)):
+        run(safety, clock, high, DT)
+        peak_ma = max(peak_ma, safety.applied.for_channel(1).current_ma)
+        if peak_ma > 0 and not safety.applied.active:
+            break
+    assert 70.0 < peak_ma <= 80.0 and not safety.applied.active  # cut off past 80 mA
+    currents = []
+    for _ in range(5):
+        run(safety, clock, StimulationCommand((ChannelCommand(1, 30.0, 100.0),)), DT)
+        currents.append(safety.applied.for_channel(1).current_ma)
+    assert currents[0] <= 100.0 * DT + 1e-9
+    assert all(b - a <= 100.0 * DT + 1e-9 for a, b in itertools.pairwise([0.0, *currents]))
