@@ -94,3 +94,10 @@ def test_channel_list_payloads() -> None:
     start = encode_channel_list_start(cmd)
     assert start == [0, 1, 44, 20, 0, 0, 0, 0]  # 300 µs = 0x012C
     assert decode_channel_list_start(bytes(start), (1, 2)) == cmd
+
+
+def test_start_data_round_down_to_whole_microseconds_and_milliamperes() -> None:
+    # "Values are rounded down to whole µs and mA": never up, so nothing sent exceeds what
+    # the safety layer allowed (300.7 µs is 300 = 0x012C, 20.9 mA is 20)
+    command = StimulationCommand((ChannelCommand(1, 20.9, 300.7), ChannelCommand(2, 0.6, 99.99)))
+    assert encode_channel_list_start(command) == [0, 0x01, 0x2C, 20, 0, 0x00, 99, 0]
