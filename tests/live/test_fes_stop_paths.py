@@ -11,6 +11,7 @@ import pytest
 
 from tests.fes._stimulators import Clock, RecordingStimulator
 from tests.live.test_session import FES
+from tremorlab.devices.serial_source import StateChange
 from tremorlab.fes.controller import StiffnessController
 from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyState
 from tremorlab.live.session import LiveConfig, LiveSession, TrialMark
@@ -153,3 +154,30 @@ def test_a_stop_announced_after_a_new_enable_armed_leaves_fes_enabled(
     safety.stop("FES disabled by the clinician")  # with no new arm, the stop is announced
     session._fes_stopped("Stimulation stopped.")
     assert not session._fes_enabled
+
+
+@pytest.mark.parametrize("state", ["lost", "stale", "closed"])
+def test_a_source_that_is_lost_stale_or_closed_stops_stimulation_at_once(
+    armed: tuple[LiveSession, RecordingStimulator], state: str
+) -> None:
+    # the module's word: "the session stops stimulation the moment the source reports lost or
+    # stale", on the reader's thread: a stop path of its own beside the safety layer's 150 ms
+    # monitor (before, dropping "stale" from that list failed no test)
+    session, stim = armed
+    session._on_source_state(StateChange(state, 0.0, "test"))  # type: ignore[arg-type]
+    assert session._safety is not None and session._safety.state == SafetyState.STOPPED
+    assert session._safety.stop_reason == f"IMU source {state}: test"
+    assert stim.calls[-1].kind == "stop" and not session._fes_enabled
+    assert any(
+        u.get("kind") == "stimulation_stopped"
+        for u in session.hub.updates  # type: ignore[attr-defined]
+    )
+
+
+def test_a_streaming_source_does_not_stop_stimulation(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    session, stim = armed
+    session._on_source_state(StateChange("streaming", 0.0, "test"))
+    assert session._safety is not None and session._safety.state == SafetyState.ARMED
+    assert stim.calls[-1].kind == "start" and session._fes_enabled
