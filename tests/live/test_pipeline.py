@@ -53,6 +53,19 @@ def test_a_gap_is_stepped_over_predict_only_and_counted() -> None:
     assert [p.t_s for p in out[:2]] == pytest.approx([2.00, 2.01])
 
 
+def test_a_single_missing_sample_is_stepped_over_too() -> None:
+    # one lost frame (the commonest gap on a serial line) is a gap of one: the tracker steps
+    # over it predict-only so that its time stays the device's, and it is counted
+    pipe = _pipeline(channel="gyro_y")
+    frames = _frames(300)
+    for f in frames[:200]:
+        pipe.feed(f)
+    out = pipe.feed(frames[201])  # counter 200 lost
+    assert len(out) == 2 and math.isnan(out[0].raw) and math.isfinite(out[1].raw)
+    assert [p.t_s for p in out] == pytest.approx([2.00, 2.01])
+    assert pipe.missing == 1 and pipe.samples == 202
+
+
 def test_a_long_outage_restarts_the_tracker() -> None:
     pipe = _pipeline(channel="gyro_y", max_gap_s=1.0)
     frames = _frames(500)
