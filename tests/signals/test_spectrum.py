@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy import signal
 
 from tremorlab.errors import AnalysisError
 from tremorlab.signals import band_power, find_peak, welch_psd
@@ -111,3 +112,22 @@ def test_a_peak_just_outside_the_band_is_not_moved_into_it() -> None:
     peak = find_peak(spec.frequency_hz, spec.psd[:, 0], (3.0, 12.0))
     # whatever remains in the band is not the 2.9 Hz sine's lobe
     assert peak is None or peak.power < 1e-3
+
+
+@pytest.mark.parametrize("n", [256, 255])
+def test_band_power_over_every_bin_is_the_windowed_variance(n: int) -> None:
+    # Parseval: the one-sided periodogram summed over all its bins, 0 Hz and Nyquist included,
+    # times df is Σ (w (x - x̄))² / Σ w² exactly. A band's edges are inside it: over (0, fs/2)
+    # band_power must give that sum (a signal with power at 0 Hz under the window and at
+    # Nyquist, where an open band would drop a bin each)
+    fs = 64.0
+    rng = np.random.default_rng(3)
+    i = np.arange(n)
+    x = rng.standard_normal(n) + 0.8 * (-1.0) ** i + 0.5 * i / n
+    spec = periodogram_psd(x, fs)
+    w = signal.get_window("hamming", n)  # periodic, as welch and periodogram_psd use it
+    expected = float(np.sum((w * (x - x.mean())) ** 2) / np.sum(w**2))
+    top = float(spec.frequency_hz[-1])
+    assert band_power(spec.frequency_hz, spec.psd[:, 0], (0.0, top)) == pytest.approx(
+        expected, rel=1e-12
+    )
