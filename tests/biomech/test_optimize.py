@@ -8,6 +8,7 @@ displacement response normalised by the static deflection, peak over all frequen
 import itertools
 import math
 
+import numpy as np
 import pytest
 
 from tests.biomech.conftest import PRIMARY_HZ, PRIMARY_K
@@ -15,7 +16,12 @@ from tremorlab.biomech.anthropometry import PAPER_ARM
 from tremorlab.biomech.arm3 import Arm3
 from tremorlab.biomech.excitation import flat_band
 from tremorlab.biomech.linear import Attachment, LinearModel
-from tremorlab.biomech.optimize import OptimizationResult, SearchSettings, optimize_tmds
+from tremorlab.biomech.optimize import (
+    OptimizationResult,
+    SearchSettings,
+    _grid_peak,
+    optimize_tmds,
+)
 
 # A lighter search than the default keeps the tests fast; the closed forms still hold.
 FAST = SearchSettings(popsize=10, maxiter=150, polish_maxiter=100)
@@ -139,3 +145,29 @@ def test_bad_requests_are_refused(sdof: LinearModel, on_primary: Attachment) -> 
         optimize_tmds(sdof, [], ALL_FREQUENCIES, total_mass_kg=0.02)
     with pytest.raises(AnalysisError, match="total TMD mass"):
         optimize_tmds(sdof, [on_primary], ALL_FREQUENCIES, total_mass_kg=-1.0)
+
+
+def test_the_grid_peak_is_the_vertex_of_the_parabola_through_the_top_three_samples() -> None:
+    # the objective reads the band's maximum "with a parabola through the three samples around
+    # the maximum": exact on a parabola, here 2 - (x - 0.3)² sampled at x = -2..2 (vertex 2)
+    x = np.arange(-2.0, 3.0)
+    rows = np.array([2.0 - (x - 0.3) ** 2, 5.0 - 3.0 * (x + 0.45) ** 2])
+    assert _grid_peak(rows) == pytest.approx([2.0, 5.0], rel=1e-12)
+    assert _grid_peak(rows[0]) == pytest.approx(2.0, rel=1e-12)
+    # a maximum on the grid's edge has no parabola: the sample itself
+    assert _grid_peak(np.array([3.0, 2.0, 1.0])) == 3.0
+
+
+def test_the_damping_ratio_bounds_are_the_absorbers_own_damping_ratios(
+    sdof: LinearModel, on_primary: Attachment
+) -> None:
+    # SearchSettings.damping_ratio_bounds are "absorber damping ratios searched", Den Hartog's
+    # c / (2 sqrt(k m)): below the optimum's 0.0858 (μ = 0.02) the peak falls as the damping
+    # rises, so a search capped at 0.05 ends on the cap, in that convention
+    capped = SearchSettings(
+        popsize=10, maxiter=150, polish_maxiter=100, damping_ratio_bounds=(0.01, 0.05)
+    )
+    res = optimize_tmds(sdof, [on_primary], ALL_FREQUENCIES, total_mass_kg=0.02, settings=capped)
+    (tmd,) = res.tmds
+    assert tmd.damping_ratio == pytest.approx(0.05, rel=1e-6)
+    assert res.peak_after * PRIMARY_K > EXACT_PEAK[0.02]  # worse than the free optimum
