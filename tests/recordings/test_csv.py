@@ -102,6 +102,42 @@ def test_bad_csv_gets_one_sentence(tmp_path: Path, text: str, message: str) -> N
         read_recording(_write(tmp_path, text))
 
 
+def _times_csv(tmp_path: Path, times: list[float], name: str = "t.csv") -> Path:
+    return _write(tmp_path, "time_s,acc_x[g]\n" + "".join(f"{t:.6f},1\n" for t in times), name)
+
+
+def test_one_missing_sample_is_a_gap_and_jitter_under_half_an_interval_is_not(
+    tmp_path: Path,
+) -> None:
+    # rate_from_times: "a gap (an interval more than 50% away from the median interval)".
+    # One lost sample doubles an interval (100% away): refused, or every time after it would
+    # be one sample early. An interval 40% long is a jittering clock, read at the mean rate
+    times = [k / 100 for k in range(20)]
+    lost = times[:10] + times[11:]
+    with pytest.raises(RecordingError, match=r"the sample interval jumps to 0\.02 s at line 12"):
+        read_recording(_times_csv(tmp_path, lost))
+    for late, ok in ((0.004, True), (0.006, False)):
+        jittered = [*times[:10], times[10] + late, *times[11:]]
+        path = _times_csv(tmp_path, jittered, f"j{late}.csv")
+        if ok:
+            assert read_recording(path).fs_hz == pytest.approx(19 / 0.19)
+        else:
+            with pytest.raises(RecordingError, match="has a gap or an irregular clock"):
+                read_recording(path)
+
+
+def test_a_given_rate_must_agree_with_the_time_column_within_one_percent(tmp_path: Path) -> None:
+    # read_csv: "if it has one, the two must agree within 1%"
+    p = _times_csv(tmp_path, [k / 100 for k in range(20)])  # 100 Hz
+    assert read_recording(p, fs_hz=100.9).fs_hz == pytest.approx(100.0)
+    for given in (101.5, 98.5):
+        with pytest.raises(RecordingError, match=f"says {given:g} Hz but the time column"):
+            read_recording(p, fs_hz=given)
+    meta = _write(tmp_path, "# fs_hz: 98.5\n" + p.read_text(), "m.csv")
+    with pytest.raises(RecordingError, match="'# fs_hz' says 98.5 Hz"):
+        read_recording(meta)
+
+
 def test_fs_argument_must_agree_with_time_column(tmp_path: Path) -> None:
     p = _write(tmp_path, "time_s,acc_x[g]\n0,1\n0.01,2\n0.02,3\n")
     with pytest.raises(
