@@ -160,3 +160,19 @@ def test_a_bearer_token_wins_over_a_cookie(client: TestClient, viewer: Actor) ->
     _login(client, "clinician")
     r = client.post("/api/v1/patients", json={"code": "P-1"}, headers=viewer.headers)
     assert r.status_code == 403  # acting as the viewer, whatever the cookie says
+
+
+@pytest.mark.usefixtures("actors")
+def test_every_cookie_change_needs_the_csrf_token(app: FastAPI, client: TestClient) -> None:
+    # "the browser's session cookie, which must come with its X-CSRF-Token on anything but
+    # GET/HEAD/OPTIONS": every POST, PUT, PATCH and DELETE of the API, the stops included,
+    # whoever signs in (an admin here, so that no role check answers first)
+    _login(client, "admin")
+    changes = [(m, p) for m, p in _operations(app) if m not in ("GET", "HEAD", "OPTIONS")]
+    assert {m for m, _ in changes} >= {"POST", "PATCH", "DELETE"}
+    for method, path in changes:
+        if (method, path) == LOGIN:
+            continue
+        r = _call(client, method, path, json={})
+        assert r.status_code == 403, (method, path, r.status_code, r.text)
+        assert "CSRF token" in r.json()["detail"], (method, path)
