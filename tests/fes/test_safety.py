@@ -420,6 +420,21 @@ def test_maximum_stimulation_time_ends_the_session() -> None:
         safety.arm(reason="try")
 
 
+def test_only_time_with_an_active_output_counts_towards_the_maximum() -> None:
+    # stimulation_time_s: "seconds of this session with an active output"; armed with the
+    # output off (the controller suspended while the tremor is low) uses none of the 40 min
+    safety, _stim, clock = make(ramp_s=0.0, max_stimulation_s=1.0)
+    safety.arm(reason="test")
+    run(safety, clock, cmd((0, 0)), 3.0)
+    assert safety.state == SafetyState.ARMED and safety.stimulation_time_s == 0.0
+    run(safety, clock, cmd((20, 200)), 0.5)
+    run(safety, clock, cmd((0, 0)), 1.0)
+    assert safety.state == SafetyState.ARMED
+    assert safety.stimulation_time_s == pytest.approx(0.5, abs=2 * DT)
+    run(safety, clock, cmd((20, 200)), 0.7)
+    assert "maximum stimulation time" in safety.stop_reason
+
+
 def test_shutdown_is_terminal() -> None:
     safety, stim, clock = make()
     safety.arm(reason="test")
