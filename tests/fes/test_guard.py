@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -109,5 +110,53 @@ def test_the_monitor_stops_a_hung_loop() -> None:
         deadline = time.monotonic() + 5.0
         while safety.state == SafetyState.ARMED and time.monotonic() < deadline:
             time.sleep(0.01)
+        assert "stale sensor data" in safety.stop_reason
+        assert stim.calls[-1].kind == "stop"
+
+
+def test_sigterm_shuts_the_layer_down_before_the_previous_handler_runs() -> None:
+    # "a SIGTERM handler that shuts the safety layer down (a terminal stop) and then does what
+    # the previous handler would have done": a previous handler that returns (one that only
+    # sets a flag) must not leave the output on. The handler is called directly: no signal
+    clock = Clock()
+    stim = RecordingStimulator(clock)
+    safety = SafetyLayer(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0),)), clock=clock)
+    seen: list[SafetyState] = []
+    old = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(safety.state))
+    try:
+        with guarded(safety, monitor_period_s=None):
+            safety.arm(reason="test")
+            handler = signal.getsignal(signal.SIGTERM)
+            assert callable(handler)
+            handler(signal.SIGTERM, None)
+            assert seen == [SafetyState.STOPPED]  # stopped before the previous handler ran
+            assert safety.stop_reason == "SIGTERM received"
+            assert [c.kind for c in stim.calls] == ["start", "stop"]
+            with pytest.raises(InterlockError, match="SIGTERM"):
+                safety.arm(reason="after SIGTERM")
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def test_the_monitor_outlives_a_failing_check() -> None:
+    # "the monitor must outlive any single failure": a check that raises once (its clock did)
+    # is logged, and the next one still stops a hung loop for stale data
+    fail_once = threading.Event()
+
+    def clock() -> float:
+        if fail_once.is_set():
+            fail_once.clear()
+            raise OSError("clock read failed")
+        return time.monotonic()
+
+    stim = RecordingStimulator(time.monotonic)
+    safety = SafetyLayer(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0),)), clock=clock)
+    with guarded(safety, monitor_period_s=0.01, handle_sigterm=False):
+        safety.arm(reason="test")  # and then no sensor data at all
+        fail_once.set()
+        deadline = time.monotonic() + 5.0  # bounds a hang, times nothing
+        while safety.state == SafetyState.ARMED and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not fail_once.is_set()  # the failing check did run
         assert "stale sensor data" in safety.stop_reason
         assert stim.calls[-1].kind == "stop"
