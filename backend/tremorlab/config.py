@@ -189,8 +189,9 @@ class Settings(BaseSettings):
         default=None,
         ge=1,
         le=65535,
-        description="The main port, as `tremorlab serve --port` sets it (the stop listener's "
-        "CORS answers are for pages served from it).",
+        description="The main port: `tremorlab serve` listens on it when no --port is given "
+        "(else 8000), and sets it to the port it listens on (the stop listener's CORS answers "
+        "are for pages served from it).",
     )
     stop_listener_port: int | None = Field(
         default=None,

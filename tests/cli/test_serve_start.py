@@ -45,6 +45,18 @@ def test_a_port_in_use_is_one_line_before_the_database_is_touched(tmp_path: Path
     assert not (tmp_path / "data" / "tremorlab.db").exists()
 
 
+def test_the_environments_server_port_is_the_default_port(tmp_path: Path) -> None:
+    # TREMORLAB_SERVER_PORT was a setting that serve overwrote with its own --port default
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = _serve(tmp_path / "data", env={"TREMORLAB_SERVER_PORT": str(port)})
+    assert out.returncode == 2, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert f"127.0.0.1:{port}" in line and "in use" in line, line
+
+
 def test_an_address_not_of_this_machine_is_one_line(tmp_path: Path) -> None:
     host = "192.0.2.1"  # TEST-NET-1: never an address of this machine
     with socket.socket() as probe:

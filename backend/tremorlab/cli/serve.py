@@ -49,7 +49,7 @@ def register(sub: Any) -> None:
         "TREMORLAB_DATABASE_URL (default SQLite in the data directory).",
     )
     p.add_argument("--host", default="127.0.0.1", help="interface to listen on (127.0.0.1)")
-    p.add_argument("--port", type=int, default=8000, help="TCP port (8000)")
+    p.add_argument("--port", type=int, help="TCP port (default: TREMORLAB_SERVER_PORT, else 8000)")
     p.add_argument(
         "--demo",
         action="store_true",
@@ -113,6 +113,8 @@ def run_serve(args: argparse.Namespace) -> int:
     # before anything else allocates from many threads (numpy's, the demo's database work)
     limit_malloc_arenas(settings.malloc_arena_max)
 
+    if args.port is None:  # a container's environment may set it (it did nothing before)
+        args.port = settings.server_port or 8000
     if not 0 < args.port < 65536:
         print(f"tremorlab: --port must be 1-65535, not {args.port}", file=sys.stderr)
         return 2
