@@ -188,6 +188,39 @@ def test_a_recording_cascade_names_its_reports_tmd_recommendations(
     assert _count(db, TmdRecommendation) == 0
 
 
+def test_a_session_cascade_counts_its_stimulation_log_and_does_not_list_it(
+    db: Session, store: Store
+) -> None:
+    # a session's own delete takes its stimulation log as a patient's does: counted in
+    # "counted", not listed id by id in "deleted" and the audit event's cascade (a closed-loop
+    # session logs one row per output change: tens of thousands)
+    ids = _world(db, store)
+    session = db.get(ClinicalSession, ids["session"])
+    with pytest.raises(ConflictError, match=r"stimulation events \(1\)"):
+        deletion.delete_session(
+            db,
+            actor=None,
+            session=session,
+            cascade=False,
+            recordings_dir=store.recordings_dir,
+            reports_dir=store.reports_dir,
+        )
+    done = deletion.delete_session(
+        db,
+        actor=None,
+        session=session,
+        cascade=True,
+        recordings_dir=store.recordings_dir,
+        reports_dir=store.reports_dir,
+    )
+    assert "stimulation_events" not in done.deleted
+    assert done.counted == {"stimulation_events": 1}
+    assert _count(db, StimulationEvent) == 0
+    event = db.scalar(select(AuditEvent).where(AuditEvent.action == "delete"))
+    assert event is not None and "stimulation_events" not in event.detail["cascade"]
+    assert event.detail["counted"] == {"stimulation_events": 1}
+
+
 def test_deleting_a_trial_keeps_its_report(db: Session, store: Store) -> None:
     ids = _world(db, store)
     deletion.delete_trial(

@@ -61,8 +61,9 @@ def _ids(db: Session, query: Any) -> list[int]:
     return [int(i) for i in db.scalars(query)]
 
 
-def _refuse(what: str, dependents: dict[str, list[int]]) -> None:
-    found = {k: len(v) for k, v in dependents.items() if v}
+def _refuse(what: str, dependents: dict[str, list[int] | int]) -> None:
+    """Refuse the delete while any dependents exist (ids, or a count of log rows)."""
+    found = {k: v if isinstance(v, int) else len(v) for k, v in dependents.items() if v}
     if found:
         listed = ", ".join(f"{k} ({n})" for k, n in found.items())
         raise ConflictError(f"{what} still has {listed}: delete those first or pass cascade=true")
@@ -227,7 +228,15 @@ def delete_session(
     _refuse_live(f"session {session.id}", [session.id], live)
     trials = _ids(db, select(Trial.id).where(Trial.session_id == session.id))
     recordings = _ids(db, select(Recording.id).where(Recording.session_id == session.id))
-    events = _ids(db, select(StimulationEvent.id).where(StimulationEvent.session_id == session.id))
+    # counted, not listed (as _finish counts what a cascade takes): tens of thousands of rows
+    events = int(
+        db.scalar(
+            select(func.count())
+            .select_from(StimulationEvent)
+            .where(StimulationEvent.session_id == session.id)
+        )
+        or 0
+    )
     if not cascade:
         _refuse(
             f"session {session.id}",
@@ -239,7 +248,6 @@ def delete_session(
         "trials": trials,
         "recordings": recordings,
         "reports": _recording_children(db, recordings),
-        "stimulation_events": events,
     }
     return _finish(
         db,
