@@ -165,17 +165,20 @@ def test_a_stop_through_the_stop_socket_pushes_its_status_to_the_server(tmp_path
     )
     serving.start()
     try:
-        for method, state in (("estop", "estopped"), ("bogus", None)):
+        replies = []
+        for method in ("estop", "bogus", "disable_fes"):
             with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
                 conn.connect(str(path))
                 conn.sendall(json.dumps({"method": method}).encode() + b"\n")
-                reply = json.loads(conn.makefile().readline())
-            if state is None:  # a refused request changes nothing and pushes nothing
-                assert reply["ok"] is False and len(pushed) == 1
-            else:
-                assert reply == {"ok": True, "status": {"fes": {"state": state}}}
-                wait_for(lambda: len(pushed) == 1, 5, "the push")
-                assert json.loads(pushed[0]) == reply["status"]
+                replies.append(json.loads(conn.makefile().readline()))
+        assert [r["ok"] for r in replies] == [True, False, True]
+        assert replies[0]["status"] == {"fes": {"state": "estopped"}}
+        assert replies[2]["status"] == {"fes": {"state": "stopped"}}
+        # one connection at a time, each pushed after its answer: once the third's push is
+        # in, a push the refused request made would be in too (before, the refused request's
+        # "pushes nothing" was checked as soon as its answer came, before any push of it could)
+        wait_for(lambda: len(pushed) >= 2, 5, "the pushes")
+        assert [json.loads(p) for p in pushed] == [replies[0]["status"], replies[2]["status"]]
     finally:
         listener.shutdown(socket.SHUT_RDWR)  # wakes its accept(): the thread ends
         listener.close()
