@@ -9,8 +9,8 @@ emulated stimulator — a whole rig per process, as separate hardware would be.
 The server keeps a :class:`ProcessSession` per session with LiveSession's methods. Commands go
 as requests over a pipe and come back as results or as the same project exception; updates and
 events come back as JSON text (encoded once, in the child) and are handed to the server's
-:class:`~tremorlab.live.hub.Hub`; the status is pushed ten times a second, so REST reads never
-wait for the child.
+:class:`~tremorlab.live.hub.Hub`; the status is pushed ten times a second, and before each event
+(a page asks for it when one comes), so REST reads never wait for the child.
 
 Safety across the process boundary:
 
@@ -71,17 +71,36 @@ _SIGTERM_GRACE_S = 10.0  # after SIGTERM, how long a session process waits for t
 
 
 class _PipeHub:
-    """The child's side of the hub: every update goes down the pipe as JSON text."""
+    """The child's side of the hub: every update goes down the pipe as JSON text.
+
+    An event goes after the status of the moment (``status``, once the session runs): a page
+    answers an event by asking the server for the status, and the server's copy, pushed every
+    0.1 s otherwise, could predate what the event says (a ``rate_mismatch`` read with
+    ``source.rate_warning`` still null: no banner). The server reads the pipe in order, so its
+    copy is fresh before any viewer sees the event. Every status is made and sent under one
+    lock (:meth:`push_status`), so that none made before another goes out after it.
+    """
 
     def __init__(self, conn: multiprocessing.connection.Connection) -> None:
         self._conn = conn
         self._lock = threading.Lock()
+        self._status_lock = threading.Lock()  # taken before _lock, never inside it
         self.published = 0
         self.viewers = 0  # known to the server only; it fills the number in
+        self.status: Callable[[], str] | None = None  # the session's status as JSON text
 
     def publish(self, update: dict[str, Any]) -> None:
+        status = self.status
+        if status is not None and update.get("type") == "event":
+            with contextlib.suppress(Exception):  # the event goes out whatever happens here
+                self.push_status(status)
         self.send(_UPDATE, encode(update))
         self.published += 1
+
+    def push_status(self, status: Callable[[], str]) -> None:
+        """Make a status (its JSON text) and send it to the server's copy, in order."""
+        with self._status_lock:
+            self.send(_STATUS, status())
 
     def send(self, kind: bytes, text: str) -> None:
         with self._lock, contextlib.suppress(OSError, ValueError):  # the server is gone
@@ -132,6 +151,7 @@ def _child(
         commands.send(("err", ("TremorLabError", f"the session could not start: {err}")))
         return
     commands.send(("ok", json.loads(encode(session.status()))))  # the first status
+    hub.status = lambda: encode(session.status())  # from now on, before each event
 
     halt = threading.Event()  # set once the server's stop is done
     sigterm = threading.Event()
@@ -146,6 +166,10 @@ def _child(
         # process nobody stops (multiprocessing's exit hook terminates its children, then
         # waits for them) stops its session and ends by itself
         if not halt.wait(sigterm_grace_s):
+            # its stop's events go without a status: the server's last copy must not say
+            # "completed" (a process that ended without the server's stop is read as failed,
+            # and its session stored as interrupted)
+            hub.status = None
             with contextlib.suppress(Exception):
                 session.stop()
             os._exit(0)
@@ -156,7 +180,7 @@ def _child(
     def push_status() -> None:
         while not halt.wait(0.1):
             with contextlib.suppress(Exception):
-                hub.send(_STATUS, encode(session.status()))
+                hub.push_status(lambda: encode(session.status()))
 
     def serve_urgent() -> None:  # e-stop and FES disable: never queued behind other commands
         try_realtime(session.stop_path_priority)  # ahead of the sample work; never raises
@@ -182,7 +206,11 @@ def _child(
         else:
             threading.Thread(
                 target=_serve_stop_socket,
-                args=(listener, session, lambda text: hub.send(_STATUS, text)),
+                args=(
+                    listener,
+                    session,
+                    lambda _text: hub.push_status(lambda: encode(session.status())),
+                ),
                 name="live-stop-socket",
                 daemon=True,
             ).start()
@@ -210,7 +238,7 @@ def _child(
     finally:
         halt.set()
         with contextlib.suppress(Exception):
-            hub.send(_STATUS, encode(session.status()))
+            hub.push_status(lambda: encode(session.status()))
 
 
 def _bind_stop_socket(path: str) -> socket.socket:

@@ -1,0 +1,115 @@
+"""The server's copy of a session process's status: fresh before a viewer sees an event.
+
+A page answers an event by asking the server for the status (``GET /live/sessions/{id}``), which
+reads the copy the process pushes every 0.1 s; an event must not reach the server before the
+status that goes with it (a ``rate_mismatch`` read with ``source.rate_warning`` still null
+showed no banner)."""
+
+import json
+import multiprocessing
+import multiprocessing.connection
+import threading
+from pathlib import Path
+
+from tests.live.conftest import LoopThread
+from tests.live.test_session import wait_for
+from tremorlab.devices.pty_stream import PtyStreamer
+from tremorlab.devices.virtual_patient import TremorParams, VirtualPatient
+from tremorlab.live.hub import Hub
+from tremorlab.live.process import ProcessSession, _PipeHub
+from tremorlab.live.session import LiveConfig
+from tremorlab.live.sources import SourceSpec
+
+
+def _received(conn: multiprocessing.connection.Connection, n: int) -> list[tuple[bytes, str]]:
+    out: list[tuple[bytes, str]] = []
+    for _ in range(n):
+        assert conn.poll(5), f"only {len(out)} of {n} messages"
+        data = conn.recv_bytes()
+        out.append((data[:1], data[1:].decode()))
+    return out
+
+
+def test_an_event_goes_after_the_status_of_its_moment() -> None:
+    server, child = multiprocessing.Pipe(duplex=False)
+    hub = _PipeHub(child)
+    states = iter(["one", "two"])
+    hub.status = lambda: json.dumps({"state": next(states)})
+    hub.publish({"type": "update", "t_s": [0.0]})  # an update alone: no status with it
+    hub.publish({"type": "event", "kind": "estop", "message": "Emergency stop"})
+    hub.publish({"type": "event", "kind": "rate_mismatch", "message": "..."})
+    got = _received(server, 5)
+    assert [kind for kind, _ in got] == [b"U", b"S", b"U", b"S", b"U"]
+    assert json.loads(got[1][1]) == {"state": "one"} and "estop" in got[2][1]
+    assert json.loads(got[3][1]) == {"state": "two"} and "rate_mismatch" in got[4][1]
+
+
+def test_a_status_made_before_an_events_does_not_go_out_after_it() -> None:
+    # the 0.1 s pusher made its status (before the e-stop) and was about to send it when the
+    # e-stop's event came: sent after the event's, it put the server's copy back to "armed"
+    server, child = multiprocessing.Pipe(duplex=False)
+    hub = _PipeHub(child)
+    hub.status = lambda: json.dumps({"fes": "estopped"})
+    making, go = threading.Event(), threading.Event()
+
+    def old() -> str:
+        making.set()
+        go.wait(5)
+        return json.dumps({"fes": "armed"})
+
+    pusher = threading.Thread(target=hub.push_status, args=(old,), daemon=True)
+    pusher.start()
+    assert making.wait(5)
+    event = threading.Thread(
+        target=hub.publish, args=({"type": "event", "kind": "estop", "message": "x"},)
+    )
+    event.start()
+    go.set()
+    pusher.join(5)
+    event.join(5)
+    got = _received(server, 3)
+    assert [(k, json.loads(t).get("fes")) for k, t in got] == [
+        (b"S", "armed"),
+        (b"S", "estopped"),
+        (b"U", None),
+    ]
+
+
+class _Watching(Hub):
+    """A server's hub that notes, as each rate_mismatch event arrives from the session process,
+    what the server's copy of the status says then."""
+
+    def __init__(self, loop_thread: LoopThread) -> None:
+        super().__init__(loop_thread.loop)
+        self.session: ProcessSession | None = None
+        self.seen: list[object] = []
+
+    def publish_text(self, text: str) -> None:
+        if '"rate_mismatch"' in text and self.session is not None:
+            self.seen.append(self.session.status()["source"].get("rate_warning"))
+        super().publish_text(text)
+
+
+def test_a_rate_mismatch_reaches_the_server_after_the_status_that_says_it(
+    loop_thread: LoopThread, tmp_path: Path
+) -> None:
+    # a device whose clock runs at 200 samples a second in a 100 Hz session, in its own process
+    # (live_isolation "process", the default): the page that asks for the status on the event
+    # must find the warning in it
+    patient = VirtualPatient(rate_hz=100.0, seed=0, tremor=TremorParams(frequency_hz=5.0))
+    with PtyStreamer(patient, "tlb", link=tmp_path / "imu", chunk_s=0.004) as streamer:
+        original = streamer._frame
+        streamer._frame = lambda s: original(s)._replace(device_time_s=s.index / 200)  # type: ignore[method-assign,assignment]
+        hub = _Watching(loop_thread)
+        spec = SourceSpec(kind="serial", protocol="tlb", rate_hz=100.0, port=streamer.port)
+        ps = ProcessSession(LiveConfig(spec, tmp_path / "s.tlrec"), hub, session_id=1)
+        hub.session = ps
+        ps.start()
+        try:
+            wait_for(lambda: bool(hub.seen), 30, "the rate_mismatch event")
+            assert hub.seen[0] is not None and str(hub.seen[0]).startswith(
+                "The IMU's own clock gives 200 Hz, not the 100 Hz"
+            ), hub.seen
+        finally:
+            ps.stop()
+            hub.close()
