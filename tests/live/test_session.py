@@ -180,6 +180,30 @@ def test_a_device_at_another_rate_than_the_sessions_is_said(make_session) -> Non
     session.stop()
 
 
+def test_a_counter_that_stands_still_is_a_rate_warning_not_a_division_by_zero(
+    tmp_path: Path,
+) -> None:
+    # a device (a hand-written sketch, say) whose clock runs while its counter stays at 0: its
+    # rate is measured as 0 Hz. Before, the warning divided by it, so status() raised
+    # ZeroDivisionError: every status read, the stream's hello and the stop (whose outcome
+    # carries the status) failed with it
+    from tremorlab.devices.frames import IMU6_CHANNELS
+    from tremorlab.live.pipeline import Pipeline
+
+    cfg = LiveConfig(SourceSpec(), tmp_path / "s.tlrec")
+    session = LiveSession(cfg, Hub(None), lambda fs: make_tracker("ekf", fs), session_id=1)  # type: ignore[arg-type]
+    pipe = Pipeline(IMU6_CHANNELS, 100.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y")
+    for k in range(700):  # 7 s of the device's clock, one counter
+        pipe.feed(Frame(0, k / 100, 1000.0 + k / 100, (0.0,) * 6))
+    assert pipe.device_rate_hz == 0.0
+    session._pipeline = pipe
+    warning = session.status()["source"]["rate_warning"]
+    assert warning == (
+        "The IMU's sample counter stands still while its own clock runs: it sends no new "
+        "sample, not the 100 Hz this session was started with."
+    )
+
+
 def test_a_device_at_the_sessions_rate_has_no_rate_warning(make_session) -> None:  # type: ignore[no-untyped-def]
     session, _viewer = make_session()
     wait_for(lambda: session.status()["source"]["device_rate_hz"] is not None, 20, "the rate")

@@ -724,6 +724,11 @@ class LiveSession:
         rate = pipe.device_rate_hz if pipe is not None else None
         if pipe is None or rate is None or abs(rate / pipe.fs_hz - 1) <= RATE_TOLERANCE:
             return None
+        if rate <= 0:  # its clock ran on, its counter stood still: no ratio to give
+            return (
+                f"The IMU's sample counter stands still while its own clock runs: it sends no "
+                f"new sample, not the {pipe.fs_hz:g} Hz this session was started with."
+            )
         return (
             f"The IMU's own clock gives {rate:.4g} Hz, not the {pipe.fs_hz:g} Hz this session was "
             f"started with: its frequencies and times are off by a factor of "
