@@ -4,9 +4,9 @@
 virtual wrist (see :mod:`tremorlab.fes.closed_loop`); ``tremorlab fes emulator`` serves an
 emulated RehaStim 2 on a pseudo-terminal until interrupted.
 
-The tracker in the loop is chosen by ``--tracker``; the default is :data:`DEFAULT_TRACKER`.
-When the EKF tracker is available (``tremorlab.tracking.make_tracker("ekf", fs_hz)``), switching
-the default is the one line ``DEFAULT_TRACKER = "ekf"`` below.
+The tracker in the loop is chosen by ``--tracker``; the default is :data:`DEFAULT_TRACKER`, the
+EKF (``tremorlab.tracking.make_tracker("ekf", fs_hz)``); ``bandpower`` is the simple reference of
+:mod:`tremorlab.fes.bandpower`.
 """
 
 import argparse

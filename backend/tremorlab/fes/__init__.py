@@ -9,7 +9,8 @@ that touches serial ports).
 - :mod:`~tremorlab.fes.stimulation` commands and eq. 8, :mod:`~tremorlab.fes.controller` the
   PI controller, :mod:`~tremorlab.fes.safety` the safety layer
 - :mod:`~tremorlab.fes.closed_loop` the closed-loop simulation of ``tremorlab fes simulate``,
-  :mod:`~tremorlab.fes.bandpower` a band-power tracker used there until the EKF is wired in
+  :mod:`~tremorlab.fes.bandpower` a band-power tracker, a reference beside the EKF it runs on
+  by default (``--tracker bandpower``)
 """
 
 from typing import TYPE_CHECKING, Any
