@@ -14,9 +14,9 @@ import pytest
 
 from tests.live.conftest import LoopThread, Viewer
 from tremorlab.devices.frames import Frame
-from tremorlab.errors import ConfigError, DeviceError
+from tremorlab.errors import ConfigError
 from tremorlab.fes.controller import PatientConfig
-from tremorlab.fes.safety import SafetyState
+from tremorlab.fes.safety import InterlockError, SafetyState
 from tremorlab.fes.stimulation import MuscleChannel
 from tremorlab.live.hub import Hub
 from tremorlab.live.session import LiveConfig, LiveSession
@@ -256,7 +256,7 @@ def test_fes_waits_for_the_tracked_axis(make_session) -> None:  # type: ignore[n
     pipe = session._pipeline
     assert pipe is not None
     chosen, pipe._direction = pipe._direction, None  # as in the first second of data
-    with pytest.raises(DeviceError, match="still choosing the sensor's axis"):
+    with pytest.raises(InterlockError, match="still choosing the sensor's axis"):
         session.enable_fes()
     assert session._safety.state == SafetyState.DISARMED  # type: ignore[union-attr]
     pipe._direction = chosen

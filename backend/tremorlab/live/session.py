@@ -35,7 +35,14 @@ from tremorlab.devices.frames import Frame
 from tremorlab.devices.serial_source import StateChange
 from tremorlab.errors import ConfigError, DeviceError, TremorLabError
 from tremorlab.fes.controller import PatientConfig, StiffnessController
-from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyRecord, SafetyState, SiteLimits
+from tremorlab.fes.safety import (
+    InterlockError,
+    SafetyConfig,
+    SafetyLayer,
+    SafetyRecord,
+    SafetyState,
+    SiteLimits,
+)
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.live.hub import Publisher
 from tremorlab.live.journal import JournalHeader, StimulationJournal, journal_path
@@ -492,12 +499,13 @@ class LiveSession:
             self._require_running()
             if self._safety is None or self._controller is None:
                 raise ConfigError("this session was started without FES")
+            # interlocks of the session's state (409 over the API), not a device that failed
             if self._source_state != "streaming":
-                raise DeviceError(f"the IMU source is {self._source_state}: FES needs live data")
+                raise InterlockError(f"the IMU source is {self._source_state}: FES needs live data")
             if self._pipeline is None or not self._pipeline.ready:
                 # before, the layer armed and then stopped 150 ms later for "stale sensor
                 # data": no sample reaches it until the tracked axis is chosen
-                raise DeviceError(
+                raise InterlockError(
                     "the tracker is still choosing the sensor's axis (about a second after "
                     "the data start): enable FES once the session says it is tracking"
                 )
