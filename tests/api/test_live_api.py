@@ -454,3 +454,33 @@ def test_a_recording_without_a_sample_leaves_no_file(store: Store, clinician: Ac
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_a_stream_whose_hello_fails_keeps_no_viewer(
+    app: Any, client: TestClient, clinician: Actor
+) -> None:
+    # the session's status failing after the viewer subscribed (a session ending meanwhile, or
+    # a status that raised): the viewer was kept, counted, with updates queued for nobody
+    from starlette.websockets import WebSocketDisconnect
+
+    from tremorlab.store.errors import NotFoundError
+
+    h = clinician.headers
+    start = {"patient_id": _patient(client, clinician), "source": {"kind": "virtual"}}
+    sid = client.post(f"{API}/live/sessions", json=start, headers=h).json()["session_id"]
+    manager = app.state.live
+    hub = manager._running[sid].hub
+    try:
+
+        def gone(session_id: int) -> dict[str, Any]:
+            raise NotFoundError(f"there is no running live session {session_id}")
+
+        manager.status = gone
+        with client.websocket_connect(f"{API}/live/{sid}/stream?token={clinician.token}") as ws:
+            assert ws.receive_json()["type"] == "error"
+            with pytest.raises(WebSocketDisconnect):
+                ws.receive_json()
+        del manager.status  # the class's own again
+        assert hub.viewers == 0
+    finally:
+        client.post(f"{API}/live/sessions/{sid}/stop", headers=h)

@@ -418,6 +418,7 @@ async def stream(
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=_close_reason(refusal))
         return
     manager: LiveManager = app.state.live
+    sub: Subscription | None = None
     try:
         sub = manager.subscribe(session_id)
         hello = {
@@ -427,7 +428,11 @@ async def stream(
             "fs_hz": manager.get(session_id).config.source.rate_hz,
             "update_hz": manager.get(session_id).config.update_hz,
         }
-    except TremorLabError as err:
+    except BaseException as err:
+        if sub is not None:  # a viewer that never gets its updates is not kept counted
+            manager.unsubscribe(session_id, sub)
+        if not isinstance(err, TremorLabError):
+            raise
         await websocket.accept()
         await websocket.send_json({"type": "error", "message": str(err)})
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=_close_reason(str(err)))
