@@ -177,6 +177,14 @@ def test_a_device_at_another_rate_than_the_sessions_is_said(make_session) -> Non
     )
     time.sleep(0.5)  # more ticks: said once
     assert viewer.events().count("rate_mismatch") == 1
+    # the device restarts: no rate is measured for 5 s, and the warning stands (the recording
+    # holds the wrong-rate stretch; a stop then had stored the session without its note)
+    streamer._frame = original
+    pipe = session._pipeline
+    assert pipe is not None
+    pipe._clock_from = None
+    assert pipe.device_rate_hz is None
+    assert session.status()["source"]["rate_warning"] == source["rate_warning"]
     session.stop()
 
 

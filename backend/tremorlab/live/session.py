@@ -289,7 +289,7 @@ class LiveSession:
         self._guard = contextlib.ExitStack()
         self._fes_enabled = False
         self._fes_lock = threading.Lock()
-        self._rate_said = False  # a device rate other than the nominal one, announced
+        self._rate_said: str | None = None  # a device rate other than the nominal, announced
         self._seq = 0
         self._next_publish_s = 0.0
         self._last_host_s = math.nan
@@ -727,11 +727,15 @@ class LiveSession:
     def rate_warning(self) -> str | None:
         """One sentence when the device's own clock gives another rate than the session's (more
         than ``RATE_TOLERANCE`` off): its frequencies, times and recording are all off by their
-        ratio. None while the rate is not yet measured, and when it agrees."""
+        ratio. None while the rate is not yet measured, and when it agrees, unless it was said
+        before: then the session's recording holds that stretch, and the warning stands (a
+        device that restarted just before the stop has no rate measured yet; its stored
+        session had lost the note)."""
         pipe = self._pipeline
+        latched = self._rate_said
         rate = pipe.device_rate_hz if pipe is not None else None
         if pipe is None or rate is None or abs(rate / pipe.fs_hz - 1) <= RATE_TOLERANCE:
-            return None
+            return latched
         if rate <= 0:  # its clock ran on, its counter stood still: no ratio to give
             return (
                 f"The IMU's sample counter stands still while its own clock runs: it sends no "
@@ -745,12 +749,12 @@ class LiveSession:
 
     def _watch_rate(self) -> None:
         """Say once, as an event, what :meth:`rate_warning` says (the status says it throughout)."""
-        if self._rate_said:
+        if self._rate_said is not None:
             return
         warning = self.rate_warning()
         if warning is None:
             return
-        self._rate_said = True
+        self._rate_said = warning
         self._event("rate_mismatch", f"{warning} Stop, and start a session at the device's rate.")
 
     def _watch_safety(self) -> None:
