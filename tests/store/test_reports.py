@@ -1,16 +1,27 @@
 """Reports of stored recordings: closed-form results, caching by content and parameters, spans."""
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from tests.store.samples import G, sine_csv
 from tremorlab.api import reporting
 from tremorlab.errors import AnalysisError
-from tremorlab.store import InvalidInputError, Store, patients, recordings, sessions
+from tremorlab.store import (
+    InvalidInputError,
+    NotFoundError,
+    Store,
+    deletion,
+    patients,
+    recordings,
+    reports,
+    sessions,
+)
 from tremorlab.store.enums import Task
-from tremorlab.store.models import Recording
+from tremorlab.store.models import Recording, Report
 
 A_G, F_HZ = 0.1, 5.0
 
@@ -125,3 +136,98 @@ def test_renderings_are_made_once_and_kept(db: Session, store: Store) -> None:
     )
     assert html.stat().st_mtime_ns == stamp and report.html_path == html.name
     assert isinstance(html, Path)
+
+
+def _deleted_while_computing(
+    store: Store, monkeypatch: pytest.MonkeyPatch, delete: Callable[[Session], object]
+) -> None:
+    """The report's computation runs ``delete`` in another unit of work (another request),
+    then returns a result: its insert comes after the delete's commit."""
+
+    def compute_while_deleted(*_args: object, **_kwargs: object) -> dict[str, object]:
+        with store.session() as other:
+            delete(other)
+        return {"schema_version": 1, "dominant": {"channel": "acc_x"}}
+
+    monkeypatch.setattr(reporting.compute, "run", compute_while_deleted)
+
+
+def test_a_recording_deleted_while_its_report_is_computed_is_not_found(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rec = _recording(db, store)
+    request = reporting.prepare_report(db, recording_id=rec.id, values={})
+    _deleted_while_computing(
+        store,
+        monkeypatch,
+        lambda other: deletion.delete_recording(
+            other,
+            actor=None,
+            recording=recordings.get_recording(other, rec.id),
+            cascade=True,
+            recordings_dir=store.recordings_dir,
+            reports_dir=store.reports_dir,
+        ),
+    )
+    # before: the insert's foreign key failed, and reading the (deleted) recording again to
+    # look for a concurrent twin raised ObjectDeletedError: a 500
+    with pytest.raises(NotFoundError, match=f"recording {rec.id} was deleted while its report"):
+        reporting.create_report(
+            db, recordings_dir=store.recordings_dir, actor=None, request=request
+        )
+    assert db.scalar(select(func.count()).select_from(Report)) == 0
+
+
+def test_a_trial_deleted_while_its_report_is_computed_is_not_found(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    patient = patients.create_patient(db, actor=None, code="PD-1")
+    session = sessions.create_session(db, actor=None, patient_id=patient.id)
+    rec = _recording(db, store, session_id=session.id)
+    trial = sessions.create_trial(
+        db, actor=None, session_id=session.id, task=Task.rest, recording_id=rec.id
+    )
+    request = reporting.prepare_report(db, recording_id=rec.id, values={}, trial_id=trial.id)
+    _deleted_while_computing(
+        store,
+        monkeypatch,
+        lambda other: deletion.delete_trial(
+            other,
+            actor=None,
+            trial=sessions.get_trial(other, trial.id),
+            recordings_dir=store.recordings_dir,
+            reports_dir=store.reports_dir,
+        ),
+    )
+    # before: the trial's foreign key failed and the IntegrityError was raised as it was (500)
+    with pytest.raises(NotFoundError, match=f"trial {trial.id} was deleted while its report"):
+        reporting.create_report(
+            db, recordings_dir=store.recordings_dir, actor=None, request=request
+        )
+    assert db.scalar(select(func.count()).select_from(Report)) == 0
+    assert recordings.get_recording(db, rec.id).id == rec.id  # the recording stays
+
+
+def test_the_same_report_saved_meanwhile_is_returned_cached(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two requests for one report at once: the second to insert gets the first's report."""
+    rec = _recording(db, store)
+    request = reporting.prepare_report(db, recording_id=rec.id, values={})
+    result = {"schema_version": 1, "dominant": {"channel": "acc_x"}}
+    first: list[int] = []
+
+    def the_other_request_saves_first(*_args: object, **_kwargs: object) -> dict[str, object]:
+        with store.session() as other:
+            twin = reporting.prepare_report(other, recording_id=rec.id, values={})
+            saved, cached = reports.save_report(other, actor=None, request=twin, result=result)
+            assert not cached
+            first.append(saved.id)
+        return result
+
+    monkeypatch.setattr(reporting.compute, "run", the_other_request_saves_first)
+    report, cached = reporting.create_report(
+        db, recordings_dir=store.recordings_dir, actor=None, request=request
+    )
+    assert cached and [report.id] == first
+    assert db.scalar(select(func.count()).select_from(Report)) == 1

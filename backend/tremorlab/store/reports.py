@@ -25,7 +25,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload
 
 from tremorlab.store import audit
-from tremorlab.store.errors import InvalidInputError
+from tremorlab.store.errors import InvalidInputError, NotFoundError
 from tremorlab.store.models import ClinicalSession, Recording, Report, Trial, User
 from tremorlab.store.pagination import Page, paginate
 from tremorlab.store.records import fetch
@@ -149,11 +149,22 @@ def save_report(
 
     When the same request was stored meanwhile (by a concurrent request), that one is returned
     with ``cached`` true and ``result`` is dropped.
+
+    Raises
+    ------
+    NotFoundError
+        The recording or the trial was deleted while the report was being computed (nothing is
+        stored).
     """
+    # read before a failed insert's rollback expires them: a deleted recording cannot be
+    # refreshed (before, that raised ObjectDeletedError, a 500, instead of saying what happened)
+    key = request.cache_key
+    recording_id = request.recording.id
+    trial_id = request.trial.id if request.trial is not None else None
     report = Report(
-        recording_id=request.recording.id,
-        trial_id=request.trial.id if request.trial is not None else None,
-        cache_key=request.cache_key,
+        recording_id=recording_id,
+        trial_id=trial_id,
+        cache_key=key,
         recording_sha256=request.recording.sha256,
         params_hash=request.params_hash,
         params=request.params_json,
@@ -167,10 +178,19 @@ def save_report(
         db.flush()
     except IntegrityError:
         db.rollback()
-        stored = stored_report(db, request)
-        if stored is None:
-            raise
-        return stored, True
+        stored = db.scalar(select(Report).where(Report.cache_key == key))
+        if stored is not None:
+            return stored, True
+        for model, label, record_id in (
+            (Recording, "recording", recording_id),
+            (Trial, "trial", trial_id),
+        ):
+            if record_id is not None and db.get(model, record_id) is None:
+                raise NotFoundError(
+                    f"{label} {record_id} was deleted while its report was being computed: "
+                    "nothing was stored"
+                ) from None
+        raise
     audit.record(
         db,
         actor=actor,
