@@ -1,5 +1,6 @@
 """Deletes are explicit (409 while dependents exist), cascade on request, and are audited."""
 
+from collections.abc import Callable, Sequence
 from datetime import UTC, datetime, timedelta
 
 import pytest
@@ -16,6 +17,7 @@ from tremorlab.store import (
     events,
     patients,
     recordings,
+    reports,
     sessions,
 )
 from tremorlab.store.events import StimulationSample
@@ -273,3 +275,116 @@ def test_longitudinal_view_orders_reports_by_session_date(db: Session, store: St
     assert [p.peak_frequency_hz for p in points] == pytest.approx([6.0, 5.0, 4.5], abs=0.05)
     assert {p.task for p in points} == {Task.postural}
     assert longitudinal.longitudinal(db, patient_id=patient.id, task=Task.rest).points == []
+
+
+def _meanwhile(monkeypatch: pytest.MonkeyPatch, action: Callable[[], object]) -> None:
+    """Run ``action`` (another request's unit of work, committed) once, right after the delete
+    has collected what depends on the record: a dependent it has not seen."""
+    original = deletion._recording_children
+    pending = [action]
+
+    def children_then_another_request(db: Session, recording_ids: Sequence[int]) -> list[int]:
+        found = original(db, recording_ids)
+        while pending:
+            pending.pop()()
+        return found
+
+    monkeypatch.setattr(deletion, "_recording_children", children_then_another_request)
+
+
+def _report_saved_by_another_request(store: Store, recording_id: int) -> Callable[[], int]:
+    def save() -> int:
+        with store.session() as other:
+            request = reporting.prepare_report(
+                other, recording_id=recording_id, values={"nperseg": 128}
+            )
+            report, _ = reports.save_report(
+                other, actor=None, request=request, result={"schema_version": 1}
+            )
+            made.append(report.id)
+            return report.id
+
+    made: list[int] = []
+    save.made = made  # type: ignore[attr-defined]
+    return save
+
+
+def test_a_report_saved_while_its_recording_is_deleted_goes_with_the_cascade(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ids = _world(db, store)
+    save = _report_saved_by_another_request(store, ids["recording"])
+    _meanwhile(monkeypatch, save)
+    # before: the delete's own list of reports missed the new one, and deleting the recording
+    # failed its foreign key (an IntegrityError: a 500)
+    done = deletion.delete_recording(
+        db,
+        actor=None,
+        recording=db.get(Recording, ids["recording"]),
+        cascade=True,
+        recordings_dir=store.recordings_dir,
+        reports_dir=store.reports_dir,
+    )
+    assert done.deleted["reports"] == sorted([ids["report"], *save.made])  # type: ignore[attr-defined]
+    assert _count(db, Recording) == 0 and _count(db, Report) == 0
+
+
+def test_a_report_saved_while_its_recording_is_deleted_without_cascade_refuses_it(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    patient = patients.create_patient(db, actor=None, code="PD-2")
+    path = recordings.staging_path(store.recordings_dir, "w.csv")
+    path.write_bytes(sine_csv())
+    rec = recordings.ingest_recording(
+        db,
+        recordings_dir=store.recordings_dir,
+        actor=None,
+        file=path,
+        original_name="w.csv",
+        patient_id=patient.id,
+    )
+    _meanwhile(monkeypatch, _report_saved_by_another_request(store, rec.id))
+    with pytest.raises(ConflictError, match=rf"recording {rec.id} still has reports \(1\)"):
+        deletion.delete_recording(
+            db,
+            actor=None,
+            recording=rec,
+            cascade=False,
+            recordings_dir=store.recordings_dir,
+            reports_dir=store.reports_dir,
+        )
+    assert _count(db, Recording) == 1 and _count(db, Report) == 1
+
+
+def test_a_recording_uploaded_into_a_session_being_deleted_goes_with_the_cascade(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ids = _world(db, store)
+    uploaded: list[int] = []
+
+    def upload() -> None:
+        path = recordings.staging_path(store.recordings_dir, "late.csv")
+        path.write_bytes(sine_csv(seed=3))
+        with store.session() as other:
+            late = recordings.ingest_recording(
+                other,
+                recordings_dir=store.recordings_dir,
+                actor=None,
+                file=path,
+                original_name="late.csv",
+                session_id=ids["session"],
+            )
+            uploaded.append(late.id)
+
+    _meanwhile(monkeypatch, upload)
+    done = deletion.delete_session(
+        db,
+        actor=None,
+        session=db.get(ClinicalSession, ids["session"]),
+        cascade=True,
+        recordings_dir=store.recordings_dir,
+        reports_dir=store.reports_dir,
+    )
+    assert done.deleted["recordings"] == [ids["recording"], *uploaded]
+    assert _count(db, ClinicalSession) == 0 and _count(db, Recording) == 0
+    assert list(store.recordings_dir.glob("*.csv")) == []  # the late file too

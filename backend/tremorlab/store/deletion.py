@@ -5,19 +5,27 @@ then the dependents go with it, in one unit of work, and the audit event lists e
 that only point at the deleted one without belonging to it (a trial marking a span of a deleted
 recording, a report made for a deleted trial) are detached, not deleted. Files (recordings,
 rendered reports) are removed after the commit, so a failed delete leaves everything in place.
+
+A dependent committed by another request after the delete collected them (a report computed
+meanwhile, a recording uploaded into the session) fails the delete's foreign keys: the delete
+is then rolled back and made again, so that the cascade takes that one too (or, without
+cascade, is refused for it with 409).
 """
 
+import functools
 import logging
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Concatenate, ParamSpec
 
 from sqlalchemy import delete, func, or_, select, update
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
+from sqlalchemy.orm.exc import ObjectDeletedError
 
 from tremorlab.store import audit
-from tremorlab.store.errors import ConflictError
+from tremorlab.store.errors import ConflictError, NotFoundError
 from tremorlab.store.models import (
     ClinicalSession,
     Patient,
@@ -165,12 +173,44 @@ def _finish(
     return result
 
 
+P = ParamSpec("P")
+_ATTEMPTS = 3
+
+
+def _again_if_added_meanwhile(
+    fn: Callable[Concatenate[Session, P], Deletion],
+) -> Callable[Concatenate[Session, P], Deletion]:
+    """Make the delete again (a few times) when its foreign keys fail: another request
+    committed a dependent after this one collected them (before, an IntegrityError: a 500)."""
+    entity = fn.__name__.removeprefix("delete_")
+
+    @functools.wraps(fn)
+    def again(db: Session, /, *args: P.args, **kwargs: P.kwargs) -> Deletion:
+        record_id = getattr(kwargs.get(entity), "id", None)  # read before a rollback expires it
+        for _attempt in range(_ATTEMPTS):
+            try:
+                return fn(db, *args, **kwargs)
+            except IntegrityError:
+                db.rollback()
+                log.info("%s %s got a dependent while being deleted: again", entity, record_id)
+            except ObjectDeletedError:  # refreshed after that rollback: deleted by another
+                db.rollback()
+                raise NotFoundError(f"{entity} {record_id} was deleted meanwhile") from None
+        raise ConflictError(
+            f"{entity} {record_id} kept getting new records while it was being deleted: "
+            "nothing was deleted, try again"
+        )
+
+    return again
+
+
 def _recording_children(db: Session, recording_ids: Sequence[int]) -> list[int]:
     if not recording_ids:
         return []
     return _ids(db, select(Report.id).where(Report.recording_id.in_(recording_ids)))
 
 
+@_again_if_added_meanwhile
 def delete_patient(
     db: Session,
     *,
@@ -213,6 +253,7 @@ def delete_patient(
     )
 
 
+@_again_if_added_meanwhile
 def delete_session(
     db: Session,
     *,
@@ -259,6 +300,7 @@ def delete_session(
     )
 
 
+@_again_if_added_meanwhile
 def delete_trial(
     db: Session,
     *,
@@ -283,6 +325,7 @@ def delete_trial(
     )
 
 
+@_again_if_added_meanwhile
 def delete_recording(
     db: Session,
     *,
@@ -308,6 +351,7 @@ def delete_recording(
     )
 
 
+@_again_if_added_meanwhile
 def delete_report(
     db: Session,
     *,
