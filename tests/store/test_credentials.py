@@ -11,6 +11,7 @@ from tremorlab.store import (
     ConflictError,
     InvalidInputError,
     Role,
+    Store,
     credentials,
     users,
 )
@@ -142,3 +143,21 @@ def test_a_deactivated_user_gets_no_token(db: Session) -> None:
     with pytest.raises(InvalidInputError, match="the user ana is deactivated"):
         credentials.create_api_token(db, actor=admin, user=ana, label="matlab")
     assert db.scalars(select(ApiToken).where(ApiToken.user_id == ana.id)).all() == []
+
+
+def test_a_username_taken_by_a_concurrent_request_is_a_conflict(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    hashed = credentials.hash_password
+
+    def hash_while_another_request_takes_the_name(password: str) -> str:
+        monkeypatch.setattr(users, "hash_password", hashed)
+        with store.session() as other:  # after this request checked the name was free
+            _user(other, name="bo")
+        return hashed(password)
+
+    monkeypatch.setattr(users, "hash_password", hash_while_another_request_takes_the_name)
+    # before: the insert failed the unique name and the IntegrityError was a 500
+    with pytest.raises(ConflictError, match="the username 'bo' is taken"):
+        _user(db, name="bo")
+    assert list(db.scalars(select(User.username))) == ["bo"]

@@ -13,6 +13,7 @@ from tremorlab.store import (
     Role,
     SessionStatus,
     Side,
+    Store,
     Task,
     events,
     patients,
@@ -20,7 +21,7 @@ from tremorlab.store import (
     users,
 )
 from tremorlab.store.events import StimulationSample
-from tremorlab.store.models import AuditEvent, User
+from tremorlab.store.models import AuditEvent, Patient, User
 
 T0 = datetime(2025, 3, 1, 9, 0, tzinfo=UTC)
 
@@ -178,3 +179,37 @@ def test_a_long_stop_reason_is_stored_cut_to_its_column(db: Session, clinician: 
     [stored] = events.list_stimulation_events(db, session_id=s.id, limit=10, offset=0).items
     assert stored.reason is not None and len(stored.reason) == 300
     assert stored.reason == reason[:299] + "…"
+
+
+def _code_taken_meanwhile(
+    monkeypatch: pytest.MonkeyPatch, store: Store, patient_id: int | None = None
+) -> None:
+    """Another request takes the code right after this one checked it was free (once)."""
+    original = patients._code_taken
+    pending = [True]
+
+    def checked_then_taken(db: Session, code: str, *, other_than: int | None = None) -> bool:
+        taken = original(db, code, other_than=other_than)
+        if pending:
+            pending.clear()
+            with store.session() as other:
+                patients.create_patient(other, actor=None, code=code)
+        return taken
+
+    monkeypatch.setattr(patients, "_code_taken", checked_then_taken)
+
+
+def test_a_code_taken_by_a_concurrent_request_is_a_conflict(
+    db: Session, store: Store, clinician: User, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    existing = patients.create_patient(db, actor=clinician, code="PD-001")
+    _code_taken_meanwhile(monkeypatch, store)
+    # before: the insert failed the unique code and the IntegrityError was a 500
+    with pytest.raises(ConflictError, match="'PD-777' is taken"):
+        patients.create_patient(db, actor=clinician, code="PD-777")
+    _code_taken_meanwhile(monkeypatch, store)
+    with pytest.raises(ConflictError, match="'PD-778' is taken"):
+        patients.update_patient(db, actor=clinician, patient=existing, changes={"code": "PD-778"})
+    codes = set(db.scalars(select(Patient.code)))
+    assert codes == {"PD-001", "PD-777", "PD-778"}
+    assert db.get(Patient, existing.id).code == "PD-001"  # type: ignore[union-attr]

@@ -5,6 +5,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from tremorlab.store import audit
@@ -102,7 +103,11 @@ def create_patient(
         raise ConflictError(f"the patient code '{code}' is taken")
     patient = Patient(**values)
     db.add(patient)
-    db.flush()
+    try:
+        db.flush()
+    except IntegrityError:  # the same code, created by another request since the check above
+        db.rollback()
+        raise ConflictError(f"the patient code '{code}' is taken") from None
     audit.record(
         db,
         actor=actor,
@@ -150,6 +155,10 @@ def update_patient(
     _check(changes)
     if "code" in changes and _code_taken(db, changes["code"], other_than=patient.id):
         raise ConflictError(f"the patient code '{changes['code']}' is taken")
-    apply_changes(db, patient, changes, allowed=PATIENT_FIELDS, actor=actor, entity="patient")
-    db.commit()
+    try:
+        apply_changes(db, patient, changes, allowed=PATIENT_FIELDS, actor=actor, entity="patient")
+        db.commit()
+    except IntegrityError:  # the code, given to another patient by another request meanwhile
+        db.rollback()
+        raise ConflictError(f"the patient code '{changes['code']}' is taken") from None
     return patient

@@ -9,6 +9,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from tremorlab.store import audit
@@ -70,7 +71,11 @@ def create_user(
         is_active=True,
     )
     db.add(user)
-    db.flush()
+    try:
+        db.flush()
+    except IntegrityError:  # the same name, created by another request since the check above
+        db.rollback()
+        raise ConflictError(f"the username '{username}' is taken") from None
     audit.record(
         db,
         actor=actor,
