@@ -5,6 +5,7 @@ from collections.abc import Iterator
 import pytest
 
 from tests.api.conftest import Actor, TestClient, make_settings
+from tests.api.test_recordings_api import upload_into_a_session_deleted_meanwhile
 from tests.store.dbfixtures import open_test_store, wipe
 from tests.store.samples import sine_csv
 from tremorlab.api.app import create_app
@@ -76,3 +77,10 @@ def test_a_clinical_day_on_postgresql(pg: tuple[TestClient, Actor]) -> None:
     assert r.status_code == 422 and "NUL" in r.json()["detail"]
     r = client.delete(f"{API}/patients/{p['id']}?cascade=true", headers=h)
     assert r.status_code == 200 and r.json()["deleted"]["reports"] == [report.json()["id"]]
+
+
+def test_an_upload_into_a_session_deleted_meanwhile_is_a_conflict_on_postgresql(
+    pg: tuple[TestClient, Actor], pg_store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    client, actor = pg
+    upload_into_a_session_deleted_meanwhile(client, actor.headers, pg_store, monkeypatch)

@@ -10,9 +10,12 @@ from fastapi import FastAPI
 
 from tests.api.conftest import Actor, TestClient, make_settings
 from tests.store.samples import G, paradigma_zip, pyedflib_edf, sine_csv
+from tremorlab.api import compute
 from tremorlab.api.app import create_app
+from tremorlab.api.errors import CONCURRENT_CHANGE
 from tremorlab.recordings import read_recording, write_recording
-from tremorlab.store import Store
+from tremorlab.store import Store, deletion, sessions
+from tremorlab.store import recordings as recordings_store
 
 API = "/api/v1"
 
@@ -260,3 +263,67 @@ def test_a_recording_holding_trials_does_not_move_to_another_session(
     assert client.delete(f"{API}/trials/{trial.json()['id']}", headers=h).status_code == 200
     r = client.patch(f"{API}/recordings/{rec['id']}", json={"session_id": s2["id"]}, headers=h)
     assert r.status_code == 200 and r.json()["session_id"] == s2["id"]
+
+
+def upload_into_a_session_deleted_meanwhile(
+    client: TestClient, headers: dict[str, str], store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An upload into a session that another request deletes while the file is being read
+    (after the upload checked the session): 409, and nothing is left (shared with the
+    PostgreSQL tests)."""
+    p = client.post(f"{API}/patients", json={"code": "RACE-1"}, headers=headers).json()
+    s = client.post(f"{API}/sessions", json={"patient_id": p["id"]}, headers=headers).json()
+    reading = recordings_store.read_recording
+
+    def read_while_the_session_is_deleted(*args: Any, **kwargs: Any) -> Any:
+        with store.session() as other:
+            deletion.delete_session(
+                other,
+                actor=None,
+                session=sessions.get_session(other, s["id"]),
+                cascade=True,
+                recordings_dir=store.recordings_dir,
+                reports_dir=store.reports_dir,
+            )
+        return reading(*args, **kwargs)
+
+    monkeypatch.setattr(recordings_store, "read_recording", read_while_the_session_is_deleted)
+    r = client.post(
+        f"{API}/recordings",
+        files={"file": ("w.csv", sine_csv(), "text/csv")},
+        data={"session_id": str(s["id"])},
+        headers=headers,
+    )
+    # before: the insert failed the session's foreign key, an IntegrityError: a 500
+    assert r.status_code == 409, r.text
+    assert r.json()["detail"] == CONCURRENT_CHANGE
+    assert client.get(f"{API}/recordings", headers=headers).json()["total"] == 0
+    assert [p for p in store.recordings_dir.rglob("*") if p.is_file()] == []
+
+
+def test_an_upload_into_a_session_deleted_meanwhile_is_a_conflict(
+    client: TestClient, clinician: Actor, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    upload_into_a_session_deleted_meanwhile(client, clinician.headers, store, monkeypatch)
+
+
+def test_a_tmd_recommendation_for_a_report_deleted_meanwhile_is_a_conflict(
+    client: TestClient, clinician: Actor, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    h = clinician.headers
+    rec = _upload(client, clinician, "w.csv", sine_csv()).json()
+    report = client.post(f"{API}/recordings/{rec['id']}/reports", headers=h).json()
+
+    def recommend_while_the_report_is_deleted(*_args: Any, **_kwargs: Any) -> dict[str, Any]:
+        assert client.delete(f"{API}/reports/{report['id']}", headers=h).status_code == 200
+        return {"tmds": []}
+
+    monkeypatch.setattr(compute, "run", recommend_while_the_report_is_deleted)
+    r = client.post(
+        f"{API}/reports/{report['id']}/tmd-recommendations",
+        json={"body_mass_kg": 70, "height_m": 1.7},
+        headers=h,
+    )
+    # before: the recommendation's insert failed the report's foreign key: a 500
+    assert r.status_code == 409, r.text
+    assert r.json()["detail"] == CONCURRENT_CHANGE

@@ -6,7 +6,10 @@ Request validation errors become 422 with one sentence for the first problem plu
 list in ``errors`` (without the input values, which may be passwords). Other HTTP errors keep
 their status with the same body shape. A database that cannot be reached (stopped, restarting,
 locked) is 503 with a ``Retry-After``: the request is refused, nothing is changed, and the next
-request reconnects by itself (the pool checks its connections before use). A piece that adds an
+request reconnects by itself (the pool checks its connections before use). A foreign key or
+unique constraint the database refuses is 409: a change made by another request at the same
+time (the session a recording is uploaded into, or the report a TMD is recommended from,
+deleted meanwhile), found by the database after the service's own checks. A piece that adds an
 error class adds one line here.
 """
 
@@ -76,6 +79,17 @@ DATABASE_ERRORS: tuple[type[Exception], ...] = (
 """Errors that mean "the database cannot be reached now" (503), not a bug in the request."""
 
 
+CONCURRENT_CHANGE = (
+    "the change conflicts with another made at the same time (a record it refers to was "
+    "deleted, or the same one was made): look again and retry"
+)
+# the constraints a concurrent change breaks: PostgreSQL's SQLSTATEs, SQLite's extended codes
+_CONCURRENT_SQLSTATES = frozenset({"23503", "23505"})  # foreign_key_violation, unique_violation
+_CONCURRENT_SQLITE = frozenset(
+    {"SQLITE_CONSTRAINT_FOREIGNKEY", "SQLITE_CONSTRAINT_UNIQUE", "SQLITE_CONSTRAINT_PRIMARYKEY"}
+)
+
+
 def status_for(err: TremorLabError) -> int:
     for cls, status in ERROR_STATUS:
         if isinstance(err, cls):
@@ -113,6 +127,22 @@ async def _database_unavailable(request: Request, exc: Exception) -> JSONRespons
     return _error_response(
         503, DATABASE_UNAVAILABLE, headers={"Retry-After": str(DATABASE_RETRY_AFTER_S)}
     )
+
+
+async def _integrity_error(request: Request, exc: Exception) -> JSONResponse:
+    orig = getattr(exc, "orig", None)
+    code = getattr(orig, "sqlstate", None) or getattr(orig, "sqlite_errorname", None)
+    if code not in _CONCURRENT_SQLSTATES | _CONCURRENT_SQLITE:
+        raise exc  # another constraint (NOT NULL, CHECK): a bug, left to be a 500
+    # the class and code only: the message of a driver error can quote SQL and key values
+    log.warning(
+        "%s %s: refused by the database (%s %s): a concurrent change",
+        request.method,
+        request.url.path,
+        type(orig).__name__,
+        code,
+    )
+    return _error_response(409, CONCURRENT_CHANGE)
 
 
 def _where(loc: tuple[Any, ...]) -> str:
@@ -160,6 +190,7 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(StarletteHTTPException, _http_error)
     for cls in DATABASE_ERRORS:
         app.add_exception_handler(cls, _database_unavailable)
+    app.add_exception_handler(sa_exc.IntegrityError, _integrity_error)
 
 
 _DESCRIPTIONS = {
@@ -168,8 +199,9 @@ _DESCRIPTIONS = {
     403: "Not allowed for this role, or a browser change without its CSRF token.",
     404: "No such record.",
     409: (
-        "Conflicts with what is stored (a taken name, dependent records) or with a live "
-        "session's state (FES enable while the e-stop is latched)."
+        "Conflicts with what is stored (a taken name, dependent records), with a change made "
+        "at the same time (a record it refers to deleted meanwhile) or with a live session's "
+        "state (FES enable while the e-stop is latched)."
     ),
     413: "The upload is over the size limit.",
     422: "Invalid input: one sentence in detail (and pydantic's list in errors).",
