@@ -231,3 +231,30 @@ def test_the_same_report_saved_meanwhile_is_returned_cached(
     )
     assert cached and [report.id] == first
     assert db.scalar(select(func.count()).select_from(Report)) == 1
+
+
+def test_a_report_deleted_while_it_is_rendered_is_not_found_and_leaves_no_file(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from tremorlab.reports import html
+
+    report, _ = _report(db, store, _recording(db, store))
+
+    def render_while_deleted(*_args: object, **_kwargs: object) -> str:
+        with store.session() as other:
+            deletion.delete_report(
+                other,
+                actor=None,
+                report=reports.get_report(other, report.id),
+                cascade=False,
+                recordings_dir=store.recordings_dir,
+                reports_dir=store.reports_dir,
+            )
+        return "<!doctype html><p>report</p>"
+
+    monkeypatch.setattr(html, "render_html", render_while_deleted)
+    # before: recording the rendering updated no row (StaleDataError: a 500), and the file
+    # written for the deleted report stayed in the reports directory
+    with pytest.raises(NotFoundError, match=f"report {report.id} was deleted while it was being"):
+        reporting.rendered_report(db, reports_dir=store.reports_dir, report=report, kind="html")
+    assert list(store.reports_dir.iterdir()) == []

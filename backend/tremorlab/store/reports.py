@@ -23,6 +23,7 @@ from typing import Any, Literal
 from sqlalchemy import Select, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm.exc import StaleDataError
 
 from tremorlab.store import audit
 from tremorlab.store.errors import InvalidInputError, NotFoundError
@@ -273,7 +274,14 @@ def keep_rendering(
     db: Session, *, reports_dir: Path, report: Report, kind: RenderKind, title: str, data: bytes
 ) -> Path:
     """Write a rendering atomically to ``<reports_dir>/<id>-<title digest>.<kind>``, record it,
-    and remove the one it replaces."""
+    and remove the one it replaces.
+
+    Raises
+    ------
+    NotFoundError
+        The report was deleted while it was being rendered (the file is removed again).
+    """
+    report_id = report.id  # read before a failed commit's rollback expires it
     name = _rendering_name(report, kind, title)
     reports_dir.mkdir(parents=True, exist_ok=True)
     tmp = reports_dir / f".{name}.{os.getpid()}.{threading.get_ident()}.part"
@@ -281,7 +289,12 @@ def keep_rendering(
     os.replace(tmp, reports_dir / name)
     previous: str | None = getattr(report, _column(kind))
     setattr(report, _column(kind), name)
-    db.commit()
+    try:
+        db.commit()
+    except StaleDataError:  # its row is gone: deleted by another request meanwhile
+        db.rollback()
+        (reports_dir / name).unlink(missing_ok=True)  # its delete has removed the others
+        raise NotFoundError(f"report {report_id} was deleted while it was being rendered") from None
     if previous is not None and previous != name:
         (reports_dir / previous).unlink(missing_ok=True)
     return reports_dir / name
