@@ -1,9 +1,11 @@
 """Users, argon2 passwords, login sessions, API tokens and CSRF tokens."""
 
 from datetime import timedelta
+from typing import Any
 
 import pytest
-from sqlalchemy import select
+from sqlalchemy import select, text
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from tremorlab.store import (
@@ -161,3 +163,44 @@ def test_a_username_taken_by_a_concurrent_request_is_a_conflict(
     with pytest.raises(ConflictError, match="the username 'bo' is taken"):
         _user(db, name="bo")
     assert list(db.scalars(select(User.username))) == ["bo"]
+
+
+def test_two_admins_demoting_each_other_at_once_leave_one_admin(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each counted two active admins before the other's change was committed; both changes
+    went through and no admin was left (write skew)."""
+    ana, bo = _user(db, "ana", Role.admin), _user(db, "bo", Role.admin)
+    counting = users._active_admins
+    refused: list[str] = []
+
+    def counted_then_the_other_demotes(session: Session, *args: Any, **kwargs: Any) -> int:
+        found = counting(session, *args, **kwargs)
+        if not refused and session is db:  # once: bo demotes ana, in another request
+            refused.append("")
+            with store.session() as other:
+                if store.dialect == "postgresql":  # not to wait for this request's locks
+                    other.execute(text("SET LOCAL lock_timeout = '200ms'"))
+                try:
+                    users.update_user(
+                        other,
+                        actor=None,
+                        user=users.get_user(other, ana.id),
+                        changes={"is_active": False},
+                    )
+                except (ConflictError, OperationalError) as err:
+                    refused[0] = type(err).__name__
+        return found
+
+    monkeypatch.setattr(users, "_active_admins", counted_then_the_other_demotes)
+    try:
+        users.update_user(db, actor=None, user=bo, changes={"is_active": False})
+    except ConflictError:
+        refused.append("this one")
+    db.rollback()
+    active = list(
+        db.scalars(select(User.username).where(User.role == Role.admin, User.is_active.is_(True)))
+    )
+    # one of the two changes was refused (which one depends on the database's locking), and
+    # one admin is left
+    assert len(active) == 1, (active, refused)

@@ -8,7 +8,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -118,15 +118,15 @@ def list_users(
     return paginate(db, query, limit=limit, offset=offset)
 
 
-def _active_admins(db: Session) -> int:
-    return int(
-        db.scalar(
-            select(func.count())
-            .select_from(User)
-            .where(User.role == Role.admin, User.is_active.is_(True))
-        )
-        or 0
-    )
+def _active_admins(db: Session, *, lock: bool = False) -> int:
+    """How many active admins there are; ``lock``: their rows locked for this transaction
+    (PostgreSQL's ``FOR UPDATE``; SQLite ignores it, and one writer at a time takes its whole
+    database), so that two changes that each take an admin away are counted one after the
+    other."""
+    query = select(User.id).where(User.role == Role.admin, User.is_active.is_(True))
+    if lock:
+        query = query.order_by(User.id).with_for_update()
+    return len(db.scalars(query).all())
 
 
 def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping[str, Any]) -> User:
@@ -145,8 +145,10 @@ def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping
     losing_admin = user.role == Role.admin and user.is_active
     demoted = "role" in changes and changes["role"] not in (None, Role.admin)
     deactivated = "is_active" in changes and changes["is_active"] is False
-    if losing_admin and (demoted or deactivated) and _active_admins(db) <= 1:
-        raise ConflictError(f"'{user.username}' is the last active admin: make another admin first")
+    last_admin = f"'{user.username}' is the last active admin: make another admin first"
+    losing_admin = losing_admin and (demoted or deactivated)
+    if losing_admin and _active_admins(db, lock=True) <= 1:
+        raise ConflictError(last_admin)
     for key in _UPDATABLE:
         clearable = key == "full_name"
         if key not in changes or (changes[key] is None and not clearable):
@@ -160,6 +162,14 @@ def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping
         user.password_hash = hash_password(str(changes["password"]))
         diff["password"] = "changed"
         ended = end_user_sessions(db, user_id=user.id)
+    if losing_admin:
+        # counted again with the change written: on SQLite the write takes the database, so
+        # another admin's demotion committed since the count above is seen here (before, two
+        # admins demoting each other at once both counted two and left none)
+        db.flush()
+        if _active_admins(db) == 0:
+            db.rollback()
+            raise ConflictError(last_admin)
     if diff:
         audit.record(
             db,
