@@ -258,3 +258,29 @@ def test_a_report_deleted_while_it_is_rendered_is_not_found_and_leaves_no_file(
     with pytest.raises(NotFoundError, match=f"report {report.id} was deleted while it was being"):
         reporting.rendered_report(db, reports_dir=store.reports_dir, report=report, kind="html")
     assert list(store.reports_dir.iterdir()) == []
+
+
+def test_a_recording_deleted_while_the_worker_reads_it_is_not_found(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rec = _recording(db, store)
+    request = reporting.prepare_report(db, recording_id=rec.id, values={})
+
+    def deleted_then_read(fn: Callable[..., object], _isolation: str, *args: object) -> object:
+        with store.session() as other:  # after read_arguments found the file
+            deletion.delete_recording(
+                other,
+                actor=None,
+                recording=recordings.get_recording(other, rec.id),
+                cascade=True,
+                recordings_dir=store.recordings_dir,
+                reports_dir=store.reports_dir,
+            )
+        return fn(*args)
+
+    monkeypatch.setattr(reporting.compute, "run", deleted_then_read)
+    # before: the reader's RecordingError, a 422 naming the server's path ("... does not exist")
+    with pytest.raises(NotFoundError, match=f"recording {rec.id} was deleted while its report"):
+        reporting.create_report(
+            db, recordings_dir=store.recordings_dir, actor=None, request=request
+        )

@@ -15,11 +15,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from tremorlab.api import compute
+from tremorlab.errors import RecordingError
 from tremorlab.store import reports
-from tremorlab.store.models import Report, User
+from tremorlab.store.errors import NotFoundError
+from tremorlab.store.models import Recording, Report, User
 from tremorlab.store.recordings import read_arguments
 from tremorlab.store.reports import RenderKind, ReportRequest
 
@@ -68,6 +71,8 @@ def create_report(
     ------
     RecordingError, AnalysisError
         The recording cannot be analysed with these parameters.
+    NotFoundError
+        The recording (or the trial) was deleted while the report was being computed.
     """
     existing = reports.stored_report(db, request)
     if existing is not None:
@@ -78,14 +83,28 @@ def create_report(
         from tremorlab.reports.build import build_report_from_file
 
         path, fs_hz = read_arguments(recordings_dir, request.recording)
-        result = compute.run(
-            build_report_from_file,
-            isolation,
-            str(path),
-            fs_hz,
-            request.params_json,
-            {"name": request.recording.original_name, "sha256": request.recording.sha256},
-        )
+        try:
+            result = compute.run(
+                build_report_from_file,
+                isolation,
+                str(path),
+                fs_hz,
+                request.params_json,
+                {"name": request.recording.original_name, "sha256": request.recording.sha256},
+            )
+        except RecordingError:
+            # the file removed under the worker: the recording deleted meanwhile (before, a
+            # 422 "<the server's path> does not exist")
+            recording_id = request.recording.id
+            if (
+                not path.is_file()
+                and db.scalar(select(Recording.id).where(Recording.id == recording_id)) is None
+            ):
+                raise NotFoundError(
+                    f"recording {recording_id} was deleted while its report was being "
+                    "computed: nothing was stored"
+                ) from None
+            raise
     return reports.save_report(db, actor=actor, request=request, result=result)
 
 
