@@ -11,6 +11,7 @@ from tests.store.samples import sine_csv
 from tremorlab.api import reporting
 from tremorlab.store import (
     ConflictError,
+    NotFoundError,
     Store,
     Task,
     deletion,
@@ -388,3 +389,38 @@ def test_a_recording_uploaded_into_a_session_being_deleted_goes_with_the_cascade
     assert done.deleted["recordings"] == [ids["recording"], *uploaded]
     assert _count(db, ClinicalSession) == 0 and _count(db, Recording) == 0
     assert list(store.recordings_dir.glob("*.csv")) == []  # the late file too
+
+
+def test_a_record_deleted_by_another_request_before_the_delete_is_made_again_is_not_found(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ids = _world(db, store)
+    _meanwhile(monkeypatch, _report_saved_by_another_request(store, ids["recording"]))
+    rolled_back = db.rollback
+    pending = [True]
+
+    def rollback_then_another_request_deletes_it() -> None:
+        rolled_back()
+        if pending:
+            pending.clear()
+            with store.session() as other:
+                deletion.delete_recording(
+                    other,
+                    actor=None,
+                    recording=recordings.get_recording(other, ids["recording"]),
+                    cascade=True,
+                    recordings_dir=store.recordings_dir,
+                    reports_dir=store.reports_dir,
+                )
+
+    monkeypatch.setattr(db, "rollback", rollback_then_another_request_deletes_it)
+    with pytest.raises(NotFoundError, match=rf"recording {ids['recording']} was deleted meanwhile"):
+        deletion.delete_recording(
+            db,
+            actor=None,
+            recording=db.get(Recording, ids["recording"]),
+            cascade=True,
+            recordings_dir=store.recordings_dir,
+            reports_dir=store.reports_dir,
+        )
+    assert _count(db, Recording) == 0 and _count(db, Report) == 0
