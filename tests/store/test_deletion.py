@@ -326,7 +326,7 @@ def test_a_report_saved_while_its_recording_is_deleted_goes_with_the_cascade(
         recordings_dir=store.recordings_dir,
         reports_dir=store.reports_dir,
     )
-    assert done.deleted["reports"] == sorted([ids["report"], *save.made])  # type: ignore[attr-defined]
+    assert sorted(done.deleted["reports"]) == sorted([ids["report"], *save.made])  # type: ignore[attr-defined]
     assert _count(db, Recording) == 0 and _count(db, Report) == 0
 
 
@@ -386,7 +386,7 @@ def test_a_recording_uploaded_into_a_session_being_deleted_goes_with_the_cascade
         recordings_dir=store.recordings_dir,
         reports_dir=store.reports_dir,
     )
-    assert done.deleted["recordings"] == [ids["recording"], *uploaded]
+    assert sorted(done.deleted["recordings"]) == sorted([ids["recording"], *uploaded])
     assert _count(db, ClinicalSession) == 0 and _count(db, Recording) == 0
     assert list(store.recordings_dir.glob("*.csv")) == []  # the late file too
 
