@@ -21,6 +21,7 @@ from tremorlab.store import (
     reports,
     sessions,
 )
+from tremorlab.store.deletion import Deletion
 from tremorlab.store.events import StimulationSample
 from tremorlab.store.models import (
     AuditEvent,
@@ -424,3 +425,38 @@ def test_a_record_deleted_by_another_request_before_the_delete_is_made_again_is_
             reports_dir=store.reports_dir,
         )
     assert _count(db, Recording) == 0 and _count(db, Report) == 0
+
+
+def test_a_record_deleted_twice_at_once_is_deleted_and_audited_once(
+    db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ids = _world(db, store)
+    first: list[Deletion] = []
+
+    def the_other_request_deletes_it() -> None:
+        with store.session() as other:
+            first.append(
+                deletion.delete_recording(
+                    other,
+                    actor=None,
+                    recording=recordings.get_recording(other, ids["recording"]),
+                    cascade=True,
+                    recordings_dir=store.recordings_dir,
+                    reports_dir=store.reports_dir,
+                )
+            )
+
+    _meanwhile(monkeypatch, the_other_request_deletes_it)
+    # before: this one deleted no row, answered as if it had, and audited a second delete
+    with pytest.raises(NotFoundError, match=rf"recording {ids['recording']} was deleted meanwhile"):
+        deletion.delete_recording(
+            db,
+            actor=None,
+            recording=db.get(Recording, ids["recording"]),
+            cascade=True,
+            recordings_dir=store.recordings_dir,
+            reports_dir=store.reports_dir,
+        )
+    assert first[0].deleted["recordings"] == [ids["recording"]]
+    audited = list(db.scalars(select(AuditEvent.entity_id).where(AuditEvent.action == "delete")))
+    assert audited == [ids["recording"]]

@@ -7,9 +7,11 @@ recording, a report made for a deleted trial) are detached, not deleted. Files (
 rendered reports) are removed after the commit, so a failed delete leaves everything in place.
 
 A dependent committed by another request after the delete collected them (a report computed
-meanwhile, a recording uploaded into the session) fails the delete's foreign keys: the delete
-is then rolled back and made again, so that the cascade takes that one too (or, without
-cascade, is refused for it with 409).
+meanwhile, a recording uploaded into the session) fails the delete's foreign keys, and a row
+another request deleted meanwhile (the same record, deleted twice at once) is not there to
+delete: the delete is then rolled back and made again, so that the cascade takes that one too
+(or, without cascade, is refused for it with 409), and a record already gone is 404, not a
+second delete in the audit trail.
 """
 
 import functools
@@ -19,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Concatenate, ParamSpec
 
-from sqlalchemy import delete, func, or_, select, update
+from sqlalchemy import CursorResult, delete, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 from sqlalchemy.orm.exc import ObjectDeletedError
@@ -89,6 +91,18 @@ def _refuse_live(what: str, session_ids: Sequence[int], live: Collection[int]) -
         )
 
 
+class _ChangedMeanwhileError(Exception):
+    """A delete removed other rows than it had collected: another request deleted (or added)
+    some of them after they were collected."""
+
+
+def _delete(db: Session, statement: Any, expected: int) -> None:
+    """Run a collected delete, which must remove exactly the ``expected`` rows."""
+    done = db.execute(statement)
+    if not isinstance(done, CursorResult) or done.rowcount != expected:
+        raise _ChangedMeanwhileError
+
+
 def _finish(
     db: Session,
     *,
@@ -127,11 +141,15 @@ def _finish(
             select(Report.html_path, Report.pdf_path).where(Report.id.in_(report_ids))
         ):
             files += [reports_dir / p for p in (html, pdf) if p]
-        db.execute(delete(TmdRecommendation).where(TmdRecommendation.report_id.in_(report_ids)))
+        _delete(
+            db,
+            delete(TmdRecommendation).where(TmdRecommendation.report_id.in_(report_ids)),
+            len(ids["tmd_recommendations"]),
+        )
     if trial_ids:
         db.execute(update(Report).where(Report.trial_id.in_(trial_ids)).values(trial_id=None))
     if report_ids:
-        db.execute(delete(Report).where(Report.id.in_(report_ids)))
+        _delete(db, delete(Report).where(Report.id.in_(report_ids)), len(report_ids))
     if recording_ids:
         db.execute(
             update(Trial).where(Trial.recording_id.in_(recording_ids)).values(recording_id=None)
@@ -141,14 +159,20 @@ def _finish(
             for p in db.scalars(select(Recording.path).where(Recording.id.in_(recording_ids)))
         ]
     if trial_ids:
-        db.execute(delete(Trial).where(Trial.id.in_(trial_ids)))
+        _delete(db, delete(Trial).where(Trial.id.in_(trial_ids)), len(trial_ids))
     if recording_ids:
-        db.execute(delete(Recording).where(Recording.id.in_(recording_ids)))
+        _delete(db, delete(Recording).where(Recording.id.in_(recording_ids)), len(recording_ids))
     if session_ids:
-        db.execute(delete(StimulationEvent).where(StimulationEvent.session_id.in_(session_ids)))
-        db.execute(delete(ClinicalSession).where(ClinicalSession.id.in_(session_ids)))
+        _delete(
+            db,
+            delete(StimulationEvent).where(StimulationEvent.session_id.in_(session_ids)),
+            result.counted.get("stimulation_events", 0),
+        )
+        _delete(
+            db, delete(ClinicalSession).where(ClinicalSession.id.in_(session_ids)), len(session_ids)
+        )
     if result.entity == "patient":
-        db.execute(delete(Patient).where(Patient.id == result.id))
+        _delete(db, delete(Patient).where(Patient.id == result.id), 1)
     cascade = {k: v for k, v in ids.items() if v and k != f"{result.entity}s"}
     audit.record(
         db,
@@ -190,9 +214,9 @@ def _again_if_added_meanwhile(
         for _attempt in range(_ATTEMPTS):
             try:
                 return fn(db, *args, **kwargs)
-            except IntegrityError:
+            except (IntegrityError, _ChangedMeanwhileError):
                 db.rollback()
-                log.info("%s %s got a dependent while being deleted: again", entity, record_id)
+                log.info("%s %s changed while being deleted: again", entity, record_id)
             except ObjectDeletedError:  # refreshed after that rollback: deleted by another
                 db.rollback()
                 raise NotFoundError(f"{entity} {record_id} was deleted meanwhile") from None
