@@ -50,7 +50,9 @@ def test_login_checks_the_password_and_audits_failures(db: Session) -> None:
     for name, password in (("ana", "wrong horse"), ("nobody", "correct horse")):
         with pytest.raises(AuthenticationError, match="^wrong username or password$"):
             credentials.authenticate_password(db, username=name, password=password)
-    failed = db.scalars(select(AuditEvent).where(AuditEvent.action == "login_failed")).all()
+    failed = db.scalars(
+        select(AuditEvent).where(AuditEvent.action == "login_failed").order_by(AuditEvent.id)
+    ).all()
     assert [e.detail["username"] for e in failed] == ["ana", "nobody"]
     users.update_user(db, actor=None, user=user, changes={"is_active": False})
     with pytest.raises(AuthenticationError):
