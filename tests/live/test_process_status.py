@@ -113,3 +113,94 @@ def test_a_rate_mismatch_reaches_the_server_after_the_status_that_says_it(
         finally:
             ps.stop()
             hub.close()
+
+
+class _EstopSession:
+    """What the stop socket needs of a session whose e-stop announces itself on the pipe hub,
+    as LiveSession.estop does (its event, and before it the status)."""
+
+    stop_path_priority = 0
+
+    def __init__(self, hub: _PipeHub) -> None:
+        self.hub = hub
+        self.state = "armed"
+        self.stops = 0
+
+    def estop(self) -> None:
+        self.stops += 1
+        self.state = "estopped"
+        self.hub.publish({"type": "event", "kind": "estop", "message": "Emergency stop"})
+
+    def status(self) -> dict[str, object]:
+        return {"fes": {"state": self.state}}
+
+
+def _drain(conn: multiprocessing.connection.Connection) -> list[tuple[bytes, str]]:
+    out: list[tuple[bytes, str]] = []
+    while conn.poll(1.0):
+        data = conn.recv_bytes()
+        out.append((data[:1], data[1:].decode()))
+    return out
+
+
+def test_a_server_that_stops_reading_its_pipe_holds_up_no_stop(tmp_path: Path) -> None:
+    # The server reads the session process's pipe on one ordinary thread; a busy server (a
+    # starved thread, a stopped process) leaves it unread, and the pipe fills (64 KB: about a
+    # second of updates). Before, every publish waited for room in it: an e-stop through the
+    # stop socket stopped the output, then waited in its own announcement for ever, unanswered,
+    # and the socket's one thread with it, so the next e-stop through the listener never
+    # reached the safety layer (and one through the server's urgent pipe went unanswered, and
+    # the server killed the process). Now the pipe is written by a thread of its own.
+    import socket
+
+    from tremorlab.live.process import _bind_stop_socket, _serve_stop_socket
+
+    server, child = multiprocessing.Pipe(duplex=False)
+    hub = _PipeHub(child)
+    session = _EstopSession(hub)
+    hub.status = lambda: json.dumps(session.status())
+
+    def fill() -> None:
+        for _ in range(128):
+            hub.publish({"type": "update", "pad": "x" * 4096})
+
+    filler = threading.Thread(target=fill, daemon=True)
+    filler.start()
+    filler.join(5)  # more than the pipe holds; the server reads none of it
+    listener = _bind_stop_socket(str(tmp_path / "s.sock"))
+    serving = threading.Thread(
+        target=_serve_stop_socket,
+        args=(listener, session, lambda text: hub.push_status(lambda: text)),
+        daemon=True,
+    )
+    serving.start()
+    try:
+        replies = []
+        for _ in range(2):  # the second press too
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
+                conn.settimeout(5)  # bounds a hang only
+                conn.connect(str(tmp_path / "s.sock"))
+                conn.sendall(b'{"method": "estop"}\n')
+                try:
+                    replies.append(json.loads(conn.makefile().readline() or "null"))
+                except TimeoutError:
+                    replies.append(None)
+        assert session.stops == 2, "the second e-stop did not reach the session"
+        assert [r and r["ok"] for r in replies] == [True, True]
+        assert not filler.is_alive()
+        # once the server reads again, each event comes after the status of its moment, and
+        # updates that could not wait were dropped, not queued without end
+        got = _drain(server)
+        events = [i for i, (k, t) in enumerate(got) if k == b"U" and '"estop"' in t]
+        assert len(events) == 2
+        for i in events:
+            assert got[i - 1][0] == b"S" and json.loads(got[i - 1][1])["fes"]["state"] == "estopped"
+        # of 128 updates and, per e-stop, its status, its event and the socket's status after it
+        assert hub.dropped > 0 and len(got) < 128 + 2 * 3
+    finally:
+        listener.shutdown(socket.SHUT_RDWR)
+        listener.close()
+        serving.join(5)
+        server.close()  # a writer still waiting for room gets EPIPE and ends
+        hub.close()
+        child.close()

@@ -16,6 +16,8 @@ Safety across the process boundary:
 
 - the child owns the stimulator and its safety layer; an e-stop (and FES disable) travels on its
   own pipe to its own thread in the child, so it never waits behind another command;
+- nothing in the child waits for the server to read its updates: they are queued and written
+  by a thread of their own (a stop's announcement once waited there while the server was busy);
 - if the server process dies, the child's pipe closes, and the child stops the session
   (stimulation first) and exits;
 - if the child dies or hangs, nothing sends keep-alives any more and the stimulator's own
@@ -38,6 +40,7 @@ import os
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -77,37 +80,96 @@ class _PipeHub:
     answers an event by asking the server for the status, and the server's copy, pushed every
     0.1 s otherwise, could predate what the event says (a ``rate_mismatch`` read with
     ``source.rate_warning`` still null: no banner). The server reads the pipe in order, so its
-    copy is fresh before any viewer sees the event. Every status is made and sent under one
+    copy is fresh before any viewer sees the event. Every status is made and queued under one
     lock (:meth:`push_status`), so that none made before another goes out after it.
+
+    Nobody waits for the server to read: messages are queued and a thread of their own writes
+    them to the pipe. The server reads it on one ordinary thread, and a busy server leaves it
+    unread; before, a full pipe held every publisher, an e-stop's announcement among them (the
+    stop socket's thread then served no other stop, and the server killed a process whose
+    urgent answer waited behind it). While the server does not read, past ``backlog`` queued
+    messages the oldest plain update is dropped for each new one (a viewer loses updates, as a
+    slow one does) and a status replaces one queued since the last event; events are never
+    dropped.
     """
 
-    def __init__(self, conn: multiprocessing.connection.Connection) -> None:
+    def __init__(self, conn: multiprocessing.connection.Connection, *, backlog: int = 64) -> None:
         self._conn = conn
-        self._lock = threading.Lock()
-        self._status_lock = threading.Lock()  # taken before _lock, never inside it
+        self._backlog = backlog
+        self._cond = threading.Condition()
+        self._queue: deque[tuple[bytes, str, bool]] = deque()  # (kind, text, is an event)
+        self._sending = False
+        self._closed = False
+        self._status_lock = threading.Lock()  # taken before _cond, never inside it
         self.published = 0
+        self.dropped = 0  # updates the server was too slow to take
         self.viewers = 0  # known to the server only; it fills the number in
         self.status: Callable[[], str] | None = None  # the session's status as JSON text
+        self._writer = threading.Thread(target=self._write_loop, name="live-pipe", daemon=True)
+        self._writer.start()
 
     def publish(self, update: dict[str, Any]) -> None:
         status = self.status
-        if status is not None and update.get("type") == "event":
+        event = update.get("type") == "event"
+        if status is not None and event:
             with contextlib.suppress(Exception):  # the event goes out whatever happens here
                 self.push_status(status)
-        self.send(_UPDATE, encode(update))
+        self._put(_UPDATE, encode(update), event=event)
         self.published += 1
 
     def push_status(self, status: Callable[[], str]) -> None:
-        """Make a status (its JSON text) and send it to the server's copy, in order."""
+        """Make a status (its JSON text) and queue it for the server's copy, in order."""
         with self._status_lock:
-            self.send(_STATUS, status())
+            self._put(_STATUS, status())
 
-    def send(self, kind: bytes, text: str) -> None:
-        with self._lock, contextlib.suppress(OSError, ValueError):  # the server is gone
-            self._conn.send_bytes(kind + text.encode())
+    def _put(self, kind: bytes, text: str, *, event: bool = False) -> None:
+        with self._cond:
+            if self._closed:
+                return
+            q = self._queue
+            q.append((kind, text, event))
+            if len(q) > self._backlog:  # the server is not reading: the oldest update goes
+                old = next((i for i, m in enumerate(q) if m[0] == _UPDATE and not m[2]), None)
+                if old is not None:
+                    del q[old]
+                    self.dropped += 1
+                if kind == _STATUS:  # and a status queued since the last event is outdated
+                    for i in range(len(q) - 2, -1, -1):
+                        if q[i][2]:
+                            break
+                        if q[i][0] == _STATUS:
+                            del q[i]
+                            break
+            self._cond.notify_all()
 
-    def close(self) -> None:
-        pass
+    def _write_loop(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._queue or self._closed)
+                if not self._queue:
+                    return  # closed, and all sent
+                kind, text, _event = self._queue.popleft()
+                self._sending = True
+            try:
+                self._conn.send_bytes(kind + text.encode())
+            except (OSError, ValueError, TypeError):  # the server is gone: nothing more goes
+                with self._cond:
+                    self._closed = True
+                    self._queue.clear()
+                    self._sending = False
+                    self._cond.notify_all()
+                return
+            with self._cond:
+                self._sending = False
+                self._cond.notify_all()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Send what is queued (waiting at most ``timeout_s`` for the server to take it), then
+        nothing more; before the process ends (its writer is a daemon thread)."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+            self._cond.wait_for(lambda: not self._queue and not self._sending, timeout_s)
 
 
 def _child(
@@ -172,6 +234,7 @@ def _child(
             hub.status = None
             with contextlib.suppress(Exception):
                 session.stop()
+            hub.close()  # its last events, as far as the server takes them
             os._exit(0)
 
     threading.Thread(target=after_sigterm, name="live-sigterm", daemon=True).start()
@@ -239,6 +302,7 @@ def _child(
         halt.set()
         with contextlib.suppress(Exception):
             hub.push_status(lambda: encode(session.status()))
+        hub.close()  # what is queued goes before the process ends (the server reads to EOF)
 
 
 def _bind_stop_socket(path: str) -> socket.socket:
