@@ -13,7 +13,7 @@ from tests.fes._stimulators import Clock, RecordingStimulator
 from tests.live.test_session import FES
 from tremorlab.devices.serial_source import StateChange
 from tremorlab.fes.controller import StiffnessController
-from tremorlab.fes.safety import SafetyConfig, SafetyLayer, SafetyState
+from tremorlab.fes.safety import InterlockError, SafetyConfig, SafetyLayer, SafetyState
 from tremorlab.live.session import LiveConfig, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
 from tremorlab.tracking.registry import make_tracker
@@ -113,6 +113,60 @@ def test_a_disable_during_an_enable_leaves_fes_disabled(
     assert not enabler.is_alive() and not stopper.is_alive()
     assert session._safety.state == SafetyState.STOPPED and not session._fes_enabled
     assert [c.kind for c in stim.calls[-2:]] == ["start", "stop"]
+
+
+def test_an_e_stop_during_an_enable_fails_the_enable_and_leaves_fes_disabled(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # An e-stop that arrives while FES enable is arming (its stimulator slow to acknowledge the
+    # start) waits for the stimulator, then stops what the arm started. Before, the enable then
+    # set "FES enabled" and answered as if it had: the clinician's enable succeeded, and the
+    # status (the e-stop's answer's too) said enabled while e-stopped, until the ticker noticed
+    session, stim = armed
+    safety = session._safety
+    assert safety is not None
+    safety.stop("stopped before the enable")
+    session._fes_enabled = False
+    session._pipeline = type("Ready", (), {"ready": True, "last": None})()  # type: ignore[assignment]
+    session._source_state = "streaming"
+    starting, finish = threading.Event(), threading.Event()
+    start = stim.start
+
+    def slow_start(channels: Any, frequency_hz: float) -> None:
+        starting.set()
+        finish.wait(30)
+        start(channels, frequency_hz)
+
+    stim.start = slow_start  # type: ignore[method-assign]
+    outcome: list[BaseException | None] = []
+
+    def enable() -> None:
+        try:
+            session.enable_fes()
+            outcome.append(None)
+        except BaseException as err:
+            outcome.append(err)
+
+    enabler = threading.Thread(target=enable, daemon=True)
+    enabler.start()
+    assert starting.wait(10)
+    stopper = threading.Thread(target=session.estop, daemon=True)
+    stopper.start()
+    for _ in range(1000):  # the e-stop has asked, and waits for the stimulator (bounded)
+        if safety._estop_requested:
+            break
+        threading.Event().wait(0.01)
+    assert safety._estop_requested
+    finish.set()
+    enabler.join(10)
+    stopper.join(10)
+    assert not enabler.is_alive() and not stopper.is_alive()
+    assert safety.state == SafetyState.ESTOPPED
+    assert [c.kind for c in stim.calls[-2:]] == ["start", "stop"]
+    assert isinstance(outcome[0], InterlockError), outcome
+    assert "e-stop" in str(outcome[0])
+    session._pipeline = None  # (the stand-in above is no pipeline for the status)
+    assert not session._fes_enabled and session.status()["fes"]["enabled"] is False
 
 
 def test_a_trial_ending_while_the_status_is_read_does_not_fail_it(

@@ -355,6 +355,12 @@ class SafetyLayer:
         return self._s.stopped_at_s
 
     @property
+    def estop_requested(self) -> bool:
+        """True from the moment an e-stop is asked (it may still wait for the device's lock,
+        behind an arm, say) until :meth:`reset_estop`."""
+        return self._estop_requested
+
+    @property
     def stop_confirmed(self) -> bool:
         """False when the device did not acknowledge the last stop (its watchdog must act)."""
         return not self._s.stop_unconfirmed

@@ -289,6 +289,9 @@ class LiveSession:
         self._guard = contextlib.ExitStack()
         self._fes_enabled = False
         self._fes_lock = threading.Lock()
+        # "FES enabled" set by an enable and cleared by an e-stop or a halt after its stop, one
+        # at a time (held only for that: a stop never waits on it for anything else)
+        self._enabled_lock = threading.Lock()
         self._rate_said: str | None = None  # a device rate other than the nominal, announced
         self._seq = 0
         self._next_publish_s = 0.0
@@ -512,7 +515,21 @@ class LiveSession:
             self._controller = StiffnessController(self.config.fes or PatientConfig())
             with self._fes_lock:  # ordered with disable_fes, which does not take self._lock
                 self._safety.arm(reason="FES enabled by the clinician")
-                self._fes_enabled = True
+                with self._enabled_lock:  # ordered with an e-stop's or a halt's last word
+                    # an e-stop asked during the arm waits for the stimulator, then stops what
+                    # the arm started: nothing was enabled (before, this answered as if it had,
+                    # and the status said "enabled" while e-stopped)
+                    if self._safety.estop_requested:
+                        raise InterlockError(
+                            "an e-stop came while FES was being enabled: reset it before "
+                            "enabling again"
+                        )
+                    if self._safety.state != SafetyState.ARMED:
+                        raise InterlockError(
+                            "stimulation was stopped while FES was being enabled "
+                            f"({self._safety.stop_reason})"
+                        )
+                    self._fes_enabled = True
 
     def disable_fes(self) -> None:
         """Stop stimulation until the next enable_fes. Any thread; a stop path: it never waits
@@ -530,6 +547,8 @@ class LiveSession:
         if self._safety is not None:
             armed = self._safety.state == SafetyState.ARMED
             self._safety.shutdown(reason)
+            with self._enabled_lock:  # an enable that armed while this waited: off too
+                self._fes_enabled = False
             if armed:  # announced when it stopped something (the shutdown halts up to 3 times)
                 self._event("stimulation_stopped", f"Stimulation is off for good: {reason}.")
 
@@ -543,6 +562,8 @@ class LiveSession:
             already = self._safety is not None and self._safety.state == SafetyState.ESTOPPED
             if self._safety is not None:
                 self._safety.estop(reason)
+        with self._enabled_lock:  # an enable that armed while this waited: off too
+            self._fes_enabled = False
         if not already:
             self._event("estop", "Emergency stop: stimulation is off until the e-stop is reset.")
 
