@@ -105,6 +105,27 @@ def test_sigint_leaves_a_session_process_to_the_servers_orderly_stop(
     assert end.kind == "stop" and outcome.status["fes"]["state"] == "stopped"
 
 
+def test_a_session_process_ended_for_not_answering_an_e_stop_says_why(
+    stimulating: tuple[ProcessSession, ScienceMode2Emulator],
+) -> None:
+    # A stopped (SIGSTOP, a debugger) or hung session process cannot stop its stimulator: the
+    # server ends it when an e-stop goes unanswered for 0.5 s, its ports close and the
+    # device's own watchdog ends the output. Before, its status and its stored session said
+    # only "the live session process died": the e-stop that ended it was not recorded
+    ps, em = stimulating
+    os.kill(ps.status()["process"]["pid"], signal.SIGSTOP)
+    ps.estop()  # never raises: unanswered, the process is ended
+    assert not ps._alive()
+    wait_for(lambda: not em.stimulating, 3.0, "the device's watchdog")
+    assert em.events[-1].kind == "watchdog"  # nothing of ours reached it: the device did it
+    st = ps.status()
+    assert st["state"] == "failed" and st["fes"]["stop_confirmed"] is False
+    why = "it did not answer 'estop' within 0.5 s"
+    assert why in st["error"] and why in st["fes"]["stop_reason"], st
+    assert "watchdog" in st["fes"]["stop_reason"]
+    assert why in ps.stop().status["error"]  # what the stored session's summary keeps
+
+
 # its grace, 10 s by default, shortened: what ends it is the same
 @pytest.mark.parametrize("sigterm_grace_s", [2.0])
 def test_after_sigterm_a_session_process_nobody_stops_ends_by_itself(

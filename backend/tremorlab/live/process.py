@@ -411,6 +411,7 @@ class ProcessSession:
         self._reap_lock = threading.Lock()
         self._status: dict[str, Any] = {"session_id": session_id, "state": "starting"}
         self._ended = False
+        self._ended_why: str | None = None  # why this server ended the process, if it did
 
     # -- life cycle ----------------------------------------------------------------------------
     def start(self) -> None:
@@ -518,10 +519,13 @@ class ProcessSession:
             status=status,
         )
 
-    def _kill(self) -> None:
+    def _kill(self, why: str | None = None) -> None:
+        """End the process (``why``, when given, goes into its status and its stored session)."""
         if self._proc is not None:
             with self._reap_lock:
                 if self._proc.is_alive():  # not reaped: its pid is still its own
+                    if why is not None and self._ended_why is None:
+                        self._ended_why = why
                     self._proc.kill()
             self._join(5)
         self._remove_stop_socket()
@@ -601,7 +605,14 @@ class ProcessSession:
         status["process"] = {"pid": self._proc.pid if self._proc else None, "alive": alive}
         if not alive and not self._ended and status.get("state") not in ("completed",):
             status["state"] = "failed"
-            status["error"] = status.get("error") or "the live session process died"
+            why = self._ended_why
+            ended = f"was ended by the server ({why})" if why else "ended"
+            # (before, a process ended for an e-stop it did not answer was said to have died)
+            status["error"] = status.get("error") or (
+                f"the live session process was ended by the server: {why}"
+                if why
+                else "the live session process died"
+            )
             # what it last said of its stimulation no longer holds: its stimulator's port
             # closed with it, and the device's own watchdog ends any output
             if isinstance(status.get("fes"), dict):
@@ -610,8 +621,8 @@ class ProcessSession:
                     "enabled": False,
                     "state": "stopped",
                     "controller": "off",
-                    "stop_reason": "the session's process ended: its stimulator's port closed, "
-                    "and the device's own watchdog ends any output within 1.2 s",
+                    "stop_reason": f"the session's process {ended}: its stimulator's port "
+                    "closed, and the device's own watchdog ends any output within 1.2 s",
                     "stop_confirmed": False,
                 }
             if isinstance(status.get("emulator"), dict):  # it ran in that process
@@ -641,7 +652,7 @@ class ProcessSession:
                 conn.send((method, kwargs))
                 if not conn.poll(wait):
                     if urgent:
-                        self._kill()
+                        self._kill(f"it did not answer '{method}' within {wait:g} s")
                     raise DeviceError(
                         f"the live session process did not answer '{method}' within {wait:g} s"
                         + ("; it was stopped" if urgent else "")
