@@ -27,6 +27,14 @@ describe("the data check before recording", () => {
     expect(slow.ok).toBe(false);
     expect(slow.sentence).toBe("Frames arrive at 60 Hz, below the 100 Hz expected.");
   });
+  it("measures the frames arriving, not the tracked samples (held while the axis is chosen)", () => {
+    // 100 Hz for a second; the tracker chose its axis meanwhile and released 200 held samples
+    const check = flowCheck(status("streaming", 100, 0), status("streaming", 200, 200), 1.0);
+    expect(check.measuredHz).toBe(100);
+    expect(check.sentence).toBe("Data flow: 100 Hz of the 100 Hz expected.");
+    // and a second in which nothing was tracked yet is not "0 Hz"
+    expect(flowCheck(status("streaming", 50, 0), status("streaming", 150, 0), 1.0).ok).toBe(true);
+  });
   it("says what is wrong otherwise", () => {
     expect(flowCheck(null, status("connecting", 0, 0), 0).sentence).toBe("Opening the source…");
     expect(flowCheck(null, status("lost", 0, 0), 0).sentence).toMatch(/^The source is lost/);

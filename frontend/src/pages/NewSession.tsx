@@ -21,12 +21,15 @@ export interface FlowCheck {
 
 /**
  * Whether data flow: the source streams and frames keep arriving at 70% or more of the rate
- * asked for, over two status polls `dtS` seconds apart.
+ * asked for, over two status polls `dtS` seconds apart. The rate is the good frames counted
+ * (one sample each), not the tracked `samples`: those stay at 0 while the principal axis is
+ * chosen and then jump by the frames held meanwhile (the check said "198 Hz of the 100 Hz
+ * expected"), and they count missing samples too.
  */
 export function flowCheck(before: LiveStatus | null, after: LiveStatus, dtS: number): FlowCheck {
   const frames = after.counters.frames_good;
   const streaming = after.source.state === "streaming";
-  const measuredHz = before && dtS > 0 ? (after.counters.samples - before.counters.samples) / dtS : null;
+  const measuredHz = before && dtS > 0 ? (frames - before.counters.frames_good) / dtS : null;
   const expected = after.source.rate_hz;
   const rateOk = measuredHz !== null && expected > 0 && measuredHz >= 0.7 * expected;
   const ok = streaming && frames > 0 && rateOk;
