@@ -27,6 +27,14 @@ export function timeRange(lo: number, hi: number): [number, number] {
   return [lo - pad, hi + pad];
 }
 
+/** The x scale of a longitudinal chart: the dates shown come from the points' own dates. Not
+ * from the min and max uPlot passes: for a single date (one session, the first visit) uPlot
+ * widens its time scale to 1000 days (86400 / its 1e-3 "ms"), which put the points against
+ * the left edge of an axis running almost three years ahead. */
+export function dateScale(xs: number[]): { time: true; range: () => [number, number] } {
+  return { time: true, range: () => (xs.length ? timeRange(xs[0], xs[xs.length - 1]) : timeRange(Date.now() / 1000, Date.now() / 1000)) };
+}
+
 /** Values from 0 (or below, for negative values) to 10% above the largest. */
 export function valueRange(lo: number, hi: number): [number, number] {
   const top = Math.max(hi, 0);
@@ -42,7 +50,7 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
     height: 200,
     legend: { show: false },
     cursor: { drag: { x: false, y: false } },
-    scales: { x: { time: true, range: (_u, lo, hi) => timeRange(lo, hi) }, y: { range: (_u, lo, hi) => valueRange(lo, hi) } },
+    scales: { x: dateScale(s.xs), y: { range: (_u, lo, hi) => valueRange(lo, hi) } },
     axes: [axis("Session date"), axis(`${title} (${unit})`, { size: 64 })],
     series: [
       {},
