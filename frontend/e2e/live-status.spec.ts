@@ -89,3 +89,26 @@ test("a device at another rate than the session's: the live page says so and wha
     await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("the live page's recording time, samples and viewers keep up without any control pressed", async ({ page }) => {
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "TIMER-0001");
+  try {
+    await api(page, "POST", `live/sessions/${id}/record`, {});
+    await page.goto(`/#/live/${id}?arm=0`);
+    const panel = page.getByRole("region", { name: "Recording" });
+    await expect(panel).toContainText(/● recording \d+:\d\d · \d+ samples/i);
+    const seconds = async () => {
+      const m = /(\d+):(\d\d) · (\d+) samples/.exec(await panel.innerText());
+      return m ? { s: 60 * Number(m[1]) + Number(m[2]), samples: Number(m[3]) } : { s: -1, samples: -1 };
+    };
+    const first = await seconds();
+    await expect.poll(async () => (await seconds()).s, { timeout: 10_000 }).toBeGreaterThanOrEqual(first.s + 3);
+    expect((await seconds()).samples).toBeGreaterThan(first.samples + 200); // 100 Hz
+    // this page watches the session: the server counts it as a viewer
+    const viewers = page.getByTestId("counters").locator("dt", { hasText: "Viewers" }).locator("xpath=following-sibling::dd[1]");
+    await expect(viewers).not.toHaveText("0");
+  } finally {
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});

@@ -22,6 +22,7 @@ import { CountersPanel, FesPanel, RecordPanel, ResultPanel, TrialPanel } from ".
 
 const WINDOWS_S = [5, 10, 30];
 const BUFFER_S = 35;
+const STATUS_POLL_MS = 1000;
 
 interface Figures {
   frequency_hz: number | null;
@@ -157,7 +158,9 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   // A status the server has just given (an answer to a control, the e-stop, a new stream's
   // hello) is newer than the last update's: it wins until the next update arrives. Without
   // this, a stream that stopped delivering kept the bar at "stimulation armed" after an e-stop.
+  const statusEpoch = useRef(0); // counts the statuses applied (a poll's older answer loses)
   const applyStatus = useCallback((next: LiveStatus) => {
+    statusEpoch.current += 1;
     setStatus(next);
     setLive(null);
   }, []);
@@ -171,6 +174,32 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   const powerUnit = s?.channel?.unit ? `(${s.channel.unit})²` : "unit²";
   const withPulse = Boolean(s?.fes);
   const defs = useMemo(() => chartDefs(signalUnit, clinicalUnitName, powerUnit, withPulse), [signalUnit, clinicalUnitName, powerUnit, withPulse]);
+  // The status again every second while the session runs: the updates carry the figures and
+  // the states, not the recording's duration and samples, the time stimulated or the viewers
+  // (a session in its own process counts none), which otherwise stood still at whatever the
+  // last control's answer said. An answer that another status overtook meanwhile (an e-stop's)
+  // is dropped, so that it cannot bring back an older state.
+  const finished = Boolean(result) || conn.state === "ended";
+  useEffect(() => {
+    if (finished) return undefined;
+    let stopped = false;
+    let timer: ReturnType<typeof setTimeout> | undefined;
+    const poll = async () => {
+      const epoch = statusEpoch.current;
+      try {
+        const next = await live.status(id);
+        if (!stopped && statusEpoch.current === epoch) applyStatus(next);
+      } catch {
+        // the stream and the next poll say more; the e-stop does not depend on this
+      }
+      if (!stopped) timer = setTimeout(poll, STATUS_POLL_MS);
+    };
+    timer = setTimeout(poll, STATUS_POLL_MS);
+    return () => {
+      stopped = true;
+      clearTimeout(timer);
+    };
+  }, [id, finished, applyStatus]);
   useEffect(() => rememberSessions([id]), [id]);
   useEffect(() => keepKeyboardFocus(), []);
   useEffect(
@@ -322,7 +351,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   }
   const data = dataRef.current;
   const unit = signalUnit;
-  const ended = Boolean(result) || conn.state === "ended";
+  const ended = finished;
   const state = ended ? (result?.state ?? "completed") : (live_?.state ?? s.state);
   const source = live_?.source ?? s.source.state;
   const fesState = live_?.fes ?? s.fes?.state ?? null;
@@ -461,7 +490,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
             {narrow ? null : controls}
             <TrialPanel status={s} writer={writer} onStatus={applyStatus} />
             <CountersPanel
-              counters={counters ?? s.counters}
+              counters={{ ...(counters ?? s.counters), viewers: s.counters.viewers }}
               display={{ fps: fps.fps(), p95: latency.p95(), missed: streamRef.current?.stats.missed ?? 0, reconnects: streamRef.current?.stats.reconnects ?? 0 }}
             />
           </aside>
