@@ -1,7 +1,7 @@
 // The live page's panels: recording and trials, FES with the patient's limits, device counters.
 
 import { Fragment } from "preact";
-import { useState } from "preact/hooks";
+import { useEffect, useRef, useState } from "preact/hooks";
 import { type Counters, live, type LiveResult, type LiveStatus } from "../api/live";
 import { type Side, SIDES, type Task, TASKS } from "../api/types";
 import { Alert, ErrorBox, useAction } from "../components/ui";
@@ -64,7 +64,17 @@ export function TrialPanel({ status, writer, onStatus }: { status: LiveStatus; w
   const [task, setTask] = useState<Task>(status.trial?.task ?? "postural");
   const [side, setSide] = useState<Side>(status.trial?.side ?? "right");
 
-  const [condition, setCondition] = useState(status.fes?.enabled ? "fes" : "baseline");
+  // The condition offered follows the stimulation (FES enabled: "fes"; off: "baseline") unless
+  // the clinician typed another; it was set once, so a trial started after "Enable FES" was
+  // stored as a baseline, and compared as one.
+  const fesOn = Boolean(status.fes?.enabled);
+  const [condition, setCondition] = useState(fesOn ? "fes" : "baseline");
+  const lastFes = useRef(fesOn);
+  useEffect(() => {
+    if (lastFes.current === fesOn) return;
+    lastFes.current = fesOn;
+    setCondition((c) => (["", "baseline", "fes"].includes(c.trim()) ? (fesOn ? "fes" : "baseline") : c));
+  }, [fesOn]);
   const start = useAction(async () => onStatus(await live.startTrial(status.session_id, { task, side, condition: condition.trim() || "baseline" })));
   const end = useAction(async () => onStatus(await live.endTrial(status.session_id)));
   const running = status.state === "recording" || status.state === "previewing";
