@@ -112,3 +112,43 @@ test("the live page's recording time, samples and viewers keep up without any co
     await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("stop and save: the page says it is saving until the stop answers, not that the session completed", async ({ page }) => {
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "SAVE-0001");
+  let stopped = false;
+  try {
+    await api(page, "POST", `live/sessions/${id}/record`, {});
+    await api(page, "POST", `live/sessions/${id}/trials`, { task: "postural", side: "right", condition: "baseline" });
+    // A long stop (many trials' reports): the answer comes 4 s after the server's.
+    let release: () => void = () => undefined;
+    const held = new Promise<void>((ok) => (release = ok));
+    await page.route(
+      (url) => url.pathname === `/api/v1/live/sessions/${id}/stop`,
+      async (route) => {
+        const response = await route.fetch();
+        stopped = true;
+        await held;
+        await route.fulfill({ response });
+      },
+    );
+    await page.goto(`/#/live/${id}?arm=0`);
+    await expect(page.getByTestId("live-state")).toHaveText("● recording");
+    await page.waitForTimeout(1500);
+    await page.getByRole("button", { name: "Stop recording" }).click();
+    await page.getByRole("button", { name: "Yes, stop and save" }).click();
+    await expect.poll(() => stopped, { timeout: 30_000 }).toBe(true);
+    await expect.poll(() => page.evaluate(() => window.__tremorlabLive?.state), { timeout: 10_000 }).toBe("ended"); // the stream closed
+    await expect(page.getByTestId("saving")).toContainText("Saving the recording and making the trials' reports");
+    await expect(page.getByText("Stopping: the recording is being saved")).toBeVisible();
+    await expect(page.getByTestId("live-state")).toHaveText("stopping");
+    await expect(page.getByText("The session has ended.")).toHaveCount(0);
+    release();
+    await expect(page.getByRole("heading", { name: "Session saved" })).toBeVisible();
+    await expect(page.getByTestId("live-state")).toHaveText("completed");
+    await expect(page.getByTestId("saving")).toHaveCount(0);
+  } finally {
+    await page.unrouteAll({ behavior: "ignoreErrors" });
+    if (!stopped) await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});

@@ -139,6 +139,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   const [events, setEvents] = useState<EventMessage[]>([]);
   const [windowS, setWindowS] = useState(10);
   const [estopNotice, setEstopNotice] = useState<string | null>(null);
+  const [saving, setSaving] = useState(false); // this page's stop sent, not answered yet
   const [, setTick] = useState(0);
   const narrow = useMedia("(max-width: 1000px)");
 
@@ -352,7 +353,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   const data = dataRef.current;
   const unit = signalUnit;
   const ended = finished;
-  const state = ended ? (result?.state ?? "completed") : (live_?.state ?? s.state);
+  const state = ended ? (result?.state ?? (saving ? "stopping" : "completed")) : (live_?.state ?? s.state);
   const source = live_?.source ?? s.source.state;
   const fesState = live_?.fes ?? s.fes?.state ?? null;
   const stopReason = live_?.stop_reason ?? s.fes?.stop_reason ?? "";
@@ -369,6 +370,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
           setResult(r);
           applyStatus(r);
         }}
+        onStopping={setSaving}
       />
       <FesPanel status={s} writer={writer} onStatus={applyStatus} />
     </>
@@ -401,7 +403,13 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
       </div>
       <main id="main">
         {conn.state === "reconnecting" ? <Alert kind="warn">{conn.detail || "Connection lost: reconnecting…"}</Alert> : null}
-        {conn.state === "ended" ? <Alert kind="info">The session has ended. {result ? null : <a href={href({ page: "session", id: s.session_id })}>Open the stored session</a>}</Alert> : null}
+        {conn.state === "ended" && saving && !result ? (
+          <Alert kind="info" live>
+            Stopping: the recording is being saved and the trials' reports made…
+          </Alert>
+        ) : conn.state === "ended" ? (
+          <Alert kind="info">The session has ended. {result ? null : <a href={href({ page: "session", id: s.session_id })}>Open the stored session</a>}</Alert>
+        ) : null}
         {conn.state === "refused" ? <Alert kind="error">{conn.detail}</Alert> : null}
         {sourceLost ? (
           <Alert kind="error">

@@ -8,12 +8,35 @@ import { Alert, ErrorBox, useAction } from "../components/ui";
 import { duration, num } from "../lib/format";
 import { href } from "../router";
 
-export function RecordPanel({ status, writer, onStatus, onResult }: { status: LiveStatus; writer: boolean; onStatus: (s: LiveStatus) => void; onResult: (r: LiveResult) => void }) {
+export function RecordPanel({
+  status,
+  writer,
+  onStatus,
+  onResult,
+  onStopping,
+}: {
+  status: LiveStatus;
+  writer: boolean;
+  onStatus: (s: LiveStatus) => void;
+  onResult: (r: LiveResult) => void;
+  /** Told when this page's stop is sent (true) and answered (false). */
+  onStopping?: (busy: boolean) => void;
+}) {
   const record = useAction(async () => onStatus(await live.record(status.session_id)));
-  const stop = useAction(async () => onResult(await live.stop(status.session_id)));
+  const stop = useAction(async () => {
+    onStopping?.(true);
+    try {
+      onResult(await live.stop(status.session_id));
+    } finally {
+      onStopping?.(false);
+    }
+  });
   const [confirming, setConfirming] = useState(false);
   const recording = status.state === "recording";
-  const ended = status.state === "completed" || status.state === "failed" || status.state === "stopping";
+  // The stop answers once the recording is stored and the trials' reports are made: until
+  // then, say so (the session's own state said "completed" as soon as its stream closed).
+  const saving = stop.busy || status.state === "stopping";
+  const ended = status.state === "completed" || status.state === "failed" || saving;
   return (
     <section class="card" aria-labelledby="rec-panel-title">
       <h2 id="rec-panel-title">Recording</h2>
@@ -23,6 +46,10 @@ export function RecordPanel({ status, writer, onStatus, onResult }: { status: Li
           <>
             <span class="badge rec">● recording</span> {duration(status.recording?.duration_s ?? 0)} · {num(status.recording?.samples ?? 0, 6)} samples
           </>
+        ) : saving ? (
+          <span data-testid="saving">
+            <span class="badge warn">stopping</span> Saving the recording and making the trials' reports…
+          </span>
         ) : ended ? (
           <span class="badge neutral">{status.state}</span>
         ) : (
