@@ -10,7 +10,10 @@ import { AttenuationTable } from "./Report";
 
 interface StimulationEvent {
   id: number;
+  /** from the session's start (its preview included) */
   time_s: number;
+  /** its UTC instant */
+  at?: string | null;
   channel: string;
   current_ma: number;
   pulse_width_us: number;
@@ -45,14 +48,28 @@ function RemakeReport({ trial, recordingId, onMade }: { trial: Trial; recordingI
   );
 }
 
+const STIM_PAGE = 500; // the API's largest page
+
+/** Where a stimulation change falls in the session's recording (s from its first sample, as
+ * the trials count), from its instant and the recording's start; null when either is unknown. */
+export function recordingTime(at: string | null | undefined, recordingStart: string | null | undefined): number | null {
+  const a = at ? Date.parse(at) : Number.NaN;
+  const r = recordingStart ? Date.parse(recordingStart) : Number.NaN;
+  return Number.isFinite(a) && Number.isFinite(r) ? (a - r) / 1000 : null;
+}
+
 export function SessionPage({ id, user }: { id: number; user: User }) {
+  const [stimOffset, setStimOffset] = useState(0);
   const session = useLoad((signal) => get<ClinicalSession>(`sessions/${id}`, signal), [id]);
   const patientId = session.data?.patient_id;
   const patient = useLoad((signal) => (patientId ? get<Patient>(`patients/${patientId}`, signal) : Promise.resolve(undefined)), [patientId]);
   const trials = useLoad((signal) => get<Page<Trial>>(`trials${query({ session_id: id, limit: 200 })}`, signal), [id]);
   const recordings = useLoad((signal) => get<Page<Recording>>(`recordings${query({ session_id: id, limit: 100 })}`, signal), [id]);
   const reports = useLoad((signal) => get<Page<ReportSummary>>(`reports${query({ session_id: id, limit: 200 })}`, signal), [id]);
-  const stim = useLoad((signal) => get<Page<StimulationEvent>>(`sessions/${id}/stimulation-events${query({ limit: 500 })}`, signal), [id]);
+  const stim = useLoad(
+    (signal) => get<Page<StimulationEvent>>(`sessions/${id}/stimulation-events${query({ limit: STIM_PAGE, offset: stimOffset })}`, signal),
+    [id, stimOffset],
+  );
   if (session.error)
     return (
       <main id="main">
@@ -66,6 +83,13 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
         <Loading what="Loading the session" />
       </main>
     );
+  // The stimulation log on the trials' clock (the recording's) when the session has one
+  // recording with a start: its own time_s counts from the session's start, preview included,
+  // seconds away from the trials' From and To.
+  const recs = recordings.data?.items ?? [];
+  const recStart = recs.length === 1 ? recs[0].start_time : null;
+  const onRecordingClock = Boolean(recStart) && (stim.data?.items ?? []).every((e) => recordingTime(e.at, recStart) !== null);
+  const stimTime = (e: StimulationEvent) => (onRecordingClock ? recordingTime(e.at, recStart)! : e.time_s);
   // A trial's report of its current span, else (its span changed since) the newest one, marked.
   const reportFor = (trialId: number) => {
     const mine = reports.data?.items.filter((r) => r.trial_id === trialId) ?? [];
@@ -172,14 +196,21 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
       <section class="card" aria-labelledby="stim-title">
         <h2 id="stim-title">Stimulation log</h2>
         <ErrorBox error={stim.error} />
-        {stim.data && !stim.data.items.length ? <p class="muted">No stimulation in this session.</p> : null}
+        {stim.data && !stim.data.total ? <p class="muted">No stimulation in this session.</p> : null}
+        {stim.data?.total ? (
+          <p class="muted small" data-testid="stim-clock">
+            {onRecordingClock
+              ? "Times in seconds from the start of the recording, as the trials' From and To (before it: negative)."
+              : "Times in seconds from the start of the session."}
+          </p>
+        ) : null}
         {stim.data?.items.length ? (
           <div class="table-wrap">
             <table>
               <thead>
                 <tr>
                   <th scope="col" class="num">
-                    Time (s)
+                    {onRecordingClock ? "In the recording (s)" : "Since the session's start (s)"}
                   </th>
                   <th scope="col">Channel</th>
                   <th scope="col" class="num">
@@ -197,7 +228,7 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
               <tbody>
                 {stim.data.items.map((e) => (
                   <tr key={e.id}>
-                    <td class="num">{e.time_s.toFixed(2)}</td>
+                    <td class="num">{stimTime(e).toFixed(2)}</td>
                     <td>{e.channel}</td>
                     <td class="num">{num(e.current_ma, 3)}</td>
                     <td class="num">{num(e.pulse_width_us, 4)}</td>
@@ -210,6 +241,22 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
                 ))}
               </tbody>
             </table>
+          </div>
+        ) : null}
+        {stim.data && stim.data.total > STIM_PAGE ? (
+          // A long FES session logs thousands of changes: they come a page at a time, and the
+          // page says which (only the first 500 were shown, the e-stops at the end never).
+          <div class="row" style={{ marginTop: "0.75rem" }}>
+            <span class="muted small" aria-live="polite" data-testid="stim-range">
+              Changes {stimOffset + 1}–{Math.min(stimOffset + STIM_PAGE, stim.data.total)} of {stim.data.total}
+            </span>
+            <span style={{ flex: 1 }} />
+            <button type="button" disabled={stimOffset === 0} onClick={() => setStimOffset(Math.max(0, stimOffset - STIM_PAGE))}>
+              Earlier changes
+            </button>
+            <button type="button" disabled={stimOffset + STIM_PAGE >= stim.data.total} onClick={() => setStimOffset(stimOffset + STIM_PAGE)}>
+              Later changes
+            </button>
           </div>
         ) : null}
       </section>
