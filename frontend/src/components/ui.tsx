@@ -31,13 +31,20 @@ export function ErrorBox({ error }: { error: unknown }) {
   return error ? <Alert kind="error">{errorText(error)}</Alert> : null;
 }
 
-/** A current figure in large type: label, value, unit. */
+/** A current figure in large type: label, value, unit. A number is never broken across lines
+ * (a narrow box showed "0.008" over "3"); a range ("5.93–6.26") may break after its dash. */
 export function Figure({ label, value, unit, note, testId }: { label: string; value: string; unit?: string; note?: string; testId?: string }) {
+  const parts = value.split("–");
   return (
     <div class="figure" data-testid={testId}>
       <div class="label">{label}</div>
       <div class="value" aria-live="off">
-        {value}
+        {parts.map((p, i) => (
+          <span key={i} class="number">
+            {p}
+            {i < parts.length - 1 ? "–" : ""}
+          </span>
+        ))}
         {unit && value !== "–" ? <span class="unit">{unit}</span> : null}
       </div>
       {note ? <div class="note">{note}</div> : null}
