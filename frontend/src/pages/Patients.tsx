@@ -3,7 +3,7 @@
 import { useEffect, useState } from "preact/hooks";
 import { get, post, query } from "../api/client";
 import type { Page, Patient, User } from "../api/types";
-import { ErrorBox, Loading, PageHead, useAction, useLoad } from "../components/ui";
+import { Alert, ErrorBox, Loading, PageHead, useAction, useLoad } from "../components/ui";
 import { date, num } from "../lib/format";
 import { href, navigate } from "../router";
 
@@ -117,20 +117,50 @@ export function Patients({ user }: { user: User }) {
   );
 }
 
+export interface PatientForm {
+  code: string;
+  year_of_birth: string;
+  sex: string;
+  body_mass_kg: string;
+  height_m: string;
+  dominant_hand: string;
+  diagnosis: string;
+}
+
+/** The API's own limits (tremorlab.store.patients, api/schemas/clinical.py). */
+const CODE = /^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$/;
+
+/** The new patient's request, or a sentence naming the first field that is not right. A
+ * number that does not read ("72 kg") was sent as null, and the patient saved without it. */
+export function patientBody(form: PatientForm): Record<string, unknown> | string {
+  const code = form.code.trim();
+  if (!CODE.test(code)) return "The code takes letters, digits, “_”, “.” and “-” (up to 64, starting with a letter or a digit), never a name.";
+  const number = (s: string) => (s.trim() === "" ? null : Number(s.trim().replace(",", ".")));
+  const year = number(form.year_of_birth);
+  if (year !== null && !(Number.isInteger(year) && year >= 1900 && year <= 2100)) return "The year of birth must be a year from 1900 to 2100, or left empty.";
+  const mass = number(form.body_mass_kg);
+  if (mass !== null && !(mass >= 1 && mass <= 500)) return "The body mass must be in kilograms, from 1 to 500, or left empty.";
+  const height = number(form.height_m);
+  if (height !== null && !(height >= 0.3 && height <= 2.8)) return "The height must be in metres (1.75, not 175), from 0.3 to 2.8, or left empty.";
+  return {
+    code,
+    year_of_birth: year,
+    sex: form.sex,
+    body_mass_kg: mass,
+    height_m: height,
+    dominant_hand: form.dominant_hand,
+    diagnosis: form.diagnosis.trim() || null,
+  };
+}
+
 function NewPatient({ onDone, onCancel }: { onDone: (p: Patient) => void; onCancel: () => void }) {
-  const [form, setForm] = useState({ code: "", year_of_birth: "", sex: "unknown", body_mass_kg: "", height_m: "", dominant_hand: "unknown", diagnosis: "" });
-  const set = (k: keyof typeof form) => (e: Event) => setForm({ ...form, [k]: (e.currentTarget as HTMLInputElement).value });
+  const [form, setForm] = useState<PatientForm>({ code: "", year_of_birth: "", sex: "unknown", body_mass_kg: "", height_m: "", dominant_hand: "unknown", diagnosis: "" });
+  const [invalid, setInvalid] = useState<string | null>(null);
+  const set = (k: keyof PatientForm) => (e: Event) => setForm({ ...form, [k]: (e.currentTarget as HTMLInputElement).value });
   const create = useAction(async () => {
-    const numberOrNull = (s: string) => (s.trim() === "" ? null : Number(s));
-    const body = {
-      code: form.code.trim(),
-      year_of_birth: numberOrNull(form.year_of_birth),
-      sex: form.sex,
-      body_mass_kg: numberOrNull(form.body_mass_kg),
-      height_m: numberOrNull(form.height_m),
-      dominant_hand: form.dominant_hand,
-      diagnosis: form.diagnosis.trim() || null,
-    };
+    const body = patientBody(form);
+    if (typeof body === "string") return setInvalid(body);
+    setInvalid(null);
     onDone(await post<Patient>("patients", body));
   });
   return (
@@ -142,6 +172,7 @@ function NewPatient({ onDone, onCancel }: { onDone: (p: Patient) => void; onCanc
           void create.run();
         }}
       >
+        {invalid ? <Alert kind="error">{invalid}</Alert> : null}
         <ErrorBox error={create.error} />
         <div class="fields">
           <div class="field">
