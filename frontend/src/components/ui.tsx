@@ -91,12 +91,16 @@ export function useLoad<T>(fetcher: (signal: AbortSignal) => Promise<T>, key: un
   return { data, error, loading, reload };
 }
 
-/** Run an action with a busy flag and its error. */
+/** Run an action with a busy flag and its error; a second run while one is busy does nothing
+ * (so that a button may stay focusable, aria-disabled, while its action runs). */
 export function useAction<A extends unknown[], R>(action: (...args: A) => Promise<R>) {
   const [busy, setBusy] = useState(false);
   const [error, setError] = useState<unknown>(null);
+  const running = useRef(false);
   const run = useCallback(
     async (...args: A): Promise<R | undefined> => {
+      if (running.current) return undefined;
+      running.current = true;
       setBusy(true);
       setError(null);
       try {
@@ -105,6 +109,7 @@ export function useAction<A extends unknown[], R>(action: (...args: A) => Promis
         setError(e);
         return undefined;
       } finally {
+        running.current = false;
         setBusy(false);
       }
     },

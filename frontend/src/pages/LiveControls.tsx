@@ -32,6 +32,21 @@ export function RecordPanel({
     }
   });
   const [confirming, setConfirming] = useState(false);
+  // The keyboard follows the confirmation: to "Keep going" (the safe answer: a second Enter
+  // does not stop the recording), and back to the stop button when kept going. (The focus
+  // was left on the page's body, and the confirmation was to be found by tabbing.)
+  const stopRef = useRef<HTMLButtonElement>(null);
+  const keepRef = useRef<HTMLButtonElement>(null);
+  const asked = useRef(false);
+  useEffect(() => {
+    if (confirming) {
+      asked.current = true;
+      keepRef.current?.focus();
+    } else if (asked.current) {
+      asked.current = false;
+      stopRef.current?.focus();
+    }
+  }, [confirming]);
   const recording = status.state === "recording";
   // The stop answers once the recording is stored and the trials' reports are made: until
   // then, say so (the session's own state said "completed" as soon as its stream closed).
@@ -61,21 +76,21 @@ export function RecordPanel({
       {writer && !ended ? (
         <div class="row">
           {!recording ? (
-            <button type="button" class="primary" onClick={() => void record.run()} disabled={record.busy}>
+            <button type="button" class="primary" onClick={() => void record.run()} aria-disabled={record.busy}>
               Start recording
             </button>
           ) : null}
           {confirming ? (
             <>
-              <button type="button" class="danger" onClick={() => void stop.run()} disabled={stop.busy}>
+              <button type="button" class="danger" onClick={() => void stop.run()} aria-disabled={stop.busy}>
                 {stop.busy ? "Stopping…" : recording ? "Yes, stop and save" : "Yes, end the preview"}
               </button>
-              <button type="button" onClick={() => setConfirming(false)}>
+              <button type="button" onClick={() => setConfirming(false)} ref={keepRef}>
                 Keep going
               </button>
             </>
           ) : (
-            <button type="button" onClick={() => setConfirming(true)}>
+            <button type="button" onClick={() => setConfirming(true)} ref={stopRef}>
               {recording ? "Stop recording" : "End session"}
             </button>
           )}
@@ -147,10 +162,10 @@ export function TrialPanel({ status, writer, onStatus }: { status: LiveStatus; w
             </div>
           </div>
           <div class="row">
-            <button type="button" class="primary" onClick={() => void start.run()} disabled={start.busy}>
+            <button type="button" class="primary" onClick={() => void start.run()} aria-disabled={start.busy}>
               {active ? "Next trial" : "Start trial"}
             </button>
-            <button type="button" onClick={() => void end.run()} disabled={!active || end.busy}>
+            <button type="button" onClick={() => void (active ? end.run() : undefined)} aria-disabled={!active || end.busy}>
               End trial
             </button>
           </div>
@@ -214,17 +229,17 @@ export function FesPanel({ status, writer, onStatus }: { status: LiveStatus; wri
         <div class="row">
           {fes.state === "estopped" ? (
             writer ? (
-              <button type="button" onClick={() => void reset.run()} disabled={reset.busy}>
+              <button type="button" onClick={() => void reset.run()} aria-disabled={reset.busy}>
                 Release the e-stop
               </button>
             ) : null
           ) : fes.enabled ? (
             // Anyone watching may turn stimulation off (viewers included); only clinicians on.
-            <button type="button" onClick={() => void disable.run()} disabled={disable.busy}>
+            <button type="button" onClick={() => void disable.run()} aria-disabled={disable.busy}>
               Disable FES
             </button>
           ) : writer ? (
-            <button type="button" class="primary" onClick={() => void enable.run()} disabled={enable.busy}>
+            <button type="button" class="primary" onClick={() => void enable.run()} aria-disabled={enable.busy}>
               Enable FES
             </button>
           ) : null}

@@ -1,0 +1,46 @@
+// The live page's controls with the keyboard: the focus stays on the control just used (a
+// button disabled while its request ran dropped it to the page's body), and follows the stop's
+// confirmation.
+
+import { expect, test } from "@playwright/test";
+import { api, signIn, startVirtualSession } from "./helpers";
+
+const FES = { current_ma: [20, 20], pw_min_us: [100, 100], pw_max_us: [300, 300], frequency_hz: 30 };
+
+test("keyboard: FES, trials and the stop's confirmation keep the focus where the work goes on", async ({ page }) => {
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "KEYS-0002", FES);
+  try {
+    await api(page, "POST", `live/sessions/${id}/record`, {});
+    await page.goto(`/#/live/${id}?arm=0`);
+    await expect
+      .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
+      .toBe(true);
+
+    await page.getByRole("button", { name: "Enable FES" }).focus();
+    await page.keyboard.press("Enter");
+    await expect(page.getByTestId("fes-state")).toHaveText("armed");
+    await expect(page.getByRole("button", { name: "Disable FES" })).toBeFocused();
+
+    await page.getByRole("button", { name: "Start trial" }).focus();
+    await page.keyboard.press("Enter");
+    await expect(page.getByRole("list", { name: "Trials so far" })).toContainText("1. postural");
+    await expect(page.getByRole("button", { name: "Next trial" })).toBeFocused();
+
+    await page.keyboard.press("Escape"); // the e-stop, from the focused button
+    await expect(page.getByTestId("fes-state")).toHaveText("e-stopped");
+    await page.getByRole("button", { name: "Release the e-stop" }).focus();
+    await page.keyboard.press("Enter");
+    await expect(page.getByTestId("fes-state")).not.toHaveText("e-stopped");
+    await expect(page.getByRole("button", { name: "Enable FES" })).toBeFocused();
+
+    await page.getByRole("button", { name: "Stop recording" }).focus();
+    await page.keyboard.press("Enter");
+    await expect(page.getByRole("button", { name: "Keep going" })).toBeFocused();
+    await page.keyboard.press("Enter"); // a second Enter does not stop the recording
+    await expect(page.getByRole("button", { name: "Stop recording" })).toBeFocused();
+    await expect(page.getByTestId("live-state")).toHaveText("● recording");
+  } finally {
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});
