@@ -152,3 +152,21 @@ test("stop and save: the page says it is saving until the stop answers, not that
     if (!stopped) await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("a lost sensor: the figures say they are the last values, not live ones, until it is back", async ({ page }) => {
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "LOST-0001");
+  try {
+    await page.goto(`/#/live/${id}?arm=0`);
+    await expect(page.getByTestId("fig-frequency")).toContainText(/\d\.\d\dHz/, { timeout: 30_000 });
+    await expect(page.getByTestId("figures-stale")).toHaveCount(0);
+    await api(page, "POST", `live/sessions/${id}/virtual/unplug`, {});
+    await expect(page.getByTestId("source-state")).toHaveText(/source (lost|stale)/, { timeout: 10_000 });
+    await expect(page.getByTestId("figures-stale")).toHaveText(/^Last values before the sensor stopped \((lost|stale)\): not live\.$/);
+    await api(page, "POST", `live/sessions/${id}/virtual/replug`, {});
+    await expect(page.getByTestId("source-state")).toHaveText("source streaming", { timeout: 15_000 });
+    await expect(page.getByTestId("figures-stale")).toHaveCount(0);
+  } finally {
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});

@@ -358,6 +358,9 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   const fesState = live_?.fes ?? s.fes?.state ?? null;
   const stopReason = live_?.stop_reason ?? s.fes?.stop_reason ?? "";
   const sourceLost = source === "lost" || source === "stale";
+  // The figures keep the last values the stream gave: say when they are no longer live (they
+  // stood in large type, as if measured, through a lost sensor and after the stop).
+  const figuresStale = sourceLost ? `Last values before the sensor stopped (${source}): not live.` : ended ? "Values when the session stopped." : null;
   // On a tablet the recording and stimulation controls come right under the figures.
   const controls = (
     <>
@@ -434,12 +437,17 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
               <h2 id="figures-title" class="visually-hidden">
                 Current figures
               </h2>
-              <div class="figures">
+              <div class={`figures${figuresStale ? " stale" : ""}`}>
                 <Figure label="Frequency" value={figures.frequency_hz === null || !Number.isFinite(figures.frequency_hz) ? "–" : figures.frequency_hz.toFixed(2)} unit="Hz" testId="fig-frequency" />
                 <Figure label="Amplitude" value={num(figures.amplitude, 3)} unit={data.clinical.unit} testId="fig-amplitude" />
                 <Figure label="Tremor power" value={num(figures.tremor_power, 3)} unit={powerUnit} testId="fig-power" />
                 {withPulse ? <Figure label="Pulse width" value={num(figures.pulse_width_us, 3)} unit="µs" testId="fig-pulse" /> : null}
               </div>
+              {figuresStale ? (
+                <p class="small muted" data-testid="figures-stale" style={{ margin: "0.5rem 0 0" }}>
+                  {figuresStale}
+                </p>
+              ) : null}
             </section>
             {narrow ? (
               <div class="controls-row">
