@@ -5,7 +5,7 @@
 
 import uPlot from "uplot";
 import { axis } from "../charts/Chart";
-import { type Field, type LiveData, lowerBound, yRange } from "./data";
+import { type Field, gapsIn, type LiveData, lowerBound, yRange } from "./data";
 import type { FpsMeter, LatencyMeter } from "./stats";
 
 export interface LiveSeriesDef {
@@ -72,6 +72,15 @@ function markerPlugin(markers: () => Marker[]): uPlot.Plugin {
   };
 }
 
+/** uPlot's gaps (canvas x pixel spans the line is clipped out of): a sensor outage and missing
+ * values (the rings are typed arrays, so a gap cannot be a null). */
+const breakAtGaps: uPlot.Series.GapsRefiner = (u, seriesIdx, idx0, idx1, nullGaps) => {
+  const t = u.data[0] as ArrayLike<number>;
+  const y = u.data[seriesIdx] as unknown as ArrayLike<number>;
+  const found = gapsIn(t, y, idx0, idx1 + 1).map(([a, b]) => [u.valToPos(a, "x", true), u.valToPos(b, "x", true)] as [number, number]);
+  return found.length ? [...nullGaps, ...found].sort((p, q) => p[0] - q[0]) : nullGaps;
+};
+
 export interface LiveChartsOptions {
   data: () => LiveData;
   windowS: () => number;
@@ -108,7 +117,7 @@ export class LiveCharts {
             axis(i === defs.length - 1 ? "Time (s)" : "", { size: i === defs.length - 1 ? 44 : 28, labelSize: i === defs.length - 1 ? 20 : 0 }),
             axis(def.unit, { size: 64, labelSize: 18 }),
           ],
-          series: [{}, ...def.series.map((s) => ({ label: s.label, stroke: s.colour, width: s.width ?? 1.5, spanGaps: false }))],
+          series: [{}, ...def.series.map((s) => ({ label: s.label, stroke: s.colour, width: s.width ?? 1.5, spanGaps: false, gaps: breakAtGaps }))],
           plugins: [markerPlugin(opts.markers)],
           hooks:
             i === 0

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { clinicalUnit, LiveData, lowerBound, yRange } from "./data";
+import { clinicalUnit, gapsIn, LiveData, lowerBound, yRange } from "./data";
 import { update } from "./fixtures";
 
 describe("clinical amplitude", () => {
@@ -69,5 +69,16 @@ describe("lowerBound", () => {
     expect(lowerBound(xs, 1.5)).toBe(2);
     expect(lowerBound(xs, 3)).toBe(3);
     expect(lowerBound(xs, 9)).toBe(4);
+  });
+});
+
+describe("gaps in a live line", () => {
+  it("break it across an outage (no points) and around missing values, and nowhere else", () => {
+    const t = [0, 0.01, 0.02, 5.3, 5.31, 5.32, 5.33, 5.34];
+    const y = [1, 2, 3, 4, Number.NaN, Number.NaN, 7, 8];
+    expect(gapsIn(t, y, 0, t.length)).toEqual([[0.02, 5.33]]); // one break: the outage, then the missing samples
+    expect(gapsIn([0, 0.01, 0.02], [1, 2, 3], 0, 3)).toEqual([]);
+    expect(gapsIn([0, 0.01, 0.02, 0.03], [Number.NaN, 1, Number.NaN, 2], 0, 4)).toEqual([[0.01, 0.03]]);
+    expect(gapsIn([0, 1, 2], [1, 2, 3], 1, 3)).toEqual([[1, 2]]); // only inside [from, to)
   });
 });

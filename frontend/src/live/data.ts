@@ -153,3 +153,33 @@ export function lowerBound(xs: ArrayLike<number>, x: number): number {
   }
   return lo;
 }
+
+/** Points further apart than this are not joined: the sensor was away in between. */
+export const MAX_STEP_S = 0.25;
+
+/**
+ * Where a line must break in `[from, to)`: the time spans [t_a, t_b] between consecutive
+ * drawn points more than `maxStepS` apart (a sensor lost for longer than the tracker steps
+ * over sends no points at all), and around missing values (NaN: a short gap). Without them the
+ * charts drew straight lines through an outage, a raw signal and a tremor frequency where none
+ * was measured. Sorted, not overlapping.
+ */
+export function gapsIn(t: ArrayLike<number>, y: ArrayLike<number>, from: number, to: number, maxStepS = MAX_STEP_S): [number, number][] {
+  const gaps: [number, number][] = [];
+  let prev = -1; // the last index with a value
+  let missing = false; // values missing since it
+  for (let i = Math.max(0, from); i < Math.min(t.length, y.length, to); i += 1) {
+    if (!Number.isFinite(y[i])) {
+      missing = true;
+      continue;
+    }
+    if (prev >= 0 && (missing || t[i] - t[prev] > maxStepS)) {
+      const last = gaps[gaps.length - 1];
+      if (last && last[1] === t[prev]) last[1] = t[i];
+      else gaps.push([t[prev], t[i]]);
+    }
+    prev = i;
+    missing = false;
+  }
+  return gaps;
+}
