@@ -58,6 +58,20 @@ function SpectrumChart({ group, frequency }: { group: SpectrumGroup; frequency: 
   );
 }
 
+/** The frequency-over-time chart's y range: at least `minSpanHz` wide around the data, so that
+ * windows a few thousandths of a hertz apart (far below the spectra's resolution) do not fill
+ * the chart as if the tremor's frequency wandered (5.196-5.199 Hz for a steady 5.2 Hz). */
+export function frequencyRange(lo: number | null, hi: number | null, minSpanHz = 1): [number, number] {
+  if (lo === null || hi === null || !Number.isFinite(lo) || !Number.isFinite(hi)) return [0, minSpanHz];
+  const span = hi - lo;
+  if (span < minSpanHz) {
+    const mid = (lo + hi) / 2;
+    const bottom = Math.max(0, mid - minSpanHz / 2);
+    return [bottom, bottom + minSpanHz];
+  }
+  return [Math.max(0, lo - 0.05 * span), hi + 0.05 * span];
+}
+
 function FrequencyOverTime({ fot }: { fot: NonNullable<ReportResult["frequency_over_time"]> }) {
   const f = fot.frequency_hz.map((v) => v ?? null);
   const withTremor = f.map((v, i) => (fot.tremor[i] ? v : null));
@@ -70,7 +84,7 @@ function FrequencyOverTime({ fot }: { fot: NonNullable<ReportResult["frequency_o
     height: 220,
     legend: { show: false },
     cursor: { drag: { x: false, y: false } },
-    scales: { x: { time: false } },
+    scales: { x: { time: false }, y: { range: (_u, lo, hi) => frequencyRange(lo, hi) } },
     axes: [
       long ? axis("Time (m:ss)", { values: (_u, splits) => splits.map((s) => duration(s)) }) : axis("Time (s)"),
       axis("Peak frequency (Hz)", { size: 56 }),

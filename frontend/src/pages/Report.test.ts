@@ -1,0 +1,16 @@
+import { describe, expect, it } from "vitest";
+import { frequencyRange } from "./Report";
+
+describe("the frequency over time's y axis", () => {
+  it("is at least 1 Hz wide, so that a steady tremor looks steady", () => {
+    const [lo, hi] = frequencyRange(5.196, 5.199);
+    expect(hi - lo).toBeCloseTo(1, 9);
+    expect(lo).toBeCloseTo(4.6975, 9);
+    expect(frequencyRange(6.1, 6.1)).toEqual([5.6, 6.6]);
+    expect(frequencyRange(0.2, 0.3)).toEqual([0, 1]); // not below 0 Hz
+    const wide = frequencyRange(4, 8);
+    expect(wide[0]).toBeCloseTo(3.8, 9);
+    expect(wide[1]).toBeCloseTo(8.2, 9);
+    expect(frequencyRange(null, null)).toEqual([0, 1]);
+  });
+});
