@@ -36,6 +36,8 @@ test("a trial's report made before its span changed is marked, made again, and l
   await expect(note).toContainText("made before the trial's span changed");
   await page.getByRole("link", { name: /5\.0\d? Hz/ }).first().click();
   await expect(page.getByTestId("report-superseded")).toContainText("it describes 0–19 s of this recording, no longer the trial");
+  await expect(page.getByTestId("report-trial")).toContainText("postural"); // its trial, not the span it no longer has
+  await expect(page.getByTestId("report-trial")).not.toContainText("of the recording");
 
   await page.goto(`/#/patients/${patient.id}`);
   await expect(page.getByTestId("trend-superseded")).toHaveText(/One report is not plotted: made for a trial before its span or\s+recording changed\./);
@@ -50,4 +52,11 @@ test("a trial's report made before its span changed is marked, made again, and l
     [false, false],
     [true, true],
   ]);
+
+  // The new report says which trial and span it describes, and leads back to the session.
+  const current = reports.items.find((r) => !r.superseded)!;
+  await page.goto(`/#/reports/${current.id}`);
+  await expect(page.getByTestId("report-trial")).toContainText(/postural, .*, 5–15 s of the recording/);
+  await page.getByTestId("report-trial").getByRole("link", { name: /the session of/ }).click();
+  await expect(page.getByRole("heading", { name: /Session of/ })).toBeVisible();
 });

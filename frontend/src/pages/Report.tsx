@@ -181,14 +181,16 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
   const patient = useLoad((signal) => (pid ? get<Patient>(`patients/${pid}`, signal) : Promise.resolve(undefined)), [pid]);
   // A live session's trial report: the session's FES attenuation rows that involve this trial.
   const trialId = report.data?.trial_id;
-  const session = useLoad(
+  const ofTrial = useLoad(
     async (signal) => {
       if (!trialId) return undefined;
       const trial = await get<Trial>(`trials/${trialId}`, signal);
-      return get<ClinicalSession>(`sessions/${trial.session_id}`, signal);
+      return { trial, session: await get<ClinicalSession>(`sessions/${trial.session_id}`, signal) };
     },
     [trialId],
   );
+  const session = { data: ofTrial.data?.session };
+  const trial = ofTrial.data?.trial;
   if (report.error)
     return (
       <main id="main">
@@ -206,6 +208,9 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
   const d = res.dominant;
   const groups = spectrumGroups(res);
   const attenuation = attenuationFor(session.data?.summary, r.id);
+  // A live trial's report says which trial it is, and leads back to its session (its duration
+  // above is the trial's, not the recording's).
+  const trialIndex = session.data?.summary?.reports?.find((x) => x.report_id === r.id)?.trial_index;
   const rec = recording.data;
   return (
     <main id="main">
@@ -230,6 +235,21 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
           </a>
         ) : null}
       </PageHead>
+      {trial && session.data ? (
+        <p class="muted" data-testid="report-trial" style={{ marginTop: "-0.5rem" }}>
+          {trialIndex !== undefined ? `Trial ${trialIndex}` : "A trial"}:{" "}
+          {[
+            trial.task_label || trial.task,
+            trial.side,
+            trial.condition,
+            r.superseded ? null : `${num(trial.start_s ?? 0, 4)}–${trial.end_s === null ? "the end" : `${num(trial.end_s, 4)} s`} of the recording`,
+          ]
+            .filter(Boolean)
+            .join(", ")}{" "}
+          ·{" "}
+          <a href={href({ page: "session", id: session.data.id })}>the session of {dateTime(session.data.started_at)}</a>
+        </p>
+      ) : null}
       {r.superseded ? (
         <Alert kind="warn">
           <span data-testid="report-superseded">
