@@ -74,3 +74,18 @@ export function decades(extra: Partial<uPlot.Axis> = {}): Partial<uPlot.Axis> {
     ...extra,
   };
 }
+
+/** A tick's label that keeps small values: uPlot's own labels have at most three decimals, so
+ * a tremor power axis at 0, 5e-5 and 1e-4 read "0", "0", "0". */
+export function tickLabel(v: number | null): string {
+  if (v === null || !Number.isFinite(v)) return "";
+  if (v === 0) return "0";
+  const abs = Math.abs(v);
+  if (abs < 1e-3 || abs >= 1e6) return Number(v.toPrecision(3)).toExponential().replace("e+", "e");
+  return String(Number(v.toPrecision(6)));
+}
+
+/** Linear-axis labels by tickLabel. */
+export function smallValues(): Partial<uPlot.Axis> {
+  return { values: (_u, splits) => splits.map((v) => tickLabel(v)) };
+}

@@ -4,7 +4,7 @@
 // the frame-rate and latency meters.
 
 import uPlot from "uplot";
-import { axis } from "../charts/Chart";
+import { axis, smallValues } from "../charts/Chart";
 import { type Field, gapsIn, type LiveData, lowerBound, yRange } from "./data";
 import type { FpsMeter, LatencyMeter } from "./stats";
 
@@ -115,7 +115,7 @@ export class LiveCharts {
           scales: { x: { time: false, auto: false }, y: { auto: false } },
           axes: [
             axis(i === defs.length - 1 ? "Time (s)" : "", { size: i === defs.length - 1 ? 44 : 28, labelSize: i === defs.length - 1 ? 20 : 0 }),
-            axis(def.unit, { size: 64, labelSize: 18 }),
+            axis(def.unit, { size: 64, labelSize: 18, ...smallValues() }),
           ],
           series: [{}, ...def.series.map((s) => ({ label: s.label, stroke: s.colour, width: s.width ?? 1.5, spanGaps: false, gaps: breakAtGaps }))],
           plugins: [markerPlugin(opts.markers)],

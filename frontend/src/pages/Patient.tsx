@@ -4,7 +4,7 @@
 import type uPlot from "uplot";
 import { get, query } from "../api/client";
 import type { ClinicalSession, LongitudinalPoint, Page, Patient, Recording, ReportSummary, User } from "../api/types";
-import { axis, Chart } from "../charts/Chart";
+import { axis, Chart, smallValues } from "../charts/Chart";
 import { longitudinalSeries, type Metric } from "../charts/longitudinal";
 import { CHANNEL_COLOURS } from "../charts/palette";
 import { ErrorBox, Legend, Loading, PageHead, useLoad } from "../components/ui";
@@ -51,7 +51,7 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
     legend: { show: false },
     cursor: { drag: { x: false, y: false } },
     scales: { x: dateScale(s.xs), y: { range: (_u, lo, hi) => valueRange(lo, hi) } },
-    axes: [axis("Session date"), axis(`${title} (${unit})`, { size: 64 })],
+    axes: [axis("Session date"), axis(`${title} (${unit})`, { size: 64, ...smallValues() })],
     series: [
       {},
       ...s.tasks.map((t, k) => ({
