@@ -35,3 +35,47 @@ test("the next trial's condition follows FES on and off, unless the clinician ty
     await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("FES waits, and says so, until the tracker has chosen the sensor's axis", async ({ page }) => {
+  // The session's status says it is not tracking yet until `hold` is released (the REST
+  // status and the stream's hello), whatever the virtual patient's speed.
+  let hold = true;
+  const enables: string[] = [];
+  page.on("request", (r) => {
+    if (r.method() === "POST" && r.url().endsWith("/fes/enable")) enables.push(r.url());
+  });
+  await page.route(/\/api\/v1\/live\/sessions\/\d+$/, async (route) => {
+    if (route.request().method() !== "GET" || !hold) return route.fallback();
+    const response = await route.fetch();
+    await route.fulfill({ response, json: { ...(await response.json()), tracking: false } });
+  });
+  await page.routeWebSocket(/\/api\/v1\/live\/\d+\/stream$/, (ws) => {
+    const server = ws.connectToServer();
+    server.onMessage((m) => {
+      const msg = JSON.parse(String(m));
+      if (msg.type === "hello" && hold) msg.status.tracking = false;
+      ws.send(JSON.stringify(msg));
+    });
+  });
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "TRACK-0001", FES);
+  try {
+    await page.goto(`/#/live/${id}?arm=0`);
+    await expect(page.getByTestId("fes-waiting")).toContainText("FES can be enabled once it tracks");
+    const enable = page.getByRole("button", { name: "Enable FES" });
+    await expect(enable).toHaveAttribute("aria-disabled", "true");
+    await enable.click({ force: true }); // (aria-disabled: Playwright would wait for it)
+    await page.waitForTimeout(300);
+    expect(enables).toEqual([]); // nothing sent to be refused
+    hold = false;
+    await expect
+      .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
+      .toBe(true);
+    await expect(page.getByTestId("fes-waiting")).toHaveCount(0, { timeout: 5_000 }); // the next status poll
+    await enable.click();
+    await expect(page.getByTestId("fes-state")).toHaveText("armed");
+  } finally {
+    await page.unrouteAll({ behavior: "ignoreErrors" });
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});

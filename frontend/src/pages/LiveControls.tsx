@@ -199,6 +199,10 @@ export function FesPanel({ status, writer, onStatus }: { status: LiveStatus; wri
   }
   const stopped = fes.state === "stopped" || fes.state === "estopped";
   const running = status.state === "recording" || status.state === "previewing";
+  // Until the tracker has chosen the sensor's axis the session refuses FES (409): say so, and
+  // wait, instead of offering a button that answers with "once the session says it is
+  // tracking" (which the page did not say).
+  const notTracking = running && status.tracking === false && !fes.enabled;
   return (
     <section class="card" aria-labelledby="fes-panel-title">
       <h2 id="fes-panel-title">
@@ -225,6 +229,11 @@ export function FesPanel({ status, writer, onStatus }: { status: LiveStatus; wri
       <p class="small muted" style={{ marginTop: "0.5rem" }}>
         Stimulated for {duration(fes.stimulation_s)} this session.
       </p>
+      {notTracking && fes.state !== "estopped" ? (
+        <p class="small muted" id="fes-waiting" data-testid="fes-waiting" role="status">
+          The tracker is still choosing the sensor's axis (about two seconds after the data start): FES can be enabled once it tracks.
+        </p>
+      ) : null}
       {running ? (
         <div class="row">
           {fes.state === "estopped" ? (
@@ -239,7 +248,7 @@ export function FesPanel({ status, writer, onStatus }: { status: LiveStatus; wri
               Disable FES
             </button>
           ) : writer ? (
-            <button type="button" class="primary" onClick={() => void enable.run()} aria-disabled={enable.busy}>
+            <button type="button" class="primary" onClick={() => void (notTracking ? undefined : enable.run())} aria-disabled={enable.busy || notTracking} aria-describedby={notTracking ? "fes-waiting" : undefined}>
               Enable FES
             </button>
           ) : null}
