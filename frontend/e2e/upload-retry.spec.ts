@@ -39,3 +39,17 @@ test("a report that failed after its upload is made again without storing the fi
   expect(after.total).toBe(before.total + 1); // one copy
   expect(refused).toBe(1);
 });
+
+test("a sampling rate that does not read is said in the page's words, and nothing is sent", async ({ page }) => {
+  await signIn(page);
+  const sent: string[] = [];
+  page.on("request", (r) => {
+    if (r.method() === "POST" && new URL(r.url()).pathname === "/api/v1/recordings") sent.push(r.url());
+  });
+  await page.goto("/#/upload");
+  await page.getByLabel("Choose a file").setInputFiles({ name: "no-time.csv", mimeType: "text/csv", buffer: Buffer.from("acc_x[g]\n0.1\n0.2\n") });
+  await page.getByLabel("Sampling rate (Hz)").fill("100 Hz");
+  await page.getByRole("button", { name: "Upload and report" }).click();
+  await expect(page.getByRole("alert")).toHaveText(/^The sampling rate must be a number of hertz \(100, not “100 Hz”\)/);
+  expect(sent).toEqual([]);
+});

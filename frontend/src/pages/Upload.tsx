@@ -48,10 +48,15 @@ export function Upload({ patientId, user }: { patientId: number | null; user: Us
   async function send(e: Event) {
     e.preventDefault();
     if (!file) return;
+    // A rate that does not read was the API's "fs_hz in the form: input should be a valid
+    // number, unable to parse string as a number".
+    const fs = fsHz.trim().replace(",", ".");
+    if (fs && !(Number(fs) > 0 && Number(fs) <= 1e6))
+      return setPhase({ step: "failed", message: "The sampling rate must be a number of hertz (100, not “100 Hz”), or left empty when the file has a time_s column." });
     const form = new FormData();
     form.append("file", file, file.name);
     if (patient) form.append("patient_id", patient);
-    if (fsHz.trim()) form.append("fs_hz", fsHz.trim());
+    if (fs) form.append("fs_hz", fs);
     setPhase({ step: "uploading", progress: { loaded: 0, total: file.size } });
     const job = upload<Recording>("recordings", form, (progress) => setPhase({ step: "uploading", progress }));
     abort.current = job.abort;
