@@ -22,6 +22,8 @@ test("the next trial's condition follows FES on and off, unless the clinician ty
     await expect(condition).toHaveValue("fes");
     await page.getByRole("button", { name: "Start trial" }).click();
     await expect(page.getByRole("list", { name: "Trials so far" })).toContainText("1. postural, right, fes");
+    await expect(page.getByText(/trial 1\s*postural, right, fes since [\d.]+ s into the recording/i)).toBeVisible();
+    await expect(page.getByTestId("trials-clock")).toContainText("the charts and events count from the session's start");
 
     await page.getByRole("button", { name: "Disable FES" }).click();
     await expect(page.getByTestId("fes-state")).not.toHaveText("armed");

@@ -491,7 +491,9 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
             ) : null}
             {events.length ? (
               <section class="card" aria-labelledby="events-title">
-                <h2 id="events-title">Events</h2>
+                <h2 id="events-title">
+                  Events <span class="muted small">(s from the session's start, as on the charts)</span>
+                </h2>
                 <ul class="marker-list" aria-live="polite">
                   {events.map((e, i) => (
                     <li key={`${e.t_s}-${i}`}>

@@ -121,13 +121,16 @@ export function TrialPanel({ status, writer, onStatus }: { status: LiveStatus; w
   const end = useAction(async () => onStatus(await live.endTrial(status.session_id)));
   const running = status.state === "recording" || status.state === "previewing";
   const active = running ? status.trial : null;
+  // Trials are timed in the recording; the charts' and the events' times run from the
+  // session's start (its preview included), seconds apart: say which is which.
+  const clock = status.recording ? " into the recording" : "";
   return (
     <section class="card" aria-labelledby="trial-panel-title">
       <h2 id="trial-panel-title">Trials</h2>
       <ErrorBox error={start.error || end.error} />
       {active ? (
         <p>
-          <span class="badge ok">trial {active.index}</span> {active.task}, {active.side ?? "–"}, {active.condition} since {num(active.start_s, 4)} s
+          <span class="badge ok">trial {active.index}</span> {active.task}, {active.side ?? "–"}, {active.condition} since {num(active.start_s, 4)} s{clock}
         </p>
       ) : (
         <p class="muted">No trial running.</p>
@@ -179,6 +182,11 @@ export function TrialPanel({ status, writer, onStatus }: { status: LiveStatus; w
             </li>
           ))}
         </ul>
+      ) : null}
+      {status.trials.length && clock ? (
+        <p class="small muted" style={{ margin: "0.5rem 0 0" }} data-testid="trials-clock">
+          Trial times are seconds into the recording, as in the stored session; the charts and events count from the session's start.
+        </p>
       ) : null}
     </section>
   );
