@@ -68,3 +68,17 @@ describe("longitudinal series", () => {
     ]);
   });
 });
+
+describe("longitudinalSeries and trial conditions", () => {
+  it("keeps a session's baseline and FES trials of one task apart, never their mean", () => {
+    // one session: a baseline postural trial at 6 Hz and an FES one at 5 Hz. Before, the trend
+    // showed their mean, 5.5 Hz, as the session's one postural point: neither untreated nor treated
+    const at = "2026-01-01T10:00:00Z";
+    const base = { ...point(at, "postural", 6.0), condition: "baseline" };
+    const fes = { ...point(at, "postural", 5.0), condition: "fes" };
+    const s = longitudinalSeries([fes, base], "peak_frequency_hz");
+    expect(s.tasks).toEqual(["postural", "postural"]);
+    expect(s.conditions).toEqual(["baseline", "fes"]);
+    expect(s.ys).toEqual([[6.0], [5.0]]);
+  });
+});

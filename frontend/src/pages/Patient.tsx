@@ -45,7 +45,12 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
   const s = longitudinalSeries(points, metric);
   if (!s.xs.length) return null;
   const unit = s.units.length === 1 ? s.units[0] : "mixed units";
-  const labels = s.tasks.map((t, k) => (TASK_LABELS[t] ?? t) + (s.units.length > 1 ? ` (${s.seriesUnits[k]})` : ""));
+  // the condition is named once more than one is plotted (a treated trial's line is dashed)
+  const byCondition = new Set(s.conditions).size > 1;
+  const labels = s.tasks.map(
+    (t, k) => (TASK_LABELS[t] ?? t) + (byCondition ? `, ${s.conditions[k] || "no condition"}` : "") + (s.units.length > 1 ? ` (${s.seriesUnits[k]})` : ""),
+  );
+  const treated = (k: number) => s.conditions[k] !== "" && s.conditions[k] !== "baseline";
   const options: Omit<uPlot.Options, "width"> = {
     height: 200,
     legend: { show: false },
@@ -58,6 +63,7 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
         label: labels[k],
         stroke: TASK_COLOURS[t] ?? CHANNEL_COLOURS[6],
         width: 2,
+        dash: treated(k) ? [6, 4] : undefined,
         spanGaps: true,
         points: { show: true, size: 8, fill: TASK_COLOURS[t] ?? CHANNEL_COLOURS[6] },
       })),
