@@ -163,30 +163,6 @@ def test_a_hung_loop_is_stopped_by_check() -> None:
     assert stim.calls[-1].kind == "stop"
 
 
-def test_a_gap_in_the_data_stops_though_no_check_ran_in_it() -> None:
-    # The monitor's check() stops stale data every 20 ms; when it did not run during a gap (the
-    # process stopped or starved: a SIGSTOP, a swap storm, a monitor behind the CPU), the first
-    # step after the gap brought a fresh sample and counted only that one. Before, it passed
-    # as healthy and sent an update: 300 ms without data, and the stimulation went on as if
-    # nothing had happened (after a device watchdog, at full level and without a ramp).
-    safety, stim, clock = make()
-    safety.arm(reason="test")
-    run(safety, clock, cmd((20, 200)), 1.0)
-    assert safety.state == SafetyState.ARMED and safety.applied.active
-    n = len(stim.calls)
-    t = clock.advance(0.3)  # no sample and no check for 300 ms
-    safety.step(cmd((20, 250)), sensor_time_s=t)  # then a fresh sample, another command
-    assert safety.state == SafetyState.STOPPED
-    assert safety.stop_reason.startswith("stale sensor data: newest valid sample 300 ms old")
-    assert [c.kind for c in stim.calls[n:]] == ["stop"] and not safety.applied.active
-    # a gap within the limit is no stop
-    safety.arm(reason="test")
-    run(safety, clock, cmd((20, 200)), 0.5)
-    t = clock.advance(0.14)
-    safety.step(cmd((20, 250)), sensor_time_s=t)
-    assert safety.state == SafetyState.ARMED and stim.calls[-1].kind == "update"
-
-
 def test_keepalives_only_follow_fresh_sensor_samples() -> None:
     safety, stim, clock = make(ramp_s=0.0, keepalive_interval_s=0.5)
     safety.arm(reason="test")

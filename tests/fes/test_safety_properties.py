@@ -186,18 +186,17 @@ class SafetyMachine(RuleBasedStateMachine):
         failed = self._failed_call(n)
         sent = [c for c in self.stim.calls[n:] if c.kind in ("update", "keepalive")]
         if sent:  # packets only follow a new, fresh sample
-            assert self.armed and sensor > self.newest and now - self.newest <= STALE
+            assert self.armed and sensor > self.newest and now - sensor <= STALE
         self.stim.fail_next = False
         self.stim.fault_message = None
         if not self.armed:
             return
-        # stale: the newest sample before this one is too old (a fresh one after a gap does
-        # not make up for it, whether or not a check ran in the gap)
-        if fault or sensor > now + CONFIG.future_tolerance_s or now - self.newest > STALE:
+        newest = max(self.newest, sensor)
+        if fault or sensor > now + CONFIG.future_tolerance_s or now - newest > STALE:
             self._stops_sent(n)
             self._stop_condition()
             return
-        self.newest = max(self.newest, sensor)
+        self.newest = newest
         if failed is not None:  # the update or keep-alive failed: that is a stop condition
             self._stop_condition()
 

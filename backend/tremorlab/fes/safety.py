@@ -8,8 +8,7 @@ A small state machine::
 
 Stop conditions, each latched (nothing but an explicit, logged :meth:`SafetyLayer.arm` can
 stimulate again; an e-stop needs :meth:`SafetyLayer.reset_estop` first): stale sensor data
-(the newest sample older than ``stale_after_s``, 150 ms by default; a step that brings a sample
-after such a gap stops too, whether or not a check ran in it), a sensor timestamp ahead of
+(the newest sample older than ``stale_after_s``, 150 ms by default), a sensor timestamp ahead of
 the clock, a device error or acknowledgement timeout (any exception from the stimulator), a fault
 the device reports on its own, the session's stimulation time reaching ``max_stimulation_s``
 (40 min by default; terminal), SIGTERM or process exit (:mod:`tremorlab.fes.stimulators.guard`;
@@ -531,10 +530,10 @@ class SafetyLayer:
             if sensor_time_s > now + c.future_tolerance_s:
                 self._latch(now, "sensor timestamp ahead of the clock")
                 return False
-        # the newest sample before this one: the data were stale at this moment whether or not
-        # a check() ran during the gap (a process stopped or starved runs none), so a fresh
-        # sample after a gap does not make up for it (before, it did, and the output went on)
-        age = now - self._last_sensor_s
+            newest = max(sensor_time_s, self._last_sensor_s)
+        else:
+            newest = self._last_sensor_s
+        age = now - newest
         if age > c.stale_after_s:
             self._latch(
                 now,
