@@ -213,7 +213,11 @@ def _child(
         commands.send(("err", ("TremorLabError", f"the session could not start: {err}")))
         return
     commands.send(("ok", json.loads(encode(session.status()))))  # the first status
-    hub.status = lambda: encode(session.status())  # from now on, before each event
+
+    def make_status() -> str:
+        return encode(session.status())
+
+    hub.status = make_status  # from now on, before each event
 
     halt = threading.Event()  # set once the server's stop is done
     sigterm = threading.Event()
@@ -243,7 +247,7 @@ def _child(
     def push_status() -> None:
         while not halt.wait(0.1):
             with contextlib.suppress(Exception):
-                hub.push_status(lambda: encode(session.status()))
+                hub.push_status(make_status)
 
     def serve_urgent() -> None:  # e-stop and FES disable: never queued behind other commands
         try_realtime(session.stop_path_priority)  # ahead of the sample work; never raises
@@ -272,7 +276,8 @@ def _child(
                 args=(
                     listener,
                     session,
-                    lambda _text: hub.push_status(lambda: encode(session.status())),
+                    # the status its answer carried, not a second one made for the server
+                    lambda text: hub.push_status(lambda: text),
                 ),
                 name="live-stop-socket",
                 daemon=True,
@@ -301,7 +306,7 @@ def _child(
     finally:
         halt.set()
         with contextlib.suppress(Exception):
-            hub.push_status(lambda: encode(session.status()))
+            hub.push_status(make_status)
         hub.close()  # what is queued goes before the process ends (the server reads to EOF)
 
 
