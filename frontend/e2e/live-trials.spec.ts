@@ -26,7 +26,13 @@ test("the next trial's condition follows FES on and off, unless the clinician ty
     await expect(page.getByTestId("trials-clock")).toContainText("the charts and events count from the session's start");
 
     await page.getByRole("button", { name: "Disable FES" }).click();
-    await expect(page.getByTestId("fes-state")).not.toHaveText("armed");
+    // the clinician's own stop is said plainly, not as a fault in red
+    await expect(page.getByTestId("fes-state")).toHaveText("off");
+    await expect(page.getByTestId("stimulation-off")).toBeVisible();
+    await expect(page.locator(".alert.info", { hasText: "Stimulation off: FES disabled by the clinician." })).toBeVisible();
+    await expect(page.locator(".alert.error")).toHaveCount(0);
+    await expect(page.getByTestId("stimulation-stopped")).toHaveCount(0);
+    await expect(page.getByRole("region", { name: "Live session status and emergency stop" }).getByText(/^stimulation /i)).toHaveText("stimulation off");
     await expect(condition).toHaveValue("baseline");
 
     await condition.fill("medication on");

@@ -100,13 +100,16 @@ def test_an_estop_through_the_listener_stops_the_stimulator(rig: Rig) -> None:
     st = _until(lambda s: not s["emulator"]["active"], 5, "the stop", lambda: rig.status(sid))
     # the emulator's stop came inside the request (one clock: the machine's monotonic one)
     assert [t for t in st["emulator"]["stops_s"] if t0 <= t <= t1], (t0, t1, st["emulator"])
-    assert st["fes"]["stop_reason"] == "e-stop pressed"
+    assert st["fes"]["stop_reason"] == "e-stop pressed" and st["fes"]["stop_requested"] is False
     # released on the main port, enabled again, then FES disable through the listener
     assert rig.main.post(f"{API}/live/sessions/{sid}/estop/reset").status_code == 200
     assert rig.main.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
     _until(lambda: rig.status(sid)["emulator"]["active"], 30, "stimulation again")
     r = rig.listener.post(f"{API}/live/sessions/{sid}/fes/disable", headers=bearer)
     assert r.status_code == 200 and r.json()["fes"]["enabled"] is False
+    # the clinician's own stop, not a fault (the dashboard says "Stimulation off", not red)
+    assert r.json()["fes"]["stop_reason"] == "FES disabled by the clinician"
+    assert r.json()["fes"]["stop_requested"] is True
     _until(lambda: not rig.status(sid)["emulator"]["active"], 5, "the stop")
     assert rig.main.post(f"{API}/live/sessions/{sid}/stop").status_code == 200
     # an ended session is not there any more

@@ -464,6 +464,36 @@ def test_a_stop_is_logged_once_and_a_later_terminal_stop_only_if_it_ends_the_ses
     assert stops == ["FES disabled", "the session was stopped"]
 
 
+def test_a_stop_a_person_asked_for_is_told_from_a_fault() -> None:
+    # the dashboard shows a clinician's own disable without the fault's red banner; a fault
+    # must never be shown that way, whichever stop came after it
+    safety, stim, clock = make()
+    assert not safety.stop_requested  # never stopped
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.2)
+    safety.stop("FES disabled by the clinician", requested=True)
+    assert safety.state == SafetyState.STOPPED and safety.stop_requested
+    safety.arm(reason="again")  # the next stop decides afresh
+    run(safety, clock, cmd((20, 200)), 0.2)
+    stim.fail_next = True
+    run(safety, clock, cmd((20, 300)), DT)  # a device error
+    assert "injected failure" in safety.stop_reason and not safety.stop_requested
+    safety.stop("FES disabled by the clinician", requested=True)  # after the fault
+    assert "injected failure" in safety.stop_reason and not safety.stop_requested
+    safety.arm(reason="again")
+    run(safety, clock, cmd((20, 200)), 0.2)
+    safety.stop("FES disabled by the clinician", requested=True)
+    safety.shutdown("the session was stopped")  # the end of the session is no request
+    assert safety.stop_reason.endswith("then the session was stopped")
+    assert not safety.stop_requested
+    for stop in (lambda s: s.stop("stale"), lambda s: s.estop("pressed")):
+        safety, _stim, clock = make()
+        safety.arm(reason="test")
+        run(safety, clock, cmd((20, 200)), 0.2)
+        stop(safety)
+        assert not safety.stop_requested
+
+
 def test_invalid_requests_are_off_and_unknown_channels_ignored() -> None:
     safety, _stim, clock = make(ramp_s=0.0)
     safety.arm(reason="test")

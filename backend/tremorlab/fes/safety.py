@@ -270,6 +270,7 @@ class SafetyRecord:
 class _Latch:
     reason: str = ""
     terminal: bool = False
+    requested: bool = False  # asked for by a person (a clinician's disable), not a fault
 
 
 @dataclass
@@ -335,6 +336,14 @@ class SafetyLayer:
     def stop_reason(self) -> str:
         """Why the layer last stopped ('' if it never did)."""
         return self._s.latch.reason
+
+    @property
+    def stop_requested(self) -> bool:
+        """True when the last stop was one a person asked for through :meth:`stop` with
+        ``requested=True`` (a clinician's disable), False for a fault, a check of this layer,
+        an e-stop or a stop that ends the session. A fault that latched first keeps it False:
+        a disable after a fault does not hide the fault."""
+        return self._s.latch.requested
 
     @property
     def applied(self) -> StimulationCommand:
@@ -420,10 +429,11 @@ class SafetyLayer:
             self._last_account_s = now
             self._record(now, "arm", message=reason)
 
-    def stop(self, reason: str) -> None:
-        """Latched stop (any thread): the output goes to zero now."""
+    def stop(self, reason: str, *, requested: bool = False) -> None:
+        """Latched stop (any thread): the output goes to zero now. ``requested``: a person
+        asked for it (see :attr:`stop_requested`)."""
         with self.stimulator.lock:
-            self._latch(self.clock(), reason)
+            self._latch(self.clock(), reason, requested=requested)
 
     def shutdown(self, reason: str) -> None:
         """Latched stop that ends the session: :meth:`arm` is refused afterwards."""
@@ -611,13 +621,14 @@ class SafetyLayer:
         terminal: bool = False,
         kind: str = "stop",
         fresh: bool = False,
+        requested: bool = False,
     ) -> None:
         s = self._s
         # not latched yet (fresh: a failed arm, whose stop is its own, not the earlier one's)
         first = fresh or s.state in (SafetyState.DISARMED, SafetyState.ARMED)
         was_terminal = s.latch.terminal
         if first:
-            s.latch = _Latch(reason, terminal)
+            s.latch = _Latch(reason, terminal, requested and kind == "stop")
         elif terminal and not s.latch.terminal:
             s.latch = _Latch(f"{s.latch.reason}; then {reason}", True)
         if kind == "estop":

@@ -628,6 +628,7 @@ class ProcessSession:
                     "controller": "off",
                     "stop_reason": f"the session's process {ended}: its stimulator's port "
                     "closed, and the device's own watchdog ends any output within 1.2 s",
+                    "stop_requested": False,
                     "stop_confirmed": False,
                 }
             if isinstance(status.get("emulator"), dict):  # it ran in that process

@@ -538,7 +538,7 @@ class LiveSession:
         with self._fes_lock:
             self._fes_enabled = False
             if self._safety is not None:
-                self._safety.stop("FES disabled by the clinician")
+                self._safety.stop("FES disabled by the clinician", requested=True)
 
     def halt_stimulation(self, reason: str) -> None:
         """End stimulation for the rest of the session (a terminal stop: FES cannot be enabled
@@ -619,6 +619,9 @@ class LiveSession:
                 "enabled": self._fes_enabled,
                 "state": self._safety.state.value,
                 "stop_reason": self._safety.stop_reason,
+                # the last stop was the clinician's disable, not a fault (the page says it
+                # without the fault's red banner)
+                "stop_requested": self._safety.stop_requested,
                 "stop_confirmed": self._safety.stop_confirmed,
                 "stopped_at_s": self._safety.stopped_at_s,
                 "stimulation_s": self._safety.stimulation_time_s,
@@ -915,6 +918,7 @@ class LiveSession:
                     "fes": st["fes"]["state"] if st["fes"] else None,
                     "fes_enabled": self._fes_enabled,
                     "stop_reason": st["fes"]["stop_reason"] if st["fes"] else "",
+                    "stop_requested": st["fes"]["stop_requested"] if st["fes"] else False,
                     "trial": st["trial"]["index"] if st["trial"] else None,
                     "recording": self._writer is not None,
                 },

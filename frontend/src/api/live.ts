@@ -85,6 +85,8 @@ export interface LiveStatus {
     enabled: boolean;
     state: FesState;
     stop_reason: string;
+    /** The last stop was the clinician's own disable, not a fault (absent from older servers). */
+    stop_requested?: boolean;
     stimulation_s: number;
     limits: FesLimit[];
     /** asked for, and what the device's timing gives (a RehaStim 2: 29.85 Hz for 30) */
@@ -149,6 +151,7 @@ export interface UpdateMessage {
     fes: FesState | null;
     fes_enabled?: boolean;
     stop_reason: string;
+    stop_requested?: boolean;
     trial: number | null;
     recording?: boolean;
   };

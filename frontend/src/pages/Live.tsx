@@ -357,6 +357,8 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   const source = live_?.source ?? s.source.state;
   const fesState = live_?.fes ?? s.fes?.state ?? null;
   const stopReason = live_?.stop_reason ?? s.fes?.stop_reason ?? "";
+  // The clinician's own "Disable FES" is not a fault: it is said without the red banner.
+  const stopRequested = fesState === "stopped" && (live_?.stop_requested ?? s.fes?.stop_requested ?? false);
   const sourceLost = source === "lost" || source === "stale";
   // The figures keep the last values the stream gave: say when they are no longer live (they
   // stood in large type, as if measured, through a lost sensor and after the stop).
@@ -398,7 +400,9 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
             source {source}
           </span>
           {fesState ? (
-            <span class={`badge ${fesState === "armed" ? "ok" : fesState === "disarmed" ? "neutral" : "danger"}`}>stimulation {fesState === "estopped" ? "e-stopped" : fesState}</span>
+            <span class={`badge ${fesState === "armed" ? "ok" : fesState === "disarmed" || stopRequested ? "neutral" : "danger"}`}>
+              stimulation {fesState === "estopped" ? "e-stopped" : stopRequested ? "off" : fesState}
+            </span>
           ) : null}
           <span style={{ flex: 1 }} />
           <EstopButton sessions={[s.session_id]} large />
@@ -424,7 +428,12 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
             <span data-testid="rate-warning">{s.source.rate_warning}</span> Stop, and start a session at the device's rate.
           </Alert>
         ) : null}
-        {fesState === "stopped" || fesState === "estopped" ? (
+        {stopRequested ? (
+          <Alert kind="info">
+            <strong data-testid="stimulation-off">Stimulation off</strong>
+            {stopReason ? `: ${stopReason}.` : "."} Enable FES to stimulate again.
+          </Alert>
+        ) : fesState === "stopped" || fesState === "estopped" ? (
           <Alert kind="error">
             <strong data-testid="stimulation-stopped">Stimulation stopped</strong>
             {fesState === "estopped" ? " by the e-stop (latched until released)." : stopReason ? `: ${stopReason}` : "."}

@@ -205,7 +205,9 @@ export function FesPanel({ status, writer, onStatus }: { status: LiveStatus; wri
       </section>
     );
   }
-  const stopped = fes.state === "stopped" || fes.state === "estopped";
+  // a stop the clinician asked for (Disable FES) is not a fault: no red
+  const requested = fes.state === "stopped" && !!fes.stop_requested;
+  const stopped = (fes.state === "stopped" || fes.state === "estopped") && !requested;
   const running = status.state === "recording" || status.state === "previewing";
   // Until the tracker has chosen the sensor's axis the session refuses FES (409): say so, and
   // wait, instead of offering a button that answers with "once the session says it is
@@ -216,11 +218,11 @@ export function FesPanel({ status, writer, onStatus }: { status: LiveStatus; wri
       <h2 id="fes-panel-title">
         Stimulation{" "}
         <span data-testid="fes-state" class={`badge ${fes.state === "armed" ? "ok" : stopped ? "danger" : "neutral"}`}>
-          {fes.state === "estopped" ? "e-stopped" : fes.state}
+          {fes.state === "estopped" ? "e-stopped" : requested ? "off" : fes.state}
         </span>
       </h2>
       <ErrorBox error={enable.error || disable.error || reset.error} />
-      {fes.stop_reason && fes.state !== "estopped" ? <Alert kind={stopped ? "error" : "warn"}>Stopped: {fes.stop_reason}</Alert> : null}
+      {fes.stop_reason && fes.state !== "estopped" ? <Alert kind={stopped ? "error" : requested ? "info" : "warn"}>Stopped: {fes.stop_reason}</Alert> : null}
       <h3 class="small" style={{ marginBottom: "0.25rem" }}>
         The patient's limits (fixed for this session)
       </h3>
