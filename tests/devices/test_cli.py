@@ -202,7 +202,10 @@ def test_record_refusals(
         capsys,
         ["record", str(tmp_path / "no-such-tty"), "--out", str(tmp_path / "n.tlrec")],
     )
-    assert line.startswith("tremorlab: cannot record: cannot open")
+    assert line == (
+        f"tremorlab: cannot record: there is no port {tmp_path / 'no-such-tty'} (plug the "
+        "device in, or check the port's name)"
+    )
     assert not (tmp_path / "n.tlrec").exists()
     raw_pty.write(b"this is not a tlb stream\r\n" * 20)  # a device speaking something else
     argv = ["record", raw_pty.path, "--out", str(tmp_path / "g.tlrec"), "--connect-timeout", "0.5"]

@@ -19,6 +19,7 @@ from tremorlab.devices import (
     find_port,
     make_protocol,
 )
+from tremorlab.devices.ports import port_trouble
 from tremorlab.errors import DeviceError
 
 
@@ -74,6 +75,12 @@ def test_unplug_and_replug_behind_the_same_link(tmp_path: Path) -> None:
         assert not link.exists()
         assert src.wait_for("lost", 5)
         lost = next(c for c in changes if c.state == "lost")
+        # said for the bedside, not as pyserial's "device reports readiness to read but
+        # returned no data (device disconnected or multiple access on port?)"
+        assert lost.reason == (
+            f"the connection to {link} was cut (the device was unplugged or switched off, "
+            "or another program took its port)"
+        )
         assert lost.time_s - unplugged_at <= src.stale_after_s  # reported within the timeout
         before = len(got)
         time.sleep(0.3)  # the source keeps retrying the vanished path
@@ -172,14 +179,16 @@ def test_socket_url_then_the_peer_goes_away() -> None:
     server.close()
     assert [src.frames.get_nowait().counter for _ in range(20)] == list(range(20))
     assert [c.state for c in src.history] == ["connecting", "streaming", "lost", "closed"]
-    assert "socket disconnected" in src.history[2].reason
+    assert "the connection to" in src.history[2].reason and "was cut" in src.history[2].reason
 
 
 def test_a_missing_port_is_lost_and_retried_with_backoff(tmp_path: Path) -> None:
     with SerialSource(str(tmp_path / "nothing"), backoff_initial_s=0.02) as src:
         assert src.wait_for("lost", 5)
         assert _until(lambda: src.stats.open_failures >= 3, 5)
-    assert "cannot open" in src.history[1].reason
+    assert src.history[1].reason == (
+        f"there is no port {tmp_path / 'nothing'} (plug the device in, or check the port's name)"
+    )
     with SerialSource(str(tmp_path / "nothing"), reconnect=False) as once:
         assert once.wait_for("closed", 5)
     assert once.stats.open_failures == 1
@@ -213,3 +222,36 @@ def test_an_unread_device_drops_frames_like_a_uart() -> None:
             assert _until(lambda: len(got) > 100, 10)
     assert all(np.diff([f.counter for f in got]) >= 1)
     assert got[0].counter > 0
+
+
+def test_a_ports_failures_are_said_in_words_for_the_bedside() -> None:
+    import errno
+
+    import serial
+
+    port = "/dev/ttyUSB0"
+    said = {
+        # what pyserial raises at open, with the errno of the OSError inside
+        serial.SerialException(errno.ENOENT, f"could not open port {port}: [Errno 2] ..."): (
+            f"there is no port {port} (plug the device in, or check the port's name)"
+        ),
+        serial.SerialException(errno.EACCES, "could not open port: [Errno 13] ..."): (
+            f"permission to open {port} was denied (the account running TremorLab may not "
+            "open serial ports; on Linux, add it to the dialout group)"
+        ),
+        serial.SerialException(errno.EBUSY, "..."): f"{port} is busy (another program has it open)",
+        serial.SerialException("Could not configure port: (25, 'Inappropriate ioctl')"): (
+            f"{port} is not a serial port"
+        ),
+        # an unplug, as a read meets it
+        serial.SerialException(
+            "device reports readiness to read but returned no data (device disconnected or "
+            "multiple access on port?)"
+        ): f"the connection to {port} was cut (the device was unplugged or switched off, or "
+        "another program took its port)",
+        OSError(errno.EIO, "Input/output error"): f"the connection to {port} was cut (the "
+        "device was unplugged or switched off, or another program took its port)",
+    }
+    for err, words in said.items():
+        assert port_trouble(err, port) == words, err
+    assert port_trouble(serial.SerialException("something new"), port) is None  # said as is

@@ -270,8 +270,12 @@ def test_a_silent_port_and_a_missing_port_are_clear_errors() -> None:
     finally:
         os.close(master)
         os.close(slave)
-    with pytest.raises(DeviceError, match="cannot open the stimulator port"):
+    with pytest.raises(DeviceError) as refused:
         RehaStim2("/dev/nonexistent-rehastim").open()
+    assert str(refused.value) == (
+        "cannot open the stimulator port: there is no port /dev/nonexistent-rehastim (plug the "
+        "device in, or check the port's name)"
+    )
 
 
 def test_the_emulator_refuses_out_of_range_parameters(

@@ -1,5 +1,6 @@
 """Serial port discovery (``serial.tools.list_ports``) for the CLI, the API and reconnects."""
 
+import errno
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -8,7 +9,7 @@ from typing import Any
 
 from serial.tools import list_ports
 
-__all__ = ["BY_ID_DIR", "PortInfo", "find_port", "list_serial_ports"]
+__all__ = ["BY_ID_DIR", "PortInfo", "find_port", "list_serial_ports", "port_trouble"]
 
 BY_ID_DIR = Path("/dev/serial/by-id")
 
@@ -103,4 +104,42 @@ def find_port(
         if serial_number is None and vid_pid is None:
             continue
         return p
+    return None
+
+
+# What the operating system's and pyserial's errors mean for the person at the bedside; the
+# error's own text (pyserial's "device reports readiness to read but returned no data (device
+# disconnected or multiple access on port?)", "[Errno 5] Input/output error") goes to the log.
+_CUT = (
+    "the connection to {port} was cut (the device was unplugged or switched off, or another "
+    "program took its port)"
+)
+_BY_ERRNO = {
+    errno.ENOENT: "there is no port {port} (plug the device in, or check the port's name)",
+    errno.ENODEV: _CUT,
+    errno.ENXIO: _CUT,
+    errno.EIO: _CUT,
+    errno.EACCES: (
+        "permission to open {port} was denied (the account running TremorLab may not open "
+        "serial ports; on Linux, add it to the dialout group)"
+    ),
+    errno.EPERM: "permission to open {port} was denied",
+    errno.EBUSY: "{port} is busy (another program has it open)",
+    errno.ENOTTY: "{port} is not a serial port",
+}
+
+
+def port_trouble(err: BaseException, port: str) -> str | None:
+    """A clinician's words for the failure ``err`` of the serial port ``port`` (a
+    ``SerialException`` or an ``OSError`` from opening, reading or writing it), as a clause
+    without a final full stop; None when it is none of the known ones (the caller then says
+    the error's own text)."""
+    text = str(err)
+    code = getattr(err, "errno", None)
+    if code is None and "Inappropriate ioctl" in text:  # pyserial's "Could not configure port"
+        code = errno.ENOTTY
+    if code in _BY_ERRNO:
+        return _BY_ERRNO[code].format(port=port)
+    if "returned no data" in text or "socket disconnected" in text:
+        return _CUT.format(port=port)
     return None

@@ -33,7 +33,7 @@ from typing import Any, Literal, NamedTuple
 import serial
 
 from tremorlab.devices.frames import Frame, FrameProtocol, ParserStats
-from tremorlab.devices.ports import find_port
+from tremorlab.devices.ports import find_port, port_trouble
 from tremorlab.devices.protocols import make_protocol
 from tremorlab.errors import DeviceError
 from tremorlab.scheduling import check_priority, try_realtime
@@ -303,7 +303,11 @@ class SerialSource:
                 ser = self._open()
             except (serial.SerialException, OSError, ValueError) as err:
                 self.stats.open_failures += 1
-                self._set_state("lost", f"cannot open {self.port_path or self.url}: {err}")
+                if self._state != "lost":  # once per outage: the retries fail alike
+                    log.warning("cannot open %s: %s", self.port_path or self.url, err)
+                where = self.port_path or self.url or ""
+                said = port_trouble(err, where)
+                self._set_state("lost", f"cannot open {where}: {err}" if said is None else said)
                 if not self.reconnect:
                     break
                 self._stop.wait(backoff)
@@ -320,7 +324,9 @@ class SerialSource:
             except (serial.SerialException, OSError) as err:
                 if not self._stop.is_set():
                     self.stats.losses += 1
-                    self._set_state("lost", f"{self.port_path}: {err}")
+                    log.warning("serial port %s failed: %s", self.port_path, err)
+                    said = port_trouble(err, self.port_path or "")
+                    self._set_state("lost", f"{self.port_path}: {err}" if said is None else said)
             finally:
                 with self._write_lock:
                     self._serial = None

@@ -712,7 +712,7 @@ class LiveSession:
             self._fes_stopped(f"Stimulation stopped: the IMU is {change.state}.")
         if change.state in ("lost", "stale") and not self._source_down:
             self._source_down = True
-            self._event("source_lost", f"The IMU is {change.state} ({change.reason}).")
+            self._event("source_lost", f"The IMU is {change.state}: {change.reason}.")
         elif change.state == "streaming" and self._source_down:
             self._source_down = False
             self._event("source_resumed", "The IMU is streaming again.")

@@ -23,6 +23,7 @@ from typing import Any
 
 import serial
 
+from tremorlab.devices.ports import port_trouble
 from tremorlab.errors import DeviceError
 from tremorlab.fes.stimulation import StimulationCommand
 from tremorlab.fes.stimulators.base import Stimulator
@@ -108,7 +109,13 @@ class RehaStim2(Stimulator):
                 write_timeout=max(self.ack_timeout_s, 0.05),
             )
         except (serial.SerialException, OSError, ValueError) as err:
-            raise DeviceError(f"cannot open the stimulator port {self.url}: {err}") from err
+            log.warning("cannot open the stimulator port %s: %s", self.url, err)
+            said = port_trouble(err, self.url)
+            raise DeviceError(
+                f"cannot open the stimulator port {self.url}: {err}"
+                if said is None
+                else f"cannot open the stimulator port: {said}"
+            ) from err
         self._closing.clear()
         self._reader = threading.Thread(
             target=self._read_loop, name="rehastim2-reader", daemon=True
@@ -226,7 +233,11 @@ class RehaStim2(Stimulator):
                 port.write(frame)
                 port.flush()
         except (serial.SerialException, OSError) as err:
-            raise DeviceError(f"writing to the stimulator on {self.url} failed: {err}") from err
+            log.warning("writing to the stimulator on %s failed: %s", self.url, err)
+            said = port_trouble(err, self.url)
+            raise DeviceError(
+                f"writing to the stimulator on {self.url} failed: {said or err}"
+            ) from err
 
     def _transact(self, command: Command, data: Sequence[int]) -> Packet:
         """Send ``command`` and wait for its acknowledgement (the next command code)."""
@@ -274,7 +285,8 @@ class RehaStim2(Stimulator):
                 chunk = port.read(max(1, port.in_waiting))
             except (serial.SerialException, OSError, TypeError) as err:
                 if not self._closing.is_set():
-                    self._set_fault(f"the stimulator port failed: {err}")
+                    said = port_trouble(err, self.url)
+                    self._set_fault(f"the stimulator port failed: {said or err}")
                     log.error("the stimulator port failed: %s", err)
                 return
             if chunk:
