@@ -690,26 +690,34 @@ def test_an_arm_behind_which_an_e_stop_waits_is_refused() -> None:
     assert [r.kind for r in safety.log] == ["refused", "estop"]
 
 
-def test_a_channel_cut_off_by_the_charge_cap_ramps_from_zero_when_it_comes_back() -> None:
-    # 4 µC at the 50 µs minimum allows at most 80 mA: the ramp towards 100 mA cuts the
-    # channel off past it. When a lower request brings it back, that is a switch-on, and every
-    # switch-on ramps from 0 at max_current / ramp_s (100 mA/s: 2 mA per 20 ms step)
+def test_a_current_the_charge_cap_cannot_allow_is_held_at_the_caps_current() -> None:
+    # 4 µC at the 50 µs minimum allows at most 80 mA. Asked for 100 mA, the ramp stops there,
+    # at the shortest pulse, and holds (before, the channel went off past 80 mA, ramped from 0
+    # again and went off again: on and off about once a second). Hand-built limits only:
+    # SafetyConfig.for_patient refuses them.
     clock = Clock()
     stim = RecordingStimulator(clock)
     limits = (ChannelLimits(1, 100.0, 300.0, min_pulse_width_us=50.0, max_charge_per_phase_uc=4.0),)
     safety = SafetyLayer(stim, SafetyConfig(limits, ramp_s=1.0), clock=clock)
     safety.arm(reason="test")
     high = StimulationCommand((ChannelCommand(1, 100.0, 300.0),))
-    peak_ma = 0.0
-    for _ in range(round(2.0 / DT)):
+    applied = []
+    for _ in range(round(3.0 / DT)):
         run(safety, clock, high, DT)
-        peak_ma = max(peak_ma, safety.applied.for_channel(1).current_ma)
-        if peak_ma > 0 and not safety.applied.active:
-            break
-    assert 70.0 < peak_ma <= 80.0 and not safety.applied.active  # cut off past 80 mA
-    currents = []
-    for _ in range(5):
-        run(safety, clock, StimulationCommand((ChannelCommand(1, 30.0, 100.0),)), DT)
-        currents.append(safety.applied.for_channel(1).current_ma)
-    assert currents[0] <= 100.0 * DT + 1e-9
-    assert all(b - a <= 100.0 * DT + 1e-9 for a, b in itertools.pairwise([0.0, *currents]))
+        applied.append(safety.applied.for_channel(1))
+    assert all(a.active for a in applied[1:])  # never off once on
+    currents = [a.current_ma for a in applied]
+    assert currents == sorted(currents) and currents[-1] == 80.0  # up the ramp, then held
+    assert currents.index(80.0) < round(1.0 / DT)  # reached within the 1 s ramp
+    assert all(a.charge_per_phase_uc <= 4.0 + 1e-12 for a in applied)
+    assert applied[-1].pulse_width_us == 50.0
+    held = [r for r in safety.log if "charge cap holds channel 1 at 80 mA" in r.message]
+    assert held  # said in the log with the update that held it
+    updates = [r for r in safety.log if r.kind == "update"]
+    assert len(updates) <= round(1.0 / DT) + 1  # nothing changes once held: keep-alives only
+    # a lower request is a decrease, taken at once (the channel never went off)
+    run(safety, clock, StimulationCommand((ChannelCommand(1, 30.0, 100.0),)), DT)
+    assert safety.applied.for_channel(1).current_ma == 30.0
+    assert safety.applied.for_channel(1).pulse_width_us == 100.0
+
+

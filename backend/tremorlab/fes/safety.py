@@ -18,7 +18,9 @@ until then arming is refused until the device's own watchdog (``device_watchdog_
 acted.
 
 While ARMED, every command passes through, in order: hard clamps per channel (current, pulse
-width within the configured limits, which must lie inside the device's; charge per phase),
+width within the configured limits, which must lie inside the device's; charge per phase: the
+pulse is shortened, and where even the shortest allowed pulse would exceed the cap the current
+is lowered to what the cap allows at that pulse),
 a slew limit on increases (current from 0 to its limit in ``ramp_s``, so every switch-on and the
 start are ramps; pulse width at ``max_pulse_width_slew_us_per_s``), the device's resolution.
 Decreases and stops are never slowed: an e-stop goes straight to zero.
@@ -601,7 +603,17 @@ class SafetyLayer:
             pw_prev = prev.pulse_width_us if prev.active else lim.min_pulse_width_us
             pw = min(pw, pw_prev + c.max_pulse_width_slew_us_per_s * dt)
             if lim.max_charge_per_phase_uc is not None and cur > 0:
-                pw = min(pw, lim.max_charge_per_phase_uc * 1000.0 / cur)
+                cap_pw = lim.max_charge_per_phase_uc * 1000.0 / cur
+                if cap_pw < lim.min_pulse_width_us:
+                    # the cap leaves this current no pulse as long as the shortest allowed:
+                    # the current is held at what the cap allows at that pulse (before, the
+                    # channel went off, ramped from zero, went off again: on and off about once
+                    # a second; SafetyConfig.for_patient refuses such limits, hand-built ones
+                    # can hold them)
+                    cur = lim.max_charge_per_phase_uc * 1000.0 / lim.min_pulse_width_us
+                    self._ramp_ma[lim.channel] = cur
+                    notes.append(f"charge cap holds channel {lim.channel} at {cur:g} mA")
+                pw = min(pw, max(cap_pw, lim.min_pulse_width_us))
             # the device's resolution, rounding down so nothing exceeds what was allowed
             cur = math.floor(cur / dev.current_step_ma) * dev.current_step_ma
             pw = math.floor(pw / dev.pulse_width_step_us) * dev.pulse_width_step_us
