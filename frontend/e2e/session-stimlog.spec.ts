@@ -3,7 +3,7 @@
 // changes after the first 500 (the e-stop of a long FES trial) are not silently left out.
 
 import { expect, test } from "@playwright/test";
-import { api, signIn, startVirtualSession } from "./helpers";
+import { api, SCREENSHOTS, signIn, startVirtualSession } from "./helpers";
 
 test("the stimulation log: times in the recording like the trials', every change reachable", async ({ page }) => {
   await signIn(page);
@@ -55,4 +55,18 @@ test("the stimulation log: times in the recording like the trials', every change
   await expect(log.getByRole("button", { name: "Later changes" })).toBeDisabled();
   await log.getByRole("button", { name: "Earlier changes" }).click();
   await expect(log.getByTestId("stim-range")).toHaveText("Changes 501–1000 of 1203");
+
+  // On a phone the log is wider than the screen: it scrolls sideways, from the keyboard too,
+  // and the edge that hides columns is shaded (the cue that there is more).
+  await page.setViewportSize({ width: 390, height: 844 });
+  const table = log.getByRole("region", { name: "Stimulation log table" });
+  const box = () => table.evaluate((el) => ({ scroll: el.scrollLeft, wide: el.scrollWidth > el.clientWidth, bg: getComputedStyle(el).backgroundAttachment }));
+  const before = await box();
+  expect(before.wide && before.scroll === 0).toBe(true);
+  expect(before.bg).toContain("local"); // the shadows' covers move with the table
+  await table.focus();
+  await page.keyboard.press("ArrowRight");
+  await expect.poll(async () => (await box()).scroll).toBeGreaterThan(0);
+  await table.scrollIntoViewIfNeeded();
+  await page.screenshot({ path: `${SCREENSHOTS}/stimulation-log-390px.png` });
 });

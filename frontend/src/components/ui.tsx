@@ -13,6 +13,17 @@ export function Alert({ kind, children, live }: { kind: "error" | "warn" | "ok" 
   );
 }
 
+/** A table that may be wider than the screen (a phone): it scrolls sideways, the edge that
+ * hides columns is shaded (style.css), and the keyboard can scroll it (it takes the focus, named
+ * for a screen reader). */
+export function TableWrap({ label, children }: { label: string; children: ComponentChildren }) {
+  return (
+    <div class="table-wrap" tabIndex={0} role="region" aria-label={label}>
+      {children}
+    </div>
+  );
+}
+
 export function Loading({ what = "Loading" }: { what?: string }) {
   return (
     <p class="muted" role="status">

@@ -7,7 +7,7 @@ import type { ClinicalSession, LongitudinalPoint, Page, Patient, Recording, Repo
 import { axis, Chart, smallValues } from "../charts/Chart";
 import { longitudinalSeries, type Metric } from "../charts/longitudinal";
 import { CHANNEL_COLOURS } from "../charts/palette";
-import { ErrorBox, Legend, Loading, PageHead, useLoad } from "../components/ui";
+import { ErrorBox, Legend, Loading, PageHead, TableWrap, useLoad } from "../components/ui";
 import { dateTime, duration, hz, num, withUnit } from "../lib/format";
 import { href } from "../router";
 
@@ -150,7 +150,7 @@ export function PatientPage({ id, user }: { id: number; user: User }) {
             <ErrorBox error={recordings.error} />
             {recordings.data && !recordings.data.items.length ? <p class="muted">No recordings yet.</p> : null}
             {recordings.data?.items.length ? (
-              <div class="table-wrap">
+              <TableWrap label="Recordings table">
                 <table>
                   <thead>
                     <tr>
@@ -192,7 +192,7 @@ export function PatientPage({ id, user }: { id: number; user: User }) {
                     ))}
                   </tbody>
                 </table>
-              </div>
+              </TableWrap>
             ) : null}
           </section>
         </div>

@@ -3,7 +3,7 @@
 import { useEffect, useState } from "preact/hooks";
 import { get, post, query } from "../api/client";
 import type { Page, Patient, User } from "../api/types";
-import { Alert, ErrorBox, Loading, PageHead, useAction, useLoad } from "../components/ui";
+import { Alert, ErrorBox, Loading, PageHead, TableWrap, useAction, useLoad } from "../components/ui";
 import { date, num } from "../lib/format";
 import { href, navigate } from "../router";
 
@@ -55,7 +55,7 @@ export function Patients({ user }: { user: User }) {
         {list.loading && !list.data ? <Loading what="Loading patients" /> : null}
         {list.data ? (
           <>
-            <div class="table-wrap">
+            <TableWrap label="Patients table">
               <table>
                 <thead>
                   <tr>
@@ -92,7 +92,7 @@ export function Patients({ user }: { user: User }) {
                   ))}
                 </tbody>
               </table>
-            </div>
+            </TableWrap>
             {!list.data.items.length ? (
               <p class="muted">{debounced ? `No patient code starts with “${debounced}”.` : "No patients yet."}</p>
             ) : null}

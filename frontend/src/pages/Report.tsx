@@ -9,7 +9,7 @@ import { axis, Chart, decades } from "../charts/Chart";
 import { spectrumMarks } from "../charts/markers";
 import { colour } from "../charts/palette";
 import { type SpectrumGroup, spectrumGroups } from "../charts/spectra";
-import { Alert, ErrorBox, Figure, Legend, Loading, PageHead, useLoad } from "../components/ui";
+import { Alert, ErrorBox, Figure, Legend, Loading, PageHead, TableWrap, useLoad } from "../components/ui";
 import { band, dateTime, duration, hz, num, pct, sentence } from "../lib/format";
 import { href } from "../router";
 
@@ -114,7 +114,7 @@ function FrequencyOverTime({ fot }: { fot: NonNullable<ReportResult["frequency_o
 
 function MetricsTable({ rows }: { rows: ChannelResult[] }) {
   return (
-    <div class="table-wrap">
+    <TableWrap label="Metrics per channel table">
       <table>
         <caption class="visually-hidden">Metrics per channel</caption>
         <thead>
@@ -169,7 +169,7 @@ function MetricsTable({ rows }: { rows: ChannelResult[] }) {
           ))}
         </tbody>
       </table>
-    </div>
+    </TableWrap>
   );
 }
 
@@ -347,7 +347,7 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
 
 export function AttenuationTable({ rows }: { rows: Attenuation[] }) {
   return (
-    <div class="table-wrap">
+    <TableWrap label="Attenuation per trial table">
       <table>
         <thead>
           <tr>
@@ -380,6 +380,6 @@ export function AttenuationTable({ rows }: { rows: Attenuation[] }) {
           ))}
         </tbody>
       </table>
-    </div>
+    </TableWrap>
   );
 }

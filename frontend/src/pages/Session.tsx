@@ -3,7 +3,7 @@
 import { useState } from "preact/hooks";
 import { get, post, query } from "../api/client";
 import type { ClinicalSession, Page, Patient, Recording, ReportSummary, Trial, User } from "../api/types";
-import { ErrorBox, Loading, PageHead, useLoad } from "../components/ui";
+import { ErrorBox, Loading, PageHead, TableWrap, useLoad } from "../components/ui";
 import { dateTime, duration, hz, num, withUnit } from "../lib/format";
 import { href } from "../router";
 import { AttenuationTable } from "./Report";
@@ -111,7 +111,7 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
         <ErrorBox error={trials.error} />
         {trials.data && !trials.data.items.length ? <p class="muted">No trials in this session.</p> : null}
         {trials.data?.items.length ? (
-          <div class="table-wrap">
+          <TableWrap label="Trials table">
             <table>
               <thead>
                 <tr>
@@ -157,7 +157,7 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
                 })}
               </tbody>
             </table>
-          </div>
+          </TableWrap>
         ) : null}
       </section>
       {s.summary?.attenuation?.length ? (
@@ -205,7 +205,7 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
           </p>
         ) : null}
         {stim.data?.items.length ? (
-          <div class="table-wrap">
+          <TableWrap label="Stimulation log table">
             <table>
               <thead>
                 <tr>
@@ -241,7 +241,7 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
                 ))}
               </tbody>
             </table>
-          </div>
+          </TableWrap>
         ) : null}
         {stim.data && stim.data.total > STIM_PAGE ? (
           // A long FES session logs thousands of changes: they come a page at a time, and the

@@ -9,7 +9,7 @@ import { axis, Chart, decades } from "../charts/Chart";
 import { spectrumMarks } from "../charts/markers";
 import { colour } from "../charts/palette";
 import { Arm3D } from "../components/Arm3D";
-import { Alert, ErrorBox, Figure, Legend, Loading, PageHead, useAction, useLoad } from "../components/ui";
+import { Alert, ErrorBox, Figure, Legend, Loading, PageHead, TableWrap, useAction, useLoad } from "../components/ui";
 import { band, dateTime, hz, num } from "../lib/format";
 import { href } from "../router";
 
@@ -95,7 +95,7 @@ function Recommendation({ rec }: { rec: TmdRecommendation }) {
           <Figure label="Total TMD mass" value={num(r.total_mass_g, 3)} unit="g" note={`${num(100 * r.mass_ratio, 2)}% of the arm`} />
           <Figure label="Tremor band" value={band(r.band_hz).replace(" Hz", "")} unit="Hz" note={`peak ${hz(r.peak_frequency_hz)}`} />
         </div>
-        <div class="table-wrap">
+        <TableWrap label="Recommended dampers table">
           <table data-testid="tmd-table">
             <caption>
               {r.n} TMD{r.n === 1 ? "" : "s"} on the {r.segment}
@@ -137,7 +137,7 @@ function Recommendation({ rec }: { rec: TmdRecommendation }) {
               ))}
             </tbody>
           </table>
-        </div>
+        </TableWrap>
         <p style={{ marginTop: "0.75rem" }}>{r.sensitivity.text}</p>
       </section>
       <section class="card" aria-labelledby="response-title">
