@@ -86,6 +86,11 @@ def test_closed_loop_session_end_to_end(
         while first["type"] != "update":
             first = ws.receive_json()
         assert first["channel"]["unit"] == "rad/s"
+        # the session runs in its own process, which cannot count the server's viewers: its
+        # updates say null (they said 0 with this viewer watching), the REST status the number
+        assert first["counters"]["viewers"] is None
+        st = client.get(f"{API}/live/sessions/{sid}", headers=viewer.headers).json()
+        assert st["counters"]["viewers"] == 1
 
     st = _wait(client, sid, clinician, lambda s: s["tracking"], 10)
     if probe_realtime(11).startswith("SCHED_FIFO"):  # the default priority is permitted here

@@ -44,7 +44,10 @@ class Publisher(Protocol):
     published: int
 
     @property
-    def viewers(self) -> int: ...
+    def viewers(self) -> int | None:
+        """How many viewers there are; None where the publisher cannot know (the pipe of a
+        session's own process: the server counts them, and fills the number into its status)."""
+        ...
 
     def publish(self, update: dict[str, Any]) -> None: ...
 

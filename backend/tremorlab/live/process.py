@@ -103,7 +103,9 @@ class _PipeHub:
         self._status_lock = threading.Lock()  # taken before _cond, never inside it
         self.published = 0
         self.dropped = 0  # updates the server was too slow to take
-        self.viewers = 0  # known to the server only; it fills the number in
+        # known to the server only: it fills the number into its status; the updates say null
+        # (they said 0, however many watched)
+        self.viewers: int | None = None
         self.status: Callable[[], str] | None = None  # the session's status as JSON text
         self._writer = threading.Thread(target=self._write_loop, name="live-pipe", daemon=True)
         self._writer.start()

@@ -50,7 +50,8 @@ export interface Counters {
   samples: number;
   missing_samples: number;
   updates_published: number;
-  viewers: number;
+  /** null in a stream update from a session in its own process (the REST status counts them) */
+  viewers: number | null;
 }
 
 export interface LiveTrial {

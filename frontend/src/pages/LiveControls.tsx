@@ -276,7 +276,7 @@ export function CountersPanel({ counters, display }: { counters: Counters; displ
     ["Sequence gaps", String(counters.sequence_gaps)],
     ["Device restarts", String(counters.device_restarts ?? 0)],
     ["Missing samples", String(counters.missing_samples)],
-    ["Viewers", String(counters.viewers)],
+    ["Viewers", counters.viewers === null ? "–" : String(counters.viewers)],
     ["Updates missed here", String(display.missed)],
     ["Reconnections", String(display.reconnects)],
     ["Display", `${display.fps.toFixed(0)} fps`],
