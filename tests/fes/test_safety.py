@@ -719,5 +719,3 @@ def test_a_current_the_charge_cap_cannot_allow_is_held_at_the_caps_current() -> 
     run(safety, clock, StimulationCommand((ChannelCommand(1, 30.0, 100.0),)), DT)
     assert safety.applied.for_channel(1).current_ma == 30.0
     assert safety.applied.for_channel(1).pulse_width_us == 100.0
-
-
