@@ -1,5 +1,5 @@
-import { expect, test } from "@playwright/test";
-import { shoot, signIn, user } from "./helpers";
+import { expect, type Page, test } from "@playwright/test";
+import { api, shoot, signIn, startVirtualSession, user } from "./helpers";
 
 test("a wrong password gets one clear sentence, the right one signs in", async ({ page }) => {
   await page.goto("/");
@@ -41,3 +41,65 @@ test("a session that ended on the server sends the page back to sign in, saying 
   await expect(page.getByRole("heading", { name: "Sign in to TremorLab" })).toBeVisible();
   await shoot(page, "sign-in-session-ended");
 });
+
+test("the sign-in ending during a live session leaves its e-stop, and the Esc key, on the sign-in screen", async ({ page, browser }) => {
+  const FES = { current_ma: [20, 20], pw_min_us: [100, 100], pw_max_us: [300, 300], frequency_hz: 30 };
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "KEY-0001", FES);
+  // a second sign-in (another clinician's tablet) to check on the session and to end it
+  const other = await browser.newContext({ baseURL: process.env.E2E_BASE_URL });
+  const watcher = await other.newPage();
+  await signIn(watcher);
+  const fesState = async () => (await api<{ fes: { state: string } }>(watcher, "GET", `live/sessions/${id}`)).fes.state;
+  try {
+    await page.goto(`/#/live/${id}?arm=0`);
+    await expect.poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 }).toBe(true);
+    await api(page, "POST", `live/sessions/${id}/fes/enable`, {});
+    await expect(page.getByTestId("fes-state")).toHaveText("armed");
+    // the page took the session's stop key while signed in
+    await expect.poll(() => page.evaluate(() => sessionStorage.getItem("tremorlab.stopKeys") ?? "")).toContain(`"${id}"`);
+
+    // the page's browser session ends behind its back (an expiry, a sign-out in another tab)
+    const cookies = await page.context().cookies();
+    const csrf = cookies.find((c) => c.name === "tremorlab_csrf")!.value;
+    const secret = cookies.find((c) => c.name === "tremorlab_session")!;
+    const ender = await browser.newContext();
+    await ender.addCookies([{ ...secret }, { ...secret, name: "tremorlab_csrf", value: csrf, httpOnly: false }]);
+    expect((await ender.request.post(`${process.env.E2E_BASE_URL}/api/v1/auth/logout`, { headers: { "X-CSRF-Token": csrf } })).status()).toBe(204);
+    await ender.close();
+    await expect(page.getByRole("heading", { name: "Sign in to TremorLab" })).toBeVisible({ timeout: 10_000 });
+
+    // signed out, with stimulation on: the e-stop is still there, and it stops
+    const strip = page.getByRole("region", { name: "Live sessions that may still be running, and their emergency stop" });
+    await expect(strip).toContainText(`Live session ${id} may still be running: its stimulation can be stopped here without signing in.`);
+    expect(await fesState()).toBe("armed");
+    await shoot(page, "sign-in-with-estop");
+    await strip.getByTestId("estop").click();
+    await expect(page.getByTestId("signed-out-estop-result")).toContainText("E-stop sent at");
+    expect(await fesState()).toBe("estopped");
+
+    // after a reload of the tab, from the keyboard
+    await api(watcher, "POST", `live/sessions/${id}/estop/reset`, {});
+    await api(watcher, "POST", `live/sessions/${id}/fes/enable`, {});
+    expect(await fesState()).toBe("armed");
+    await page.reload();
+    await expect(strip).toBeVisible();
+    await page.getByLabel("User name").focus();
+    await page.keyboard.press("Escape");
+    await expect.poll(fesState).toBe("estopped");
+  } finally {
+    await api(watcher, "POST", `live/sessions/${id}/stop`, {});
+  }
+  // the session has ended: the e-stop says so, and the strip goes once it knows
+  await estopAfterTheEnd(page, id);
+  await other.close();
+});
+
+async function estopAfterTheEnd(page: Page, id: number): Promise<void> {
+  const strip = page.getByRole("region", { name: "Live sessions that may still be running, and their emergency stop" });
+  await strip.getByTestId("estop").click();
+  await expect(page.getByTestId("signed-out-estop-result")).toHaveText(`Session ${id} had already ended: nothing to stop.`);
+  await expect(strip.getByTestId("estop")).toHaveCount(0);
+  await expect(strip).toContainText("No live session is running any more.");
+  expect(await page.evaluate(() => sessionStorage.getItem("tremorlab.stopKeys"))).toBe("{}");
+}

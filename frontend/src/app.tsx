@@ -8,7 +8,7 @@ import type { Me, User } from "./api/types";
 import { EstopButton } from "./components/EstopButton";
 import { Loading } from "./components/ui";
 import { sentence } from "./lib/format";
-import { installEstopKey, rememberSessions } from "./live/estop";
+import { type EstopResult, installEstopKey, keepStopKeysOf, keyedSessions, onEstop, rememberSessions } from "./live/estop";
 import { LivePage } from "./pages/Live";
 import { Login } from "./pages/Login";
 import { NewSession } from "./pages/NewSession";
@@ -22,6 +22,46 @@ import { href, navigate, type Route, useRoute } from "./router";
 
 const RUNNING = new Set(["previewing", "recording", "stopping"]);
 
+/** Signed out (the sign-in ended during a live session): the e-stop of every session this tab
+ * holds a stop key of (docs/live.md), until an e-stop finds it ended. */
+function SignedOutEstop() {
+  const [sessions, setSessions] = useState(keyedSessions);
+  const [last, setLast] = useState<EstopResult | null>(null);
+  useEffect(
+    () =>
+      onEstop((r) => {
+        setLast(r);
+        setSessions(keyedSessions()); // an ended session's key is forgotten by the e-stop
+      }),
+    [],
+  );
+  if (!sessions.length && !last) return null;
+  const one = sessions.length === 1;
+  return (
+    <div class="live-bar live-strip" role="region" aria-label="Live sessions that may still be running, and their emergency stop">
+      <div class="inner">
+        <span class="title" data-testid="signed-out-estop">
+          {!sessions.length
+            ? "No live session is running any more."
+            : `Live session${one ? "" : "s"} ${sessions.join(", ")} may still be running: ${one ? "its" : "their"} stimulation can be stopped here without signing in.`}
+          {last ? (
+            <span data-testid="signed-out-estop-result" role="status">
+              {" "}
+              {last.failed.length
+                ? `E-stop FAILED for session ${last.failed.map((f) => `${f.session} (${f.message})`).join(", ")}.`
+                : last.ended.length === last.sessions.length
+                  ? `Session ${last.ended.join(", ")} had already ended: nothing to stop.`
+                  : `E-stop sent at ${new Date(last.at).toLocaleTimeString()}.`}
+            </span>
+          ) : null}
+        </span>
+        <span style={{ flex: 1 }} />
+        {sessions.length ? <EstopButton sessions={sessions} /> : null}
+      </div>
+    </div>
+  );
+}
+
 /** The running live sessions, polled every few seconds (none when the server has no live API;
  * after a failed poll, the ones last seen). */
 function useRunningSessions(enabled: boolean): LiveStatus[] {
@@ -33,6 +73,7 @@ function useRunningSessions(enabled: boolean): LiveStatus[] {
     const poll = async () => {
       try {
         const all = await live.list();
+        keepStopKeysOf(all.map((s) => s.session_id)); // an ended session's key goes with it
         if (!stopped) setRunning(all.filter((s) => RUNNING.has(s.state)));
       } catch {
         // Keep the sessions last seen running: a failed poll (the database unavailable, a
@@ -135,6 +176,7 @@ export function App() {
         <header class="app-header">
           <span class="brand">TremorLab</span>
         </header>
+        <SignedOutEstop />
         <Login
           notice={notice}
           onSignedIn={(u) => {

@@ -34,6 +34,8 @@ VIEWER_MAY = {
     # anyone watching a patient must be able to stop the stimulation
     ("POST", "/api/v1/live/sessions/{session_id}/estop"),
     ("POST", "/api/v1/live/sessions/{session_id}/fes/disable"),
+    # and keep the means to when the sign-in ends (a stop key)
+    ("POST", "/api/v1/live/sessions/{session_id}/stop-key"),
 }
 ADMIN_ONLY = {
     ("GET", "/api/v1/users"),

@@ -11,13 +11,14 @@ one report per trial, and the FES attenuation against the baseline trial of the 
 import asyncio
 import logging
 import math
+import secrets
 import shutil
 import tempfile
 import threading
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any, Literal
@@ -27,6 +28,7 @@ from sqlalchemy.orm import Session
 
 from tremorlab.api import reporting
 from tremorlab.config import Settings
+from tremorlab.digests import secret_hash
 from tremorlab.errors import ConfigError, RecordingError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyRecord, SiteLimitError, SiteLimits
@@ -65,6 +67,13 @@ class _Running:
     patient_id: int
     trial_ids: dict[int, int]  # trial index -> stored trial id
     open_trial: int | None = None  # the runtime's open trial, as this manager marked it
+    # stop keys (issue_stop_key): SHA-256 of the key -> the user it was issued to
+    stop_keys: dict[str, str] = field(default_factory=dict)
+
+
+# Stop keys kept per session, the oldest forgotten first: a page asks for one per session it
+# shows, again after a reload; a bound keeps a client that asks in a loop from growing the map.
+_STOP_KEYS_PER_SESSION = 64
 
 
 class LiveManager:
@@ -418,6 +427,27 @@ class LiveManager:
         (under load they queue), and the loop is not blocked while the session answers."""
         run = self.estop if action == "estop" else self.disable_fes
         return await asyncio.wrap_future(self._stop_threads.submit(run, session_id))
+
+    def issue_stop_key(self, session_id: int, *, username: str) -> str:
+        """A key that stops this session's stimulation (e-stop, FES disable) without a sign-in,
+        until the session ends: a page that loses its sign-in (the 8 h browser session ending
+        during a long session, a sign-out in another tab) keeps its e-stop. It can stop only,
+        and only this session; the server keeps its SHA-256."""
+        running = self._require(session_id)
+        key = secrets.token_urlsafe(32)
+        with self._lock:
+            keys = running.stop_keys
+            keys[secret_hash(key)] = username
+            while len(keys) > _STOP_KEYS_PER_SESSION:
+                keys.pop(next(iter(keys)))
+        return key
+
+    def stop_key_holder(self, session_id: int, key: str) -> str | None:
+        """Whom ``key`` was issued to, if it is a stop key of the running ``session_id``."""
+        running = self._running.get(session_id)
+        if running is None:
+            return None
+        return running.stop_keys.get(secret_hash(key))
 
     def reset_estop(self, session_id: int) -> dict[str, Any]:
         self.get(session_id).reset_estop()

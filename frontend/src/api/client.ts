@@ -55,12 +55,14 @@ export interface RequestOptions {
   signal?: AbortSignal;
   /** Send the cookies to another origin too (the stop listener's port). */
   credentials?: RequestCredentials;
+  /** More request headers (a stop key). */
+  headers?: Record<string, string>;
 }
 
 /** A JSON request to the API (`path` below /api/v1, absolute from `/`, or a whole URL). */
 export async function request<T>(path: string, options: RequestOptions = {}): Promise<T> {
   const method = options.method ?? (options.body === undefined ? "GET" : "POST");
-  const headers: Record<string, string> = { Accept: "application/json" };
+  const headers: Record<string, string> = { Accept: "application/json", ...options.headers };
   if (options.body !== undefined) headers["Content-Type"] = "application/json";
   if (!SAFE.has(method)) {
     const token = csrfToken();

@@ -188,6 +188,7 @@ export interface ErrorMessage {
 export type StreamMessage = HelloMessage | UpdateMessage | EventMessage | ErrorMessage;
 
 const base = "live/sessions";
+export const STOP_KEY_HEADER = "X-TremorLab-Stop-Key";
 export const live = {
   sources: () => get<Sources>("live/sources"),
   list: () => get<LiveStatus[]>(base),
@@ -199,7 +200,17 @@ export const live = {
   endTrial: (id: number) => post<LiveStatus>(`${base}/${id}/trials/end`),
   fesEnable: (id: number) => post<LiveStatus>(`${base}/${id}/fes/enable`),
   fesDisable: (id: number) => post<LiveStatus>(`${base}/${id}/fes/disable`),
-  estop: (id: number) => post<LiveStatus>(`${base}/${id}/estop`),
+  /** With the session's stop key (docs/live.md) the e-stop needs no sign-in; its 401 then does
+   * not end the page's sign-in (the key, not the sign-in, was refused). */
+  estop: (id: number, stopKey?: string) =>
+    request<LiveStatus>(`${base}/${id}/estop`, {
+      method: "POST",
+      body: {},
+      headers: stopKey ? { [STOP_KEY_HEADER]: stopKey } : undefined,
+      anonymous: Boolean(stopKey),
+    }),
+  /** A key that stops this session without a sign-in, until the session ends. */
+  stopKey: (id: number) => post<{ session_id: number; stop_key: string }>(`${base}/${id}/stop-key`),
   /** Where e-stops go first: the stop listener's port on this host (docs/live.md). */
   stopListener: () => get<{ port: number | null }>("live/stop-listener"),
   /** The e-stop sent to the stop listener at `origin` (its 401 does not end the sign-in). */

@@ -1,13 +1,19 @@
 // @vitest-environment jsdom
 import { afterEach, describe, expect, it, vi } from "vitest";
+import { ApiError } from "../api/client";
 import {
   estop,
   findStopListener,
+  forgetStopKey,
   installEstopKey,
+  keepStopKeysOf,
+  keyedSessions,
   knownSessions,
   onEstop,
   rememberSessions,
   sendEstop,
+  stopKey,
+  takeStopKey,
 } from "./estop";
 
 describe("e-stop", () => {
@@ -76,5 +82,71 @@ describe("e-stop", () => {
     await expect(sendEstop(8, async (id) => calls.push(`main ${id}`), listener)).resolves.toBeDefined();
     expect(calls).toEqual(["main 8"]);
     expect(await findStopListener(async () => ({ port: null }), here)).toBeNull();
+  });
+
+  it("keeps a stop key per session for the tab, and forgets it when the session has ended", async () => {
+    sessionStorage.clear();
+    let asked = 0;
+    const obtain = async (id: number) => {
+      asked += 1;
+      return { stop_key: `key-${id}` };
+    };
+    await Promise.all([takeStopKey(5, obtain), takeStopKey(5, obtain)]);
+    await takeStopKey(5, obtain); // held: not asked again
+    expect(asked).toBe(1);
+    expect(stopKey(5)).toBe("key-5");
+    await takeStopKey(6, async () => {
+      throw new ApiError(404, "there is no running live session 6");
+    }); // never rejects: the e-stop then needs the sign-in
+    expect(stopKey(6)).toBeUndefined();
+    await takeStopKey(7, obtain);
+    // signed out: nothing remembered but the keys, and the e-stop reaches their sessions
+    expect(keyedSessions().sort()).toEqual([5, 7]);
+    expect(knownSessions().sort()).toEqual([5, 7]);
+    const sent: number[] = [];
+    const result = await estop(knownSessions(), async (id) => {
+      sent.push(id);
+      if (id === 7) throw new ApiError(404, "there is no running live session 7");
+    });
+    expect(sent.sort()).toEqual([5, 7]);
+    expect(result.failed).toEqual([]); // an ended session is no failure ...
+    expect(result.ended).toEqual([7]); // ... it is said, and its key forgotten
+    expect(keyedSessions()).toEqual([5]);
+    // a refusal is a failure, and the key stays
+    const refused = await estop([5], async () => {
+      throw new ApiError(401, "this stop key is not one of live session 5: sign in to stop it");
+    });
+    expect(refused.failed).toEqual([{ session: 5, message: "this stop key is not one of live session 5: sign in to stop it" }]);
+    expect(stopKey(5)).toBe("key-5");
+    // a poll listing the running sessions keeps only their keys
+    await takeStopKey(8, obtain);
+    keepStopKeysOf([8]);
+    expect(keyedSessions()).toEqual([8]);
+    forgetStopKey(8);
+    expect(keyedSessions()).toEqual([]);
+    // a damaged store is no key, not an exception
+    sessionStorage.setItem("tremorlab.stopKeys", "{not json");
+    expect(keyedSessions()).toEqual([]);
+  });
+
+  it("sends the session's stop key with its e-stop to the main port", async () => {
+    sessionStorage.clear();
+    await takeStopKey(11, async () => ({ stop_key: "k11" }));
+    const seen: { url: string; headers: Record<string, string> }[] = [];
+    const fetchSpy = vi.spyOn(globalThis, "fetch").mockImplementation(async (url, init) => {
+      seen.push({ url: String(url), headers: (init?.headers ?? {}) as Record<string, string> });
+      return new Response(JSON.stringify({ session_id: 11 }), { status: 200 });
+    });
+    try {
+      await sendEstop(11);
+      await sendEstop(12); // no key: none sent
+    } finally {
+      fetchSpy.mockRestore();
+    }
+    const main = seen.filter((s) => s.url.startsWith("/api/v1/live/sessions/"));
+    expect(main.map((s) => [s.url, s.headers["X-TremorLab-Stop-Key"]])).toEqual([
+      ["/api/v1/live/sessions/11/estop", "k11"],
+      ["/api/v1/live/sessions/12/estop", undefined],
+    ]);
   });
 });

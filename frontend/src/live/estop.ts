@@ -7,6 +7,7 @@
 // busy server does not slow down) and to the main port; the first that answers counts, so a
 // listener that is missing, blocked or refusing costs nothing.
 
+import { ApiError } from "../api/client";
 import { live } from "../api/live";
 
 let listener: string | null = null; // the stop listener's origin, once looked up
@@ -27,11 +28,79 @@ export async function findStopListener(
   return listener;
 }
 
-/** One session's e-stop: to the stop listener (if known) and the main port at once. Rejects
- * only if both fail, with the main port's error (its sentence is the server's). */
+// Stop keys (docs/live.md): while signed in, the page takes for each running session it knows
+// of a key that stops it without a sign-in, and keeps it for the tab (sessionStorage: a reload
+// keeps it too). When the sign-in ends (8 h, a sign-out in another tab) the sign-in screen
+// still has the e-stop and the Esc key for those sessions. A key can only stop, and only its
+// session; the server forgets it when the session ends, and a 404 makes the page forget it.
+const KEYS = "tremorlab.stopKeys";
+const asking = new Set<number>();
+
+function readKeys(storage: Storage | undefined = globalThis.sessionStorage): Record<string, string> {
+  try {
+    const keys = JSON.parse(storage?.getItem(KEYS) ?? "{}") as unknown;
+    return keys && typeof keys === "object" ? (keys as Record<string, string>) : {};
+  } catch {
+    return {};
+  }
+}
+
+function writeKeys(keys: Record<string, string>, storage: Storage | undefined = globalThis.sessionStorage): void {
+  try {
+    storage?.setItem(KEYS, JSON.stringify(keys));
+  } catch {
+    // storage full or refused: the key stays unknown, and the e-stop needs the sign-in
+  }
+}
+
+export function stopKey(id: number): string | undefined {
+  return readKeys()[String(id)];
+}
+
+/** The sessions this tab holds a stop key of. */
+export function keyedSessions(): number[] {
+  return Object.keys(readKeys())
+    .map(Number)
+    .filter((id) => Number.isInteger(id) && id > 0);
+}
+
+export function forgetStopKey(id: number): void {
+  const keys = readKeys();
+  if (String(id) in keys) {
+    delete keys[String(id)];
+    writeKeys(keys);
+  }
+}
+
+/** Forget the keys of every session but `running` (after a poll that listed all running). */
+export function keepStopKeysOf(running: number[]): void {
+  const keep = new Set(running.map(String));
+  const keys = readKeys();
+  const left = Object.fromEntries(Object.entries(keys).filter(([id]) => keep.has(id)));
+  if (Object.keys(left).length !== Object.keys(keys).length) writeKeys(left);
+}
+
+/** Take a stop key of session `id` unless the tab has one (or is asking for one). Never
+ * rejects: without a key the e-stop needs the sign-in, as it did. */
+export async function takeStopKey(id: number, obtain: (id: number) => Promise<{ stop_key: string }> = live.stopKey): Promise<void> {
+  if (stopKey(id) || asking.has(id)) return;
+  asking.add(id);
+  try {
+    const { stop_key } = await obtain(id);
+    writeKeys({ ...readKeys(), [String(id)]: stop_key });
+  } catch {
+    // the session ended meanwhile, or the server is busy: asked again at the next poll
+  } finally {
+    asking.delete(id);
+  }
+}
+
+/** One session's e-stop: to the stop listener (if known) and the main port at once (with the
+ * session's stop key, if the tab has one). Rejects only if both fail, with the main port's
+ * error (its sentence is the server's). */
 export async function sendEstop(
   id: number,
-  main: (id: number) => Promise<unknown> = live.estop,
+  main: (id: number) => Promise<unknown> = (id) => live.estop(id, stopKey(id)),
   toListener: (origin: string, id: number) => Promise<unknown> = live.estopAt,
 ): Promise<unknown> {
   const sent = [main(id)];
@@ -53,12 +122,15 @@ const listeners = new Set<Listener>();
 export interface EstopResult {
   sessions: number[];
   failed: { session: number; message: string }[];
+  /** sessions the server no longer runs (404): nothing to stop; forgotten */
+  ended: number[];
   at: number;
 }
 
 /** Sessions the e-stop reaches; returns the function that forgets them. */
 export function rememberSessions(ids: number[]): () => void {
   ids.forEach((id) => known.add(id));
+  ids.forEach((id) => void takeStopKey(id));
   if (ids.length && !listener && Date.now() - lookedUpAt > LOOKUP_AGAIN_MS) {
     lookedUpAt = Date.now(); // ahead of any e-stop, so that pressing it never waits for it
     void findStopListener();
@@ -66,8 +138,10 @@ export function rememberSessions(ids: number[]): () => void {
   return () => ids.forEach((id) => known.delete(id));
 }
 
+/** The sessions the e-stop reaches: those the page shows or found running, and those the
+ * tab holds a stop key of (after the sign-in ended, these alone). */
 export function knownSessions(): number[] {
-  return [...known];
+  return [...new Set([...known, ...keyedSessions()])];
 }
 
 export function onEstop(listener: Listener): () => void {
@@ -81,10 +155,15 @@ export async function estop(
   send: (id: number) => Promise<unknown> = (id) => sendEstop(id),
 ): Promise<EstopResult> {
   const results = await Promise.allSettled(ids.map((id) => send(id)));
+  const ended = results.flatMap((r, i) => (r.status === "rejected" && r.reason instanceof ApiError && r.reason.status === 404 ? [ids[i]] : []));
+  ended.forEach((id) => {
+    forgetStopKey(id); // the session has ended: its key with it
+    known.delete(id);
+  });
   const failed = results.flatMap((r, i) =>
-    r.status === "rejected" ? [{ session: ids[i], message: (r.reason as Error)?.message ?? "no answer" }] : [],
+    r.status === "rejected" && !ended.includes(ids[i]) ? [{ session: ids[i], message: (r.reason as Error)?.message ?? "no answer" }] : [],
   );
-  const result = { sessions: ids, failed, at: Date.now() };
+  const result = { sessions: ids, failed, ended, at: Date.now() };
   listeners.forEach((l) => l(result));
   return result;
 }

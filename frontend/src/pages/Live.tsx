@@ -208,7 +208,13 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
       onEstop((r) => {
         if (!r.sessions.includes(id)) return;
         const failed = r.failed.find((f) => f.session === id);
-        setEstopNotice(failed ? `E-stop FAILED: ${failed.message}` : `E-stop sent at ${new Date(r.at).toLocaleTimeString()}.`);
+        setEstopNotice(
+          failed
+            ? `E-stop FAILED: ${failed.message}`
+            : r.ended.includes(id)
+              ? "The session had already ended: nothing to stop."
+              : `E-stop sent at ${new Date(r.at).toLocaleTimeString()}.`,
+        );
         live.status(id).then(applyStatus, () => undefined);
       }),
     [id, applyStatus],

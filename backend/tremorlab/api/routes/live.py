@@ -6,10 +6,21 @@ The protocol is docs/live.md. Handlers translate and delegate to
 
 import asyncio
 import contextlib
+import logging
 from typing import Annotated, Any, Literal
 
 import anyio
-from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect, status
+from fastapi import (
+    APIRouter,
+    Depends,
+    Header,
+    Query,
+    Request,
+    WebSocket,
+    WebSocketDisconnect,
+    status,
+)
+from fastapi.security import HTTPAuthorizationCredentials
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from tremorlab.api.deps import (
@@ -17,8 +28,11 @@ from tremorlab.api.deps import (
     CurrentUser,
     IdPath,
     SessionDep,
-    StopUser,
+    SettingsDep,
     WriterUser,
+    bearer_scheme,
+    cookie_scheme,
+    get_stop_user,
     verify_credential,
 )
 from tremorlab.api.errors import (
@@ -37,8 +51,13 @@ from tremorlab.fes.stimulation import MuscleChannel
 from tremorlab.live.hub import Subscription
 from tremorlab.live.sources import SourceSpec
 from tremorlab.store.enums import Side, Task
+from tremorlab.store.errors import AuthenticationError
 
-__all__ = ["router"]
+__all__ = ["STOP_KEY_HEADER", "router"]
+
+log = logging.getLogger(__name__)
+
+STOP_KEY_HEADER = "X-TremorLab-Stop-Key"
 
 router = APIRouter(prefix="/live", tags=["live"], responses=AUTH_ERRORS)
 
@@ -305,13 +324,69 @@ def enable_fes(session_id: IdPath, request: Request, _user: WriterUser) -> LiveS
     return LiveStatus.model_validate(_manager(request).enable_fes(session_id))
 
 
+async def _stop_allowed(
+    session_id: IdPath,
+    request: Request,
+    settings: SettingsDep,
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)],
+    cookie: Annotated[str | None, Depends(cookie_scheme)],
+    stop_key: Annotated[
+        str | None,
+        Header(
+            alias=STOP_KEY_HEADER,
+            description="A stop key of this session (POST .../stop-key): stops without a sign-in",
+        ),
+    ] = None,
+) -> str:
+    """Who may stop this session's stimulation: the holder of one of its stop keys, or any
+    signed-in user (:func:`tremorlab.api.deps.get_stop_user`). Returns the user's name."""
+    if stop_key:
+        holder = _manager(request).stop_key_holder(session_id, stop_key)
+        if holder is not None:
+            log.info("a stop of live session %s with the stop key of %r", session_id, holder)
+            return holder
+    try:
+        return (await get_stop_user(request, settings, bearer, cookie)).username
+    except AuthenticationError:
+        if not stop_key:
+            raise
+        _manager(request).get(session_id)  # 404 for a session that has ended
+        raise AuthenticationError(
+            f"this stop key is not one of live session {session_id}: sign in to stop it"
+        ) from None
+
+
+StopAllowed = Annotated[str, Depends(_stop_allowed)]
+
+
+class StopKeyOut(BaseModel):
+    session_id: int
+    stop_key: str = Field(
+        description=f"Send it in the {STOP_KEY_HEADER} header of this session's estop and "
+        "fes/disable: they then need no sign-in. Valid until the session ends; it can only "
+        "stop, and only this session (docs/live.md)"
+    )
+
+
+@router.post(
+    "/sessions/{session_id}/stop-key",
+    response_model=StopKeyOut,
+    responses=error_responses(404),
+    summary="A key that stops this session without a sign-in (kept by the page)",
+)
+def stop_key(session_id: IdPath, request: Request, user: CurrentUser) -> StopKeyOut:
+    """Any signed-in user (viewers included: whoever may stop may keep the means to)."""
+    key = _manager(request).issue_stop_key(session_id, username=user.username)
+    return StopKeyOut(session_id=session_id, stop_key=key)
+
+
 @router.post(
     "/sessions/{session_id}/fes/disable",
     response_model=LiveStatus,
     responses=error_responses(404),
     summary="Disable FES (stimulation stops)",
 )
-async def disable_fes(session_id: IdPath, request: Request, _user: StopUser) -> LiveStatus:
+async def disable_fes(session_id: IdPath, request: Request, _user: StopAllowed) -> LiveStatus:
     """A stop path: see :func:`estop`."""
     return LiveStatus.model_validate(await _manager(request).stop_now(session_id, "disable_fes"))
 
@@ -341,7 +416,7 @@ def stop_listener(request: Request, _user: CurrentUser) -> StopListenerOut:
     responses=error_responses(404),
     summary="Emergency stop (any signed-in user, viewers included)",
 )
-async def estop(session_id: IdPath, request: Request, _user: StopUser) -> LiveStatus:
+async def estop(session_id: IdPath, request: Request, _user: StopAllowed) -> LiveStatus:
     """Latched until reset. A stop path: the credential is checked on threads of its own, and
     while the database is down or slow (``stop_auth_wait_s``) one this server verified before
     is accepted; carried out on the live manager's own stop threads (it never waits for the

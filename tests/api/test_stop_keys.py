@@ -1,0 +1,100 @@
+"""Stop keys: a page that loses its sign-in keeps its e-stop (docs/live.md, "Stop keys").
+
+A browser session ends after 8 h, or by a sign-out in another tab, while a live session may
+still stimulate; the page then shows the sign-in screen. With the stop key it took while signed
+in, its e-stop and FES disable still reach that session's stimulator, and nothing else.
+"""
+
+import time
+
+from tests.api.conftest import PASSWORD, Actor, TestClient
+from tests.api.test_live_api import _wait
+from tests.api.test_live_stops import _stimulating
+
+API = "/api/v1"
+HEADER = "X-TremorLab-Stop-Key"
+
+
+def _until(cond, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+
+
+def test_a_signed_out_page_stops_stimulation_with_its_stop_key(
+    client: TestClient, clinician: Actor, viewer: Actor
+) -> None:
+    sid = _stimulating(client, clinician)
+    try:
+        # signed in through the browser's way: the session cookie and its CSRF token
+        r = client.post(
+            f"{API}/auth/login", json={"username": viewer.user.username, "password": PASSWORD}
+        )
+        assert r.status_code == 200, r.text
+        csrf = {"X-CSRF-Token": r.json()["csrf_token"]}
+        r = client.post(f"{API}/live/sessions/{sid}/stop-key", headers=csrf)
+        assert r.status_code == 200, r.text
+        key = r.json()["stop_key"]
+        assert r.json()["session_id"] == sid and len(key) >= 40
+        assert client.post(f"{API}/auth/logout", headers=csrf).status_code == 204
+        client.cookies.clear()
+        # signed out: no stop without the key ...
+        r = client.post(f"{API}/live/sessions/{sid}/estop")
+        assert r.status_code == 401
+        assert _wait(client, sid, clinician, lambda s: s["emulator"]["active"], 5)
+        # ... and with it, the e-stop reaches the stimulator
+        r = client.post(f"{API}/live/sessions/{sid}/estop", headers={HEADER: key})
+        assert r.status_code == 200, r.text
+        assert r.json()["fes"]["state"] == "estopped"
+        _wait(client, sid, clinician, lambda s: not s["emulator"]["active"], 5)
+        # FES disable too (after a reset and a new enable by the clinician)
+        headers = clinician.headers
+        assert client.post(f"{API}/live/sessions/{sid}/estop/reset", headers=headers).is_success
+        assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=headers).is_success
+        _wait(client, sid, clinician, lambda s: s["emulator"]["active"], 20)
+        r = client.post(f"{API}/live/sessions/{sid}/fes/disable", headers={HEADER: key})
+        assert r.status_code == 200 and r.json()["fes"]["enabled"] is False
+        # it can stop only: the rest needs a sign-in
+        for method, path in (
+            ("POST", "estop/reset"),
+            ("POST", "fes/enable"),
+            ("POST", "stop"),
+            ("GET", ""),
+            ("POST", "stop-key"),
+        ):
+            url = f"{API}/live/sessions/{sid}/{path}".rstrip("/")
+            assert client.request(method, url, headers={HEADER: key}).status_code == 401, path
+        # a wrong key is refused in a sentence, a signed-in user's stop needs none
+        r = client.post(f"{API}/live/sessions/{sid}/estop", headers={HEADER: "x" * 43})
+        assert r.status_code == 401
+        assert r.json()["detail"] == (
+            f"this stop key is not one of live session {sid}: sign in to stop it"
+        )
+        wrong = {HEADER: "x" * 43, **viewer.headers}
+        assert client.post(f"{API}/live/sessions/{sid}/estop", headers=wrong).status_code == 200
+    finally:
+        assert client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers).is_success
+    # the key ends with its session: the page is told the session is gone (and forgets it)
+    r = client.post(f"{API}/live/sessions/{sid}/estop", headers={HEADER: key})
+    assert r.status_code == 404
+    assert r.json()["detail"] == f"there is no running live session {sid}"
+
+
+def test_a_stop_key_is_one_sessions_and_the_oldest_go_first(
+    client: TestClient, clinician: Actor
+) -> None:
+    sid = _stimulating(client, clinician)
+    manager = client.app.state.live  # type: ignore[attr-defined]
+    try:
+        keys = [manager.issue_stop_key(sid, username="u") for _ in range(65)]
+        assert len(set(keys)) == 65
+        assert manager.stop_key_holder(sid, keys[0]) is None  # 64 kept, the oldest dropped
+        assert all(manager.stop_key_holder(sid, k) == "u" for k in keys[1:])
+        assert manager.stop_key_holder(sid + 1, keys[-1]) is None  # another session's: no
+        # only a hash is kept
+        assert not any(k in manager._running[sid].stop_keys for k in keys)
+        r = client.post(f"{API}/live/sessions/{sid + 1}/estop", headers={HEADER: keys[-1]})
+        assert r.status_code == 404  # no such session: said as for a signed-in user
+    finally:
+        client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
