@@ -63,10 +63,14 @@ test("the stimulation log: times in the recording like the trials', every change
   const box = () => table.evaluate((el) => ({ scroll: el.scrollLeft, wide: el.scrollWidth > el.clientWidth, bg: getComputedStyle(el).backgroundAttachment }));
   const before = await box();
   expect(before.wide && before.scroll === 0).toBe(true);
+  await expect(table).toHaveAttribute("tabindex", "0"); // a Tab stop while it is too wide ...
   expect(before.bg).toContain("local"); // the shadows' covers move with the table
   await table.focus();
   await page.keyboard.press("ArrowRight");
   await expect.poll(async () => (await box()).scroll).toBeGreaterThan(0);
+  await page.setViewportSize({ width: 1600, height: 900 });
+  await expect(table).toHaveAttribute("tabindex", "-1"); // ... and none once it fits
+  await page.setViewportSize({ width: 390, height: 844 });
   await table.scrollIntoViewIfNeeded();
   await page.screenshot({ path: `${SCREENSHOTS}/stimulation-log-390px.png` });
 });

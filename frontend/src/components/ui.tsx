@@ -14,11 +14,25 @@ export function Alert({ kind, children, live }: { kind: "error" | "warn" | "ok" 
 }
 
 /** A table that may be wider than the screen (a phone): it scrolls sideways, the edge that
- * hides columns is shaded (style.css), and the keyboard can scroll it (it takes the focus, named
- * for a screen reader). */
+ * hides columns is shaded (style.css), and the keyboard can scroll it (while it is wider than
+ * its box it is a Tab stop, named for a screen reader). */
 export function TableWrap({ label, children }: { label: string; children: ComponentChildren }) {
+  const ref = useRef<HTMLDivElement>(null);
+  // In the Tab order only while it is wider than its box: a table that fits adds no Tab stop.
+  const [wide, setWide] = useState(false);
+  useEffect(() => {
+    const el = ref.current;
+    if (!el) return undefined;
+    const measure = () => setWide(el.scrollWidth > el.clientWidth + 1);
+    measure();
+    if (typeof ResizeObserver === "undefined") return undefined;
+    const seen = new ResizeObserver(measure);
+    seen.observe(el);
+    if (el.firstElementChild) seen.observe(el.firstElementChild);
+    return () => seen.disconnect();
+  }, []);
   return (
-    <div class="table-wrap" tabIndex={0} role="region" aria-label={label}>
+    <div ref={ref} class="table-wrap" tabIndex={wide ? 0 : -1} role="region" aria-label={label}>
       {children}
     </div>
   );
