@@ -715,7 +715,49 @@ def test_a_current_the_charge_cap_cannot_allow_is_held_at_the_caps_current() -> 
     assert held  # said in the log with the update that held it
     updates = [r for r in safety.log if r.kind == "update"]
     assert len(updates) <= round(1.0 / DT) + 1  # nothing changes once held: keep-alives only
-    # a lower request is a decrease, taken at once (the channel never went off)
-    run(safety, clock, StimulationCommand((ChannelCommand(1, 30.0, 100.0),)), DT)
-    assert safety.applied.for_channel(1).current_ma == 30.0
-    assert safety.applied.for_channel(1).pulse_width_us == 100.0
+    # a lower current is a decrease, taken at once (the channel never went off); the longer
+    # pulse is an increase, at the slew limit (1000 µs/s: 20 µs per 20 ms step)
+    lower = StimulationCommand((ChannelCommand(1, 30.0, 100.0),))
+    widths = []
+    for _ in range(4):
+        run(safety, clock, lower, DT)
+        assert safety.applied.for_channel(1).current_ma == 30.0
+        widths.append(safety.applied.for_channel(1).pulse_width_us)
+    assert all(0 <= b - a <= 20.0 for a, b in itertools.pairwise([50.0, *widths])), widths
+    assert widths[-1] == 100.0
+
+
+def test_the_pulse_widens_at_its_slew_limit_after_a_steady_output() -> None:
+    # only keep-alives while the output is steady: the slew counted the time since the last
+    # packet (up to 150 ms), and one 20 ms step widened the pulse by 150 µs instead of 20
+    safety, stim, clock = make(ramp_s=0.0, keepalive_interval_s=0.5)
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 100)), 2.0)  # steady at 100 µs, keep-alives only
+    assert stim.calls[-1].kind == "keepalive"
+    assert safety.applied.for_channel(1).pulse_width_us == 100
+    run(safety, clock, cmd((20, 400)), DT)
+    assert safety.applied.for_channel(1).pulse_width_us <= 100 + 1000 * DT + 1e-9
+
+
+def test_an_unconfirmed_disable_is_not_shown_as_the_clinicians_benign_off() -> None:
+    # the device did not confirm the stop: it may stimulate until its watchdog acts, and the
+    # page must say so in red, not "Stimulation off"
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.3)
+    stim.fail_stops = True
+    safety.stop("FES disabled by the clinician", requested=True)
+    assert safety.state == SafetyState.STOPPED and not safety.stop_confirmed
+    assert not safety.stop_requested
+    stim.fail_stops = False
+    safety.stop("sent again")  # a later stop sends it again, and the device confirms it
+    assert safety.stop_confirmed and safety.stop_requested  # the disable's own reason stays
+    assert safety.stop_reason == "FES disabled by the clinician"
+
+
+def test_a_shortest_pulse_off_the_devices_grid_is_refused() -> None:
+    # rounded down to whole µs, a 50.5 µs minimum could never be given: the channel would go
+    # off at every pulse at its minimum (the charge cap's hold flapped on and off)
+    stim = RecordingStimulator(Clock())
+    with pytest.raises(ConfigError, match="whole number of the device's 1 µs steps, not 50.5"):
+        SafetyLayer(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0, min_pulse_width_us=50.5),)))

@@ -342,10 +342,12 @@ class SafetyLayer:
     @property
     def stop_requested(self) -> bool:
         """True when the last stop was one a person asked for through :meth:`stop` with
-        ``requested=True`` (a clinician's disable), False for a fault, a check of this layer,
-        an e-stop or a stop that ends the session. A fault that latched first keeps it False:
-        a disable after a fault does not hide the fault."""
-        return self._s.latch.requested
+        ``requested=True`` (a clinician's disable) and the device confirmed it; False for a
+        fault, a check of this layer, an e-stop, a stop that ends the session, and while the
+        device has not confirmed the stop (it may still be stimulating until its watchdog
+        acts). A fault that latched first keeps it False: a disable after a fault does not
+        hide the fault."""
+        return self._s.latch.requested and not self._s.stop_unconfirmed
 
     @property
     def applied(self) -> StimulationCommand:
@@ -572,7 +574,6 @@ class SafetyLayer:
         """Clamps, charge cap, slew limits and device resolution (see the module docstring)."""
         c = self.config
         dev = self.stimulator.limits
-        dt = min(max(now - self._last_send_s, 0.0), c.stale_after_s)
         # the current's ramp runs on its own unrounded level (time since the last step): rounded
         # down to the device's 1 mA step after each 20 ms step, a level kept in applied values
         # gained 0.4 mA and lost it again, and stayed at 1 mA whenever the pulse width changed
@@ -601,7 +602,10 @@ class SafetyLayer:
             cur = min(cur, self._ramp_ma.get(lim.channel, 0.0) + ramp * ramp_dt)
             self._ramp_ma[lim.channel] = cur
             pw_prev = prev.pulse_width_us if prev.active else lim.min_pulse_width_us
-            pw = min(pw, pw_prev + c.max_pulse_width_slew_us_per_s * dt)
+            # the slew over the time since the last step, as the current's ramp (it counted the
+            # time since the last packet sent: after a steady output, with keep-alives only,
+            # one 20 ms step could widen the pulse by 150 µs where 1000 µs/s allows 20)
+            pw = min(pw, pw_prev + c.max_pulse_width_slew_us_per_s * ramp_dt)
             if lim.max_charge_per_phase_uc is not None and cur > 0:
                 cap_pw = lim.max_charge_per_phase_uc * 1000.0 / cur
                 if cap_pw < lim.min_pulse_width_us:
@@ -752,6 +756,14 @@ def _validate(config: SafetyConfig, stimulator: Stimulator) -> None:
                 f"channel {lim.channel}: pulse widths must satisfy {dev.min_pulse_width_us:g} ≤ "
                 f"min ≤ max ≤ {dev.max_pulse_width_us:g} µs, not {lim.min_pulse_width_us:g} and "
                 f"{lim.max_pulse_width_us:g}"
+            )
+        steps = lim.min_pulse_width_us / dev.pulse_width_step_us
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            # rounded down to the device's grid, every pulse at the minimum would fall below it
+            # and the channel go off: it could never hold its shortest pulse
+            raise ConfigError(
+                f"channel {lim.channel}: the shortest pulse must be a whole number of the "
+                f"device's {dev.pulse_width_step_us:g} µs steps, not {lim.min_pulse_width_us:g} µs"
             )
         if lim.max_charge_per_phase_uc is not None and not lim.max_charge_per_phase_uc > 0:
             raise ConfigError(f"channel {lim.channel}: the charge cap must be positive")
