@@ -75,26 +75,39 @@ def test_a_signed_out_page_stops_stimulation_with_its_stop_key(
         assert client.post(f"{API}/live/sessions/{sid}/estop", headers=wrong).status_code == 200
     finally:
         assert client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers).is_success
-    # the key ends with its session: the page is told the session is gone (and forgets it)
+    # the key ends with its session: the page is told the session is gone (and forgets it);
+    # a key never issued learns nothing of which sessions run (401, as for no key)
     r = client.post(f"{API}/live/sessions/{sid}/estop", headers={HEADER: key})
     assert r.status_code == 404
     assert r.json()["detail"] == f"there is no running live session {sid}"
+    assert (
+        client.post(f"{API}/live/sessions/{sid}/estop", headers={HEADER: "y" * 43}).status_code
+        == 401
+    )
+    r = client.post(f"{API}/live/sessions/{sid + 1}/estop", headers={HEADER: key})
+    assert r.status_code == 401  # another session's key
 
 
-def test_a_stop_key_is_one_sessions_and_the_oldest_go_first(
-    client: TestClient, clinician: Actor
+def test_nobody_can_push_out_another_users_stop_key(
+    client: TestClient, clinician: Actor, viewer: Actor
 ) -> None:
+    # each user keeps up to 16 keys of a session, their own oldest dropped first: a viewer (or a
+    # tab that cannot store its key and asks at every poll) cannot void a clinician's key
     sid = _stimulating(client, clinician)
     manager = client.app.state.live  # type: ignore[attr-defined]
     try:
-        keys = [manager.issue_stop_key(sid, username="u") for _ in range(65)]
-        assert len(set(keys)) == 65
-        assert manager.stop_key_holder(sid, keys[0]) is None  # 64 kept, the oldest dropped
-        assert all(manager.stop_key_holder(sid, k) == "u" for k in keys[1:])
-        assert manager.stop_key_holder(sid + 1, keys[-1]) is None  # another session's: no
-        # only a hash is kept
-        assert not any(k in manager._running[sid].stop_keys for k in keys)
-        r = client.post(f"{API}/live/sessions/{sid + 1}/estop", headers={HEADER: keys[-1]})
-        assert r.status_code == 404  # no such session: said as for a signed-in user
+        url = f"{API}/live/sessions/{sid}/stop-key"
+        key = client.post(url, headers=clinician.headers).json()["stop_key"]
+        theirs = [client.post(url, headers=viewer.headers).json()["stop_key"] for _ in range(70)]
+        r = client.post(f"{API}/live/sessions/{sid}/estop", headers={HEADER: key})
+        assert r.status_code == 200, r.text
+        assert manager.stop_key_holder(sid, key) == clinician.user.username
+        assert [manager.stop_key_holder(sid, k) for k in theirs[-16:]] == [
+            viewer.user.username
+        ] * 16
+        assert all(manager.stop_key_holder(sid, k) is None for k in theirs[:-16])
+        assert len(manager._running[sid].stop_keys) == 17
+        assert manager.stop_key_holder(sid + 1, key) is None  # another session's: no
+        assert not any(k in manager._running[sid].stop_keys for k in [key, *theirs])  # hashes
     finally:
         client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)

@@ -249,9 +249,20 @@ def test_a_ports_failures_are_said_in_words_for_the_bedside() -> None:
             "multiple access on port?)"
         ): f"the connection to {port} was cut (the device was unplugged or switched off, or "
         "another program took its port)",
-        OSError(errno.EIO, "Input/output error"): f"the connection to {port} was cut (the "
-        "device was unplugged or switched off, or another program took its port)",
+        # as pyserial raises a failed read or write: the number only in the text
+        serial.SerialException("read failed: [Errno 5] Input/output error"): f"the connection "
+        f"to {port} was cut (the device was unplugged or switched off, or another program took "
+        "its port)",
+        serial.SerialException("write failed: [Errno 6] No such device or address"): f"the "
+        f"connection to {port} was cut (the device was unplugged or switched off, or another "
+        "program took its port)",
     }
     for err, words in said.items():
         assert port_trouble(err, port) == words, err
+    # the same numbers at open: no device behind the port, not a connection cut
+    for code in (errno.EIO, errno.ENXIO, errno.ENODEV):
+        err = serial.SerialException(code, f"could not open port {port}: [Errno {code}] ...")
+        assert port_trouble(err, port, opening=True) == (
+            f"no device answers at {port} (plug it in and switch it on, or check the port's name)"
+        )
     assert port_trouble(serial.SerialException("something new"), port) is None  # said as is

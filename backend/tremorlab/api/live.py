@@ -71,9 +71,13 @@ class _Running:
     stop_keys: dict[str, str] = field(default_factory=dict)
 
 
-# Stop keys kept per session, the oldest forgotten first: a page asks for one per session it
-# shows, again after a reload; a bound keeps a client that asks in a loop from growing the map.
-_STOP_KEYS_PER_SESSION = 64
+# Stop keys kept per session and user, that user's oldest forgotten first: a page asks for one
+# per session it shows, again after a reload. Per user, so that nobody's asking (a viewer's
+# script, a tab that cannot store its key) can push out another user's key.
+_STOP_KEYS_PER_USER = 16
+# The keys of ended sessions, remembered (hash -> session id, the oldest forgotten first) so that
+# a page that holds one is told its session has ended (404), while a key never issued is 401.
+_ENDED_STOP_KEYS = 4096
 
 
 class LiveManager:
@@ -84,6 +88,7 @@ class LiveManager:
         self.settings = settings
         self.loop = loop
         self._running: dict[int, _Running] = {}
+        self._ended_stop_keys: dict[str, int] = {}  # see _ENDED_STOP_KEYS
         self._lock = threading.Lock()
         # why stimulation ended for good in every session (stop_all_stimulation): no session
         # starts after it, and one whose start was in flight is halted as it registers
@@ -438,8 +443,9 @@ class LiveManager:
         with self._lock:
             keys = running.stop_keys
             keys[secret_hash(key)] = username
-            while len(keys) > _STOP_KEYS_PER_SESSION:
-                keys.pop(next(iter(keys)))
+            mine = [h for h, holder in keys.items() if holder == username]
+            for old in mine[: max(len(mine) - _STOP_KEYS_PER_USER, 0)]:
+                del keys[old]
         return key
 
     def stop_key_holder(self, session_id: int, key: str) -> str | None:
@@ -448,6 +454,10 @@ class LiveManager:
         if running is None:
             return None
         return running.stop_keys.get(secret_hash(key))
+
+    def stop_key_ended(self, session_id: int, key: str) -> bool:
+        """True when ``key`` was a stop key of ``session_id``, which has ended since."""
+        return self._ended_stop_keys.get(secret_hash(key)) == session_id
 
     def reset_estop(self, session_id: int) -> dict[str, Any]:
         self.get(session_id).reset_estop()
@@ -479,6 +489,10 @@ class LiveManager:
         outcome = running.session.stop()
         with self._lock:
             self._running.pop(session_id, None)
+            ended = self._ended_stop_keys
+            ended.update(dict.fromkeys(running.stop_keys, session_id))
+            for old in list(ended)[: max(len(ended) - _ENDED_STOP_KEYS, 0)]:
+                del ended[old]
         running.hub.close()
         with self.store.session() as db:
             actor = db.get(User, actor_id) if actor_id is not None else None

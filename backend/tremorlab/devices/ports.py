@@ -2,6 +2,7 @@
 
 import errno
 import os
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,6 +115,9 @@ _CUT = (
     "the connection to {port} was cut (the device was unplugged or switched off, or another "
     "program took its port)"
 )
+# at open, a port whose device is not there (a serial port of a board with no UART behind it,
+# an unplugged adapter's stale node); once open, the same numbers are the connection cut
+_ABSENT = "no device answers at {port} (plug it in and switch it on, or check the port's name)"
 _BY_ERRNO = {
     errno.ENOENT: "there is no port {port} (plug the device in, or check the port's name)",
     errno.ENODEV: _CUT,
@@ -129,15 +133,20 @@ _BY_ERRNO = {
 }
 
 
-def port_trouble(err: BaseException, port: str) -> str | None:
+def port_trouble(err: BaseException, port: str, *, opening: bool = False) -> str | None:
     """A clinician's words for the failure ``err`` of the serial port ``port`` (a
-    ``SerialException`` or an ``OSError`` from opening, reading or writing it), as a clause
-    without a final full stop; None when it is none of the known ones (the caller then says
-    the error's own text)."""
+    ``SerialException`` or an ``OSError`` from opening it, with ``opening``, or from reading or
+    writing it), as a clause without a final full stop; None when it is none of the known ones
+    (the caller then says the error's own text)."""
     text = str(err)
     code = getattr(err, "errno", None)
+    if code is None:  # pyserial's "read failed: [Errno 5] ..." carries the number in its text
+        found = re.search(r"\[Errno (\d+)\]", text)
+        code = int(found.group(1)) if found else None
     if code is None and "Inappropriate ioctl" in text:  # pyserial's "Could not configure port"
         code = errno.ENOTTY
+    if opening and code in (errno.ENODEV, errno.ENXIO, errno.EIO):
+        return _ABSENT.format(port=port)
     if code in _BY_ERRNO:
         return _BY_ERRNO[code].format(port=port)
     if "returned no data" in text or "socket disconnected" in text:

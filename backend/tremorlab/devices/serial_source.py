@@ -297,16 +297,18 @@ class SerialSource:
     def _run(self) -> None:
         self.scheduling = try_realtime(self.realtime_priority)
         backoff = self.backoff_initial_s
+        last_open_error = ""  # logged when it changes (permission denied after a replug, say)
         self._set_state("connecting", f"opening {self.url or self.serial_number}")
         while not self._stop.is_set():
             try:
                 ser = self._open()
             except (serial.SerialException, OSError, ValueError) as err:
                 self.stats.open_failures += 1
-                if self._state != "lost":  # once per outage: the retries fail alike
+                if str(err) != last_open_error:  # once per kind of failure: retries fail alike
+                    last_open_error = str(err)
                     log.warning("cannot open %s: %s", self.port_path or self.url, err)
                 where = self.port_path or self.url or ""
-                said = port_trouble(err, where)
+                said = port_trouble(err, where, opening=True)
                 self._set_state("lost", f"cannot open {where}: {err}" if said is None else said)
                 if not self.reconnect:
                     break

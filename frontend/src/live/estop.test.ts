@@ -9,6 +9,7 @@ import {
   keepStopKeysOf,
   keyedSessions,
   knownSessions,
+  loadStopKeys,
   onEstop,
   rememberSessions,
   sendEstop,
@@ -85,7 +86,7 @@ describe("e-stop", () => {
   });
 
   it("keeps a stop key per session for the tab, and forgets it when the session has ended", async () => {
-    sessionStorage.clear();
+    keepStopKeysOf([]);
     let asked = 0;
     const obtain = async (id: number) => {
       asked += 1;
@@ -124,13 +125,64 @@ describe("e-stop", () => {
     expect(keyedSessions()).toEqual([8]);
     forgetStopKey(8);
     expect(keyedSessions()).toEqual([]);
-    // a damaged store is no key, not an exception
+    // the tab's storage keeps them for a reload; a damaged or odd store is no key, not an error
+    await takeStopKey(9, obtain);
+    expect(loadStopKeys()).toEqual({ "9": "key-9" });
     sessionStorage.setItem("tremorlab.stopKeys", "{not json");
-    expect(keyedSessions()).toEqual([]);
+    expect(loadStopKeys()).toEqual({});
+    sessionStorage.setItem("tremorlab.stopKeys", JSON.stringify({ "3": "k", x: "k", "4": 5 }));
+    expect(loadStopKeys()).toEqual({ "3": "k" });
+    expect(
+      loadStopKeys(() => {
+        throw new DOMException("site data blocked", "SecurityError");
+      }),
+    ).toEqual({});
+    keepStopKeysOf([]);
+  });
+
+  it("a storage that refuses the key: the page keeps it, asks once, and the e-stop is sent", async () => {
+    keepStopKeysOf([]);
+    const refuse = vi.spyOn(Storage.prototype, "setItem").mockImplementation(() => {
+      throw new DOMException("full", "QuotaExceededError");
+    });
+    let asked = 0;
+    try {
+      for (let i = 0; i < 5; i++)
+        await takeStopKey(21, async () => {
+          asked += 1;
+          return { stop_key: "k21" };
+        });
+    } finally {
+      refuse.mockRestore();
+    }
+    expect(asked).toBe(1);
+    expect(stopKey(21)).toBe("k21");
+    // reading the storage throws (site data blocked): nothing on the e-stop's path reads it
+    const seen: string[] = [];
+    const fetchSpy = vi.spyOn(globalThis, "fetch").mockImplementation(async (url) => {
+      seen.push(String(url));
+      return new Response("{}", { status: 200 });
+    });
+    const original = Object.getOwnPropertyDescriptor(globalThis, "sessionStorage");
+    Object.defineProperty(globalThis, "sessionStorage", {
+      configurable: true,
+      get() {
+        throw new DOMException("insecure", "SecurityError");
+      },
+    });
+    try {
+      await sendEstop(21);
+      forgetStopKey(21); // and a write is refused quietly
+    } finally {
+      if (original) Object.defineProperty(globalThis, "sessionStorage", original);
+      fetchSpy.mockRestore();
+    }
+    expect(seen).toContain("/api/v1/live/sessions/21/estop");
+    expect(stopKey(21)).toBeUndefined();
   });
 
   it("sends the session's stop key with its e-stop to the main port", async () => {
-    sessionStorage.clear();
+    keepStopKeysOf([]);
     await takeStopKey(11, async () => ({ stop_key: "k11" }));
     const seen: { url: string; headers: Record<string, string> }[] = [];
     const fetchSpy = vi.spyOn(globalThis, "fetch").mockImplementation(async (url, init) => {

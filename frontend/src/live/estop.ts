@@ -35,49 +35,60 @@ export async function findStopListener(
 // session; the server forgets it when the session ends, and a 404 makes the page forget it.
 const KEYS = "tremorlab.stopKeys";
 const asking = new Set<number>();
+// The page's own copy is what counts; sessionStorage keeps it across a reload of the tab. Every
+// storage access is guarded: a browser that refuses site data (reading sessionStorage throws)
+// or a full storage must never keep an e-stop from being sent, nor make the page ask for a key
+// at every poll.
+let keys: Record<string, string> | null = null;
 
-function readKeys(storage: Storage | undefined = globalThis.sessionStorage): Record<string, string> {
+/** The stop keys a storage holds (``{}`` when it cannot be read or holds something else). */
+export function loadStopKeys(storage: () => Storage | undefined = () => globalThis.sessionStorage): Record<string, string> {
   try {
-    const keys = JSON.parse(storage?.getItem(KEYS) ?? "{}") as unknown;
-    return keys && typeof keys === "object" ? (keys as Record<string, string>) : {};
+    const parsed = JSON.parse(storage()?.getItem(KEYS) ?? "{}") as unknown;
+    if (!parsed || typeof parsed !== "object" || Array.isArray(parsed)) return {};
+    return Object.fromEntries(Object.entries(parsed).filter(([id, key]) => /^\d+$/.test(id) && typeof key === "string"));
   } catch {
     return {};
   }
 }
 
-function writeKeys(keys: Record<string, string>, storage: Storage | undefined = globalThis.sessionStorage): void {
+function held(): Record<string, string> {
+  keys ??= loadStopKeys();
+  return keys;
+}
+
+function save(next: Record<string, string>): void {
+  keys = next;
   try {
-    storage?.setItem(KEYS, JSON.stringify(keys));
+    globalThis.sessionStorage?.setItem(KEYS, JSON.stringify(next));
   } catch {
-    // storage full or refused: the key stays unknown, and the e-stop needs the sign-in
+    // storage full or refused: the page keeps its copy (until a reload)
   }
 }
 
 export function stopKey(id: number): string | undefined {
-  return readKeys()[String(id)];
+  return held()[String(id)];
 }
 
 /** The sessions this tab holds a stop key of. */
 export function keyedSessions(): number[] {
-  return Object.keys(readKeys())
-    .map(Number)
-    .filter((id) => Number.isInteger(id) && id > 0);
+  return Object.keys(held()).map(Number);
 }
 
 export function forgetStopKey(id: number): void {
-  const keys = readKeys();
-  if (String(id) in keys) {
-    delete keys[String(id)];
-    writeKeys(keys);
+  if (String(id) in held()) {
+    const rest = { ...held() };
+    delete rest[String(id)];
+    save(rest);
   }
 }
 
 /** Forget the keys of every session but `running` (after a poll that listed all running). */
 export function keepStopKeysOf(running: number[]): void {
   const keep = new Set(running.map(String));
-  const keys = readKeys();
-  const left = Object.fromEntries(Object.entries(keys).filter(([id]) => keep.has(id)));
-  if (Object.keys(left).length !== Object.keys(keys).length) writeKeys(left);
+  const all = held();
+  const left = Object.fromEntries(Object.entries(all).filter(([id]) => keep.has(id)));
+  if (Object.keys(left).length !== Object.keys(all).length) save(left);
 }
 
 /** Take a stop key of session `id` unless the tab has one (or is asking for one). Never
@@ -87,7 +98,7 @@ export async function takeStopKey(id: number, obtain: (id: number) => Promise<{ 
   asking.add(id);
   try {
     const { stop_key } = await obtain(id);
-    writeKeys({ ...readKeys(), [String(id)]: stop_key });
+    save({ ...held(), [String(id)]: stop_key });
   } catch {
     // the session ended meanwhile, or the server is busy: asked again at the next poll
   } finally {

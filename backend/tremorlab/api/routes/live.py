@@ -51,7 +51,7 @@ from tremorlab.fes.stimulation import MuscleChannel
 from tremorlab.live.hub import Subscription
 from tremorlab.live.sources import SourceSpec
 from tremorlab.store.enums import Side, Task
-from tremorlab.store.errors import AuthenticationError
+from tremorlab.store.errors import AuthenticationError, NotFoundError
 
 __all__ = ["STOP_KEY_HEADER", "router"]
 
@@ -350,7 +350,8 @@ async def _stop_allowed(
     except AuthenticationError:
         if not stop_key:
             raise
-        _manager(request).get(session_id)  # 404 for a session that has ended
+        if _manager(request).stop_key_ended(session_id, stop_key):  # the page forgets it
+            raise NotFoundError(f"there is no running live session {session_id}") from None
         raise AuthenticationError(
             f"this stop key is not one of live session {session_id}: sign in to stop it"
         ) from None
