@@ -8,6 +8,7 @@ from tremorlab.errors import RecordingError, TremorLabError
 
 __all__ = [
     "AuthenticationError",
+    "BackupError",
     "ConflictError",
     "InvalidInputError",
     "NotFoundError",
@@ -49,6 +50,11 @@ class TooManyAttemptsError(TremorLabError, PermissionError):
     def __init__(self, message: str, *, retry_after_s: int) -> None:
         super().__init__(message)
         self.retry_after_s = retry_after_s
+
+
+class BackupError(TremorLabError, ValueError):
+    """A backup that cannot be taken, read, verified or restored as asked (an output directory
+    that is not empty, a damaged backup, a missing ``pg_dump``)."""
 
 
 class PayloadTooLargeError(RecordingError):

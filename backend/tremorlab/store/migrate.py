@@ -22,7 +22,14 @@ from sqlalchemy import Connection, Engine
 
 from tremorlab.errors import ConfigError
 
-__all__ = ["SCRIPT_LOCATION", "current_revision", "head_revision", "pending_changes", "upgrade"]
+__all__ = [
+    "SCRIPT_LOCATION",
+    "current_revision",
+    "head_revision",
+    "known_revision",
+    "pending_changes",
+    "upgrade",
+]
 
 SCRIPT_LOCATION = "tremorlab.store:migrations"
 
@@ -79,6 +86,17 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
 def head_revision() -> str | None:
     """The newest migration shipped with this version of TremorLab."""
     return ScriptDirectory.from_config(_config()).get_current_head()
+
+
+def known_revision(revision: str) -> bool:
+    """Whether ``revision`` is one of the migrations shipped with this version (a database at
+    a revision it does not know was made by a newer TremorLab, which it cannot migrate)."""
+    from alembic.util import CommandError
+
+    try:
+        return ScriptDirectory.from_config(_config()).get_revision(revision) is not None
+    except CommandError:
+        return False
 
 
 def current_revision(engine: Engine) -> str | None:

@@ -1,0 +1,277 @@
+"""Restoring a backup into an empty installation, all or nothing.
+
+Nothing already stored is lost: the installation must hold nothing (no table in its database,
+no file in its recordings and reports directories), and the backup must verify, before
+anything is written. The files are copied (and hashed again on the way), then the database is
+put in place last: SQLite's snapshot moved in whole, a dump restored by ``pg_restore`` in one
+transaction. A failure removes what was copied. The schema is not migrated here: the server
+migrates it when it starts (``open_store``), as after any upgrade.
+"""
+
+import contextlib
+import os
+import sqlite3
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import quote
+
+from sqlalchemy import text
+
+from tremorlab.store.backup.files import Progress, stream_file
+from tremorlab.store.backup.manifest import Manifest, read_manifest, safe_relative
+from tremorlab.store.backup.postgres import restore_dump
+from tremorlab.store.backup.verify import verify_backup
+from tremorlab.store.db import Store
+from tremorlab.store.errors import BackupError, ConflictError
+from tremorlab.store.migrate import known_revision
+
+__all__ = ["DamagedBackupError", "Restored", "restore_backup"]
+
+
+class DamagedBackupError(BackupError):
+    """A backup that does not verify; ``problems`` says each thing found, one sentence each."""
+
+    def __init__(self, message: str, problems: list[str]) -> None:
+        super().__init__(message)
+        self.problems = problems
+
+
+@dataclass(frozen=True)
+class Restored:
+    """What :func:`restore_backup` put in place."""
+
+    manifest: Manifest
+    n_files: int
+    n_bytes: int
+
+
+def restore_backup(
+    store: Store,
+    directory: Path,
+    *,
+    accept_listed_problems: bool = False,
+    progress: Progress | None = None,
+) -> Restored:
+    """Restore the backup in ``directory`` into the (empty) installation of ``store``.
+
+    Take the installation for this process first (``open_store(hold=True)`` and the data
+    directory's lock): no server may start on it meanwhile.
+
+    Parameters
+    ----------
+    accept_listed_problems : bool
+        Restore a backup whose manifest lists problems found when it was taken (a recording's
+        file that was already missing): the installation then lacks those files, as it did.
+
+    Raises
+    ------
+    ConflictError
+        The installation is not empty (the sentence says what it holds).
+    DamagedBackupError
+        The backup does not verify; nothing was changed.
+    BackupError
+        Not a backup, one of another kind of database, of a newer TremorLab, or one whose
+        manifest lists problems (without ``accept_listed_problems``).
+    """
+    manifest = read_manifest(directory)
+    kind = manifest.database.kind
+    if (kind == "sqlite") != (store.dialect == "sqlite"):
+        setting = "names PostgreSQL" if kind == "sqlite" else "names SQLite (or is unset)"
+        raise BackupError(
+            f"the backup in {directory} is of a {'SQLite' if kind == 'sqlite' else 'PostgreSQL'} "
+            f"database but TREMORLAB_DATABASE_URL {setting}: restore it into an installation "
+            "of the same kind"
+        )
+    revision = manifest.database.alembic_revision
+    if revision is None or not known_revision(revision):
+        raise BackupError(
+            f"the backup in {directory} is at Alembic revision {revision}, which this "
+            "TremorLab does not know: it was taken by a newer version "
+            f"({manifest.tremorlab_version}); restore it with that version or a later one"
+        )
+    _check_empty(store, manifest)
+    found = verify_backup(directory, progress=progress)
+    if found.damage:
+        raise DamagedBackupError(
+            f"the backup in {directory} is damaged ({len(found.damage)} problem(s), above): "
+            "nothing was restored",
+            found.damage,
+        )
+    if found.listed and not accept_listed_problems:
+        raise DamagedBackupError(
+            f"the backup in {directory} lists {len(found.listed)} problem(s) found when it was "
+            "taken (above): give --accept-listed-problems to restore it without those files, "
+            "or restore another backup",
+            found.listed,
+        )
+    placed: list[Path] = []
+    try:
+        n_bytes = _copy_files(store, directory, manifest, placed, progress)
+        if kind == "sqlite":
+            n_bytes += _place_sqlite(store, directory, manifest, placed)
+        else:
+            restore_dump(
+                store.engine.url,
+                directory / manifest.database.file,
+                schema=manifest.database.schema or "public",
+            )
+            n_bytes += manifest.database.size_bytes
+    except BaseException:
+        for path in reversed(placed):
+            with contextlib.suppress(OSError):
+                path.unlink(missing_ok=True)
+        raise
+    return Restored(manifest, len(manifest.files), n_bytes)
+
+
+def _sqlite_path(store: Store) -> Path:
+    database = store.engine.url.database
+    if not database or database == ":memory:":
+        raise BackupError("the database is in memory: there is no file to restore into")
+    return Path(database)
+
+
+def _open_held(path: Path) -> sqlite3.Connection:
+    """A read-only connection to the SQLite file ``path`` of an installation held by this
+    process (no server writes to it). Without a WAL file beside it, ``immutable``: nothing is
+    written beside it either (a read-only connection in WAL mode would leave -wal and -shm)."""
+    uri = f"file:{quote(str(path.resolve()))}?mode=ro"
+    if not Path(f"{path}-wal").exists():
+        uri += "&immutable=1"
+    return sqlite3.connect(uri, uri=True)
+
+
+def _sqlite_tables(path: Path) -> int | None:
+    """The tables of the SQLite file ``path`` (0: missing or empty; None: not SQLite)."""
+    if not path.exists() or (path.is_file() and path.stat().st_size == 0):
+        return 0
+    try:
+        conn = _open_held(path)
+        try:
+            return int(
+                conn.execute(
+                    "SELECT count(*) FROM sqlite_master WHERE type = 'table' "
+                    "AND name NOT LIKE 'sqlite_%'"
+                ).fetchone()[0]
+            )
+        finally:
+            conn.close()
+    except sqlite3.Error:
+        return None
+
+
+def _files_in(directory: Path) -> int:
+    if not directory.is_dir():
+        return 0
+    return sum(1 for p in directory.rglob("*") if p.is_file() or p.is_symlink())
+
+
+def _check_empty(store: Store, manifest: Manifest) -> None:
+    """Refuse an installation that holds anything (one sentence naming what)."""
+    there: list[str] = []
+    where = store.engine.url.render_as_string(hide_password=True)
+    if store.dialect == "sqlite":
+        path = _sqlite_path(store)
+        tables = _sqlite_tables(path)
+        if tables is None:
+            there.append(f"{path} is a file that is not a SQLite database")
+        elif tables:
+            there.append(f"the database {path} has {tables} table(s){_rows(store)}")
+    else:
+        with store.engine.connect() as conn:
+            schema = conn.execute(text("SELECT current_schema()")).scalar()
+            tables = int(
+                conn.execute(
+                    text(
+                        "SELECT count(*) FROM information_schema.tables "
+                        "WHERE table_schema = current_schema()"
+                    )
+                ).scalar_one()
+            )
+        wanted = manifest.database.schema or "public"
+        if schema != wanted:
+            raise BackupError(
+                f"the backup holds the schema {wanted} but the database {where} uses "
+                f"{schema}: restore it where the search_path gives {wanted} (a URL with "
+                f"?options=-csearch_path%3D{wanted}, or the public schema of a new database)"
+            )
+        if tables:
+            there.append(f"the database {where} has {tables} table(s) in schema {schema}")
+    for directory in (store.recordings_dir, store.reports_dir):
+        n = _files_in(directory)
+        if n:
+            there.append(f"{directory} holds {n} file(s)")
+    if there:
+        raise ConflictError(
+            f"the installation is not empty: {'; '.join(there)}; a backup is restored only "
+            "into an empty installation (a new TREMORLAB_DATA_DIR and database), so that "
+            "nothing already stored is lost"
+        )
+
+
+def _rows(store: Store) -> str:
+    """`` (3 patients, 12 recordings)``: what a SQLite file holds, where it says."""
+    try:
+        conn = _open_held(_sqlite_path(store))
+        try:
+            counts = []
+            for table in ("patients", "recordings"):
+                n = conn.execute(f'SELECT count(*) FROM "{table}"').fetchone()[0]
+                counts.append(f"{n} {table}")
+            return f" ({', '.join(counts)})"
+        finally:
+            conn.close()
+    except sqlite3.Error:
+        return ""
+
+
+def _copy_files(
+    store: Store,
+    directory: Path,
+    manifest: Manifest,
+    placed: list[Path],
+    progress: Progress | None,
+) -> int:
+    bases = {"recordings": store.recordings_dir, "reports": store.reports_dir}
+    if progress is not None:
+        progress.start("restoring files", sum(f.size_bytes for f in manifest.files))
+    n_bytes = 0
+    for entry in manifest.files:
+        area, _, rest = entry.path.partition("/")
+        relative = safe_relative(rest)
+        if relative is None:  # read_manifest refuses these already
+            raise BackupError(f"{entry.path}: not a path inside the {area} directory")
+        dst = bases[area] / relative
+        size, sha256 = stream_file(
+            directory / entry.path, dst, advance=progress.advance if progress else None
+        )
+        placed.append(dst)
+        if sha256 != entry.sha256:
+            raise BackupError(
+                f"{entry.path} changed while it was being restored (SHA-256 {sha256[:12]}…, "
+                f"the manifest says {entry.sha256[:12]}…): nothing was restored"
+            )
+        n_bytes += size
+    if progress is not None:
+        progress.finish()
+    return n_bytes
+
+
+def _place_sqlite(store: Store, directory: Path, manifest: Manifest, placed: list[Path]) -> int:
+    """Move the snapshot in as the installation's database file (found empty before)."""
+    target = _sqlite_path(store)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    part = target.with_name(f"{target.name}.restore.part")
+    part.unlink(missing_ok=True)
+    placed.append(part)
+    size, sha256 = stream_file(directory / manifest.database.file, part)
+    if sha256 != manifest.database.sha256:
+        raise BackupError(
+            f"{manifest.database.file} changed while it was being restored: nothing was restored"
+        )
+    # an empty database's journal files hold nothing; left, SQLite would read them as its own
+    for suffix in ("-wal", "-shm", "-journal"):
+        Path(f"{target}{suffix}").unlink(missing_ok=True)
+    os.replace(part, target)
+    placed.append(target)
+    return size

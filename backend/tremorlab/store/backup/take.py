@@ -1,0 +1,294 @@
+"""Taking a backup beside a running server: the database snapshot first, then its files.
+
+The snapshot fixes what the backup holds. SQLite: the online backup API
+(``sqlite3.Connection.backup``) copies every page in one step, inside one read transaction, so
+a writer committing meanwhile (WAL mode lets it) is either wholly in the copy or not at all.
+PostgreSQL: a REPEATABLE READ transaction exports its snapshot, ``pg_dump --snapshot`` dumps
+exactly that, and the same transaction reads the rows that name files. The files those rows
+name (recordings and rendered reports never change once a row names them) are then copied and
+hashed in one read; a recording whose file is missing or whose SHA-256 differs from its row's is
+a :class:`~tremorlab.store.backup.manifest.Problem`: listed, not fatal. Files no row of the
+snapshot names are left out and counted: a live session's recording still being written
+(``recordings/live/``, a row only when it ends), interrupted uploads.
+"""
+
+import contextlib
+import os
+import shutil
+import sqlite3
+from pathlib import Path
+from urllib.parse import quote
+
+import sqlalchemy.exc
+from sqlalchemy import text
+
+from tremorlab import __version__
+from tremorlab.clock import utcnow
+from tremorlab.store.backup.catalogue import (
+    Catalogue,
+    catalogue_from_query,
+    sqlite_catalogue,
+)
+from tremorlab.store.backup.files import Progress, stream_file
+from tremorlab.store.backup.manifest import (
+    DatabaseEntry,
+    FileEntry,
+    Manifest,
+    Problem,
+    safe_relative,
+    write_manifest,
+)
+from tremorlab.store.backup.postgres import dump_database
+from tremorlab.store.db import SQLITE_BUSY_TIMEOUT_MS, Store, _no_schema_sentence
+from tremorlab.store.errors import BackupError
+
+__all__ = ["PGDUMP_FILE", "SQLITE_FILE", "take_backup"]
+
+SQLITE_FILE = "tremorlab.db"
+PGDUMP_FILE = "database.pgdump"
+LIVE_DIR = "live"  # tremorlab.api.live writes <recordings>/live/<session id>.tlrec
+
+
+def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None) -> Manifest:
+    """Back up the installation of ``store`` into ``out_dir`` (new or empty) and write its
+    manifest; returns it (``manifest.problems``: the files that could not be backed up).
+
+    Raises
+    ------
+    BackupError
+        ``out_dir`` is not empty, the database cannot be reached or holds no TremorLab
+        schema, pg_dump is missing or fails (one sentence). Nothing is left in ``out_dir``
+        then (nor when interrupted).
+    """
+    created = _claim(out_dir)
+    try:
+        schema: str | None = None
+        if store.dialect == "sqlite":
+            db_file = SQLITE_FILE
+            catalogue = _snapshot_sqlite(store, out_dir / db_file)
+        else:
+            db_file = PGDUMP_FILE
+            schema, catalogue = _snapshot_postgres(store, out_dir / db_file)
+        if catalogue.revision is None:
+            raise BackupError(
+                f"the database {_where(store)} holds no TremorLab schema (no Alembic revision): "
+                "nothing to back up (do TREMORLAB_DATA_DIR and TREMORLAB_DATABASE_URL name the "
+                "installation?)"
+            )
+        size, sha256 = _hashed(out_dir / db_file, "database snapshot", progress)
+        files, problems = _copy_files(store, out_dir, catalogue, progress)
+        manifest = Manifest(
+            tremorlab_version=__version__,
+            created_at=utcnow().isoformat(timespec="seconds").replace("+00:00", "Z"),
+            database=DatabaseEntry(
+                kind="sqlite" if store.dialect == "sqlite" else "postgresql",
+                file=db_file,
+                size_bytes=size,
+                sha256=sha256,
+                alembic_revision=catalogue.revision,
+                schema=schema,
+            ),
+            row_counts=catalogue.row_counts,
+            files=files,
+            problems=problems,
+            skipped=_skipped(store, catalogue),
+        )
+        write_manifest(out_dir, manifest)
+    except BaseException:
+        _discard(out_dir, created)
+        raise
+    return manifest
+
+
+def _where(store: Store) -> str:
+    return store.engine.url.render_as_string(hide_password=True)
+
+
+def _claim(out_dir: Path) -> bool:
+    """Check that ``out_dir`` is new or empty; create it; True if it was created."""
+    if out_dir.exists() or out_dir.is_symlink():
+        if not out_dir.is_dir():
+            raise BackupError(f"{out_dir} is not a directory: give a new or empty one")
+        entries = sorted(p.name for p in out_dir.iterdir())
+        if entries:
+            raise BackupError(
+                f"{out_dir} is not empty (it holds {len(entries)} entries: "
+                f"{', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''}): a backup "
+                "goes into a new or empty directory, never over another"
+            )
+        return False
+    try:
+        out_dir.mkdir(parents=True)
+    except OSError as err:
+        raise BackupError(f"cannot create {out_dir}: {err.strerror or err}") from None
+    return True
+
+
+def _discard(out_dir: Path, created: bool) -> None:
+    """Remove what a failed backup wrote (``out_dir`` was empty before it)."""
+    with contextlib.suppress(OSError):
+        for entry in out_dir.iterdir():
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+        if created:
+            out_dir.rmdir()
+
+
+def _snapshot_sqlite(store: Store, dest: Path) -> Catalogue:
+    database = store.engine.url.database
+    if not database or database == ":memory:":
+        raise BackupError("the database is in memory: there is no file to back up")
+    source = Path(database)
+    if not source.is_file():
+        raise BackupError(
+            f"there is no database at {source}: nothing to back up (do TREMORLAB_DATA_DIR and "
+            "TREMORLAB_DATABASE_URL name the installation?)"
+        )
+    try:
+        # read-only: the backup never writes to the installation's database
+        src = sqlite3.connect(
+            f"file:{quote(str(source.resolve()))}?mode=ro",
+            uri=True,
+            timeout=SQLITE_BUSY_TIMEOUT_MS / 1000,
+        )
+        try:
+            dst = sqlite3.connect(dest)
+            try:
+                src.backup(dst)  # pages=-1: every page in one step, one read transaction
+                # a single self-contained file, which nothing opens for writing again
+                dst.execute("PRAGMA journal_mode=DELETE")
+                catalogue = sqlite_catalogue(dst)
+            finally:
+                dst.close()
+        finally:
+            src.close()
+    except sqlite3.Error as err:
+        raise BackupError(f"cannot back up the database {source}: {err}") from None
+    with dest.open("rb+") as f:
+        os.fsync(f.fileno())
+    return catalogue
+
+
+_TABLES_OF_SCHEMA = (
+    "SELECT table_name FROM information_schema.tables "
+    "WHERE table_schema = current_schema() AND table_type = 'BASE TABLE'"
+)
+
+
+def _snapshot_postgres(store: Store, dest: Path) -> tuple[str, Catalogue]:
+    try:
+        with store.engine.connect() as conn:
+            conn = conn.execution_options(isolation_level="REPEATABLE READ")
+            with conn.begin():
+                # the transaction's snapshot, taken by its first statement and shared with
+                # pg_dump: the rows read here are the rows it dumps
+                snapshot = str(conn.execute(text("SELECT pg_export_snapshot()")).scalar_one())
+                schema = conn.execute(text("SELECT current_schema()")).scalar()
+                if schema is None:
+                    raise BackupError(_no_schema_sentence(store.engine))
+                present = [str(r[0]) for r in conn.execute(text(_TABLES_OF_SCHEMA))]
+                catalogue = catalogue_from_query(present, lambda sql: conn.execute(text(sql)).all())
+                dump_database(store.engine.url, schema=str(schema), snapshot=snapshot, out=dest)
+    except sqlalchemy.exc.DBAPIError as err:  # unreachable, refused; a hot standby's refusal
+        first = str(err.orig or err).strip().splitlines()[0]
+        raise BackupError(f"cannot back up the database {_where(store)}: {first}") from None
+    return str(schema), catalogue
+
+
+def _hashed(path: Path, label: str, progress: Progress | None) -> tuple[int, str]:
+    if progress is not None:
+        progress.start(label, path.stat().st_size)
+    size, sha256 = stream_file(path, advance=progress.advance if progress else None)
+    if progress is not None:
+        progress.finish()
+    return size, sha256
+
+
+def _copy_files(
+    store: Store, out_dir: Path, catalogue: Catalogue, progress: Progress | None
+) -> tuple[list[FileEntry], list[Problem]]:
+    bases = {"recordings": store.recordings_dir, "reports": store.reports_dir}
+    total = 0
+    for ref in catalogue.files:
+        with contextlib.suppress(OSError):
+            total += (bases[ref.area] / ref.path).stat().st_size
+    if progress is not None:
+        progress.start("copying files", total)
+    files: list[FileEntry] = []
+    problems: list[Problem] = []
+    for ref in catalogue.files:
+        relative = safe_relative(ref.path)
+        shown = f"{ref.backup_path} ({ref.belongs_to})"
+        if relative is None:
+            problems.append(
+                Problem(
+                    ref.backup_path,
+                    ref.belongs_to,
+                    "outside",
+                    f"{shown}: the path is not inside the {ref.area} directory, so the file "
+                    "was not backed up",
+                )
+            )
+            continue
+        src = bases[ref.area] / relative
+        dst = out_dir / ref.area / relative
+        try:
+            size, sha256 = stream_file(src, dst, advance=progress.advance if progress else None)
+        except FileNotFoundError:
+            problems.append(
+                Problem(
+                    ref.backup_path,
+                    ref.belongs_to,
+                    "missing",
+                    f"{shown} is missing from {bases[ref.area]}",
+                )
+            )
+            continue
+        except OSError as err:
+            problems.append(
+                Problem(
+                    ref.backup_path,
+                    ref.belongs_to,
+                    "unreadable",
+                    f"{shown} cannot be read from {bases[ref.area]}: {err.strerror or err}",
+                )
+            )
+            continue
+        files.append(FileEntry(ref.backup_path, size, sha256, ref.belongs_to))
+        if ref.sha256 is not None and sha256 != ref.sha256:
+            problems.append(
+                Problem(
+                    ref.backup_path,
+                    ref.belongs_to,
+                    "sha256_differs",
+                    f"{shown} has SHA-256 {sha256[:12]}… but its row says "
+                    f"{ref.sha256[:12]}…: the file changed after it was stored (backed up as "
+                    "it is now)",
+                )
+            )
+    if progress is not None:
+        progress.finish()
+    return files, problems
+
+
+def _skipped(store: Store, catalogue: Catalogue) -> dict[str, int]:
+    """Files in the data directory that no row of the snapshot names, counted: ``live``
+    (recordings of live sessions still being written), ``unreferenced`` (the rest)."""
+    named = {ref.backup_path for ref in catalogue.files}
+    live = unreferenced = 0
+    for area, base in (("recordings", store.recordings_dir), ("reports", store.reports_dir)):
+        if not base.is_dir():
+            continue
+        for path in base.rglob("*"):
+            if not path.is_file():
+                continue
+            relative = path.relative_to(base)
+            if f"{area}/{relative.as_posix()}" in named:
+                continue
+            if area == "recordings" and relative.parts[0] == LIVE_DIR:
+                live += 1
+            else:
+                unreferenced += 1
+    return {"live": live, "unreferenced": unreferenced}
