@@ -2,9 +2,10 @@
 
 import sys
 import time
-from typing import TextIO
+from pathlib import Path
+from typing import IO, Any, TextIO
 
-__all__ = ["StageProgress"]
+__all__ = ["ByteProgress", "StageProgress", "take_data_dir"]
 
 
 class StageProgress:
@@ -23,3 +24,54 @@ class StageProgress:
             if stage == "done":
                 self.stream.write("\n")
             self.stream.flush()
+
+
+class ByteProgress:
+    """A tqdm bar of bytes on stderr per stage of long file work, as ``tremorlab track``
+    draws its samples (only on a terminal); a :class:`tremorlab.store.backup.Progress`."""
+
+    def __init__(self, *, stream: TextIO | None = None) -> None:
+        self.stream = stream or sys.stderr
+        self._bar: Any = None
+
+    def start(self, label: str, total_bytes: int) -> None:
+        from tqdm import tqdm
+
+        self.finish()
+        self._bar = tqdm(
+            total=total_bytes,
+            desc=label,
+            unit="B",
+            unit_scale=True,
+            file=self.stream,
+            disable=not self.stream.isatty(),
+        )
+
+    def advance(self, n_bytes: int) -> None:
+        if self._bar is not None:
+            self._bar.update(n_bytes)
+
+    def finish(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def take_data_dir(data_dir: Path) -> tuple[IO[str] | None, str]:
+    """Take the data directory for this process: an exclusive ``flock`` on
+    ``<data_dir>/.server.lock`` (the server's), held until the returned file is closed or the
+    process ends. Returns ``(the file, "")``, or ``(None, why not)`` in one sentence.
+    """
+    from tremorlab.locks import hold_lock_file
+
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        f, holder = hold_lock_file(data_dir / ".server.lock")
+    except OSError as err:
+        return None, f"cannot use the data directory {data_dir}: {err.strerror or err}"
+    if f is None:
+        return None, (
+            f"another TremorLab server (pid {holder}) is running on the data directory "
+            f"{data_dir}: stop it first, or give this one a TREMORLAB_DATA_DIR of its own"
+        )
+    return f, ""

@@ -342,18 +342,11 @@ def hold_data_dir(data_dir: Path) -> str | None:
     marks every live session interrupted at start) and store their partial recordings under
     them; it is refused before it touches the database.
     """
-    from tremorlab.locks import hold_lock_file
+    from tremorlab.cli._common import take_data_dir
 
-    try:
-        data_dir.mkdir(parents=True, exist_ok=True)
-        f, holder = hold_lock_file(data_dir / ".server.lock")
-    except OSError as err:
-        return f"cannot use the data directory {data_dir}: {err.strerror or err}"
+    f, why = take_data_dir(data_dir)
     if f is None:
-        return (
-            f"another TremorLab server (pid {holder}) is running on the data directory "
-            f"{data_dir}: stop it first, or give this one a TREMORLAB_DATA_DIR of its own"
-        )
+        return why
     _HELD.append(f)
     return None
 

@@ -1,0 +1,110 @@
+"""``tremorlab backup DIR``: back up the installation beside a running server;
+``tremorlab backup --verify DIR``: check a backup.
+
+Exit codes: 0 all well; 1 the backup was taken but some files could not be backed up, or the
+backup checked has problems (each said in one line, and for a new backup listed in its
+manifest), so that a cron job notices; 2 refused (one line).
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tremorlab.cli._common import ByteProgress
+from tremorlab.config import get_settings
+
+__all__ = ["describe_database", "register", "run_backup", "size_mb"]
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "backup",
+        help="back up the database and its files (beside a running server); --verify checks one",
+        description=(
+            "Back up the installation the settings name (TREMORLAB_DATA_DIR, "
+            "TREMORLAB_DATABASE_URL) into DIR, a new or empty directory: a consistent snapshot "
+            "of the database (SQLite's online backup; pg_dump for PostgreSQL), then the "
+            "recording files and rendered reports it names, each hashed (SHA-256) and listed "
+            "in DIR/manifest.json. Safe while the server runs. Exit 1 if a file the database "
+            "names is missing or changed (listed in the manifest; the backup is still written)."
+        ),
+    )
+    p.add_argument("dir", type=Path, metavar="DIR", help="where to write the backup (new or empty)")
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="check the backup in DIR instead: every file re-hashed against the manifest, the "
+        "database snapshot checked, every recording row's file present; exit 0 only if all "
+        "is well",
+    )
+    p.set_defaults(handler=run_backup)
+
+
+def size_mb(n_bytes: int) -> str:
+    """``12.3 MB`` (10⁶ bytes)."""
+    return f"{n_bytes / 1e6:.1f} MB"
+
+
+def describe_database(kind: str, revision: str | None) -> str:
+    """``the database (SQLite, Alembic 0003)``."""
+    name = "SQLite" if kind == "sqlite" else "PostgreSQL"
+    return f"the database ({name}, Alembic {revision})"
+
+
+def run_backup(args: argparse.Namespace) -> int:
+    if args.verify:
+        return _run_verify(args.dir)
+    from tremorlab.store import open_store
+    from tremorlab.store.backup import take_backup
+
+    t0 = time.monotonic()
+    # not migrated: a backup changes nothing of what it copies
+    with open_store(get_settings(), migrate=False) as store:
+        manifest = take_backup(store, args.dir, progress=ByteProgress())
+    elapsed_s = time.monotonic() - t0
+    for problem in manifest.problems:
+        print(f"tremorlab: {problem.sentence}", file=sys.stderr)
+    n_files = len(manifest.files)
+    summary = (
+        f"backed up {n_files} file(s) ({size_mb(manifest.total_bytes)} with the snapshot) and "
+        f"{describe_database(manifest.database.kind, manifest.database.alembic_revision)} to "
+        f"{args.dir} in {elapsed_s:.1f} s"
+    )
+    live = manifest.skipped.get("live", 0)
+    if live:
+        summary += f"; skipped {live} file(s) of live sessions still being written"
+    other = manifest.skipped.get("unreferenced", 0)
+    if other:
+        summary += f"; left out {other} file(s) no row names"
+    if manifest.problems:
+        summary += f"; {len(manifest.problems)} problem(s), listed in manifest.json"
+    print(summary, flush=True)
+    return 1 if manifest.problems else 0
+
+
+def _run_verify(directory: Path) -> int:
+    from tremorlab.store.backup import verify_backup
+
+    t0 = time.monotonic()
+    found = verify_backup(directory, progress=ByteProgress())
+    elapsed_s = time.monotonic() - t0
+    problems = found.damage + found.listed
+    for problem in problems:
+        print(f"tremorlab: {problem}", file=sys.stderr)
+    manifest = found.manifest
+    if problems:
+        print(
+            f"tremorlab: the backup in {directory} has {len(problems)} problem(s)",
+            file=sys.stderr,
+        )
+        return 1
+    print(
+        f"the backup in {directory} is whole: {len(manifest.files)} file(s) "
+        f"({size_mb(manifest.total_bytes)} with the snapshot) and "
+        f"{describe_database(manifest.database.kind, manifest.database.alembic_revision)} "
+        f"checked in {elapsed_s:.1f} s",
+        flush=True,
+    )
+    return 0

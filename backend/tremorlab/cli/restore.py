@@ -1,0 +1,79 @@
+"""``tremorlab restore DIR``: restore a backup into the empty installation the settings name.
+
+Refused in one line (exit 2), with nothing changed, when the installation holds anything, a
+server runs on it, or the backup does not verify (each problem said first, one line each).
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tremorlab.cli._common import ByteProgress, take_data_dir
+from tremorlab.cli.backup import describe_database, size_mb
+from tremorlab.config import get_settings
+from tremorlab.errors import TremorLabError
+
+__all__ = ["register", "run_restore"]
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "restore",
+        help="restore a backup into an empty installation (stop the server first)",
+        description=(
+            "Restore the backup in DIR (made by tremorlab backup) into the installation the "
+            "settings name (TREMORLAB_DATA_DIR, TREMORLAB_DATABASE_URL), which must be empty: "
+            "no table in its database, no file in its recordings and reports directories. "
+            "The backup is verified first. The schema is migrated when the server next starts."
+        ),
+    )
+    p.add_argument("dir", type=Path, metavar="DIR", help="the backup (a directory)")
+    p.add_argument(
+        "--accept-listed-problems",
+        action="store_true",
+        help="restore a backup whose manifest lists files that were already missing or "
+        "changed when it was taken (the installation then lacks them, as it did)",
+    )
+    p.set_defaults(handler=run_restore)
+
+
+def run_restore(args: argparse.Namespace) -> int:
+    from tremorlab.store import open_store
+    from tremorlab.store.backup import DamagedBackupError, restore_backup
+    from tremorlab.store.migrate import head_revision
+
+    settings = get_settings()
+    t0 = time.monotonic()
+    held, why = take_data_dir(settings.data_dir)  # no server starts on it meanwhile
+    if held is None:
+        raise TremorLabError(why)
+    try:
+        # held (PostgreSQL: the server's advisory lock; SQLite: the file's lock), not migrated
+        with open_store(settings, migrate=False, hold=True) as store:
+            try:
+                restored = restore_backup(
+                    store,
+                    args.dir,
+                    accept_listed_problems=args.accept_listed_problems,
+                    progress=ByteProgress(),
+                )
+            except DamagedBackupError as err:
+                for problem in err.problems:
+                    print(f"tremorlab: {problem}", file=sys.stderr)
+                raise
+    finally:
+        held.close()
+    elapsed_s = time.monotonic() - t0
+    database = restored.manifest.database
+    summary = (
+        f"restored {restored.n_files} file(s) ({size_mb(restored.n_bytes)} with the snapshot) "
+        f"and {describe_database(database.kind, database.alembic_revision)} from {args.dir} "
+        f"into {settings.data_dir} in {elapsed_s:.1f} s"
+    )
+    head = head_revision()
+    if database.alembic_revision != head:
+        summary += f"; the server migrates the schema to {head} when it next starts"
+    print(summary, flush=True)
+    return 0

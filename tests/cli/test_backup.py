@@ -1,0 +1,573 @@
+"""``tremorlab backup`` and ``tremorlab restore``: round trips on SQLite and PostgreSQL, a backup
+taken while another connection writes, and damage (a missing file, a flipped byte, a target
+that is not empty, an output directory that is not empty).
+
+The installations are filled through the API the dashboard uses (uploads, a report and its
+HTML rendering), and the restored one is served again by the real app.
+"""
+
+import json
+import secrets
+import sqlite3
+import threading
+import time
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, text
+
+from tests.server import Server
+from tests.store.dbfixtures import (  # noqa: F401  (fixtures)
+    POSTGRES_ENV,
+    _cheap_password_hashing,
+    _with_search_path,
+    postgres_url,
+)
+from tests.store.samples import paradigma_zip, pyedflib_edf, sine_csv
+from tremorlab.api.app import create_app
+from tremorlab.cli import main
+from tremorlab.config import Settings, get_settings
+from tremorlab.store import Role, credentials, open_store, patients, users
+from tremorlab.store.backup import take_backup, verify_backup
+from tremorlab.store.backup.catalogue import TABLES
+from tremorlab.store.migrate import current_revision, head_revision, upgrade
+
+with warnings.catch_warnings():  # starlette asks for httpx2, which is not a dependency
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+API = "/api/v1"
+SECRET = "test-secret-" + "x" * 32
+
+
+def _settings(data_dir: Path, url: str | None = None) -> Settings:
+    return Settings(
+        data_dir=data_dir,
+        database_url=url,
+        session_secret=SECRET,  # type: ignore[arg-type]
+        viser_enabled=False,
+        report_isolation="thread",
+        live_isolation="thread",
+    )
+
+
+@dataclass
+class Ran:
+    rc: int
+    out: str
+    err: str
+
+    @property
+    def err_lines(self) -> list[str]:
+        return self.err.splitlines()
+
+
+@pytest.fixture
+def cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> Iterator[Any]:
+    """``cli(data_dir, *argv, url=None)``: ``tremorlab ARGV`` in this process, on that
+    installation."""
+
+    def run(data_dir: Path, *argv: str, url: str | None = None) -> Ran:
+        monkeypatch.setenv("TREMORLAB_DATA_DIR", str(data_dir))
+        if url is None:
+            monkeypatch.delenv("TREMORLAB_DATABASE_URL", raising=False)
+        else:
+            monkeypatch.setenv("TREMORLAB_DATABASE_URL", url)
+        get_settings.cache_clear()
+        capsys.readouterr()
+        try:
+            rc = main(list(argv))
+        finally:
+            get_settings.cache_clear()
+        captured = capsys.readouterr()
+        return Ran(rc, captured.out, captured.err)
+
+    yield run
+    get_settings.cache_clear()
+
+
+@dataclass
+class Installation:
+    data_dir: Path
+    url: str | None
+    token: str
+    uploads: dict[int, bytes] = field(default_factory=dict)  # recording id -> bytes sent
+    report_id: int = 0
+
+    @property
+    def headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"}
+
+
+def _populate(data_dir: Path, scratch: Path, url: str | None = None) -> Installation:
+    """Patients, a session with a trial, three uploads (CSV, EDF+, TSDF), a report rendered as
+    HTML, all through the API; and a live session's recording still being written."""
+    settings = _settings(data_dir, url)
+    with open_store(settings) as store:
+        with store.session() as db:
+            user = users.create_user(
+                db, actor=None, username="ann", password="a long password", role=Role.clinician
+            )
+            _, token = credentials.create_api_token(db, actor=None, user=user, label="tests")
+        inst = Installation(data_dir, url, token)
+        h = inst.headers
+        with TestClient(create_app(settings, store=store)) as client:
+            p1 = client.post(f"{API}/patients", json={"code": "P-001"}, headers=h).json()
+            p2 = client.post(f"{API}/patients", json={"code": "P-002"}, headers=h).json()
+            s = client.post(f"{API}/sessions", json={"patient_id": p1["id"]}, headers=h).json()
+            edf = pyedflib_edf(scratch / "g.edf").read_bytes()
+            for name, data, form in (
+                ("wrist.csv", sine_csv(freq_hz=5.0), {"session_id": s["id"]}),
+                ("g.edf", edf, {"patient_id": p2["id"]}),
+                ("imu.zip", paradigma_zip(), {"patient_id": p1["id"]}),
+            ):
+                r = client.post(
+                    f"{API}/recordings",
+                    files={"file": (name, data, "application/octet-stream")},
+                    data={k: str(v) for k, v in form.items()},
+                    headers=h,
+                )
+                assert r.status_code == 201, r.text
+                inst.uploads[r.json()["id"]] = data
+            first = min(inst.uploads)
+            r = client.post(
+                f"{API}/trials",
+                json={"session_id": s["id"], "task": "rest", "recording_id": first},
+                headers=h,
+            )
+            assert r.status_code == 201, r.text
+            r = client.post(f"{API}/recordings/{first}/reports", json={}, headers=h)
+            assert r.status_code == 201, r.text
+            inst.report_id = r.json()["id"]
+            r = client.get(f"{API}/reports/{inst.report_id}.html", headers=h)
+            assert r.status_code == 200, r.text
+    live = data_dir / "recordings" / "live"
+    live.mkdir(parents=True, exist_ok=True)
+    (live / "99.tlrec").write_bytes(b"a live session's recording, still being written")
+    return inst
+
+
+def _rows(engine_url: str) -> dict[str, list[tuple[Any, ...]]]:
+    """Every row of every TremorLab table, in id order."""
+    engine = create_engine(engine_url)
+    try:
+        with engine.connect() as conn:
+            return {
+                t: [tuple(r) for r in conn.execute(text(f'SELECT * FROM "{t}" ORDER BY id'))]
+                for t in TABLES
+            }
+    finally:
+        engine.dispose()
+
+
+def _files(data_dir: Path) -> dict[str, bytes]:
+    """The recordings' and reports' files of an installation (not the live one)."""
+    out = {}
+    for area in ("recordings", "reports"):
+        for p in sorted((data_dir / area).rglob("*")):
+            rel = p.relative_to(data_dir).as_posix()
+            if p.is_file() and not rel.startswith("recordings/live/"):
+                out[rel] = p.read_bytes()
+    return out
+
+
+def _serves_its_recordings(inst: Installation, target: Path, url: str | None) -> None:
+    """The real app, started on the restored installation (its lifespan opens the store and
+    migrates it), serves every recording's file as it was uploaded."""
+    with TestClient(create_app(_settings(target, url))) as client:
+        for rid, data in inst.uploads.items():
+            r = client.get(f"{API}/recordings/{rid}/file", headers=inst.headers)
+            assert r.status_code == 200, r.text
+            assert r.content == data
+        r = client.get(f"{API}/reports/{inst.report_id}.html", headers=inst.headers)
+        assert r.status_code == 200 and "<html" in r.text.lower()
+
+
+def _round_trip(
+    cli: Any, tmp_path: Path, inst: Installation, target: Path, target_url: str | None
+) -> dict[str, Any]:
+    out = tmp_path / "backup"
+    ran = cli(inst.data_dir, "backup", str(out), url=inst.url)
+    assert ran.rc == 0, ran.err
+    assert ran.out.startswith("backed up 4 file(s) (")  # 3 recordings and the report's HTML
+    assert "skipped 1 file(s) of live sessions still being written" in ran.out
+    assert ran.out.count("\n") == 1
+    manifest: dict[str, Any] = json.loads((out / "manifest.json").read_text())
+    assert manifest["created_at"].endswith("Z")
+    assert manifest["database"]["alembic_revision"] == head_revision()
+    assert manifest["skipped"] == {"live": 1, "unreferenced": 0}
+    assert manifest["row_counts"]["recordings"] == 3
+    assert manifest["row_counts"]["patients"] == 2
+    assert manifest["problems"] == []
+    assert not (out / "recordings" / "live").exists()
+
+    ran = cli(inst.data_dir, "backup", "--verify", str(out), url=inst.url)
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    assert ran.out.startswith(f"the backup in {out} is whole: 4 file(s)")
+
+    ran = cli(target, "restore", str(out), url=target_url)
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    assert ran.out.startswith("restored 4 file(s)")
+    assert _files(target) == _files(inst.data_dir)
+    return manifest
+
+
+def test_sqlite_round_trip(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    target = tmp_path / "restored"
+    manifest = _round_trip(cli, tmp_path, inst, target, None)
+    assert manifest["database"]["kind"] == "sqlite"
+    source_url = _settings(inst.data_dir).resolved_database_url
+    restored_url = _settings(target).resolved_database_url
+    assert _rows(restored_url) == _rows(source_url)
+    assert {t: len(rows) for t, rows in _rows(restored_url).items()} == manifest["row_counts"]
+    _serves_its_recordings(inst, target, None)
+
+
+def test_a_backup_while_another_connection_writes_is_consistent(tmp_path: Path) -> None:
+    settings = _settings(tmp_path / "site")
+    stop = threading.Event()
+    written = [0]
+    failures: list[BaseException] = []
+    with open_store(settings) as store:
+
+        def writer() -> None:  # one patient per transaction, with its audit event
+            try:
+                with store.session() as db:
+                    while not stop.is_set():
+                        patients.create_patient(db, actor=None, code=f"W-{written[0]:06d}")
+                        written[0] += 1
+            except BaseException as err:  # reported by the test
+                failures.append(err)
+
+        thread = threading.Thread(target=writer)
+        thread.start()
+        try:
+            while written[0] < 50 and thread.is_alive():
+                time.sleep(0.01)
+            before = written[0]
+
+            class WaitForWrites:  # after the snapshot, the writer commits more before the end
+                def start(self, label: str, total_bytes: int) -> None:
+                    if label == "copying files":
+                        target = written[0] + 20
+                        while written[0] < target and thread.is_alive():
+                            time.sleep(0.005)
+
+                def advance(self, n_bytes: int) -> None:
+                    pass
+
+                def finish(self) -> None:
+                    pass
+
+            manifest = take_backup(store, tmp_path / "backup", progress=WaitForWrites())
+            during = written[0]
+        finally:
+            stop.set()
+            thread.join(timeout=60)
+    assert not failures, failures
+    assert during >= before + 20  # the writer went on while the backup ran
+    snapshot = sqlite3.connect(tmp_path / "backup" / "tremorlab.db")
+    try:
+        assert snapshot.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+        counts = {t: snapshot.execute(f'SELECT count(*) FROM "{t}"').fetchone()[0] for t in TABLES}
+        audited = snapshot.execute(
+            "SELECT count(*) FROM audit_events WHERE entity = 'patient' AND action = 'create'"
+        ).fetchone()[0]
+    finally:
+        snapshot.close()
+    assert counts == manifest.row_counts
+    assert before <= counts["patients"] < during  # a snapshot of a moment inside the backup
+    assert audited == counts["patients"]  # each transaction wholly in, or wholly out
+    assert verify_backup(tmp_path / "backup").ok
+
+
+def test_a_backup_beside_a_running_server(cli: Any, tmp_path: Path) -> None:
+    # the server holds its data directory and database file; the backup needs neither lock,
+    # and a restore into the server's installation is refused before anything else
+    inst = _populate(tmp_path / "site", tmp_path)
+    with Server(inst.data_dir, env={"TREMORLAB_VISER_ENABLED": "false"}) as server:
+        r = httpx.get(f"{server.base}{API}/recordings", headers=inst.headers)
+        assert r.status_code == 200 and r.json()["total"] == 3
+        ran = cli(inst.data_dir, "backup", str(tmp_path / "backup"))
+        assert ran.rc == 0, ran.err
+        assert verify_backup(tmp_path / "backup").ok
+        ran = cli(inst.data_dir, "restore", str(tmp_path / "backup"))
+        assert server.proc is not None
+        assert (ran.rc, ran.err_lines) == (
+            2,
+            [
+                f"tremorlab: another TremorLab server (pid {server.proc.pid}) is running on the "
+                f"data directory {inst.data_dir}: stop it first, or give this one a "
+                "TREMORLAB_DATA_DIR of its own"
+            ],
+        )
+        assert httpx.get(f"{server.base}/health").status_code == 200
+
+
+def test_a_missing_recording_file_is_reported_and_listed(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    gone_id = max(inst.uploads)
+    conn = sqlite3.connect(inst.data_dir / "tremorlab.db")
+    (gone,) = conn.execute("SELECT path FROM recordings WHERE id = ?", (gone_id,)).fetchone()
+    conn.close()
+    (inst.data_dir / "recordings" / gone).unlink()
+    out = tmp_path / "backup"
+    ran = cli(inst.data_dir, "backup", str(out))
+    assert ran.rc == 1
+    assert ran.err_lines == [
+        f"tremorlab: recordings/{gone} (recording {gone_id}) is missing from "
+        f"{inst.data_dir / 'recordings'}"
+    ]
+    assert "1 problem(s), listed in manifest.json" in ran.out
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [(p["path"], p["kind"]) for p in manifest["problems"]] == [
+        (f"recordings/{gone}", "missing")
+    ]
+    assert f"recordings/{gone}" not in {f["path"] for f in manifest["files"]}
+
+    ran = cli(inst.data_dir, "backup", "--verify", str(out))
+    assert ran.rc == 1
+    assert ran.err_lines[0].endswith("(found when the backup was taken)")
+    assert len(ran.err_lines) == 2  # the problem, once, and the count
+
+    target = tmp_path / "restored"
+    ran = cli(target, "restore", str(out))
+    assert ran.rc == 2
+    assert "give --accept-listed-problems" in ran.err_lines[-1]
+    assert not (target / "tremorlab.db").exists()
+    ran = cli(target, "restore", "--accept-listed-problems", str(out))
+    assert ran.rc == 0, ran.err
+    assert not (target / "recordings" / gone).exists()
+    assert len(list((target / "recordings").iterdir())) == 2
+
+
+def test_a_flipped_byte_fails_verify_and_restore(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    victim = next(f["path"] for f in manifest["files"] if f["path"].endswith(".edf"))
+    data = bytearray((out / victim).read_bytes())
+    data[len(data) // 2] ^= 0x01
+    (out / victim).write_bytes(bytes(data))
+
+    ran = cli(inst.data_dir, "backup", "--verify", str(out))
+    assert ran.rc == 1
+    assert len(ran.err_lines) == 2, ran.err
+    assert ran.err_lines[0].startswith(f"tremorlab: {victim} (recording ")
+    assert "has changed since the backup was taken (SHA-256 " in ran.err_lines[0]
+
+    target = tmp_path / "restored"
+    ran = cli(target, "restore", str(out))
+    assert ran.rc == 2
+    assert ran.err_lines[0].startswith(f"tremorlab: {victim} (recording ")
+    assert ran.err_lines[-1] == (
+        f"tremorlab: the backup in {out} is damaged (1 problem(s), above): nothing was restored"
+    )
+    assert not (target / "tremorlab.db").exists()
+    assert [p for p in target.rglob("*") if p.is_file() and "lock" not in p.name] == []
+
+
+def test_a_damaged_snapshot_fails_verify(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    with (out / "tremorlab.db").open("r+b") as f:  # page 2 onwards: the tables' b-trees
+        f.seek(4096 + 100)
+        f.write(b"\xff" * 64)
+    ran = cli(inst.data_dir, "backup", "--verify", str(out))
+    assert ran.rc == 1
+    assert ran.err_lines[0].startswith(
+        "tremorlab: the database snapshot tremorlab.db has changed since the backup was taken"
+    )
+
+
+def test_restore_refuses_an_installation_that_is_not_empty(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    other = tmp_path / "other"
+    with open_store(_settings(other)) as store, store.session() as db:
+        patients.create_patient(db, actor=None, code="KEEP-1")
+    (other / "recordings" / "kept.csv").write_bytes(b"x")
+    before = {p: p.read_bytes() for p in other.rglob("*") if p.is_file()}
+    ran = cli(other, "restore", str(out))
+    assert ran.rc == 2
+    assert len(ran.err_lines) == 1
+    assert ran.err_lines[0].startswith(
+        f"tremorlab: the installation is not empty: the database {other / 'tremorlab.db'} has "
+    )
+    assert "(1 patients, 0 recordings)" in ran.err_lines[0]
+    assert f"{other / 'recordings'} holds 1 file(s)" in ran.err_lines[0]
+    after = {p: p.read_bytes() for p in other.rglob("*") if p.is_file()}
+    assert {p: b for p, b in after.items() if "lock" not in p.name} == {
+        p: b for p, b in before.items() if "lock" not in p.name
+    }
+
+
+def test_backup_refuses_an_output_directory_that_is_not_empty(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    out.mkdir()
+    (out / "older-backup.txt").write_text("keep me")
+    ran = cli(inst.data_dir, "backup", str(out))
+    assert ran.rc == 2
+    assert ran.err_lines == [
+        f"tremorlab: {out} is not empty (it holds 1 entries: older-backup.txt): a backup goes "
+        "into a new or empty directory, never over another"
+    ]
+    assert [p.name for p in out.iterdir()] == ["older-backup.txt"]
+    assert (out / "older-backup.txt").read_text() == "keep me"
+
+
+def test_a_backup_of_an_older_schema_is_migrated_at_the_next_start(
+    cli: Any, tmp_path: Path
+) -> None:
+    settings = _settings(tmp_path / "site")
+    with open_store(settings, migrate=False) as store:
+        upgrade(store.engine, "0002")
+        with store.engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO patients (code, sex, dominant_hand, created_at, updated_at) "
+                    "VALUES ('OLD-1', 'unknown', 'unknown', '2026-01-01', '2026-01-01')"
+                )
+            )
+    out = tmp_path / "backup"
+    assert cli(settings.data_dir, "backup", str(out)).rc == 0
+    target = tmp_path / "restored"
+    ran = cli(target, "restore", str(out))
+    assert ran.rc == 0, ran.err
+    assert f"the server migrates the schema to {head_revision()} when it next starts" in ran.out
+    with open_store(_settings(target)) as store:  # as tremorlab serve opens it
+        assert current_revision(store.engine) == head_revision()
+        with store.session() as db:
+            assert patients.get_patient(db, 1).code == "OLD-1"
+
+
+def test_a_manifest_naming_a_path_outside_the_backup_is_refused(cli: Any, tmp_path: Path) -> None:
+    # a doctored manifest must not make restore write outside the data directory
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["files"][0]["path"] = "recordings/../../escaped.csv"
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    target = tmp_path / "restored"
+    ran = cli(target, "restore", str(out))
+    assert ran.rc == 2
+    assert ran.err_lines == [
+        f"tremorlab: {out / 'manifest.json'} is not a TremorLab backup manifest: the file path "
+        "'recordings/../../escaped.csv' is not a path inside recordings/ or reports/"
+    ]
+    assert not (tmp_path / "escaped.csv").exists()
+    assert not (target / "tremorlab.db").exists()
+
+
+def test_restore_refuses_a_directory_that_is_no_backup(cli: Any, tmp_path: Path) -> None:
+    ran = cli(tmp_path / "target", "restore", str(tmp_path))
+    assert ran.rc == 2
+    assert ran.err_lines == [
+        f"tremorlab: {tmp_path} holds no manifest.json: it is not a TremorLab backup, or one "
+        "cut short before it was finished"
+    ]
+
+
+# --- PostgreSQL -------------------------------------------------------------------------------
+def _admin_url() -> str:
+    url = postgres_url()
+    if url is None:
+        pytest.skip(f"{POSTGRES_ENV} is not set: PostgreSQL tests skipped")
+    return url
+
+
+@pytest.fixture
+def schema() -> Iterator[str]:
+    """A schema of its own in the test database, for one installation (dropped afterwards);
+    its name (the URL: :func:`_schema_url`)."""
+    url = _admin_url()
+    name = f"tl_backup_{secrets.token_hex(4)}"
+    admin = create_engine(url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{name}"'))
+    try:
+        yield name
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP SCHEMA "{name}" CASCADE'))
+        admin.dispose()
+
+
+def _schema_url(schema: str) -> str:
+    return _with_search_path(_admin_url(), schema)
+
+
+@pytest.fixture
+def scratch_database() -> Iterator[str]:
+    """A new, empty PostgreSQL database (dropped afterwards); its URL."""
+    url = _admin_url()
+    name = f"tl_restore_{secrets.token_hex(4)}"
+    admin = create_engine(url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE DATABASE "{name}"'))
+    base = url.rsplit("/", 1)[0]
+    try:
+        yield f"{base}/{name}"
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+def test_postgres_round_trip(cli: Any, tmp_path: Path, schema: str, scratch_database: str) -> None:
+    # the installation on a schema of its own (as the tests' servers are), restored into a
+    # new database under the same schema name
+    source_url = _schema_url(schema)
+    inst = _populate(tmp_path / "site", tmp_path, source_url)
+    admin = create_engine(scratch_database)
+    with admin.begin() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+    admin.dispose()
+    target_url = _with_search_path(scratch_database, schema)
+    target = tmp_path / "restored"
+    manifest = _round_trip(cli, tmp_path, inst, target, target_url)
+    assert manifest["database"]["kind"] == "postgresql"
+    assert manifest["database"]["schema"] == schema
+    assert _rows(target_url) == _rows(source_url)
+    assert {t: len(rows) for t, rows in _rows(target_url).items()} == manifest["row_counts"]
+    _serves_its_recordings(inst, target, target_url)
+    with open_store(_settings(target, target_url)) as store, store.session() as db:
+        # the sequences came too: a new row takes the next id
+        made = patients.create_patient(db, actor=None, code="P-NEW")
+        assert made.id == manifest["row_counts"]["patients"] + 1
+
+    # a second restore into it is refused, naming what is there
+    ran = cli(tmp_path / "again", "restore", str(tmp_path / "backup"), url=target_url)
+    assert ran.rc == 2
+    assert len(ran.err_lines) == 1
+    assert ran.err_lines[0].startswith("tremorlab: the installation is not empty: the database")
+    assert f"table(s) in schema {schema}" in ran.err_lines[0]
+
+
+def test_postgres_without_pg_dump_is_one_sentence(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, schema: str
+) -> None:
+    url = _schema_url(schema)
+    with open_store(_settings(tmp_path / "site", url)):
+        pass  # migrated: a TremorLab database
+    monkeypatch.setenv("PATH", str(tmp_path / "no-tools"))
+    out = tmp_path / "backup"
+    ran = cli(tmp_path / "site", "backup", str(out), url=url)
+    assert ran.rc == 2
+    assert ran.err_lines == [
+        "tremorlab: pg_dump is not installed: install PostgreSQL's client programs, of the "
+        "server's major version or newer (Debian and Ubuntu: apt-get install "
+        "postgresql-client), to back up or restore a PostgreSQL database"
+    ]
+    assert not out.exists()  # nothing left behind
