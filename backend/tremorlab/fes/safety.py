@@ -38,6 +38,7 @@ channel (µC = mA × µs / 1000). Time comes from an injectable monotonic clock 
 
 import logging
 import math
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -320,6 +321,13 @@ class SafetyLayer:
         self.log: deque[SafetyRecord] = deque(maxlen=config.log_size)
         self._s = _Status()
         self._estop_requested = False
+        # stops latched so far: an arm tells one that came during its start (a signal handler
+        # on this thread re-enters the stimulator's RLock)
+        self._stops = 0
+        # e-stops asked and not yet latched: a reset leaves their flag up (RLock: a signal
+        # handler's e-stop may run on a thread that holds it)
+        self._estop_waiting = 0
+        self._flag_lock = threading.RLock()
         self._off = StimulationCommand(tuple(ChannelCommand(c.channel) for c in config.channels))
         self._applied = self._off
         self._last_sensor_s = -math.inf
@@ -417,11 +425,24 @@ class SafetyLayer:
                     "check it, then enable again"
                 )
             channels = [c.channel for c in self.config.channels]
+            stops = self._stops
             try:
                 self.stimulator.start(channels, self.config.frequency_hz)
             except Exception as err:  # why it is stopped now, after an earlier stop too
                 self._latch(now, self._device_failure("device error at start", err), fresh=True)
                 raise
+            if self._stops != stops or self._estop_requested:
+                # a stop came during the start: on this thread (a SIGTERM handler re-enters
+                # the lock), so the device was started after it, or an e-stop waiting for the
+                # lock. The device is stopped again at once, and nothing is armed.
+                self._send_stop(now)
+                why = (
+                    "an e-stop came while arming: reset it before arming again"
+                    if self._estop_requested
+                    else f"stimulation was stopped while arming ({s.latch.reason})"
+                )
+                self._record(now, "refused", message=f"arm undone: {why}")
+                raise InterlockError(why)
             s.device_started = True
             s.stop_unconfirmed = False
             s.state = SafetyState.ARMED
@@ -433,35 +454,55 @@ class SafetyLayer:
             self._last_account_s = now
             self._record(now, "arm", message=reason)
 
+    def _stop_time(self) -> float:
+        """The clock, for a stop path: a failed read must not keep the stop from being sent
+        (it then takes the newest time this layer has seen)."""
+        try:
+            return self.clock()
+        except Exception:
+            log.exception("the clock could not be read on a stop path")
+            seen = [self._last_limit_s, self._last_sensor_s, self._last_send_s]
+            return max((t for t in seen if math.isfinite(t)), default=0.0)
+
     def stop(self, reason: str, *, requested: bool = False) -> None:
         """Latched stop (any thread): the output goes to zero now. ``requested``: a person
         asked for it (see :attr:`stop_requested`)."""
         with self.stimulator.lock:
-            self._latch(self.clock(), reason, requested=requested)
+            self._latch(self._stop_time(), reason, requested=requested)
 
     def shutdown(self, reason: str) -> None:
         """Latched stop that ends the session: :meth:`arm` is refused afterwards."""
         with self.stimulator.lock:
-            self._latch(self.clock(), reason, terminal=True)
+            self._latch(self._stop_time(), reason, terminal=True)
 
     def estop(self, reason: str = "e-stop") -> None:
         """Emergency stop (any thread): straight to zero, latched until :meth:`reset_estop`."""
-        self._estop_requested = True  # seen by a step already waiting for the lock
-        with self.stimulator.lock:
-            now = self.clock()
-            # a second press after a stop the device did not confirm sends the stop again
-            # (_latch decides whether it still can matter)
-            if self._s.state != SafetyState.ESTOPPED or self._s.stop_unconfirmed:
-                self._latch(now, reason, kind="estop")
+        with self._flag_lock:
+            self._estop_waiting += 1
+            self._estop_requested = True  # seen by a step already waiting for the lock
+        try:
+            with self.stimulator.lock:
+                now = self._stop_time()
+                # a second press after a stop the device did not confirm sends the stop again
+                # (_latch decides whether it still can matter)
+                if self._s.state != SafetyState.ESTOPPED or self._s.stop_unconfirmed:
+                    self._latch(now, reason, kind="estop")
+        finally:
+            with self._flag_lock:
+                self._estop_waiting -= 1
 
     def reset_estop(self, *, reason: str) -> None:
-        """Release a latched e-stop (explicit and logged); the layer is then STOPPED."""
+        """Release a latched e-stop (explicit and logged); the layer is then STOPPED. An e-stop
+        pressed meanwhile, still waiting for the stimulator, keeps the latch (before, the
+        reset cleared its flag, and an arm could start the device ahead of it)."""
         with self.stimulator.lock:
             now = self.clock()
-            if self._s.state == SafetyState.ESTOPPED:
+            with self._flag_lock:
+                if self._s.state != SafetyState.ESTOPPED or self._estop_waiting:
+                    return
                 self._s.state = SafetyState.STOPPED
                 self._estop_requested = False
-                self._record(now, "reset", message=reason)
+            self._record(now, "reset", message=reason)
 
     # -- the loop ----------------------------------------------------------------------------
     def step(self, command: StimulationCommand, *, sensor_time_s: float) -> StimulationCommand:
@@ -482,11 +523,16 @@ class SafetyLayer:
                 return self._applied  # no new sample: nothing may be sent
             self._last_sensor_s = sensor_time_s
             target, notes = self._limit(command, now)
-            if self._estop_requested:  # an e-stop arrived while this step was computing
+            # an e-stop that arrived while this step computed, or a stop made on this thread
+            # meanwhile (a signal handler re-enters the lock): nothing more is sent
+            if self._estop_requested or s.state != SafetyState.ARMED:
                 return self._applied
             try:
                 if target != self._applied:
                     self.stimulator.update(target)
+                    if s.state != SafetyState.ARMED:  # a stop came during the send, on this
+                        self._send_stop(now)  # thread: the update went out after it
+                        return self._applied
                     self._applied = target
                     self._last_send_s = now
                     self._record(now, "update", target, message=notes)
@@ -495,6 +541,9 @@ class SafetyLayer:
                     self._last_send_s = now
                     self._record(now, "keepalive", target)
             except Exception as err:
+                if s.state != SafetyState.ARMED:  # stopped during the failed send: again
+                    self._send_stop(now)
+                    return self._applied
                 self._latch(now, self._device_failure("device error", err))
             return self._applied
 
@@ -578,7 +627,7 @@ class SafetyLayer:
         # down to the device's 1 mA step after each 20 ms step, a level kept in applied values
         # gained 0.4 mA and lost it again, and stayed at 1 mA whenever the pulse width changed
         ramp_dt = min(max(now - self._last_limit_s, 0.0), c.stale_after_s)
-        self._last_limit_s = now
+        self._last_limit_s = max(self._last_limit_s, now)  # a clock read back adds no ramp
         notes: list[str] = []
         known = {lim.channel for lim in c.channels}
         notes += [
@@ -640,6 +689,7 @@ class SafetyLayer:
         requested: bool = False,
     ) -> None:
         s = self._s
+        self._stops += 1
         # not latched yet (fresh: a failed arm, whose stop is its own, not the earlier one's)
         first = fresh or s.state in (SafetyState.DISARMED, SafetyState.ARMED)
         was_terminal = s.latch.terminal
@@ -787,5 +837,10 @@ def _validate(config: SafetyConfig, stimulator: Stimulator) -> None:
                 f"asked, above this site's ceiling of {top_hz:.6g} Hz",
                 "max_frequency_hz",
             )
-    if config.ramp_s < 0 or config.max_pulse_width_slew_us_per_s <= 0:
+    for name in ("future_tolerance_s", "device_watchdog_s"):
+        value = getattr(config, name)
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"{name} must be a finite number ≥ 0, not {value}")
+    # written so that NaN fails too (a NaN ramp or slew limit allowed the full output at once)
+    if not (config.ramp_s >= 0 and config.max_pulse_width_slew_us_per_s > 0):
         raise ConfigError("ramp_s must be ≥ 0 and the pulse-width slew limit positive")
