@@ -89,7 +89,8 @@ class RehaStim2(Stimulator):
         self._parser = PacketParser()
         self._last_parse_error = ""
         self._fault: str | None = None
-        self._fault_lock = threading.Lock()
+        # re-entrant: a SIGTERM handler's stop may run on a thread inside fault() (guarded())
+        self._fault_lock = threading.RLock()
         self._number = 0
         self._channels: tuple[int, ...] = ()
         self._running = False
