@@ -7,8 +7,11 @@ HTML rendering), and the restored one is served again by the real app.
 """
 
 import json
+import os
 import secrets
 import sqlite3
+import subprocess
+import sys
 import threading
 import time
 import warnings
@@ -21,7 +24,8 @@ import httpx
 import pytest
 from sqlalchemy import create_engine, text
 
-from tests.server import Server
+import tremorlab.store.backup.restore as restore_mod
+from tests.server import Server, free_port
 from tests.store.dbfixtures import (  # noqa: F401  (fixtures)
     POSTGRES_ENV,
     _cheap_password_hashing,
@@ -571,3 +575,193 @@ def test_postgres_without_pg_dump_is_one_sentence(
         "postgresql-client), to back up or restore a PostgreSQL database"
     ]
     assert not out.exists()  # nothing left behind
+
+
+# --- review: nothing written to the target during a restore is lost --------------------------
+def _tremorlab(data_dir: Path, *argv: str, stdin: str = "") -> subprocess.CompletedProcess[str]:
+    """``tremorlab ARGV`` in a process of its own, on ``data_dir`` (SQLite there)."""
+    env = {k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"}
+    env.update(
+        TREMORLAB_DATA_DIR=str(data_dir),
+        TREMORLAB_SESSION_SECRET=SECRET,
+        TREMORLAB_VISER_ENABLED="false",
+    )
+    return subprocess.run(
+        [sys.executable, "-m", "tremorlab", *argv],
+        input=stdin,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_a_command_on_the_target_during_a_restore_is_refused(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the verify of a large backup takes minutes; meanwhile an operator creates a user on the
+    # target and starts a server there: before, the user was created (users create takes no
+    # lock) and then lost when the restore moved the snapshot in
+    inst = _populate(tmp_path / "site", tmp_path)
+    assert cli(inst.data_dir, "backup", str(tmp_path / "bk")).rc == 0
+    target = tmp_path / "target"
+    real_verify = restore_mod.verify_backup
+    during: list[subprocess.CompletedProcess[str]] = []
+
+    def verify_while_someone_writes(directory: Path, **kw: Any) -> Any:
+        during.append(
+            _tremorlab(
+                target, "users", "create", "bob", "--role", "admin", "--password-stdin",
+                stdin="a long password\n",
+            )
+        )  # fmt: skip
+        during.append(_tremorlab(target, "serve", "--port", str(free_port())))
+        return real_verify(directory, **kw)
+
+    monkeypatch.setattr(restore_mod, "verify_backup", verify_while_someone_writes)
+    ran = cli(target, "restore", str(tmp_path / "bk"))
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    refused = (
+        f"tremorlab: a restore is running into {target} (pid {os.getpid()}): wait for it to end"
+    )
+    assert [(d.returncode, d.stderr.strip()) for d in during] == [(2, refused), (2, refused)]
+    conn = sqlite3.connect(target / "tremorlab.db")
+    try:
+        assert ("bob",) not in conn.execute("SELECT username FROM users").fetchall()
+    finally:
+        conn.close()
+    # and once the restore has ended, the same command works
+    done = _tremorlab(
+        target, "users", "create", "bob", "--role", "admin", "--password-stdin",
+        stdin="a long password\n",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+
+
+def test_a_restore_beside_an_open_store_of_the_target_is_refused(cli: Any, tmp_path: Path) -> None:
+    # a command that opened the target before the restore (tremorlab users, a backup) holds it
+    inst = _populate(tmp_path / "site", tmp_path)
+    assert cli(inst.data_dir, "backup", str(tmp_path / "bk")).rc == 0
+    target = tmp_path / "target"
+    with open_store(_settings(target), migrate=False):  # as a command about to write
+        ran = cli(target, "restore", str(tmp_path / "bk"))
+    assert (ran.rc, ran.err_lines) == (
+        2,
+        [
+            f"tremorlab: TremorLab is in use on the data directory {target} (a backup of it, or "
+            "a command such as tremorlab users): wait for it to end, then restore"
+        ],
+    )
+    assert not (target / "tremorlab.db").exists()
+    assert cli(target, "restore", str(tmp_path / "bk")).rc == 0
+
+
+def _create_user(data_dir: Path, db_file: Path, username: str) -> None:
+    """A user created in ``db_file`` by a store of another data directory (migrated first)."""
+    with open_store(_settings(data_dir, f"sqlite:///{db_file}")) as store, store.session() as db:
+        users.create_user(
+            db, actor=None, username=username, password="a long password", role=Role.admin
+        )
+
+
+def _usernames(db_file: Path) -> list[str]:
+    conn = sqlite3.connect(db_file)
+    try:
+        return [r[0] for r in conn.execute("SELECT username FROM users ORDER BY id")]
+    finally:
+        conn.close()
+
+
+def test_a_database_written_to_while_the_backup_is_verified_is_kept(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the database file named by TREMORLAB_DATABASE_URL, shared with another data directory,
+    # whose store the target's lock does not see
+    inst = _populate(tmp_path / "site", tmp_path)
+    assert cli(inst.data_dir, "backup", str(tmp_path / "bk")).rc == 0
+    target, db_file = tmp_path / "target", tmp_path / "shared" / "tremorlab.db"
+    real_verify = restore_mod.verify_backup
+
+    def verify_while_another_writes(directory: Path, **kw: Any) -> Any:
+        _create_user(tmp_path / "other", db_file, "bob")
+        return real_verify(directory, **kw)
+
+    monkeypatch.setattr(restore_mod, "verify_backup", verify_while_another_writes)
+    ran = cli(target, "restore", str(tmp_path / "bk"), url=f"sqlite:///{db_file}")
+    assert ran.rc == 2
+    assert ran.err_lines[0].startswith(
+        f"tremorlab: the installation is not empty: the database {db_file} has "
+    )
+    assert _usernames(db_file) == ["bob"]
+    assert _files(target) == {}
+
+
+def test_a_database_written_to_while_the_files_are_restored_is_kept(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    assert cli(inst.data_dir, "backup", str(tmp_path / "bk")).rc == 0
+    target, db_file = tmp_path / "target", tmp_path / "shared" / "tremorlab.db"
+    real_copy = restore_mod._copy_files
+
+    def copy_while_another_writes(*args: Any, **kw: Any) -> Any:
+        n_bytes = real_copy(*args, **kw)
+        _create_user(tmp_path / "other", db_file, "bob")
+        return n_bytes
+
+    monkeypatch.setattr(restore_mod, "_copy_files", copy_while_another_writes)
+    ran = cli(target, "restore", str(tmp_path / "bk"), url=f"sqlite:///{db_file}")
+    assert ran.rc == 2
+    assert ran.err_lines == [
+        "tremorlab: the database was written to while the backup was being restored: the "
+        f"database {db_file} has {ran.err.split(' has ', 1)[1].split(' (')[0]} (0 patients, 0 "
+        "recordings); nothing was restored, and what it holds was left as it is"
+    ]
+    assert _usernames(db_file) == ["bob"]
+    assert _files(target) == {}  # the files it had copied were removed again
+    assert not (tmp_path / "shared" / "tremorlab.db.restore.part").exists()
+
+
+@pytest.mark.parametrize(
+    "ddl",
+    [
+        "CREATE TABLE sqlite3_measurements (x)",  # `_` in LIKE 'sqlite_%' is any character
+        "CREATE VIEW v AS SELECT 1",  # an object that is no table
+    ],
+)
+def test_a_database_with_any_object_is_not_empty(cli: Any, tmp_path: Path, ddl: str) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    assert cli(inst.data_dir, "backup", str(tmp_path / "bk")).rc == 0
+    target = tmp_path / "target"
+    target.mkdir()
+    conn = sqlite3.connect(target / "tremorlab.db")
+    conn.execute(ddl)
+    conn.commit()
+    conn.close()
+    before = (target / "tremorlab.db").read_bytes()
+    ran = cli(target, "restore", str(tmp_path / "bk"))
+    assert ran.rc == 2
+    assert ran.err_lines[0].startswith(
+        f"tremorlab: the installation is not empty: the database {target / 'tremorlab.db'} has 1 "
+    )
+    assert (target / "tremorlab.db").read_bytes() == before
+
+
+def test_a_restore_part_it_did_not_create_is_left_alone(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    assert cli(inst.data_dir, "backup", str(tmp_path / "bk")).rc == 0
+    target = tmp_path / "target"
+    target.mkdir()
+    part = target / "tremorlab.db.restore.part"
+    part.write_bytes(b"someone's file")
+    ran = cli(target, "restore", str(tmp_path / "bk"))
+    assert ran.rc == 2
+    assert ran.err_lines == [
+        f"tremorlab: the installation is not empty: {part} exists (left by a restore that was "
+        "killed, or another's file: remove it if nothing needs it); a backup is restored only "
+        "into an empty installation (a new TREMORLAB_DATA_DIR and database), so that nothing "
+        "already stored is lost"
+    ]
+    assert part.read_bytes() == b"someone's file"
+    assert not (target / "tremorlab.db").exists()

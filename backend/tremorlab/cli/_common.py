@@ -5,7 +5,9 @@ import time
 from pathlib import Path
 from typing import IO, Any, TextIO
 
-__all__ = ["ByteProgress", "StageProgress", "take_data_dir"]
+from tremorlab.errors import TremorLabError
+
+__all__ = ["ByteProgress", "StageProgress", "take_data_dir", "take_for_restore"]
 
 
 class StageProgress:
@@ -70,8 +72,61 @@ def take_data_dir(data_dir: Path) -> tuple[IO[str] | None, str]:
     except OSError as err:
         return None, f"cannot use the data directory {data_dir}: {err.strerror or err}"
     if f is None:
+        restoring = _restore_running(data_dir)
+        if restoring is not None:
+            return None, restoring
         return None, (
             f"another TremorLab server (pid {holder}) is running on the data directory "
             f"{data_dir}: stop it first, or give this one a TREMORLAB_DATA_DIR of its own"
         )
     return f, ""
+
+
+def _restore_running(data_dir: Path) -> str | None:
+    """The sentence of :class:`tremorlab.store.db.RestoreRunningError` if a restore holds the
+    data directory (it holds its ``.server.lock`` too), else None."""
+    from tremorlab.store.db import RestoreRunningError, share_data_dir
+
+    try:
+        probe = share_data_dir(data_dir)
+    except RestoreRunningError as err:
+        return str(err)
+    except TremorLabError:
+        return None
+    if probe is not None:
+        probe.close()
+    return None
+
+
+def take_for_restore(data_dir: Path) -> list[IO[str]]:
+    """Take the data directory for a restore: the server's lock (``.server.lock``: no server
+    runs on it, none starts) and the restore lock (``.restore.lock``, exclusively: no other
+    command has a store of it open, as every open store holds it shared, and none opens one
+    until the restore ends). Returns the open lock files (close them to release).
+
+    Raises
+    ------
+    TremorLabError
+        A server or another command holds the data directory (one sentence).
+    """
+    from tremorlab.locks import hold_lock_file
+    from tremorlab.store.db import RESTORE_LOCK
+
+    held, why = take_data_dir(data_dir)
+    if held is None:
+        raise TremorLabError(why)
+    try:
+        restore_lock, _holder = hold_lock_file(data_dir / RESTORE_LOCK)
+    except OSError as err:
+        held.close()
+        raise TremorLabError(
+            f"cannot open the data directory's lock file {data_dir / RESTORE_LOCK}: "
+            f"{err.strerror or err}"
+        ) from None
+    if restore_lock is None:
+        held.close()
+        raise TremorLabError(
+            f"TremorLab is in use on the data directory {data_dir} (a backup of it, or a "
+            "command such as tremorlab users): wait for it to end, then restore"
+        )
+    return [held, restore_lock]

@@ -10,10 +10,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tremorlab.cli._common import ByteProgress, take_data_dir
+from tremorlab.cli._common import ByteProgress, take_for_restore
 from tremorlab.cli.backup import describe_database, size_mb
 from tremorlab.config import get_settings
-from tremorlab.errors import TremorLabError
 
 __all__ = ["register", "run_restore"]
 
@@ -46,12 +45,11 @@ def run_restore(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     t0 = time.monotonic()
-    held, why = take_data_dir(settings.data_dir)  # no server starts on it meanwhile
-    if held is None:
-        raise TremorLabError(why)
+    # no server starts on it meanwhile, no other command has or opens a store of it
+    held = take_for_restore(settings.data_dir)
     try:
         # held (PostgreSQL: the server's advisory lock; SQLite: the file's lock), not migrated
-        with open_store(settings, migrate=False, hold=True) as store:
+        with open_store(settings, migrate=False, hold=True, restoring=True) as store:
             try:
                 restored = restore_backup(
                     store,
@@ -64,7 +62,8 @@ def run_restore(args: argparse.Namespace) -> int:
                     print(f"tremorlab: {problem}", file=sys.stderr)
                 raise
     finally:
-        held.close()
+        for f in reversed(held):
+            f.close()
     elapsed_s = time.monotonic() - t0
     database = restored.manifest.database
     summary = (

@@ -25,11 +25,22 @@ from sqlalchemy.orm import Session
 from tremorlab.config import Settings
 from tremorlab.errors import ConfigError
 
-__all__ = ["DatabaseTakenError", "ServerLock", "Store", "make_engine", "open_store"]
+__all__ = [
+    "RESTORE_LOCK",
+    "DatabaseTakenError",
+    "RestoreRunningError",
+    "ServerLock",
+    "Store",
+    "make_engine",
+    "open_store",
+    "share_data_dir",
+]
 
 log = logging.getLogger(__name__)
 
 SQLITE_BUSY_TIMEOUT_MS = 10_000
+RESTORE_LOCK = ".restore.lock"
+"""``<data_dir>/.restore.lock``: held shared by every open store, exclusively by a restore."""
 
 
 def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
@@ -367,6 +378,37 @@ def _hold_sqlite_file(engine: Engine) -> IO[str] | None:
     return f
 
 
+class RestoreRunningError(ConfigError):
+    """A restore is running into the data directory: no store of it is opened meanwhile."""
+
+
+def share_data_dir(data_dir: Path) -> IO[str] | None:
+    """Hold the data directory's restore lock shared, for as long as the returned file stays
+    open (None where there is no lock file and none can be made: nobody holds it then).
+
+    Raises
+    ------
+    RestoreRunningError
+        A restore holds it (``tremorlab restore``): one sentence.
+    ConfigError
+        The lock file cannot be opened.
+    """
+    from tremorlab.locks import share_lock_file
+
+    path = data_dir / RESTORE_LOCK
+    try:
+        f, holder = share_lock_file(path)
+    except OSError as err:
+        raise ConfigError(
+            f"cannot open the data directory's lock file {path}: {err.strerror or err}"
+        ) from None
+    if f is None and holder:
+        raise RestoreRunningError(
+            f"a restore is running into {data_dir} (pid {holder}): wait for it to end"
+        )
+    return f
+
+
 def _discard(conn: Connection) -> None:
     """Close ``conn`` for good: invalidated, so the pool does not keep it (nor a lock on it)."""
     with contextlib.suppress(Exception):
@@ -391,7 +433,12 @@ def _first_line(err: sqlalchemy.exc.DBAPIError) -> str:
 
 @contextmanager
 def open_store(
-    settings: Settings, *, url: str | None = None, migrate: bool = True, hold: bool = False
+    settings: Settings,
+    *,
+    url: str | None = None,
+    migrate: bool = True,
+    hold: bool = False,
+    restoring: bool = False,
 ) -> Iterator[Store]:
     """Connect to the database of ``settings``, bring its schema up to date, yield the store.
 
@@ -407,11 +454,17 @@ def open_store(
         does); released when the store closes. On PostgreSQL a :class:`ServerLock`
         (``store.server_lock``; the server checks it while it runs), on SQLite a lock file
         beside the database file.
+    restoring : bool
+        The caller holds the data directory's restore lock exclusively (``tremorlab restore``);
+        every other store holds it shared (``<data_dir>/.restore.lock``, a non-blocking
+        ``flock``: no wait, and none while no restore runs), so that a restore never starts
+        beside an open store, nor a store opens during a restore.
 
     Raises
     ------
     ConfigError
-        The database is unreachable, or (``hold``) another server holds it.
+        The database is unreachable, or (``hold``) another server holds it;
+        :class:`RestoreRunningError`: a restore is running into the data directory.
     """
     from tremorlab.store.migrate import upgrade
 
@@ -424,6 +477,7 @@ def open_store(
     )
     lock: ServerLock | None = None
     held_file: IO[str] | None = None
+    shared_file: IO[str] | None = None
     try:
         for directory in (store.recordings_dir, store.reports_dir):
             try:
@@ -432,6 +486,8 @@ def open_store(
                 raise ConfigError(
                     f"cannot create the data directory {directory}: {err.strerror or err}"
                 ) from None
+        if not restoring:
+            shared_file = share_data_dir(settings.data_dir)
         try:
             if hold and engine.dialect.name == "postgresql":
                 lock = ServerLock(engine)
@@ -459,3 +515,5 @@ def open_store(
         if held_file is not None:
             held_file.close()  # the flock with it
         store.close()
+        if shared_file is not None:
+            shared_file.close()

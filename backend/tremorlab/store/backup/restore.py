@@ -1,10 +1,12 @@
 """Restoring a backup into an empty installation, all or nothing.
 
-Nothing already stored is lost: the installation must hold nothing (no table in its database,
+Nothing already stored is lost: the installation must hold nothing (nothing in its database,
 no file in its recordings and reports directories), and the backup must verify, before
-anything is written. The files are copied (and hashed again on the way), then the database is
-put in place last: SQLite's snapshot moved in whole, a dump restored by ``pg_restore`` in one
-transaction. A failure removes what was copied. The schema is not migrated here: the server
+anything is written. Emptiness is checked before the verify (a quick refusal), after it (a
+verify takes minutes), and the database's once more right before it is put in place. The files
+are copied (and hashed again on the way), then the database is put in place last: SQLite's
+snapshot moved in whole, a dump restored by ``pg_restore`` in one transaction. A failure
+removes what was copied. The schema is not migrated here: the server
 migrates it when it starts (``open_store``), as after any upgrade.
 """
 
@@ -54,8 +56,9 @@ def restore_backup(
 ) -> Restored:
     """Restore the backup in ``directory`` into the (empty) installation of ``store``.
 
-    Take the installation for this process first (``open_store(hold=True)`` and the data
-    directory's lock): no server may start on it meanwhile.
+    Take the installation for this process first (the data directory's locks,
+    :func:`tremorlab.cli._common.take_for_restore`, and ``open_store(hold=True,
+    restoring=True)``): no server may start on it meanwhile, nor another command open it.
 
     Parameters
     ----------
@@ -89,7 +92,7 @@ def restore_backup(
             "TremorLab does not know: it was taken by a newer version "
             f"({manifest.tremorlab_version}); restore it with that version or a later one"
         )
-    _check_empty(store, manifest)
+    _check_empty(store, manifest)  # a quick refusal, before a verify that takes minutes
     found = verify_backup(directory, progress=progress)
     if found.damage:
         raise DamagedBackupError(
@@ -104,12 +107,14 @@ def restore_backup(
             "or restore another backup",
             found.listed,
         )
+    _check_empty(store, manifest)  # again: written to while the backup was verified?
     placed: list[Path] = []
     try:
         n_bytes = _copy_files(store, directory, manifest, placed, progress)
         if kind == "sqlite":
             n_bytes += _place_sqlite(store, directory, manifest, placed)
         else:
+            _check_database_still_empty(store)
             restore_dump(
                 store.engine.url,
                 directory / manifest.database.file,
@@ -141,23 +146,37 @@ def _open_held(path: Path) -> sqlite3.Connection:
     return sqlite3.connect(uri, uri=True)
 
 
-def _sqlite_tables(path: Path) -> int | None:
-    """The tables of the SQLite file ``path`` (0: missing or empty; None: not SQLite)."""
-    if not path.exists() or (path.is_file() and path.stat().st_size == 0):
-        return 0
+def _sqlite_objects(path: Path) -> dict[str, int] | None:
+    """What the SQLite file ``path`` holds: the number of each type of object in its
+    ``sqlite_master`` (table, index, view, trigger); empty where it is missing or empty, or
+    None if it is not a SQLite database. Any object at all, whatever its name, is something
+    stored (no pattern: ``LIKE 'sqlite_%'`` would take ``_`` for any character)."""
+    if not path.exists() and not path.is_symlink():
+        return {}
+    if path.is_file() and path.stat().st_size == 0 and not Path(f"{path}-wal").exists():
+        return {}
     try:
         conn = _open_held(path)
         try:
-            return int(
-                conn.execute(
-                    "SELECT count(*) FROM sqlite_master WHERE type = 'table' "
-                    "AND name NOT LIKE 'sqlite_%'"
-                ).fetchone()[0]
-            )
+            rows = conn.execute("SELECT type, count(*) FROM sqlite_master GROUP BY type")
+            return {str(kind): int(n) for kind, n in rows.fetchall()}
         finally:
             conn.close()
     except sqlite3.Error:
         return None
+
+
+def _counted(objects: dict[str, int]) -> str:
+    """``12 table(s), 20 index(es)``."""
+    plural = {"index": "index(es)"}
+    return ", ".join(
+        f"{n} {plural.get(kind, f'{kind}(s)')}" for kind, n in sorted(objects.items()) if n
+    )
+
+
+def _restore_part(target: Path) -> Path:
+    """Where the snapshot is copied before it is moved in as ``target``."""
+    return target.with_name(f"{target.name}.restore.part")
 
 
 def _files_in(directory: Path) -> int:
@@ -166,28 +185,47 @@ def _files_in(directory: Path) -> int:
     return sum(1 for p in directory.rglob("*") if p.is_file() or p.is_symlink())
 
 
+def _database_contents(store: Store) -> str | None:
+    """What the installation's database holds, as a phrase (``the database ... has 12
+    table(s) ...``), or None if it holds nothing."""
+    if store.dialect == "sqlite":
+        path = _sqlite_path(store)
+        objects = _sqlite_objects(path)
+        if objects is None:
+            return f"{path} is a file that is not a SQLite database"
+        if objects:
+            return f"the database {path} has {_counted(objects)}{_rows(store)}"
+        return None
+    where = store.engine.url.render_as_string(hide_password=True)
+    with store.engine.connect() as conn:
+        schema = conn.execute(text("SELECT current_schema()")).scalar()
+        tables = int(
+            conn.execute(
+                text(
+                    "SELECT count(*) FROM information_schema.tables "
+                    "WHERE table_schema = current_schema()"
+                )
+            ).scalar_one()
+        )
+    if tables:
+        return f"the database {where} has {tables} table(s) in schema {schema}"
+    return None
+
+
 def _check_empty(store: Store, manifest: Manifest) -> None:
     """Refuse an installation that holds anything (one sentence naming what)."""
     there: list[str] = []
-    where = store.engine.url.render_as_string(hide_password=True)
     if store.dialect == "sqlite":
-        path = _sqlite_path(store)
-        tables = _sqlite_tables(path)
-        if tables is None:
-            there.append(f"{path} is a file that is not a SQLite database")
-        elif tables:
-            there.append(f"the database {path} has {tables} table(s){_rows(store)}")
+        part = _restore_part(_sqlite_path(store))
+        if part.exists() or part.is_symlink():
+            there.append(
+                f"{part} exists (left by a restore that was killed, or another's file: remove "
+                "it if nothing needs it)"
+            )
     else:
+        where = store.engine.url.render_as_string(hide_password=True)
         with store.engine.connect() as conn:
             schema = conn.execute(text("SELECT current_schema()")).scalar()
-            tables = int(
-                conn.execute(
-                    text(
-                        "SELECT count(*) FROM information_schema.tables "
-                        "WHERE table_schema = current_schema()"
-                    )
-                ).scalar_one()
-            )
         wanted = manifest.database.schema or "public"
         if schema != wanted:
             raise BackupError(
@@ -195,8 +233,9 @@ def _check_empty(store: Store, manifest: Manifest) -> None:
                 f"{schema}: restore it where the search_path gives {wanted} (a URL with "
                 f"?options=-csearch_path%3D{wanted}, or the public schema of a new database)"
             )
-        if tables:
-            there.append(f"the database {where} has {tables} table(s) in schema {schema}")
+    held = _database_contents(store)
+    if held is not None:
+        there.insert(0, held)
     for directory in (store.recordings_dir, store.reports_dir):
         n = _files_in(directory)
         if n:
@@ -206,6 +245,17 @@ def _check_empty(store: Store, manifest: Manifest) -> None:
             f"the installation is not empty: {'; '.join(there)}; a backup is restored only "
             "into an empty installation (a new TREMORLAB_DATA_DIR and database), so that "
             "nothing already stored is lost"
+        )
+
+
+def _check_database_still_empty(store: Store) -> None:
+    """Refuse, right before the database is put in place, one written to since it was found
+    empty (by a command of another data directory on the same database)."""
+    held = _database_contents(store)
+    if held is not None:
+        raise ConflictError(
+            f"the database was written to while the backup was being restored: {held}; "
+            "nothing was restored, and what it holds was left as it is"
         )
 
 
@@ -261,14 +311,15 @@ def _place_sqlite(store: Store, directory: Path, manifest: Manifest, placed: lis
     """Move the snapshot in as the installation's database file (found empty before)."""
     target = _sqlite_path(store)
     target.parent.mkdir(parents=True, exist_ok=True)
-    part = target.with_name(f"{target.name}.restore.part")
-    part.unlink(missing_ok=True)
-    placed.append(part)
+    part = _restore_part(target)
+    # a new file ("xb"): never one that was there (FileExistsError), which is not ours to remove
     size, sha256 = stream_file(directory / manifest.database.file, part)
+    placed.append(part)
     if sha256 != manifest.database.sha256:
         raise BackupError(
             f"{manifest.database.file} changed while it was being restored: nothing was restored"
         )
+    _check_database_still_empty(store)
     # an empty database's journal files hold nothing; left, SQLite would read them as its own
     for suffix in ("-wal", "-shm", "-journal"):
         Path(f"{target}{suffix}").unlink(missing_ok=True)
