@@ -6,6 +6,7 @@ The installations are filled through the API the dashboard uses (uploads, a repo
 HTML rendering), and the restored one is served again by the real app.
 """
 
+import errno
 import json
 import os
 import secrets
@@ -765,3 +766,116 @@ def test_a_restore_part_it_did_not_create_is_left_alone(cli: Any, tmp_path: Path
     ]
     assert part.read_bytes() == b"someone's file"
     assert not (target / "tremorlab.db").exists()
+
+
+# --- review: a full disk, and manifests that are not what they say ---------------------------
+def _fsync_fails_under(monkeypatch: pytest.MonkeyPatch, directory: Path) -> None:
+    """``os.fsync`` fails with ENOSPC for files under ``directory`` (a full disk there)."""
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:
+        if os.readlink(f"/proc/self/fd/{fd}").startswith(f"{directory}/"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads Linux's /proc")
+def test_a_full_backup_disk_abandons_the_backup(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # before, a failed write of the copy was listed as the installation's problem (exit 1)
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    _fsync_fails_under(monkeypatch, out / "recordings")
+    ran = cli(inst.data_dir, "backup", str(out))
+    assert (ran.rc, ran.err_lines) == (
+        2,
+        [f"tremorlab: cannot write the backup to {out}: No space left on device"],
+    )
+    assert not out.exists()  # what it wrote, discarded
+
+
+def test_a_source_file_that_cannot_be_read_stays_a_listed_problem(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    conn = sqlite3.connect(inst.data_dir / "tremorlab.db")
+    (path,) = conn.execute(
+        "SELECT path FROM recordings WHERE id = ?", (max(inst.uploads),)
+    ).fetchone()
+    conn.close()
+    (inst.data_dir / "recordings" / path).unlink()
+    (inst.data_dir / "recordings" / path).mkdir()  # opening it fails: EISDIR, a read failure
+    ran = cli(inst.data_dir, "backup", str(tmp_path / "backup"))
+    assert ran.rc == 1
+    assert ran.err_lines == [
+        f"tremorlab: recordings/{path} (recording {max(inst.uploads)}) cannot be read from "
+        f"{inst.data_dir / 'recordings'}: Is a directory"
+    ]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads Linux's /proc")
+def test_a_full_disk_during_a_restore_is_one_sentence(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    target = tmp_path / "target"
+    _fsync_fails_under(monkeypatch, target / "recordings")
+    ran = cli(target, "restore", str(out))
+    first = manifest["files"][0]["path"]
+    assert (ran.rc, ran.err_lines) == (
+        2,
+        [
+            f"tremorlab: cannot write {target / first}: No space left on device: nothing was "
+            "restored"
+        ],
+    )
+    assert _files(target) == {}
+    assert not (target / "tremorlab.db").exists()
+
+
+def _doctor(out: Path, change: Any) -> None:
+    manifest = json.loads((out / "manifest.json").read_text())
+    change(manifest)
+    (out / "manifest.json").write_text(json.dumps(manifest))
+
+
+def test_a_manifest_field_of_the_wrong_type_is_one_sentence(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    _doctor(out, lambda m: m["files"][0].update(size_bytes="71055"))
+    expected = [
+        f"tremorlab: {out / 'manifest.json'} is not a TremorLab backup manifest: file entry 1: "
+        "size_bytes is '71055', expected a whole number"
+    ]
+    ran = cli(inst.data_dir, "backup", "--verify", str(out))
+    assert (ran.rc, ran.err_lines) == (2, expected)
+    ran = cli(tmp_path / "target", "restore", str(out))
+    assert (ran.rc, ran.err_lines) == (2, expected)
+
+
+@pytest.mark.parametrize("spelt", ["{path}", "{area}/./{rest}"])
+def test_a_file_listed_twice_is_refused(cli: Any, tmp_path: Path, spelt: str) -> None:
+    # before, a duplicated entry passed --verify, and restore raised FileExistsError
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    first = manifest["files"][0]
+    area, _, rest = first["path"].partition("/")
+    twice = {**first, "path": spelt.format(path=first["path"], area=area, rest=rest)}
+    _doctor(out, lambda m: m["files"].append(twice))
+    expected = [
+        f"tremorlab: {out / 'manifest.json'} is not a TremorLab backup manifest: the file path "
+        f"{twice['path']!r} is listed twice (as {first['path']!r})"
+    ]
+    ran = cli(inst.data_dir, "backup", "--verify", str(out))
+    assert (ran.rc, ran.err_lines) == (2, expected)
+    target = tmp_path / "target"
+    ran = cli(target, "restore", str(out))
+    assert (ran.rc, ran.err_lines) == (2, expected)
+    assert _files(target) == {}

@@ -1,12 +1,13 @@
 """Copying and hashing files for backups: one read of each file does both, with progress."""
 
+import contextlib
 import hashlib
 import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
-__all__ = ["BLOCK_BYTES", "Progress", "stream_file"]
+__all__ = ["BLOCK_BYTES", "Progress", "WriteError", "stream_file"]
 
 BLOCK_BYTES = 1 << 20  # as tremorlab.store.recordings.file_sha256 reads
 
@@ -24,41 +25,68 @@ class Progress(Protocol):
         """The stage is done."""
 
 
+class WriteError(OSError):
+    """The copy could not be written (its disk full, its directory gone), as opposed to the
+    source not being read: ``filename`` is the copy's path, ``strerror`` why."""
+
+
+def _write_error(err: OSError, dst: Path) -> WriteError:
+    return WriteError(err.errno, err.strerror or str(err), str(dst))
+
+
 def stream_file(
     src: Path, dst: Path | None = None, *, advance: Callable[[int], None] | None = None
 ) -> tuple[int, str]:
     """Read ``src`` once: its size (bytes) and SHA-256 (hex), copied to ``dst`` on the way when
-    given (a new file, never one written over: ``FileExistsError``; flushed to disk before it
-    is closed, removed again if the copy fails).
+    given (a new file, never one written over; flushed to disk before it is closed, removed
+    again if the copy fails).
 
     Raises
     ------
+    WriteError
+        ``dst`` cannot be written (``errno.EEXIST``: it exists already).
     OSError
-        ``src`` cannot be read or ``dst`` written.
+        ``src`` cannot be read (``FileNotFoundError``: it does not exist).
     """
     digest = hashlib.sha256()
     size = 0
     with src.open("rb") as f:
         out = None
         if dst is not None:
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            out = dst.open("xb")
+            try:
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                out = dst.open("xb")
+            except OSError as err:
+                raise _write_error(err, dst) from None
         done = False
         try:
             for block in iter(lambda: f.read(BLOCK_BYTES), b""):
                 digest.update(block)
                 size += len(block)
                 if out is not None:
-                    out.write(block)
+                    try:
+                        out.write(block)
+                    except OSError as err:
+                        raise _write_error(err, dst or src) from None
                 if advance is not None:
                     advance(len(block))
             if out is not None:
-                out.flush()
-                os.fsync(out.fileno())
+                try:
+                    out.flush()
+                    os.fsync(out.fileno())
+                except OSError as err:
+                    raise _write_error(err, dst or src) from None
             done = True
         finally:
             if out is not None:
-                out.close()
-                if not done and dst is not None:  # a part copy is no copy (disk full, Ctrl-C)
-                    dst.unlink(missing_ok=True)
+                try:
+                    out.close()
+                except OSError as err:
+                    if done:  # else the error on its way says why
+                        done = False
+                        raise _write_error(err, dst or src) from None
+                finally:
+                    if not done and dst is not None:  # a part copy is no copy (disk full, Ctrl-C)
+                        with contextlib.suppress(OSError):
+                            dst.unlink(missing_ok=True)
     return size, digest.hexdigest()

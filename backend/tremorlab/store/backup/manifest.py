@@ -149,6 +149,50 @@ def read_manifest(directory: Path) -> Manifest:
         raise BackupError(f"{path} is not a TremorLab backup manifest: {err}") from None
 
 
+_SHA256_DIGITS = frozenset("0123456789abcdef")
+_PROBLEM_KINDS = ("missing", "sha256_differs", "outside", "unreadable")
+
+
+def _field(
+    entry: dict[str, Any], key: str, where: str, kind: type, *, optional: bool = False
+) -> Any:
+    """``entry[key]``, which must be of ``kind`` (or None where ``optional``)."""
+    if key not in entry:
+        if optional:
+            return None
+        raise ValueError(f"{where} has no {key!r}")
+    value = entry[key]
+    if value is None and optional:
+        return None
+    # bool is an int to Python, never a size or a count here
+    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+        raise ValueError(f"{where}: {key} is {value!r}, expected {_KIND_NAMES[kind]}")
+    if isinstance(value, int) and value < 0:
+        raise ValueError(f"{where}: {key} is {value!r}, expected a number of 0 or more")
+    return value
+
+
+_KIND_NAMES: dict[type, str] = {str: "a string", int: "a whole number", dict: "an object"}
+
+
+def _object(raw: Any, where: str) -> dict[str, Any]:
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where} is {type(raw).__name__}, expected an object")
+    return raw
+
+
+def _sha256(entry: dict[str, Any], where: str) -> str:
+    value: str = _field(entry, "sha256", where, str)
+    if len(value) != 64 or not _SHA256_DIGITS.issuperset(value):
+        raise ValueError(f"{where}: sha256 is {value!r}, expected 64 lowercase hex digits")
+    return value
+
+
+def _counts(raw: Any, where: str) -> dict[str, int]:
+    counts = _object(raw, where)
+    return {str(k): _field(counts, k, where, int) for k in counts}
+
+
 def _parse(raw: Any) -> Manifest:
     if not isinstance(raw, dict) or raw.get("format") != FORMAT:
         raise ValueError(f"expected format '{FORMAT}'")
@@ -158,25 +202,60 @@ def _parse(raw: Any) -> Manifest:
             f"expected format version {FORMAT_VERSION} but found {version!r} (a newer "
             "TremorLab's backup?)"
         )
-    database = DatabaseEntry(**raw["database"])
+    db = _object(raw.get("database"), "the database entry")
+    database = DatabaseEntry(
+        kind=_field(db, "kind", "the database entry", str),
+        file=_field(db, "file", "the database entry", str),
+        size_bytes=_field(db, "size_bytes", "the database entry", int),
+        sha256=_sha256(db, "the database entry"),
+        alembic_revision=_field(db, "alembic_revision", "the database entry", str, optional=True),
+        schema=_field(db, "schema", "the database entry", str, optional=True),
+    )
     if database.kind not in ("sqlite", "postgresql") or safe_relative(database.file) is None:
         raise ValueError(f"unexpected database entry {raw['database']!r}")
-    files = [FileEntry(**f) for f in raw["files"]]
-    for entry in files:
-        if safe_relative(entry.path) is None or entry.path.split("/")[0] not in (
-            "recordings",
-            "reports",
-        ):
+    if not isinstance(raw.get("files"), list):
+        raise ValueError("the files are not a list")
+    files: list[FileEntry] = []
+    seen: dict[PurePosixPath, str] = {PurePosixPath(database.file): database.file}
+    for i, item in enumerate(raw["files"]):
+        where = f"file entry {i + 1}"
+        f = _object(item, where)
+        entry = FileEntry(
+            path=_field(f, "path", where, str),
+            size_bytes=_field(f, "size_bytes", where, int),
+            sha256=_sha256(f, where),
+            belongs_to=_field(f, "belongs_to", where, str),
+        )
+        pure = safe_relative(entry.path)
+        if pure is None or len(pure.parts) < 2 or pure.parts[0] not in ("recordings", "reports"):
             raise ValueError(
                 f"the file path {entry.path!r} is not a path inside recordings/ or reports/"
             )
-    counts = {str(k): int(v) for k, v in dict(raw["row_counts"]).items()}
+        if pure in seen:  # one file, restored once: a second entry is a doctored manifest
+            raise ValueError(f"the file path {entry.path!r} is listed twice (as {seen[pure]!r})")
+        seen[pure] = entry.path
+        files.append(entry)
+    if not isinstance(raw.get("problems", []), list):
+        raise ValueError("the problems are not a list")
+    problems: list[Problem] = []
+    for i, item in enumerate(raw.get("problems", [])):
+        where = f"problem {i + 1}"
+        p = _object(item, where)
+        problem = Problem(
+            path=_field(p, "path", where, str),
+            belongs_to=_field(p, "belongs_to", where, str),
+            kind=_field(p, "kind", where, str),
+            sentence=_field(p, "sentence", where, str),
+        )
+        if problem.kind not in _PROBLEM_KINDS:
+            raise ValueError(f"{where}: kind is {problem.kind!r}, expected one of {_PROBLEM_KINDS}")
+        problems.append(problem)
     return Manifest(
-        tremorlab_version=str(raw["tremorlab_version"]),
-        created_at=str(raw["created_at"]),
+        tremorlab_version=_field(raw, "tremorlab_version", "the manifest", str),
+        created_at=_field(raw, "created_at", "the manifest", str),
         database=database,
-        row_counts=counts,
+        row_counts=_counts(raw.get("row_counts"), "the row counts"),
         files=files,
-        problems=[Problem(**p) for p in raw.get("problems", [])],
-        skipped={str(k): int(v) for k, v in dict(raw.get("skipped", {})).items()},
+        problems=problems,
+        skipped=_counts(raw.get("skipped", {}), "the skipped counts"),
     )

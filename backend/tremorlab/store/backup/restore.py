@@ -13,13 +13,14 @@ migrates it when it starts (``open_store``), as after any upgrade.
 import contextlib
 import os
 import sqlite3
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
 from sqlalchemy import text
 
-from tremorlab.store.backup.files import Progress, stream_file
+from tremorlab.store.backup.files import Progress, WriteError, stream_file
 from tremorlab.store.backup.manifest import Manifest, read_manifest, safe_relative
 from tremorlab.store.backup.postgres import restore_dump
 from tremorlab.store.backup.verify import verify_backup
@@ -292,7 +293,7 @@ def _copy_files(
         if relative is None:  # read_manifest refuses these already
             raise BackupError(f"{entry.path}: not a path inside the {area} directory")
         dst = bases[area] / relative
-        size, sha256 = stream_file(
+        size, sha256 = _restore_file(
             directory / entry.path, dst, advance=progress.advance if progress else None
         )
         placed.append(dst)
@@ -310,19 +311,41 @@ def _copy_files(
 def _place_sqlite(store: Store, directory: Path, manifest: Manifest, placed: list[Path]) -> int:
     """Move the snapshot in as the installation's database file (found empty before)."""
     target = _sqlite_path(store)
-    target.parent.mkdir(parents=True, exist_ok=True)
     part = _restore_part(target)
-    # a new file ("xb"): never one that was there (FileExistsError), which is not ours to remove
-    size, sha256 = stream_file(directory / manifest.database.file, part)
+    # a new file ("xb"): never one that was there (EEXIST), which is not ours to remove
+    size, sha256 = _restore_file(directory / manifest.database.file, part)
     placed.append(part)
     if sha256 != manifest.database.sha256:
         raise BackupError(
             f"{manifest.database.file} changed while it was being restored: nothing was restored"
         )
     _check_database_still_empty(store)
-    # an empty database's journal files hold nothing; left, SQLite would read them as its own
-    for suffix in ("-wal", "-shm", "-journal"):
-        Path(f"{target}{suffix}").unlink(missing_ok=True)
-    os.replace(part, target)
+    try:
+        # an empty database's journal files hold nothing; left, SQLite would read them as its
+        # own
+        for suffix in ("-wal", "-shm", "-journal"):
+            Path(f"{target}{suffix}").unlink(missing_ok=True)
+        os.replace(part, target)
+    except OSError as err:
+        raise _cannot_write(Path(err.filename or target), err) from None
     placed.append(target)
     return size
+
+
+def _cannot_write(path: Path, err: OSError) -> BackupError:
+    return BackupError(f"cannot write {path}: {err.strerror or err}: nothing was restored")
+
+
+def _restore_file(
+    src: Path, dst: Path, *, advance: Callable[[int], None] | None = None
+) -> tuple[int, str]:
+    """:func:`stream_file` from the backup into the installation, its failures one sentence
+    each (what was copied before is removed by the caller)."""
+    try:
+        return stream_file(src, dst, advance=advance)
+    except WriteError as err:  # the installation's disk full, a file there meanwhile
+        raise _cannot_write(dst, err) from None
+    except OSError as err:  # the backup's file, gone or unreadable since it was verified
+        raise BackupError(
+            f"cannot read {src}: {err.strerror or err}: nothing was restored"
+        ) from None

@@ -29,7 +29,7 @@ from tremorlab.store.backup.catalogue import (
     catalogue_from_query,
     sqlite_catalogue,
 )
-from tremorlab.store.backup.files import Progress, stream_file
+from tremorlab.store.backup.files import Progress, WriteError, stream_file
 from tremorlab.store.backup.manifest import (
     DatabaseEntry,
     FileEntry,
@@ -56,9 +56,9 @@ def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None
     Raises
     ------
     BackupError
-        ``out_dir`` is not empty, the database cannot be reached or holds no TremorLab
-        schema, pg_dump is missing or fails (one sentence). Nothing is left in ``out_dir``
-        then (nor when interrupted).
+        ``out_dir`` is not empty or cannot be written (a full disk), the database cannot be
+        reached or holds no TremorLab schema, pg_dump is missing or fails (one sentence).
+        Nothing is left in ``out_dir`` then (nor when interrupted).
     """
     created = _claim(out_dir)
     try:
@@ -75,7 +75,10 @@ def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None
                 "nothing to back up (do TREMORLAB_DATA_DIR and TREMORLAB_DATABASE_URL name the "
                 "installation?)"
             )
-        size, sha256 = _hashed(out_dir / db_file, "database snapshot", progress)
+        try:
+            size, sha256 = _hashed(out_dir / db_file, "database snapshot", progress)
+        except OSError as err:  # the snapshot it has just written
+            raise _cannot_write(out_dir, err) from None
         files, problems = _copy_files(store, out_dir, catalogue, progress)
         manifest = Manifest(
             tremorlab_version=__version__,
@@ -93,11 +96,21 @@ def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None
             problems=problems,
             skipped=_skipped(store, catalogue),
         )
-        write_manifest(out_dir, manifest)
+        try:
+            write_manifest(out_dir, manifest)
+        except OSError as err:
+            raise _cannot_write(out_dir, err) from None
     except BaseException:
         _discard(out_dir, created)
         raise
     return manifest
+
+
+def _cannot_write(out_dir: Path, err: OSError | sqlite3.Error) -> BackupError:
+    """``cannot write the backup to DIR: No space left on device``: the backup's own disk, not
+    the installation's problem (the backup is abandoned)."""
+    why = err.strerror if isinstance(err, OSError) else str(err)
+    return BackupError(f"cannot write the backup to {out_dir}: {why or err}")
 
 
 def _where(store: Store) -> str:
@@ -147,6 +160,10 @@ def _snapshot_sqlite(store: Store, dest: Path) -> Catalogue:
             "TREMORLAB_DATABASE_URL name the installation?)"
         )
     try:
+        dest.touch(exist_ok=False)  # a new file, which SQLite takes for an empty database
+    except OSError as err:
+        raise _cannot_write(dest.parent, err) from None
+    try:
         # read-only: the backup never writes to the installation's database
         src = sqlite3.connect(
             f"file:{quote(str(source.resolve()))}?mode=ro",
@@ -165,9 +182,14 @@ def _snapshot_sqlite(store: Store, dest: Path) -> Catalogue:
         finally:
             src.close()
     except sqlite3.Error as err:
+        if getattr(err, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL:
+            raise _cannot_write(dest.parent, err) from None  # the copy's disk, not the source
         raise BackupError(f"cannot back up the database {source}: {err}") from None
-    with dest.open("rb+") as f:
-        os.fsync(f.fileno())
+    try:
+        with dest.open("rb+") as f:
+            os.fsync(f.fileno())
+    except OSError as err:
+        raise _cannot_write(dest.parent, err) from None
     return catalogue
 
 
@@ -236,6 +258,8 @@ def _copy_files(
         dst = out_dir / ref.area / relative
         try:
             size, sha256 = stream_file(src, dst, advance=progress.advance if progress else None)
+        except WriteError as err:  # the backup's disk (full): the backup is abandoned
+            raise _cannot_write(out_dir, err) from None
         except FileNotFoundError:
             problems.append(
                 Problem(
