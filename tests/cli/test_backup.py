@@ -10,6 +10,7 @@ import errno
 import json
 import os
 import secrets
+import shutil
 import sqlite3
 import subprocess
 import sys
@@ -23,8 +24,11 @@ from typing import Any
 
 import httpx
 import pytest
+from psycopg.conninfo import conninfo_to_dict
 from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
 
+import tremorlab.store.backup.postgres as postgres_mod
 import tremorlab.store.backup.restore as restore_mod
 from tests.server import Server, free_port
 from tests.store.dbfixtures import (  # noqa: F401  (fixtures)
@@ -557,7 +561,7 @@ def test_postgres_round_trip(cli: Any, tmp_path: Path, schema: str, scratch_data
     assert ran.rc == 2
     assert len(ran.err_lines) == 1
     assert ran.err_lines[0].startswith("tremorlab: the installation is not empty: the database")
-    assert f"table(s) in schema {schema}" in ran.err_lines[0]
+    assert " table(s), " in ran.err_lines[0] and f" in schema {schema};" in ran.err_lines[0]
 
 
 def test_postgres_without_pg_dump_is_one_sentence(
@@ -879,3 +883,196 @@ def test_a_file_listed_twice_is_refused(cli: Any, tmp_path: Path, spelt: str) ->
     ran = cli(target, "restore", str(out))
     assert (ran.rc, ran.err_lines) == (2, expected)
     assert _files(target) == {}
+
+
+# --- review: PostgreSQL URLs, emptiness and messages -----------------------------------------
+def test_a_postgres_url_is_given_to_the_tools_as_libpq_reads_it() -> None:
+    # before: the URL rendered again, a space of the query as '+' (libpq keeps the '+') and a
+    # password of the query on the command line, where ps shows it
+    conninfo, env = postgres_mod._libpq(
+        make_url(
+            "postgresql+psycopg://ann:p%40ss@db.example:5433/tl"
+            "?options=-c%20search_path%3Dpublic&sslmode=require"
+        )
+    )
+    assert conninfo_to_dict(conninfo) == {
+        "host": "db.example",
+        "port": "5433",
+        "user": "ann",
+        "dbname": "tl",
+        "options": "-c search_path=public",
+        "sslmode": "require",
+    }
+    assert env["PGPASSWORD"] == "p@ss" and "p@ss" not in conninfo
+    conninfo, env = postgres_mod._libpq(
+        make_url("postgresql+psycopg://ann@db.example/tl?password=s3cret")
+    )
+    assert conninfo_to_dict(conninfo) == {"host": "db.example", "user": "ann", "dbname": "tl"}
+    assert env["PGPASSWORD"] == "s3cret"
+
+
+def test_postgres_a_url_with_a_space_and_a_query_password(
+    cli: Any,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    schema: str,
+    scratch_database: str,
+) -> None:
+    secret = "not-on-a-command-line"
+    source_url = f"{_admin_url()}?options=-c%20search_path%3D{schema}&password={secret}"
+    inst = _populate(tmp_path / "site", tmp_path, source_url)
+    commands: list[list[str]] = []
+    real_run, real_popen = postgres_mod.subprocess.run, postgres_mod.subprocess.Popen
+
+    def run(args: list[str], **kw: Any) -> Any:
+        commands.append(list(args))
+        return real_run(args, **kw)
+
+    def popen(args: list[str], **kw: Any) -> Any:
+        commands.append(list(args))
+        return real_popen(args, **kw)
+
+    monkeypatch.setattr(postgres_mod.subprocess, "run", run)
+    monkeypatch.setattr(postgres_mod.subprocess, "Popen", popen)
+    out = tmp_path / "backup"
+    ran = cli(inst.data_dir, "backup", str(out), url=source_url)
+    assert ran.rc == 0, ran.err
+    assert json.loads((out / "manifest.json").read_text())["database"]["schema"] == schema
+    admin = create_engine(scratch_database)
+    with admin.begin() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+    admin.dispose()
+    target_url = f"{scratch_database}?options=-c%20search_path%3D{schema}&password={secret}"
+    ran = cli(tmp_path / "restored", "restore", str(out), url=target_url)
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    assert _rows(target_url) == _rows(source_url)
+    assert {Path(c[0]).name for c in commands} == {"pg_dump", "pg_restore"}
+    assert not [c for c in commands if any(secret in arg for arg in c)]
+
+
+def test_postgres_a_schema_holding_any_object_is_not_empty(
+    cli: Any, tmp_path: Path, schema: str, scratch_database: str
+) -> None:
+    # before, only information_schema.tables was counted (the tables the role may see): a
+    # schema holding a sequence and a function was restored into
+    inst = _populate(tmp_path / "site", tmp_path, _schema_url(schema))
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out), url=inst.url).rc == 0
+    admin = create_engine(scratch_database)
+    with admin.begin() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+        conn.execute(text(f'CREATE SEQUENCE "{schema}".kept_seq'))
+        conn.execute(
+            text(f'CREATE FUNCTION "{schema}".kept() RETURNS int LANGUAGE sql AS $$ SELECT 1 $$')
+        )
+    admin.dispose()
+    target_url = _with_search_path(scratch_database, schema)
+    ran = cli(tmp_path / "restored", "restore", str(out), url=target_url)
+    assert ran.rc == 2
+    assert len(ran.err_lines) == 1
+    assert f"has 1 sequence(s), 1 function(s) in schema {schema};" in ran.err_lines[0]
+    with create_engine(target_url).connect() as conn:
+        assert conn.execute(text("SELECT kept()")).scalar() == 1
+        assert conn.execute(text("SELECT to_regclass('patients')")).scalar() is None
+
+
+def test_postgres_a_failed_pg_restore_says_nothing_was_restored(
+    cli: Any,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    schema: str,
+    scratch_database: str,
+) -> None:
+    inst = _populate(tmp_path / "site", tmp_path, _schema_url(schema))
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out), url=inst.url).rc == 0
+    admin = create_engine(scratch_database)
+    with admin.begin() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+    admin.dispose()
+    real = shutil.which("pg_restore")
+    tools = tmp_path / "bin"
+    tools.mkdir()
+    (tools / "pg_restore").write_text(  # fails as a role without CREATE on the schema does
+        "#!/bin/sh\n"
+        'case "$*" in *--single-transaction*)\n'
+        f"  echo 'pg_restore: error: could not execute query: ERROR:  permission denied for "
+        f"schema {schema}' >&2; exit 1;;\n"
+        "esac\n"
+        f'exec {real} "$@"\n'
+    )
+    (tools / "pg_restore").chmod(0o755)
+    monkeypatch.setenv("PATH", f"{tools}{os.pathsep}{os.environ['PATH']}")
+    target = tmp_path / "restored"
+    ran = cli(target, "restore", str(out), url=_with_search_path(scratch_database, schema))
+    assert (ran.rc, ran.err_lines) == (
+        2,
+        [
+            "tremorlab: pg_restore failed: error: could not execute query: ERROR:  permission "
+            f"denied for schema {schema}: nothing was restored (its one transaction was rolled "
+            f'back); check that the schema "{schema}" is empty and that the role may create in '
+            "it, and that pg_restore is of the server's major version or newer, then restore "
+            "again"
+        ],
+    )
+    assert _files(target) == {}
+
+
+@pytest.fixture
+def mixed_case_schema() -> Iterator[str]:
+    """A schema whose name has capitals (folded to lower case where it is not quoted)."""
+    url = _admin_url()
+    name = f"TL_Site_{secrets.token_hex(4)}"
+    admin = create_engine(url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{name}"'))
+    try:
+        yield name
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP SCHEMA "{name}" CASCADE'))
+        admin.dispose()
+
+
+def test_postgres_the_schema_hints_name_the_schema_as_postgres_reads_them(
+    cli: Any, tmp_path: Path, mixed_case_schema: str, scratch_database: str
+) -> None:
+    name = mixed_case_schema
+    source_url = _with_search_path(_admin_url(), f'"{name}"')
+    inst = _populate(tmp_path / "site", tmp_path, source_url)
+    out = tmp_path / "backup"
+    ran = cli(inst.data_dir, "backup", str(out), url=source_url)
+    assert ran.rc == 0, ran.err
+    target = tmp_path / "restored"
+    where = make_url(scratch_database).render_as_string(hide_password=True)
+    query = f"?options=-csearch_path%3D%22{name}%22"  # quoted: unquoted, the name would fold
+
+    # into the public schema of a new database: not where a backup of another schema goes
+    ran = cli(target, "restore", str(out), url=scratch_database)
+    assert (ran.rc, ran.err_lines) == (
+        2,
+        [
+            f"tremorlab: the backup holds the schema {name} but the database {where} uses "
+            f"public: restore it where the search_path gives {name} (CREATE SCHEMA "
+            f'"{name}" there first, then a URL ending in {query})'
+        ],
+    )
+    # the URL the hint gives, before the schema exists
+    ran = cli(target, "restore", str(out), url=scratch_database + query)
+    assert (ran.rc, ran.err_lines) == (
+        2,
+        [
+            f"tremorlab: the database {make_url(scratch_database + query).render_as_string()} "
+            "has no schema to use: the search_path names none that exists; the backup holds "
+            f'the schema {name}: create it there (CREATE SCHEMA "{name}") and give '
+            f"TREMORLAB_DATABASE_URL a query of {query}"
+        ],
+    )
+    # as the hints say
+    admin = create_engine(scratch_database)
+    with admin.begin() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{name}"'))
+    admin.dispose()
+    ran = cli(target, "restore", str(out), url=scratch_database + query)
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    assert _rows(scratch_database + query) == _rows(source_url)

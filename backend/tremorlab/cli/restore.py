@@ -40,7 +40,9 @@ def register(sub: Any) -> None:
 
 def run_restore(args: argparse.Namespace) -> int:
     from tremorlab.store import open_store
-    from tremorlab.store.backup import DamagedBackupError, restore_backup
+    from tremorlab.store.backup import DamagedBackupError, read_manifest, restore_backup
+    from tremorlab.store.backup.restore import no_schema_hint
+    from tremorlab.store.db import NoSchemaError
     from tremorlab.store.migrate import head_revision
 
     settings = get_settings()
@@ -61,6 +63,11 @@ def run_restore(args: argparse.Namespace) -> int:
                 for problem in err.problems:
                     print(f"tremorlab: {problem}", file=sys.stderr)
                 raise
+    except NoSchemaError as err:  # the search_path names none: say which to create
+        manifest = read_manifest(args.dir)  # not a backup: that sentence instead
+        if manifest.database.kind != "postgresql":
+            raise
+        raise NoSchemaError(f"{err}; {no_schema_hint(manifest)}") from None
     finally:
         for f in reversed(held):
             f.close()

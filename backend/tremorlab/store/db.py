@@ -28,6 +28,7 @@ from tremorlab.errors import ConfigError
 __all__ = [
     "RESTORE_LOCK",
     "DatabaseTakenError",
+    "NoSchemaError",
     "RestoreRunningError",
     "ServerLock",
     "Store",
@@ -230,7 +231,7 @@ class ServerLock:
                 schema, backend_pid, backend_start, got = conn.execute(text(_TAKE), key).one()
                 schema = self.schema or schema
                 if schema is None:  # no lock taken (its key would be NULL): migrations would fail
-                    raise ConfigError(_no_schema_sentence(self.engine))
+                    raise NoSchemaError(_no_schema_sentence(self.engine))
                 if got:
                     conn.commit()  # the lock is the connection's, not the transaction's
                     self._conn, self.schema = conn, schema
@@ -417,6 +418,10 @@ def _discard(conn: Connection) -> None:
         conn.close()
 
 
+class NoSchemaError(ConfigError):
+    """The PostgreSQL search_path names no schema that exists."""
+
+
 _INVALID_SCHEMA_NAME = "3F000"  # PostgreSQL's SQLSTATE: "no schema has been selected"
 
 
@@ -500,7 +505,7 @@ def open_store(
         except sqlalchemy.exc.DBAPIError as err:
             where = engine.url.render_as_string(hide_password=True)
             if getattr(err.orig, "sqlstate", None) == _INVALID_SCHEMA_NAME:  # the migrations'
-                raise ConfigError(_no_schema_sentence(engine)) from None
+                raise NoSchemaError(_no_schema_sentence(engine)) from None
             # unreachable, refused, no such database; an option libpq does not know (raised
             # as a ProgrammingError at connect, so no statement)
             if isinstance(err, sqlalchemy.exc.OperationalError) or err.statement is None:

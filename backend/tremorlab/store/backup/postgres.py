@@ -2,8 +2,10 @@
 
 ``pg_dump --format=custom`` is PostgreSQL's supported way to take a consistent copy of a live
 database; writing one by hand (COPY of each table) would lose sequences, constraints and
-indexes. The tools are run with the installation's URL turned into a libpq one (the password
-in ``PGPASSWORD``, not on the command line, where ``ps`` would show it). Only the installation's
+indexes. The tools are run with the installation's URL turned into a libpq keyword/value
+connection string (psycopg's ``make_conninfo``, from the URL's parts and its query, as psycopg
+itself is given them), any password (of the URL's userinfo or its query) in ``PGPASSWORD``, not
+on the command line, where ``ps`` would show it. Only the installation's
 schema (its ``current_schema()``) is dumped and restored: servers on other schemas of the same
 database are other installations.
 """
@@ -16,13 +18,26 @@ import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Literal
+from urllib.parse import quote
 
+import psycopg
+from psycopg.conninfo import make_conninfo
+from sqlalchemy import Connection, text
 from sqlalchemy.engine import URL
 
 from tremorlab.store.backup.catalogue import TABLES, Catalogue, catalogue_from_rows
 from tremorlab.store.errors import BackupError
 
-__all__ = ["MissingToolError", "dump_catalogue", "dump_database", "list_dump", "restore_dump"]
+__all__ = [
+    "MissingToolError",
+    "dump_catalogue",
+    "dump_database",
+    "list_dump",
+    "quoted_identifier",
+    "restore_dump",
+    "schema_objects",
+    "search_path_query",
+]
 
 Tool = Literal["pg_dump", "pg_restore"]
 # COPY schema.table (col, ...) FROM stdin; (names quoted where they need it)
@@ -48,19 +63,103 @@ def _tool(name: Tool) -> str:
 
 
 def _libpq(url: URL) -> tuple[str, dict[str, str]]:
-    """``url`` as a libpq connection URI without its password, and the environment that
-    gives the password (``PGPASSWORD``) to the tool."""
-    env = dict(os.environ)
+    """``url`` as a libpq keyword/value connection string without any password, and the
+    environment that gives the password (``PGPASSWORD``) to the tool.
+
+    The query's parameters are libpq's, as SQLAlchemy hands them to psycopg (``options``,
+    ``sslmode``, ``host`` for a socket directory; a repeated one, as ``host`` of several
+    servers, joined with commas), already decoded: a URL rendered again would write a space as
+    ``+``, which libpq reads as a ``+``.
+
+    Raises
+    ------
+    BackupError
+        The query names a parameter libpq does not know.
+    """
+    params: dict[str, str] = {}
+    for key, value in (
+        ("host", url.host),
+        ("port", None if url.port is None else str(url.port)),
+        ("user", url.username),
+        ("dbname", url.database),
+    ):
+        if value:
+            params[key] = value
+    for key, given in url.query.items():  # as psycopg's dialect does: the query wins
+        params[key] = ",".join(given) if isinstance(given, tuple) else str(given)
+    password = params.pop("password", None)
     if url.password is not None:
-        env["PGPASSWORD"] = str(url.password)
+        password = str(url.password)
+    try:
+        conninfo = make_conninfo("", **params)
+    except psycopg.ProgrammingError as err:
+        raise BackupError(
+            f"TREMORLAB_DATABASE_URL cannot be given to pg_dump and pg_restore: {err}"
+        ) from None
+    env = dict(os.environ)
+    if password is not None:
+        env["PGPASSWORD"] = password
     env.setdefault("PGCONNECT_TIMEOUT", "10")
-    plain = url._replace(drivername="postgresql", password=None)
-    return plain.render_as_string(hide_password=False), env
+    return conninfo, env
 
 
-def _quoted(schema: str) -> str:
-    """A schema name as a pg_dump pattern that matches it alone (no wildcards, case kept)."""
-    return '"' + schema.replace('"', '""') + '"'
+def quoted_identifier(name: str) -> str:
+    """``name`` as a quoted SQL identifier (``"TL_Site"``: its case kept), which is also a
+    pg_dump pattern that matches it alone (no wildcards)."""
+    return '"' + name.replace('"', '""') + '"'
+
+
+_quoted = quoted_identifier
+_PLAIN_NAME = re.compile(r"[a-z_][a-z0-9_$]*")
+
+
+def search_path_query(schema: str) -> str:
+    """The query of a URL whose connections use ``schema``: ``?options=-csearch_path%3Dname``,
+    the name quoted where an unquoted one would be folded to lower case or split (libpq's
+    ``options`` are split at white space, which a backslash escapes)."""
+    name = schema if _PLAIN_NAME.fullmatch(schema) else quoted_identifier(schema)
+    option = "-csearch_path=" + re.sub(r"([\\\s])", r"\\\1", name)
+    return "?options=" + quote(option, safe="")
+
+
+# what a schema holds, from the catalogues (visible to every role, whatever its privileges,
+# unlike information_schema): relations by kind, types that are no relation's row type nor
+# another type's array, functions and procedures
+_SCHEMA_OBJECTS = """
+SELECT 'relkind:' || c.relkind::text, count(*) FROM pg_class c
+WHERE c.relnamespace = (SELECT oid FROM pg_namespace WHERE nspname = current_schema())
+GROUP BY c.relkind
+UNION ALL
+SELECT 'type', count(*) FROM pg_type t
+WHERE t.typnamespace = (SELECT oid FROM pg_namespace WHERE nspname = current_schema())
+AND t.typrelid = 0 AND NOT EXISTS (SELECT 1 FROM pg_type e WHERE e.typarray = t.oid)
+UNION ALL
+SELECT 'function', count(*) FROM pg_proc p
+WHERE p.pronamespace = (SELECT oid FROM pg_namespace WHERE nspname = current_schema())
+"""
+_RELKINDS = {
+    "r": "table",
+    "p": "table",
+    "f": "foreign table",
+    "v": "view",
+    "m": "materialized view",
+    "S": "sequence",
+    "i": "index",
+    "I": "index",
+    "c": "composite type",
+}
+
+
+def schema_objects(conn: Connection) -> dict[str, int]:
+    """What the connection's schema (``current_schema()``) holds: the number of each kind of
+    object (``table``, ``sequence``, ``index``, ``type``, ``function``, ...), those it has."""
+    found: dict[str, int] = {}
+    for key, n in conn.execute(text(_SCHEMA_OBJECTS)).all():
+        kind = str(key)
+        if kind.startswith("relkind:"):
+            kind = _RELKINDS.get(kind.removeprefix("relkind:"), "relation")
+        found[kind] = found.get(kind, 0) + int(n)
+    return {k: n for k, n in found.items() if n}
 
 
 def _run(args: Sequence[str], env: dict[str, str] | None, what: str) -> None:
@@ -82,7 +181,7 @@ def dump_database(url: URL, *, schema: str, snapshot: str, out: Path) -> None:
     """
     conninfo, env = _libpq(url)
     args = [_tool("pg_dump"), "--format=custom", "--no-password", f"--snapshot={snapshot}"]
-    args += [f"--schema={_quoted(schema)}", f"--file={out}", conninfo]
+    args += [f"--schema={_quoted(schema)}", f"--file={out}", f"--dbname={conninfo}"]
     _run(args, env, "pg_dump")
 
 
@@ -103,12 +202,25 @@ def restore_dump(url: URL, path: Path, *, schema: str) -> None:
     taken elsewhere names roles this server may not have).
 
     ``--schema`` also leaves out the archive's ``CREATE SCHEMA``: the schema exists already
-    (it is the connection's ``current_schema()``; ``public`` always does).
+    (it is the connection's ``current_schema()``).
+
+    Raises
+    ------
+    BackupError
+        pg_restore is missing, or fails: its first line of error, that nothing was restored
+        (its one transaction is rolled back) and what to check.
     """
     conninfo, env = _libpq(url)
     args = [_tool("pg_restore"), "--single-transaction", "--no-owner", "--no-privileges"]
     args += ["--no-password", f"--schema={schema}", f"--dbname={conninfo}", str(path)]
-    _run(args, env, "pg_restore")
+    try:
+        _run(args, env, "pg_restore")
+    except BackupError as err:
+        raise BackupError(
+            f"{err}: nothing was restored (its one transaction was rolled back); check that "
+            f"the schema {_quoted(schema)} is empty and that the role may create in it, and "
+            "that pg_restore is of the server's major version or newer, then restore again"
+        ) from None
 
 
 def _field(raw: str) -> str | None:

@@ -22,7 +22,12 @@ from sqlalchemy import text
 
 from tremorlab.store.backup.files import Progress, WriteError, stream_file
 from tremorlab.store.backup.manifest import Manifest, read_manifest, safe_relative
-from tremorlab.store.backup.postgres import restore_dump
+from tremorlab.store.backup.postgres import (
+    quoted_identifier,
+    restore_dump,
+    schema_objects,
+    search_path_query,
+)
 from tremorlab.store.backup.verify import verify_backup
 from tremorlab.store.db import Store
 from tremorlab.store.errors import BackupError, ConflictError
@@ -167,11 +172,27 @@ def _sqlite_objects(path: Path) -> dict[str, int] | None:
         return None
 
 
+_KINDS = (
+    "table",
+    "foreign table",
+    "view",
+    "materialized view",
+    "sequence",
+    "index",
+    "trigger",
+    "composite type",
+    "type",
+    "function",
+)
+
+
 def _counted(objects: dict[str, int]) -> str:
-    """``12 table(s), 20 index(es)``."""
-    plural = {"index": "index(es)"}
+    """``12 table(s), 20 index(es)``: SQLite's or PostgreSQL's objects, by kind."""
+    order = {kind: i for i, kind in enumerate(_KINDS)}
     return ", ".join(
-        f"{n} {plural.get(kind, f'{kind}(s)')}" for kind, n in sorted(objects.items()) if n
+        f"{n} {'index(es)' if kind == 'index' else f'{kind}(s)'}"
+        for kind, n in sorted(objects.items(), key=lambda kv: (order.get(kv[0], 99), kv[0]))
+        if n
     )
 
 
@@ -200,16 +221,9 @@ def _database_contents(store: Store) -> str | None:
     where = store.engine.url.render_as_string(hide_password=True)
     with store.engine.connect() as conn:
         schema = conn.execute(text("SELECT current_schema()")).scalar()
-        tables = int(
-            conn.execute(
-                text(
-                    "SELECT count(*) FROM information_schema.tables "
-                    "WHERE table_schema = current_schema()"
-                )
-            ).scalar_one()
-        )
-    if tables:
-        return f"the database {where} has {tables} table(s) in schema {schema}"
+        objects = schema_objects(conn)
+    if objects:
+        return f"the database {where} has {_counted(objects)} in schema {schema}"
     return None
 
 
@@ -224,16 +238,7 @@ def _check_empty(store: Store, manifest: Manifest) -> None:
                 "it if nothing needs it)"
             )
     else:
-        where = store.engine.url.render_as_string(hide_password=True)
-        with store.engine.connect() as conn:
-            schema = conn.execute(text("SELECT current_schema()")).scalar()
-        wanted = manifest.database.schema or "public"
-        if schema != wanted:
-            raise BackupError(
-                f"the backup holds the schema {wanted} but the database {where} uses "
-                f"{schema}: restore it where the search_path gives {wanted} (a URL with "
-                f"?options=-csearch_path%3D{wanted}, or the public schema of a new database)"
-            )
+        _check_schema(store, manifest.database.schema or "public")
     held = _database_contents(store)
     if held is not None:
         there.insert(0, held)
@@ -247,6 +252,41 @@ def _check_empty(store: Store, manifest: Manifest) -> None:
             "into an empty installation (a new TREMORLAB_DATA_DIR and database), so that "
             "nothing already stored is lost"
         )
+
+
+def _check_schema(store: Store, wanted: str) -> None:
+    """Refuse a PostgreSQL database whose search_path does not give the backup's schema,
+    saying how to give it (quoted as ``options`` needs it) and, where it is missing, to
+    create it."""
+    where = store.engine.url.render_as_string(hide_password=True)
+    with store.engine.connect() as conn:
+        schema = conn.execute(text("SELECT current_schema()")).scalar()
+        exists = conn.execute(
+            text("SELECT EXISTS (SELECT 1 FROM pg_namespace WHERE nspname = :name)"),
+            {"name": wanted},
+        ).scalar_one()
+    if schema == wanted:
+        return
+    how = f"a URL ending in {search_path_query(wanted)}"
+    if not exists:
+        how = f"CREATE SCHEMA {quoted_identifier(wanted)} there first, then {how}"
+    elif wanted == "public":
+        how += ", or the public schema of a new database"
+    raise BackupError(
+        f"the backup holds the schema {wanted} but the database {where} uses {schema}: "
+        f"restore it where the search_path gives {wanted} ({how})"
+    )
+
+
+def no_schema_hint(manifest: Manifest) -> str:
+    """What to do when the target's search_path names no schema that exists (its database
+    has no schema to use), for a PostgreSQL backup."""
+    wanted = manifest.database.schema or "public"
+    return (
+        f"the backup holds the schema {wanted}: create it there (CREATE SCHEMA "
+        f"{quoted_identifier(wanted)}) and give TREMORLAB_DATABASE_URL a query of "
+        f"{search_path_query(wanted)}"
+    )
 
 
 def _check_database_still_empty(store: Store) -> None:
