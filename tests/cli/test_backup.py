@@ -30,6 +30,7 @@ from sqlalchemy.engine import make_url
 
 import tremorlab.store.backup.postgres as postgres_mod
 import tremorlab.store.backup.restore as restore_mod
+import tremorlab.store.backup.take as take_mod
 from tests.server import Server, free_port
 from tests.store.dbfixtures import (  # noqa: F401  (fixtures)
     POSTGRES_ENV,
@@ -1076,3 +1077,82 @@ def test_postgres_the_schema_hints_name_the_schema_as_postgres_reads_them(
     ran = cli(target, "restore", str(out), url=scratch_database + query)
     assert (ran.rc, ran.err) == (0, ""), ran.err
     assert _rows(scratch_database + query) == _rows(source_url)
+
+
+# --- review: renderings are a cache; a recording deleted while the backup ran ----------------
+def test_a_missing_rendering_is_left_out_and_made_again(cli: Any, tmp_path: Path) -> None:
+    # a report rendered anew after the snapshot removes the file the snapshot names (as
+    # reports.keep_rendering does); before, that was a problem: exit 1, and restore refused
+    inst = _populate(tmp_path / "site", tmp_path)
+    conn = sqlite3.connect(inst.data_dir / "tremorlab.db")
+    (html,) = conn.execute(
+        "SELECT html_path FROM reports WHERE id = ?", (inst.report_id,)
+    ).fetchone()
+    conn.close()
+    (inst.data_dir / "reports" / html).unlink()
+    out = tmp_path / "backup"
+    ran = cli(inst.data_dir, "backup", str(out))
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    assert "; left out 1 report rendering(s) that were missing (made again when asked for)" in (
+        ran.out
+    )
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["problems"] == []
+    assert [(o["path"], o["reason"]) for o in manifest["left_out"]] == [
+        (f"reports/{html}", "rendering_missing")
+    ]
+    ran = cli(inst.data_dir, "backup", "--verify", str(out))
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    target = tmp_path / "restored"
+    ran = cli(target, "restore", str(out))
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    assert not (target / "reports" / html).exists()
+    _serves_its_recordings(inst, target, None)  # the report's HTML, rendered again
+    assert (target / "reports" / html).is_file()
+
+
+def _a_recording_deleted_while_the_backup_runs(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, url: str | None
+) -> None:
+    inst = _populate(tmp_path / "site", tmp_path, url)
+    real_copy = take_mod._copy_files
+    victim = max(inst.uploads)  # no report names it
+
+    def copy_after_a_delete(store: Any, out_dir: Path, catalogue: Any, progress: Any) -> Any:
+        # the snapshot is taken; a clinician deletes a recording through the API meanwhile
+        with TestClient(create_app(_settings(inst.data_dir, url))) as client:
+            r = client.delete(f"{API}/recordings/{victim}", headers=inst.headers)
+            assert r.status_code in (200, 204), r.text
+        return real_copy(store, out_dir, catalogue, progress)
+
+    monkeypatch.setattr(take_mod, "_copy_files", copy_after_a_delete)
+    out = tmp_path / "backup"
+    ran = cli(inst.data_dir, "backup", str(out), url=url)
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+    assert (
+        f"; left out the file(s) of 1 recording(s) deleted while the backup ran (recording "
+        f"{victim})" in ran.out
+    )
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["problems"] == []
+    assert [(o["belongs_to"], o["reason"]) for o in manifest["left_out"]] == [
+        (f"recording {victim}", "deleted_meanwhile")
+    ]
+    assert "was deleted while the backup ran" in manifest["left_out"][0]["sentence"]
+    monkeypatch.undo()
+    ran = cli(inst.data_dir, "backup", "--verify", str(out), url=url)
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+
+
+def test_a_recording_deleted_while_the_backup_ran_is_no_problem(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _a_recording_deleted_while_the_backup_runs(cli, tmp_path, monkeypatch, None)
+    ran = cli(tmp_path / "restored", "restore", str(tmp_path / "backup"))
+    assert (ran.rc, ran.err) == (0, ""), ran.err
+
+
+def test_postgres_a_recording_deleted_while_the_backup_ran_is_no_problem(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, schema: str
+) -> None:
+    _a_recording_deleted_while_the_backup_runs(cli, tmp_path, monkeypatch, _schema_url(schema))

@@ -10,12 +10,15 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tremorlab.cli._common import ByteProgress
 from tremorlab.config import get_settings
 
-__all__ = ["describe_database", "register", "run_backup", "size_mb"]
+if TYPE_CHECKING:
+    from tremorlab.store.backup import Manifest
+
+__all__ = ["describe_database", "describe_left_out", "register", "run_backup", "size_mb"]
 
 
 def register(sub: Any) -> None:
@@ -28,7 +31,9 @@ def register(sub: Any) -> None:
             "of the database (SQLite's online backup; pg_dump for PostgreSQL), then the "
             "recording files and rendered reports it names, each hashed (SHA-256) and listed "
             "in DIR/manifest.json. Safe while the server runs. Exit 1 if a file the database "
-            "names is missing or changed (listed in the manifest; the backup is still written)."
+            "names is missing or changed (listed in the manifest; the backup is still written); "
+            "a missing report rendering (a cache) and a recording deleted while the backup ran "
+            "are left out and said, no problem."
         ),
     )
     p.add_argument("dir", type=Path, metavar="DIR", help="where to write the backup (new or empty)")
@@ -51,6 +56,25 @@ def describe_database(kind: str, revision: str | None) -> str:
     """``the database (SQLite, Alembic 0003)``."""
     name = "SQLite" if kind == "sqlite" else "PostgreSQL"
     return f"the database ({name}, Alembic {revision})"
+
+
+def describe_left_out(manifest: "Manifest") -> str:
+    """``; left out 1 report rendering(s) that were missing (made again when asked for)``
+    and the recordings deleted while the backup ran, where there are any."""
+    said = ""
+    renderings = sum(1 for o in manifest.left_out if o.reason == "rendering_missing")
+    if renderings:
+        said += (
+            f"; left out {renderings} report rendering(s) that were missing (made again when "
+            "asked for)"
+        )
+    deleted = [o.belongs_to for o in manifest.left_out if o.reason == "deleted_meanwhile"]
+    if deleted:
+        said += (
+            f"; left out the file(s) of {len(deleted)} recording(s) deleted while the backup "
+            f"ran ({', '.join(deleted)})"
+        )
+    return said
 
 
 def run_backup(args: argparse.Namespace) -> int:
@@ -78,6 +102,7 @@ def run_backup(args: argparse.Namespace) -> int:
     other = manifest.skipped.get("unreferenced", 0)
     if other:
         summary += f"; left out {other} file(s) no row names"
+    summary += describe_left_out(manifest)
     if manifest.problems:
         summary += f"; {len(manifest.problems)} problem(s), listed in manifest.json"
     print(summary, flush=True)
@@ -104,7 +129,7 @@ def _run_verify(directory: Path) -> int:
         f"the backup in {directory} is whole: {len(manifest.files)} file(s) "
         f"({size_mb(manifest.total_bytes)} with the snapshot) and "
         f"{describe_database(manifest.database.kind, manifest.database.alembic_revision)} "
-        f"checked in {elapsed_s:.1f} s",
+        f"checked in {elapsed_s:.1f} s{describe_left_out(manifest)}",
         flush=True,
     )
     return 0

@@ -42,12 +42,15 @@ class FileRef:
     ----------
     sha256 : str or None
         The row's SHA-256 of the file (recordings; renderings have none).
+    row_id : int
+        The id of the row (``belongs_to`` says of which table).
     """
 
     area: Area
     path: str
     sha256: str | None
     belongs_to: str
+    row_id: int
 
     @property
     def backup_path(self) -> str:
@@ -73,13 +76,15 @@ def catalogue_from_rows(
     """The catalogue of ``recordings`` rows ``(id, path, sha256)`` and ``reports`` rows
     ``(id, html_path, pdf_path)``, each sorted by id."""
     files = [
-        FileRef("recordings", str(path), str(sha256).lower(), f"recording {rid}")
+        FileRef("recordings", str(path), str(sha256).lower(), f"recording {rid}", int(rid))
         for rid, path, sha256 in sorted(recordings, key=lambda r: int(r[0]))
     ]
     for rid, html, pdf in sorted(reports, key=lambda r: int(r[0])):
         for kind, path in (("html", html), ("pdf", pdf)):
             if path:
-                files.append(FileRef("reports", str(path), None, f"report {rid} ({kind})"))
+                files.append(
+                    FileRef("reports", str(path), None, f"report {rid} ({kind})", int(rid))
+                )
     return Catalogue(revision, row_counts, files)
 
 

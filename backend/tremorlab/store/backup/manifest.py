@@ -20,6 +20,7 @@ __all__ = [
     "MANIFEST_NAME",
     "DatabaseEntry",
     "FileEntry",
+    "LeftOut",
     "Manifest",
     "Problem",
     "ProblemKind",
@@ -33,6 +34,7 @@ FORMAT = "tremorlab-backup"
 FORMAT_VERSION = 1
 DatabaseKind = Literal["sqlite", "postgresql"]
 ProblemKind = Literal["missing", "sha256_differs", "outside", "unreadable"]
+LeftOutReason = Literal["rendering_missing", "deleted_meanwhile"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,20 @@ class Problem:
 
 
 @dataclass(frozen=True)
+class LeftOut:
+    """A file the snapshot names that was left out, and is no problem (one sentence):
+    ``rendering_missing``, a report's HTML or PDF that was not there (a cache, rendered again
+    when next asked for: a report rendered anew meanwhile removes the one it replaces);
+    ``deleted_meanwhile``, a recording deleted while the backup ran (the live database no
+    longer names it; the snapshot, taken before, still does)."""
+
+    path: str
+    belongs_to: str
+    reason: LeftOutReason
+    sentence: str
+
+
+@dataclass(frozen=True)
 class Manifest:
     """Everything ``manifest.json`` says (:func:`write_manifest`, :func:`read_manifest`)."""
 
@@ -89,6 +105,8 @@ class Manifest:
     skipped: dict[str, int] = field(default_factory=dict)
     """Files left out on purpose: ``live`` (live sessions still being written, no row yet),
     ``unreferenced`` (named by no row of the snapshot: interrupted uploads, leftovers)."""
+    left_out: list[LeftOut] = field(default_factory=list)
+    """Files the snapshot names that were left out and are no problem (:class:`LeftOut`)."""
 
     @property
     def total_bytes(self) -> int:
@@ -151,6 +169,7 @@ def read_manifest(directory: Path) -> Manifest:
 
 _SHA256_DIGITS = frozenset("0123456789abcdef")
 _PROBLEM_KINDS = ("missing", "sha256_differs", "outside", "unreadable")
+_LEFT_OUT_REASONS = ("rendering_missing", "deleted_meanwhile")
 
 
 def _field(
@@ -250,6 +269,23 @@ def _parse(raw: Any) -> Manifest:
         if problem.kind not in _PROBLEM_KINDS:
             raise ValueError(f"{where}: kind is {problem.kind!r}, expected one of {_PROBLEM_KINDS}")
         problems.append(problem)
+    if not isinstance(raw.get("left_out", []), list):
+        raise ValueError("the files left out are not a list")
+    left_out: list[LeftOut] = []
+    for i, item in enumerate(raw.get("left_out", [])):
+        where = f"left-out file {i + 1}"
+        o = _object(item, where)
+        gone = LeftOut(
+            path=_field(o, "path", where, str),
+            belongs_to=_field(o, "belongs_to", where, str),
+            reason=_field(o, "reason", where, str),
+            sentence=_field(o, "sentence", where, str),
+        )
+        if gone.reason not in _LEFT_OUT_REASONS:
+            raise ValueError(
+                f"{where}: reason is {gone.reason!r}, expected one of {_LEFT_OUT_REASONS}"
+            )
+        left_out.append(gone)
     return Manifest(
         tremorlab_version=_field(raw, "tremorlab_version", "the manifest", str),
         created_at=_field(raw, "created_at", "the manifest", str),
@@ -258,4 +294,5 @@ def _parse(raw: Any) -> Manifest:
         files=files,
         problems=problems,
         skipped=_counts(raw.get("skipped", {}), "the skipped counts"),
+        left_out=left_out,
     )

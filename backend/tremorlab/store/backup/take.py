@@ -7,9 +7,13 @@ PostgreSQL: a REPEATABLE READ transaction exports its snapshot, ``pg_dump --snap
 exactly that, and the same transaction reads the rows that name files. The files those rows
 name (recordings and rendered reports never change once a row names them) are then copied and
 hashed in one read; a recording whose file is missing or whose SHA-256 differs from its row's is
-a :class:`~tremorlab.store.backup.manifest.Problem`: listed, not fatal. Files no row of the
-snapshot names are left out and counted: a live session's recording still being written
-(``recordings/live/``, a row only when it ends), interrupted uploads.
+a :class:`~tremorlab.store.backup.manifest.Problem`: listed, not fatal. Two missing files are
+no problem, and left out (:class:`~tremorlab.store.backup.manifest.LeftOut`): a report's
+rendering (a cache, rendered again when next asked for; a report rendered anew after the
+snapshot removes the file the snapshot names) and a recording the live database no longer
+names (deleted while the backup ran). Files no row of the snapshot names are left out and
+counted: a live session's recording still being written (``recordings/live/``, a row only when
+it ends), interrupted uploads.
 """
 
 import contextlib
@@ -26,6 +30,7 @@ from tremorlab import __version__
 from tremorlab.clock import utcnow
 from tremorlab.store.backup.catalogue import (
     Catalogue,
+    FileRef,
     catalogue_from_query,
     sqlite_catalogue,
 )
@@ -33,6 +38,7 @@ from tremorlab.store.backup.files import Progress, WriteError, stream_file
 from tremorlab.store.backup.manifest import (
     DatabaseEntry,
     FileEntry,
+    LeftOut,
     Manifest,
     Problem,
     safe_relative,
@@ -79,7 +85,7 @@ def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None
             size, sha256 = _hashed(out_dir / db_file, "database snapshot", progress)
         except OSError as err:  # the snapshot it has just written
             raise _cannot_write(out_dir, err) from None
-        files, problems = _copy_files(store, out_dir, catalogue, progress)
+        files, problems, left_out = _copy_files(store, out_dir, catalogue, progress)
         manifest = Manifest(
             tremorlab_version=__version__,
             created_at=utcnow().isoformat(timespec="seconds").replace("+00:00", "Z"),
@@ -95,6 +101,7 @@ def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None
             files=files,
             problems=problems,
             skipped=_skipped(store, catalogue),
+            left_out=left_out,
         )
         try:
             write_manifest(out_dir, manifest)
@@ -228,9 +235,39 @@ def _hashed(path: Path, label: str, progress: Progress | None) -> tuple[int, str
     return size, sha256
 
 
+def _still_named(store: Store, ref: FileRef) -> bool:
+    """Whether the live database still has the recording row of ``ref`` with its path (True
+    where that cannot be read: then the missing file is a problem, as it would be)."""
+    try:
+        if store.dialect == "sqlite":
+            source = Path(store.engine.url.database or "")
+            conn = sqlite3.connect(  # read-only, as the snapshot was taken
+                f"file:{quote(str(source.resolve()))}?mode=ro",
+                uri=True,
+                timeout=SQLITE_BUSY_TIMEOUT_MS / 1000,
+            )
+            try:
+                row = conn.execute(
+                    "SELECT count(*) FROM recordings WHERE id = ? AND path = ?",
+                    (ref.row_id, ref.path),
+                ).fetchone()
+            finally:
+                conn.close()
+            return bool(row[0])
+        with store.engine.connect() as live:
+            return bool(
+                live.execute(
+                    text("SELECT count(*) FROM recordings WHERE id = :id AND path = :path"),
+                    {"id": ref.row_id, "path": ref.path},
+                ).scalar_one()
+            )
+    except (sqlite3.Error, sqlalchemy.exc.SQLAlchemyError, OSError):
+        return True
+
+
 def _copy_files(
     store: Store, out_dir: Path, catalogue: Catalogue, progress: Progress | None
-) -> tuple[list[FileEntry], list[Problem]]:
+) -> tuple[list[FileEntry], list[Problem], list[LeftOut]]:
     bases = {"recordings": store.recordings_dir, "reports": store.reports_dir}
     total = 0
     for ref in catalogue.files:
@@ -240,6 +277,7 @@ def _copy_files(
         progress.start("copying files", total)
     files: list[FileEntry] = []
     problems: list[Problem] = []
+    left_out: list[LeftOut] = []
     for ref in catalogue.files:
         relative = safe_relative(ref.path)
         shown = f"{ref.backup_path} ({ref.belongs_to})"
@@ -261,6 +299,28 @@ def _copy_files(
         except WriteError as err:  # the backup's disk (full): the backup is abandoned
             raise _cannot_write(out_dir, err) from None
         except FileNotFoundError:
+            if ref.area == "reports":
+                left_out.append(
+                    LeftOut(
+                        ref.backup_path,
+                        ref.belongs_to,
+                        "rendering_missing",
+                        f"{shown} is missing from {bases[ref.area]}: a rendering, made again "
+                        "when it is next asked for",
+                    )
+                )
+                continue
+            if not _still_named(store, ref):
+                left_out.append(
+                    LeftOut(
+                        ref.backup_path,
+                        ref.belongs_to,
+                        "deleted_meanwhile",
+                        f"{shown} was deleted while the backup ran (the snapshot, taken "
+                        "before, still has its row)",
+                    )
+                )
+                continue
             problems.append(
                 Problem(
                     ref.backup_path,
@@ -294,7 +354,7 @@ def _copy_files(
             )
     if progress is not None:
         progress.finish()
-    return files, problems
+    return files, problems, left_out
 
 
 def _skipped(store: Store, catalogue: Catalogue) -> dict[str, int]:

@@ -3,8 +3,10 @@
 A backup is well when its snapshot reads whole (SQLite's ``PRAGMA integrity_check``;
 ``pg_restore --list`` and its table data for a dump), holds the revision and row counts the
 manifest says, every file has the size and SHA-256 the manifest says, every recording row of
-the snapshot has its file (with the row's SHA-256) and every report rendering its file, and the
-manifest lists no problem found when the backup was taken.
+the snapshot has its file (with the row's SHA-256) and every report rendering its file (except
+those the manifest says were left out: a rendering that was missing, a cache made again on
+demand; a recording deleted while the backup ran), and the manifest lists no problem found when
+the backup was taken.
 """
 
 import sqlite3
@@ -179,11 +181,14 @@ def _check_catalogue(
                 f"rows of {table} but the manifest says {count}"
             )
     listed = {p.path for p in manifest.problems}
+    left_out = {(o.path, o.belongs_to) for o in manifest.left_out}
     in_manifest = {f.path for f in manifest.files}
     for ref in catalogue.files:
         path = ref.backup_path
         if path in listed:
             continue  # said once, as the manifest lists it
+        if (path, ref.belongs_to) in left_out:
+            continue  # no problem: a rendering (a cache), a recording deleted meanwhile
         if path not in in_manifest:
             damage.append(f"{ref.belongs_to}'s file {path} is not in the backup")
         elif path in whole and ref.sha256 is not None and whole[path] != ref.sha256:
