@@ -12,6 +12,7 @@ import os
 import secrets
 import shutil
 import sqlite3
+import stat
 import subprocess
 import sys
 import threading
@@ -1118,12 +1119,12 @@ def _a_recording_deleted_while_the_backup_runs(
     real_copy = take_mod._copy_files
     victim = max(inst.uploads)  # no report names it
 
-    def copy_after_a_delete(store: Any, out_dir: Path, catalogue: Any, progress: Any) -> Any:
+    def copy_after_a_delete(*args: Any) -> Any:
         # the snapshot is taken; a clinician deletes a recording through the API meanwhile
         with TestClient(create_app(_settings(inst.data_dir, url))) as client:
             r = client.delete(f"{API}/recordings/{victim}", headers=inst.headers)
             assert r.status_code in (200, 204), r.text
-        return real_copy(store, out_dir, catalogue, progress)
+        return real_copy(*args)
 
     monkeypatch.setattr(take_mod, "_copy_files", copy_after_a_delete)
     out = tmp_path / "backup"
@@ -1156,3 +1157,200 @@ def test_postgres_a_recording_deleted_while_the_backup_ran_is_no_problem(
     cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, schema: str
 ) -> None:
     _a_recording_deleted_while_the_backup_runs(cli, tmp_path, monkeypatch, _schema_url(schema))
+
+
+# --- review: cleanup, leftovers and SIGTERM ---------------------------------------------------
+def test_a_backup_of_a_data_directory_that_does_not_exist_creates_nothing(
+    cli: Any, tmp_path: Path
+) -> None:
+    nowhere, out = tmp_path / "nowhere", tmp_path / "backup"
+    ran = cli(nowhere, "backup", str(out))
+    assert (ran.rc, ran.err_lines) == (
+        2,
+        [
+            f"tremorlab: there is no data directory at {nowhere}: nothing to back up (does "
+            "TREMORLAB_DATA_DIR name the installation?)"
+        ],
+    )
+    assert not nowhere.exists()  # before, open_store made it, its recordings/ and reports/
+    assert not out.exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads Linux's /proc")
+def test_a_failed_backup_removes_only_what_it_wrote(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    real_copy = take_mod._copy_files
+
+    def copy_beside_another(*args: Any) -> Any:
+        (out / "someone-else.txt").write_text("not the backup's")  # put there meanwhile
+        return real_copy(*args)
+
+    monkeypatch.setattr(take_mod, "_copy_files", copy_beside_another)
+    _fsync_fails_under(monkeypatch, out / "recordings")
+    ran = cli(inst.data_dir, "backup", str(out))
+    assert ran.rc == 2
+    assert [p.name for p in out.iterdir()] == ["someone-else.txt"]
+    assert (out / "someone-else.txt").read_text() == "not the backup's"
+
+
+# SIGTERM sent by the command to itself at the first bytes of a stage (as a service manager's
+# stop or docker stop would, there), in a process of its own
+_TERMINATED_IN_STAGE = """
+import os, signal, sys
+from tremorlab.cli import _common, main
+stage = sys.argv[1]
+real_start = _common.ByteProgress.start
+def start(self, label, total_bytes):
+    self.label = label
+    real_start(self, label, total_bytes)
+def advance(self, n_bytes):
+    if getattr(self, "label", None) == stage:
+        os.kill(os.getpid(), signal.SIGTERM)
+_common.ByteProgress.start = start
+_common.ByteProgress.advance = advance
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def _terminated_in(data_dir: Path, stage: str, *argv: str) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"}
+    env.update(TREMORLAB_DATA_DIR=str(data_dir), TREMORLAB_SESSION_SECRET=SECRET)
+    return subprocess.run(
+        [sys.executable, "-c", _TERMINATED_IN_STAGE, stage, *argv],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_a_backup_ended_by_sigterm_removes_what_it_wrote(tmp_path: Path) -> None:
+    # before, SIGTERM ended it at once, a backup without manifest left in DIR
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    done = _terminated_in(inst.data_dir, "copying files", "backup", str(out))
+    assert (done.returncode, done.stderr) == (143, "tremorlab: terminated\n")
+    assert not out.exists()
+
+
+def test_a_restore_ended_by_sigterm_removes_what_it_wrote(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    # the first recording under a directory of its own, which the restore creates
+    conn = sqlite3.connect(inst.data_dir / "tremorlab.db")
+    first = min(inst.uploads)
+    (path,) = conn.execute("SELECT path FROM recordings WHERE id = ?", (first,)).fetchone()
+    (inst.data_dir / "recordings" / "2026").mkdir()
+    (inst.data_dir / "recordings" / path).rename(inst.data_dir / "recordings" / "2026" / path)
+    conn.execute("UPDATE recordings SET path = ? WHERE id = ?", (f"2026/{path}", first))
+    conn.commit()
+    conn.close()
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    target = tmp_path / "target"
+    done = _terminated_in(target, "restoring files", "restore", str(out))
+    assert (done.returncode, done.stderr) == (143, "tremorlab: terminated\n")
+    assert not (target / "tremorlab.db").exists()
+    assert list((target / "recordings").iterdir()) == []  # its directory removed too
+    assert cli(target, "restore", str(out)).rc == 0  # nothing left in the way
+
+
+# --- review: crafted backups and permissions -------------------------------------------------
+@pytest.mark.parametrize("linked", ["a file", "the recordings directory", "the snapshot"])
+def test_a_symbolic_link_in_a_backup_is_refused(cli: Any, tmp_path: Path, linked: str) -> None:
+    # before, verify and restore read through it: a crafted backup could read files elsewhere
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    elsewhere = tmp_path / "elsewhere"
+    name = {
+        "a file": manifest["files"][0]["path"],
+        "the recordings directory": "recordings",
+        "the snapshot": "tremorlab.db",
+    }[linked]
+    (out / name).rename(elsewhere)  # the same bytes: only the link is wrong
+    (out / name).symlink_to(elsewhere)
+    ran = cli(inst.data_dir, "backup", "--verify", str(out))
+    assert ran.rc == 1
+    why = "a backup holds only regular files, and a link could make it read a file elsewhere"
+    if linked == "a file":
+        entry = manifest["files"][0]
+        assert ran.err_lines[0] == (
+            f"tremorlab: {entry['path']} ({entry['belongs_to']}) is reached through a symbolic "
+            f"link: {why}"
+        )
+    elif linked == "the snapshot":
+        assert ran.err_lines[0] == (
+            f"tremorlab: the database snapshot tremorlab.db is reached through a symbolic link: "
+            f"{why}"
+        )
+    else:
+        recordings = [f for f in manifest["files"] if f["path"].startswith("recordings/")]
+        assert ran.err_lines[: len(recordings)] == [
+            f"tremorlab: {f['path']} ({f['belongs_to']}) is reached through a symbolic link "
+            f"(recordings): {why}"
+            for f in recordings
+        ]
+    n = len(ran.err_lines) - 1  # each problem, then the count
+    target = tmp_path / "target"
+    ran = cli(target, "restore", str(out))
+    assert ran.rc == 2
+    assert ran.err_lines[-1] == (
+        f"tremorlab: the backup in {out} is damaged ({n} problem(s), above): nothing was restored"
+    )
+    assert _files(target) == {} and not (target / "tremorlab.db").exists()
+
+
+def test_a_manifest_that_is_a_symbolic_link_is_refused(cli: Any, tmp_path: Path) -> None:
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    (out / "manifest.json").rename(tmp_path / "manifest.json")
+    (out / "manifest.json").symlink_to(tmp_path / "manifest.json")
+    expected = [
+        f"tremorlab: {out / 'manifest.json'} is reached through a symbolic link: a backup "
+        "holds only regular files, and a link could make it read a file elsewhere"
+    ]
+    ran = cli(inst.data_dir, "backup", "--verify", str(out))
+    assert (ran.rc, ran.err_lines) == (2, expected)
+    ran = cli(tmp_path / "target", "restore", str(out))
+    assert (ran.rc, ran.err_lines) == (2, expected)
+
+
+def _readable_by_its_owner_only(out: Path) -> None:
+    modes = {
+        p.relative_to(out.parent).as_posix(): stat.S_IMODE(p.stat().st_mode)
+        for p in [out, *out.rglob("*")]
+    }
+    expected = {name: 0o700 if (out.parent / name).is_dir() else 0o600 for name in modes}
+    assert modes == expected
+
+
+def test_a_backup_is_readable_by_its_owner_only(cli: Any, tmp_path: Path) -> None:
+    # it holds patient data and password hashes; before, the files had the umask's modes
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup" / "nightly"
+    old = os.umask(0o022)
+    try:
+        assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    finally:
+        os.umask(old)
+    _readable_by_its_owner_only(tmp_path / "backup")
+
+
+def test_postgres_a_backup_is_readable_by_its_owner_only(
+    cli: Any, tmp_path: Path, schema: str
+) -> None:
+    inst = _populate(tmp_path / "site", tmp_path, _schema_url(schema))
+    out = tmp_path / "backup"
+    old = os.umask(0o022)
+    try:
+        assert cli(inst.data_dir, "backup", str(out), url=inst.url).rc == 0
+    finally:
+        os.umask(old)
+    assert (out / "database.pgdump").is_file()
+    _readable_by_its_owner_only(out)

@@ -47,7 +47,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (0 ok, 2 bad input, 130 interrupted)."""
+    """Run the command line; returns the exit code (0 ok, 2 bad input, 130 interrupted, 143
+    terminated by SIGTERM where the command handles it)."""
     parser = _parser()
     args = parser.parse_args(argv)
     handler: Handler = args.handler
@@ -62,6 +63,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PermissionError as err:
         print(f"tremorlab: {err.filename or err}: permission denied", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
+        from tremorlab.cli._common import Terminated
+
+        if isinstance(err, Terminated):  # SIGTERM, where a command handles it as Ctrl-C
+            print("tremorlab: terminated", file=sys.stderr)
+            return 143
         print("tremorlab: interrupted", file=sys.stderr)
         return 130

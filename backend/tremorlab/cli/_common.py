@@ -1,13 +1,49 @@
 """Helpers shared by the sub-commands."""
 
+import contextlib
+import signal
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from types import FrameType
 from typing import IO, Any, TextIO
 
 from tremorlab.errors import TremorLabError
 
-__all__ = ["ByteProgress", "StageProgress", "take_data_dir", "take_for_restore"]
+__all__ = [
+    "ByteProgress",
+    "StageProgress",
+    "Terminated",
+    "sigterm_as_interrupt",
+    "take_data_dir",
+    "take_for_restore",
+]
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a service manager's stop, ``docker stop``, ``kill``), raised as Ctrl-C raises
+    :class:`KeyboardInterrupt`: the command cleans up on its way out, and ``main`` exits 143."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While the block runs, SIGTERM raises :class:`Terminated` in the main thread (where
+    Python runs signal handlers; elsewhere nothing changes), so that a command cut short by
+    it removes what it wrote, as on Ctrl-C, rather than dying at once."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminated(_signum: int, _frame: FrameType | None) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
 class StageProgress:

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tremorlab.cli._common import ByteProgress
+from tremorlab.cli._common import ByteProgress, sigterm_as_interrupt
 from tremorlab.config import get_settings
 
 if TYPE_CHECKING:
@@ -78,15 +78,27 @@ def describe_left_out(manifest: "Manifest") -> str:
 
 
 def run_backup(args: argparse.Namespace) -> int:
-    if args.verify:
-        return _run_verify(args.dir)
+    with sigterm_as_interrupt():  # cut short by SIGTERM: what it wrote removed, as on Ctrl-C
+        if args.verify:
+            return _run_verify(args.dir)
+        return _run_backup(args.dir)
+
+
+def _run_backup(directory: Path) -> int:
     from tremorlab.store import open_store
     from tremorlab.store.backup import take_backup
+    from tremorlab.store.errors import BackupError
 
+    settings = get_settings()
+    if not settings.data_dir.is_dir():  # open_store would create it (and its directories)
+        raise BackupError(
+            f"there is no data directory at {settings.data_dir}: nothing to back up (does "
+            "TREMORLAB_DATA_DIR name the installation?)"
+        )
     t0 = time.monotonic()
     # not migrated: a backup changes nothing of what it copies
-    with open_store(get_settings(), migrate=False) as store:
-        manifest = take_backup(store, args.dir, progress=ByteProgress())
+    with open_store(settings, migrate=False) as store:
+        manifest = take_backup(store, directory, progress=ByteProgress())
     elapsed_s = time.monotonic() - t0
     for problem in manifest.problems:
         print(f"tremorlab: {problem.sentence}", file=sys.stderr)
@@ -94,7 +106,7 @@ def run_backup(args: argparse.Namespace) -> int:
     summary = (
         f"backed up {n_files} file(s) ({size_mb(manifest.total_bytes)} with the snapshot) and "
         f"{describe_database(manifest.database.kind, manifest.database.alembic_revision)} to "
-        f"{args.dir} in {elapsed_s:.1f} s"
+        f"{directory} in {elapsed_s:.1f} s"
     )
     live = manifest.skipped.get("live", 0)
     if live:

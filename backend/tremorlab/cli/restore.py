@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tremorlab.cli._common import ByteProgress, take_for_restore
+from tremorlab.cli._common import ByteProgress, sigterm_as_interrupt, take_for_restore
 from tremorlab.cli.backup import describe_database, size_mb
 from tremorlab.config import get_settings
 
@@ -39,6 +39,11 @@ def register(sub: Any) -> None:
 
 
 def run_restore(args: argparse.Namespace) -> int:
+    with sigterm_as_interrupt():  # cut short by SIGTERM: what it wrote removed, as on Ctrl-C
+        return _run_restore(args)
+
+
+def _run_restore(args: argparse.Namespace) -> int:
     from tremorlab.store import open_store
     from tremorlab.store.backup import DamagedBackupError, read_manifest, restore_backup
     from tremorlab.store.backup.restore import no_schema_hint

@@ -6,12 +6,14 @@ climbs out (``..``) is refused on reading, so a doctored manifest cannot make ``
 outside the data directory.
 """
 
+import errno
 import json
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any, Literal
 
+from tremorlab.store.backup.files import FILE_MODE, Created, not_a_regular_file
 from tremorlab.store.errors import BackupError
 
 __all__ = [
@@ -128,15 +130,20 @@ def safe_relative(path: str) -> PurePosixPath | None:
     return pure
 
 
-def write_manifest(directory: Path, manifest: Manifest) -> Path:
-    """Write ``<directory>/manifest.json`` (atomically, flushed to disk)."""
+def write_manifest(directory: Path, manifest: Manifest, created: Created | None = None) -> Path:
+    """Write ``<directory>/manifest.json`` (atomically, flushed to disk; a new file, its
+    owner's only, recorded in ``created``)."""
+    made = created if created is not None else Created(file_mode=FILE_MODE)
     path = directory / MANIFEST_NAME
     tmp = directory / f".{MANIFEST_NAME}.part"
     text = json.dumps(manifest.to_json(), indent=2, ensure_ascii=False) + "\n"
-    with tmp.open("w", encoding="utf-8") as f:
+    with os.fdopen(made.new_file(tmp), "w", encoding="utf-8") as f:
         f.write(text)
         f.flush()
         os.fsync(f.fileno())
+    if path.exists() or path.is_symlink():  # never over another's
+        raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(path))
+    made.add(path)
     os.replace(tmp, path)
     return path
 
@@ -152,8 +159,13 @@ def read_manifest(directory: Path) -> Manifest:
     path = directory / MANIFEST_NAME
     if not directory.is_dir():
         raise BackupError(f"{directory} is not a directory: expected a TremorLab backup")
+    why = not_a_regular_file(directory, MANIFEST_NAME)
+    if why is not None and why != "is missing":
+        raise BackupError(f"{path} {why}")
     try:
-        raw = json.loads(path.read_text(encoding="utf-8"))
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW)
+        with os.fdopen(fd, encoding="utf-8") as f:
+            raw = json.loads(f.read())
     except FileNotFoundError:
         raise BackupError(
             f"{directory} holds no {MANIFEST_NAME}: it is not a TremorLab backup, or one cut "

@@ -62,7 +62,7 @@ def _tool(name: Tool) -> str:
     return found
 
 
-def _libpq(url: URL) -> tuple[str, dict[str, str]]:
+def _libpq(url: URL, *, application_name: str | None = None) -> tuple[str, dict[str, str]]:
     """``url`` as a libpq keyword/value connection string without any password, and the
     environment that gives the password (``PGPASSWORD``) to the tool.
 
@@ -87,6 +87,8 @@ def _libpq(url: URL) -> tuple[str, dict[str, str]]:
             params[key] = value
     for key, given in url.query.items():  # as psycopg's dialect does: the query wins
         params[key] = ",".join(given) if isinstance(given, tuple) else str(given)
+    if application_name is not None:
+        params["application_name"] = application_name
     password = params.pop("password", None)
     if url.password is not None:
         password = str(url.password)
@@ -196,13 +198,14 @@ def list_dump(path: Path) -> None:
     _run([_tool("pg_restore"), "--list", str(path)], None, f"pg_restore --list of {path.name}")
 
 
-def restore_dump(url: URL, path: Path, *, schema: str) -> None:
+def restore_dump(url: URL, path: Path, *, schema: str, application_name: str | None = None) -> None:
     """``pg_restore`` the archive into ``schema`` of the (empty) database at ``url``, in one
     transaction: all of it or nothing. Objects are owned by the connecting role (a backup
     taken elsewhere names roles this server may not have).
 
     ``--schema`` also leaves out the archive's ``CREATE SCHEMA``: the schema exists already
-    (it is the connection's ``current_schema()``).
+    (it is the connection's ``current_schema()``). ``application_name`` names its connection
+    (in ``pg_stat_activity``: whether it still runs, after an interrupt).
 
     Raises
     ------
@@ -210,7 +213,7 @@ def restore_dump(url: URL, path: Path, *, schema: str) -> None:
         pg_restore is missing, or fails: its first line of error, that nothing was restored
         (its one transaction is rolled back) and what to check.
     """
-    conninfo, env = _libpq(url)
+    conninfo, env = _libpq(url, application_name=application_name)
     args = [_tool("pg_restore"), "--single-transaction", "--no-owner", "--no-privileges"]
     args += ["--no-password", f"--schema={schema}", f"--dbname={conninfo}", str(path)]
     try:

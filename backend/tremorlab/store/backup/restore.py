@@ -12,15 +12,20 @@ migrates it when it starts (``open_store``), as after any upgrade.
 
 import contextlib
 import os
+import signal
 import sqlite3
-from collections.abc import Callable
+import threading
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
 from urllib.parse import quote
 
+import sqlalchemy.exc
 from sqlalchemy import text
 
-from tremorlab.store.backup.files import Progress, WriteError, stream_file
+from tremorlab.store.backup.files import Created, Progress, WriteError, stream_file
 from tremorlab.store.backup.manifest import Manifest, read_manifest, safe_relative
 from tremorlab.store.backup.postgres import (
     quoted_identifier,
@@ -114,25 +119,74 @@ def restore_backup(
             found.listed,
         )
     _check_empty(store, manifest)  # again: written to while the backup was verified?
-    placed: list[Path] = []
+    created = Created()  # the data directory's files: the modes the server gives its own
+    application_name = f"tremorlab restore {os.getpid()}"
+    dumping = False
     try:
-        n_bytes = _copy_files(store, directory, manifest, placed, progress)
+        n_bytes = _copy_files(store, directory, manifest, created, progress)
         if kind == "sqlite":
-            n_bytes += _place_sqlite(store, directory, manifest, placed)
+            n_bytes += _place_sqlite(store, directory, manifest, created)
         else:
             _check_database_still_empty(store)
+            dumping = True
             restore_dump(
                 store.engine.url,
                 directory / manifest.database.file,
                 schema=manifest.database.schema or "public",
+                application_name=application_name,
             )
             n_bytes += manifest.database.size_bytes
-    except BaseException:
-        for path in reversed(placed):
-            with contextlib.suppress(OSError):
-                path.unlink(missing_ok=True)
+    except BaseException as err:
+        # a pg_restore that failed rolled its one transaction back; one interrupted (Ctrl-C,
+        # SIGTERM: it is killed) may have committed first, and its files are then kept
+        interrupted = not isinstance(err, Exception)
+        if not (dumping and interrupted and _dump_committed(store, application_name)):
+            created.remove()
         raise
     return Restored(manifest, len(manifest.files), n_bytes)
+
+
+def _dump_committed(store: Store, application_name: str) -> bool:
+    """After pg_restore was interrupted: whether its transaction committed (its backend gone,
+    the schema holds objects now). True where that cannot be told: the files are kept then,
+    never a restored database without its files."""
+    try:
+        with store.engine.connect() as conn:
+            deadline = time.monotonic() + 30.0
+            while time.monotonic() < deadline:
+                running = conn.execute(
+                    text("SELECT count(*) FROM pg_stat_activity WHERE application_name = :n"),
+                    {"n": application_name},
+                ).scalar_one()
+                conn.rollback()  # the next query reads pg_stat_activity anew
+                if not running:
+                    return bool(schema_objects(conn))
+                time.sleep(0.1)
+    except sqlalchemy.exc.SQLAlchemyError:
+        pass
+    return True
+
+
+@contextlib.contextmanager
+def _uninterrupted() -> Iterator[None]:
+    """SIGINT and SIGTERM held back until the block ends (then delivered): a step that must
+    not be cut in two. Main thread only, where Python runs signal handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+
+    def note(signum: int, _frame: FrameType | None) -> None:
+        got.append(signum)
+
+    previous = {s: signal.signal(s, note) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        if got:
+            signal.raise_signal(got[0])
 
 
 def _sqlite_path(store: Store) -> Path:
@@ -320,7 +374,7 @@ def _copy_files(
     store: Store,
     directory: Path,
     manifest: Manifest,
-    placed: list[Path],
+    created: Created,
     progress: Progress | None,
 ) -> int:
     bases = {"recordings": store.recordings_dir, "reports": store.reports_dir}
@@ -334,9 +388,11 @@ def _copy_files(
             raise BackupError(f"{entry.path}: not a path inside the {area} directory")
         dst = bases[area] / relative
         size, sha256 = _restore_file(
-            directory / entry.path, dst, advance=progress.advance if progress else None
+            directory / entry.path,
+            dst,
+            created,
+            advance=progress.advance if progress else None,
         )
-        placed.append(dst)
         if sha256 != entry.sha256:
             raise BackupError(
                 f"{entry.path} changed while it was being restored (SHA-256 {sha256[:12]}…, "
@@ -348,13 +404,12 @@ def _copy_files(
     return n_bytes
 
 
-def _place_sqlite(store: Store, directory: Path, manifest: Manifest, placed: list[Path]) -> int:
+def _place_sqlite(store: Store, directory: Path, manifest: Manifest, created: Created) -> int:
     """Move the snapshot in as the installation's database file (found empty before)."""
     target = _sqlite_path(store)
     part = _restore_part(target)
-    # a new file ("xb"): never one that was there (EEXIST), which is not ours to remove
-    size, sha256 = _restore_file(directory / manifest.database.file, part)
-    placed.append(part)
+    # a new file: never one that was there (EEXIST), which is not ours to remove
+    size, sha256 = _restore_file(directory / manifest.database.file, part, created)
     if sha256 != manifest.database.sha256:
         raise BackupError(
             f"{manifest.database.file} changed while it was being restored: nothing was restored"
@@ -365,10 +420,11 @@ def _place_sqlite(store: Store, directory: Path, manifest: Manifest, placed: lis
         # own
         for suffix in ("-wal", "-shm", "-journal"):
             Path(f"{target}{suffix}").unlink(missing_ok=True)
-        os.replace(part, target)
+        with _uninterrupted():  # moved in and recorded, or neither: a failure removes it
+            os.replace(part, target)
+            created.add(target)
     except OSError as err:
         raise _cannot_write(Path(err.filename or target), err) from None
-    placed.append(target)
     return size
 
 
@@ -377,12 +433,12 @@ def _cannot_write(path: Path, err: OSError) -> BackupError:
 
 
 def _restore_file(
-    src: Path, dst: Path, *, advance: Callable[[int], None] | None = None
+    src: Path, dst: Path, created: Created, *, advance: Callable[[int], None] | None = None
 ) -> tuple[int, str]:
-    """:func:`stream_file` from the backup into the installation, its failures one sentence
-    each (what was copied before is removed by the caller)."""
+    """:func:`stream_file` from the backup (never through a link) into the installation, its
+    failures one sentence each (what was copied before is removed by the caller)."""
     try:
-        return stream_file(src, dst, advance=advance)
+        return stream_file(src, dst, advance=advance, created=created, nofollow=True)
     except WriteError as err:  # the installation's disk full, a file there meanwhile
         raise _cannot_write(dst, err) from None
     except OSError as err:  # the backup's file, gone or unreadable since it was verified

@@ -18,7 +18,6 @@ it ends), interrupted uploads.
 
 import contextlib
 import os
-import shutil
 import sqlite3
 from pathlib import Path
 from urllib.parse import quote
@@ -34,7 +33,14 @@ from tremorlab.store.backup.catalogue import (
     catalogue_from_query,
     sqlite_catalogue,
 )
-from tremorlab.store.backup.files import Progress, WriteError, stream_file
+from tremorlab.store.backup.files import (
+    DIR_MODE,
+    FILE_MODE,
+    Created,
+    Progress,
+    WriteError,
+    stream_file,
+)
 from tremorlab.store.backup.manifest import (
     DatabaseEntry,
     FileEntry,
@@ -64,16 +70,19 @@ def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None
     BackupError
         ``out_dir`` is not empty or cannot be written (a full disk), the database cannot be
         reached or holds no TremorLab schema, pg_dump is missing or fails (one sentence).
-        Nothing is left in ``out_dir`` then (nor when interrupted).
+        Nothing it wrote is left in ``out_dir`` then (nor when interrupted), and nothing else
+        is removed.
     """
-    created = _claim(out_dir)
+    created = Created(file_mode=FILE_MODE, dir_mode=DIR_MODE)
     try:
+        _claim(out_dir, created)
         schema: str | None = None
         if store.dialect == "sqlite":
             db_file = SQLITE_FILE
-            catalogue = _snapshot_sqlite(store, out_dir / db_file)
+            catalogue = _snapshot_sqlite(store, out_dir / db_file, created)
         else:
             db_file = PGDUMP_FILE
+            _new_file(out_dir / db_file, created)  # pg_dump writes into it: its mode kept
             schema, catalogue = _snapshot_postgres(store, out_dir / db_file)
         if catalogue.revision is None:
             raise BackupError(
@@ -85,7 +94,7 @@ def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None
             size, sha256 = _hashed(out_dir / db_file, "database snapshot", progress)
         except OSError as err:  # the snapshot it has just written
             raise _cannot_write(out_dir, err) from None
-        files, problems, left_out = _copy_files(store, out_dir, catalogue, progress)
+        files, problems, left_out = _copy_files(store, out_dir, catalogue, progress, created)
         manifest = Manifest(
             tremorlab_version=__version__,
             created_at=utcnow().isoformat(timespec="seconds").replace("+00:00", "Z"),
@@ -104,11 +113,11 @@ def take_backup(store: Store, out_dir: Path, *, progress: Progress | None = None
             left_out=left_out,
         )
         try:
-            write_manifest(out_dir, manifest)
+            write_manifest(out_dir, manifest, created)
         except OSError as err:
             raise _cannot_write(out_dir, err) from None
     except BaseException:
-        _discard(out_dir, created)
+        created.remove()  # what it wrote, and only that
         raise
     return manifest
 
@@ -124,8 +133,8 @@ def _where(store: Store) -> str:
     return store.engine.url.render_as_string(hide_password=True)
 
 
-def _claim(out_dir: Path) -> bool:
-    """Check that ``out_dir`` is new or empty; create it; True if it was created."""
+def _claim(out_dir: Path, created: Created) -> None:
+    """Check that ``out_dir`` is new or empty; create it (and its missing parents) if new."""
     if out_dir.exists() or out_dir.is_symlink():
         if not out_dir.is_dir():
             raise BackupError(f"{out_dir} is not a directory: give a new or empty one")
@@ -136,27 +145,22 @@ def _claim(out_dir: Path) -> bool:
                 f"{', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''}): a backup "
                 "goes into a new or empty directory, never over another"
             )
-        return False
+        return
     try:
-        out_dir.mkdir(parents=True)
+        created.makedirs(out_dir)
     except OSError as err:
         raise BackupError(f"cannot create {out_dir}: {err.strerror or err}") from None
-    return True
 
 
-def _discard(out_dir: Path, created: bool) -> None:
-    """Remove what a failed backup wrote (``out_dir`` was empty before it)."""
-    with contextlib.suppress(OSError):
-        for entry in out_dir.iterdir():
-            if entry.is_dir() and not entry.is_symlink():
-                shutil.rmtree(entry, ignore_errors=True)
-            else:
-                entry.unlink(missing_ok=True)
-        if created:
-            out_dir.rmdir()
+def _new_file(path: Path, created: Created) -> None:
+    """Create the empty file ``path`` of the backup (its owner's only), recorded."""
+    try:
+        os.close(created.new_file(path))
+    except OSError as err:
+        raise _cannot_write(path.parent, err) from None
 
 
-def _snapshot_sqlite(store: Store, dest: Path) -> Catalogue:
+def _snapshot_sqlite(store: Store, dest: Path, created: Created) -> Catalogue:
     database = store.engine.url.database
     if not database or database == ":memory:":
         raise BackupError("the database is in memory: there is no file to back up")
@@ -166,10 +170,8 @@ def _snapshot_sqlite(store: Store, dest: Path) -> Catalogue:
             f"there is no database at {source}: nothing to back up (do TREMORLAB_DATA_DIR and "
             "TREMORLAB_DATABASE_URL name the installation?)"
         )
-    try:
-        dest.touch(exist_ok=False)  # a new file, which SQLite takes for an empty database
-    except OSError as err:
-        raise _cannot_write(dest.parent, err) from None
+    _new_file(dest, created)  # empty: SQLite takes it for an empty database, keeps its mode
+    created.add(Path(f"{dest}-journal"))  # SQLite's, while it writes the copy
     try:
         # read-only: the backup never writes to the installation's database
         src = sqlite3.connect(
@@ -266,7 +268,11 @@ def _still_named(store: Store, ref: FileRef) -> bool:
 
 
 def _copy_files(
-    store: Store, out_dir: Path, catalogue: Catalogue, progress: Progress | None
+    store: Store,
+    out_dir: Path,
+    catalogue: Catalogue,
+    progress: Progress | None,
+    created: Created,
 ) -> tuple[list[FileEntry], list[Problem], list[LeftOut]]:
     bases = {"recordings": store.recordings_dir, "reports": store.reports_dir}
     total = 0
@@ -295,7 +301,9 @@ def _copy_files(
         src = bases[ref.area] / relative
         dst = out_dir / ref.area / relative
         try:
-            size, sha256 = stream_file(src, dst, advance=progress.advance if progress else None)
+            size, sha256 = stream_file(
+                src, dst, advance=progress.advance if progress else None, created=created
+            )
         except WriteError as err:  # the backup's disk (full): the backup is abandoned
             raise _cannot_write(out_dir, err) from None
         except FileNotFoundError:

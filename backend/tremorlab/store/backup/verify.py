@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tremorlab.store.backup.catalogue import Catalogue, open_sqlite_snapshot, sqlite_catalogue
-from tremorlab.store.backup.files import Progress, stream_file
+from tremorlab.store.backup.files import Progress, not_a_regular_file, stream_file
 from tremorlab.store.backup.manifest import Manifest, read_manifest
 from tremorlab.store.backup.postgres import MissingToolError, dump_catalogue, list_dump
 from tremorlab.store.errors import BackupError
@@ -75,24 +75,11 @@ def verify_backup(directory: Path, *, progress: Progress | None = None) -> Verif
     advance = progress.advance if progress is not None else None
     snapshot = directory / manifest.database.file
     catalogue = None
-    try:
-        size, sha256 = stream_file(snapshot, advance=advance)
-    except FileNotFoundError:
-        damage.append(f"the database snapshot {manifest.database.file} is missing")
-    except OSError as err:
-        damage.append(f"cannot read {manifest.database.file}: {err.strerror or err}")
+    why = not_a_regular_file(directory, manifest.database.file)
+    if why is not None and why != "is missing":  # never read through a link
+        damage.append(f"the database snapshot {manifest.database.file} {why}")
     else:
-        if (size, sha256) != (manifest.database.size_bytes, manifest.database.sha256):
-            damage.append(
-                _changed(
-                    f"the database snapshot {manifest.database.file}",
-                    size,
-                    sha256,
-                    manifest.database.size_bytes,
-                    manifest.database.sha256,
-                )
-            )
-        catalogue = _read_snapshot(snapshot, manifest, damage)
+        catalogue = _check_snapshot(snapshot, manifest, damage, advance)
     files = _check_files(directory, manifest, damage, advance)
     if progress is not None:
         progress.finish()
@@ -100,6 +87,34 @@ def verify_backup(directory: Path, *, progress: Progress | None = None) -> Verif
         _check_catalogue(catalogue, manifest, files, damage)
     listed = [f"{p.sentence} (found when the backup was taken)" for p in manifest.problems]
     return Verification(manifest, damage, listed)
+
+
+def _check_snapshot(
+    snapshot: Path,
+    manifest: Manifest,
+    damage: list[str],
+    advance: Callable[[int], None] | None,
+) -> Catalogue | None:
+    """Re-hash the snapshot and read it; its catalogue, or None where it is damaged."""
+    try:
+        size, sha256 = stream_file(snapshot, advance=advance, nofollow=True)
+    except FileNotFoundError:
+        damage.append(f"the database snapshot {manifest.database.file} is missing")
+        return None
+    except OSError as err:
+        damage.append(f"cannot read {manifest.database.file}: {err.strerror or err}")
+        return None
+    if (size, sha256) != (manifest.database.size_bytes, manifest.database.sha256):
+        damage.append(
+            _changed(
+                f"the database snapshot {manifest.database.file}",
+                size,
+                sha256,
+                manifest.database.size_bytes,
+                manifest.database.sha256,
+            )
+        )
+    return _read_snapshot(snapshot, manifest, damage)
 
 
 def _read_snapshot(snapshot: Path, manifest: Manifest, damage: list[str]) -> Catalogue | None:
@@ -141,8 +156,12 @@ def _check_files(
     whole: dict[str, str] = {}
     for entry in manifest.files:
         path = directory / entry.path
+        why = not_a_regular_file(directory, entry.path)
+        if why is not None and why != "is missing":
+            damage.append(f"{entry.path} ({entry.belongs_to}) {why}")
+            continue
         try:
-            size, sha256 = stream_file(path, advance=advance)
+            size, sha256 = stream_file(path, advance=advance, nofollow=True)
         except FileNotFoundError:
             damage.append(f"{entry.path} ({entry.belongs_to}) is missing from the backup")
             continue
