@@ -31,6 +31,8 @@ STDLIB_OK = {
     "numbers",
     "copy",
     "logging",
+    # the safety layer's own small lock beside the stimulator's (an e-stop waiting for it)
+    "threading",
 }
 
 
