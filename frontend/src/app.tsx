@@ -8,7 +8,7 @@ import type { Me, User } from "./api/types";
 import { EstopButton } from "./components/EstopButton";
 import { Loading } from "./components/ui";
 import { sentence } from "./lib/format";
-import { type EstopResult, installEstopKey, keepStopKeysOf, keyedSessions, onEstop, rememberSessions } from "./live/estop";
+import { type EstopResult, estopSentence, installEstopKey, keepStopKeysOf, keyedSessions, onEstop, rememberSessions } from "./live/estop";
 import { LivePage } from "./pages/Live";
 import { Login } from "./pages/Login";
 import { NewSession } from "./pages/NewSession";
@@ -47,11 +47,7 @@ function SignedOutEstop() {
           {last ? (
             <span data-testid="signed-out-estop-result" role="status">
               {" "}
-              {last.failed.length
-                ? `E-stop FAILED for session ${last.failed.map((f) => `${f.session} (${f.message})`).join(", ")}.`
-                : last.ended.length === last.sessions.length
-                  ? `Session ${last.ended.join(", ")} had already ended: nothing to stop.`
-                  : `E-stop sent at ${new Date(last.at).toLocaleTimeString()}.`}
+              {estopSentence(last)}
             </span>
           ) : null}
         </span>

@@ -3,6 +3,7 @@ import { afterEach, describe, expect, it, vi } from "vitest";
 import { ApiError } from "../api/client";
 import {
   estop,
+  estopSentence,
   findStopListener,
   forgetStopKey,
   installEstopKey,
@@ -200,5 +201,19 @@ describe("e-stop", () => {
       ["/api/v1/live/sessions/11/estop", "k11"],
       ["/api/v1/live/sessions/12/estop", undefined],
     ]);
+  });
+
+  it("says what an e-stop did, for one session or for all it was sent to", () => {
+    const at = Date.UTC(2026, 11, 24, 9, 0, 0);
+    const time = new Date(at).toLocaleTimeString();
+    const ok = { sessions: [3, 4], failed: [], ended: [], at };
+    expect(estopSentence(ok, 3)).toBe(`E-stop sent at ${time}.`);
+    expect(estopSentence(ok)).toBe(`E-stop sent at ${time}.`);
+    const mixed = { sessions: [3, 4], failed: [{ session: 4, message: "no answer" }], ended: [3], at };
+    expect(estopSentence(mixed, 4)).toBe("E-stop FAILED: no answer");
+    expect(estopSentence(mixed, 3)).toBe("The session had already ended: nothing to stop.");
+    expect(estopSentence(mixed)).toBe("E-stop FAILED for session 4 (no answer).");
+    expect(estopSentence({ ...mixed, failed: [], ended: [3, 4] })).toBe("Session 3, 4 had already ended: nothing to stop.");
+    expect(estopSentence({ ...mixed, failed: [] })).toBe(`E-stop sent at ${time}.`); // one of two ended
   });
 });

@@ -14,7 +14,7 @@ import { Alert, ErrorBox, Figure, Legend, Loading, useLoad } from "../components
 import { num } from "../lib/format";
 import { type LiveChartDef, LiveCharts, type Marker } from "../live/charts";
 import { LiveData } from "../live/data";
-import { keepKeyboardFocus, onEstop, rememberSessions } from "../live/estop";
+import { estopSentence, keepKeyboardFocus, onEstop, rememberSessions } from "../live/estop";
 import { FpsMeter, LatencyMeter } from "../live/stats";
 import { type ConnectionState, LiveStream } from "../live/stream";
 import { href } from "../router";
@@ -207,14 +207,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
     () =>
       onEstop((r) => {
         if (!r.sessions.includes(id)) return;
-        const failed = r.failed.find((f) => f.session === id);
-        setEstopNotice(
-          failed
-            ? `E-stop FAILED: ${failed.message}`
-            : r.ended.includes(id)
-              ? "The session had already ended: nothing to stop."
-              : `E-stop sent at ${new Date(r.at).toLocaleTimeString()}.`,
-        );
+        setEstopNotice(estopSentence(r, id));
         live.status(id).then(applyStatus, () => undefined);
       }),
     [id, applyStatus],
