@@ -74,8 +74,14 @@ test("the sign-in ending during a live session leaves its e-stop, and the Esc ke
     await expect(strip).toContainText(`Live session ${id} may still be running: its stimulation can be stopped here without signing in.`);
     expect(await fesState()).toBe("armed");
     await shoot(page, "sign-in-with-estop");
+    // the stop key goes to the stop listener too (its own port and process), which takes it
+    const base = new URL(process.env.E2E_BASE_URL!).origin;
+    const viaListener = () =>
+      page.waitForResponse((r) => r.request().method() === "POST" && new URL(r.url()).origin !== base && r.url().endsWith(`/live/sessions/${id}/estop`));
+    let listened = viaListener();
     await strip.getByTestId("estop").click();
     await expect(page.getByTestId("signed-out-estop-result")).toContainText("E-stop sent at");
+    expect((await listened).status()).toBe(200);
     expect(await fesState()).toBe("estopped");
 
     // after a reload of the tab, from the keyboard
@@ -85,7 +91,9 @@ test("the sign-in ending during a live session leaves its e-stop, and the Esc ke
     await page.reload();
     await expect(strip).toBeVisible();
     await page.getByLabel("User name").focus();
+    listened = viaListener(); // the tab kept the listener's origin (its lookup needs a sign-in)
     await page.keyboard.press("Escape");
+    expect((await listened).status()).toBe(200);
     await expect.poll(fesState).toBe("estopped");
   } finally {
     await api(watcher, "POST", `live/sessions/${id}/stop`, {});

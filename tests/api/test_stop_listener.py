@@ -118,6 +118,75 @@ def test_an_estop_through_the_listener_stops_the_stimulator(rig: Rig) -> None:
     assert r.json() == {"detail": f"there is no running live session {sid}"}
 
 
+def test_a_stop_key_alone_stops_through_the_listener_until_its_session_ends(rig: Rig) -> None:
+    """The page that lost its sign-in sends its stop key to the listener too (before, the
+    listener had only the signed-in credentials: 401, and the stop took the main port)."""
+    sid = rig.stimulating()
+    other = rig.stimulating()
+    key = rig.main.post(f"{API}/live/sessions/{sid}/stop-key").json()["stop_key"]
+    with_key = {"X-TremorLab-Stop-Key": key}
+    # the preflight lets the server's pages send the header
+    pre = rig.listener.options(
+        f"{API}/live/sessions/{sid}/estop",
+        headers={
+            "Origin": rig.server.base,
+            "Access-Control-Request-Headers": "x-tremorlab-stop-key",
+        },
+    )
+    assert (
+        pre.status_code == 204
+        and "X-TremorLab-Stop-Key" in pre.headers["access-control-allow-headers"]
+    )
+    # the key of one session does not stop another, nor is it taken for a sign-in
+    r = rig.listener.post(f"{API}/live/sessions/{other}/estop", headers=with_key)
+    assert r.status_code == 401 and "main port" in r.json()["detail"], r.text
+    assert rig.status(other)["emulator"]["active"]
+    r = _until(  # the mirror has it a moment after the server issued it
+        lambda x: x.status_code != 401,
+        5,
+        "the mirror",
+        lambda: rig.listener.post(f"{API}/live/sessions/{sid}/estop", headers=with_key),
+    )
+    assert r.status_code == 200, r.text
+    assert r.json()["fes"]["state"] == "estopped"
+    _until(lambda: not rig.status(sid)["emulator"]["active"], 5, "the stop")
+    assert rig.main.post(f"{API}/live/sessions/{sid}/estop/reset").status_code == 200
+    assert rig.main.post(f"{API}/live/sessions/{sid}/fes/enable").status_code == 200
+    _until(lambda: rig.status(sid)["emulator"]["active"], 30, "stimulation again")
+    r = rig.listener.post(f"{API}/live/sessions/{sid}/fes/disable", headers=with_key)
+    assert r.status_code == 200 and r.json()["fes"]["enabled"] is False
+    assert "with a stop key via the stop listener" in rig.server.log.read_text()
+    # the session ends: the listener forgets its keys (the main port says 404: forget it)
+    for s in (sid, other):
+        assert rig.main.post(f"{API}/live/sessions/{s}/stop").status_code == 200
+    _until(
+        lambda: (
+            rig.listener.post(f"{API}/live/sessions/{sid}/estop", headers=with_key).status_code
+            == 401
+        ),
+        5,
+        "the mirror to forget",
+    )
+    with httpx.Client(base_url=rig.server.base, timeout=30) as anonymous:
+        r = anonymous.post(f"{API}/live/sessions/{sid}/estop", headers=with_key)
+        assert r.status_code == 404
+
+
+def test_stop_keys_reach_a_mirror_started_later_and_their_ends_reach_it_in_order() -> None:
+    server, mirror = StopCredentials(), StopCredentials()
+    server.remember_stop_key("h1", session_id=3, holder="clin")
+    server.remember_stop_key("h2", session_id=4, holder="nurse")
+    server.start_mirror(mirror.apply)  # what the server holds, then each change
+    server.forget_stop_keys(["h2"])
+    server.remember_stop_key(secret_hash("k3"), session_id=4, holder="clin")
+    assert mirror._stop_keys == {"h1": (3, "clin"), secret_hash("k3"): (4, "clin")}
+    assert mirror.stop_key_holder(4, "k3") == "clin"
+    assert mirror.stop_key_holder(3, "k3") is None  # another session's key
+    server.forget_stop_keys([])  # nothing to tell
+    server.forget_stop_keys(["h1", secret_hash("k3")])
+    assert mirror._stop_keys == {} and mirror.stop_key_holder(4, "k3") is None
+
+
 def test_the_listener_serves_only_stops_and_only_known_credentials(rig: Rig) -> None:
     lst = rig.listener
     bearer = {"Authorization": f"Bearer {rig.token}"}

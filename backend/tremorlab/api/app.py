@@ -80,7 +80,12 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
             compute.start(settings.report_isolation)  # the report workers, in the background
             # Long-lived resources start here (and stop in reverse order at shutdown).
             app.state.live = stack.enter_context(
-                running_manager(app.state.store, settings, asyncio.get_running_loop())
+                running_manager(
+                    app.state.store,
+                    settings,
+                    asyncio.get_running_loop(),
+                    stop_credentials=app.state.stop_credentials,
+                )
             )
             app.state.stop_listener = listener = _stop_listener(
                 settings, app.state.live, app.state.stop_credentials

@@ -27,6 +27,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from tremorlab.api import reporting
+from tremorlab.api.stopauth import StopCredentials
 from tremorlab.config import Settings
 from tremorlab.digests import secret_hash
 from tremorlab.errors import ConfigError, RecordingError, TremorLabError
@@ -83,10 +84,19 @@ _ENDED_STOP_KEYS = 4096
 class LiveManager:
     """Every live session of this server (see the module docstring)."""
 
-    def __init__(self, store: Store, settings: Settings, loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(
+        self,
+        store: Store,
+        settings: Settings,
+        loop: asyncio.AbstractEventLoop,
+        *,
+        stop_credentials: StopCredentials | None = None,
+    ) -> None:
         self.store = store
         self.settings = settings
         self.loop = loop
+        # where the stop keys are mirrored for the stop listener (none: the main port alone)
+        self.stop_credentials = stop_credentials
         self._running: dict[int, _Running] = {}
         self._ended_stop_keys: dict[str, int] = {}  # see _ENDED_STOP_KEYS
         self._lock = threading.Lock()
@@ -440,12 +450,18 @@ class LiveManager:
         and only this session; the server keeps its SHA-256."""
         running = self._require(session_id)
         key = secrets.token_urlsafe(32)
+        key_hash = secret_hash(key)
+        mirror = self.stop_credentials
         with self._lock:
             keys = running.stop_keys
-            keys[secret_hash(key)] = username
+            keys[key_hash] = username
             mine = [h for h, holder in keys.items() if holder == username]
-            for old in mine[: max(len(mine) - _STOP_KEYS_PER_USER, 0)]:
+            dropped = mine[: max(len(mine) - _STOP_KEYS_PER_USER, 0)]
+            for old in dropped:
                 del keys[old]
+            if mirror is not None:  # under the lock: in order with the session's end
+                mirror.remember_stop_key(key_hash, session_id=session_id, holder=username)
+                mirror.forget_stop_keys(dropped)
         return key
 
     def stop_key_holder(self, session_id: int, key: str) -> str | None:
@@ -493,6 +509,8 @@ class LiveManager:
             ended.update(dict.fromkeys(running.stop_keys, session_id))
             for old in list(ended)[: max(len(ended) - _ENDED_STOP_KEYS, 0)]:
                 del ended[old]
+            if self.stop_credentials is not None:
+                self.stop_credentials.forget_stop_keys(running.stop_keys)
         running.hub.close()
         with self.store.session() as db:
             actor = db.get(User, actor_id) if actor_id is not None else None
@@ -768,10 +786,14 @@ def _dominant_band_power(report: dict[str, Any], f0: float | None) -> float | No
 
 @contextmanager
 def running_manager(
-    store: Store, settings: Settings, loop: asyncio.AbstractEventLoop
+    store: Store,
+    settings: Settings,
+    loop: asyncio.AbstractEventLoop,
+    *,
+    stop_credentials: StopCredentials | None = None,
 ) -> Iterator[LiveManager]:
     """The manager for a lifespan: recovers interrupted sessions, stops all at the end."""
-    manager = LiveManager(store, settings, loop)
+    manager = LiveManager(store, settings, loop, stop_credentials=stop_credentials)
     recovered = manager.recover()
     if recovered:
         log.warning("marked interrupted live sessions: %s", recovered)

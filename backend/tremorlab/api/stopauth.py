@@ -23,13 +23,19 @@ elsewhere (``tremorlab tokens revoke``) while the database is down can still sto
 on the main port until the database answers again, and on the stop listener for at most its
 ``max_age_s`` after the server last checked it: a stop only ever makes things safer, and can
 start nothing.
+
+The running sessions' stop keys (``LiveManager.issue_stop_key``: a key that stops one session
+without a sign-in) are mirrored the same way, by their SHA-256 with their session and holder,
+so that the stop listener takes them too: :meth:`remember_stop_key` when one is issued,
+:meth:`forget_stop_keys` when one is dropped or its session ends. They need no recent check: a
+key is valid exactly as long as the server keeps it.
 """
 
 import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from datetime import datetime
@@ -71,6 +77,8 @@ class StopCredentials:
         # forgets (time.monotonic()) that a check begun earlier must not undo
         self._forgotten: dict[str, float] = {}
         self._forgotten_users: dict[int, float] = {}
+        # the running sessions' stop keys: SHA-256 of the key -> (session id, holder's name)
+        self._stop_keys: dict[str, tuple[int, str]] = {}
 
     def submit(self, fn: Callable[..., T], *args: Any) -> "Future[T]":
         """Run a credential check on the stops' own threads (started on first use)."""
@@ -128,6 +136,8 @@ class StopCredentials:
             for key, entry in self._by_hash.items():
                 self._sent_at[key] = now
                 self._changed(("remember", key, entry))
+            for key, (session_id, holder) in self._stop_keys.items():
+                self._changed(("stop_key", key, session_id, holder))
 
     def stop_mirror(self) -> None:
         with self._lock:
@@ -145,6 +155,36 @@ class StopCredentials:
         elif kind == "forget_user":
             with self._lock:
                 self._drop_user(message[1])
+        elif kind == "stop_key":
+            with self._lock:
+                self._stop_keys[message[1]] = (message[2], message[3])
+        elif kind == "forget_stop_keys":
+            with self._lock:
+                for key in message[1]:
+                    self._stop_keys.pop(key, None)
+
+    # -- stop keys ------------------------------------------------------------------------------
+    def remember_stop_key(self, key_hash: str, *, session_id: int, holder: str) -> None:
+        """A stop key of ``session_id`` issued to ``holder`` (by its SHA-256)."""
+        with self._lock:
+            self._stop_keys[key_hash] = (session_id, holder)
+            self._changed(("stop_key", key_hash, session_id, holder))
+
+    def forget_stop_keys(self, key_hashes: Iterable[str]) -> None:
+        """Stop keys dropped, or of a session that has ended (by their SHA-256)."""
+        hashes = tuple(key_hashes)
+        if not hashes:
+            return
+        with self._lock:
+            for key in hashes:
+                self._stop_keys.pop(key, None)
+            self._changed(("forget_stop_keys", hashes))
+
+    def stop_key_holder(self, session_id: int, key: str) -> str | None:
+        """Whom ``key`` was issued to, if it is a stop key of the running ``session_id``."""
+        with self._lock:
+            entry = self._stop_keys.get(secret_hash(key))
+        return entry[1] if entry is not None and entry[0] == session_id else None
 
     def _changed(self, message: tuple[Any, ...]) -> None:  # under the lock
         if self.on_change is not None:

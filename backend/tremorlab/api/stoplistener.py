@@ -15,12 +15,14 @@ ahead of the per-sample work) and serves only
 (:func:`tremorlab.live.stopsocket.stop_through_socket`), not through the server process.
 
 Who may stop: as on the main port, any signed-in user, with an API token or the browser
-session (and its CSRF token). The listener has no database: the server mirrors to it every
-credential it has verified and every one it forgets (:class:`~tremorlab.api.stopauth.
-StopCredentials`), and it accepts one the server has checked within the last
-``MIRROR_MAX_AGE_S`` (the dashboard's session is checked every few seconds); any other gets 401
-and should use the main port, as should a stop the session's process does not answer (503: the
-main port then ends that process). Pages of the server itself may call it across ports:
+session (and its CSRF token), or the holder of one of the session's stop keys (in
+``X-TremorLab-Stop-Key``). The listener has no database: the server mirrors to it every
+credential it has verified and every one it forgets, and every stop key with its end
+(:class:`~tremorlab.api.stopauth.StopCredentials`), and it accepts a credential the server has
+checked within the last ``MIRROR_MAX_AGE_S`` (the dashboard's session is checked every few
+seconds) and a stop key the server holds; any other gets 401 and should use the main port, as
+should a stop the session's process does not answer (503: the main port then ends that
+process). Pages of the server itself may call it across ports:
 preflights and answers carry CORS headers for an origin on the listener's host with the
 server's own port (or a default port, behind a proxy), no other; the CSRF token still guards
 every cookie-borne stop.
@@ -46,7 +48,7 @@ from urllib.parse import urlsplit
 
 from starlette.requests import cookie_parser
 
-from tremorlab.api.cookies import CSRF_HEADER, SESSION_COOKIE
+from tremorlab.api.cookies import CSRF_HEADER, SESSION_COOKIE, STOP_KEY_HEADER
 from tremorlab.api.stopauth import StopCredentials
 from tremorlab.digests import csrf_matches
 from tremorlab.errors import DeviceError
@@ -288,12 +290,35 @@ class _StopApp:
 
     async def _stop(self, route: tuple[int, str], headers: dict[str, str]) -> tuple[int, Any]:
         session_id, action = route
+        stop_key = headers.get(STOP_KEY_HEADER.lower(), "").strip()
+        holder = self.credentials.stop_key_holder(session_id, stop_key) if stop_key else None
+        who = holder if holder is not None else self._user(headers)
+        if not isinstance(who, str):
+            return who
+        path = self.socket_dir / f"{session_id}.sock"
+        try:
+            status = await stop_through_socket(path, _ACTIONS[action])
+        except FileNotFoundError:
+            return 404, {"detail": f"there is no running live session {session_id}"}
+        except (DeviceError, OSError, ValueError) as err:  # refused, reset, a garbled answer
+            return 503, {"detail": f"{err}: send the stop to the server's main port"}
+        how = " with a stop key" if holder is not None else ""
+        log.warning("session %s: %s by %s%s via the stop listener", session_id, action, who, how)
+        return 200, status
+
+    def _user(self, headers: dict[str, str]) -> str | tuple[int, Any]:
+        """The signed-in user a stop's credential names, or the refusal (status, body)."""
         auth = headers.get("authorization", "")
         cookie = cookie_parser(headers.get("cookie", "")).get(SESSION_COOKIE)
         if auth.lower().startswith("bearer ") and auth[7:].strip():
             secret, via = auth[7:].strip(), "token"
         elif cookie:
             secret, via = cookie, "session"
+        elif headers.get(STOP_KEY_HEADER.lower()):
+            return 401, {
+                "detail": "this stop key is not one of the session's (or it has ended): send "
+                "the stop to the server's main port"
+            }
         else:
             return 401, {"detail": "a stop needs a signed-in user's session or API token"}
         entry = self.credentials.get(secret, max_age_s=MIRROR_MAX_AGE_S)
@@ -305,22 +330,14 @@ class _StopApp:
         csrf = headers.get(CSRF_HEADER.lower())
         if via == "session" and not csrf_matches(self.secret, secret, csrf):
             return 403, {"detail": "this stop needs the session's CSRF token in X-CSRF-Token"}
-        path = self.socket_dir / f"{session_id}.sock"
-        try:
-            status = await stop_through_socket(path, _ACTIONS[action])
-        except FileNotFoundError:
-            return 404, {"detail": f"there is no running live session {session_id}"}
-        except (DeviceError, OSError, ValueError) as err:  # refused, reset, a garbled answer
-            return 503, {"detail": f"{err}: send the stop to the server's main port"}
-        log.warning(
-            "session %s: %s by %s via the stop listener", session_id, action, entry.username
-        )
-        return 200, status
+        return entry.username
 
 
 _PREFLIGHT = {
     "access-control-allow-methods": "POST",
-    "access-control-allow-headers": "Authorization, Content-Type, X-CSRF-Token",
+    "access-control-allow-headers": (
+        f"Authorization, Content-Type, {CSRF_HEADER}, {STOP_KEY_HEADER}"
+    ),
     "access-control-max-age": "600",
 }
 

@@ -213,11 +213,13 @@ export const live = {
   stopKey: (id: number) => post<{ session_id: number; stop_key: string }>(`${base}/${id}/stop-key`),
   /** Where e-stops go first: the stop listener's port on this host (docs/live.md). */
   stopListener: () => get<{ port: number | null }>("live/stop-listener"),
-  /** The e-stop sent to the stop listener at `origin` (its 401 does not end the sign-in). */
-  estopAt: (origin: string, id: number) =>
+  /** The e-stop sent to the stop listener at `origin`, with the session's stop key if the tab
+   * holds one (its 401 does not end the sign-in). */
+  estopAt: (origin: string, id: number, stopKey?: string) =>
     request<LiveStatus>(`${origin}${API}/${base}/${id}/estop`, {
       method: "POST",
       body: {},
+      headers: stopKey ? { [STOP_KEY_HEADER]: stopKey } : undefined,
       anonymous: true,
       credentials: "include",
     }),

@@ -15,6 +15,7 @@ import {
   rememberSessions,
   sendEstop,
   stopKey,
+  stopListenerOrigin,
   takeStopKey,
 } from "./estop";
 
@@ -74,16 +75,45 @@ describe("e-stop", () => {
       throw new Error("listener: not known");
     };
     await expect(sendEstop(7, main, refuse)).rejects.toThrow("the database is unavailable");
-    // no listener (the lookup failed, or none runs): the main port alone
+    // a lookup that fails (signed out: it needs the sign-in; after a reload the page has only
+    // what the tab kept) leaves the listener found before: e-stops still go there too
     expect(
       await findStopListener(async () => {
-        throw new Error("offline");
+        throw new Error("sign in again");
       }, here),
     ).toBeNull();
+    expect(stopListenerOrigin()).toBe("http://clinic.local:8001");
     calls.length = 0;
     await expect(sendEstop(8, async (id) => calls.push(`main ${id}`), listener)).resolves.toBeDefined();
-    expect(calls).toEqual(["main 8"]);
+    expect(calls).toEqual(["main 8", "http://clinic.local:8001 8"]);
+    // the server says none runs: the main port alone
     expect(await findStopListener(async () => ({ port: null }), here)).toBeNull();
+    expect(stopListenerOrigin()).toBeNull();
+    calls.length = 0;
+    await expect(sendEstop(9, async (id) => calls.push(`main ${id}`), listener)).resolves.toBeDefined();
+    expect(calls).toEqual(["main 9"]);
+  });
+
+  it("sends the session's stop key to the stop listener as well as to the main port", async () => {
+    keepStopKeysOf([]);
+    await findStopListener(async () => ({ port: 8001 }), { protocol: "http:", hostname: "clinic.local" });
+    await takeStopKey(12, async () => ({ stop_key: "key-12" }));
+    const sent: { url: string; key: string | null }[] = [];
+    const fetchStub = vi.fn(async (url: string, init: RequestInit) => {
+      sent.push({ url, key: new Headers(init.headers).get("X-TremorLab-Stop-Key") });
+      return new Response(JSON.stringify({ session_id: 12 }), { status: 200 });
+    });
+    vi.stubGlobal("fetch", fetchStub);
+    try {
+      await sendEstop(12);
+    } finally {
+      vi.unstubAllGlobals();
+    }
+    expect(sent).toEqual([
+      { url: "/api/v1/live/sessions/12/estop", key: "key-12" },
+      { url: "http://clinic.local:8001/api/v1/live/sessions/12/estop", key: "key-12" },
+    ]);
+    await findStopListener(async () => ({ port: null }), { protocol: "http:", hostname: "clinic.local" });
   });
 
   it("keeps a stop key per session for the tab, and forgets it when the session has ended", async () => {

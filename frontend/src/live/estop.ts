@@ -10,7 +10,10 @@
 import { ApiError } from "../api/client";
 import { live } from "../api/live";
 
-let listener: string | null = null; // the stop listener's origin, once looked up
+// The stop listener's origin, once looked up (the lookup needs the sign-in, so the tab keeps
+// it in sessionStorage: after a reload on the sign-in screen its e-stops still go there too).
+const LISTENER = "tremorlab.stopListener";
+let listener: string | null = null;
 let lookedUpAt = -Infinity; // Date.now() of the last lookup; without a listener, again after:
 const LOOKUP_AGAIN_MS = 30_000; // (it starts a moment after the server; a lookup may fail)
 
@@ -19,13 +22,32 @@ export async function findStopListener(
   lookup: () => Promise<{ port: number | null }> = live.stopListener,
   location: { protocol: string; hostname: string } = window.location,
 ): Promise<string | null> {
+  let answered = false;
   try {
     const { port } = await lookup();
     listener = port ? `${location.protocol}//${location.hostname}:${port}` : null;
+    answered = true;
   } catch {
-    listener = null;
+    listener = null; // a failed lookup (signed out, the server busy) leaves the kept one alone
+  }
+  try {
+    if (answered && listener) globalThis.sessionStorage?.setItem(LISTENER, listener);
+    else if (answered) globalThis.sessionStorage?.removeItem(LISTENER);
+  } catch {
+    // storage refused: the page keeps its copy (until a reload)
   }
   return listener;
+}
+
+/** The stop listener's origin: the one looked up, else the one this tab kept (or null). */
+export function stopListenerOrigin(): string | null {
+  if (listener) return listener;
+  try {
+    const kept = globalThis.sessionStorage?.getItem(LISTENER) ?? null;
+    return kept && /^https?:\/\/[^/]+$/.test(kept) ? kept : null;
+  } catch {
+    return null;
+  }
 }
 
 // Stop keys (docs/live.md): while signed in, the page takes for each running session it knows
@@ -106,16 +128,17 @@ export async function takeStopKey(id: number, obtain: (id: number) => Promise<{ 
   }
 }
 
-/** One session's e-stop: to the stop listener (if known) and the main port at once (with the
- * session's stop key, if the tab has one). Rejects only if both fail, with the main port's
+/** One session's e-stop: to the stop listener (if known) and the main port at once (each with
+ * the session's stop key, if the tab has one). Rejects only if both fail, with the main port's
  * error (its sentence is the server's). */
 export async function sendEstop(
   id: number,
   main: (id: number) => Promise<unknown> = (id) => live.estop(id, stopKey(id)),
-  toListener: (origin: string, id: number) => Promise<unknown> = live.estopAt,
+  toListener: (origin: string, id: number) => Promise<unknown> = (origin, id) => live.estopAt(origin, id, stopKey(id)),
 ): Promise<unknown> {
   const sent = [main(id)];
-  if (listener) sent.push(toListener(listener, id));
+  const at = stopListenerOrigin();
+  if (at) sent.push(toListener(at, id));
   try {
     return await Promise.any(sent);
   } catch (err) {

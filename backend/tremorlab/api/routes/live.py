@@ -23,6 +23,7 @@ from fastapi import (
 from fastapi.security import HTTPAuthorizationCredentials
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from tremorlab.api.cookies import STOP_KEY_HEADER
 from tremorlab.api.deps import (
     SESSION_COOKIE,
     CurrentUser,
@@ -56,8 +57,6 @@ from tremorlab.store.errors import AuthenticationError, NotFoundError
 __all__ = ["STOP_KEY_HEADER", "router"]
 
 log = logging.getLogger(__name__)
-
-STOP_KEY_HEADER = "X-TremorLab-Stop-Key"
 
 router = APIRouter(prefix="/live", tags=["live"], responses=AUTH_ERRORS)
 
