@@ -64,3 +64,29 @@ def test_emg_envelope_reveals_the_modulation() -> None:
     spec = welch_psd(env - env.mean(), fs_out)
     k = int(np.argmax(spec.psd[(spec.frequency_hz > 2), 0]))
     assert spec.frequency_hz[spec.frequency_hz > 2][k] == pytest.approx(5.0, abs=0.2)
+
+
+@pytest.mark.parametrize("fs", [100.0, 128.0, 1000.0])
+def test_downsampling_a_constant_gives_the_constant_no_ringing_at_the_ends(fs: float) -> None:
+    """Gravity (1 g on an accelerometer axis) is a constant: before, the resampler's zero
+    padding turned it into a step at both ends, whose ringing reached the tremor band."""
+    y, _ = downsample(np.full((int(fs * 10), 2), [9.81, -3.0]), fs, 50.0)
+    # (at 128 -> 51.2 Hz the two polyphase branches pass DC with gains 1e-4 apart: a pattern at
+    # the new Nyquist frequency, outside the tremor band; the ends ringed by 50 % before)
+    np.testing.assert_allclose(y, np.broadcast_to([9.81, -3.0], y.shape), rtol=1e-4)
+
+
+@pytest.mark.parametrize("fs", [100.0, 128.0, 1000.0])
+def test_gravity_adds_no_tremor_band_power_after_downsampling(fs: float) -> None:
+    """A 1 mg, 5 Hz tremor on the gravity axis: the same band power as without gravity (it was
+    33 % more at 100 Hz, 20 s, a reviewer's case)."""
+    tremor = 1e-3 * 9.81 * sine(fs, 20.0, 5.0, 1.0)
+
+    def band_power(x: np.ndarray) -> float:
+        y, fs_out = downsample(x, fs, 50.0)
+        spec = welch_psd(highpass(y, fs_out, 1.0), fs_out)
+        band = (spec.frequency_hz >= 3) & (spec.frequency_hz <= 12)
+        return float(np.trapezoid(spec.psd[band, 0], spec.frequency_hz[band]))
+
+    alone, with_gravity = band_power(tremor[:, None]), band_power(tremor[:, None] + 9.81)
+    assert with_gravity == pytest.approx(alone, rel=0.01)

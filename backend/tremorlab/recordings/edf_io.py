@@ -108,7 +108,8 @@ def read_edf(path: Path) -> Recording:
                     f"of their rates is {ratio.numerator}/{ratio.denominator}, not a simple "
                     "fraction"
                 )
-            col = signal.resample_poly(col, ratio.numerator, ratio.denominator)
+            # the line through the ends out and back (an offset would ring at both ends)
+            col = signal.resample_poly(col, ratio.numerator, ratio.denominator, padtype="line")
         data[:, i] = col[:n_out]
     metadata: dict[str, Any] = {"format": "edf", "annotations": annotations}
     if equipment:

@@ -45,7 +45,10 @@ def downsample(x: npt.ArrayLike, fs_hz: float, target_fs_hz: float) -> tuple[Flo
     """Anti-aliased resampling along axis 0 towards ``target_fs_hz``.
 
     Uses ``scipy.signal.resample_poly`` (a Kaiser-windowed FIR low-pass at the new Nyquist, applied
-    polyphase, so zero phase and linear cost).
+    polyphase, so zero phase and linear cost), with the line through each channel's first and
+    last samples taken out before the filter and put back after (``padtype="line"``): with the
+    default zero padding an offset (gravity on an accelerometer axis, a rectified EMG's mean)
+    is a step at both ends, whose ringing reaches the tremor band.
 
     Returns
     -------
@@ -57,7 +60,7 @@ def downsample(x: npt.ArrayLike, fs_hz: float, target_fs_hz: float) -> tuple[Flo
     up, down = resample_factors(fs_hz, target_fs_hz)
     if (up, down) == (1, 1):
         return arr, float(fs_hz)
-    y = signal.resample_poly(arr, up, down, axis=0)
+    y = signal.resample_poly(arr, up, down, axis=0, padtype="line")
     return np.asarray(y, dtype=np.float64), fs_hz * up / down
 
 
