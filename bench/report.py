@@ -5,6 +5,9 @@ Cases:
   60 s x 5 kHz x 5 channels (1.5 M samples), from memory. Target: under 1 s.
 - ``one_hour``: a 1-hour 1 kHz 6-channel wrist IMU recording (21.6 M samples), read from EDF+ and
   reported, in a fresh process so its peak RSS is its own. Targets: under 15 s, under 1 GB.
+- ``csv_half_hour``: its first 30 min as CSV (about 140 MiB, the size uploads allow is 200 MiB),
+  read and reported in a fresh process: the CSV reader's memory. Targets: under 15 s, under
+  1 GB (before 2026-12-24 the read alone took 2 GB).
 
 Prints JSON; ``--write-docs`` also updates docs/benchmarks.md.
 """
@@ -86,35 +89,20 @@ def main() -> None:
     rec, _ = paper_shaped_recording(seed=0)
     paper = timed(lambda: json.dumps(build_report(rec), allow_nan=False), repeat=7)
     paper["samples"] = rec.n_samples * len(rec.channels)
+    hour = one_hour_recording()
+    half = Recording(hour.samples[: hour.n_samples // 2], hour.fs_hz, hour.channels)
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "one_hour.edf"
-        write_recording(one_hour_recording(), path)
-        size = path.stat().st_size
-        runs = []
-        for _ in range(3):
-            out = subprocess.run(
-                [sys.executable, __file__, "--child", str(path)],
-                capture_output=True,
-                text=True,
-                check=True,
-            )
-            runs.append(json.loads(out.stdout))
-    best = sorted(runs, key=lambda r: r["total_s"])[1]  # the median run
-    result: dict[str, Any] = {
-        "benchmark": "report",
-        "machine": machine(),
-        "paper_shaped": {**paper, "target_s": 1.0, "meets_target": paper["median_s"] < 1.0},
-        "one_hour": {
-            "edf_bytes": size,
-            "runs": runs,
-            "median_total_s": sorted(r["total_s"] for r in runs)[1],
-            "max_peak_rss_mib": max(r["peak_rss_mib"] for r in runs),
-            "target_s": 15.0,
-            "target_rss_mib": 1024,
-        },
-    }
-    oh = result["one_hour"]
-    oh["meets_target"] = oh["median_total_s"] < 15.0 and oh["max_peak_rss_mib"] < 1024
+        edf, csv = Path(tmp) / "one_hour.edf", Path(tmp) / "half_hour.csv"
+        write_recording(hour, edf)
+        write_recording(half, csv)
+        del hour, half
+        result: dict[str, Any] = {
+            "benchmark": "report",
+            "machine": machine(),
+            "paper_shaped": {**paper, "target_s": 1.0, "meets_target": paper["median_s"] < 1.0},
+            "one_hour": _fresh_runs(edf),
+            "csv_half_hour": _fresh_runs(csv),
+        }
     print(json.dumps(result, indent=2))
     save("report", result)
     if args.write_docs:
@@ -129,13 +117,45 @@ def main() -> None:
             f"| {paper['median_s']:.3f} s | {paper['min_s']:.3f}-{paper['max_s']:.3f} s "
             "| - | < 1 s "
             f"| {'yes' if result['paper_shaped']['meets_target'] else 'NO'} |\n"
-            "| 1 h x 1 kHz x 6 ch, EDF+ read + JSON report (fresh process) "
-            f"| {best['n_samples']:,} "
-            f"| {oh['median_total_s']:.2f} s (read {best['read_s']:.2f} s, report "
-            f"{best['report_s']:.2f} s) | {min(r['total_s'] for r in runs):.2f}-"
-            f"{max(r['total_s'] for r in runs):.2f} s | {oh['max_peak_rss_mib']:.0f} MiB "
-            f"| < 15 s, < 1 GiB | {'yes' if oh['meets_target'] else 'NO'} |\n",
+            + _row("1 h x 1 kHz x 6 ch, EDF+", result["one_hour"])
+            + _row("30 min x 1 kHz x 6 ch, CSV", result["csv_half_hour"]),
         )
+
+
+def _fresh_runs(path: Path) -> dict[str, Any]:
+    """Three runs of read + report in a fresh process each (its peak RSS its own)."""
+    runs = []
+    for _ in range(3):
+        out = subprocess.run(
+            [sys.executable, __file__, "--child", str(path)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        runs.append(json.loads(out.stdout))
+    case = {
+        "file_bytes": path.stat().st_size,
+        "runs": runs,
+        "median_total_s": sorted(r["total_s"] for r in runs)[1],
+        "max_peak_rss_mib": max(r["peak_rss_mib"] for r in runs),
+        "target_s": 15.0,
+        "target_rss_mib": 1024,
+    }
+    case["meets_target"] = case["median_total_s"] < 15.0 and case["max_peak_rss_mib"] < 1024
+    return case
+
+
+def _row(what: str, case: dict[str, Any]) -> str:
+    runs = case["runs"]
+    best = sorted(runs, key=lambda r: r["total_s"])[1]  # the median run
+    return (
+        f"| {what} ({case['file_bytes'] / 2**20:.0f} MiB) read + JSON report (fresh process) "
+        f"| {best['n_samples']:,} "
+        f"| {case['median_total_s']:.2f} s (read {best['read_s']:.2f} s, report "
+        f"{best['report_s']:.2f} s) | {min(r['total_s'] for r in runs):.2f}-"
+        f"{max(r['total_s'] for r in runs):.2f} s | {case['max_peak_rss_mib']:.0f} MiB "
+        f"| < 15 s, < 1 GiB | {'yes' if case['meets_target'] else 'NO'} |\n"
+    )
 
 
 if __name__ == "__main__":

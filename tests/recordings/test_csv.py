@@ -210,3 +210,54 @@ def test_quoted_header_names(tmp_path: Path) -> None:
     assert (rec.fs_hz, rec.channel_names) == (pytest.approx(100.0), ["acc_x", "gyro_z"])
     assert rec.samples[10, 0] == pytest.approx(np.sin(1.0) * 9.80665, rel=1e-5)
     assert rec.samples[10, 1] == pytest.approx(np.radians(10.0))
+
+
+def test_a_given_rate_must_agree_with_the_files_own_fs_hz_line(tmp_path: Path) -> None:
+    """Before, --fs (the API's fs_hz) overrode '# fs_hz' without a word: a 6 Hz tremor recorded
+    at 100 Hz and read at 200 Hz was reported at 12 Hz."""
+    p = _write(tmp_path, "# fs_hz: 100\nacc_x[g]\n" + "0.1\n" * 20)
+    assert read_recording(p, fs_hz=100.5).fs_hz == 100.5  # within 1 %: the one given
+    for given in (200.0, float("nan")):
+        with pytest.raises(
+            RecordingError,
+            match=f"the sampling rate given says {given:g} Hz but the file's '# fs_hz' line "
+            "says 100 Hz",
+        ):
+            read_recording(p, fs_hz=given)
+
+
+def test_comment_lines_cannot_stand_in_for_what_the_readers_record(tmp_path: Path) -> None:
+    """'# key: value' lines are the file's own metadata, kept as text; keys the readers give a
+    structure (the format, an EDF's annotations and left-out signals) keep theirs. Before, a
+    '# skipped_signals' line made the report fail with a traceback and an '# annotations' line
+    made the EDF export fail (a 500 from the API)."""
+    from tremorlab.reports import build_report
+
+    p = _write(
+        tmp_path,
+        "# fs_hz: 100\n# format: edf\n# skipped_signals: none\n"
+        "# annotations: finger tapping from 10 s\nacc_x[g]\n"
+        + "".join(f"{0.01 * np.sin(2 * np.pi * 5 * k / 100):.6f}\n" for k in range(3000)),
+    )
+    rec = read_recording(p)
+    assert rec.metadata["format"] == "csv" and rec.metadata["skipped_signals"] == "none"
+    report = build_report(rec, include_spectra=False)
+    assert not any("Not in this report" in n for n in report["notes"])
+    edf = tmp_path / "out.edf"
+    write_recording(rec, edf)
+    assert [a["text"] for a in read_recording(edf).metadata["annotations"]] == [
+        "finger tapping from 10 s"
+    ]
+
+
+def test_a_large_csv_is_read_from_its_bytes(tmp_path: Path) -> None:
+    """The reader parses the samples from the file's bytes (no decoded copies of the whole
+    file: bench/report.py measures its memory); lines, comments and CR-only line ends after the
+    header still count as before."""
+    text = "# fs_hz: 50\r# note: x\racc_x[g],acc_y[g]\r1,2\r# inline\r3,4 # end\r\r5,6\r"
+    rec = read_recording(_write(tmp_path, text))
+    np.testing.assert_allclose(rec.display_samples(), [[1, 2], [3, 4], [5, 6]])
+    with pytest.raises(RecordingError, match="line 8 has 1 fields where the header has 2"):
+        read_recording(_write(tmp_path, text.replace("5,6", "5"), "short.csv"))
+    with pytest.raises(RecordingError, match="ends in the middle of line 9"):
+        read_recording(_write(tmp_path, text.rstrip("\r") + "\r7,8", "cut.csv"))

@@ -16,6 +16,7 @@ The convention (also in docs/formats.md)::
   gyro; V, mV, uV: emg; deg or rad: angle; others: other).
 """
 
+import codecs
 import io
 import math
 import re
@@ -34,6 +35,8 @@ from tremorlab.recordings.units import lookup_unit
 
 __all__ = ["read_csv", "write_csv"]
 
+_LINE_END = re.compile(rb"\r\n|\r|\n")
+_NOT_BLANK = re.compile(rb"\S")
 _COLUMN = re.compile(r"^\s*([^\[\]]*?)\s*\[([^\[\]]*)\]\s*$")
 _TIME_NAMES = ("time_s", "time[s]", "t_s", "t[s]")
 
@@ -110,11 +113,14 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
     RecordingError
         For an empty or truncated file, a bad header, unparsable values, or bad times.
     """
+    # The file is held once, as bytes: the header and comments are decoded line by line, and
+    # pandas parses the rest from the bytes. (Decoded text, a universal-newline copy of it and
+    # a StringIO each, as before, took about 14 times the file's size: 2 GB for 139 MiB.)
     raw = path.read_bytes()
-    if not raw.strip():
+    if _NOT_BLANK.search(raw) is None:
         raise RecordingError(f"{path.name} is empty")
     try:
-        text = raw.decode("utf-8-sig")
+        raw.decode("utf-8-sig")  # UTF-8 throughout (the text is not kept)
     except UnicodeDecodeError:
         raise RecordingError(
             f"{path.name} is not a UTF-8 text file, so not a CSV recording"
@@ -123,9 +129,12 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
     lines_before = 0
     # universal newlines: a classic Mac (Excel "CSV (Macintosh)") file ends its lines in a lone
     # "\r", which would otherwise make the whole file one header line
-    stream = io.StringIO(text, newline=None)
+    offset = len(codecs.BOM_UTF8) if raw.startswith(codecs.BOM_UTF8) else 0
     header = ""
-    for line in stream:
+    while offset < len(raw):
+        end = _LINE_END.search(raw, offset)
+        line = raw[offset : end.start() if end else len(raw)].decode("utf-8")
+        offset = end.end() if end else len(raw)
         lines_before += 1
         stripped = line.strip()
         if not stripped:
@@ -144,39 +153,50 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
     time_to_s, channels = _parse_header(header)
     has_time = time_to_s is not None
     n_cols = len(channels) + int(has_time)
-    body = "".join(stream)  # the rest of the file, after the header
-    if not body.strip():
+    text: list[str] = []
+
+    def body() -> str:  # the rest of the file, after the header, as text (for messages)
+        if not text:
+            text.append(raw[offset:].decode("utf-8"))
+        return text[0]
+
+    if _NOT_BLANK.search(raw, offset) is None:
         raise RecordingError(f"{path.name} has a header but no samples")
-    if not text.endswith(("\n", "\r")):
-        last_line = lines_before + body.count("\n") + 1
+    if not raw.endswith((b"\n", b"\r")):
+        last_line = lines_before + len(body().splitlines())
         raise RecordingError(
             f"{path.name} ends in the middle of line {last_line}: the file looks truncated"
         )
+    stream = io.BytesIO(raw)
+    stream.seek(offset)
     try:
         frame = pd.read_csv(
-            io.StringIO(body),
+            stream,
             header=None,
             names=list(range(n_cols)),
             dtype=np.float64,
             engine="c",
+            encoding="utf-8",
             comment="#",
             skip_blank_lines=True,
             on_bad_lines="error",
         )
     except (ValueError, pd.errors.ParserError) as err:
-        raise RecordingError(_explain_parse_error(path.name, err, lines_before, body)) from None
+        raise RecordingError(_explain_parse_error(path.name, err, lines_before, body())) from None
+    del stream
     # pandas pads a row with too few fields with NaN (one with too many is its error above);
     # the commas tell: every row has n_cols - 1 of them (a full scan only when they do not add
     # up, or when comments make the count unreliable)
-    if "#" in body or body.count(",") != (n_cols - 1) * len(frame):
-        for k, fields in _data_lines(body):
+    if raw.find(b"#", offset) >= 0 or raw.count(b",", offset) != (n_cols - 1) * len(frame):
+        for k, fields in _data_lines(body()):
             if len(fields) < n_cols:
                 raise RecordingError(
                     f"{path.name} line {lines_before + k} has {len(fields)} "
                     f"fields where the header has {n_cols}"
                 )
     values = frame.to_numpy(dtype=np.float64)
-    short = frame.isna().all(axis=1).to_numpy() if values.size else np.zeros(0, bool)
+    del frame
+    short = np.isnan(values).all(axis=1) if values.size else np.zeros(0, bool)
     if short.any():
         raise RecordingError(
             f"{path.name} has an empty row at data row {int(np.argmax(short)) + 1}"
@@ -186,7 +206,7 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         rate = rate_from_times(
             values[:, 0] * time_to_s,
             row_label="line",
-            row_number=lambda i: _line_of_row(body, i, lines_before),
+            row_number=lambda i: _line_of_row(body(), i, lines_before),
         )
         # the rate given with the file (tremorlab's --fs, the API's fs_hz), or its own line
         for given, what in ((fs_hz, "the sampling rate given"), (fs_from_meta, "'# fs_hz'")):
@@ -196,6 +216,15 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
                 )
         data = values[:, 1:]
     else:
+        if (
+            fs_hz is not None
+            and fs_from_meta is not None
+            and not abs(fs_hz - fs_from_meta) <= 0.01 * fs_from_meta  # NaN too
+        ):
+            raise RecordingError(
+                f"the sampling rate given says {fs_hz:g} Hz but the file's '# fs_hz' line "
+                f"says {fs_from_meta:g} Hz"
+            )
         chosen = fs_hz if fs_hz is not None else fs_from_meta
         if chosen is None:
             raise RecordingError(
@@ -206,11 +235,12 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         data = values
     start = _parse_start(metadata.get("start_time"))
     try:
+        # the comments' keys first: the reader's own "format" is not theirs to change
         return Recording.from_display_units(
-            data, rate, channels, start_time=start, metadata={"format": "csv", **metadata}
+            data, rate, channels, start_time=start, metadata={**metadata, "format": "csv"}
         )
     except SIOverflowError as err:  # its data row, as a line of the file
-        at_line = _line_of_row(body, err.sample, lines_before)
+        at_line = _line_of_row(body(), err.sample, lines_before)
         raise RecordingError(f"{path.name} line {at_line} holds {err.what}") from None
 
 

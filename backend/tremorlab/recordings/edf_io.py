@@ -172,16 +172,35 @@ def write_edf(
         writer.setRecordingAdditional(f"{_LENGTH_TAG}{recording.n_samples}")
         writer.setPatientCode(str(recording.metadata.get("patient_code", "X"))[:80])
         writer.writeSamples([np.ascontiguousarray(display[:, i]) for i in range(len(headers))])
-        for ann in recording.metadata.get("annotations", []) or []:
-            duration = ann.get("duration_s")
-            writer.writeAnnotation(
-                float(ann["onset_s"]), -1 if duration is None else float(duration), str(ann["text"])
-            )
+        for onset_s, duration_s, text in _annotations(recording.metadata.get("annotations")):
+            writer.writeAnnotation(onset_s, -1 if duration_s is None else duration_s, text)
     finally:
         writer.close()
 
 
 _LENGTH_TAG = "tremorlab_n_samples="
+
+
+def _annotations(value: Any) -> list[tuple[float, float | None, str]]:
+    """The annotations to write: the EDF reader's (onset, duration, text), or a text alone (a
+    CSV's comment line "# annotations: ...") as one annotation at the start; others left out."""
+    if isinstance(value, str):
+        return [(0.0, None, value)] if value.strip() else []
+    if not isinstance(value, list):
+        return []
+    out: list[tuple[float, float | None, str]] = []
+    for ann in value:
+        if not isinstance(ann, dict) or "text" not in ann:
+            continue
+        try:
+            onset = float(ann.get("onset_s", 0.0))
+            duration = ann.get("duration_s")
+            duration = None if duration is None else float(duration)
+        except (TypeError, ValueError):
+            continue
+        if math.isfinite(onset) and (duration is None or math.isfinite(duration)):
+            out.append((onset, duration, str(ann["text"])))
+    return out
 
 
 def _written_length(recording_additional: str) -> int | None:

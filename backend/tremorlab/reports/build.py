@@ -229,7 +229,7 @@ def build_report(
             f"{params.tremor_band_hz[0]:g}-{t_hi:g} Hz: it must be above {2 * t_hi:g} Hz"
         )
     notes: list[str] = []
-    skipped = recording.metadata.get("skipped_signals") or []
+    skipped = _skipped_signals(recording.metadata.get("skipped_signals"))
     if skipped:  # an EDF's side signals (a temperature, SpO2) in units TremorLab does not read
         named = ", ".join(
             f"{s['label'] or s['signal']} ({s['unit'] or 'no unit'})" for s in skipped
@@ -506,3 +506,11 @@ def build_report_from_file(
     return build_report(
         samples, ReportParams.from_mapping(params_json), source=source, gaps=marks_gaps(path)
     )
+
+
+def _skipped_signals(value: Any) -> list[dict[str, Any]]:
+    """The EDF reader's list of the signals it left out; anything else under that key (a CSV's
+    own comment line "# skipped_signals: ...", kept as text) is not that list."""
+    if not isinstance(value, list):
+        return []
+    return [s for s in value if isinstance(s, dict) and {"label", "signal", "unit"} <= s.keys()]
