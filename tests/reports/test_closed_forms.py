@@ -99,3 +99,58 @@ def test_the_analysed_spans_start_time_is_its_first_samples() -> None:
     rec = Recording.from_display_units(x, FS, [Channel.parse("acc_x", "g")], start_time=start)
     report = build_report(rec, ReportParams(start_s=12.5), include_spectra=False, gaps=True)
     assert report["recording"]["start_time"] == (start + timedelta(seconds=32.6)).isoformat()
+
+
+def _two_wrists(left: list[np.ndarray], right: list[np.ndarray], fs: float) -> Recording:
+    rng = np.random.default_rng(1)
+    chans = [Channel.parse(f"acc_{side}_{a}", "g") for side in ("left", "right") for a in "xyz"]
+    data = np.column_stack(left + right) + 1e-4 * rng.standard_normal((len(left[0]), 6))
+    return Recording.from_display_units(data, fs, chans)
+
+
+def test_each_wrist_is_a_sensor_of_its_own() -> None:
+    """Two 3-axis accelerometers: one principal axis each (before, one over all six channels:
+    the right hand's 8 Hz tremor was missing from the axes, and the same tremor on both hands
+    read sqrt(2) times each hand's amplitude)."""
+    fs = 100.0
+    t = np.arange(int(fs * 60)) / fs
+    five, eight, zero = np.sin(2 * np.pi * 5 * t), np.sin(2 * np.pi * 8 * t + 1), 0 * t
+    report = build_report(
+        _two_wrists([0.05 * five, 0.03 * five, zero], [0.02 * eight, zero, 0.015 * eight], fs),
+        include_spectra=False,
+    )
+    axes = {a["name"]: a for a in report["principal_axes"]}
+    assert sorted(axes) == ["acc_left_principal", "acc_right_principal"]
+    assert axes["acc_left_principal"]["channels"] == ["acc_left_x", "acc_left_y", "acc_left_z"]
+    assert axes["acc_left_principal"]["peak_frequency_hz"] == pytest.approx(5.0, abs=0.1)
+    assert axes["acc_right_principal"]["peak_frequency_hz"] == pytest.approx(8.0, abs=0.1)
+
+    def cm(g: float, f: float) -> float:  # the displacement of a sine of g at f, in cm
+        return 100 * g * 9.80665 / (2 * math.pi * f) ** 2
+
+    assert axes["acc_left_principal"]["amplitude"] == pytest.approx(
+        cm(math.hypot(0.05, 0.03), 5.0), rel=0.03
+    )
+    assert axes["acc_right_principal"]["amplitude"] == pytest.approx(
+        cm(math.hypot(0.02, 0.015), 8.0), rel=0.03
+    )
+    # the dominant spectrum is the wrist with more tremor band power
+    assert report["dominant"]["channel"] == "acc_left_principal"
+    same = build_report(
+        _two_wrists([0.05 * five, zero, zero], [0.05 * five, zero, zero], fs),
+        include_spectra=False,
+    )
+    assert same["dominant"]["amplitude"] == pytest.approx(cm(0.05, 5.0), rel=0.03)
+
+
+def test_one_sensor_keeps_its_name_and_unlettered_channels_stay_one_sensor() -> None:
+    fs = 100.0
+    t = np.arange(int(fs * 30)) / fs
+    tremor = 0.05 * np.sin(2 * np.pi * 6 * t)
+    for names in (("acc_x", "acc_y", "acc_z"), ("acc_1", "acc_2", "acc_3")):
+        rec = Recording.from_display_units(
+            np.column_stack([tremor, 0.5 * tremor, 0 * t]),
+            fs,
+            [Channel.parse(n, "g") for n in names],
+        )
+        assert [a["name"] for a in build_report(rec)["principal_axes"]] == ["acc_principal"]

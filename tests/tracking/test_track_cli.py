@@ -110,3 +110,22 @@ def test_too_few_complete_samples_for_the_principal_axis(
         f"cannot find the principal axis of gyro_x, gyro_y{found}a principal axis in 3-12 Hz "
         f"needs more than 27 samples, found {n}; track one of them with --channel"
     ) in line
+
+
+def test_of_two_wrists_the_default_is_the_one_with_more_tremor() -> None:
+    """Two 3-axis gyroscopes: the principal axis of the wrist with more band power (before,
+    one axis over all six channels, which mixed the two hands)."""
+    from tremorlab.cli.track import tracked_signal
+
+    fs, n = 100.0, 3000
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(2)
+    weak, strong = 0.05 * np.sin(2 * np.pi * 4 * t), 0.4 * np.sin(2 * np.pi * 6 * t)
+    chans = [Channel.parse(f"gyro_{side}_{a}", "rad/s") for side in ("l", "r") for a in "xyz"]
+    data = np.column_stack([weak, 0 * t, 0 * t, 0 * t, strong, 0.5 * strong])
+    rec = Recording(data + 1e-3 * rng.standard_normal((n, 6)), fs, tuple(chans))
+    name, signal = tracked_signal(rec, None)
+    assert name == "gyro_r_principal"
+    # the right wrist's axis: its whole amplitude, nothing of the left's 4 Hz
+    assert np.std(signal) == pytest.approx(np.hypot(0.4, 0.2) / np.sqrt(2), rel=0.02)
+    assert tracked_signal(rec.select([c.name for c in chans[:3]]), None)[0] == "gyro_principal"

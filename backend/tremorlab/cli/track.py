@@ -58,8 +58,9 @@ def tracked_signal(
     """The signal to track (SI, ``(n,)``) and its name.
 
     The named channel; else the principal tremor axis (3-12 Hz) of the gyroscope channels, else
-    of the accelerometer channels (a single channel of the kind is taken as it is). The axis is
-    found from the rows without a gap; gaps (NaN) stay in the projected signal.
+    of the accelerometer channels (a single channel of the kind is taken as it is; of two
+    sensors of the kind, two wrists, the one with more power in the band). The axis is found
+    from the rows without a gap; gaps (NaN) stay in the projected signal.
 
     Raises
     ------
@@ -71,24 +72,29 @@ def tracked_signal(
     if channel is not None:
         return channel, np.asarray(recording.channel(channel), dtype=np.float64)
     for kind in ("gyro", "acc"):
-        chans = recording.of_kind(kind)
-        if not chans:
-            continue
-        names = [c.name for c in chans]
-        data = np.column_stack([recording.channel(n) for n in names])
-        if data.shape[1] == 1:
-            return names[0], data[:, 0]
-        good = np.isfinite(data).all(axis=1)
-        try:
-            axis = principal_axis(data[good], recording.fs_hz)
-        except AnalysisError as err:
-            n_all = int(good.sum())
-            gaps = "" if good.all() else f" ({n_all} of {good.size} samples have every axis)"
-            raise AnalysisError(
-                f"cannot find the principal axis of {', '.join(names)}{gaps}: {err}; track one "
-                "of them with --channel"
-            ) from None
-        return f"{kind}_principal", np.asarray(data @ axis.direction, dtype=np.float64)
+        sensors = recording.sensors(kind)
+        found: list[tuple[float, str, npt.NDArray[np.float64]]] = []
+        for sensor, idx in sensors:
+            names = [recording.channels[i].name for i in idx]
+            data = recording.samples[:, idx]
+            if data.shape[1] == 1:
+                return names[0], np.asarray(data[:, 0], dtype=np.float64)
+            good = np.isfinite(data).all(axis=1)
+            try:
+                axis = principal_axis(data[good], recording.fs_hz)
+            except AnalysisError as err:
+                n_all = int(good.sum())
+                gaps = "" if good.all() else f" ({n_all} of {good.size} samples have every axis)"
+                raise AnalysisError(
+                    f"cannot find the principal axis of {', '.join(names)}{gaps}: {err}; track "
+                    "one of them with --channel"
+                ) from None
+            # one sensor: gyro_principal; two wrists: the one moving more in the tremor band
+            name = f"{kind if len(sensors) == 1 else sensor}_principal"
+            found.append((axis.band_power, name, np.asarray(data @ axis.direction)))
+        if found:
+            _power, name, projected = max(found, key=lambda f: f[0])
+            return name, np.asarray(projected, dtype=np.float64)
     raise TremorLabError(
         "the recording has no gyroscope or accelerometer channel to track; choose one with "
         f"--channel (it has {', '.join(recording.channel_names)})"

@@ -1,6 +1,7 @@
 """The in-memory recording: samples in SI, a sampling rate, named channels with units and kinds."""
 
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta
@@ -11,6 +12,9 @@ import numpy.typing as npt
 
 from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings.units import CHANNEL_KINDS, ChannelKind, UnitSpec, lookup_unit
+
+# a channel's axis letter at the end of its name (acc_x, accelerometer_x, gyroZ, wrist-y)
+_AXIS_LETTER = re.compile(r"^(.+?)[_\-. ]?[xyzXYZ]$")
 
 __all__ = [
     "MAX_FS_HZ",
@@ -232,6 +236,25 @@ class Recording:
 
     def of_kind(self, kind: ChannelKind) -> list[Channel]:
         return [c for c in self.channels if c.kind == kind]
+
+    def sensors(self, kind: ChannelKind) -> list[tuple[str, list[int]]]:
+        """The channels of ``kind`` by sensor: ``(name, column indices)`` in column order.
+
+        Names that differ only in a last x, y or z (``acc_left_x``, ``acc_left_y``) are one
+        sensor's axes, named by what comes before (``acc_left``). When the channels make two or
+        more such sensors of two or more axes each (two wrists), each is its own; otherwise
+        (one sensor, or names without axis letters) every channel of the kind is one sensor,
+        named by the kind.
+        """
+        idx = [i for i, c in enumerate(self.channels) if c.kind == kind]
+        groups: dict[str, list[int]] = {}
+        for i in idx:
+            m = _AXIS_LETTER.match(self.channels[i].name)
+            groups.setdefault(m.group(1) if m else f"\0{i}", []).append(i)
+        several = [(stem, cols) for stem, cols in groups.items() if len(cols) >= 2]
+        if len(several) >= 2:
+            return several
+        return [(kind, idx)] if idx else []
 
     def display_samples(self) -> FloatArray:
         """Samples converted back to each channel's file unit, ``(n, c)``."""

@@ -299,24 +299,32 @@ def build_report(
     axis_signals: dict[str, FloatArray] = {}
     axis_psd: dict[str, FloatArray] = {}
     for kind in ("gyro", "acc"):
-        idx = [i for i, c in enumerate(rec.channels) if c.kind == kind]
-        if len(idx) < 2:
-            continue
-        pa = principal_axis(y[:, idx], fs, params.tremor_band_hz)
-        ax_spec = welch_psd(
-            pa.projected, fs, window=params.window, nperseg=params.nperseg, overlap=params.overlap
-        )
-        name = f"{kind}_principal"
-        metrics = _spectrum_metrics(rec.channels[idx[0]], name, ax_spec, 0, params, analysis_band)
-        metrics.update(
-            sensor=kind,
-            channels=[rec.channels[i].name for i in idx],
-            direction=[round(float(v), 6) for v in pa.direction],
-            band_power_fraction=_num(pa.band_power_fraction),
-        )
-        axes.append(metrics)
-        axis_signals[name] = pa.projected
-        axis_psd[name] = ax_spec.psd[:, 0]
+        sensors = rec.sensors(kind)
+        for sensor, idx in sensors:
+            if len(idx) < 2:
+                continue
+            pa = principal_axis(y[:, idx], fs, params.tremor_band_hz)
+            ax_spec = welch_psd(
+                pa.projected,
+                fs,
+                window=params.window,
+                nperseg=params.nperseg,
+                overlap=params.overlap,
+            )
+            # one sensor of the kind: acc_principal; two wrists: acc_left_principal, ...
+            name = f"{kind if len(sensors) == 1 else sensor}_principal"
+            metrics = _spectrum_metrics(
+                rec.channels[idx[0]], name, ax_spec, 0, params, analysis_band
+            )
+            metrics.update(
+                sensor=kind,
+                channels=[rec.channels[i].name for i in idx],
+                direction=[round(float(v), 6) for v in pa.direction],
+                band_power_fraction=_num(pa.band_power_fraction),
+            )
+            axes.append(metrics)
+            axis_signals[name] = pa.projected
+            axis_psd[name] = ax_spec.psd[:, 0]
 
     # 3. The dominant spectrum: a motion sensor's principal axis, else its strongest channel.
     dominant_entry, dominant_signal = _dominant(rec, y, channels, axes, axis_signals)
@@ -457,13 +465,16 @@ def _dominant(
 ) -> tuple[dict[str, Any], FloatArray]:
     """The spectrum a clinician reads first, and its signal.
 
-    Order of preference: the gyroscope's principal axis, the accelerometer's, the motion channel
-    (gyro, acc, angle) with the highest peak SNR, then any channel with the highest peak SNR.
+    Order of preference: the gyroscope's principal axis, the accelerometer's (of several
+    sensors of the kind, two wrists, the one with the most tremor band power), the motion
+    channel (gyro, acc, angle) with the highest peak SNR, then any channel with the highest
+    peak SNR.
     """
-    by_name = {a["name"]: a for a in axes}
-    for name in ("gyro_principal", "acc_principal"):
-        if name in by_name and by_name[name]["peak_frequency_hz"] is not None:
-            return _dominant_entry(by_name[name]), axis_signals[name]
+    for kind in ("gyro", "acc"):
+        found = [a for a in axes if a["sensor"] == kind and a["peak_frequency_hz"] is not None]
+        if found:
+            best = max(found, key=lambda a: a["band_power"] or 0.0)
+            return _dominant_entry(best), axis_signals[best["name"]]
     for kinds in (_MOTION_KINDS, None):
         cands = [
             (i, m)

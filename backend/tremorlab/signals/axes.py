@@ -26,11 +26,15 @@ class PrincipalAxis:
     band_power_fraction : float
         Share of the tremor-band power along the axis (1 for a purely linear tremor, 1/k for an
         isotropic one).
+    band_power : float
+        The band-passed signal's mean square along the axis (the input's unit squared): which
+        of two sensors moves more in the band.
     """
 
     direction: FloatArray
     projected: FloatArray
     band_power_fraction: float
+    band_power: float
 
 
 def principal_axis(
@@ -70,4 +74,5 @@ def principal_axis(
         direction=np.asarray(u, dtype=np.float64),
         projected=np.asarray(arr @ u, dtype=np.float64),
         band_power_fraction=fraction,
+        band_power=max(float(values[-1]), 0.0),
     )
