@@ -137,8 +137,9 @@ def test_length_survives_padding_to_whole_data_records(tmp_path: Path) -> None:
     np.testing.assert_allclose(back.samples, values, atol=float(np.ptp(values)) / 2**15)
 
 
-def _edf(path: Path, signals: list[tuple[str, str, int, np.ndarray]]) -> Path:
-    """An EDF+ written with pyedflib: each signal's (label, unit, rate in Hz, samples)."""
+def _edf(path: Path, signals: list[tuple[str, str, int, np.ndarray]], *, plus: bool = True) -> Path:
+    """An EDF+ (or, without ``plus``, a plain EDF) written with pyedflib: each signal's (label,
+    unit, rate in Hz, samples)."""
     headers: list[dict[str, str | int | float | None]] = [
         {
             "label": label,
@@ -153,7 +154,8 @@ def _edf(path: Path, signals: list[tuple[str, str, int, np.ndarray]]) -> Path:
         }
         for label, unit, rate, _samples in signals
     ]
-    with pyedflib.EdfWriter(str(path), len(signals), file_type=pyedflib.FILETYPE_EDFPLUS) as w:
+    kind = pyedflib.FILETYPE_EDFPLUS if plus else pyedflib.FILETYPE_EDF
+    with pyedflib.EdfWriter(str(path), len(signals), file_type=kind) as w:
         w.setSignalHeaders(headers)
         w.writeSamples([samples for *_head, samples in signals])
     return path
@@ -216,7 +218,80 @@ def test_signals_in_units_tremorlab_does_not_read_are_skipped_and_named(tmp_path
     notes = build_report(rec)["notes"]
     assert "Not in this report: the file's signals Temp (degC), SpO2 (%), in units" in notes[0]
     # with no signal left, the file is refused, naming the first one
-    with pytest.raises(
-        RecordingError, match=r"no signal in a unit TremorLab reads \(signal 1 'Temp'"
-    ):
+    with pytest.raises(RecordingError, match=r"no signal TremorLab can read \(signal 1 'Temp'"):
         read_recording(_edf_with_units(tmp_path / "side.edf", [("Temp", "degC"), ("SpO2", "%")]))
+
+
+def _set_header_field(path: Path, offset: int, width: int, signal: int, value: str) -> None:
+    """Overwrite one signal's field of an EDF header (offset and width per signal, x ns)."""
+    raw = bytearray(path.read_bytes())
+    ns = int(raw[252:256].decode().strip())
+    at = 256 + ns * offset + signal * width
+    raw[at : at + width] = value.ljust(width).encode("ascii")
+    path.write_bytes(bytes(raw))
+
+
+def test_a_signal_without_a_digital_range_is_skipped_and_named(tmp_path: Path) -> None:
+    """Digital minimum == maximum: in a plain EDF pyedflib gave the raw counts as physical
+    values (a report of 174 deg where the wrist moved 0.5 deg), without a word; an EDF+ it
+    refuses, now naming the signal."""
+    t = np.arange(2000) / 100.0
+    gyro = [(f"GYRO {a}", "deg/s", 100, 10 * np.sin(2 * np.pi * 5 * t)) for a in "XY"]
+    for plus in (True, False):
+        path = _edf(tmp_path / f"x{plus}.edf", gyro, plus=plus)
+        for field in (120, 128):  # digital minimum, maximum of signal 1
+            _set_header_field(path, field, 8, 0, "0")
+    with pytest.raises(
+        RecordingError, match=r"signal 1 'GYRO X' has a digital minimum and maximum of 0"
+    ):
+        read_recording(tmp_path / "xTrue.edf")
+    rec = read_recording(tmp_path / "xFalse.edf")
+    assert [c.name for c in rec.channels] == ["GYRO Y"]
+    (skipped,) = rec.metadata["skipped_signals"]
+    assert (
+        skipped["label"] == "GYRO X"
+        and "digital minimum and maximum are both 0" in (skipped["reason"])
+    )
+    notes = build_report(rec)["notes"]
+    assert any(
+        n.startswith("Not in this report: the file's signal GYRO X: its digital minimum")
+        for n in notes
+    ), notes
+
+
+def test_an_empty_physical_range_is_refused_naming_the_signal(tmp_path: Path) -> None:
+    path = _edf_with_units(tmp_path / "x.edf", [("GYRO X", "deg/s"), ("GYRO Y", "deg/s")])
+    for field in (104, 112):  # physical minimum, maximum of signal 2
+        _set_header_field(path, field, 8, 1, "1")
+    with pytest.raises(
+        RecordingError,
+        match=r"^x\.edf is not a readable EDF/BDF file: signal 2 'GYRO Y' has a physical "
+        r"minimum and maximum of 1, so its samples cannot be scaled",
+    ):
+        read_recording(path)
+
+
+def test_two_signals_with_one_label_are_both_read(tmp_path: Path) -> None:
+    """Clinical EDFs often label two signals 'EMG': the whole file was refused ('channel names
+    must be unique')."""
+    path = _edf_with_units(tmp_path / "x.edf", [("EMG", "uV"), ("EMG", "uV"), ("EMG_2", "uV")])
+    rec = read_recording(path)
+    assert [c.name for c in rec.channels] == ["EMG", "EMG_2", "EMG_2_2"]
+    np.testing.assert_allclose(
+        rec.samples[:, 1] / rec.samples[:, 0].max(),
+        2 * (rec.samples[:, 0] / rec.samples[:, 0].max()),
+        atol=1e-3,
+    )
+
+
+def test_an_edf_plus_d_file_is_refused_saying_what_to_do(tmp_path: Path) -> None:
+    path = _edf_with_units(tmp_path / "x.edf", [("GYRO X", "deg/s")])
+    raw = bytearray(path.read_bytes())
+    raw[192:197] = b"EDF+D"  # the reserved field: discontinuous (here the records are not)
+    path.write_bytes(bytes(raw))
+    with pytest.raises(
+        RecordingError,
+        match=r"^x\.edf is an EDF\+D \(discontinuous\) file, which TremorLab does not read: "
+        r"export it as EDF\+C",
+    ):
+        read_recording(path)

@@ -105,7 +105,11 @@ def test_a_binary_outside_the_metadata_folder_is_not_read(tmp_path: Path, how: s
 
 @pytest.mark.parametrize(
     ("rows", "declared"),
-    [(100, "100 rows of 1 64-bit values (800 bytes)"), (10**12, "(7450.6 GiB)")],
+    [
+        (100, "100 rows of 1 64-bit values (800 bytes)"),
+        (72950, "72950 rows of 1 64-bit values (583600 bytes)"),  # read "569.9 KiB" twice
+        (10**12, "(8000000000000 bytes)"),
+    ],
 )
 def test_declared_rows_must_match_the_binaries(tmp_path: Path, rows: int, declared: str) -> None:
     # fewer rows than the binaries hold were read as a shorter recording without a word;
@@ -117,7 +121,7 @@ def test_declared_rows_must_match_the_binaries(tmp_path: Path, rows: int, declar
     (d / "imu_meta.json").write_text(json.dumps(meta), encoding="utf-8")
     with pytest.raises(RecordingError) as err:
         read_recording(d)
-    assert str(err.value).startswith("the TSDF binary imu_time.bin holds 569.9 KiB but its ")
+    assert str(err.value).startswith("the TSDF binary imu_time.bin holds 583576 bytes but its ")
     assert declared in str(err.value)
 
 
@@ -159,5 +163,20 @@ def test_a_zip_without_one_metadata_file_is_named_as_the_zip(tmp_path: Path, met
         RecordingError,
         match=rf"^session3\.zip must hold exactly one \*_meta\.json TSDF metadata file, "
         rf"found {metas}$",
+    ):
+        read_recording(archive)
+
+
+def test_a_zip_of_two_recordings_is_refused_not_read_as_one_of_them(tmp_path: Path) -> None:
+    """Unpacked flat, the second recording's files overwrote the first's: the zip of the
+    prepared and the raw recording (each in its folder) read as the raw one without a word."""
+    archive = tmp_path / "two.zip"
+    with zipfile.ZipFile(archive, "w") as z:
+        for folder, src in (("prepared", PARADIGMA_PREPARED), ("raw", PARADIGMA_RAW)):
+            for f in src.parent.iterdir():
+                if f.is_file():
+                    z.write(f, f"{folder}/{f.name}")
+    with pytest.raises(
+        RecordingError, match=r"^two\.zip holds more than one file named imu_meta\.json"
     ):
         read_recording(archive)

@@ -45,6 +45,17 @@ def read_edf(path: Path) -> Recording:
         # the library names the file by its full path: on a server, where the upload is
         # staged (never a client's business); the name is said once already
         why = _first_line(err).replace(f"{path}: ", "").replace(str(path), path.name)
+        flat = _flat_ranges(path)  # the library names the field, not the signal
+        if flat:
+            raise RecordingError(
+                f"{path.name} is not a readable EDF/BDF file: {flat}, so its samples cannot be "
+                "scaled to physical units (the header says so; re-export the file)"
+            ) from None
+        if "discontinuous" in why.lower():
+            raise RecordingError(
+                f"{path.name} is an EDF+D (discontinuous) file, which TremorLab does not read: "
+                "export it as EDF+C (continuous), or as one file per continuous part"
+            ) from None
         raise RecordingError(f"{path.name} is not a readable EDF/BDF file ({why})") from None
     try:
         n = reader.signals_in_file
@@ -58,10 +69,17 @@ def read_edf(path: Path) -> Recording:
         columns: list[FloatArray] = []
         skipped: list[dict[str, Any]] = []
         first_refusal = ""
+        names: set[str] = set()
         for i in range(n):
             unit = reader.getPhysicalDimension(i).strip()
             try:
-                channel = Channel.parse(all_labels[i] or f"signal_{i + 1}", unit)
+                if reader.getDigitalMinimum(i) == reader.getDigitalMaximum(i):
+                    # the library would give the raw counts as if physical values
+                    raise RecordingError(
+                        f"its digital minimum and maximum are both {reader.getDigitalMinimum(i)}"
+                        ": its samples cannot be scaled to physical units"
+                    )
+                channel = Channel.parse(_unique(all_labels[i] or f"signal_{i + 1}", names), unit)
             except RecordingError as err:
                 # a clinical EDF carries side signals in units TremorLab does not convert
                 # (a temperature in degC, SpO2 in %): skipped and named, the rest is read
@@ -70,13 +88,14 @@ def read_edf(path: Path) -> Recording:
                     {"signal": i + 1, "label": all_labels[i], "unit": unit, "reason": str(err)}
                 )
                 continue
+            names.add(channel.name)
             channels.append(channel)
             numbers.append(i + 1)
             rates.append(all_rates[i])
             columns.append(np.asarray(reader.readSignal(i), dtype=np.float64))
         if not channels:
             raise RecordingError(
-                f"{path.name} has no signal in a unit TremorLab reads ({first_refusal})"
+                f"{path.name} has no signal TremorLab can read ({first_refusal})"
             )
         start: datetime | None = reader.getStartdatetime()
         onsets, durations, texts = reader.readAnnotations()
@@ -179,6 +198,52 @@ def write_edf(
 
 
 _LENGTH_TAG = "tremorlab_n_samples="
+
+
+def _unique(label: str, taken: set[str]) -> str:
+    """``label``, or ``label_2``, ``label_3`` ... when another signal has it (clinical EDFs
+    often label two signals "EMG")."""
+    name, k = label, 1
+    while name in taken:
+        k += 1
+        name = f"{label}_{k}"
+    return name
+
+
+def _flat_ranges(path: Path) -> str:
+    """The signals whose header gives an empty physical or digital range (minimum equal to
+    maximum), said for a message ('' if none or the header cannot be read)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(256)
+            ns = int(head[252:256].decode("ascii").strip())
+            if not 0 < ns <= 4096:
+                return ""
+            block = f.read(256 * ns)
+    except (OSError, ValueError, UnicodeDecodeError):
+        return ""
+    if len(block) < 256 * ns:
+        return ""
+
+    def field(offset: int, width: int, i: int) -> str:  # field i of a header column
+        at = ns * offset + i * width
+        return block[at : at + width].decode("ascii", "replace").strip()
+
+    # column offsets (x ns): label 16, transducer 80, dimension 8, then the four ranges of 8
+    problems = []
+    for i in range(ns):
+        label = field(0, 16, i) or f"signal_{i + 1}"
+        for what, lo, hi in (("physical", 104, 112), ("digital", 120, 128)):
+            a, b = field(lo, 8, i), field(hi, 8, i)
+            try:
+                same = float(a) == float(b)
+            except ValueError:
+                continue
+            if same:
+                problems.append(
+                    f"signal {i + 1} '{excerpt(label)}' has a {what} minimum and maximum of {a}"
+                )
+    return "; ".join(problems[:3])
 
 
 def _annotations(value: Any) -> list[tuple[float, float | None, str]]:

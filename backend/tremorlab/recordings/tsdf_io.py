@@ -162,9 +162,9 @@ def _load(meta: Any) -> FloatArray:
             declared = int(meta.rows) * len(meta.channels) * int(meta.bits) // 8
             if size != declared:
                 raise RecordingError(
-                    f"the TSDF binary {_name(meta)} holds {human_bytes(size)} but its metadata "
-                    f"declares {int(meta.rows)} rows of {len(meta.channels)} {int(meta.bits)}-bit "
-                    f"values ({human_bytes(max(0, declared))})"
+                    f"the TSDF binary {_name(meta)} holds {size} bytes but its metadata "
+                    f"declares {int(meta.rows)} rows of {len(meta.channels)} "
+                    f"{int(meta.bits)}-bit values ({max(0, declared)} bytes)"
                 )
         return np.asarray(tsdf.load_ndarray_from_binary(meta))
     except FileNotFoundError:
@@ -199,16 +199,22 @@ def _extract_zip(path: Path, dest: Path, *, max_bytes: int | None) -> Path:
             members = [m for m in archive.infolist() if not m.is_dir()]
             total = sum(m.file_size for m in members)
             if max_bytes is not None and total > max_bytes:
-                from tremorlab.recordings.io import human_bytes
-
                 raise RecordingError(
                     f"{path.name} unpacks to {human_bytes(total)}, over the "
                     f"{human_bytes(max_bytes)} limit"
                 )
-            for member in members:
-                name = Path(member.filename).name  # flatten: no directory can escape dest
-                if not name or name.startswith("."):
-                    continue
+            # flattened (no directory can escape dest): two files of one name would overwrite
+            # each other, and the recording read would be whichever came last (two recordings
+            # in one archive, each in a folder of its own)
+            names = [Path(m.filename).name for m in members]
+            kept = [(m, n) for m, n in zip(members, names, strict=True) if n and n[0] != "."]
+            twice = sorted({n for _, n in kept if names.count(n) > 1})
+            if twice:
+                raise RecordingError(
+                    f"{path.name} holds more than one file named {', '.join(twice[:3])}: it "
+                    "must hold one TSDF recording (upload each recording in a zip of its own)"
+                )
+            for member, name in kept:
                 with archive.open(member) as src, (dest / name).open("wb") as out:
                     shutil.copyfileobj(src, out)
     except zipfile.BadZipFile:

@@ -230,14 +230,21 @@ def build_report(
         )
     notes: list[str] = []
     skipped = _skipped_signals(recording.metadata.get("skipped_signals"))
-    if skipped:  # an EDF's side signals (a temperature, SpO2) in units TremorLab does not read
-        named = ", ".join(
-            f"{s['label'] or s['signal']} ({s['unit'] or 'no unit'})" for s in skipped
-        )
+    # an EDF's side signals (a temperature, SpO2) in units TremorLab does not read, and signals
+    # it cannot scale (an empty digital range)
+    units = [s for s in skipped if str(s.get("reason", "")).startswith("unknown unit")]
+    if units:
+        named = ", ".join(f"{s['label'] or s['signal']} ({s['unit'] or 'no unit'})" for s in units)
         notes.append(
-            f"Not in this report: the file's {'signal' if len(skipped) == 1 else 'signals'} "
+            f"Not in this report: the file's {'signal' if len(units) == 1 else 'signals'} "
             f"{named}, in units TremorLab does not read."
         )
+    for s in skipped:
+        if s not in units:
+            notes.append(
+                f"Not in this report: the file's signal {s['label'] or s['signal']}: "
+                f"{s.get('reason') or 'it could not be read'}."
+            )
     whole_s = rec.duration_s
     rec, first, missing = rec.longest_complete_stretch()
     if missing:
