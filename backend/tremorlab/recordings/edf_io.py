@@ -94,9 +94,7 @@ def read_edf(path: Path) -> Recording:
             rates.append(all_rates[i])
             columns.append(np.asarray(reader.readSignal(i), dtype=np.float64))
         if not channels:
-            raise RecordingError(
-                f"{path.name} has no signal TremorLab can read ({first_refusal})"
-            )
+            raise RecordingError(f"{path.name} has no signal TremorLab can read ({first_refusal})")
         start: datetime | None = reader.getStartdatetime()
         onsets, durations, texts = reader.readAnnotations()
         annotations = [
