@@ -55,3 +55,21 @@ def test_names_with_dollar_signs_are_drawn_as_text_not_parsed_as_mathtext(name: 
     assert report["channels"][0]["name"] == name
     assert f"{name} [g]" in render_html(report)
     assert render_pdf(report).startswith(b"%PDF")
+
+
+def test_a_report_without_tremor_renders_without_warnings() -> None:
+    """No window held tremor: the frequency-over-time plot has nothing to name, and matplotlib
+    printed 'No artists with labels found to put in legend' to the CLI's stderr."""
+    import warnings
+
+    import numpy as np
+
+    from tremorlab.recordings import Channel
+
+    rec = Recording.from_display_units(np.zeros((3000, 1)), 100.0, [Channel.parse("acc_x", "g")])
+    report = build_report(rec)
+    assert report["channels"][0]["peak_power_unit"] == "(m/s²)²"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert render_html(report).startswith("<!DOCTYPE html>")
+        assert render_pdf(report).startswith(b"%PDF")

@@ -112,6 +112,7 @@ def _spectrum_metrics(
         "kind": channel.kind,
         "peak_frequency_hz": None,
         "peak_power": None,
+        "peak_power_unit": f"({si})²",
         "peak_snr_db": None,
         "peak_prominence_db": None,
         "tremor_detected": False,

@@ -76,7 +76,8 @@ def frequency_figure(report: dict[str, Any]) -> Figure:
         fontsize=11,
     )
     ax.grid(True, alpha=0.25)
-    ax.legend(fontsize=8, loc="upper right")
+    if ax.get_legend_handles_labels()[0]:  # nothing to name when no window held tremor
+        ax.legend(fontsize=8, loc="upper right")
     return fig
 
 

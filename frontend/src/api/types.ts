@@ -133,6 +133,7 @@ export interface ChannelResult {
   kind: string;
   peak_frequency_hz: number | null;
   peak_power: number | null;
+  peak_power_unit: string;
   peak_snr_db: number | null;
   peak_prominence_db: number | null;
   tremor_detected: boolean;

@@ -9,6 +9,7 @@ const ch = (name: string, kind: string, extra: Partial<ChannelResult> = {}): Cha
   kind,
   peak_frequency_hz: 5,
   peak_power: 1,
+  peak_power_unit: kind === "gyro" ? "(rad/s)²" : "(m/s²)²",
   peak_snr_db: 10,
   peak_prominence_db: 3,
   tremor_detected: false,
