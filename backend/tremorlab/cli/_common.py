@@ -47,21 +47,65 @@ def sigterm_as_interrupt() -> Iterator[None]:
 
 
 class StageProgress:
-    """Prints ``stage... 0.4 s`` lines on stderr while long work advances (only on a terminal)."""
+    """Prints ``stage... 0.4 s`` lines on stderr while long work advances (only on a terminal),
+    the time counting on every half second of a stage (a long read is not a frozen line).
+    Use it as a context manager: the count stops at ``done`` or when the block ends."""
+
+    TICK_S = 0.5
 
     def __init__(self, label: str, *, stream: TextIO | None = None, force: bool = False) -> None:
         self.stream = stream or sys.stderr
         self.enabled = force or self.stream.isatty()
         self.label = label
         self.t0 = time.monotonic()
+        self._stage: str | None = None
+        self._lock = threading.Lock()
+        self._ended = threading.Event()
+        self._ticker: threading.Thread | None = None
+
+    def __enter__(self) -> "StageProgress":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def __call__(self, stage: str) -> None:
-        if self.enabled:
-            elapsed = time.monotonic() - self.t0
-            self.stream.write(f"\r{self.label}: {stage}... {elapsed:.1f} s\033[K")
+        if not self.enabled or self._ended.is_set():
+            return
+        with self._lock:
+            self._stage = stage
+            self._draw()
             if stage == "done":
-                self.stream.write("\n")
-            self.stream.flush()
+                self._end_line()
+                return
+        if self._ticker is None:
+            self._ticker = threading.Thread(target=self._tick, name="stage-progress", daemon=True)
+            self._ticker.start()
+
+    def close(self) -> None:
+        """Stop counting; end the line if one is drawn (an error is then said below it)."""
+        with self._lock:
+            if self.enabled and not self._ended.is_set() and self._stage is not None:
+                self._end_line()
+            self._ended.set()
+        if self._ticker is not None and self._ticker is not threading.current_thread():
+            self._ticker.join()
+
+    def _tick(self) -> None:
+        while not self._ended.wait(self.TICK_S):
+            with self._lock:
+                if not self._ended.is_set():
+                    self._draw()
+
+    def _draw(self) -> None:  # under the lock
+        elapsed = time.monotonic() - self.t0
+        self.stream.write(f"\r{self.label}: {self._stage}... {elapsed:.1f} s\033[K")
+        self.stream.flush()
+
+    def _end_line(self) -> None:  # under the lock
+        self._ended.set()
+        self.stream.write("\n")
+        self.stream.flush()
 
 
 class ByteProgress:

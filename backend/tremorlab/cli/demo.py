@@ -34,14 +34,14 @@ def run_demo(args: argparse.Namespace) -> int:
     out_dir: Path = args.out_dir or get_settings().data_dir / "examples"
     out_dir.mkdir(parents=True, exist_ok=True)
     edf = out_dir / "paper_shaped.edf"
-    progress = StageProgress("demo")
-    if not edf.exists():
-        progress("generating the example recording")
-        recording, _truth = paper_shaped_recording(seed=0)
-        write_recording(recording, edf)
-    progress("reading")
-    recording = read_recording(edf)
-    report = build_report(recording, source={"name": edf.name}, progress=progress)
+    with StageProgress("demo") as progress:
+        if not edf.exists():
+            progress("generating the example recording")
+            recording, _truth = paper_shaped_recording(seed=0)
+            write_recording(recording, edf)
+        progress("reading")
+        recording = read_recording(edf)
+        report = build_report(recording, source={"name": edf.name}, progress=progress)
     html_path = out_dir / "paper_shaped_report.html"
     json_path = out_dir / "paper_shaped_report.json"
     html_path.write_text(render_html(report), encoding="utf-8")

@@ -61,33 +61,33 @@ def run_report(args: argparse.Namespace) -> int:
         "channels": [c.strip() for c in args.channels.split(",")] if args.channels else None,
     }
     params = ReportParams.from_mapping(options)
-    progress = StageProgress(f"report {args.file.name}")
-    progress("reading")
-    recording = read_recording(
-        args.file, fs_hz=args.fs, max_bytes=get_settings().max_recording_bytes
-    )
-    source = {"name": args.file.name, "sha256": _sha256(args.file)}
-    report = build_report(
-        recording,
-        params,
-        source=source,
-        progress=progress,
-        include_spectra=not args.compact,
-        gaps=marks_gaps(args.file),
-    )
-    if args.format == "json":
-        text = json.dumps(report, indent=2, ensure_ascii=False, allow_nan=False)
-        _emit_text(text + "\n", args.out)
-    elif args.format == "html":
-        from tremorlab.reports.html import render_html
+    with StageProgress(f"report {args.file.name}") as progress:
+        progress("reading")
+        recording = read_recording(
+            args.file, fs_hz=args.fs, max_bytes=get_settings().max_recording_bytes
+        )
+        source = {"name": args.file.name, "sha256": _sha256(args.file)}
+        report = build_report(
+            recording,
+            params,
+            source=source,
+            progress=progress,
+            include_spectra=not args.compact,
+            gaps=marks_gaps(args.file),
+        )
+        if args.format == "json":
+            text = json.dumps(report, indent=2, ensure_ascii=False, allow_nan=False)
+            _emit_text(text + "\n", args.out)
+        elif args.format == "html":
+            from tremorlab.reports.html import render_html
 
-        _emit_text(render_html(report), args.out)
-    else:
-        from tremorlab.reports.pdf import render_pdf
+            _emit_text(render_html(report), args.out)
+        else:
+            from tremorlab.reports.pdf import render_pdf
 
-        data = render_pdf(report)
-        _write(args.out, data)
-        print(f"wrote {args.out}", file=sys.stderr)
+            data = render_pdf(report)
+            _write(args.out, data)
+            print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
 

@@ -136,21 +136,21 @@ def run_recommend(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "joint": joint,
     }
-    progress = StageProgress("tmd recommend")
-    if args.report is not None:
-        if args.peak_hz is not None or args.band_hz is not None:
-            raise AnalysisError("expected a report or --peak-hz/--band-hz, found both")
-        progress("reading")
-        report = _load_report(args.report)
-        progress("optimising")
-        result = recommend_from_report(report, channel=args.channel, **options)
-    else:
-        if args.peak_hz is None and args.band_hz is None:
-            raise AnalysisError("expected a report file, --peak-hz or --band-hz, found none")
-        band = tuple(args.band_hz) if args.band_hz is not None else None
-        progress("optimising")
-        result = recommend(peak_hz=args.peak_hz, band_hz=band, **options)
-    progress("done")
+    with StageProgress("tmd recommend") as progress:
+        if args.report is not None:
+            if args.peak_hz is not None or args.band_hz is not None:
+                raise AnalysisError("expected a report or --peak-hz/--band-hz, found both")
+            progress("reading")
+            report = _load_report(args.report)
+            progress("optimising")
+            result = recommend_from_report(report, channel=args.channel, **options)
+        else:
+            if args.peak_hz is None and args.band_hz is None:
+                raise AnalysisError("expected a report file, --peak-hz or --band-hz, found none")
+            band = tuple(args.band_hz) if args.band_hz is not None else None
+            progress("optimising")
+            result = recommend(peak_hz=args.peak_hz, band_hz=band, **options)
+        progress("done")
     if args.plot is not None:
         _write_png(args.plot, plot_response(result))
         print(f"wrote {args.plot}", file=sys.stderr)
@@ -270,15 +270,15 @@ def run_study(args: argparse.Namespace) -> int:
             )
         variants = [known[w] for w in wanted]
     cases = [c for c in PAPER_CASES if args.segment is None or c.segment == args.segment]
-    progress = StageProgress("tmd study")
-    progress("optimising")
-    result = run_study(cases=cases, variants=variants, seed=args.seed)
-    result["setup"]["recording_damping"] = {
-        "damping_ratio": zeta,
-        "peak_hz": peak,
-        "source": source,
-    }
-    progress("done")
+    with StageProgress("tmd study") as progress:
+        progress("optimising")
+        result = run_study(cases=cases, variants=variants, seed=args.seed)
+        result["setup"]["recording_damping"] = {
+            "damping_ratio": zeta,
+            "peak_hz": peak,
+            "source": source,
+        }
+        progress("done")
     if args.json:
         sys.stdout.write(json.dumps(result, indent=2, ensure_ascii=False, allow_nan=False) + "\n")
     else:
