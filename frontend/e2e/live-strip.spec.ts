@@ -57,3 +57,49 @@ test("a narrow window and the longest patient code: the page does not scroll sid
     await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("the strip's e-stop says what it did, in red when it failed", async ({ page }) => {
+  const FES = { current_ma: [20, 20], pw_min_us: [100, 100], pw_max_us: [300, 300], frequency_hz: 30 };
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "STRIP-0003", FES);
+  const fesState = async () => (await api<{ fes: { state: string } }>(page, "GET", `live/sessions/${id}`)).fes.state;
+  try {
+    await expect.poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 }).toBe(true);
+    await api(page, "POST", `live/sessions/${id}/fes/enable`, {});
+    await page.goto("/#/patients");
+    const strip = page.getByRole("region", { name: "Running live sessions and emergency stop" });
+    // the e-stop cannot reach the server (a network fault): before, nothing on screen changed
+    await page.route((url) => url.pathname.endsWith(`/live/sessions/${id}/estop`), (route) => route.abort());
+    await strip.getByTestId("estop").click();
+    const result = strip.getByTestId("strip-estop-result");
+    await expect(result.locator(".alert.error")).toContainText(`E-stop FAILED for session ${id}`);
+    expect(await fesState()).toBe("armed");
+    await page.unrouteAll();
+    await strip.getByTestId("estop").click();
+    await expect(result.locator(".alert.ok")).toContainText("E-stop sent at");
+    expect(await fesState()).toBe("estopped");
+  } finally {
+    await page.unrouteAll();
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});
+
+test("the live page of another session is that session's, not what the last one left", async ({ page }) => {
+  await signIn(page);
+  const a = await startVirtualSession(page, "SWAP-0001");
+  const b = await startVirtualSession(page, "SWAP-0002");
+  try {
+    await page.goto(`/#/live/${a.id}?arm=0`);
+    await expect(page.getByTestId("live-state")).toHaveText("previewing");
+    await page.getByRole("button", { name: "End session" }).click();
+    await page.getByRole("button", { name: "Yes, end the preview" }).click();
+    await expect(page.getByTestId("live-state")).toHaveText("completed");
+    // to the other session from the header's link (a change of the address, not a new page)
+    await page.evaluate((id) => (window.location.hash = `#/live/${id}?arm=0`), b.id);
+    await expect(page.getByTestId("live-state")).toHaveText("previewing");
+    await expect(page.getByRole("button", { name: "End session" })).toBeVisible();
+    await expect(page.getByText("Session saved")).toHaveCount(0);
+  } finally {
+    await api(page, "POST", `live/sessions/${b.id}/stop`, {}).catch(() => undefined);
+  }
+});

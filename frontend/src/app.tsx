@@ -6,7 +6,7 @@ import { get, onSessionExpired, request } from "./api/client";
 import { live, type LiveStatus } from "./api/live";
 import type { Me, User } from "./api/types";
 import { EstopButton } from "./components/EstopButton";
-import { Loading } from "./components/ui";
+import { Alert, Loading } from "./components/ui";
 import { sentence } from "./lib/format";
 import { type EstopResult, estopSentence, installEstopKey, keepStopKeysOf, keyedSessions, onEstop, rememberSessions } from "./live/estop";
 import { LivePage } from "./pages/Live";
@@ -87,24 +87,26 @@ function useRunningSessions(enabled: boolean): LiveStatus[] {
 }
 
 function Page({ route, user }: { route: Route; user: User }) {
+  // Each page of an id is its own component (key): nothing of one session's, report's or
+  // patient's page (its state, a confirmation waiting, a stopped poll) carries over to another's.
   switch (route.page) {
     case "patients":
     case "login":
       return <Patients user={user} />;
     case "patient":
-      return <PatientPage id={route.id} user={user} />;
+      return <PatientPage key={route.id} id={route.id} user={user} />;
     case "session":
-      return <SessionPage id={route.id} user={user} />;
+      return <SessionPage key={route.id} id={route.id} user={user} />;
     case "new-live":
       return <NewSession patientId={route.patientId} user={user} />;
     case "live":
-      return <LivePage id={route.id} user={user} showArm={route.showArm !== false} />;
+      return <LivePage key={route.id} id={route.id} user={user} showArm={route.showArm !== false} />;
     case "upload":
       return <Upload patientId={route.patientId} user={user} />;
     case "report":
-      return <ReportPage id={route.id} user={user} />;
+      return <ReportPage key={route.id} id={route.id} user={user} />;
     case "tmd":
-      return <TmdPage reportId={route.reportId} user={user} />;
+      return <TmdPage key={route.reportId} reportId={route.reportId} user={user} />;
     case "not-found":
       return (
         <main id="main">
@@ -133,6 +135,10 @@ export function App() {
   const [user, setUser] = useState<User | null | undefined>(undefined);
   const [notice, setNotice] = useState<string | null>(null);
   const running = useRunningSessions(Boolean(user));
+  // what the strip's e-stop (or Esc) did, shown under the strip: before, only a screen reader
+  // heard it, and a failed e-stop showed nothing at all
+  const [lastEstop, setLastEstop] = useState<EstopResult | null>(null);
+  useEffect(() => onEstop(setLastEstop), []);
 
   useEffect(() => {
     get<Me>("auth/me")
@@ -243,6 +249,13 @@ export function App() {
             <span style={{ flex: 1 }} />
             <EstopButton sessions={running.map((s) => s.session_id)} />
           </div>
+          {lastEstop ? (
+            <div class="inner" data-testid="strip-estop-result">
+              <Alert kind={lastEstop.failed.length ? "error" : "ok"} live>
+                {estopSentence(lastEstop)}
+              </Alert>
+            </div>
+          ) : null}
         </div>
       ) : null}
       <Page route={route} user={user} />

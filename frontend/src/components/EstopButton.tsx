@@ -1,12 +1,11 @@
 // The emergency-stop button: red, large, labelled with its key, never disabled.
 
-import { useEffect, useState } from "preact/hooks";
-import { ESTOP_KEY_LABEL, estop, onEstop, type EstopResult } from "../live/estop";
+// What an e-stop did is shown by the page around it (the live page, the strips), in one sentence
+// (estopSentence), red when it failed.
+
+import { ESTOP_KEY_LABEL, estop } from "../live/estop";
 
 export function EstopButton({ sessions, large }: { sessions: number[]; large?: boolean }) {
-  const [last, setLast] = useState<EstopResult | null>(null);
-  useEffect(() => onEstop(setLast), []);
-  const failed = last?.failed ?? [];
   return (
     <div class="estop-wrap">
       <button
@@ -22,9 +21,6 @@ export function EstopButton({ sessions, large }: { sessions: number[]; large?: b
       </button>
       <span id="estop-help" class="visually-hidden">
         Emergency stop: stops all stimulation at once. Press the {ESTOP_KEY_LABEL} key from anywhere on this page.
-      </span>
-      <span class="visually-hidden" role="status">
-        {last ? (failed.length ? `E-stop failed for session ${failed.map((f) => f.session).join(", ")}` : "E-stop sent") : ""}
       </span>
     </div>
   );

@@ -203,6 +203,11 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   }, [id, finished, applyStatus]);
   useEffect(() => rememberSessions([id]), [id]);
   useEffect(() => keepKeyboardFocus(), []);
+  // armed again (released and enabled after an e-stop): what that e-stop did is history
+  const fesArmed = status?.fes?.state === "armed";
+  useEffect(() => {
+    if (fesArmed) setEstopNotice(null);
+  }, [fesArmed]);
   useEffect(
     () =>
       onEstop((r) => {

@@ -222,7 +222,7 @@ export function FesPanel({ status, writer, onStatus }: { status: LiveStatus; wri
         </span>
       </h2>
       <ErrorBox error={enable.error || disable.error || reset.error} />
-      {fes.stop_reason && fes.state !== "estopped" ? <Alert kind={stopped ? "error" : requested ? "info" : "warn"}>Stopped: {fes.stop_reason}</Alert> : null}
+      {fes.stop_reason && fes.state !== "estopped" && fes.state !== "armed" ? <Alert kind={stopped ? "error" : requested ? "info" : "warn"}>Stopped: {fes.stop_reason}</Alert> : null}
       <h3 class="small" style={{ marginBottom: "0.25rem" }}>
         The patient's limits (fixed for this session)
       </h3>
