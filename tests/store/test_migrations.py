@@ -1,7 +1,9 @@
 """The schema comes from the shipped migrations, and they agree with the models."""
 
 from pathlib import Path
+from typing import Any
 
+import pytest
 from sqlalchemy import Engine, text
 from sqlalchemy.orm import Session
 
@@ -142,5 +144,68 @@ def test_a_reference_broken_before_does_not_stop_the_server_from_migrating(
         assert current_revision(engine) == head_revision()
         with engine.connect() as conn:
             assert len(conn.exec_driver_sql("PRAGMA foreign_key_check").all()) == 1  # kept
+    finally:
+        engine.dispose()
+
+
+def test_an_interrupted_sqlite_migration_leaves_the_revision_it_started_from(
+    tmp_path: Path,
+) -> None:
+    """A failure in a later migration (a full disk, a kill) undoes the earlier ones of the same
+    run. Before, pysqlite committed each CREATE and ALTER on its own: an upgrade from 0001 that
+    failed in 0003 left 0002's column without its version, and every later start failed with
+    'duplicate column name: summary'; a fresh install, with 'table patients already exists'."""
+    from sqlalchemy import event
+
+    # (where the run starts, the statement that fails: in 0003's copy, in 0002's column)
+    for start, failing in (("0001", "CREATE TABLE _v0003_"), (None, "ADD COLUMN summary")):
+        engine = make_engine(f"sqlite:///{tmp_path / f'{start}.db'}")
+        try:
+            if start:
+                upgrade(engine, start)
+
+            def disk_full(
+                _conn: Any, _cur: Any, statement: str, *_rest: Any, failing: str = failing
+            ) -> None:
+                if failing in statement:
+                    raise OSError("database or disk is full")
+
+            event.listen(engine, "before_cursor_execute", disk_full)
+            with pytest.raises(OSError, match="disk is full"):
+                upgrade(engine)
+            event.remove(engine, "before_cursor_execute", disk_full)
+            assert current_revision(engine) == start
+            with engine.connect() as conn:
+                tables = {
+                    r[0]
+                    for r in conn.exec_driver_sql(
+                        "SELECT name FROM sqlite_master WHERE type='table'"
+                    )
+                }
+                columns = {r[1] for r in conn.exec_driver_sql("PRAGMA table_info(sessions)")}
+            assert ("patients" in tables) is bool(start)
+            assert "summary" not in columns  # 0002's, undone
+            upgrade(engine)  # the cause mended: the next start migrates
+            assert current_revision(engine) == head_revision()
+        finally:
+            engine.dispose()
+
+
+def test_a_database_of_a_newer_tremorlab_is_refused_in_one_sentence(tmp_path: Path) -> None:
+    """A package rolled back after an upgrade: alembic's 'Can't locate revision' traceback
+    before, from serve and every command."""
+    from tremorlab.errors import ConfigError
+
+    engine = make_engine(f"sqlite:///{tmp_path / 'new.db'}")
+    try:
+        upgrade(engine)
+        with engine.begin() as conn:
+            conn.exec_driver_sql("UPDATE alembic_version SET version_num = '0099'")
+        with pytest.raises(
+            ConfigError,
+            match=r"^the database is at migration 0099, made by a newer TremorLab than this one "
+            rf"\(whose newest is {head_revision()}\)",
+        ):
+            upgrade(engine)
     finally:
         engine.dispose()

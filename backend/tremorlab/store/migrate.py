@@ -48,8 +48,9 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
     """Bring the schema of ``engine``'s database to ``revision`` (default: the newest).
 
     On SQLite the foreign keys are off while the migrations run (a table is changed by building
-    it anew and dropping the old one, whose ON DELETE actions would otherwise run: 0003), and
-    every reference is checked before the transaction commits.
+    it anew and dropping the old one, whose ON DELETE actions would otherwise run: 0003), every
+    reference is checked before the transaction commits, and the whole run is one transaction
+    (as on PostgreSQL): a failure leaves the revision it started from.
 
     Raises
     ------
@@ -57,6 +58,13 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
         A migration would leave a reference to a row that does not exist (nothing is
         committed).
     """
+    at = current_revision(engine)
+    if at is not None and not known_revision(at):  # a rollback of the package after an upgrade
+        raise ConfigError(
+            f"the database is at migration {at}, made by a newer TremorLab than this one (whose "
+            f"newest is {head_revision()}): run the newer TremorLab, or restore a backup made "
+            "with this version (tremorlab restore)"
+        )
     if engine.dialect.name != "sqlite":
         with engine.begin() as connection:
             command.upgrade(_config(connection), revision)
@@ -67,6 +75,12 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
         connection.commit()
         try:
             with connection.begin():
+                # One SQLite transaction for every migration of the run and the version's
+                # update: pysqlite opens one only before a row is written, so each CREATE and
+                # ALTER would commit on its own, and a failure later (a full disk, a kill)
+                # would leave tables or columns without their version, refused at every start.
+                if not connection.connection.dbapi_connection.in_transaction:  # type: ignore[union-attr]
+                    connection.exec_driver_sql("BEGIN")
                 # references broken before (by another tool) are not the migrations' to mend
                 before = set(connection.exec_driver_sql("PRAGMA foreign_key_check").all())
                 command.upgrade(_config(connection), revision)
