@@ -250,3 +250,35 @@ def test_a_server_whose_database_another_took_ends_stimulation_and_stops(
         reasons = [e["reason"] for e in events["items"] if e["kind"] in ("stop", "estop")]
         # (on a loaded machine an earlier stop may be the safety layer's, for stale data)
         assert "another server took the database" in reasons, reasons
+
+
+def test_a_client_that_keeps_a_request_open_does_not_hold_the_stop(tmp_path: Path) -> None:
+    """An upload stalled halfway kept the server waiting for ever after SIGTERM ('Waiting for
+    connections to close'): docker stop then killed it before its live sessions were stored."""
+    import socket
+
+    from tremorlab.cli.serve import GRACEFUL_SHUTDOWN_S
+
+    token = make_user_token(tmp_path / "data")
+    server = Server(tmp_path / "data").start()
+    assert server.proc is not None
+    try:
+        host, port = server.base.removeprefix("http://").split(":")
+        stalled = socket.create_connection((host, int(port)))
+        stalled.sendall(
+            b"POST /api/v1/recordings HTTP/1.1\r\nHost: x\r\nContent-Length: 100000\r\n"
+            + f"Authorization: Bearer {token}\r\n".encode()
+            + b"Content-Type: multipart/form-data; boundary=b\r\n\r\n--b\r\n"
+            + b"x" * 100
+        )
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        server.proc.send_signal(signal.SIGTERM)
+        code = server.proc.wait(timeout=GRACEFUL_SHUTDOWN_S + 20)
+        waited = time.monotonic() - t0
+        stalled.close()
+    finally:
+        server.stop()
+    assert code == -signal.SIGTERM
+    assert waited < GRACEFUL_SHUTDOWN_S + 10  # not until the client lets go
+    assert "Application shutdown complete" in server.log.read_text()

@@ -122,3 +122,24 @@ def test_the_window_slides_and_the_table_stays_bounded() -> None:
     for k in range(500):
         t.failed(f"random-{k}", f"addr-{k}")
     assert len(t._failures) <= 50
+
+
+def test_attempts_in_flight_count_against_the_limit() -> None:
+    """Sign-ins sent at once all passed the check before the first failure was counted (80 at
+    once: 44 passwords tried where the limit is 5): a checked attempt counts until decided."""
+    clock = Clock()
+    t = LoginThrottle(max_per_user=3, max_per_address=100, window_s=60, clock=clock)
+    for _ in range(3):
+        t.check("u", "a")  # three passwords being verified at once
+    with pytest.raises(TooManyAttemptsError, match="at once: try again in 1 s"):
+        t.check("u", "a")
+    t.abandoned("u", "a")  # one ended undecided (the database): its place is free again
+    t.check("u", "a")
+    for _ in range(3):
+        t.failed("u", "a")
+    with pytest.raises(TooManyAttemptsError, match="this account"):  # locked, as before
+        t.check("u", "a")
+    assert t._pending == {}
+    t.check("v", "a")
+    t.succeeded("v", "a")
+    assert t._pending == {}

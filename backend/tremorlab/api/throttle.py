@@ -62,6 +62,10 @@ class LoginThrottle:
         self.clock = clock
         self.max_keys = max_keys
         self._failures: dict[tuple[str, str], deque[float]] = {}
+        # sign-ins checked and not yet decided (their password being verified, 0.1-0.3 s):
+        # they count against the limit, so that attempts sent at once cannot all pass the check
+        # before the first failure is counted (80 at once had 44 passwords tried, limit 5)
+        self._pending: dict[tuple[str, str], int] = {}
         self._lock = threading.Lock()
 
     @staticmethod
@@ -97,8 +101,23 @@ class LoginThrottle:
             now = self.clock()
             wait_user = self._wait_s(self._recent(user_key, now), self.max_per_user, now)
             wait_address = self._wait_s(self._recent(address_key, now), self.max_per_address, now)
-        if wait_user <= 0 and wait_address <= 0:
-            return
+            if wait_user <= 0 and wait_address <= 0:
+                full = any(
+                    self._pending.get(key, 0) + len(self._recent(key, now)) >= limit
+                    for key, limit in (
+                        (user_key, self.max_per_user),
+                        (address_key, self.max_per_address),
+                    )
+                )
+                if not full:
+                    for key in (user_key, address_key):  # until failed/succeeded/abandoned
+                        self._pending[key] = self._pending.get(key, 0) + 1
+                    return
+                # as many attempts in flight as the limit allows: this one waits for them
+                raise TooManyAttemptsError(
+                    "too many sign-ins of this account or address at once: try again in 1 s",
+                    retry_after_s=1,
+                )
         retry = max(1, math.ceil(max(wait_user, wait_address)))
         if wait_user >= wait_address:
             what = f"this account ({self.max_per_user} within {self.window_s:g} s)"
@@ -109,10 +128,24 @@ class LoginThrottle:
             retry_after_s=retry,
         )
 
+    def _settle(self, *keys: tuple[str, str]) -> None:  # under the lock: one attempt decided
+        for key in keys:
+            left = self._pending.get(key, 0) - 1
+            if left > 0:
+                self._pending[key] = left
+            else:
+                self._pending.pop(key, None)
+
+    def abandoned(self, username: str, address: str | None) -> None:
+        """A checked sign-in that ended undecided (the database unavailable)."""
+        with self._lock:
+            self._settle(*self._keys(username, address))
+
     def failed(self, username: str, address: str | None) -> None:
         """Count a failed sign-in of ``username`` from ``address``."""
         user_key, address_key = self._keys(username, address)
         with self._lock:
+            self._settle(user_key, address_key)
             now = self.clock()
             n_user = len(self._recent(user_key, now)) + 1
             n_address = len(self._recent(address_key, now)) + 1
@@ -125,10 +158,11 @@ class LoginThrottle:
         if n_address == self.max_per_address:
             log.warning("sign-ins from %s locked after %d failures", address_key[1], n_address)
 
-    def succeeded(self, username: str) -> None:
+    def succeeded(self, username: str, address: str | None) -> None:
         """Forget the failures of ``username`` (a correct password was given)."""
-        user_key, _ = self._keys(username, None)
+        user_key, address_key = self._keys(username, address)
         with self._lock:
+            self._settle(user_key, address_key)
             self._failures.pop(user_key, None)
 
     def _bound(self, now: float) -> None:

@@ -36,6 +36,7 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+GRACEFUL_SHUTDOWN_S = 5.0  # open requests are waited for this long at a stop
 
 DEMO_USERNAME = "demo"
 DEMO_PATIENT = "DEMO-001"
@@ -192,6 +193,11 @@ def _serve(args: argparse.Namespace, settings: "Settings", store: "Store") -> in
         port=args.port,
         log_level="info",
         ws_per_message_deflate=settings.websocket_compression,
+        # a client that keeps a request open (an upload stalled halfway) must not hold the
+        # shutdown for ever: after this, its connection is cut and the lifespan stops and
+        # stores the live sessions, well within docker stop's 10 s (stimulation has stopped
+        # at the signal already)
+        timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
     )
     server = _stopping_server(config, app)
     done = threading.Event()

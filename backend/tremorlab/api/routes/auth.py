@@ -55,13 +55,16 @@ def login(
     ``Retry-After``; TREMORLAB_LOGIN_MAX_FAILURES, ..._PER_ADDRESS, TREMORLAB_LOGIN_WINDOW_S)."""
     throttle: LoginThrottle = request.app.state.login_throttle
     address = request.client.host if request.client else None
-    throttle.check(body.username, address)
+    throttle.check(body.username, address)  # counted as in flight until decided below
     try:
         user = credentials.authenticate_password(db, username=body.username, password=body.password)
     except AuthenticationError:
         throttle.failed(body.username, address)
         raise
-    throttle.succeeded(body.username)
+    except BaseException:
+        throttle.abandoned(body.username, address)
+        raise
+    throttle.succeeded(body.username, address)
     login_session, secret = credentials.start_login_session(
         db, user=user, ttl_s=settings.session_ttl_s, user_agent=request.headers.get("user-agent")
     )
