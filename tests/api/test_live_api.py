@@ -489,3 +489,40 @@ def test_a_stream_whose_hello_fails_keeps_no_viewer(
         assert hub.viewers == 0
     finally:
         client.post(f"{API}/live/sessions/{sid}/stop", headers=h)
+
+
+def test_a_stream_ends_when_its_token_is_revoked(
+    client: TestClient, clinician: Actor, viewer: Actor, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The credential was checked once, at the connect: a revoked token's viewer (a user
+    deactivated, a sign-in ended) went on receiving updates until the session ended."""
+    from starlette.websockets import WebSocketDisconnect
+
+    from tremorlab.api.routes import live as live_routes
+
+    monkeypatch.setattr(live_routes, "STREAM_RECHECK_S", 0.3)
+    pid = _patient(client, clinician)
+    r = client.post(
+        f"{API}/live/sessions",
+        json={"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 100}},
+        headers=clinician.headers,
+    )
+    assert r.status_code == 201, r.text
+    sid = r.json()["session_id"]
+    try:
+        with client.websocket_connect(f"{API}/live/{sid}/stream?token={viewer.token}") as ws:
+            assert ws.receive_json()["type"] == "hello"
+            mine = client.get(f"{API}/tokens", headers=viewer.headers).json()["items"]
+            assert (
+                client.delete(f"{API}/tokens/{mine[0]['id']}", headers=viewer.headers).status_code
+                == 200
+            )
+            deadline = time.monotonic() + 20
+            with pytest.raises(WebSocketDisconnect) as err:
+                while time.monotonic() < deadline:
+                    msg = ws.receive_json()
+                    if msg["type"] == "error":
+                        assert "token" in msg["message"], msg
+            assert err.value.code == 1008
+    finally:
+        client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)

@@ -36,7 +36,7 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-GRACEFUL_SHUTDOWN_S = 5.0  # open requests are waited for this long at a stop
+GRACEFUL_SHUTDOWN_S = 5  # s: open requests are waited for this long at a stop
 
 DEMO_USERNAME = "demo"
 DEMO_PATIENT = "DEMO-001"

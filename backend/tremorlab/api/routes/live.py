@@ -465,6 +465,9 @@ def virtual_replug(session_id: IdPath, request: Request, _user: WriterUser) -> L
 
 
 # --- the stream ---------------------------------------------------------------------------------
+STREAM_RECHECK_S = 10.0  # a stream's credential is checked again this often
+
+
 def _close_reason(sentence: str) -> str:
     """``sentence`` cut to a WebSocket close reason's 123 bytes of UTF-8 (at a character's end:
     a reason cut inside a multi-byte character, or longer, fails the close)."""
@@ -522,7 +525,28 @@ async def stream(
                 await _until_closed(websocket)
                 tasks.cancel_scope.cancel()
 
+            async def recheck() -> None:
+                # the credential is checked again while the stream runs: a token revoked (by
+                # the API or `tremorlab tokens revoke`), a user deactivated, a sign-in ended or
+                # expired ends the stream within STREAM_RECHECK_S (it streamed on until the
+                # session ended, hours later); a database that does not answer ends nothing
+                while True:
+                    await anyio.sleep(STREAM_RECHECK_S)
+                    try:
+                        why = await asyncio.to_thread(_authenticate, app, websocket, token)
+                    except DATABASE_ERRORS:
+                        continue
+                    if why is not None:
+                        with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+                            await websocket.send_json({"type": "error", "message": why})
+                            await websocket.close(
+                                code=status.WS_1008_POLICY_VIOLATION, reason=_close_reason(why)
+                            )
+                        tasks.cancel_scope.cancel()
+                        return
+
             tasks.start_soon(watch)
+            tasks.start_soon(recheck)
             await _send_updates(websocket, hello, sub)
             tasks.cancel_scope.cancel()
     finally:
