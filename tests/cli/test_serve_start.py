@@ -69,6 +69,27 @@ def test_an_address_not_of_this_machine_is_one_line(tmp_path: Path) -> None:
     assert not (tmp_path / "data" / "tremorlab.db").exists()
 
 
+@pytest.mark.parametrize("host", ["192.0.2.1", "nohost.invalid"])
+def test_a_3d_view_address_not_of_this_machine_is_one_line(tmp_path: Path, host: str) -> None:
+    """viser, given an address it cannot bind, tried a thousand ports and then waited for
+    ever: the server hung at its start, deaf to SIGTERM and SIGINT."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = _serve(
+        tmp_path / "data",
+        "--port",
+        str(port),
+        env={"TREMORLAB_VISER_ENABLED": "true", "TREMORLAB_VISER_HOST": host},
+    )
+    assert out.returncode == 2, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert line.startswith(
+        f"tremorlab: TREMORLAB_VISER_HOST: the 3D arm view cannot listen on {host}: "
+    ), line
+    assert not (tmp_path / "data" / "tremorlab.db").exists()
+
+
 def test_a_dashboard_directory_without_the_built_dashboard_is_one_line(tmp_path: Path) -> None:
     # Before, the server started and answered / with a page saying to run `make run` (no
     # help in an installed package or an image), and nothing on the terminal said so.

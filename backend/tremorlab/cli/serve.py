@@ -136,6 +136,19 @@ def run_serve(args: argparse.Namespace) -> int:
     if unavailable is not None:  # before the database is opened and the app started
         print(f"tremorlab: {unavailable}", file=sys.stderr)
         return 2
+    # the 3D view's address: viser, given one it cannot bind (not this machine's, a name that
+    # does not resolve), tries a thousand ports and then waits for ever, deaf to SIGTERM (any
+    # port of the address will do here: viser moves on from a taken one itself)
+    viser_unavailable = (
+        cannot_listen(settings.viser_host, 0, any_port=True) if settings.viser_enabled else None
+    )
+    if viser_unavailable is not None:
+        print(
+            f"tremorlab: TREMORLAB_VISER_HOST: the 3D arm view {viser_unavailable} (give an "
+            "address of this machine, or TREMORLAB_VISER_ENABLED=false)",
+            file=sys.stderr,
+        )
+        return 2
     from tremorlab.errors import TremorLabError
     from tremorlab.store import open_store
 
@@ -309,16 +322,19 @@ def _release_workers_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, on_sigterm)
 
 
-def cannot_listen(host: str, port: int) -> str | None:
+def cannot_listen(host: str, port: int, *, any_port: bool = False) -> str | None:
     """Why the server could not listen on ``host:port`` (the port in use, an address not of
     this machine, a name that does not resolve), in one sentence; None if it can.
 
     Binds and closes a socket for every address ``host`` resolves to, as asyncio's
     ``create_server`` (uvicorn's) will (``SO_REUSEADDR``; IPv6 only on IPv6 sockets).
     Otherwise the refusal would come from uvicorn after the database was migrated and the app
-    started, as log lines among its start and shutdown ones, and exit code 3.
+    started, as log lines among its start and shutdown ones, and exit code 3. With
+    ``any_port``, only the address is checked (``port`` is ignored).
     """
-    where = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+    if any_port:
+        port = 0
+    where = host if any_port else f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
     try:
         infos = socket.getaddrinfo(
             host or None, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
