@@ -1,5 +1,6 @@
 """The API end to end on the real PostgreSQL server (skipped unless TREMORLAB_TEST_POSTGRES_URL)."""
 
+import math
 from collections.abc import Iterator
 
 import pytest
@@ -84,3 +85,28 @@ def test_an_upload_into_a_session_deleted_meanwhile_is_a_conflict_on_postgresql(
 ) -> None:
     client, actor = pg
     upload_into_a_session_deleted_meanwhile(client, actor.headers, pg_store, monkeypatch)
+
+
+def test_channel_names_postgresql_cannot_store_are_refused_or_fit(
+    pg: tuple[TestClient, Actor],
+) -> None:
+    """A NUL in a channel name (from inside the file) answered 500 on PostgreSQL (201 on
+    SQLite); a channel name over 64 characters was taken, and its report could never be made
+    there (500: reports.dominant_channel is 64 characters)."""
+    client, actor = pg
+    h = actor.headers
+    t = [i / 100 for i in range(2000)]
+    rows = "".join(f"{x:.2f},{0.1 * math.sin(2 * math.pi * 5 * x):.5f}\n" for x in t)
+    r = client.post(
+        f"{API}/recordings", files={"file": ("n.csv", f"time_s,acc\u0000x[g]\n{rows}")}, headers=h
+    )
+    assert r.status_code == 422 and "control character" in r.json()["detail"], r.text
+    long = "a" * 65
+    r = client.post(
+        f"{API}/recordings", files={"file": ("l.csv", f"time_s,{long}[g]\n{rows}")}, headers=h
+    )
+    assert r.status_code == 201, r.text
+    report = client.post(f"{API}/recordings/{r.json()['id']}/reports", json={}, headers=h)
+    assert report.status_code == 201, report.text
+    assert report.json()["dominant_channel"] == "a" * 63 + "…"
+    assert report.json()["result"]["dominant"]["channel"] == long  # the report itself: whole

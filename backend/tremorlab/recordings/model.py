@@ -2,6 +2,7 @@
 
 import math
 import re
+import unicodedata
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta
@@ -71,6 +72,11 @@ class Channel:
     def __post_init__(self) -> None:
         if not self.name or not self.name.strip():
             raise RecordingError("a channel needs a non-empty name")
+        if any(unicodedata.category(ch) == "Cc" for ch in self.name):
+            # a NUL or another control character: PostgreSQL cannot store a NUL in text (the
+            # upload failed with a 500 there, and was taken on SQLite)
+            shown = excerpt(self.name.encode("unicode_escape").decode("ascii"))
+            raise RecordingError(f"channel '{shown}' has a control character in its name")
         if self.kind not in CHANNEL_KINDS:
             raise RecordingError(
                 f"channel '{excerpt(self.name)}' has kind '{excerpt(str(self.kind))}': expected "

@@ -28,6 +28,7 @@ __all__ = [
     "StimulationSample",
     "add_stimulation_events",
     "add_tmd_recommendation",
+    "fit_text",
     "list_stimulation_events",
     "list_tmd_recommendations",
     "pulse_charge_uc",
@@ -62,7 +63,7 @@ REASON_MAX = 300
 """Characters of a stored event's reason (the column's length: PostgreSQL refuses more)."""
 
 
-def _fit(text: str | None, limit: int) -> str | None:
+def fit_text(text: str | None, limit: int) -> str | None:
     """``text`` cut to ``limit`` characters, an ellipsis marking the cut."""
     if text is None or len(text) <= limit:
         return text
@@ -97,7 +98,7 @@ def add_stimulation_events(
                 frequency_hz=e.frequency_hz,
                 charge_uc=charge,
                 kind=e.kind,
-                reason=_fit(e.reason, REASON_MAX),
+                reason=fit_text(e.reason, REASON_MAX),
             )
         )
     db.add_all(rows)

@@ -27,6 +27,7 @@ from sqlalchemy.orm.exc import StaleDataError
 
 from tremorlab.store import audit
 from tremorlab.store.errors import InvalidInputError, NotFoundError
+from tremorlab.store.events import fit_text
 from tremorlab.store.models import ClinicalSession, Recording, Report, Trial, User
 from tremorlab.store.pagination import Page, paginate
 from tremorlab.store.records import fetch
@@ -130,10 +131,15 @@ def same_content_result(db: Session, request: ReportRequest) -> dict[str, Any] |
     return result
 
 
+DOMINANT_CHANNEL_MAX = 64  # reports.dominant_channel
+
+
 def _summary(result: Mapping[str, Any]) -> dict[str, Any]:
     dominant = result.get("dominant") or {}
     return {
-        "dominant_channel": dominant.get("channel"),
+        # (the column's 64 characters: a file's channel name, or a sensor's principal axis
+        # named after it, can be longer; PostgreSQL refused the report, a 500)
+        "dominant_channel": fit_text(dominant.get("channel"), DOMINANT_CHANNEL_MAX),
         "peak_frequency_hz": dominant.get("peak_frequency_hz"),
         "band_power": dominant.get("band_power"),
         "band_power_unit": dominant.get("band_power_unit"),
