@@ -74,6 +74,33 @@ def test_users_and_tokens_on_the_command_line(
     assert "root\tadmin\tactive" in capsys.readouterr().out
 
 
+def test_tokens_list_says_expired_and_lists_every_token(
+    data_dir: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An expired token was listed as 'active' (the API refused it: 'the API token has
+    expired'), and the listing stopped at 500 tokens."""
+    from datetime import timedelta
+
+    from tremorlab.config import get_settings as settings
+    from tremorlab.store import Role, credentials, open_store, users
+    from tremorlab.store.types import utcnow
+
+    with open_store(settings()) as store, store.session() as db:
+        user = users.create_user(
+            db, actor=None, username="svc", password="long enough 1", role=Role.viewer
+        )
+        old, _ = credentials.create_api_token(db, actor=None, user=user, label="old")
+        old.expires_at = utcnow() - timedelta(seconds=1)
+        for k in range(501):
+            credentials.create_api_token(db, actor=None, user=user, label=f"t{k}")
+        db.commit()
+    assert _run(["tokens", "list"], monkeypatch) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 502
+    (line,) = [x for x in lines if "\told\t" in x]
+    assert line.split("\t")[4] == "expired"
+
+
 def test_a_refused_setting_is_one_line(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:

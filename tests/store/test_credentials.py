@@ -149,6 +149,27 @@ def test_a_deactivated_user_gets_no_token(db: Session) -> None:
     assert db.scalars(select(ApiToken).where(ApiToken.user_id == ana.id)).all() == []
 
 
+def test_a_deactivation_ends_the_sign_ins_and_tokens_a_reactivation_does_not_bring_back(
+    db: Session,
+) -> None:
+    """Before, a deactivated user's cookie and token were refused while deactivated and worked
+    again on reactivation (a departed clinician's old browser session, a script's token)."""
+    admin = _user(db, "root", Role.admin)
+    ana = _user(db)
+    _login, cookie = credentials.start_login_session(db, user=ana, ttl_s=3600)
+    _token, secret = credentials.create_api_token(db, actor=admin, user=ana, label="matlab")
+    users.update_user(db, actor=admin, user=ana, changes={"is_active": False})
+    users.update_user(db, actor=admin, user=ana, changes={"is_active": True})
+    with pytest.raises(AuthenticationError):
+        credentials.user_for_session(db, cookie)
+    with pytest.raises(AuthenticationError):
+        credentials.user_for_api_token(db, secret)
+    detail = db.scalars(
+        select(AuditEvent.detail).where(AuditEvent.entity == "user").order_by(AuditEvent.id)
+    ).all()[-2]
+    assert detail["sessions_ended"] == 1 and detail["tokens_revoked"] == 1
+
+
 def test_a_username_taken_by_a_concurrent_request_is_a_conflict(
     db: Session, store: Store, monkeypatch: pytest.MonkeyPatch
 ) -> None:

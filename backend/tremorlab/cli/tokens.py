@@ -34,15 +34,22 @@ def run_create(args: argparse.Namespace) -> int:
 
 
 def run_list(args: argparse.Namespace) -> int:
+    from tremorlab.clock import as_utc, utcnow
     from tremorlab.store import credentials, open_store, users
 
     with open_store(get_settings()) as store, store.session() as db:
         user_id = users.get_user_by_name(db, args.user).id if args.user else None
-        page = credentials.list_api_tokens(db, user_id=user_id, limit=500, offset=0)
-        for t in page.items:
-            state = "revoked" if t.revoked_at else "active"
-            used = t.last_used_at.isoformat(timespec="seconds") if t.last_used_at else "never"
-            print(f"{t.id}\t{t.user.username}\t{t.prefix}...\t{t.label or ''}\t{state}\t{used}")
+        offset, now = 0, utcnow()
+        while True:  # every token, 500 at a time (it stopped at the first 500)
+            page = credentials.list_api_tokens(db, user_id=user_id, limit=500, offset=offset)
+            for t in page.items:
+                expired = t.expires_at is not None and as_utc(t.expires_at) <= now
+                state = "revoked" if t.revoked_at else "expired" if expired else "active"
+                used = t.last_used_at.isoformat(timespec="seconds") if t.last_used_at else "never"
+                print(f"{t.id}\t{t.user.username}\t{t.prefix}...\t{t.label or ''}\t{state}\t{used}")
+            offset += len(page.items)
+            if offset >= page.total or not page.items:
+                break
     return 0
 
 

@@ -199,6 +199,18 @@ def end_user_sessions(db: Session, *, user_id: int, keep: LoginSession | None = 
     return len(ended)
 
 
+def revoke_user_tokens(db: Session, *, user_id: int) -> int:
+    """Revoke every API token of a user that is not revoked yet; returns how many. Nothing is
+    committed here."""
+    now = utcnow()
+    tokens = db.scalars(
+        select(ApiToken).where(ApiToken.user_id == user_id, ApiToken.revoked_at.is_(None))
+    ).all()
+    for token in tokens:
+        token.revoked_at = now
+    return len(tokens)
+
+
 # --- API tokens ---------------------------------------------------------------------------------
 def create_api_token(
     db: Session,

@@ -13,7 +13,12 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from tremorlab.store import audit
-from tremorlab.store.credentials import end_user_sessions, hash_password, verify_password
+from tremorlab.store.credentials import (
+    end_user_sessions,
+    hash_password,
+    revoke_user_tokens,
+    verify_password,
+)
 from tremorlab.store.enums import Role
 from tremorlab.store.errors import ConflictError, InvalidInputError, NotFoundError
 from tremorlab.store.models import LoginSession, User
@@ -131,7 +136,8 @@ def _active_admins(db: Session, *, lock: bool = False) -> int:
 
 def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping[str, Any]) -> User:
     """Change a user's full name, role, activation or password (``password`` key); a new
-    password ends the user's browser sessions (whoever signed in with the old one).
+    password ends the user's browser sessions (whoever signed in with the old one), and a
+    deactivation ends them and revokes the user's API tokens.
 
     Raises
     ------
@@ -157,11 +163,16 @@ def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping
             value = Role(changes[key]) if key == "role" else changes[key]
             diff[key] = [getattr(user, key), value]
             setattr(user, key, value)
-    ended = 0
+    ended = revoked = 0
     if changes.get("password"):
         user.password_hash = hash_password(str(changes["password"]))
         diff["password"] = "changed"
         ended = end_user_sessions(db, user_id=user.id)
+    if "is_active" in diff and not user.is_active:
+        # deactivated: the browser sessions end and the API tokens are revoked, so that a
+        # reactivation does not bring them back (a departed user's old cookie or token)
+        ended += end_user_sessions(db, user_id=user.id)
+        revoked = revoke_user_tokens(db, user_id=user.id)
     if losing_admin:
         # counted again with the change written: on SQLite the write takes the database, so
         # another admin's demotion committed since the count above is seen here (before, two
@@ -180,6 +191,7 @@ def update_user(db: Session, *, actor: User | None, user: User, changes: Mapping
             detail={
                 "changes": {k: _plain(v) for k, v in diff.items()},
                 **({"sessions_ended": ended} if ended else {}),
+                **({"tokens_revoked": revoked} if revoked else {}),
             },
         )
     db.commit()
