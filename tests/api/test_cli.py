@@ -275,3 +275,29 @@ def test_a_search_path_naming_no_schema_is_one_line_for_the_other_commands(
     for command in (["users", "list"], ["tokens", "list"]):
         line = _one_line_refusal(env, command)
         assert line.endswith("has no schema to use: the search_path names none that exists"), line
+
+
+def test_a_database_held_past_its_busy_timeout_is_one_sentence(
+    data_dir: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Another writer holding SQLite past the busy timeout: a 24-frame traceback, exit 1."""
+    import sqlite3
+
+    from tremorlab.store import db as store_db
+
+    assert _run(["users", "list"], monkeypatch) == 0  # the database made
+    capsys.readouterr()
+    monkeypatch.setattr(store_db, "SQLITE_BUSY_TIMEOUT_MS", 50)
+    holder = sqlite3.connect(data_dir / "tremorlab.db", isolation_level=None)
+    try:
+        holder.execute("BEGIN EXCLUSIVE")
+        code = _run(
+            ["users", "create", "bob", "--role", "viewer", "--password-stdin"],
+            monkeypatch,
+            "long enough 1\n",
+        )
+    finally:
+        holder.close()
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err, err
+    assert err.startswith("tremorlab: the database could not be used (database is locked)"), err

@@ -63,6 +63,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PermissionError as err:
         print(f"tremorlab: {err.filename or err}: permission denied", file=sys.stderr)
         return 2
+    except Exception as err:
+        # the database failing under a command (SQLite held by a long write past its busy
+        # timeout, a server that went away): one sentence, not the driver's traceback
+        if not type(err).__module__.startswith("sqlalchemy"):
+            raise
+        cause = getattr(err, "orig", None) or err
+        first = (str(cause).strip().splitlines() or [type(cause).__name__])[0]
+        print(
+            f"tremorlab: the database could not be used ({first}): another program may hold "
+            "it for the moment (a long write); try again",
+            file=sys.stderr,
+        )
+        return 2
     except KeyboardInterrupt as err:
         from tremorlab.cli._common import Terminated
 
