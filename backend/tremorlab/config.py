@@ -11,7 +11,7 @@ import os
 from collections.abc import Mapping
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal, Self
+from typing import Any, Literal, Self
 
 from pydantic import Field, SecretStr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -251,6 +251,13 @@ class Settings(BaseSettings):
         "tree, built by make run and make test).",
     )
 
+    @field_validator("data_dir", mode="before")
+    @classmethod
+    def _refuse_empty_data_dir(cls, value: Any) -> Any:
+        if isinstance(value, str) and not value.strip():  # it became '.', the current directory
+            raise ValueError("is empty: unset it for ./sessions, or give a directory")
+        return value
+
     @field_validator("data_dir")
     @classmethod
     def _expand_data_dir(cls, value: Path) -> Path:
@@ -259,8 +266,15 @@ class Settings(BaseSettings):
     @field_validator("database_url")
     @classmethod
     def _normalise_database_url(cls, value: str | None) -> str | None:
-        if value is None or not value.strip():
+        if value is None:
             return None
+        if not value.strip():
+            # present but empty (a compose file's ${DB_URL} unset): it meant SQLite in the data
+            # directory without a word, the switch the misspelt-setting check exists to prevent
+            raise ValueError(
+                "is empty: unset it for SQLite in the data directory, or give a "
+                "postgresql+psycopg:// URL"
+            )
         url = value.strip()
         for prefix in ("postgres://", "postgresql://"):
             if url.startswith(prefix):

@@ -88,3 +88,20 @@ def test_the_test_harness_variables_are_not_taken_for_misspelt_settings(
     for name in ("TREMORLAB_TEST_POSTGRES_URL", "TREMORLAB_BIN", "TREMORLAB_ATHERIS_RUNS"):
         monkeypatch.setenv(name, "x")
     assert load_settings().database_url is None
+
+
+@pytest.mark.parametrize(
+    ("variable", "message"),
+    [
+        ("TREMORLAB_DATABASE_URL", "is empty: unset it for SQLite in the data directory"),
+        ("TREMORLAB_DATA_DIR", "is empty: unset it for ./sessions"),
+    ],
+)
+def test_a_setting_present_but_empty_is_refused(
+    monkeypatch: pytest.MonkeyPatch, variable: str, message: str
+) -> None:
+    """A compose file's ${DB_URL} unset: an empty database URL meant a new SQLite database in
+    the data directory without a word, and an empty data directory the current one."""
+    monkeypatch.setenv(variable, "")
+    with pytest.raises(ConfigError, match=f"^{variable}: {message}"):
+        load_settings()
