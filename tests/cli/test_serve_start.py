@@ -119,3 +119,41 @@ def test_the_help_says_demo_gives_a_new_password_at_every_start(
         main(["serve", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "a new password at every start" in text
+
+
+def test_a_database_the_server_cannot_write_is_one_line(tmp_path: Path) -> None:
+    """A read-only SQLite file (its owner or mode changed in a copy): the server started, said
+    it was healthy, and answered every write 503 'try again in a few seconds' for ever."""
+    import shutil
+
+    data = tmp_path / "data"
+    environ = {k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"}
+    environ.update(TREMORLAB_DATA_DIR=str(data), TREMORLAB_VISER_ENABLED="false")
+    made = subprocess.run(
+        [sys.executable, "-m", "tremorlab", "users", "list"], env=environ, check=False
+    )
+    assert made.returncode == 0
+    (data / "tremorlab.db").chmod(0o444)
+    # as root (CI), without the capability that lets root write any file
+    prefix: list[str] = []
+    if os.geteuid() == 0:
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("running as root without setpriv: a read-only file is writable")
+        drop = "-dac_override,-dac_read_search"
+        prefix = [setpriv, f"--inh-caps={drop}", f"--bounding-set={drop}"]
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = subprocess.run(
+        [*prefix, sys.executable, "-m", "tremorlab", "serve", "--port", str(port)],
+        env=environ,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert out.returncode == 2, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert line.startswith(f"tremorlab: the database {data / 'tremorlab.db'} can be read but not")
+    assert "(attempt to write a readonly database)" in line

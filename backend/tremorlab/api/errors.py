@@ -120,9 +120,16 @@ async def _tremorlab_error(_request: Request, exc: Exception) -> JSONResponse:
 
 
 async def _database_unavailable(request: Request, exc: Exception) -> JSONResponse:
-    # the class name only: the message of a driver error can quote SQL and connection details
+    # the class name and SQLite's error name only (SQLITE_BUSY, SQLITE_READONLY, SQLITE_FULL:
+    # what an operator needs to tell a busy database from a broken one): the message of a
+    # driver error can quote SQL and connection details
+    code = getattr(getattr(exc, "orig", None), "sqlite_errorname", None)
     log.warning(
-        "%s %s: database unavailable (%s)", request.method, request.url.path, type(exc).__name__
+        "%s %s: database unavailable (%s%s)",
+        request.method,
+        request.url.path,
+        type(exc).__name__,
+        f" {code}" if code else "",
     )
     return _error_response(
         503, DATABASE_UNAVAILABLE, headers={"Retry-After": str(DATABASE_RETRY_AFTER_S)}

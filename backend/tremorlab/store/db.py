@@ -345,6 +345,32 @@ def _same_backend(a: "tuple[int, Any] | None", b: "tuple[int, Any] | None") -> b
     return a[1] is None or b[1] is None or a[1] == b[1]
 
 
+def _check_writable(engine: Engine) -> None:
+    """Refuse a SQLite database the server could read but not write (a file whose owner or mode
+    changed in a copy or restore; a read-only mount): it started healthy, then answered every
+    write 503 'try again in a few seconds' for ever, with no reason in its log.
+
+    Raises
+    ------
+    ConfigError
+        One sentence naming the file.
+    """
+    try:
+        with engine.connect() as connection:
+            # a write that changes nothing (pysqlite opens the transaction); never committed
+            connection.exec_driver_sql("UPDATE alembic_version SET version_num = version_num")
+            connection.rollback()
+    except sqlalchemy.exc.OperationalError as err:
+        name = getattr(err.orig, "sqlite_errorname", "")
+        if name.startswith(("SQLITE_READONLY", "SQLITE_CANTOPEN", "SQLITE_IOERR", "SQLITE_FULL")):
+            raise ConfigError(
+                f"the database {engine.url.database} can be read but not written "
+                f"({_first_line(err)}): check that the server's user owns it and its "
+                "directory and may write them, and that the disk has room"
+            ) from None
+        raise
+
+
 def _hold_sqlite_file(engine: Engine) -> IO[str] | None:
     """Take a SQLite database file for this server: an exclusive ``flock`` on
     ``<file>.server.lock`` beside it, held until the returned file is closed (or the process
@@ -502,6 +528,8 @@ def open_store(
                 held_file = _hold_sqlite_file(engine)
             if migrate:
                 upgrade(engine)
+            if hold and engine.dialect.name == "sqlite":
+                _check_writable(engine)
         except sqlalchemy.exc.DBAPIError as err:
             where = engine.url.render_as_string(hide_password=True)
             if getattr(err.orig, "sqlstate", None) == _INVALID_SCHEMA_NAME:  # the migrations'
