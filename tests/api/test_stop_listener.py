@@ -5,6 +5,7 @@ with the credentials the server mirrors to it; CORS for the server's own pages o
 import asyncio
 import logging
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -155,7 +156,16 @@ def test_a_stop_key_alone_stops_through_the_listener_until_its_session_ends(rig:
     _until(lambda: rig.status(sid)["emulator"]["active"], 30, "stimulation again")
     r = rig.listener.post(f"{API}/live/sessions/{sid}/fes/disable", headers=with_key)
     assert r.status_code == 200 and r.json()["fes"]["enabled"] is False
-    assert "with a stop key via the stop listener" in rig.server.log.read_text()
+    log = rig.server.log.read_text()
+    assert "with a stop key via the stop listener" in log
+    # the server's own INFO lines are kept, with their time, level and source (they were
+    # dropped: nothing configured TremorLab's loggers)
+    assert re.search(
+        r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d+ INFO tremorlab\.api\.stoplistener: stop "
+        r"listener on 127\.0\.0\.1:\d+$",
+        log,
+        re.MULTILINE,
+    ), log
     # the session ends: the listener forgets its keys (the main port says 404: forget it)
     for s in (sid, other):
         assert rig.main.post(f"{API}/live/sessions/{s}/stop").status_code == 200

@@ -211,6 +211,7 @@ def _serve(args: argparse.Namespace, settings: "Settings", store: "Store") -> in
         # stores the live sessions, well within docker stop's 10 s (stimulation has stopped
         # at the signal already)
         timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
+        log_config=log_config(),
     )
     server = _stopping_server(config, app)
     done = threading.Event()
@@ -320,6 +321,33 @@ def _release_workers_on_sigterm() -> None:
         signal.raise_signal(signum)
 
     signal.signal(signal.SIGTERM, on_sigterm)
+
+
+def log_config() -> dict[str, Any]:
+    """uvicorn's logging, with the time on every line, and TremorLab's own loggers on it at
+    INFO (before, nothing configured them: their INFO lines, such as a stop by a stop key,
+    were dropped, and their warnings were printed bare, without time, level or source)."""
+    import copy
+
+    from uvicorn.config import LOGGING_CONFIG
+
+    config: dict[str, Any] = copy.deepcopy(LOGGING_CONFIG)
+    for formatter in config["formatters"].values():
+        formatter["fmt"] = "%(asctime)s " + formatter["fmt"]
+    config["formatters"]["tremorlab"] = {
+        "format": "%(asctime)s %(levelname)s %(name)s: %(message)s"
+    }
+    config["handlers"]["tremorlab"] = {
+        "formatter": "tremorlab",
+        "class": "logging.StreamHandler",
+        "stream": "ext://sys.stderr",
+    }
+    config["loggers"]["tremorlab"] = {
+        "handlers": ["tremorlab"],
+        "level": "INFO",
+        "propagate": False,
+    }
+    return config
 
 
 def cannot_listen(host: str, port: int, *, any_port: bool = False) -> str | None:
