@@ -25,6 +25,7 @@ from fastapi.staticfiles import StaticFiles
 from tremorlab import __version__
 from tremorlab.api import compute
 from tremorlab.api.errors import install_error_handlers
+from tremorlab.api.headers import SecurityHeaders
 from tremorlab.api.live import LiveManager, running_manager
 from tremorlab.api.redaction import install_log_redaction
 from tremorlab.api.routes import api_router
@@ -121,6 +122,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
     if store is not None:
         app.state.store = store
     install_error_handlers(app)
+    app.add_middleware(SecurityHeaders)
     app.include_router(health_router)
     app.include_router(api_router, prefix=API_PREFIX)
     _mount_dashboard(app, settings)
