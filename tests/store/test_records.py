@@ -80,6 +80,19 @@ def test_the_code_prefix_search_ignores_case_on_every_backend(db: Session, clini
     assert patients.list_patients(db, limit=50, offset=0, q="et-1").total == 1
 
 
+def test_searches_ignore_the_case_of_any_letter_on_every_backend(
+    db: Session, clinician: User
+) -> None:
+    """SQLite's lower() folds ASCII only: "état" found "État parkinsonien" on PostgreSQL and
+    not on SQLite."""
+    patients.create_patient(db, actor=clinician, code="ET-1", diagnosis="État parkinsonien")
+    patients.create_patient(db, actor=clinician, code="PD-1", diagnosis="Parkinson")
+    found = patients.list_patients(db, limit=50, offset=0, diagnosis="état").items
+    assert [p.code for p in found] == ["ET-1"]
+    assert patients.list_patients(db, limit=50, offset=0, diagnosis="ÉTAT").total == 1
+    assert patients.list_patients(db, limit=50, offset=0, diagnosis="PARKIN").total == 2
+
+
 def test_session_needs_an_existing_patient_and_a_sane_span(db: Session, clinician: User) -> None:
     with pytest.raises(NotFoundError, match="there is no patient 99"):
         sessions.create_session(db, actor=clinician, patient_id=99)

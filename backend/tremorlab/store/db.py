@@ -44,7 +44,14 @@ RESTORE_LOCK = ".restore.lock"
 """``<data_dir>/.restore.lock``: held shared by every open store, exclusively by a restore."""
 
 
+def _unicode_lower(value: Any) -> Any:
+    return value.lower() if isinstance(value, str) else value
+
+
 def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
+    # SQLite's own lower() folds ASCII only: a search ignoring case (a diagnosis "État
+    # parkinsonien" found by "état") differed from PostgreSQL's
+    dbapi_connection.create_function("lower", 1, _unicode_lower, deterministic=True)
     cursor = dbapi_connection.cursor()
     try:
         cursor.execute("PRAGMA foreign_keys=ON")
