@@ -53,7 +53,8 @@ def test_login_checks_the_password_and_audits_failures(db: Session) -> None:
     failed = db.scalars(
         select(AuditEvent).where(AuditEvent.action == "login_failed").order_by(AuditEvent.id)
     ).all()
-    assert [e.detail["username"] for e in failed] == ["ana", "nobody"]
+    # a name that is no user's (often a password typed in the wrong field) is not kept
+    assert [e.detail for e in failed] == [{"username": "ana"}, {"unknown_user": True}]
     users.update_user(db, actor=None, user=user, changes={"is_active": False})
     with pytest.raises(AuthenticationError):
         credentials.authenticate_password(db, username="ana", password="correct horse")

@@ -124,7 +124,9 @@ def authenticate_password(db: Session, *, username: str, password: str) -> User:
             action="login_failed",
             entity="user",
             entity_id=user.id if user else None,
-            detail={"username": username[:64]},
+            # a name that is no user's is not kept: people type passwords into the name field,
+            # and the audit trail keeps what it holds for good
+            detail={"username": username[:64]} if user is not None else {"unknown_user": True},
         )
         db.commit()
         raise AuthenticationError(_BAD_LOGIN)
