@@ -64,3 +64,21 @@ def test_late_viewer_starts_from_the_latest_update() -> None:
         return [u["i"] async for u in sub]
 
     assert asyncio.run(main()) == [2, 3]
+
+
+def test_the_3d_arms_subscription_is_not_counted_as_a_viewer() -> None:
+    """One clinician watching read 'Viewers 2': the server's own 3D arm scene was counted."""
+
+    async def main() -> tuple[int, list[int]]:
+        hub = Hub(asyncio.get_running_loop(), queue_size=8)
+        arm = hub.subscribe(person=False)
+        page = hub.subscribe()
+        counted = hub.viewers
+        hub.publish({"i": 1})
+        hub.close()
+        await asyncio.sleep(0.05)
+        got = [u["i"] async for u in arm]  # it still gets every update
+        assert [u["i"] async for u in page] == [1]
+        return counted, got
+
+    assert asyncio.run(main()) == (1, [1])

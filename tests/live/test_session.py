@@ -245,10 +245,17 @@ def test_unplug_stops_stimulation_and_the_session_resumes(make_session) -> None:
     wait_for(lambda: "source_lost" in viewer.events(), 2, "the source_lost event")
     assert "stimulation_stopped" in viewer.events()
     recorded = session.status()["recording"]["samples"]
+    time.sleep(1.0)  # an outage of 2 s or so
+    t_replug = time.monotonic()
     streamer.replug()
     wait_for(lambda: session.status()["source"]["state"] == "streaming", 10, "the source to return")
     wait_for(lambda: session.status()["recording"]["samples"] > recorded + 100, 10, "new samples")
     assert "source_resumed" in viewer.events()
+    # the return is stamped with the first sample after it, on the charts' clock (it carried
+    # the last sample before the loss: an outage looked like none)
+    (lost,) = [m for m in viewer.of_type("event") if m["kind"] == "source_lost"]
+    (back,) = [m for m in viewer.of_type("event") if m["kind"] == "source_resumed"]
+    assert back["t_s"] - lost["t_s"] >= 0.8 * (t_replug - t_unplug)
     time.sleep(0.5)
     assert not _stimulating(session)  # stays off until the clinician enables FES again
     assert session.status()["counters"]["missing_samples"] > 0  # the outage is a counted gap

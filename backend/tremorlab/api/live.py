@@ -246,12 +246,13 @@ class LiveManager:
             raise NotFoundError(f"there is no running live session {session_id}")
         return running.session
 
-    def subscribe(self, session_id: int) -> Subscription:
-        """A viewer of a running session (the WebSocket, the 3D arm)."""
+    def subscribe(self, session_id: int, *, person: bool = True) -> Subscription:
+        """A viewer of a running session (the WebSocket; the 3D arm, not a ``person``: not
+        counted among the session's viewers)."""
         running = self._running.get(session_id)
         if running is None:
             raise NotFoundError(f"there is no running live session {session_id}")
-        return running.hub.subscribe()
+        return running.hub.subscribe(person=person)
 
     def unsubscribe(self, session_id: int, sub: Subscription) -> None:
         running = self._running.get(session_id)

@@ -79,6 +79,9 @@ class Subscription:
 
     id: int
     queue: "asyncio.Queue[Message | None]"
+    # a person's view (the dashboard, another tool's WebSocket), counted in ``viewers``; the
+    # server's own 3D arm scene is not (a clinician alone read "Viewers 2")
+    person: bool = True
     dropped: int = 0
     delivered: int = 0
     _closed: bool = field(default=False, repr=False)
@@ -130,9 +133,9 @@ class Hub:
         self.last: Message | None = None
 
     # --- viewers (event-loop side) ---------------------------------------------------------
-    def subscribe(self) -> Subscription:
+    def subscribe(self, *, person: bool = True) -> Subscription:
         """A new viewer; it first receives the latest update, if any."""
-        sub = Subscription(next(self._ids), asyncio.Queue(self._queue_size))
+        sub = Subscription(next(self._ids), asyncio.Queue(self._queue_size), person=person)
         with self._lock:
             if self._closed:
                 sub._closed = True
@@ -149,8 +152,9 @@ class Hub:
 
     @property
     def viewers(self) -> int:
+        """The people watching (subscriptions but the 3D arm's)."""
         with self._lock:
-            return len(self._subs)
+            return sum(1 for s in self._subs.values() if s.person)
 
     def stats(self) -> list[dict[str, int]]:
         with self._lock:

@@ -299,6 +299,7 @@ class LiveSession:
         self.latency = _Latency()
         self._source_state = "connecting"
         self._source_down = False
+        self._resumed_unsaid = False  # the IMU streams again; said with its first frame
         # the stop paths' priority start() could get (0: normal; the reader's is one below)
         self.stop_path_priority = 0
         off = "normal (real-time priority off)"
@@ -715,7 +716,9 @@ class LiveSession:
             self._event("source_lost", f"The IMU is {change.state}: {change.reason}.")
         elif change.state == "streaming" and self._source_down:
             self._source_down = False
-            self._event("source_resumed", "The IMU is streaming again.")
+            # said with the first frame after it (_on_frame): stamped now, the event carried
+            # the last sample before the loss, and a 10 s outage looked like none
+            self._resumed_unsaid = True
 
     def _on_frame(self, frame: Frame) -> None:
         """Runs on the source's reader thread for every frame, in order."""
@@ -725,6 +728,9 @@ class LiveSession:
             self._process(frame)
         except Exception as err:  # the per-sample work must never fail with stimulation on
             self._fail(err)
+        if self._resumed_unsaid:
+            self._resumed_unsaid = False
+            self._event("source_resumed", "The IMU is streaming again.")
 
     def _fail(self, err: Exception) -> None:
         log.exception("live session %s failed", self.session_id)

@@ -68,7 +68,7 @@ function chartDefs(unit: string, clinicalUnit: string, power: string, withPulse:
       height: 170,
     },
     { key: "frequency", title: "Tremor frequency", unit: "Hz", series: [{ field: "frequency_hz", label: "frequency", colour: colour("series-frequency"), width: 2 }], minSpan: 2, zero: true, height: 120 },
-    { key: "power", title: "Tremor power", unit: power, series: [{ field: "tremor_power", label: "power", colour: colour("series-power"), width: 2 }], minSpan: 1e-4, zero: true, height: 120 },
+    { key: "power", title: "Tracker power P (a pure sine's: A²/4)", unit: power, series: [{ field: "tremor_power", label: "power", colour: colour("series-power"), width: 2 }], minSpan: 1e-4, zero: true, height: 120 },
     {
       key: "amplitude",
       title: "Tremor amplitude",
@@ -258,7 +258,10 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
           setTick((t) => t + 1);
         }
         dataRef.current.push(msg, performance.now());
-        if (msg.frame_host_unix_s !== null && msg.frame_host_unix_s !== undefined) latency.received(msg.frame_host_unix_s);
+        // only an update with new samples says how late they are: while no frame arrives (the
+        // IMU lost) updates repeat the last frame's time, and counted, a 10 s outage read as a
+        // "sensor to screen" p95 of 11 s once it was over
+        if (msg.frame_host_unix_s !== null && msg.frame_host_unix_s !== undefined && msg.t_s.length > 0) latency.received(msg.frame_host_unix_s);
         const l = msg.latest ?? {};
         lastFrequency.current = l.frequency_hz ?? null;
         const now = performance.now();
@@ -453,7 +456,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
               <div class={`figures${figuresStale ? " stale" : ""}`}>
                 <Figure label="Frequency" value={figures.frequency_hz === null || !Number.isFinite(figures.frequency_hz) ? "–" : figures.frequency_hz.toFixed(2)} unit="Hz" testId="fig-frequency" />
                 <Figure label="Amplitude" value={num(figures.amplitude, 3)} unit={data.clinical.unit} testId="fig-amplitude" />
-                <Figure label="Tremor power" value={num(figures.tremor_power, 3)} unit={powerUnit} testId="fig-power" />
+                <Figure label="Tracker power P" value={num(figures.tremor_power, 3)} unit={powerUnit} note="Σ(a²+b²)/4: half a report's band power" testId="fig-power" />
                 {withPulse ? <Figure label="Pulse width" value={num(figures.pulse_width_us, 3)} unit="µs" testId="fig-pulse" /> : null}
               </div>
               {figuresStale ? (

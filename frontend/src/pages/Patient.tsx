@@ -56,7 +56,9 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
     legend: { show: false },
     cursor: { drag: { x: false, y: false } },
     scales: { x: dateScale(s.xs), y: { range: (_u, lo, hi) => valueRange(lo, hi) } },
-    axes: [axis("Session date"), axis(`${title} (${unit})`, { size: 64, ...smallValues() })],
+    // the unit alone on the value axis (the metric is the chart's title): the rotated
+    // "Tremor power ((rad/s)²)" did not fit the chart's height and lost its end
+    axes: [axis("Session date"), axis(unit, { size: 64, ...smallValues() })],
     series: [
       {},
       ...s.tasks.map((t, k) => ({
@@ -65,7 +67,9 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
         width: 2,
         dash: treated(k) ? [6, 4] : undefined,
         spanGaps: true,
-        points: { show: true, size: 8, fill: TASK_COLOURS[t] ?? CHANNEL_COLOURS[6] },
+        // a treated trial's points are hollow, so that one session's two points (a line needs
+        // two sessions) still tell baseline from FES
+        points: { show: true, size: 8, fill: treated(k) ? "#ffffff" : (TASK_COLOURS[t] ?? CHANNEL_COLOURS[6]) },
       })),
     ],
   };
@@ -78,7 +82,8 @@ function LongitudinalChart({ points, metric, title }: { points: LongitudinalPoin
         data={[s.xs, ...s.ys] as uPlot.AlignedData}
         label={`${title} per task over time: ${labels.join(", ")}`}
       />
-      <Legend items={s.tasks.map((t, k) => ({ label: labels[k], colour: TASK_COLOURS[t] ?? CHANNEL_COLOURS[6] }))} />
+      <Legend items={s.tasks.map((t, k) => ({ label: labels[k], colour: TASK_COLOURS[t] ?? CHANNEL_COLOURS[6], dashed: treated(k) }))} />
+      {byCondition ? <p class="muted small">Treated trials (FES): dashed line, hollow points.</p> : null}
       {s.units.length > 1 ? <p class="muted small">The reports differ in their dominant sensor, so their units differ: one line per unit.</p> : null}
     </div>
   );
@@ -134,7 +139,7 @@ export function PatientPage({ id, user }: { id: number; user: User }) {
             {points.length ? (
               <div class="stack">
                 <LongitudinalChart points={points} metric="peak_frequency_hz" title="Peak frequency" />
-                <LongitudinalChart points={points} metric="band_power" title="Tremor power" />
+                <LongitudinalChart points={points} metric="band_power" title="Band power" />
                 <LongitudinalChart points={points} metric="amplitude" title="Amplitude" />
               </div>
             ) : null}

@@ -266,7 +266,7 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
         <div class="figures">
           <Figure label="Peak frequency" value={num(d.peak_frequency_hz, 3)} unit="Hz" testId="report-peak" />
           <Figure label="Amplitude" value={num(d.amplitude, 3)} unit={d.amplitude_unit ?? ""} />
-          <Figure label="Tremor power" value={num(d.band_power, 3)} unit={d.band_power_unit ?? ""} note={`${res.analysis.tremor_band_hz[0]}–${res.analysis.tremor_band_hz[1]} Hz band`} />
+          <Figure label="Band power" value={num(d.band_power, 3)} unit={d.band_power_unit ?? ""} note={`${res.analysis.tremor_band_hz[0]}–${res.analysis.tremor_band_hz[1]} Hz band`} />
           <Figure label="Half-power band" value={band(d.half_power_band_hz).replace(" Hz", "").replace("below ", "< ").replace("above ", "> ")} unit="Hz" note={d.half_power_band_hz && (d.half_power_band_hz[0] === null || d.half_power_band_hz[1] === null) ? "an edge is outside the analysis band" : undefined} />
           <Figure label="Time with tremor" value={res.tremor_time_fraction === null ? "–" : pct(res.tremor_time_fraction).replace("%", "")} unit="%" note={`of ${res.frequency_over_time?.times_s.length ?? 0} window${res.frequency_over_time?.times_s.length === 1 ? "" : "s"}`} />
         </div>

@@ -107,7 +107,7 @@ def _follow_live(request: Request, viz: VizServer, session_id: int, db: SessionD
     if live is None:
         raise NotFoundError(f"there is no live session {session_id}")
     geometry = _patient_geometry(db, session_id)  # before subscribing: nothing to undo
-    subscription = live.subscribe(session_id)
+    subscription = live.subscribe(session_id, person=False)  # not a viewer
     viz.follow(
         session_id,
         subscription,
