@@ -69,6 +69,15 @@ test("patients, upload of the ParaDigMa recording, its report and a TMD recommen
   // The PDF download answers a PDF.
   const pdf = await page.request.get((await page.getByRole("link", { name: "Report (PDF)" }).getAttribute("href"))!);
   expect(pdf.headers()["content-type"]).toContain("application/pdf");
+  // EDF cannot hold this recording's 99.82 Hz: the server's sentence is on the page (a plain
+  // link saved it as a file "true.json" and showed nothing)
+  await page.getByRole("link", { name: "Recording (EDF+)" }).click();
+  await expect(page.getByTestId("download-error")).toContainText("EDF cannot");
+  // a download that works is saved under the server's name
+  const saved = page.waitForEvent("download");
+  await page.getByRole("link", { name: "Recording (CSV)" }).click();
+  expect((await saved).suggestedFilename()).toMatch(/\.csv$/);
+  await expect(page.getByTestId("download-error")).toHaveCount(0);
 
   // TMD: the build comes from the patient; the recommendation has one row per TMD.
   await page.getByRole("link", { name: "TMD recommendation" }).click();

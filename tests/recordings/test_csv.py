@@ -32,7 +32,10 @@ def test_rate_from_fs_argument_or_comment(tmp_path: Path) -> None:
     body = "acc_x[g]\n" + "\n".join("0.1" for _ in range(20)) + "\n"
     assert read_recording(_write(tmp_path, body), fs_hz=100.0).fs_hz == 100.0
     assert read_recording(_write(tmp_path, "# fs_hz: 50\n" + body, "b.csv")).fs_hz == 50.0
-    with pytest.raises(RecordingError, match="no time_s column and no sampling rate: pass --fs"):
+    with pytest.raises(
+        RecordingError,
+        match="no time_s column and no sampling rate: give the sampling rate \\(the upload's ",
+    ):
         read_recording(_write(tmp_path, body, "c.csv"))
 
 

@@ -228,8 +228,9 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         chosen = fs_hz if fs_hz is not None else fs_from_meta
         if chosen is None:
             raise RecordingError(
-                f"{path.name} has no time_s column and no sampling rate: pass --fs HZ "
-                "or add a '# fs_hz: ...' line"
+                f"{path.name} has no time_s column and no sampling rate: give the sampling "
+                "rate (the upload's sampling-rate field, or --fs HZ on the command line) or "
+                "add a '# fs_hz: ...' line"
             )
         rate = float(chosen)
         data = values

@@ -535,7 +535,7 @@ def open_store(
                 held_file = _hold_sqlite_file(engine)
             if migrate:
                 upgrade(engine)
-            if hold and engine.dialect.name == "sqlite":
+            if hold and migrate and engine.dialect.name == "sqlite":  # (a restore's is empty)
                 _check_writable(engine)
         except sqlalchemy.exc.DBAPIError as err:
             where = engine.url.render_as_string(hide_password=True)

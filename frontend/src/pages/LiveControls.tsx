@@ -156,7 +156,7 @@ export function TrialPanel({ status, writer, onStatus }: { status: LiveStatus; w
             </div>
             <div class="field" style={{ gridColumn: "1 / -1" }}>
               <label for="trial-condition">Condition</label>
-              <input id="trial-condition" list="trial-conditions" value={condition} onInput={(e) => setCondition(e.currentTarget.value)} />
+              <input id="trial-condition" list="trial-conditions" maxLength={64} value={condition} onInput={(e) => setCondition(e.currentTarget.value)} />
               <datalist id="trial-conditions">
                 {CONDITIONS.map((c) => (
                   <option key={c} value={c} />

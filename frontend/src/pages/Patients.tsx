@@ -177,7 +177,7 @@ function NewPatient({ onDone, onCancel }: { onDone: (p: Patient) => void; onCanc
         <div class="fields">
           <div class="field">
             <label for="np-code">Code (pseudonym)</label>
-            <input id="np-code" required value={form.code} onInput={set("code")} placeholder="PD-0042" autocomplete="off" spellcheck={false} />
+            <input id="np-code" required maxLength={64} value={form.code} onInput={set("code")} placeholder="PD-0042" autocomplete="off" spellcheck={false} />
             <div class="hint">Letters, digits, “_”, “.” and “-”.</div>
           </div>
           <div class="field">
@@ -214,7 +214,7 @@ function NewPatient({ onDone, onCancel }: { onDone: (p: Patient) => void; onCanc
           </div>
           <div class="field">
             <label for="np-diagnosis">Diagnosis</label>
-            <input id="np-diagnosis" value={form.diagnosis} onInput={set("diagnosis")} placeholder="Parkinson's disease" />
+            <input id="np-diagnosis" maxLength={200} value={form.diagnosis} onInput={set("diagnosis")} placeholder="Parkinson's disease" />
           </div>
         </div>
         <div class="row">

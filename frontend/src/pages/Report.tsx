@@ -2,6 +2,7 @@
 // half-power band marked, the frequency over time, the metrics table with units, the FES
 // attenuation where there is one, the notes, and the downloads (PDF, HTML, CSV, EDF+, JSON).
 
+import { useState } from "preact/hooks";
 import type uPlot from "uplot";
 import { API, get } from "../api/client";
 import { type Attenuation, attenuationFor, type ChannelResult, type ClinicalSession, type Patient, type Recording, type Report, type ReportResult, type Trial, type User } from "../api/types";
@@ -9,6 +10,7 @@ import { axis, Chart, decades } from "../charts/Chart";
 import { spectrumMarks } from "../charts/markers";
 import { colour } from "../charts/palette";
 import { type SpectrumGroup, spectrumGroups } from "../charts/spectra";
+import { DownloadButton } from "../components/Download";
 import { Alert, ErrorBox, Figure, Legend, Loading, PageHead, TableWrap, useLoad } from "../components/ui";
 import { band, dateTime, duration, hz, num, pct, sentence } from "../lib/format";
 import { href } from "../router";
@@ -174,6 +176,7 @@ function MetricsTable({ rows }: { rows: ChannelResult[] }) {
 }
 
 export function ReportPage({ id, user }: { id: number; user: User }) {
+  const [downloadError, setDownloadError] = useState<string | null>(null);
   const report = useLoad((signal) => get<Report>(`reports/${id}`, signal), [id]);
   const recId = report.data?.recording_id;
   const recording = useLoad((signal) => (recId ? get<Recording>(`recordings/${recId}`, signal) : Promise.resolve(undefined)), [recId]);
@@ -270,6 +273,12 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
           <Figure label="Half-power band" value={band(d.half_power_band_hz).replace(" Hz", "").replace("below ", "< ").replace("above ", "> ")} unit="Hz" note={d.half_power_band_hz && (d.half_power_band_hz[0] === null || d.half_power_band_hz[1] === null) ? "an edge is outside the analysis band" : undefined} />
           <Figure label="Time with tremor" value={res.tremor_time_fraction === null ? "–" : pct(res.tremor_time_fraction).replace("%", "")} unit="%" note={`of ${res.frequency_over_time?.times_s.length ?? 0} window${res.frequency_over_time?.times_s.length === 1 ? "" : "s"}`} />
         </div>
+        {!d.tremor_detected && (res.tremor_time_fraction ?? 0) > 0 ? (
+          <p class="small muted" data-testid="intermittent-note" style={{ margin: "0.5rem 0 0" }}>
+            The spectrum of the whole span shows no clear tremor peak, while {pct(res.tremor_time_fraction)} of its windows hold one: an
+            intermittent tremor, or one whose frequency moves (see the frequency over time below).
+          </p>
+        ) : null}
       </section>
       <div class="grid two">
         {groups.map((g) => (
@@ -319,27 +328,32 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
       <section class="card" aria-labelledby="downloads-title">
         <h2 id="downloads-title">Downloads</h2>
         <div class="row">
-          <a class="button" href={`${API}/reports/${r.id}.pdf`} download>
+          <DownloadButton url={`${API}/reports/${r.id}.pdf`} fallback={`tremor-report-${r.id}.pdf`} onError={setDownloadError}>
             Report (PDF)
-          </a>
+          </DownloadButton>
           <a class="button" href={`${API}/reports/${r.id}.html`} target="_blank" rel="noopener">
             Report (HTML)
           </a>
-          <a class="button" href={`${API}/reports/${r.id}`} download={`tremor-report-${r.id}.json`}>
+          <DownloadButton url={`${API}/reports/${r.id}`} fallback={`tremor-report-${r.id}.json`} onError={setDownloadError}>
             Report (JSON)
-          </a>
-          <a class="button" href={`${API}/recordings/${r.recording_id}.csv`} download>
+          </DownloadButton>
+          <DownloadButton url={`${API}/recordings/${r.recording_id}.csv`} fallback={`recording-${r.recording_id}.csv`} onError={setDownloadError}>
             Recording (CSV)
-          </a>
-          <a class="button" href={`${API}/recordings/${r.recording_id}.edf`} download>
+          </DownloadButton>
+          <DownloadButton url={`${API}/recordings/${r.recording_id}.edf`} fallback={`recording-${r.recording_id}.edf`} onError={setDownloadError}>
             Recording (EDF+)
-          </a>
+          </DownloadButton>
           {rec ? (
-            <a class="button" href={`${API}/recordings/${r.recording_id}/file`} download={rec.original_name}>
+            <DownloadButton url={`${API}/recordings/${r.recording_id}/file`} fallback={rec.original_name} onError={setDownloadError}>
               Original file ({rec.original_name})
-            </a>
+            </DownloadButton>
           ) : null}
         </div>
+        {downloadError ? (
+          <div data-testid="download-error" style={{ marginTop: "0.75rem" }}>
+            <Alert kind="error">{sentence(downloadError)}</Alert>
+          </div>
+        ) : null}
       </section>
     </main>
   );
