@@ -17,6 +17,9 @@ test("keyboard: FES, trials and the stop's confirmation keep the focus where the
       .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
       .toBe(true);
 
+    // the page's own poll shows the tracking a moment after the API does: until then the
+    // button is disabled and Enter does nothing (a loaded run failed here so)
+    await expect(page.getByRole("button", { name: "Enable FES" })).not.toHaveAttribute("aria-disabled", "true");
     await page.getByRole("button", { name: "Enable FES" }).focus();
     await page.keyboard.press("Enter");
     await expect(page.getByTestId("fes-state")).toHaveText("armed");

@@ -17,6 +17,8 @@ test("the next trial's condition follows FES on and off, unless the clinician ty
     await expect
       .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
       .toBe(true);
+    // (the page's poll shows the tracking a moment after the API: until then it waits)
+    await expect(page.getByRole("button", { name: "Enable FES" })).not.toHaveAttribute("aria-disabled", "true");
     await page.getByRole("button", { name: "Enable FES" }).click();
     await expect(page.getByTestId("fes-state")).toHaveText("armed");
     await expect(condition).toHaveValue("fes");
