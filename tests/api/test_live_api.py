@@ -62,6 +62,18 @@ def _patient(client: TestClient, actor: Actor) -> int:
     return pid
 
 
+def _virtual_session(client: TestClient, actor: Actor) -> int:
+    """A new patient's live session of the virtual patient at 100 Hz, without FES: its id."""
+    r = client.post(
+        f"{API}/live/sessions",
+        json={"patient_id": _patient(client, actor), "source": {"kind": "virtual", "rate_hz": 100}},
+        headers=actor.headers,
+    )
+    assert r.status_code == 201, r.text
+    sid: int = r.json()["session_id"]
+    return sid
+
+
 def test_closed_loop_session_end_to_end(
     client: TestClient, clinician: Actor, viewer: Actor
 ) -> None:
@@ -234,14 +246,7 @@ def test_sessions_as_threads_of_the_server_do_not_run_real_time(
     # must not outrank it
     app = create_app(make_settings(store, live_isolation="thread"), store=store)
     with TestClient(app) as client:
-        pid = _patient(client, clinician)
-        r = client.post(
-            f"{API}/live/sessions",
-            json={"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 100}},
-            headers=clinician.headers,
-        )
-        assert r.status_code == 201, r.text
-        sid = r.json()["session_id"]
+        sid = _virtual_session(client, clinician)
         try:
             st = _wait(client, sid, clinician, lambda s: s["source"]["state"] == "streaming", 10)
             off = "normal (real-time priority off)"
@@ -501,14 +506,7 @@ def test_a_stream_ends_when_its_token_is_revoked(
     from tremorlab.api.routes import live as live_routes
 
     monkeypatch.setattr(live_routes, "STREAM_RECHECK_S", 0.3)
-    pid = _patient(client, clinician)
-    r = client.post(
-        f"{API}/live/sessions",
-        json={"patient_id": pid, "source": {"kind": "virtual", "rate_hz": 100}},
-        headers=clinician.headers,
-    )
-    assert r.status_code == 201, r.text
-    sid = r.json()["session_id"]
+    sid = _virtual_session(client, clinician)
     try:
         with client.websocket_connect(f"{API}/live/{sid}/stream?token={viewer.token}") as ws:
             assert ws.receive_json()["type"] == "hello"
