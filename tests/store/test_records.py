@@ -226,3 +226,22 @@ def test_a_code_taken_by_a_concurrent_request_is_a_conflict(
     codes = set(db.scalars(select(Patient.code)))
     assert codes == {"PD-001", "PD-777", "PD-778"}
     assert db.get(Patient, existing.id).code == "PD-001"  # type: ignore[union-attr]
+
+
+def test_codes_and_usernames_that_differ_only_in_case_are_one(db: Session, clinician: User) -> None:
+    """CMP-a and cmp-A could both exist (and users admin and Admin): two pseudonyms nobody
+    reading them tells apart, an ambiguous audit trail."""
+    from tremorlab.store import ConflictError, Role, users
+
+    first = patients.create_patient(db, actor=clinician, code="CMP-a")
+    with pytest.raises(ConflictError, match="the patient code 'cmp-A' is taken"):
+        patients.create_patient(db, actor=clinician, code="cmp-A")
+    other = patients.create_patient(db, actor=clinician, code="CMP-b")
+    with pytest.raises(ConflictError, match="is taken"):
+        patients.update_patient(db, actor=clinician, patient=other, changes={"code": "cmp-A"})
+    patients.update_patient(db, actor=clinician, patient=first, changes={"code": "CMP-A"})
+    users.create_user(db, actor=None, username="admin", password="long enough 1", role=Role.admin)
+    with pytest.raises(ConflictError, match="the username 'Admin' is taken"):
+        users.create_user(
+            db, actor=None, username="Admin", password="long enough 1", role=Role.viewer
+        )

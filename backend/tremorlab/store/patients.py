@@ -4,7 +4,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -60,7 +60,9 @@ def _check(values: Mapping[str, Any]) -> None:
 
 
 def _code_taken(db: Session, code: str, *, other_than: int | None = None) -> bool:
-    query = select(Patient.id).where(Patient.code == code)
+    """Whether another patient has ``code``, in any case: two pseudonyms that differ only in
+    case (PD-a, pd-A) would be told apart by nobody reading them."""
+    query = select(Patient.id).where(func.lower(Patient.code) == code.lower())
     if other_than is not None:
         query = query.where(Patient.id != other_than)
     return db.scalar(query) is not None

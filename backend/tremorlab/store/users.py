@@ -8,7 +8,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -66,7 +66,8 @@ def create_user(
         The name is taken.
     """
     _check_username(username)
-    if db.scalar(select(User.id).where(User.username == username)) is not None:
+    # in any case: two users named admin and Admin make the audit trail ambiguous
+    if db.scalar(select(User.id).where(func.lower(User.username) == username.lower())) is not None:
         raise ConflictError(f"the username '{username}' is taken")
     user = User(
         username=username,
