@@ -33,6 +33,20 @@ export interface Marker {
   kind: "start" | "end" | "event";
 }
 
+/** The row (0, 1, ...) of each label so that no two in a row overlap: each label goes to the
+ * first row free over its span [x0, x1] (a trial's start and a stop close together were
+ * printed over each other: "3: posturstim. stopped"). At most `rows` rows; past them, the
+ * last. */
+export function labelRows(spans: [number, number][], rows = 3, gap = 4): number[] {
+  const ends: number[] = []; // per row, the right edge of its last label
+  return spans.map(([x0, x1]) => {
+    let row = ends.findIndex((end) => x0 >= end + gap);
+    if (row < 0) row = ends.length < rows ? ends.length : rows - 1;
+    ends[row] = Math.max(ends[row] ?? -Infinity, x1);
+    return row;
+  });
+}
+
 function markerPlugin(markers: () => Marker[]): uPlot.Plugin {
   return {
     hooks: {
@@ -48,23 +62,28 @@ function markerPlugin(markers: () => Marker[]): uPlot.Plugin {
           ctx.textAlign = "left";
           ctx.textBaseline = "alphabetic";
           ctx.font = `600 ${11 * devicePixelRatio}px system-ui, sans-serif`;
-          for (const m of list) {
-            if (m.t_s < min || m.t_s > max) continue;
+          const dpr = devicePixelRatio;
+          const shown = list.filter((m) => m.t_s >= min && m.t_s <= max).sort((a, b) => a.t_s - b.t_s);
+          const placed = shown.map((m) => {
             const x = u.valToPos(m.t_s, "x", true);
+            const w = m.label ? ctx.measureText(m.label).width : 0;
+            const tx = x + 4 * dpr + w > left + width ? x - 4 * dpr - w : x + 4 * dpr;
+            return { m, x, tx, w };
+          });
+          const rows = labelRows(placed.map((p): [number, number] => [p.tx, p.tx + p.w]), 3, 4 * dpr);
+          placed.forEach(({ m, x, tx }, i) => {
             ctx.strokeStyle = m.kind === "event" ? "#b0211b" : "#13294b";
-            ctx.lineWidth = 1.5 * devicePixelRatio;
-            ctx.setLineDash(m.kind === "end" ? [4 * devicePixelRatio, 3 * devicePixelRatio] : []);
+            ctx.lineWidth = 1.5 * dpr;
+            ctx.setLineDash(m.kind === "end" ? [4 * dpr, 3 * dpr] : []);
             ctx.beginPath();
             ctx.moveTo(x, top);
             ctx.lineTo(x, top + height);
             ctx.stroke();
             if (m.label) {
               ctx.fillStyle = ctx.strokeStyle;
-              const w = ctx.measureText(m.label).width;
-              const tx = x + 4 * devicePixelRatio + w > left + width ? x - 4 * devicePixelRatio - w : x + 4 * devicePixelRatio;
-              ctx.fillText(m.label, tx, top + 12 * devicePixelRatio);
+              ctx.fillText(m.label, tx, top + (12 + 13 * rows[i]) * dpr);
             }
-          }
+          });
           ctx.restore();
         },
       ],
