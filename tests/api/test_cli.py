@@ -301,3 +301,27 @@ def test_a_database_held_past_its_busy_timeout_is_one_sentence(
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err, err
     assert err.startswith("tremorlab: the database could not be used (database is locked)"), err
+
+
+def test_a_command_beside_a_server_does_not_migrate_an_older_database(
+    data_dir: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """After a package upgrade a routine 'tremorlab users list' (a cron job) migrated the
+    database under the older server still running on it; serve migrates, the others refuse."""
+    from tremorlab.store.db import make_engine
+    from tremorlab.store.migrate import current_revision, head_revision, upgrade
+
+    data_dir.mkdir(parents=True)
+    engine = make_engine(f"sqlite:///{data_dir / 'tremorlab.db'}")
+    try:
+        upgrade(engine, "0002")
+        for argv in (["users", "list"], ["tokens", "list"]):
+            assert _run(argv, monkeypatch) == 2
+            err = capsys.readouterr().err
+            assert err.startswith(
+                f"tremorlab: the database is at migration 0002, older than this TremorLab's "
+                f"{head_revision()}: start this version's server (tremorlab serve)"
+            ), err
+        assert current_revision(engine) == "0002"
+    finally:
+        engine.dispose()

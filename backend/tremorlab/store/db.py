@@ -352,6 +352,21 @@ def _same_backend(a: "tuple[int, Any] | None", b: "tuple[int, Any] | None") -> b
     return a[1] is None or b[1] is None or a[1] == b[1]
 
 
+def _refuse_older(engine: Engine) -> None:
+    """Refuse a database at an older migration than this TremorLab's newest (see open_store's
+    ``migrate_older``); an empty one, or one at the newest, passes."""
+    from tremorlab.store.migrate import current_revision, head_revision, known_revision
+
+    at, head = current_revision(engine), head_revision()
+    if at is None or at == head or not known_revision(at):  # (a newer one: upgrade says so)
+        return
+    raise ConfigError(
+        f"the database is at migration {at}, older than this TremorLab's {head}: start this "
+        "version's server (tremorlab serve), which brings it up to date, then run the command "
+        "again (changed here, a server of the older version still running on it would break)"
+    )
+
+
 def _check_writable(engine: Engine) -> None:
     """Refuse a SQLite database the server could read but not write (a file whose owner or mode
     changed in a copy or restore; a read-only mount): it started healthy, then answered every
@@ -477,6 +492,7 @@ def open_store(
     migrate: bool = True,
     hold: bool = False,
     restoring: bool = False,
+    migrate_older: bool = True,
 ) -> Iterator[Store]:
     """Connect to the database of ``settings``, bring its schema up to date, yield the store.
 
@@ -492,6 +508,11 @@ def open_store(
         does); released when the store closes. On PostgreSQL a :class:`ServerLock`
         (``store.server_lock``; the server checks it while it runs), on SQLite a lock file
         beside the database file.
+    migrate_older : bool
+        With ``migrate``, also migrate a database made by an older TremorLab (an empty one is
+        always set up). Without, such a database is refused in one sentence: the commands
+        beside a server (``tremorlab users``, ``tokens``) must not change the schema under a
+        server of the older version still running on it; ``serve`` migrates.
     restoring : bool
         The caller holds the data directory's restore lock exclusively (``tremorlab restore``);
         every other store holds it shared (``<data_dir>/.restore.lock``, a non-blocking
@@ -533,6 +554,8 @@ def open_store(
                 store = dataclasses.replace(store, server_lock=lock)
             elif hold:
                 held_file = _hold_sqlite_file(engine)
+            if migrate and not migrate_older:
+                _refuse_older(engine)
             if migrate:
                 upgrade(engine)
             if hold and migrate and engine.dialect.name == "sqlite":  # (a restore's is empty)
