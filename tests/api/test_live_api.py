@@ -524,3 +524,36 @@ def test_a_stream_ends_when_its_token_is_revoked(
             assert err.value.code == 1008
     finally:
         client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
+
+
+def test_the_shutdown_waits_for_a_stop_being_stored(
+    store: Store, clinician: Actor, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """uvicorn cuts requests off 5 s into a shutdown (a stalled upload must not hold it): a
+    clinician's stop then still storing its session was cut off too, and the session, left
+    'live' without its recording, came back 'interrupted'. The shutdown waits for it."""
+    import threading
+
+    from tremorlab.api.live import LiveManager
+    from tremorlab.store import sessions as store_sessions
+
+    slow = threading.Event()
+    persist = LiveManager._persist
+
+    def slow_persist(self: LiveManager, *args: Any) -> Any:
+        slow.set()
+        time.sleep(1.5)  # a long session's reports
+        return persist(self, *args)
+
+    monkeypatch.setattr(LiveManager, "_persist", slow_persist)
+    app = create_app(make_settings(store), store=store)
+    with TestClient(app) as client:
+        sid = _virtual_session(client, clinician)
+        manager = app.state.live
+        stopping = threading.Thread(target=manager.stop, args=(sid,), kwargs={"actor_id": None})
+        stopping.start()
+        assert slow.wait(30)
+    # the lifespan has ended (the server's shutdown): the stop had finished storing
+    assert not stopping.is_alive()
+    with store.session() as db:
+        assert store_sessions.get_session(db, sid).status.value == "completed"

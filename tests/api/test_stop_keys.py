@@ -111,3 +111,29 @@ def test_nobody_can_push_out_another_users_stop_key(
         assert not any(k in manager._running[sid].stop_keys for k in [key, *theirs])  # hashes
     finally:
         client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
+
+
+def test_a_key_asked_for_as_its_session_stops_is_not_issued(
+    client: TestClient, clinician: Actor
+) -> None:
+    """The session stopped between the key's request finding it and keeping the key: the key
+    was mirrored to the stop listener and never forgotten there, and the answer was 200."""
+    from tests.api.test_live_api import _virtual_session
+
+    sid = _virtual_session(client, clinician)
+    manager = client.app.state.live  # type: ignore[attr-defined]
+    found = manager._require
+
+    def require_then_stop(session_id: int):  # type: ignore[no-untyped-def]
+        running = found(session_id)
+        manager._require = found  # (stop finds it too)
+        manager.stop(session_id, actor_id=None)  # the interleaving
+        return running
+
+    manager._require = require_then_stop
+    try:
+        r = client.post(f"{API}/live/sessions/{sid}/stop-key", headers=clinician.headers)
+    finally:
+        manager._require = found
+    assert r.status_code == 404, r.text
+    assert client.app.state.stop_credentials._stop_keys == {}  # type: ignore[attr-defined]

@@ -295,3 +295,18 @@ def test_an_edf_plus_d_file_is_refused_saying_what_to_do(tmp_path: Path) -> None
         r"export it as EDF\+C",
     ):
         read_recording(path)
+
+
+def test_a_signal_of_one_sample_is_brought_to_the_fastest_rate_without_nan(
+    tmp_path: Path,
+) -> None:
+    """A slow signal with a single sample in the file: its line through the ends is 0/0, and
+    the resampler gave all NaN (the upload then refused the file)."""
+    t = np.arange(100) / 100.0
+    path = _edf(
+        tmp_path / "x.edf",
+        [("ACC X", "g", 100, 0.5 * np.sin(2 * np.pi * 5 * t)), ("ACC Y", "g", 1, np.array([0.25]))],
+    )
+    rec = read_recording(path)
+    assert np.isfinite(rec.samples).all()
+    np.testing.assert_allclose(rec.display_samples()[:, 1], 0.25, atol=5e-3)  # 16 bits of ±100

@@ -79,6 +79,8 @@ _STOP_KEYS_PER_USER = 16
 # The keys of ended sessions, remembered (hash -> session id, the oldest forgotten first) so that
 # a page that holds one is told its session has ended (404), while a key never issued is 401.
 _ENDED_STOP_KEYS = 4096
+# How long the shutdown waits for sessions being stored (a long session's reports take seconds)
+STORE_WAIT_S = 120.0
 
 
 class LiveManager:
@@ -100,6 +102,11 @@ class LiveManager:
         self._running: dict[int, _Running] = {}
         self._ended_stop_keys: dict[str, int] = {}  # see _ENDED_STOP_KEYS
         self._lock = threading.Lock()
+        # sessions being stopped and stored (stop): the shutdown waits for them, so that a
+        # stop cut off by the server's own end still stores its session (the request may be
+        # cancelled after the graceful-shutdown timeout; its worker thread goes on)
+        self._storing = 0
+        self._stored = threading.Condition()
         # why stimulation ended for good in every session (stop_all_stimulation): no session
         # starts after it, and one whose start was in flight is halted as it registers
         self._halted: str | None = None
@@ -221,6 +228,13 @@ class LiveManager:
                 self.stop(session_id, actor_id=None)
             except Exception:
                 log.exception("stopping live session %s at shutdown failed", session_id)
+        with self._stored:
+            if not self._stored.wait_for(lambda: self._storing == 0, timeout=STORE_WAIT_S):
+                log.error(
+                    "%d live session(s) still being stored after %.0f s at the shutdown",
+                    self._storing,
+                    STORE_WAIT_S,
+                )
         self._stop_threads.shutdown(wait=False)
         if self.stop_socket_dir is not None:
             shutil.rmtree(self.stop_socket_dir, ignore_errors=True)
@@ -454,6 +468,8 @@ class LiveManager:
         key_hash = secret_hash(key)
         mirror = self.stop_credentials
         with self._lock:
+            if self._running.get(session_id) is not running:  # it ended meanwhile (stop)
+                raise NotFoundError(f"there is no running live session {session_id}")
             keys = running.stop_keys
             keys[key_hash] = username
             mine = [h for h, holder in keys.items() if holder == username]
@@ -503,6 +519,18 @@ class LiveManager:
         failing database cannot keep a stimulator running. What it leaves is stored after.
         """
         running = self._require(session_id)
+        with self._stored:
+            self._storing += 1
+        try:
+            return self._stop_and_store(session_id, running, actor_id)
+        finally:
+            with self._stored:
+                self._storing -= 1
+                self._stored.notify_all()
+
+    def _stop_and_store(
+        self, session_id: int, running: _Running, actor_id: int | None
+    ) -> dict[str, Any]:
         outcome = running.session.stop()
         with self._lock:
             self._running.pop(session_id, None)

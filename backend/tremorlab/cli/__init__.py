@@ -66,7 +66,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as err:
         # the database failing under a command (SQLite held by a long write past its busy
         # timeout, a server that went away): one sentence, not the driver's traceback
-        if not type(err).__module__.startswith("sqlalchemy"):
+        # (the failures of the database itself, as the API's 503: another SQLAlchemy error,
+        # an IntegrityError or a misuse, is a bug whose traceback must stay)
+        if not type(err).__module__.startswith("sqlalchemy") or type(err).__name__ not in (
+            "OperationalError",
+            "InterfaceError",
+            "TimeoutError",
+        ):
             raise
         cause = getattr(err, "orig", None) or err
         first = (str(cause).strip().splitlines() or [type(cause).__name__])[0]

@@ -21,6 +21,7 @@ from scipy import signal
 from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings.io import human_bytes
 from tremorlab.recordings.model import Channel, FloatArray, Recording
+from tremorlab.signals.preprocess import edge_padding
 
 __all__ = ["read_edf", "write_edf"]
 
@@ -125,8 +126,10 @@ def read_edf(path: Path) -> Recording:
                     f"of their rates is {ratio.numerator}/{ratio.denominator}, not a simple "
                     "fraction"
                 )
-            # the line through the ends out and back (an offset would ring at both ends)
-            col = signal.resample_poly(col, ratio.numerator, ratio.denominator, padtype="line")
+            # extended along the line through its ends (with zeros an offset rang at both)
+            col = signal.resample_poly(
+                col, ratio.numerator, ratio.denominator, padtype=edge_padding(len(col))
+            )
         data[:, i] = col[:n_out]
     metadata: dict[str, Any] = {"format": "edf", "annotations": annotations}
     if equipment:

@@ -41,14 +41,20 @@ def resample_factors(fs_hz: float, target_fs_hz: float, *, max_up: int = 10) -> 
     return best[1] // g, best[2] // g
 
 
+def edge_padding(n_samples: int) -> str:
+    """``resample_poly``'s extension beyond the ends: along the line through the first and
+    last samples, or, for a single sample (whose line is 0/0: all NaN), by itself."""
+    return "line" if n_samples >= 2 else "mean"
+
+
 def downsample(x: npt.ArrayLike, fs_hz: float, target_fs_hz: float) -> tuple[FloatArray, float]:
     """Anti-aliased resampling along axis 0 towards ``target_fs_hz``.
 
     Uses ``scipy.signal.resample_poly`` (a Kaiser-windowed FIR low-pass at the new Nyquist, applied
-    polyphase, so zero phase and linear cost), with the line through each channel's first and
-    last samples taken out before the filter and put back after (``padtype="line"``): with the
-    default zero padding an offset (gravity on an accelerometer axis, a rectified EMG's mean)
-    is a step at both ends, whose ringing reaches the tremor band.
+    polyphase, so zero phase and linear cost), each channel extended beyond its ends along the
+    line through its first and last samples (``padtype="line"``; a single sample: by itself):
+    with the default zero padding an offset (gravity on an accelerometer axis, a rectified
+    EMG's mean) is a step at both ends, whose ringing reaches the tremor band.
 
     Returns
     -------
@@ -60,7 +66,7 @@ def downsample(x: npt.ArrayLike, fs_hz: float, target_fs_hz: float) -> tuple[Flo
     up, down = resample_factors(fs_hz, target_fs_hz)
     if (up, down) == (1, 1):
         return arr, float(fs_hz)
-    y = signal.resample_poly(arr, up, down, axis=0, padtype="line")
+    y = signal.resample_poly(arr, up, down, axis=0, padtype=edge_padding(arr.shape[0]))
     return np.asarray(y, dtype=np.float64), fs_hz * up / down
 
 
