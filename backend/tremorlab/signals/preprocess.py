@@ -5,6 +5,7 @@ anti-aliasing filter, then a zero-phase high-pass at 1.5 Hz against drift and mo
 """
 
 import math
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -41,7 +42,7 @@ def resample_factors(fs_hz: float, target_fs_hz: float, *, max_up: int = 10) -> 
     return best[1] // g, best[2] // g
 
 
-def edge_padding(n_samples: int) -> str:
+def edge_padding(n_samples: int) -> Literal["line", "mean"]:
     """``resample_poly``'s extension beyond the ends: along the line through the first and
     last samples, or, for a single sample (whose line is 0/0: all NaN), by itself."""
     return "line" if n_samples >= 2 else "mean"
