@@ -72,7 +72,7 @@ test("the strip's e-stop says what it did, in red when it failed", async ({ page
     await page.route((url) => url.pathname.endsWith(`/live/sessions/${id}/estop`), (route) => route.abort());
     await strip.getByTestId("estop").click();
     const result = strip.getByTestId("strip-estop-result");
-    await expect(result.locator(".alert.error")).toContainText(`E-stop FAILED for session ${id}`);
+    await expect(result.locator(".alert.error")).toContainText(new RegExp(`^E-stop FAILED at .+ for session ${id} `));
     expect(await fesState()).toBe("armed");
     await page.unrouteAll();
     await strip.getByTestId("estop").click();

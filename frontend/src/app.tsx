@@ -249,7 +249,8 @@ export function App() {
             <span style={{ flex: 1 }} />
             <EstopButton sessions={running.map((s) => s.session_id)} />
           </div>
-          {lastEstop ? (
+          {lastEstop && lastEstop.sessions.some((id) => running.some((s) => s.session_id === id)) ? (
+            // (while one of the sessions it went to still runs: not over another's)
             <div class="inner" data-testid="strip-estop-result">
               <Alert kind={lastEstop.failed.length ? "error" : "ok"} live>
                 {estopSentence(lastEstop)}

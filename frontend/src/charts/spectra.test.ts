@@ -35,6 +35,13 @@ describe("spectrum groups", () => {
     expect(markedChannel([a, b], [])).toBe(b);
     expect(markedChannel([a], [])).toBe(a);
     expect(markedChannel([ch("x", "acc", { peak_frequency_hz: null })], [])).toBeNull();
+    // two wrists: the axis the report names dominant, else the one with the most band power
+    // (the first was marked, while the figures above were the other's)
+    const left = ch("acc_left_principal", "acc", { band_power: 1 });
+    const right = ch("acc_right_principal", "acc", { band_power: 3 });
+    expect(markedChannel([a, b], [left, right])).toBe(right);
+    expect(markedChannel([a, b], [left, right], "acc_left_principal")).toBe(left);
+    expect(markedChannel([a, b], [left, right], "gyro_principal")).toBe(right);
   });
 
   it("groups by sensor, the dominant one first, and keeps a log axis positive", () => {

@@ -25,11 +25,15 @@ function snr(c: ChannelResult): number {
   return c.peak_snr_db ?? -Infinity;
 }
 
-/** The channel to mark in a group: its principal axis, else the best detected tremor, else the highest SNR. */
-export function markedChannel(channels: ChannelResult[], principal: ChannelResult[]): ChannelResult | null {
+/** The channel to mark in a group: the report's dominant one if it is of the group, else its
+ * principal axis (of two sensors, two wrists: the one with the most band power, as the report
+ * picks), else the best detected tremor, else the highest SNR. */
+export function markedChannel(channels: ChannelResult[], principal: ChannelResult[], dominant?: string | null): ChannelResult | null {
   const withPeak = (cs: ChannelResult[]) => cs.filter((c) => c.peak_frequency_hz !== null);
+  const named = withPeak([...principal, ...channels]).find((c) => c.name === dominant);
+  if (named) return named;
   const p = withPeak(principal);
-  if (p.length) return p[0];
+  if (p.length) return p.reduce((a, b) => ((b.band_power ?? -Infinity) > (a.band_power ?? -Infinity) ? b : a));
   const all = withPeak(channels);
   const detected = all.filter((c) => c.tremor_detected);
   const pool = detected.length ? detected : all;
@@ -57,7 +61,7 @@ export function spectrumGroups(result: ReportResult): SpectrumGroup[] {
       title: TITLES[kind] ?? kind,
       unit: units.join(", "),
       lines,
-      marked: markedChannel(channels, principal),
+      marked: markedChannel(channels, principal, result.dominant.channel),
     };
   });
   const dominantKind = [...result.principal_axes, ...result.channels].find((c) => c.name === result.dominant.channel)?.kind;

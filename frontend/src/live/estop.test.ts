@@ -240,9 +240,9 @@ describe("e-stop", () => {
     expect(estopSentence(ok, 3)).toBe(`E-stop sent at ${time}.`);
     expect(estopSentence(ok)).toBe(`E-stop sent at ${time}.`);
     const mixed = { sessions: [3, 4], failed: [{ session: 4, message: "no answer" }], ended: [3], at };
-    expect(estopSentence(mixed, 4)).toBe("E-stop FAILED: no answer");
+    expect(estopSentence(mixed, 4)).toBe(`E-stop FAILED at ${time}: no answer`);
     expect(estopSentence(mixed, 3)).toBe("The session had already ended: nothing to stop.");
-    expect(estopSentence(mixed)).toBe("E-stop FAILED for session 4 (no answer).");
+    expect(estopSentence(mixed)).toBe(`E-stop FAILED at ${time} for session 4 (no answer).`);
     expect(estopSentence({ ...mixed, failed: [], ended: [3, 4] })).toBe("Session 3, 4 had already ended: nothing to stop.");
     expect(estopSentence({ ...mixed, failed: [] })).toBe(`E-stop sent at ${time}.`); // one of two ended
   });

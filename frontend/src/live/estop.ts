@@ -164,13 +164,14 @@ export interface EstopResult {
 /** What an e-stop did, in one sentence: for session `id` (the live page), or for every
  * session it was sent to (the sign-in screen's strip). "E-stop FAILED" leads a failure. */
 export function estopSentence(r: EstopResult, id?: number): string {
-  const sent = `E-stop sent at ${new Date(r.at).toLocaleTimeString()}.`;
+  const time = new Date(r.at).toLocaleTimeString();
+  const sent = `E-stop sent at ${time}.`;
   if (id !== undefined) {
     const failed = r.failed.find((f) => f.session === id);
-    if (failed) return `E-stop FAILED: ${failed.message}`;
+    if (failed) return `E-stop FAILED at ${time}: ${failed.message}`;
     return r.ended.includes(id) ? "The session had already ended: nothing to stop." : sent;
   }
-  if (r.failed.length) return `E-stop FAILED for session ${r.failed.map((f) => `${f.session} (${f.message})`).join(", ")}.`;
+  if (r.failed.length) return `E-stop FAILED at ${time} for session ${r.failed.map((f) => `${f.session} (${f.message})`).join(", ")}.`;
   return r.ended.length === r.sessions.length ? `Session ${r.ended.join(", ")} had already ended: nothing to stop.` : sent;
 }
 

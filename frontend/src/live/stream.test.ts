@@ -133,6 +133,28 @@ describe("LiveStream", () => {
     expect(gone.sockets.length).toBe(1);
   });
 
+  it("answers a refusal while streaming (its sign-in ended) with one new connection", () => {
+    // the server checks the stream's sign-in again every 10 s: signed in anew in another tab,
+    // the browser holds a newer cookie, and the stream went dark until a reload
+    const h = harness();
+    h.stream.start();
+    h.sockets[0].send(hello);
+    h.sockets[0].send({ type: "error", message: "the sign-in has ended" });
+    h.sockets[0].serverClose(1008, "the sign-in has ended");
+    expect(h.sockets.length).toBe(2); // at once
+    h.sockets[1].send(hello);
+    expect(h.stream.state).toBe("open");
+    // refused again while streaming: once more; refused at the connect: for good
+    h.sockets[1].serverClose(1008, "the sign-in has ended");
+    expect(h.sockets.length).toBe(3);
+    h.sockets[2].send({ type: "error", message: "sign in (or give an API token as ?token=) to watch a live session" });
+    h.sockets[2].serverClose(1008);
+    vi.advanceTimersByTime(10_000);
+    expect(h.sockets.length).toBe(3);
+    expect(h.stream.state).toBe("refused");
+    expect(h.details.at(-1)).toBe("sign in (or give an API token as ?token=) to watch a live session");
+  });
+
   it("drops a silent connection and reconnects", () => {
     const h = harness({ silenceMs: 1000 });
     h.stream.start();

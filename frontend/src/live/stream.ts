@@ -52,6 +52,9 @@ export class LiveStream {
   private wanted = false;
   /** The server's sentence before it refused the stream. */
   private refusal = "";
+  /** The connection now open has said hello: a refusal then is the server's re-check of the
+   * sign-in it opened with (docs/live.md), which a sign-in since (another tab) may answer. */
+  private helloed = false;
   private readonly factory: (url: string) => SocketLike;
   private readonly backoffMs: number[];
   private readonly silenceMs: number;
@@ -114,6 +117,7 @@ export class LiveStream {
     }
     if (msg.type === "hello") {
       this.attempt = 0;
+      this.helloed = true;
       this.setState("open", "");
       this.handlers.hello?.(msg);
     } else if (msg.type === "update") {
@@ -141,6 +145,17 @@ export class LiveStream {
     if (code === NORMAL_CLOSE) {
       this.wanted = false;
       this.setState("ended", reason || "The session has ended.");
+      return;
+    }
+    const wasOpen = this.helloed;
+    this.helloed = false;
+    if (code === POLICY_VIOLATION && wasOpen) {
+      // refused while it streamed: the sign-in it was opened with has ended, but the browser
+      // may hold a newer one (signed in again in another tab): once more, at once; a refusal
+      // at the connect is the last word
+      this.refusal = "";
+      this.stats.reconnects += 1;
+      this.connect("reconnecting");
       return;
     }
     if (code === POLICY_VIOLATION || (code >= 4000 && code < 5000)) {
