@@ -63,6 +63,20 @@ export function axis(label: string, extra: Partial<uPlot.Axis> = {}): uPlot.Axis
 }
 
 /** Log-axis ticks, grid lines and labels at whole decades only (1e-3, 1e-2, ...). */
+/** The widest span a log axis shows, in decades below its top. */
+export const LOG_SPAN_DECADES = 12;
+
+/** A log scale's range: whole decades around the data, at most `span` decades below its top.
+ * A channel with nothing in it (an accelerometer axis held still: a PSD near 1e-39) stretched
+ * the axis over 40 decades, and uPlot's log splits took 7 s of the page's one thread to lay
+ * out, in which no click, no Esc key (the e-stop) and no request went out. */
+export function logRange(min: number | null, max: number | null, span = LOG_SPAN_DECADES): [number, number] {
+  const top = max !== null && Number.isFinite(max) && max > 0 ? max : 1;
+  const floor = top / 10 ** span;
+  const lo = min !== null && Number.isFinite(min) && min > floor ? min : floor;
+  return [10 ** Math.floor(Math.log10(lo)), 10 ** Math.ceil(Math.log10(top))];
+}
+
 export function decades(extra: Partial<uPlot.Axis> = {}): Partial<uPlot.Axis> {
   const isDecade = (v: number) => v > 0 && Math.abs(Math.log10(v) - Math.round(Math.log10(v))) < 1e-6;
   const filter = (_u: uPlot, splits: number[]) => splits.map((v) => (isDecade(v) ? v : null));

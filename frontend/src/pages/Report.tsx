@@ -6,7 +6,7 @@ import { useState } from "preact/hooks";
 import type uPlot from "uplot";
 import { API, get } from "../api/client";
 import { type Attenuation, attenuationFor, type ChannelResult, type ClinicalSession, type Patient, type Recording, type Report, type ReportResult, type Trial, type User } from "../api/types";
-import { axis, Chart, decades } from "../charts/Chart";
+import { axis, Chart, decades, logRange } from "../charts/Chart";
 import { spectrumMarks } from "../charts/markers";
 import { colour } from "../charts/palette";
 import { type SpectrumGroup, spectrumGroups } from "../charts/spectra";
@@ -22,7 +22,7 @@ function SpectrumChart({ group, frequency }: { group: SpectrumGroup; frequency: 
     height: 240,
     legend: { show: false },
     cursor: { drag: { x: false, y: false } },
-    scales: { x: { time: false }, y: { distr: 3 } },
+    scales: { x: { time: false }, y: { distr: 3, range: (_u, lo, hi) => logRange(lo, hi) } },
     axes: [axis("Frequency (Hz)"), axis(`PSD (${group.unit})`, { size: 64, ...decades() })],
     series: [
       {},

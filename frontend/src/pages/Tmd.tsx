@@ -5,7 +5,7 @@ import { useEffect, useState } from "preact/hooks";
 import type uPlot from "uplot";
 import { get, post } from "../api/client";
 import type { Page, Patient, Recording, Report, TmdRecommendation, TmdRequest, User } from "../api/types";
-import { axis, Chart, decades } from "../charts/Chart";
+import { axis, Chart, decades, logRange } from "../charts/Chart";
 import { spectrumMarks } from "../charts/markers";
 import { colour } from "../charts/palette";
 import { Arm3D } from "../components/Arm3D";
@@ -51,7 +51,7 @@ function ResponseChart({ rec }: { rec: TmdRecommendation }) {
     height: 260,
     legend: { show: false },
     cursor: { drag: { x: false, y: false } },
-    scales: { x: { time: false }, y: { distr: 3 } },
+    scales: { x: { time: false }, y: { distr: 3, range: (_u, lo, hi) => logRange(lo, hi) } },
     axes: [
       axis("Frequency (Hz)"),
       axis("|H| (rad/(N·m))", { size: 64, ...decades() }),
