@@ -553,7 +553,9 @@ def test_the_shutdown_waits_for_a_stop_being_stored(
         stopping = threading.Thread(target=manager.stop, args=(sid,), kwargs={"actor_id": None})
         stopping.start()
         assert slow.wait(30)
-    # the lifespan has ended (the server's shutdown): the stop had finished storing
-    assert not stopping.is_alive()
+    # the lifespan has ended (the server's shutdown): the stop had finished storing (its
+    # thread then only returns: joined for a moment, not for the storing)
     with store.session() as db:
         assert store_sessions.get_session(db, sid).status.value == "completed"
+    stopping.join(5)
+    assert not stopping.is_alive()

@@ -26,6 +26,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from tremorlab.api.schemas.common import ErrorBody
 from tremorlab.errors import AnalysisError, ConfigError, RecordingError, TremorLabError
 from tremorlab.fes.safety import InterlockError
+from tremorlab.store.db import DATABASE_ERRORS
 from tremorlab.store.errors import (
     AuthenticationError,
     ConflictError,
@@ -69,14 +70,6 @@ ERROR_STATUS: tuple[tuple[type[TremorLabError], int], ...] = (
     (AnalysisError, 422),
     (ConfigError, 422),
 )
-
-
-DATABASE_ERRORS: tuple[type[Exception], ...] = (
-    sa_exc.OperationalError,  # connection refused or lost, server shutting down, SQLite locked
-    sa_exc.InterfaceError,  # a connection already closed
-    sa_exc.TimeoutError,  # no pooled connection came free in time
-)
-"""Errors that mean "the database cannot be reached now" (503), not a bug in the request."""
 
 
 CONCURRENT_CHANGE = (

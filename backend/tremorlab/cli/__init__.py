@@ -68,11 +68,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # timeout, a server that went away): one sentence, not the driver's traceback
         # (the failures of the database itself, as the API's 503: another SQLAlchemy error,
         # an IntegrityError or a misuse, is a bug whose traceback must stay)
-        if not type(err).__module__.startswith("sqlalchemy") or type(err).__name__ not in (
-            "OperationalError",
-            "InterfaceError",
-            "TimeoutError",
-        ):
+        if not type(err).__module__.startswith("sqlalchemy"):
+            raise
+        from tremorlab.store.db import DATABASE_ERRORS
+
+        if not isinstance(err, DATABASE_ERRORS):
             raise
         cause = getattr(err, "orig", None) or err
         first = (str(cause).strip().splitlines() or [type(cause).__name__])[0]

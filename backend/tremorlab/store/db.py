@@ -26,6 +26,7 @@ from tremorlab.config import Settings
 from tremorlab.errors import ConfigError
 
 __all__ = [
+    "DATABASE_ERRORS",
     "RESTORE_LOCK",
     "DatabaseTakenError",
     "NoSchemaError",
@@ -40,6 +41,13 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SQLITE_BUSY_TIMEOUT_MS = 10_000
+DATABASE_ERRORS: tuple[type[Exception], ...] = (
+    sqlalchemy.exc.OperationalError,  # refused or lost, the server shutting down, SQLite locked
+    sqlalchemy.exc.InterfaceError,  # a connection already closed
+    sqlalchemy.exc.TimeoutError,  # no pooled connection came free in time
+)
+"""Errors that mean "the database cannot be used now" (the API's 503, the CLI's one sentence),
+not a bug of the caller."""
 RESTORE_LOCK = ".restore.lock"
 """``<data_dir>/.restore.lock``: held shared by every open store, exclusively by a restore."""
 
