@@ -113,7 +113,17 @@ def test_a_session_process_ended_for_not_answering_an_e_stop_says_why(
     # device's own watchdog ends the output. Before, its status and its stored session said
     # only "the live session process died": the e-stop that ended it was not recorded
     ps, em = stimulating
-    os.kill(ps.status()["process"]["pid"], signal.SIGSTOP)
+    pid = ps.status()["process"]["pid"]
+    for _attempt in range(5):
+        wait_for(lambda: em.stimulating, 30, "stimulation")
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(0.3)  # a stop already on its way reaches the device (its watchdog: 1.2 s)
+        if em.stimulating:
+            break
+        # the session had stopped it itself just before (on a loaded machine its IMU data
+        # went stale: a stop of ours, not the scene under test): again
+        os.kill(pid, signal.SIGCONT)
+        ps.enable_fes()
     ps.estop()  # never raises: unanswered, the process is ended
     assert not ps._alive()
     wait_for(lambda: not em.stimulating, 3.0, "the device's watchdog")
