@@ -163,6 +163,18 @@ def test_a_device_at_another_rate_than_the_sessions_is_said(make_session) -> Non
     streamer = session._sources.streamer  # type: ignore[union-attr]
     original = streamer._frame
     streamer._frame = lambda sample: original(sample)._replace(device_time_s=sample.index / 200)
+    # the frames before the change ran at 100 Hz: the rate is measured from the first frame
+    # after it (a loaded machine had streamed a few before, and the sentence read 200.2 Hz)
+    wait_for(lambda: session._pipeline is not None, 10, "the pipeline")
+    pipe = session._pipeline
+    assert pipe is not None
+
+    def changed() -> bool:
+        last = pipe._clock_last
+        return last is not None and last[1] == last[0] / 200
+
+    wait_for(changed, 10, "a frame on the device's new clock")
+    pipe._clock_from = None
     wait_for(lambda: "rate_mismatch" in viewer.events(), 20, "the rate's event")
     said = [m for m in viewer.of_type("event") if m["kind"] == "rate_mismatch"]
     assert len(said) == 1
@@ -180,8 +192,6 @@ def test_a_device_at_another_rate_than_the_sessions_is_said(make_session) -> Non
     # the device restarts: no rate is measured for 5 s, and the warning stands (the recording
     # holds the wrong-rate stretch; a stop then had stored the session without its note)
     streamer._frame = original
-    pipe = session._pipeline
-    assert pipe is not None
     pipe._clock_from = None
     assert pipe.device_rate_hz is None
     assert session.status()["source"]["rate_warning"] == source["rate_warning"]
