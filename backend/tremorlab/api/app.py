@@ -19,6 +19,7 @@ from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -109,7 +110,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
         description=_DESCRIPTION,
         lifespan=lifespan,
         openapi_url="/openapi.json",
-        docs_url="/docs",
+        docs_url=None,  # _mount_docs: Swagger UI from the dashboard's own files where built
         redoc_url=None,
     )
     app.state.settings = settings
@@ -125,6 +126,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
     app.add_middleware(SecurityHeaders)
     app.include_router(health_router)
     app.include_router(api_router, prefix=API_PREFIX)
+    _mount_docs(app, settings)
     _mount_dashboard(app, settings)
     return app
 
@@ -166,6 +168,40 @@ _NOT_BUILT = """<!doctype html><html lang="en"><meta charset="utf-8"><title>Trem
 <p>The TremorLab dashboard is not built. Run <code>make run</code>, or
 <code>cd frontend &amp;&amp; npm ci &amp;&amp; npm run build</code>, then reload. The API is at
 <a href="/docs">/docs</a>.</p></html>"""
+
+
+SWAGGER_UI_JS, SWAGGER_UI_CSS, SWAGGER_UI_ICON = (
+    "swagger-ui-bundle.js",
+    "swagger-ui.css",
+    "favicon-32x32.png",
+)
+"""Swagger UI's files in ``<dashboard_dir>/swagger/`` (the dashboard's build copies them there)."""
+
+
+def _mount_docs(app: FastAPI, settings: Settings) -> None:
+    """The interactive API docs at ``/docs``: Swagger UI from the built dashboard's
+    ``swagger/`` (served by its mount at ``/``), so the page works on a network without
+    internet access; without a built dashboard, from FastAPI's default CDN."""
+    local = settings.dashboard_dir / "swagger"
+    names = (SWAGGER_UI_JS, SWAGGER_UI_CSS, SWAGGER_UI_ICON)
+    title = f"{app.title} API"
+    if (settings.dashboard_dir / "index.html").is_file() and all(
+        (local / name).is_file() for name in names
+    ):
+        page = get_swagger_ui_html(
+            openapi_url=str(app.openapi_url),
+            title=title,
+            swagger_js_url=f"/swagger/{SWAGGER_UI_JS}",
+            swagger_css_url=f"/swagger/{SWAGGER_UI_CSS}",
+            swagger_favicon_url=f"/swagger/{SWAGGER_UI_ICON}",
+        )
+    else:
+        page = get_swagger_ui_html(openapi_url=str(app.openapi_url), title=title)
+    html = bytes(page.body)
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        return HTMLResponse(html)
 
 
 def _mount_dashboard(app: FastAPI, settings: Settings) -> None:
