@@ -56,6 +56,24 @@ def test_amplitude_in_clinical_units(
     assert m["amplitude"] == pytest.approx(expected, rel=0.01)
 
 
+def test_the_amplitude_is_the_peaks_not_the_bands_harmonic_or_noise() -> None:
+    # |a| / (2π f)² at the peak (SCIENCE.md section 3). Before, the whole 3-12 Hz band's power
+    # was scaled by the fundamental's 2π f: a 10 Hz harmonic (inside the band) read as
+    # displacement at 5 Hz, 0.0567 cm for 0.0507; sensor noise over a weak tremor, +53 %
+    w = 2 * math.pi * 5.0
+    with_harmonic = 0.5 * np.sin(w * T) + 0.25 * np.sin(2 * w * T + 1.0)
+    m = _channel_report(with_harmonic, "acc_x", "m/s²")
+    assert m["peak_frequency_hz"] == pytest.approx(5.0, abs=0.02)
+    assert m["amplitude"] == pytest.approx(100 * 0.5 / w**2, rel=0.02)
+    assert m["rms"] == pytest.approx(math.sqrt((0.5**2 + 0.25**2) / 2), rel=0.02)  # the band's
+    gyro = _channel_report(0.8 * np.sin(w * T) + 0.4 * np.sin(2 * w * T + 1.0), "gyro_x", "rad/s")
+    assert gyro["amplitude"] == pytest.approx(math.degrees(0.8 / w), rel=0.02)
+    noisy = 0.05 * np.sin(w * T) + 0.1 * np.random.default_rng(0).standard_normal(T.size)
+    m = _channel_report(noisy, "acc_x", "m/s²")
+    assert m["tremor_detected"]
+    assert m["amplitude"] == pytest.approx(100 * 0.05 / w**2, rel=0.08)
+
+
 @pytest.mark.parametrize(
     ("name", "unit"),
     [

@@ -100,9 +100,10 @@ def test_amplitudes_in_clinical_units(report: dict[str, Any]) -> None:
 
     acc = next(m for m in report["principal_axes"] if m["name"] == "acc_principal")
     assert acc["amplitude_unit"] == "cm"
-    # displacement = sqrt(2 band power) / (2π f)², in cm
-    expected = (
-        100 * math.sqrt(2 * acc["band_power"]) / (2 * math.pi * acc["peak_frequency_hz"]) ** 2
-    )
-    assert acc["amplitude"] == pytest.approx(expected)
+    # displacement at the peak, sqrt(2 P_peak) / (2π f)², in cm (closed forms of a sine with a
+    # harmonic and over noise: test_closed_forms.py); the band's power holds the 13.2 Hz
+    # harmonic and the resonance's tails too, so its conversion at 6.6 Hz reads larger
+    w = 2 * math.pi * acc["peak_frequency_hz"]
+    assert acc["amplitude"] == pytest.approx(100 * math.sqrt(2 * acc["peak_power"]) / w**2)
+    assert 0.5 < acc["amplitude"] / (100 * math.sqrt(2 * acc["band_power"]) / w**2) < 0.95
     assert acc["rms"] == pytest.approx(math.sqrt(acc["band_power"]))

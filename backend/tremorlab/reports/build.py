@@ -155,9 +155,11 @@ def _spectrum_metrics(
         min_snr_db=params.harmonic_snr_db,
         lobe_bins=lobe,
     )
-    # a peak on the band's edge (a 3 Hz tremor in the 3-12 Hz band) has part of its main lobe
-    # outside the band (at 3.0 Hz the band held 38 % of the sine's power): the lobe holds it all
-    amplitude, amplitude_unit = _amplitude(channel, max(bp, peak.power), f0)
+    # the amplitude at the peak (SCIENCE.md section 3, |a|/(2πf)²): the power of the peak's
+    # main lobe, not the band's, whose harmonics and noise floor the peak's 2πf would scale as
+    # the fundamental (a 10 Hz harmonic's displacement 4 times too large; a weak tremor over
+    # sensor noise read +53 %); the lobe also holds a peak on the band's edge whole
+    amplitude, amplitude_unit = _amplitude(channel, peak.power, f0)
     out.update(
         peak_frequency_hz=_num(f0),
         peak_power=_num(peak.power),
