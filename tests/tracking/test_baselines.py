@@ -67,11 +67,35 @@ def test_every_tracker_keeps_the_contract(name: str) -> None:
     assert est.coefficients.shape[0] == x.size
     for arr in (est.s_t, est.s_v, est.frequency_hz, est.tremor_power, est.amplitude):
         assert np.isfinite(arr).all()
-    np.testing.assert_allclose(est.tremor_power, 0.25 * (est.coefficients**2).sum(axis=1))
     np.testing.assert_allclose(est.amplitude, 2.0 * np.sqrt(est.tremor_power))
     tracker.reset()
     again = tracker.run(x)
     assert np.array_equal(est.s_t, again.s_t)
+
+
+@pytest.mark.parametrize("name", ["ekf", "bmflc", "kf-bmflc"])
+@pytest.mark.parametrize("f_hz", [5.0, 5.05, 6.33])
+def test_the_tremor_power_is_half_the_tremor_estimates_variance(name: str, f_hz: float) -> None:
+    # SCIENCE.md: P is half the tremor variance (A²/4 for a sine of amplitude A), here of the
+    # tracker's own ŝ_t, on the grid (5 Hz) or between its points. The BMFLC had summed its
+    # grid's weights, which are not orthogonal: P = 7.2 at 5.05 Hz where ŝ_t's variance gave
+    # 0.063 (and three times over within a steady sine); a test had checked that sum against
+    # itself
+    est = make_tracker(name, FS).run(_sine(f_hz, 40.0, amplitude=2.0))
+    tail = slice(-2000, None)
+    half_variance = 0.5 * float(np.var(est.s_t[tail]))
+    assert float(np.mean(est.tremor_power[tail])) == pytest.approx(half_variance, rel=0.05)
+    if name != "bmflc":  # (its published step is near LMS's limit: ŝ_t itself is poor)
+        assert half_variance == pytest.approx(1.0, rel=0.2)
+
+
+def test_wflc_tremor_power_is_its_harmonics(name: str = "wflc") -> None:
+    # the WFLC's coefficients are the harmonics of its one frequency (orthogonal): P is
+    # Σ (a_h² + b_h²) / 4 of them; locked on a clean sine (a larger step than the published
+    # defaults, which do not lock at 100 Hz: docs/tracking.md), A²/4
+    est = WFLCTracker(FS, mu0=1e-3, mu1=1e-2).run(_sine(7.0, 60.0, amplitude=2.0))
+    np.testing.assert_allclose(est.tremor_power, 0.25 * (est.coefficients**2).sum(axis=1))
+    assert float(np.mean(est.tremor_power[-1000:])) == pytest.approx(1.0, rel=0.10)
 
 
 def test_diverging_lms_is_restarted_not_propagated() -> None:

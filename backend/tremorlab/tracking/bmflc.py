@@ -25,6 +25,9 @@ __all__ = ["BMFLCTracker", "BandLimitedCombiner"]
 
 TWO_PI = 2.0 * math.pi
 _DIVERGED = 1e4  # Σ|w| above this many times the largest input: diverged
+POWER_TIME_CONSTANT_S = 0.5
+"""Time constant of the mean square of ``ŝ_t`` behind a grid combiner's tremor power, s: its
+ripple at twice a 5 Hz tremor's frequency is ±3 % of it; a change shows within about 1 s."""
 
 
 class BandLimitedCombiner(Tracker):
@@ -64,6 +67,7 @@ class BandLimitedCombiner(Tracker):
         self.n_freq = int(self.frequencies_hz.size)
         # the references advance by one rotation per sample: e^{iω_r (k+1)} = e^{iω_r k} e^{iω_r T}
         self._rotation = np.exp(1j * TWO_PI * self.frequencies_hz / self.fs_hz)
+        self._power_alpha = 1.0 - math.exp(-1.0 / (self.fs_hz * POWER_TIME_CONSTANT_S))
         self.front_end = (
             BandPass(self.fs_hz, self.band_hz, order=front_end_order) if front_end_order else None
         )
@@ -75,6 +79,7 @@ class BandLimitedCombiner(Tracker):
         self._phasor = np.ones(self.n_freq, dtype=np.complex128)
         self.w = np.zeros(2 * self.n_freq)  # (a_1 … a_N, b_1 … b_N)
         self._k = 0
+        self._mean_square = 0.0
         self._last_sv = 0.0
         self._peak = 0.0
         self._reset_weights()
@@ -106,11 +111,18 @@ class BandLimitedCombiner(Tracker):
                 self.w[:] = 0.0
                 self._reset_weights()
             self._last_sv = s - y
+        n = self.n_freq
+        # P: half the mean square of ŝ_t over the last POWER_TIME_CONSTANT_S (SCIENCE.md's half
+        # the tremor variance). Not Σ (a_r² + b_r²)/4: the grid's components are not orthogonal
+        # over the adaptation's memory, and neighbours grow large in opposite phases that
+        # cancel in ŝ_t but not in Σ w² (a unit sine at 5.05 Hz read P = 7.2 for 0.25); nor the
+        # envelope |Σ (b_r − i a_r) e^{iω_r k}|²/4, whose imaginary part no update constrains
+        self._mean_square += self._power_alpha * (y * y - self._mean_square)
+        power = 0.5 * self._mean_square
         self._phasor = self._phasor * self._rotation
         self._k += 1
         if self._k % 1024 == 0:  # keep |e^{iωk}| = 1 against rounding
             self._phasor /= np.abs(self._phasor)
-        n = self.n_freq
         pw = self.w[:n] ** 2 + self.w[n:] ** 2
         total = float(pw.sum())
         freq = (
@@ -118,7 +130,6 @@ class BandLimitedCombiner(Tracker):
             if total > 0
             else float(self.frequencies_hz.mean())
         )
-        power = 0.25 * total
         return Estimate(
             s_t=y,
             s_v=self._last_sv,
@@ -136,8 +147,11 @@ class BMFLCTracker(BandLimitedCombiner):
     Notes
     -----
     ``s_t`` is the prediction ``wᵀx``; ``s_v = s − ŝ_t`` (no voluntary model). The tremor power
-    is ``Σ_r (a_r² + b_r²) / 4``, i.e. over every grid component (they are not harmonics, so the
-    coefficients reported are the whole grid's, 2N of them). A NaN sample: nothing adapts.
+    is half the mean square of ``ŝ_t`` over the last ``POWER_TIME_CONSTANT_S`` (an exponential
+    mean): half the tremor estimate's variance, ``A²/4`` for a sine of amplitude A, on the grid
+    or between its points (the grid's weights are not orthogonal, so ``Σ_r (a_r² + b_r²)/4``
+    is not). The coefficients reported are the whole grid's, 2N of them (they are not
+    harmonics). A NaN sample: nothing adapts.
     """
 
     name = "bmflc"
