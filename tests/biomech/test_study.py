@@ -8,6 +8,7 @@ from tremorlab.biomech.study import (
     StudyCase,
     damping_from_report,
     damping_variants,
+    paper_modal_damping_ratio,
     run_study,
 )
 
@@ -62,5 +63,7 @@ def test_a_mode_in_the_band_is_what_large_reductions_need() -> None:
 def test_recording_damping_comes_from_the_ecr(paper_report: dict[str, object]) -> None:
     zeta, peak, channel = damping_from_report(paper_report)
     assert channel == "emg_ecr"
-    assert zeta == pytest.approx(0.028, abs=0.003)  # the generator's ECR damping (the paper's)
+    # the mode's own (window-corrected), 1.25% as generated: the paper's 2.8% as read
+    assert zeta == pytest.approx(paper_modal_damping_ratio(), abs=0.003)
+    assert paper_modal_damping_ratio() == pytest.approx(0.0125, abs=0.0005)
     assert peak == pytest.approx(6.6, abs=0.05)

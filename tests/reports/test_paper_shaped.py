@@ -37,10 +37,13 @@ def test_every_channel_sees_both_peaks(report: dict[str, Any]) -> None:
 
 def test_emg_damping_is_reported_raw_and_corrected(report: dict[str, Any]) -> None:
     ecr = next(m for m in report["channels"] if m["name"] == "emg_ecr")
-    # 2.8% as generated; the default window reads it higher, the correction brings it back
-    assert ecr["damping_ratio"] > 0.03
-    assert ecr["damping_ratio_corrected"] == pytest.approx(0.028, rel=0.3)
-    assert ecr["damping_bias_pct"] > 15
+    # processed as the paper (50 Hz, 256-point Hamming), the ECR reads the paper's 2.8%, as
+    # it read it off its own PSD; corrected for the window, the mode's own 1.25% as generated.
+    # (Before, the generator was damped 2.8% and read 4.0%: the paper's figure taken as the
+    # mode's, window and all)
+    assert ecr["damping_ratio"] == pytest.approx(0.028, abs=0.004)
+    assert ecr["damping_ratio_corrected"] == pytest.approx(0.0125, rel=0.3)
+    assert ecr["damping_bias_pct"] > 50
 
 
 def test_coherence_high_at_the_peak(report: dict[str, Any]) -> None:

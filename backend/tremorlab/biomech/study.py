@@ -34,11 +34,14 @@ __all__ = [
     "StudyCase",
     "damping_from_report",
     "damping_variants",
+    "paper_modal_damping_ratio",
     "run_study",
 ]
 
 PAPER_PEAK_HZ = 6.6
-PAPER_DAMPING_RATIO = 0.028  # half-power damping of the ECR PSD at 6.6 Hz (paper, section 2)
+PAPER_DAMPING_RATIO = 0.028
+"""The half-power damping of the ECR PSD at 6.6 Hz as the paper read it (section 2), its PSD's
+window included; :func:`paper_modal_damping_ratio` is the mode's own."""
 _K = 9.0  # N·m/rad, eq. 1: ψ e = 10 · 0.9
 
 
@@ -94,17 +97,29 @@ def _wrist_stiffness_for_mode(
     return float(sp_optimize.brentq(gap, 0.1, 10.0, xtol=1e-10))
 
 
+def paper_modal_damping_ratio() -> float:
+    """The damping ratio of a mode at 6.6 Hz that reads as the paper's 2.8% through its
+    processing (50 Hz, 256-point Hamming Welch; about 1.25%): the window widens every half-power
+    band, and a report's ``damping_ratio_corrected`` undoes it the same way."""
+    from tremorlab.signals.synthetic import paper_true_damping
+
+    return paper_true_damping(PAPER_PEAK_HZ)[0]
+
+
 def damping_variants(
     *,
-    damping_ratio: float = PAPER_DAMPING_RATIO,
+    damping_ratio: float | None = None,
     peak_hz: float = PAPER_PEAK_HZ,
     segments: ArmSegments = PAPER_ARM,
 ) -> list[DampingVariant]:
     """Eq. 1 as printed, lighter damping, the recording's damping, and the mode-in-band what-if.
 
     "recording": ``c = β k`` with ``β = 2 ζ / (2π f₀)``: Rayleigh (stiffness-proportional)
-    damping under which a mode at the tremor peak ``f₀`` has the recording's ratio ζ.
+    damping under which a mode at the tremor peak ``f₀`` has the recording's ratio ζ, a mode's
+    own (window-corrected; default :func:`paper_modal_damping_ratio`).
     """
+    if damping_ratio is None:
+        damping_ratio = paper_modal_damping_ratio()
     beta = 2.0 * damping_ratio / (2.0 * math.pi * peak_hz)
     eq1 = PassiveJoint()
     light = PassiveJoint.from_k_c(_K, 0.1)
@@ -133,7 +148,9 @@ def damping_from_report(report: Mapping[str, Any]) -> tuple[float, float, str]:
     """(damping ratio, peak Hz, channel) from a report's half-power band (docs/api.md).
 
     As the paper: an EMG channel named like the ECR first, then any EMG channel, then the
-    dominant channel; the window-corrected ratio where the report has one.
+    dominant channel; the window-corrected ratio (the mode's own, as the variants take it). A
+    channel whose band is no wider than the window's own (no corrected ratio: the damping
+    cannot be resolved) is passed over, rather than its reading taken as a mode's damping.
     """
     kinds = {c.get("name"): c.get("kind") for c in report.get("recording", {}).get("channels", [])}
     entries = [c for c in report.get("channels", []) if isinstance(c, Mapping)]
@@ -142,11 +159,14 @@ def damping_from_report(report: Mapping[str, Any]) -> tuple[float, float, str]:
     dominant = report.get("dominant")
     candidates = [*ecr, *emg, *([dominant] if isinstance(dominant, Mapping) else [])]
     for c in candidates:
-        zeta = c.get("damping_ratio_corrected") or c.get("damping_ratio")
+        zeta = c.get("damping_ratio_corrected")
         peak = c.get("peak_frequency_hz")
         if zeta is not None and peak is not None and 0 < zeta < 1:
             return float(zeta), float(peak), str(c.get("name") or c.get("channel"))
-    raise AnalysisError("expected a half-power damping ratio in the report, found none")
+    raise AnalysisError(
+        "expected a window-corrected half-power damping ratio in the report, found none (a "
+        "band no wider than the window's own cannot be resolved): give --damping-ratio"
+    )
 
 
 def run_study(

@@ -82,7 +82,12 @@ def register(sub: Any) -> None:
     s.add_argument(
         "--report", type=Path, help="take the damping ratio and peak from this report/recording"
     )
-    s.add_argument("--damping-ratio", type=float, help="half-power damping ratio (default 0.028)")
+    s.add_argument(
+        "--damping-ratio",
+        type=float,
+        help="the mode's damping ratio, window-corrected as a report's damping_ratio_corrected "
+        "(default 0.0125: the paper's 2.8%% as read, corrected)",
+    )
     s.add_argument("--peak-hz", type=float, help="tremor peak, Hz (default 6.6)")
     s.add_argument("--segment", choices=("forearm", "palm"), help="only the cases on this segment")
     s.add_argument(
@@ -243,11 +248,15 @@ def run_study(args: argparse.Namespace) -> int:
         PAPER_PEAK_HZ,
         damping_from_report,
         damping_variants,
+        paper_modal_damping_ratio,
         run_study,
     )
 
-    zeta, peak = PAPER_DAMPING_RATIO, PAPER_PEAK_HZ
-    source = "the paper's ECR (2.8% at 6.6 Hz)"
+    zeta, peak = paper_modal_damping_ratio(), PAPER_PEAK_HZ
+    source = (
+        f"the paper's ECR ({PAPER_DAMPING_RATIO:.1%} read at {PAPER_PEAK_HZ:g} Hz through its "
+        f"256-point Hamming window: a mode's {zeta:.2%})"
+    )
     if args.report is not None:
         zeta, peak, channel = damping_from_report(_load_report(args.report))
         source = f"{args.report.name} ({channel})"

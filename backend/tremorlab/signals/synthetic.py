@@ -138,6 +138,27 @@ class SyntheticSignals:
     truth: dict[str, Any] = field(default_factory=dict)
 
 
+PAPER_EMG_DAMPING_READ = (0.028, 0.017)
+"""The half-power damping ratios Gebai et al. read off the ECR PSD at 6.6 and 13.2 Hz (section 2:
+50 Hz, a 256-point Hamming window): as read, window included."""
+PAPER_PROCESSING_FS_HZ = 50.0
+
+
+def paper_true_damping(
+    fundamental_hz: float = 6.6, harmonic_hz: float = 13.2
+) -> tuple[float, float]:
+    """The true damping ratios that read as the paper's 2.8% and 1.7% through its processing."""
+    from tremorlab.signals.damping import correct_damping_ratio  # (it imports this package)
+
+    out = []
+    for read, f_hz in zip(PAPER_EMG_DAMPING_READ, (fundamental_hz, harmonic_hz), strict=True):
+        true = correct_damping_ratio(read, f_hz, PAPER_PROCESSING_FS_HZ)
+        if true is None:
+            raise ValueError(f"{read:.1%} at {f_hz:g} Hz is below the paper's window's own width")
+        out.append(true)
+    return out[0], out[1]
+
+
 def paper_shaped(
     *,
     seed: int = 0,
@@ -145,7 +166,7 @@ def paper_shaped(
     duration_s: float = 60.0,
     fundamental_hz: float = 6.6,
     harmonic_hz: float = 13.2,
-    emg_damping: tuple[float, float] = (0.028, 0.017),
+    emg_damping: tuple[float, float] | None = None,
     acc_band_hz: tuple[float, float] = (6.2, 7.0),
     acc_rms_m_per_s2: float = 0.6,
     emg_rms_mv: float = 0.15,
@@ -163,9 +184,17 @@ def paper_shaped(
     tremor shows after rectification, as in a real recording; motion and EMG are coherent at the
     peaks because they share the drive.
 
+    ``emg_damping`` defaults to the true damping ratios behind the paper's published 2.8% (6.6
+    Hz) and 1.7% (13.2 Hz): those were read off its PSD (50 Hz, 256-point Hamming), whose window
+    widens every half-power band, so a resonance that reads 2.8% there is damped 1.25%
+    (:func:`~tremorlab.signals.damping.correct_damping_ratio`). Processed as the paper, this
+    recording reads the paper's figures (``damping_ratio``); corrected, the truth.
+
     ``truth`` holds the frequencies, the acceleration's half-power band and peak as generated
     (from the resonance's exact power response), and the damping ratios.
     """
+    if emg_damping is None:
+        emg_damping = paper_true_damping(fundamental_hz, harmonic_hz)
     rng = np.random.default_rng(seed)
     n = round(fs_hz * duration_s)
     f0_acc, zeta_acc = _resonance_with_band(*acc_band_hz)
