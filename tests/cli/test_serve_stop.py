@@ -282,3 +282,32 @@ def test_a_client_that_keeps_a_request_open_does_not_hold_the_stop(tmp_path: Pat
     assert code == -signal.SIGTERM
     assert waited < GRACEFUL_SHUTDOWN_S + 10  # not until the client lets go
     assert "Application shutdown complete" in server.log.read_text()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGQUIT])
+def test_a_server_ended_by_sighup_or_sigquit_stops_its_stimulation_first(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    # a foreground server whose terminal or ssh session closed gets SIGHUP; Ctrl-\ sends
+    # SIGQUIT. uvicorn answers SIGINT and SIGTERM only: before, either ended the server at once,
+    # its sessions run as threads stimulating until the device's watchdog, nothing stored
+    env = {"TREMORLAB_LIVE_ISOLATION": "thread"}
+    data = tmp_path / "data"
+    data.mkdir()
+    headers = {"Authorization": f"Bearer {make_user_token(data, env=env)}"}
+    server = Server(data, env=env).start()
+    assert server.proc is not None
+    try:
+        with httpx.Client(base_url=server.base, headers=headers, timeout=60) as c:
+            sid = start_stimulating_session(c, f"HUP-{sig.name}", FAST_FES)
+        server.proc.send_signal(sig)
+        assert server.proc.wait(timeout=60) == -sig  # ended by the signal, after its shutdown
+    finally:
+        server.stop()
+    log = server.log.read_text()
+    assert "Application shutdown complete" in log, log
+    with Server(data, env=env) as again, httpx.Client(base_url=again.base, headers=headers) as c:
+        assert c.get(f"{API}/sessions/{sid}").json()["status"] == "completed"
+        events = c.get(f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}).json()
+        reasons = [e["reason"] for e in events["items"] if e["kind"] in ("stop", "estop")]
+        assert "the server is shutting down" in reasons, reasons

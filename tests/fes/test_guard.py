@@ -13,7 +13,7 @@ import pytest
 
 from tests.fes._stimulators import Clock, RecordingStimulator
 from tremorlab.fes import ChannelLimits, InterlockError, SafetyConfig, SafetyLayer, SafetyState
-from tremorlab.fes.stimulators.guard import guarded
+from tremorlab.fes.stimulators.guard import ENDING_SIGNALS, guarded
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -23,7 +23,7 @@ CHILD = textwrap.dedent(
     from collections.abc import Sequence
     from tremorlab.fes import ChannelLimits, SafetyConfig, SafetyLayer, StimulationCommand
     from tremorlab.fes.stimulators import Stimulator
-    from tremorlab.fes.stimulators.guard import guarded
+    from tremorlab.fes.stimulators.guard import ENDING_SIGNALS, guarded
 
     class FileStimulator(Stimulator):
         def __init__(self, path: str) -> None:
@@ -70,12 +70,17 @@ def _child(mode: str, path: Path) -> subprocess.Popen[str]:
     )
 
 
-def test_sigterm_stops_the_stimulator_and_exits_with_143(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT])
+def test_an_ending_signal_stops_the_stimulator_and_exits_with_128_plus_it(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    # SIGTERM: 143. SIGHUP (a closed terminal or ssh session) and SIGQUIT (Ctrl-\\) had ended
+    # the process at once, its output on: the calls were only ['start']
     notes = tmp_path / "calls.txt"
     child = _child("sigterm", notes)
     assert child.stdout is not None and child.stdout.readline().strip() == "armed"
-    child.send_signal(signal.SIGTERM)
-    assert child.wait(timeout=20) == 143
+    child.send_signal(sig)
+    assert child.wait(timeout=20) == 128 + sig
     assert notes.read_text().split() == ["start", "stop"]
 
 
@@ -90,12 +95,12 @@ def test_the_block_ends_the_session_and_restores_the_previous_handler() -> None:
     clock = Clock()
     stim = RecordingStimulator(clock)
     safety = SafetyLayer(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0),)), clock=clock)
-    before = signal.getsignal(signal.SIGTERM)
+    before = {sig: signal.getsignal(sig) for sig in ENDING_SIGNALS}
     with pytest.raises(RuntimeError), guarded(safety, monitor_period_s=None):
-        assert signal.getsignal(signal.SIGTERM) is not before
+        assert all(signal.getsignal(sig) is not h for sig, h in before.items())
         safety.arm(reason="test")
         raise RuntimeError("the control loop crashed")
-    assert signal.getsignal(signal.SIGTERM) is before
+    assert all(signal.getsignal(sig) is h for sig, h in before.items())
     assert [c.kind for c in stim.calls] == ["start", "stop"]
     assert safety.state == SafetyState.STOPPED
     with pytest.raises(InterlockError, match="session ended"):

@@ -89,6 +89,26 @@ def test_sigterm_ends_a_session_process_stimulation_at_once_and_for_good(
     assert ps.stop().status["fes"]["stop_reason"] == "SIGTERM received"
 
 
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGQUIT])
+def test_sighup_and_sigquit_end_a_session_process_stimulation_as_sigterm_does(
+    stimulating: tuple[ProcessSession, ScienceMode2Emulator], sig: signal.Signals
+) -> None:
+    # a foreground server's terminal or ssh session closed sends SIGHUP to the whole process
+    # group; Ctrl-\\ sends SIGQUIT. Before, either killed the session process at once: the
+    # output ran on until the device's watchdog (1.19 s), and no stop was in its log
+    ps, em = stimulating
+    t0 = time.monotonic()
+    os.kill(ps.status()["process"]["pid"], sig)
+    wait_for(lambda: not em.stimulating, 3.0, "the output to end")
+    end = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
+    assert end.kind == "stop" and end.host_time_s - t0 < 0.5  # our stop, not the watchdog
+    reason = f"{sig.name} received"
+    assert ps._call("status")["fes"]["stop_reason"] == reason
+    outcome = ps.stop()
+    assert outcome.status["fes"]["stop_reason"] == reason
+    assert any(r.kind == "stop" for r in outcome.stimulation)
+
+
 def test_sigint_leaves_a_session_process_to_the_servers_orderly_stop(
     stimulating: tuple[ProcessSession, ScienceMode2Emulator],
 ) -> None:

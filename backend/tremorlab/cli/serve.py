@@ -11,6 +11,7 @@ import signal
 import socket
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
@@ -280,6 +281,8 @@ def _stopping_server(config: "uvicorn.Config", app: "FastAPI") -> "uvicorn.Serve
     """
     import uvicorn
 
+    from tremorlab.fes.stimulators.guard import ENDING_SIGNALS
+
     told = threading.Event()
 
     def halt() -> None:  # started now: a signal handler must not start a thread (see below)
@@ -296,6 +299,25 @@ def _stopping_server(config: "uvicorn.Config", app: "FastAPI") -> "uvicorn.Serve
             # threading's own lock (the event loop starts worker threads): only an event here
             told.set()
             super().handle_exit(sig, frame)
+
+        @contextlib.contextmanager
+        def capture_signals(self) -> Iterator[None]:
+            # uvicorn answers SIGINT and SIGTERM only; SIGHUP (the terminal or ssh session of
+            # a foreground server closed) and SIGQUIT (Ctrl-\) ended the process at once, with
+            # sessions run as its threads stimulating until their device's watchdog. Inside
+            # uvicorn's own capture, so that it raises them again after the shutdown, with
+            # their previous handlers back
+            with super().capture_signals():
+                extra = {}
+                if threading.current_thread() is threading.main_thread():
+                    for sig in ENDING_SIGNALS:
+                        if sig not in uvicorn.server.HANDLED_SIGNALS:
+                            extra[sig] = signal.signal(sig, self.handle_exit)
+                try:
+                    yield
+                finally:
+                    for sig, handler in extra.items():
+                        signal.signal(sig, handler)
 
     return StoppingServer(config)
 
@@ -314,13 +336,15 @@ def _release_workers_on_sigterm() -> None:
     (while the app is imported) it ends the process the same way.
     """
     from tremorlab.api import compute
+    from tremorlab.fes.stimulators.guard import ENDING_SIGNALS
 
     def on_sigterm(signum: int, _frame: FrameType | None) -> None:
         compute.shutdown(abandon=True)
         signal.signal(signum, signal.SIG_DFL)
         signal.raise_signal(signum)
 
-    signal.signal(signal.SIGTERM, on_sigterm)
+    for signum in ENDING_SIGNALS:  # SIGHUP and SIGQUIT too: uvicorn raises them again as well
+        signal.signal(signum, on_sigterm)
 
 
 def log_config() -> dict[str, Any]:

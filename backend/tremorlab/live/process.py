@@ -53,6 +53,7 @@ from tremorlab.errors import (
     TremorLabError,
 )
 from tremorlab.fes.safety import InterlockError, SiteLimitError
+from tremorlab.fes.stimulators.guard import ENDING_SIGNALS, signal_reason
 from tremorlab.live.hub import Hub, encode
 from tremorlab.live.journal import journal_path, read_journal
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
@@ -188,7 +189,8 @@ def _child(
 
     Signals: Ctrl-C in a terminal reaches the whole process group; SIGINT is ignored here, since
     the server answers it by stopping every session in order, stimulation first. SIGTERM (a
-    service manager stopping the whole service, ``kill`` by hand) ends this session's
+    service manager stopping the whole service, ``kill`` by hand), SIGHUP (the terminal closed)
+    and SIGQUIT (:data:`~tremorlab.fes.stimulators.guard.ENDING_SIGNALS`) end this session's
     stimulation at once, for good (:meth:`LiveSession.halt_stimulation`); the session goes on
     recording until the server stops it (its own SIGTERM brings that) or goes away, or, after
     ``sigterm_grace_s`` (10 s) without a stop, stops its session and ends by itself.
@@ -223,13 +225,14 @@ def _child(
 
     halt = threading.Event()  # set once the server's stop is done
     sigterm = threading.Event()
+    received: list[int] = []  # which ending signal came first
 
     def after_sigterm() -> None:
         # Waits on a thread started beforehand: the handler runs on the main thread between
         # two of its statements, which may hold the session's or the stimulator's lock (or
         # threading's own, which starting a thread there would need), so it only sets an event.
         sigterm.wait()
-        session.halt_stimulation("SIGTERM received")
+        session.halt_stimulation(signal_reason(received[0] if received else signal.SIGTERM))
         # the server's stop normally follows (a service manager's SIGTERM reaches it too); a
         # process nobody stops (multiprocessing's exit hook terminates its children, then
         # waits for them) stops its session and ends by itself
@@ -244,7 +247,16 @@ def _child(
             os._exit(0)
 
     threading.Thread(target=after_sigterm, name="live-sigterm", daemon=True).start()
-    signal.signal(signal.SIGTERM, lambda _signum, _frame: sigterm.set())
+
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signum)
+        sigterm.set()
+
+    # SIGHUP (the terminal or ssh session of a foreground server closed: it reaches the whole
+    # process group) and SIGQUIT (Ctrl-\) as SIGTERM; their default action had ended the
+    # process with the output on until the device's watchdog, and no stop in its log
+    for signum in ENDING_SIGNALS:
+        signal.signal(signum, on_signal)
 
     def push_status() -> None:
         while not halt.wait(0.1):

@@ -2,9 +2,13 @@
 
 ``with guarded(safety): ...`` installs, for the duration of the block,
 
-- a SIGTERM handler (main thread only, where Python runs signal handlers) that shuts the safety
-  layer down (a terminal stop) and then does what the previous handler would have done (raise
-  ``SystemExit(143)`` for the default action); the previous handler is restored on exit;
+- a handler of each signal whose default action ends the process and that a stimulating process
+  meets in practice (:data:`ENDING_SIGNALS`: SIGTERM, a service manager's stop or ``kill``;
+  SIGHUP, the terminal or ssh session closed; SIGQUIT, Ctrl-\\), on the main thread only, where
+  Python runs signal handlers: it shuts the safety layer down (a terminal stop) and then does what
+  the previous handler would have done (raise ``SystemExit(128 + signum)`` for the default
+  action, 143 for SIGTERM); the previous handlers are restored on exit. (Before, only SIGTERM:
+  SIGHUP and SIGQUIT ended the process with the output on, until the device's watchdog);
 - an ``atexit`` hook that shuts it down if the interpreter exits inside the block (unregistered
   on exit);
 - a monitor thread calling :meth:`SafetyLayer.check` every ``monitor_period_s``, so stale
@@ -29,7 +33,17 @@ from typing import Any
 from tremorlab.fes.safety import SafetyLayer
 from tremorlab.scheduling import check_priority, try_realtime
 
-__all__ = ["guarded"]
+__all__ = ["ENDING_SIGNALS", "guarded", "signal_reason"]
+
+ENDING_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+"""The signals whose default action ends a process at once, with no stop and no ``atexit``, and
+that a stimulating process meets in practice; each one is answered with a stop first."""
+
+
+def signal_reason(signum: int) -> str:
+    """The stop reason of an ending signal: ``"SIGTERM received"``."""
+    return f"{signal.Signals(signum).name} received"
+
 
 log = logging.getLogger("tremorlab.fes.guard")
 
@@ -49,29 +63,29 @@ def guarded(
     monitor_period_s : float or None, s
         Period of the stale-data monitor; None disables it (the caller then calls ``check``).
     handle_sigterm : bool
-        Install the SIGTERM handler (only possible on the main thread; skipped elsewhere with a
-        warning, the process owner's shutdown path must then end the session).
+        Install the handlers of :data:`ENDING_SIGNALS` (only possible on the main thread;
+        skipped elsewhere with a warning, the process owner's shutdown path must then end the
+        session).
     realtime_priority : int
         Run the monitor under ``SCHED_FIFO`` at this priority (0: the normal scheduler), above
         the per-sample work; see :mod:`tremorlab.scheduling`.
     """
     check_priority(realtime_priority)  # bad input is the caller's error, before anything starts
-    previous: Any = None
-    installed = False
+    previous: dict[int, Any] = {}
     if handle_sigterm and threading.current_thread() is threading.main_thread():
-        previous = signal.getsignal(signal.SIGTERM)
 
-        def on_sigterm(signum: int, frame: FrameType | None) -> None:
-            safety.shutdown("SIGTERM received")
-            if callable(previous):
-                previous(signum, frame)
-            elif previous != signal.SIG_IGN:
+        def on_signal(signum: int, frame: FrameType | None) -> None:
+            safety.shutdown(signal_reason(signum))
+            before = previous.get(signum, signal.SIG_DFL)
+            if callable(before):
+                before(signum, frame)
+            elif before != signal.SIG_IGN:
                 raise SystemExit(128 + signum)
 
-        signal.signal(signal.SIGTERM, on_sigterm)
-        installed = True
+        for ending in ENDING_SIGNALS:
+            previous[ending] = signal.signal(ending, on_signal)
     elif handle_sigterm:
-        log.warning("SIGTERM handler not installed: guarded() is not on the main thread")
+        log.warning("signal handlers not installed: guarded() is not on the main thread")
 
     def at_exit() -> None:
         safety.shutdown("process exit")
@@ -98,8 +112,8 @@ def guarded(
             if monitor is not None:
                 monitor.join(timeout=1.0)
             atexit.unregister(at_exit)
-            if installed:
-                signal.signal(signal.SIGTERM, previous)
+            for number, handler in previous.items():
+                signal.signal(number, handler)
 
 
 def _monitor(
