@@ -81,6 +81,9 @@ def test_sigkill_mid_stimulation_keeps_the_stimulation_log(tmp_path: Path) -> No
         events = c.get(f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500})
         kinds = [e["kind"] for e in events.json()["items"]]
         assert "arm" in kinds and "update" in kinds, kinds
+        # it ends with the output off (the session process saw its server go and stopped;
+        # one that died too gets the stop its log lacks: tests/live/test_journal.py)
+        assert events.json()["items"][-1]["kind"] == "stop", events.json()["items"][-3:]
         # the journal's header gives each recovered change its UTC instant and frequency
         assert all(e["at"] and e["frequency_hz"] == 1000 / 33.5 for e in events.json()["items"])
     assert not list((data / "recordings" / "live").glob("*.stimulation.jsonl"))  # stored

@@ -9,7 +9,13 @@ import pytest
 from tremorlab.api.live import _stimulation_samples
 from tremorlab.fes.safety import SafetyRecord, SafetyState
 from tremorlab.fes.stimulation import ChannelCommand
-from tremorlab.live.journal import JournalHeader, StimulationJournal, journal_path, read_journal
+from tremorlab.live.journal import (
+    JournalHeader,
+    StimulationJournal,
+    closed_log,
+    journal_path,
+    read_journal,
+)
 
 STARTED_AT = datetime(2026, 12, 23, 9, 30, 0, 250000, tzinfo=UTC)
 HEADER = JournalHeader(9.5, STARTED_AT, 40.0)
@@ -72,3 +78,31 @@ def test_a_journal_from_before_the_header_held_the_instant_still_reads(tmp_path:
     assert header == JournalHeader(9.5) and records == ()
     (arm,) = _stimulation_samples(RECORDS[:1], header)
     assert arm.at is None and arm.frequency_hz == 30.0  # the patient configuration's default
+
+
+def test_a_log_that_ends_armed_is_closed_with_the_stop_it_lacks() -> None:
+    # a session whose process died (or whose server was killed with it) mid-stimulation:
+    # before, its stored log ended on an update at 12 mA, current that never stopped
+    armed = RECORDS[:2]
+    died_unix_s = STARTED_AT.timestamp() + 2.0  # the journal's last write, 2 s into the session
+    closed = closed_log(armed, HEADER, why="the session's process died", ended_unix_s=died_unix_s)
+    assert closed[:2] == armed
+    stop = closed[2]
+    assert (stop.kind, stop.state) == ("stop", SafetyState.STOPPED)
+    assert stop.channels == (ChannelCommand(1), ChannelCommand(2))  # every channel used, off
+    assert stop.time_s == pytest.approx(HEADER.started_monotonic_s + 2.0)  # on the records' clock
+    assert stop.message.startswith("the session's process died, with the output on")
+    assert "watchdog" in stop.message
+    # no earlier than its last record (a journal's time from an unknown clock), and unknown when
+    assert closed_log(armed, HEADER, why="x", ended_unix_s=0.0)[2].time_s == 10.5
+    assert closed_log(armed, JournalHeader(), why="x", ended_unix_s=died_unix_s)[2].time_s == 10.5
+    # stored as a stop of each channel at that time, from the session's start
+    events = _stimulation_samples(closed, HEADER)
+    assert [(e.kind, e.channel, e.charge_uc) for e in events[-2:]] == [
+        ("stop", "1", 0.0),
+        ("stop", "2", 0.0),
+    ]
+    assert events[-1].time_s == pytest.approx(2.0 + HEADER.started_monotonic_s - 9.5)
+    # a log that ends stopped, e-stopped, disarmed, or is empty: as it is
+    assert closed_log(RECORDS, HEADER, why="x") == RECORDS
+    assert closed_log((), HEADER, why="x") == ()

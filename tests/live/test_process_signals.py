@@ -18,6 +18,7 @@ from tremorlab.fes.joint import TABLE_I
 from tremorlab.fes.safety import InterlockError
 from tremorlab.fes.stimulators.emulator import ScienceMode2Emulator
 from tremorlab.live.hub import Hub
+from tremorlab.live.journal import journal_path, read_journal
 from tremorlab.live.process import _SIGTERM_GRACE_S, ProcessSession
 from tremorlab.live.session import LiveConfig
 from tremorlab.live.sources import SourceSpec
@@ -153,7 +154,14 @@ def test_a_session_process_ended_for_not_answering_an_e_stop_says_why(
     why = "it did not answer 'estop' within 0.5 s"
     assert why in st["error"] and why in st["fes"]["stop_reason"], st
     assert "watchdog" in st["fes"]["stop_reason"]
-    assert why in ps.stop().status["error"]  # what the stored session's summary keeps
+    outcome = ps.stop()
+    assert why in outcome.status["error"]  # what the stored session's summary keeps
+    # its log ends with the output off, and says how: before, its last record was an update
+    # at 19 mA, as if the current had never stopped
+    last = outcome.stimulation[-1]
+    assert last.kind == "stop" and last.state == "stopped", outcome.stimulation[-3:]
+    assert why in last.message and "watchdog" in last.message
+    assert last.time_s >= outcome.stimulation[-2].time_s
 
 
 # its grace, 10 s by default, shortened: what ends it is the same
@@ -235,3 +243,23 @@ def test_a_stop_through_the_stop_socket_pushes_its_status_to_the_server(tmp_path
         listener.close()
         serving.join(5)
     assert not serving.is_alive()
+
+
+def test_a_server_gone_during_a_command_is_a_stop_in_the_log(
+    stimulating: tuple[ProcessSession, ScienceMode2Emulator],
+) -> None:
+    # the server dies (killed, out of memory) while a command is on its way: the session
+    # process's answer finds the pipe broken. Before, that BrokenPipeError ended the process
+    # without its session's stop: the exit hook stopped the device, but the journal the next
+    # server stores ended on an update, current that never stopped
+    ps, em = stimulating
+    t0 = time.monotonic()
+    ps._commands.send(("status", {}))
+    ps._commands.close()
+    wait_for(lambda: not em.stimulating, 5.0, "the output to end")
+    end = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
+    assert end.kind == "stop"
+    wait_for(lambda: not ps._alive(), 15.0, "the process to end")
+    ps._ended = True
+    _header, records = read_journal(journal_path(ps.config.recording_path))
+    assert records[-1].kind == "stop", [r.kind for r in records[-3:]]

@@ -34,7 +34,7 @@ from tremorlab.errors import ConfigError, RecordingError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyRecord, SiteLimitError, SiteLimits
 from tremorlab.live.hub import Hub, Subscription
-from tremorlab.live.journal import JournalHeader, journal_path, read_journal
+from tremorlab.live.journal import JournalHeader, closed_log, journal_path, read_journal
 from tremorlab.live.process import ProcessSession
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
@@ -156,6 +156,13 @@ class LiveManager:
                 # the stimulation log, as far as its journal got
                 journal = journal_path(path)
                 header, records = read_journal(journal)
+                written = [p.stat().st_mtime for p in (path, journal) if p.exists()]
+                records = closed_log(
+                    records,
+                    header,
+                    why="the server ended without stopping the session",
+                    ended_unix_s=max(written) if written else None,
+                )
                 stored = not records
                 if records:
                     try:  # whatever fails here, the server must start: said, the journal kept

@@ -26,7 +26,13 @@ from typing import Any, TextIO
 from tremorlab.fes.safety import SafetyRecord, SafetyState
 from tremorlab.fes.stimulation import ChannelCommand
 
-__all__ = ["JournalHeader", "StimulationJournal", "journal_path", "read_journal"]
+__all__ = [
+    "JournalHeader",
+    "StimulationJournal",
+    "closed_log",
+    "journal_path",
+    "read_journal",
+]
 
 log = logging.getLogger(__name__)
 
@@ -138,6 +144,43 @@ def read_journal(path: Path) -> tuple[JournalHeader, tuple[SafetyRecord, ...]]:
         except (ValueError, KeyError, TypeError, OverflowError, OSError):
             continue
     return header, tuple(records)
+
+
+def closed_log(
+    records: tuple[SafetyRecord, ...],
+    header: JournalHeader,
+    *,
+    why: str,
+    ended_unix_s: float | None = None,
+) -> tuple[SafetyRecord, ...]:
+    """``records`` of a session that ended without its stop (its process died, its server was
+    killed), with a last ``stop`` record when they end with the safety layer armed: the output
+    may have been on, and the device's own watchdog ended it; the log says so rather than
+    showing current that never stopped (or, with a tail lost, no stimulation at all).
+
+    ``why`` says how the session ended; ``ended_unix_s`` when (the journal's last write, say),
+    put on the records' clock through the header (no earlier than the last record)."""
+    if not records or records[-1].state != SafetyState.ARMED:
+        return records
+    at_s = records[-1].time_s
+    if ended_unix_s is not None and header.started_at is not None:
+        mapped = header.started_monotonic_s + (ended_unix_s - header.started_at.timestamp())
+        at_s = max(at_s, mapped)
+    # every channel the log used, off (a record without channels would store no event)
+    used = sorted({c.channel for r in records for c in r.channels})
+    stop = SafetyRecord(
+        time_s=at_s,
+        kind="stop",
+        state=SafetyState.STOPPED,
+        channels=tuple(ChannelCommand(ch) for ch in used),
+        charge_per_phase_uc=tuple(0.0 for _ in used),
+        message=(
+            f"{why}, with the output on and no stop logged: the stimulator's port closed "
+            "with it, and the device's own watchdog ends its output within 1.2 s of its "
+            "last packet (added when the session was stored)"
+        ),
+    )
+    return (*records, stop)
 
 
 def _encode(r: SafetyRecord) -> dict[str, Any]:

@@ -55,7 +55,7 @@ from tremorlab.errors import (
 from tremorlab.fes.safety import InterlockError, SiteLimitError
 from tremorlab.fes.stimulators.guard import ENDING_SIGNALS, signal_reason
 from tremorlab.live.hub import Hub, encode
-from tremorlab.live.journal import journal_path, read_journal
+from tremorlab.live.journal import closed_log, journal_path, read_journal
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.scheduling import try_realtime
 
@@ -306,22 +306,39 @@ def _child(
             if method == "stop":
                 outcome = session.stop()
                 halt.set()
-                commands.send(("ok", outcome))
+                with contextlib.suppress(
+                    OSError
+                ):  # (the server gone meanwhile: stopped all the same)
+                    commands.send(("ok", outcome))
                 return
             try:
-                result = getattr(session, method)(**kwargs)
-                # the status after the command comes with its result (the pushed one may lag)
-                commands.send(("ok", (result, json.loads(encode(session.status())))))
-            except TremorLabError as err:
-                commands.send(("err", _described(err)))
-            except Exception as err:
-                log.exception("live session %s: %s failed", session_id, method)
-                commands.send(("err", ("TremorLabError", f"{method} failed: {err}")))
+                answer = _answer(session, method, kwargs, session_id)
+                commands.send(answer)
+            except OSError:  # the server died while the command ran: as its end, a stop
+                # (before, the answer's BrokenPipeError ended this process without one: the
+                # exit hook stopped the device, but the journal never had that stop)
+                session.stop()
+                return
     finally:
         halt.set()
         with contextlib.suppress(Exception):
             hub.push_status(make_status)
         hub.close()  # what is queued goes before the process ends (the server reads to EOF)
+
+
+def _answer(
+    session: LiveSession, method: str, kwargs: dict[str, Any], session_id: int
+) -> tuple[str, Any]:
+    """The answer to one command: its result with the status after it (the pushed one may
+    lag), or its error described."""
+    try:
+        result = getattr(session, method)(**kwargs)
+        return ("ok", (result, json.loads(encode(session.status()))))
+    except TremorLabError as err:
+        return ("err", _described(err))
+    except Exception as err:
+        log.exception("live session %s: %s failed", session_id, method)
+        return ("err", ("TremorLabError", f"{method} failed: {err}"))
 
 
 def _bind_stop_socket(path: str) -> socket.socket:
@@ -529,7 +546,17 @@ class ProcessSession:
         # with their power sums and stimulated counts: the attenuation figures are made too
         trials = [TrialMark.from_dict(t, open_end_s=recorded_s) for t in status.get("trials") or ()]
         path = self.config.recording_path
-        header, stimulation = read_journal(journal_path(path))
+        journal = journal_path(path)
+        header, stimulation = read_journal(journal)
+        why = self._ended_why
+        stimulation = closed_log(
+            stimulation,
+            header,
+            why=f"the session's process was ended by the server ({why})"
+            if why
+            else "the session's process died",
+            ended_unix_s=journal.stat().st_mtime if journal.exists() else None,
+        )
         return LiveOutcome(
             recording_path=path if path.exists() else None,
             trials=tuple(trials),
