@@ -500,3 +500,35 @@ def test_the_status_writes_its_start_as_the_api_writes_utc(make_session) -> None
     started = session.status()["started_at"]
     assert started.endswith("Z") and "+00:00" not in started, started
     session.stop()
+
+
+def test_a_full_disk_under_the_recording_keeps_the_stimulation_journal_going(
+    make_session,  # type: ignore[no-untyped-def]
+) -> None:
+    # the recorder thread writes the recording and, alone, the stimulation journal. Before, an
+    # OSError from the recording (a full disk, EIO) ended it silently: the status said nothing,
+    # and every later stop, an e-stop's too, never reached the journal a crash would leave
+    import errno
+
+    from tremorlab.live.journal import journal_path, read_journal
+
+    session, viewer = make_session(fes=FES)
+    wait_for(lambda: session.status()["tracking"], 20, "tracking")
+    session.record()
+    session.enable_fes()
+    wait_for(lambda: session._sources.emulator.stimulating, 30, "stimulation")
+    journal = journal_path(session.config.recording_path)
+    wait_for(journal.exists, 5, "the journal")
+
+    def disk_full(_rows: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    session._writer._write_block = disk_full
+    wait_for(lambda: session.status()["error"], 5, "the error said")
+    assert session.status()["error"] == (
+        "recording failed: OSError: [Errno 28] No space left on device"
+    )
+    assert viewer.events().count("recording_failed") == 1  # said once
+    session.estop("e-stop pressed")
+    wait_for(lambda: read_journal(journal)[1][-1].kind == "estop", 5, "the e-stop in the journal")
+    assert session._recorder.is_alive()

@@ -948,9 +948,18 @@ class LiveSession:
                         writer.extend(frames)
                         self._recorded += len(frames)
                     writer.poll()
-                except TremorLabError as err:
-                    self.error = f"recording failed: {err}"
-                    log.error("live session %s: %s", self.session_id, self.error)
+                except Exception as err:
+                    # any failure, a full disk's OSError included: this thread must outlive
+                    # it, as it alone writes the stimulation journal (before, an OSError ended
+                    # it, silently: later stops, an e-stop's too, never reached the journal)
+                    text = (
+                        err if isinstance(err, TremorLabError) else f"{type(err).__name__}: {err}"
+                    )
+                    error = f"recording failed: {text}"
+                    if error != self.error:
+                        self.error = error
+                        log.error("live session %s: %s", self.session_id, error)
+                        self._event("recording_failed", error)
             if halted:
                 break
         if self._writer is not None:
