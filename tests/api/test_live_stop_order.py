@@ -254,3 +254,53 @@ def test_a_trial_that_starts_where_the_recording_ends_is_kept_without_it(store: 
         ]
         one, two = (sessions.get_trial(db, made[i]) for i in (1, 2))
         assert (one.recording_id, two.recording_id) == (rec.id, None)
+
+
+def test_a_stimulation_log_whose_storing_failed_is_stored_at_the_next_start(
+    store: Store, clinician: Actor, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the database fails once while a stopped session is stored: it is marked interrupted and
+    # its journal kept. Before, nothing ever stored that journal (the recovery looked only at
+    # sessions still live): its whole stimulation log, the e-stop included, never reached the
+    # database
+    from sqlalchemy.exc import OperationalError
+
+    from tests.api.test_live_api import _patient
+    from tremorlab.live.journal import journal_path
+
+    settings = make_settings(store, live_isolation="thread")
+    h = clinician.headers
+    with TestClient(create_app(settings, store=store), raise_server_exceptions=False) as client:
+        body = {
+            "patient_id": _patient(client, clinician),
+            "source": {"kind": "virtual", "rate_hz": 100},
+            "fes": FAST_FES,
+        }
+        sid = client.post(f"{API}/live/sessions", json=body, headers=h).json()["session_id"]
+        _wait(client, sid, clinician, lambda s: s["tracking"], 20)
+        assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h).status_code == 200
+        _wait(client, sid, clinician, lambda s: s["fes"]["controller"] == "stimulating", 20)
+        assert client.post(f"{API}/live/sessions/{sid}/estop", headers=h).status_code == 200
+
+        def locked(_db: object, **_kw: object) -> int:
+            raise OperationalError("INSERT", {}, Exception("database is locked"))
+
+        with monkeypatch.context() as m:
+            m.setattr(api_live.store_events, "add_stimulation_events", locked)
+            assert client.post(f"{API}/live/sessions/{sid}/stop", headers=h).status_code == 503
+    journal = journal_path(api_live.live_recording_path(store.recordings_dir, sid))
+    assert journal.exists()  # kept
+    with TestClient(create_app(settings, store=store)) as client:  # the server starts again
+        session = client.get(f"{API}/sessions/{sid}", headers=h).json()
+        assert session["status"] == "interrupted"
+        assert session["summary"]["recovered_at_start"] is True
+        assert "storing the session failed" in session["summary"]["error"]  # still said
+        events = client.get(
+            f"{API}/sessions/{sid}/stimulation-events", params={"limit": 500}, headers=h
+        ).json()["items"]
+        kinds = [e["kind"] for e in events]
+        assert "arm" in kinds and "estop" in kinds, kinds
+        assert not journal.exists()  # stored
+    with TestClient(create_app(settings, store=store)) as client:  # and again: nothing more
+        again = client.get(f"{API}/sessions/{sid}/stimulation-events", headers=h).json()
+        assert again["total"] == len(events)

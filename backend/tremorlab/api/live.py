@@ -122,7 +122,11 @@ class LiveManager:
 
     # -- life cycle ----------------------------------------------------------------------------
     def recover(self) -> list[int]:
-        """Mark sessions left live by a dead process as interrupted; store their recordings."""
+        """Mark sessions left live by a dead process as interrupted; store their recordings
+        and stimulation logs. Also store what a session stored as interrupted left behind
+        because its storing failed (a database failure at its stop): its live recording, if
+        no recording of it was stored, and its stimulation journal, if none of its events
+        were (before, they stayed on disk and never reached the database)."""
         done: list[int] = []
         with self.store.session() as db:
             stale = db.scalars(
@@ -131,71 +135,130 @@ class LiveManager:
             for s in stale:
                 if s.id in self._running:
                     continue
-                summary: dict[str, Any] = {"interrupted": True}
-                path = live_recording_path(self.store.recordings_dir, s.id)
-                if path.exists():
-                    try:
-                        rec = store_recordings.ingest_recording(
-                            db,
-                            recordings_dir=self.store.recordings_dir,
-                            actor=None,
-                            file=path,
-                            original_name=path.name,
-                            source=RecordingSource.live,
-                            patient_id=s.patient_id,
-                            session_id=s.id,
-                        )
-                        summary["recording_id"] = rec.id
-                        for trial in db.scalars(select(Trial).where(Trial.session_id == s.id)):
-                            if trial.recording_id is None:
-                                trial.recording_id = rec.id
-                        db.commit()
-                    except TremorLabError as err:
-                        db.rollback()
-                        summary["recording_error"] = str(err)
-                # the stimulation log, as far as its journal got
-                journal = journal_path(path)
-                header, records = read_journal(journal)
-                written = [p.stat().st_mtime for p in (path, journal) if p.exists()]
-                records = closed_log(
-                    records,
-                    header,
-                    why="the server ended without stopping the session",
-                    ended_unix_s=max(written) if written else None,
-                )
-                stored = not records
-                if records:
-                    try:  # whatever fails here, the server must start: said, the journal kept
-                        store_events.add_stimulation_events(
-                            db, session_id=s.id, events=_stimulation_samples(records, header)
-                        )
-                        summary["stimulation_records"] = len(records)
-                        stored = True
-                    except Exception as err:
-                        db.rollback()
-                        log.exception("the stimulation log of session %s was not stored", s.id)
-                        summary["stimulation_error"] = (
-                            f"the stimulation log was not stored ({type(err).__name__}); its "
-                            f"journal is kept at {journal.name}"
-                        )
-                # when it died, as near as the files say: their last write (the recorder
-                # writes every 0.1 s); else now
-                written = [p.stat().st_mtime for p in (path, journal) if p.exists()]
-                ended = datetime.fromtimestamp(max(written), UTC) if written else utcnow()
-                store_sessions.update_session(
+                self._recover_files(
                     db,
-                    actor=None,
-                    session=s,
-                    changes={
-                        "status": SessionStatus.interrupted,
-                        "ended_at": ended,
-                        "summary": summary,
-                    },
+                    s,
+                    {"interrupted": True},
+                    why="the server ended without stopping the session",
                 )
-                if stored:
-                    journal.unlink(missing_ok=True)
+                done.append(s.id)
+            for s in self._left_behind(db):
+                summary = {**(s.summary or {}), "recovered_at_start": True}
+                self._recover_files(
+                    db, s, summary, why="the session's storing failed", ended_at=s.ended_at
+                )
                 done.append(s.id)
         return done
+
+    def _left_behind(self, db: Session) -> list[ClinicalSession]:
+        """Interrupted sessions with a live recording or a stimulation journal not stored."""
+        live_dir = live_recording_path(self.store.recordings_dir, 0).parent
+        if not live_dir.is_dir():
+            return []
+        ids = set()
+        for path in live_dir.iterdir():
+            head = path.name.split(".", 1)[0]
+            recording = live_dir / f"{head}.tlrec"
+            if head.isdigit() and path.name in (recording.name, journal_path(recording).name):
+                ids.add(int(head))
+        out = []
+        for sid in sorted(ids - set(self._running)):
+            s = db.get(ClinicalSession, sid)
+            if s is None or s.status != SessionStatus.interrupted:
+                continue
+            path = live_recording_path(self.store.recordings_dir, sid)
+            # a journal is removed once stored; a recording stays where it is, registered
+            unstored_recording = path.exists() and (
+                db.scalar(
+                    select(Recording.id).where(
+                        Recording.session_id == sid, Recording.source == RecordingSource.live
+                    )
+                )
+                is None
+            )
+            if journal_path(path).exists() or unstored_recording:
+                out.append(s)
+        return out
+
+    def _recover_files(
+        self,
+        db: Session,
+        s: ClinicalSession,
+        summary: dict[str, Any],
+        *,
+        why: str,
+        ended_at: datetime | None = None,
+    ) -> None:
+        path = live_recording_path(self.store.recordings_dir, s.id)
+        stored_recording = db.scalar(
+            select(Recording.id).where(
+                Recording.session_id == s.id, Recording.source == RecordingSource.live
+            )
+        )
+        if path.exists() and stored_recording is None:
+            try:
+                rec = store_recordings.ingest_recording(
+                    db,
+                    recordings_dir=self.store.recordings_dir,
+                    actor=None,
+                    file=path,
+                    original_name=path.name,
+                    source=RecordingSource.live,
+                    patient_id=s.patient_id,
+                    session_id=s.id,
+                )
+                summary["recording_id"] = rec.id
+                for trial in db.scalars(select(Trial).where(Trial.session_id == s.id)):
+                    if trial.recording_id is None:
+                        trial.recording_id = rec.id
+                db.commit()
+            except TremorLabError as err:
+                db.rollback()
+                summary["recording_error"] = str(err)
+        elif stored_recording is not None:  # stored before the storing failed
+            summary["recording_id"] = stored_recording
+            for trial in db.scalars(select(Trial).where(Trial.session_id == s.id)):
+                if trial.recording_id is None:
+                    trial.recording_id = stored_recording
+        # the stimulation log, as far as its journal got (none of it stored yet: a log is
+        # stored whole, in one transaction)
+        journal = journal_path(path)
+        header, records = read_journal(journal)
+        written = [p.stat().st_mtime for p in (path, journal) if p.exists()]
+        records = closed_log(
+            records, header, why=why, ended_unix_s=max(written) if written else None
+        )
+        stored = not records
+        if records and store_events.count_stimulation_events(db, s.id):
+            # stored already (its storing failed later): the journal is kept, as it is
+            log.warning("session %s: its stimulation journal %s is kept", s.id, journal.name)
+            records, stored = (), False
+        if records:
+            try:  # whatever fails here, the server must start: said, the journal kept
+                store_events.add_stimulation_events(
+                    db, session_id=s.id, events=_stimulation_samples(records, header)
+                )
+                summary["stimulation_records"] = len(records)
+                stored = True
+            except Exception as err:
+                db.rollback()
+                log.exception("the stimulation log of session %s was not stored", s.id)
+                summary["stimulation_error"] = (
+                    f"the stimulation log was not stored ({type(err).__name__}); its "
+                    f"journal is kept at {journal.name}"
+                )
+        # when it died, as near as the files say: their last write (the recorder writes every
+        # 0.1 s); else now
+        if ended_at is None:
+            ended_at = datetime.fromtimestamp(max(written), UTC) if written else utcnow()
+        store_sessions.update_session(
+            db,
+            actor=None,
+            session=s,
+            changes={"status": SessionStatus.interrupted, "ended_at": ended_at, "summary": summary},
+        )
+        if stored:
+            journal.unlink(missing_ok=True)
 
     def stop_all_stimulation(self, reason: str) -> None:
         """End stimulation in every running session now and for good, in all at once (a thread

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from tremorlab.store import audit
@@ -104,6 +104,12 @@ def add_stimulation_events(
     db.add_all(rows)
     db.commit()
     return len(rows)
+
+
+def count_stimulation_events(db: Session, session_id: int) -> int:
+    """How many stimulation events of the session are stored."""
+    query = select(func.count()).where(StimulationEvent.session_id == session_id)
+    return int(db.scalar(query) or 0)
 
 
 def list_stimulation_events(
