@@ -8,7 +8,7 @@ import type { Me, User } from "./api/types";
 import { EstopButton } from "./components/EstopButton";
 import { Alert, Loading } from "./components/ui";
 import { sentence } from "./lib/format";
-import { type EstopResult, estopSentence, installEstopKey, keepStopKeysOf, keyedSessions, onEstop, rememberSessions } from "./live/estop";
+import { type EstopResult, estopAlarming, estopSentence, installEstopKey, keepStopKeysOf, keyedSessions, onEstop, rememberSessions } from "./live/estop";
 import { LivePage } from "./pages/Live";
 import { Login } from "./pages/Login";
 import { NewSession } from "./pages/NewSession";
@@ -252,7 +252,7 @@ export function App() {
           {lastEstop && lastEstop.sessions.some((id) => running.some((s) => s.session_id === id)) ? (
             // (while one of the sessions it went to still runs: not over another's)
             <div class="inner" data-testid="strip-estop-result">
-              <Alert kind={lastEstop.failed.length ? "error" : "ok"} live>
+              <Alert kind={estopAlarming(lastEstop) ? "error" : "ok"} live>
                 {estopSentence(lastEstop)}
               </Alert>
             </div>

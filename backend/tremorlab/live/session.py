@@ -925,6 +925,7 @@ class LiveSession:
                     "fes_enabled": self._fes_enabled,
                     "stop_reason": st["fes"]["stop_reason"] if st["fes"] else "",
                     "stop_requested": st["fes"]["stop_requested"] if st["fes"] else False,
+                    "stop_confirmed": st["fes"]["stop_confirmed"] if st["fes"] else True,
                     "trial": st["trial"]["index"] if st["trial"] else None,
                     "recording": self._writer is not None,
                 },

@@ -88,6 +88,8 @@ export interface LiveStatus {
     stop_reason: string;
     /** The last stop was the clinician's own disable, not a fault (absent from older servers). */
     stop_requested?: boolean;
+    /** The stimulator acknowledged the last stop (false: its own watchdog ends the output). */
+    stop_confirmed?: boolean;
     stimulation_s: number;
     limits: FesLimit[];
     /** asked for, and what the device's timing gives (a RehaStim 2: 29.85 Hz for 30) */
@@ -153,6 +155,7 @@ export interface UpdateMessage {
     fes_enabled?: boolean;
     stop_reason: string;
     stop_requested?: boolean;
+    stop_confirmed?: boolean;
     trial: number | null;
     recording?: boolean;
   };

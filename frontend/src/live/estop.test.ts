@@ -3,6 +3,7 @@ import { afterEach, describe, expect, it, vi } from "vitest";
 import { ApiError } from "../api/client";
 import {
   estop,
+  estopAlarming,
   estopSentence,
   findStopListener,
   forgetStopKey,
@@ -17,6 +18,7 @@ import {
   stopKey,
   stopListenerOrigin,
   takeStopKey,
+  UNCONFIRMED_ADVICE,
 } from "./estop";
 
 describe("e-stop", () => {
@@ -245,5 +247,22 @@ describe("e-stop", () => {
     expect(estopSentence(mixed)).toBe(`E-stop FAILED at ${time} for session 4 (no answer).`);
     expect(estopSentence({ ...mixed, failed: [], ended: [3, 4] })).toBe("Session 3, 4 had already ended: nothing to stop.");
     expect(estopSentence({ ...mixed, failed: [] })).toBe(`E-stop sent at ${time}.`); // one of two ended
+  });
+
+  it("says, in red, an e-stop the stimulator did not confirm", async () => {
+    // its answer's fes.stop_confirmed is false (the line to the stimulator cut): its own
+    // watchdog ends the output. Before, this read as a plain "E-stop sent"
+    const answers: Record<number, unknown> = { 5: { fes: { state: "estopped", stop_confirmed: false } }, 6: { fes: { state: "estopped", stop_confirmed: true } }, 7: { fes: null } };
+    const r = await estop([5, 6, 7], async (id) => answers[id]);
+    expect(r.unconfirmed).toEqual([5]);
+    expect(estopAlarming(r)).toBe(true);
+    const time = new Date(r.at).toLocaleTimeString();
+    expect(estopSentence(r, 5)).toBe(`E-stop NOT CONFIRMED at ${time}: ${UNCONFIRMED_ADVICE}`);
+    expect(estopSentence(r, 6)).toBe(`E-stop sent at ${time}.`);
+    expect(estopSentence(r)).toBe(`E-stop NOT CONFIRMED at ${time} for session 5: ${UNCONFIRMED_ADVICE}`);
+    expect(UNCONFIRMED_ADVICE).toMatch(/switch the stimulator off or remove the electrodes/);
+    const fine = await estop([6, 7], async (id) => answers[id]);
+    expect(fine.unconfirmed).toEqual([]);
+    expect(estopAlarming(fine)).toBe(false);
   });
 });

@@ -158,20 +158,36 @@ export interface EstopResult {
   failed: { session: number; message: string }[];
   /** sessions the server no longer runs (404): nothing to stop; forgotten */
   ended: number[];
+  /** sessions whose stimulator did not confirm the stop (its answer's fes.stop_confirmed is
+   * false: the line to it is cut, say): its own watchdog ends the output, in 1.2 s */
+  unconfirmed?: number[];
   at: number;
 }
 
+/** Said when a stimulator did not confirm an e-stop: what the clinician must do. */
+export const UNCONFIRMED_ADVICE =
+  "the stimulator did not confirm the stop. Its own watchdog ends the output within 1.2 s; if the patient still feels stimulation, switch the stimulator off or remove the electrodes.";
+
+/** Whether an e-stop's sentence is an alarm (red): it failed, or was not confirmed. */
+export function estopAlarming(r: EstopResult): boolean {
+  return r.failed.length > 0 || (r.unconfirmed?.length ?? 0) > 0;
+}
+
 /** What an e-stop did, in one sentence: for session `id` (the live page), or for every
- * session it was sent to (the sign-in screen's strip). "E-stop FAILED" leads a failure. */
+ * session it was sent to (the sign-in screen's strip). "E-stop FAILED" leads a failure, "E-stop
+ * NOT CONFIRMED" a stop the stimulator did not confirm. */
 export function estopSentence(r: EstopResult, id?: number): string {
   const time = new Date(r.at).toLocaleTimeString();
   const sent = `E-stop sent at ${time}.`;
+  const unconfirmed = r.unconfirmed ?? [];
   if (id !== undefined) {
     const failed = r.failed.find((f) => f.session === id);
     if (failed) return `E-stop FAILED at ${time}: ${failed.message}`;
+    if (unconfirmed.includes(id)) return `E-stop NOT CONFIRMED at ${time}: ${UNCONFIRMED_ADVICE}`;
     return r.ended.includes(id) ? "The session had already ended: nothing to stop." : sent;
   }
   if (r.failed.length) return `E-stop FAILED at ${time} for session ${r.failed.map((f) => `${f.session} (${f.message})`).join(", ")}.`;
+  if (unconfirmed.length) return `E-stop NOT CONFIRMED at ${time} for session ${unconfirmed.join(", ")}: ${UNCONFIRMED_ADVICE}`;
   return r.ended.length === r.sessions.length ? `Session ${r.ended.join(", ")} had already ended: nothing to stop.` : sent;
 }
 
@@ -211,7 +227,8 @@ export async function estop(
   const failed = results.flatMap((r, i) =>
     r.status === "rejected" && !ended.includes(ids[i]) ? [{ session: ids[i], message: (r.reason as Error)?.message ?? "no answer" }] : [],
   );
-  const result = { sessions: ids, failed, ended, at: Date.now() };
+  const unconfirmed = results.flatMap((r, i) => (r.status === "fulfilled" && (r.value as { fes?: { stop_confirmed?: boolean } | null } | null)?.fes?.stop_confirmed === false ? [ids[i]] : []));
+  const result = { sessions: ids, failed, ended, unconfirmed, at: Date.now() };
   listeners.forEach((l) => l(result));
   return result;
 }

@@ -14,7 +14,7 @@ import { Alert, ErrorBox, Figure, Legend, Loading, useLoad } from "../components
 import { num } from "../lib/format";
 import { type LiveChartDef, LiveCharts, type Marker } from "../live/charts";
 import { LiveData } from "../live/data";
-import { estopSentence, keepKeyboardFocus, onEstop, rememberSessions } from "../live/estop";
+import { estopSentence, keepKeyboardFocus, onEstop, rememberSessions, UNCONFIRMED_ADVICE } from "../live/estop";
 import { FpsMeter, LatencyMeter } from "../live/stats";
 import { type ConnectionState, LiveStream } from "../live/stream";
 import { href } from "../router";
@@ -366,6 +366,9 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   const stopReason = live_?.stop_reason ?? s.fes?.stop_reason ?? "";
   // The clinician's own "Disable FES" is not a fault: it is said without the red banner.
   const stopRequested = fesState === "stopped" && (live_?.stop_requested ?? s.fes?.stop_requested ?? false);
+  // the stimulator did not acknowledge the stop (the line to it cut): its own watchdog ends
+  // the output; the clinician must know (before, this looked like any e-stop)
+  const stopUnconfirmed = (fesState === "stopped" || fesState === "estopped") && (live_?.stop_confirmed ?? s.fes?.stop_confirmed) === false;
   const sourceLost = source === "lost" || source === "stale";
   // The figures keep the last values the stream gave: say when they are no longer live (they
   // stood in large type, as if measured, through a lost sensor and after the stop).
@@ -444,9 +447,10 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
           <Alert kind="error">
             <strong data-testid="stimulation-stopped">Stimulation stopped</strong>
             {fesState === "estopped" ? " by the e-stop (latched until released)." : stopReason ? `: ${stopReason}` : "."}
+            {stopUnconfirmed ? <span data-testid="stop-unconfirmed"> But {UNCONFIRMED_ADVICE}</span> : null}
           </Alert>
         ) : null}
-        {estopNotice ? <Alert kind={estopNotice.startsWith("E-stop FAILED") ? "error" : "ok"} live>{estopNotice}</Alert> : null}
+        {estopNotice ? <Alert kind={estopNotice.startsWith("E-stop FAILED") || estopNotice.startsWith("E-stop NOT CONFIRMED") ? "error" : "ok"} live>{estopNotice}</Alert> : null}
         <div class="grid sidebar">
           <div>
             <section class="card" aria-labelledby="figures-title">
