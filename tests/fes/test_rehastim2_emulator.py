@@ -278,6 +278,18 @@ def test_a_silent_port_and_a_missing_port_are_clear_errors() -> None:
     )
 
 
+def test_a_port_that_cannot_be_set_up_is_a_device_error_not_a_traceback() -> None:
+    # pyserial lets termios.error through from tcsetattr (a pty another program holds in
+    # another mode): not an OSError, it escaped RehaStim2.open and a session's start was a 500
+    import termios
+
+    def refusing(*_args: object, **_kwargs: object) -> object:
+        raise termios.error(22, "Invalid argument")
+
+    with pytest.raises(DeviceError, match="cannot open the stimulator port /dev/ttyX"):
+        RehaStim2("/dev/ttyX", serial_factory=refusing).open()
+
+
 def test_the_emulator_refuses_out_of_range_parameters(
     emulator: ScienceMode2Emulator, device: RehaStim2
 ) -> None:

@@ -11,6 +11,7 @@ one report per trial, and the FES attenuation against the baseline trial of the 
 import asyncio
 import logging
 import math
+import os
 import secrets
 import shutil
 import tempfile
@@ -51,6 +52,11 @@ from tremorlab.store.types import utcnow
 __all__ = ["LiveManager", "live_recording_path"]
 
 log = logging.getLogger(__name__)
+
+
+def _device(port: str) -> str:
+    """The device a serial port's name stands for (its real path; a URL as it is)."""
+    return port if "://" in port else os.path.realpath(port)
 
 
 def live_recording_path(recordings_dir: Path, session_id: int) -> Path:
@@ -400,12 +406,19 @@ class LiveManager:
                     f"allows (TREMORLAB_MAX_LIVE_SESSIONS={self.settings.max_live_sessions})"
                 )
             if source.kind == "serial":
+                # every port of a running session, by the device it names: a symbolic link
+                # (/dev/serial/by-id/...) and its target are one port. A second reader of a
+                # stimulator's port would take the running session's acknowledgements
+                wanted = {_device(p) for p in (source.port, source.stimulator_port) if p}
                 for r in self._running.values():
                     spec = r.session.config.source
-                    if spec.kind == "serial" and spec.port == source.port:
-                        raise ConflictError(
-                            f"{source.port} is in use by live session {r.session.session_id}"
-                        )
+                    if spec.kind != "serial":
+                        continue
+                    for used in (spec.port, spec.stimulator_port):
+                        if used and _device(used) in wanted:
+                            raise ConflictError(
+                                f"{used} is in use by live session {r.session.session_id}"
+                            )
         row = store_sessions.create_session(
             db,
             actor=actor,

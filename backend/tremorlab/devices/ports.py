@@ -8,9 +8,30 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import serial
 from serial.tools import list_ports
 
-__all__ = ["BY_ID_DIR", "PortInfo", "find_port", "list_serial_ports", "port_trouble"]
+__all__ = [
+    "BY_ID_DIR",
+    "SERIAL_ERRORS",
+    "PortInfo",
+    "find_port",
+    "list_serial_ports",
+    "port_trouble",
+]
+
+try:
+    import termios
+
+    _TERMIOS_ERRORS: tuple[type[Exception], ...] = (termios.error,)
+except ImportError:  # (not POSIX)
+    _TERMIOS_ERRORS = ()
+
+SERIAL_ERRORS: tuple[type[Exception], ...] = (serial.SerialException, OSError, *_TERMIOS_ERRORS)
+"""What opening, reading or writing a serial port raises when the port fails: pyserial's own
+error, an ``OSError``, and ``termios.error``, which pyserial lets through from ``tcsetattr``
+(a pty another program holds in another mode; not an ``OSError``: before, it escaped as a
+traceback, a 500 for a session's start)."""
 
 BY_ID_DIR = Path("/dev/serial/by-id")
 

@@ -33,13 +33,14 @@ from typing import Any, Literal, NamedTuple
 import serial
 
 from tremorlab.devices.frames import Frame, FrameProtocol, ParserStats
-from tremorlab.devices.ports import find_port, port_trouble
+from tremorlab.devices.ports import SERIAL_ERRORS, find_port, port_trouble
 from tremorlab.devices.protocols import make_protocol
 from tremorlab.errors import DeviceError
 from tremorlab.scheduling import check_priority, try_realtime
 
 __all__ = ["SerialSource", "SourceState", "SourceStats", "StateChange"]
 
+_OPEN_ERRORS: tuple[type[Exception], ...] = (*SERIAL_ERRORS, ValueError)  # (a bad setting)
 log = logging.getLogger(__name__)
 
 SourceState = Literal["idle", "connecting", "streaming", "stale", "lost", "closed"]
@@ -264,7 +265,7 @@ class SerialSource:
                 raise DeviceError(f"cannot write to {self.url}: the port is not open")
             try:
                 return int(ser.write(data))
-            except (serial.SerialException, OSError) as err:
+            except SERIAL_ERRORS as err:
                 raise DeviceError(f"cannot write to {self.port_path}: {err}") from None
 
     def _target(self) -> str:
@@ -302,7 +303,7 @@ class SerialSource:
         while not self._stop.is_set():
             try:
                 ser = self._open()
-            except (serial.SerialException, OSError, ValueError) as err:
+            except _OPEN_ERRORS as err:
                 self.stats.open_failures += 1
                 if str(err) != last_open_error:  # once per kind of failure: retries fail alike
                     last_open_error = str(err)
@@ -323,7 +324,7 @@ class SerialSource:
             self._set_state("connecting", f"{self.port_path} open, waiting for frames")
             try:
                 self._read_loop(ser)
-            except (serial.SerialException, OSError) as err:
+            except SERIAL_ERRORS as err:
                 if not self._stop.is_set():
                     self.stats.losses += 1
                     log.warning("serial port %s failed: %s", self.port_path, err)

@@ -23,7 +23,7 @@ from typing import Any
 
 import serial
 
-from tremorlab.devices.ports import port_trouble
+from tremorlab.devices.ports import SERIAL_ERRORS, port_trouble
 from tremorlab.errors import DeviceError
 from tremorlab.fes.stimulation import StimulationCommand
 from tremorlab.fes.stimulators.base import Stimulator
@@ -44,6 +44,8 @@ from tremorlab.scheduling import try_realtime
 
 __all__ = ["RehaStim2"]
 
+_OPEN_ERRORS: tuple[type[Exception], ...] = (*SERIAL_ERRORS, ValueError)  # (a bad setting)
+_READ_ERRORS: tuple[type[Exception], ...] = (*SERIAL_ERRORS, TypeError)
 log = logging.getLogger("tremorlab.fes.rehastim2")
 
 
@@ -109,7 +111,7 @@ class RehaStim2(Stimulator):
                 timeout=0.02,
                 write_timeout=max(self.ack_timeout_s, 0.05),
             )
-        except (serial.SerialException, OSError, ValueError) as err:
+        except _OPEN_ERRORS as err:
             log.warning("cannot open the stimulator port %s: %s", self.url, err)
             said = port_trouble(err, self.url)
             raise DeviceError(
@@ -136,7 +138,7 @@ class RehaStim2(Stimulator):
             self._reader.join(timeout=1.0)
         self._reader = None
         if port is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
+            with contextlib.suppress(*SERIAL_ERRORS):
                 port.close()
         self._connected.clear()
         self._running = False
@@ -233,7 +235,7 @@ class RehaStim2(Stimulator):
             with self._write_lock:
                 port.write(frame)
                 port.flush()
-        except (serial.SerialException, OSError) as err:
+        except SERIAL_ERRORS as err:
             log.warning("writing to the stimulator on %s failed: %s", self.url, err)
             said = port_trouble(err, self.url)
             raise DeviceError(
@@ -284,7 +286,7 @@ class RehaStim2(Stimulator):
                 return
             try:
                 chunk = port.read(max(1, port.in_waiting))
-            except (serial.SerialException, OSError, TypeError) as err:
+            except _READ_ERRORS as err:
                 if not self._closing.is_set():
                     said = port_trouble(err, self.url)
                     self._set_fault(f"the stimulator port failed: {said or err}")
