@@ -435,6 +435,39 @@ def test_only_time_with_an_active_output_counts_towards_the_maximum() -> None:
     assert "maximum stimulation time" in safety.stop_reason
 
 
+def test_the_session_length_is_counted_from_the_first_arm_whatever_the_output_did() -> None:
+    # SCIENCE.md: "a maximum session length (default 40 min)". Before, only the time with an
+    # active output counted: 10 s on / 10 s off, a session was still armed after 60 min
+    safety, _stim, clock = make(ramp_s=0.0, max_session_s=3.0)
+    assert SafetyConfig(channels=safety.config.channels).max_session_s == 40 * 60.0  # default
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 1.0)
+    run(safety, clock, cmd((0, 0)), 1.0)
+    safety.stop("the clinician's disable")  # stopped and armed again: the same session
+    clock.advance(0.5)
+    safety.arm(reason="again")
+    run(safety, clock, cmd((20, 200)), 0.4)
+    assert safety.state == SafetyState.ARMED  # 2.9 s in, 1.4 s of them stimulating
+    run(safety, clock, cmd((20, 200)), 0.2)
+    assert safety.state == SafetyState.STOPPED
+    assert "maximum session length of 0.05 min reached" in safety.stop_reason
+    assert safety.stimulation_time_s < 2.0
+    with pytest.raises(InterlockError, match="cannot restart"):
+        safety.arm(reason="try")
+
+
+def test_a_session_stopped_past_its_length_cannot_be_armed_again() -> None:
+    # stopped (not armed) when the length ran out: no step latched it, the arm refuses it
+    safety, _stim, clock = make(ramp_s=0.0, max_session_s=2.0)
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    safety.stop("paused")
+    clock.advance(5.0)
+    with pytest.raises(InterlockError, match="maximum session length"):
+        safety.arm(reason="later")
+    assert safety.log[-1].kind == "refused"
+
+
 def test_shutdown_is_terminal() -> None:
     safety, stim, clock = make()
     safety.arm(reason="test")

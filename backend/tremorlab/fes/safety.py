@@ -7,15 +7,17 @@ A small state machine::
          \\---------------------------------------------^ (shutdown: STOPPED for good)
 
 Stop conditions, each latched (nothing but an explicit, logged :meth:`SafetyLayer.arm` can
-stimulate again; an e-stop needs :meth:`SafetyLayer.reset_estop` first): stale sensor data
-(the newest sample older than ``stale_after_s``, 150 ms by default), a sensor timestamp ahead of
-the clock, a device error or acknowledgement timeout (any exception from the stimulator), a fault
-the device reports on its own, the session's stimulation time reaching ``max_stimulation_s``
-(40 min by default; terminal), SIGTERM or process exit (:mod:`tremorlab.fes.stimulators.guard`;
-terminal), an explicit :meth:`~SafetyLayer.stop`. After a stop the device did not acknowledge,
-it is sent once more at once, and again at every later stop or e-stop until one is confirmed;
-until then arming is refused until the device's own watchdog (``device_watchdog_s``) must have
-acted.
+stimulate again; an e-stop needs :meth:`SafetyLayer.reset_estop` first): stale sensor data (the
+newest sample older than ``stale_after_s``, 150 ms by default), a sensor timestamp ahead of the
+clock, a device error or acknowledgement timeout (any exception from the stimulator), a fault
+the device reports on its own, the session's stimulation time reaching ``max_stimulation_s`` (40
+min by default; terminal), the session's length reaching ``max_session_s`` (SCIENCE.md's
+"maximum session length", 40 min by default, counted from the first arm whatever the output did
+since: on and off cycles do not stretch it; terminal), SIGTERM or process exit
+(:mod:`tremorlab.fes.stimulators.guard`; terminal), an explicit :meth:`~SafetyLayer.stop`. After
+a stop the device did not acknowledge, it is sent once more at once, and again at every later
+stop or e-stop until one is confirmed; until then arming is refused until the device's own
+watchdog (``device_watchdog_s``) must have acted.
 
 While ARMED, every command passes through, in order: hard clamps per channel (current, pulse
 width within the configured limits, which must lie inside the device's; charge per phase: the
@@ -214,6 +216,7 @@ class SafetyConfig:
     stale_after_s: float = 0.150
     keepalive_interval_s: float = 0.5
     max_stimulation_s: float = 40 * 60.0
+    max_session_s: float = 40 * 60.0
     ramp_s: float = 1.0
     max_pulse_width_slew_us_per_s: float = 1000.0
     future_tolerance_s: float = 0.050
@@ -336,6 +339,7 @@ class SafetyLayer:
         self._ramp_ma: dict[int, float] = {}  # each channel's ramp level, unrounded, mA
         self._last_account_s = math.nan
         self._stimulation_s = 0.0
+        self._first_armed_s = math.nan  # the session's stimulation began (its length from here)
 
     # -- read-only views ---------------------------------------------------------------------
     @property
@@ -410,6 +414,10 @@ class SafetyLayer:
                 raise InterlockError(
                     f"stimulation cannot restart in this session ({s.latch.reason})"
                 )
+            if now - self._first_armed_s >= self.config.max_session_s:  # (NaN: never armed)
+                why = self._session_length_reached()
+                self._record(now, "refused", message=f"arm refused, {why}: {reason}")
+                raise InterlockError(f"stimulation cannot restart in this session ({why})")
             wait = s.unconfirmed_at_s + self.config.device_watchdog_s - now
             if s.stop_unconfirmed and wait > 0:
                 self._record(now, "refused", message=f"arm refused, stop unconfirmed: {reason}")
@@ -452,6 +460,8 @@ class SafetyLayer:
             self._last_limit_s = now
             self._ramp_ma.clear()
             self._last_account_s = now
+            if math.isnan(self._first_armed_s):
+                self._first_armed_s = now
             self._record(now, "arm", message=reason)
 
     def _stop_time(self) -> float:
@@ -618,6 +628,14 @@ class SafetyLayer:
                     "reached",
                     terminal=True,
                 )
+            elif now - self._first_armed_s >= self.config.max_session_s:
+                self._latch(now, self._session_length_reached(), terminal=True)
+
+    def _session_length_reached(self) -> str:
+        return (
+            f"maximum session length of {self.config.max_session_s / 60:g} min reached "
+            "(counted from the first arm)"
+        )
 
     def _limit(self, command: StimulationCommand, now: float) -> tuple[StimulationCommand, str]:
         """Clamps, charge cap, slew limits and device resolution (see the module docstring)."""
@@ -817,7 +835,13 @@ def _validate(config: SafetyConfig, stimulator: Stimulator) -> None:
             )
         if lim.max_charge_per_phase_uc is not None and not lim.max_charge_per_phase_uc > 0:
             raise ConfigError(f"channel {lim.channel}: the charge cap must be positive")
-    for name in ("stale_after_s", "keepalive_interval_s", "max_stimulation_s", "frequency_hz"):
+    for name in (
+        "stale_after_s",
+        "keepalive_interval_s",
+        "max_stimulation_s",
+        "max_session_s",
+        "frequency_hz",
+    ):
         value = getattr(config, name)
         if not (math.isfinite(value) and value > 0):
             raise ConfigError(f"{name} must be a positive number, not {value}")
