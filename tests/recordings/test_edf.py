@@ -310,3 +310,48 @@ def test_a_signal_of_one_sample_is_brought_to_the_fastest_rate_without_nan(
     rec = read_recording(path)
     assert np.isfinite(rec.samples).all()
     np.testing.assert_allclose(rec.display_samples()[:, 1], 0.25, atol=5e-3)  # 16 bits of ±100
+
+
+def _edf_start_fields(path: Path) -> tuple[bytes, bytes]:
+    """The header's start date and time, and the first TAL's onset (EDF+'s sub-second start)."""
+    data = path.read_bytes()
+    header_bytes = int(data[184:192])
+    tal = data[header_bytes:]
+    return data[168:184], re.search(rb"\+[0-9.]+", tal).group(0)  # type: ignore[union-attr]
+
+
+def test_the_start_is_written_in_utc_with_its_fraction_of_a_second(tmp_path: Path) -> None:
+    # before: a start with an offset was written as its wall-clock time (10:00+02:00 read back
+    # as 10:00 UTC, 2 h late), and pyedflib multiplies the fraction by 100, not 10: 0.345678 s
+    # was refused and lost, 0.076460 s written as +0.7646 for any other reader
+    from datetime import UTC, datetime, timedelta, timezone
+
+    samples = np.zeros((200, 1))
+    for start, tal in [
+        (
+            datetime(2025, 3, 4, 10, 11, 12, 345678, tzinfo=timezone(timedelta(hours=2))),
+            b"+0.345678",
+        ),
+        (datetime(2026, 12, 24, 12, 39, 3, 76460, tzinfo=UTC), b"+0.076460"),
+    ]:
+        rec = Recording(samples, 100.0, (Channel("emg", "mV", "emg"),), start_time=start)
+        path = write_recording(rec, tmp_path / "start.edf")
+        header, onset = _edf_start_fields(path)
+        utc = start.astimezone(UTC)
+        assert header == utc.strftime("%d.%m.%y%H.%M.%S").encode()
+        assert onset.startswith(tal), onset
+        back = read_recording(path)
+        assert back.start_time == utc  # the same instant, in UTC
+
+
+def test_a_recording_without_a_start_is_written_the_same_every_time(tmp_path: Path) -> None:
+    # before, pyedflib wrote the moment of writing: two exports of one recording differed at
+    # byte 184, and the file read back claimed a start the recording never had
+    import time
+
+    rec = Recording(np.zeros((200, 1)), 100.0, (Channel("emg", "mV", "emg"),))
+    one = write_recording(rec, tmp_path / "one.edf").read_bytes()
+    time.sleep(1.1)
+    two = write_recording(rec, tmp_path / "two.edf").read_bytes()
+    assert one == two
+    assert read_recording(tmp_path / "two.edf").start_time is None

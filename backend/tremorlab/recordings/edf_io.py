@@ -8,14 +8,16 @@ polyphase anti-imaging filter (the metadata says which were resampled), because 
 """
 
 import math
+import re
 import warnings
-from datetime import datetime
+from datetime import UTC, datetime
 from fractions import Fraction
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import pyedflib
+from pyedflib._extensions._pyedflib import set_starttime_subsecond
 from scipy import signal
 
 from tremorlab.errors import RecordingError, excerpt
@@ -96,14 +98,21 @@ def read_edf(path: Path) -> Recording:
             columns.append(np.asarray(reader.readSignal(i), dtype=np.float64))
         if not channels:
             raise RecordingError(f"{path.name} has no signal TremorLab can read ({first_refusal})")
-        start: datetime | None = reader.getStartdatetime()
+        start: datetime | None = _start_time(reader)
         onsets, durations, texts = reader.readAnnotations()
         annotations = [
             {"onset_s": float(o), "duration_s": float(d) if d >= 0 else None, "text": str(t)}
             for o, d, t in zip(onsets, durations, texts, strict=True)
         ]
         equipment = reader.getEquipment().strip() if hasattr(reader, "getEquipment") else ""
-        written_n = _written_length(str(reader.getHeader().get("recording_additional", "")))
+        additional = str(reader.getHeader().get("recording_additional", ""))
+        written_n = _written_length(additional)
+        if (
+            equipment == "TremorLab"
+            and start is not None
+            and start.replace(tzinfo=None) == _NO_START
+        ):
+            start = None  # TremorLab's stand-in: the recording has no start time
     finally:
         reader.close()
     fs_hz = max(rates)
@@ -184,13 +193,26 @@ def write_edf(
             # pyedflib warns that a forced record duration may change rates; ours is exact.
             warnings.simplefilter("ignore", UserWarning)
             writer.setDatarecordDuration(record_s)
-        if recording.start_time is not None:
-            writer.setStartdatetime(recording.start_time.replace(tzinfo=None))
+        # EDF's start is a local date and time without a zone: TremorLab writes UTC (a start
+        # with an offset was written as its wall-clock time, read back hours off). Without a
+        # start, a fixed stand-in, tagged (pyedflib would write the moment of writing: every
+        # export of one recording differed, and claimed a start it never had; _NO_START)
+        start = recording.start_time
+        if start is not None and start.tzinfo is not None:
+            start = start.astimezone(UTC).replace(tzinfo=None)
+        writer.setStartdatetime((start or _NO_START).replace(microsecond=0))
         writer.setEquipment("TremorLab")
         # EDF holds whole data records, so the last one is padded; the true length goes in the
         # header's recording-additional field, which TremorLab's reader honours.
-        writer.setRecordingAdditional(f"{_LENGTH_TAG}{recording.n_samples}")
+        additional = f"{_LENGTH_TAG}{recording.n_samples}"
+        writer.setRecordingAdditional(additional)
         writer.setPatientCode(str(recording.metadata.get("patient_code", "X"))[:80])
+        if start is not None and start.microsecond:
+            # EDF+'s fraction of a second, in edflib's units of 100 ns, set after the last
+            # header setter (each one writes pyedflib's own again, which multiplies by 100,
+            # not 10: a fraction of 0.1 s or more was refused and lost, a smaller one written
+            # 10 times too large for any other reader)
+            set_starttime_subsecond(writer.handle, start.microsecond * 10)
         writer.writeSamples([np.ascontiguousarray(display[:, i]) for i in range(len(headers))])
         for onset_s, duration_s, text in _annotations(recording.metadata.get("annotations")):
             writer.writeAnnotation(onset_s, -1 if duration_s is None else duration_s, text)
@@ -199,6 +221,22 @@ def write_edf(
 
 
 _LENGTH_TAG = "tremorlab_n_samples="
+_NO_START = datetime(1985, 1, 1)
+"""The start TremorLab writes for a recording without one (EDF's earliest date; EDF+ cannot say
+"unknown" here), read back as none from a file of TremorLab's (its equipment field)."""
+
+
+def _start_time(reader: Any) -> datetime | None:
+    """The file's start, UTC as TremorLab writes it (EDF has no zone), with EDF+'s fraction of
+    a second read in edflib's units of 100 ns (pyedflib's own reader divides them by 100, not
+    10: 0.345678 s read as 0.034568 s)."""
+    start: datetime | None = reader.getStartdatetime()
+    if start is None:
+        return None
+    subsecond = int(getattr(reader, "starttime_subsecond", 0) or 0)
+    if 0 < subsecond <= 9_999_999:
+        start = start.replace(microsecond=min(round(subsecond / 10), 999_999))
+    return start.replace(tzinfo=UTC)
 
 
 def _unique(label: str, taken: set[str]) -> str:
@@ -270,11 +308,8 @@ def _annotations(value: Any) -> list[tuple[float, float | None, str]]:
 
 
 def _written_length(recording_additional: str) -> int | None:
-    text = str(recording_additional)
-    if _LENGTH_TAG not in text:
-        return None
-    rest = text.split(_LENGTH_TAG, 1)[1].split(maxsplit=1)
-    return int(rest[0]) if rest and rest[0].isdigit() else None
+    found = re.search(rf"{_LENGTH_TAG}(\d+)", str(recording_additional))
+    return int(found.group(1)) if found else None
 
 
 def _record_duration(fs_hz: float) -> float:
