@@ -258,3 +258,34 @@ def test_a_kept_rendering_follows_its_sessions_date_and_its_recordings_move(
     # one kept file per rendering, the stale ones gone
     kept = sorted(p.suffix for p in store.reports_dir.iterdir())
     assert kept == [".html", ".pdf"]
+
+
+def test_equivalent_parameters_are_one_report(client: TestClient, clinician: Actor) -> None:
+    # before, each way of asking for the whole recording had its own params_hash: the same
+    # report was computed and stored six times, and the patient's trend showed six points
+    rec = _recording(client, clinician)
+    names = [c["name"] for c in rec["channels"]]
+    duration = rec["duration_s"]
+    ids = set()
+    for body in (
+        {},
+        {"channels": []},
+        {"channels": names},
+        {"start_s": 0},
+        {"end_s": duration},
+        {"start_s": 0, "end_s": duration + 5},
+    ):
+        r = client.post(
+            f"{API}/recordings/{rec['id']}/reports", json=body, headers=clinician.headers
+        )
+        assert r.status_code in (200, 201), r.text
+        ids.add(r.json()["id"])
+        assert r.json()["params"]["start_s"] is None and r.json()["params"]["channels"] is None
+    assert len(ids) == 1
+    # a real span or another channel order is another report
+    part = client.post(
+        f"{API}/recordings/{rec['id']}/reports",
+        json={"end_s": duration / 2},
+        headers=clinician.headers,
+    ).json()
+    assert part["id"] not in ids and part["params"]["end_s"] == duration / 2
