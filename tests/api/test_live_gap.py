@@ -59,6 +59,19 @@ def _gapped(fs_hz: float = 100.0) -> Recording:
     return Recording(x[:, None], fs_hz, (Channel("gyro_x", "rad/s", "gyro"),))
 
 
+def test_a_gap_of_several_channels_is_counted_in_samples_not_values() -> None:
+    # a 6-channel sensor unplugged for 300 samples: 300 samples missing, as the recording's
+    # own missing_samples says (before: 1800, every channel's value counted)
+    one = _gapped()
+    six = Recording(
+        np.repeat(one.samples, 6, axis=1),
+        one.fs_hz,
+        tuple(Channel(f"gyro_{i}", "rad/s", "gyro") for i in range(6)),
+    )
+    notes = " ".join(build_report(six, gaps=True)["notes"])
+    assert "misses 300 samples" in notes, notes
+
+
 def test_a_report_covers_the_longest_stretch_without_a_gap() -> None:
     report = build_report(_gapped(), gaps=True)
     notes = " ".join(report["notes"])

@@ -172,3 +172,20 @@ def test_one_sensor_keeps_its_name_and_unlettered_channels_stay_one_sensor() -> 
             [Channel.parse(n, "g") for n in names],
         )
         assert [a["name"] for a in build_report(rec)["principal_axes"]] == ["acc_principal"]
+
+
+def test_a_span_that_ends_after_the_recording_is_said() -> None:
+    # a trial may end after its recording (60 s here, the trial 50-100 s): before, its report
+    # covered 10 s of the 50 asked for and no note said so
+    from tremorlab.reports import ReportParams
+
+    rec = Recording.from_display_units(
+        (0.3 * np.sin(2 * np.pi * 5.0 * T))[:, None], FS, [Channel.parse("gyro_x", "rad/s")]
+    )
+    report = build_report(rec, ReportParams(start_s=50.0, end_s=100.0), include_spectra=False)
+    assert report["notes"][0] == (
+        "The time span asked for, 50-100 s, ends after the recording does (60.00 s): this "
+        "report covers 50-60 s."
+    )
+    whole = build_report(rec, ReportParams(end_s=60.0), include_spectra=False)
+    assert not any("ends after" in n for n in whole["notes"])

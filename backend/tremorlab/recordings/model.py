@@ -326,14 +326,15 @@ class Recording:
 
     def longest_complete_stretch(self) -> tuple["Recording", int, int]:
         """The longest run of samples with every channel finite, with its first sample and the
-        number of samples (of any channel) missing in the whole recording; the recording itself
-        when none is missing."""
+        number of samples (instants) at which any channel is missing in the whole recording;
+        the recording itself when none is missing. (Before, the missing values were counted:
+        a 6-channel gap of 640 samples read as 3840, against the recording's own 640.)"""
         complete = np.isfinite(self.samples).all(axis=1)
         if complete.all():
             return self, 0, 0
         edges = np.flatnonzero(np.diff(np.concatenate([[0], complete.astype(np.int8), [0]])))
         starts, ends = edges[::2], edges[1::2]
-        missing = int(self.samples.size - np.isfinite(self.samples).sum())
+        missing = int(complete.size - np.count_nonzero(complete))
         if starts.size == 0:
             return replace(self, samples=self.samples[:0]), 0, missing
         k = int(np.argmax(ends - starts))

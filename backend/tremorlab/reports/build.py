@@ -232,6 +232,13 @@ def build_report(
             f"{params.tremor_band_hz[0]:g}-{t_hi:g} Hz: it must be above {2 * t_hi:g} Hz"
         )
     notes: list[str] = []
+    if params.end_s is not None and params.end_s > recording.duration_s + 1.0 / recording.fs_hz:
+        # (a trial's span may outlast its recording: its report covers less than it asks)
+        notes.append(
+            f"The time span asked for, {span_text(params.start_s, params.end_s)}, ends after "
+            f"the recording does ({recording.duration_s:.2f} s): this report covers "
+            f"{span_text(params.start_s or 0.0, recording.duration_s)}."
+        )
     skipped = _skipped_signals(recording.metadata.get("skipped_signals"))
     # an EDF's side signals (a temperature, SpO2) in units TremorLab does not read, and signals
     # it cannot scale (an empty digital range)
