@@ -103,7 +103,7 @@ def test_the_analysed_spans_start_time_is_its_first_samples() -> None:
     # docs/api.md: recording.start_time describes the analysed recording (after any time span);
     # a report from 12.5 s had said the recording's own start, 12.5 s early (and so did one of
     # the longest stretch after a gap, here from sample 2010: 20.1 s after the span's start)
-    from datetime import UTC, datetime, timedelta
+    from datetime import UTC, datetime
 
     start = datetime(2025, 5, 1, 9, 0, tzinfo=UTC)
     x = np.sin(2 * np.pi * 6.0 * T)[:, None]
@@ -111,12 +111,12 @@ def test_the_analysed_spans_start_time_is_its_first_samples() -> None:
     from tremorlab.reports import ReportParams
 
     report = build_report(rec, ReportParams(start_s=12.5), include_spectra=False)
-    assert report["recording"]["start_time"] == (start + timedelta(seconds=12.5)).isoformat()
+    assert report["recording"]["start_time"] == "2025-05-01T09:00:12.500000Z"
     x = x.copy()
     x[3250:3260] = np.nan  # samples 2000-2009 of the span from 12.5 s
     rec = Recording.from_display_units(x, FS, [Channel.parse("acc_x", "g")], start_time=start)
     report = build_report(rec, ReportParams(start_s=12.5), include_spectra=False, gaps=True)
-    assert report["recording"]["start_time"] == (start + timedelta(seconds=32.6)).isoformat()
+    assert report["recording"]["start_time"] == "2025-05-01T09:00:32.600000Z"
 
 
 def _two_wrists(left: list[np.ndarray], right: list[np.ndarray], fs: float) -> Recording:
@@ -189,3 +189,18 @@ def test_a_span_that_ends_after_the_recording_is_said() -> None:
     )
     whole = build_report(rec, ReportParams(end_s=60.0), include_spectra=False)
     assert not any("ends after" in n for n in whole["notes"])
+
+
+def test_a_reports_start_time_is_utc_whatever_the_file_said() -> None:
+    # docs/api.md promises UTC: an EDF's start (no zone) had none, read as local time by a
+    # browser; a CSV's kept the file's offset
+    from datetime import datetime, timedelta, timezone
+
+    x = np.sin(2 * np.pi * 6.0 * T)[:, None]
+    for start in (
+        datetime(2025, 3, 4, 10, 0),
+        datetime(2025, 3, 4, 12, 0, tzinfo=timezone(timedelta(hours=2))),
+    ):
+        rec = Recording.from_display_units(x, FS, [Channel.parse("acc_x", "g")], start_time=start)
+        report = build_report(rec, include_spectra=False)
+        assert report["recording"]["start_time"] == "2025-03-04T10:00:00Z"

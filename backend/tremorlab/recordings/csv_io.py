@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from tremorlab.errors import RecordingError, excerpt
-from tremorlab.recordings.model import Channel, Recording, SIOverflowError
+from tremorlab.recordings.model import Channel, Recording, SIOverflowError, utc_text
 from tremorlab.recordings.timebase import rate_from_times
 from tremorlab.recordings.units import lookup_unit
 
@@ -355,6 +355,6 @@ def write_csv(recording: Recording, path: Path) -> None:
         out.write("# tremorlab csv v1\n")
         out.write(f"# fs_hz: {recording.fs_hz:.12g}\n")
         if recording.start_time is not None:
-            out.write(f"# start_time: {recording.start_time.isoformat()}\n")
+            out.write(f"# start_time: {utc_text(recording.start_time)}\n")
         out.write(",".join(header) + "\n")
         pd.DataFrame(values).to_csv(out, header=False, index=False, float_format="%.9g")

@@ -5,7 +5,7 @@ import re
 import unicodedata
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from datetime import datetime, timedelta
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import numpy as np
@@ -122,6 +122,14 @@ class SIOverflowError(RecordingError):
 
     def __reduce__(self) -> tuple[Any, ...]:  # back from a report worker process intact
         return (type(self), (self.channel, self.sample, self.value, self.count, self._fs_hz))
+
+
+def utc_text(instant: datetime) -> str:
+    """An instant as ISO 8601 in UTC with ``Z`` (one without a zone taken as UTC, as EDF's and
+    the store's are): docs/api.md promises UTC; before, an EDF's start had no zone (read as local
+    time by JavaScript's Date) and a CSV's kept the file's offset."""
+    aware = instant.replace(tzinfo=UTC) if instant.tzinfo is None else instant.astimezone(UTC)
+    return aware.isoformat().replace("+00:00", "Z")
 
 
 def span_text(start_s: float | None, end_s: float | None) -> str:
@@ -348,5 +356,5 @@ class Recording:
             "fs_hz": self.fs_hz,
             "n_samples": self.n_samples,
             "channels": [c.to_dict() for c in self.channels],
-            "start_time": self.start_time.isoformat() if self.start_time else None,
+            "start_time": utc_text(self.start_time) if self.start_time else None,
         }
