@@ -193,7 +193,7 @@ def test_downloads_original_csv_and_edf(
     assert r.status_code == 200 and r.content == original
     assert 'filename="g.edf"' in r.headers["content-disposition"]
     source = read_recording(tmp_path / "g.edf")
-    for fmt in ("csv", "edf"):
+    for fmt in ("csv", "edf", "bdf"):
         r = client.get(f"{API}/recordings/{rec['id']}.{fmt}", headers=clinician.headers)
         assert r.status_code == 200, r.text
         path = tmp_path / f"back.{fmt}"
@@ -202,6 +202,13 @@ def test_downloads_original_csv_and_edf(
         assert back.channel_names == source.channel_names
         np.testing.assert_allclose(back.samples, source.samples, atol=np.deg2rad(0.02))
     assert r.headers["content-type"] == "application/octet-stream"
+    # another suffix: what is offered (before: "recording_id ... should be a valid integer")
+    r = client.get(f"{API}/recordings/{rec['id']}.tsdf", headers=clinician.headers)
+    assert r.status_code == 404
+    assert r.json()["detail"] == (
+        "recordings are downloaded as .csv, .edf or .bdf, or as the original file "
+        "(/recordings/{id}/file), not as .tsdf"
+    )
 
 
 def test_assign_and_delete_a_recording(client: TestClient, clinician: Actor, store: Store) -> None:

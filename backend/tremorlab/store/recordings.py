@@ -54,7 +54,7 @@ _SAFE_NAME = re.compile(r"[^A-Za-z0-9._ -]+")
 _STORED_NAME = re.compile(r"^[0-9a-f]{32}\.[a-z0-9]{1,12}$")  # what ingest names a moved file
 INCOMING_DIR = ".incoming"
 """Sub-directory of the recordings directory where uploads are staged before validation."""
-ExportFormat = Literal["csv", "edf"]
+ExportFormat = Literal["csv", "edf", "bdf"]
 
 
 def file_sha256(path: Path) -> str:
@@ -385,6 +385,6 @@ def load_samples(recordings_dir: Path, recording: Recording) -> SampleRecording:
 def export_recording(
     recordings_dir: Path, recording: Recording, fmt: ExportFormat, dest: Path
 ) -> Path:
-    """Write ``recording`` as CSV or EDF+ to ``dest`` (a path with the right suffix)."""
+    """Write ``recording`` as CSV, EDF+ or BDF+ to ``dest`` (a path with the right suffix)."""
     samples = load_samples(recordings_dir, recording)
     return write_recording(samples, dest, fmt=fmt)

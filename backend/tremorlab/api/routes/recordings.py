@@ -37,6 +37,7 @@ from tremorlab.api.schemas import (
 from tremorlab.api.schemas.common import MAX_ID, Instant, SearchText
 from tremorlab.api.uploads import receive_upload
 from tremorlab.store import InvalidInputError, RecordingSource, deletion, recordings
+from tremorlab.store.errors import NotFoundError
 from tremorlab.store.models import Recording
 
 __all__ = ["router"]
@@ -178,6 +179,27 @@ def download_csv(recording_id: IdPath, db: SessionDep, store: StoreDep, _user: C
 def download_edf(recording_id: IdPath, db: SessionDep, store: StoreDep, _user: CurrentUser) -> Any:
     recording = recordings.get_recording(db, recording_id)
     return _export(store.recordings_dir, recording, "edf")
+
+
+@router.get(
+    "/{recording_id}.bdf",
+    response_class=BinaryResponse,
+    responses=error_responses(404),
+    summary="Download as BDF+ (24-bit: 256 times EDF's resolution)",
+)
+def download_bdf(recording_id: IdPath, db: SessionDep, store: StoreDep, _user: CurrentUser) -> Any:
+    recording = recordings.get_recording(db, recording_id)
+    return _export(store.recordings_dir, recording, "bdf")
+
+
+@router.get("/{recording_id}.{suffix}", include_in_schema=False)
+def download_other(recording_id: str, suffix: str, _user: CurrentUser) -> Any:
+    """Any other suffix: what is offered, in one sentence (before: "recording_id ... should be
+    a valid integer", the next route's)."""
+    raise NotFoundError(
+        f"recordings are downloaded as .csv, .edf or .bdf, or as the original file "
+        f"(/recordings/{{id}}/file), not as .{suffix[:20]}"
+    )
 
 
 @router.get(
