@@ -334,3 +334,18 @@ def test_a_tmd_recommendation_for_a_report_deleted_meanwhile_is_a_conflict(
     # before: the recommendation's insert failed the report's foreign key: a 500
     assert r.status_code == 409, r.text
     assert r.json()["detail"] == CONCURRENT_CHANGE
+
+
+def test_the_format_filter_ignores_case_and_refuses_an_unknown_format(
+    client: TestClient, clinician: Actor
+) -> None:
+    # before, ?format=CSV listed nothing and ?format=xyz answered 200 [] (the source filter
+    # refused an unknown value)
+    _upload(client, clinician, "w.csv", sine_csv())
+    h = clinician.headers
+    lower = client.get(f"{API}/recordings", params={"format": "csv"}, headers=h).json()
+    upper = client.get(f"{API}/recordings", params={"format": "CSV"}, headers=h).json()
+    assert lower["total"] == upper["total"] == 1
+    r = client.get(f"{API}/recordings", params={"format": "xyz"}, headers=h)
+    assert r.status_code == 422
+    assert "format" in r.json()["detail"] and "csv" in r.json()["detail"], r.json()

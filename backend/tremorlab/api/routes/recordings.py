@@ -9,7 +9,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
-from pydantic import ValidationError
+from pydantic import BeforeValidator, ValidationError
 from starlette.background import BackgroundTask
 
 from tremorlab.api import reporting
@@ -36,6 +36,7 @@ from tremorlab.api.schemas import (
 )
 from tremorlab.api.schemas.common import MAX_ID, Instant, SearchText
 from tremorlab.api.uploads import receive_upload
+from tremorlab.recordings.io import RecordingFormat
 from tremorlab.store import InvalidInputError, RecordingSource, deletion, recordings
 from tremorlab.store.errors import NotFoundError
 from tremorlab.store.models import Recording
@@ -123,7 +124,11 @@ def list_recordings(
     patient_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
     session_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
     source: Annotated[RecordingSource | None, Query()] = None,
-    format: Annotated[SearchText | None, Query(max_length=16)] = None,
+    format: Annotated[
+        RecordingFormat | None,
+        BeforeValidator(lambda v: v.lower() if isinstance(v, str) else v),
+        Query(description="csv, edf, bdf, tsdf or native (any case)."),
+    ] = None,
     sha256: Annotated[SearchText | None, Query(pattern=r"^[0-9a-fA-F]{64}$")] = None,
     since: Annotated[Instant | None, Query(description="Stored at or after.")] = None,
     until: Annotated[Instant | None, Query(description="Stored before.")] = None,
