@@ -39,6 +39,9 @@ def test_html_and_pdf_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert (tmp_path / "r.html").read_text().startswith("<!DOCTYPE html>")
     assert main(["report", str(edf), "--format", "pdf", "--out", str(tmp_path / "r.pdf")]) == 0
     assert (tmp_path / "r.pdf").read_bytes().startswith(b"%PDF")
+    # each file written is said, as the PDF's was (before: nothing for HTML and JSON)
+    said = capsys.readouterr().err
+    assert f"wrote {tmp_path / 'r.html'}" in said and f"wrote {tmp_path / 'r.pdf'}" in said
 
 
 def test_entry_point_runs_as_a_program(tmp_path: Path) -> None:

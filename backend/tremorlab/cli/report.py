@@ -96,6 +96,7 @@ def _emit_text(text: str, out: Path | None) -> None:
         sys.stdout.write(text)
     else:
         _write(out, text.encode("utf-8"))
+        print(f"wrote {out}", file=sys.stderr)  # as the PDF's (before: nothing for JSON, HTML)
 
 
 def _write(path: Path, data: bytes) -> None:
