@@ -204,3 +204,22 @@ def test_a_reports_start_time_is_utc_whatever_the_file_said() -> None:
         rec = Recording.from_display_units(x, FS, [Channel.parse("acc_x", "g")], start_time=start)
         report = build_report(rec, include_spectra=False)
         assert report["recording"]["start_time"] == "2025-03-04T10:00:00Z"
+
+
+def test_parameters_the_recording_cannot_honour_are_said() -> None:
+    # a 500 Hz recording: the default EMG band (20-450 Hz) is cut at 225 Hz, and a 2000 Hz
+    # target rate is not reached; before, only the analysis band's cut was said
+    from tremorlab.reports import ReportParams
+
+    t = np.arange(30000) / 500.0
+    emg = 1e-4 * np.random.default_rng(0).standard_normal(t.size)
+    rec = Recording(
+        np.column_stack([0.3 * np.sin(2 * np.pi * 5.0 * t), emg]),
+        500.0,
+        (Channel("gyro_x", "rad/s", "gyro"), Channel("emg_ecr", "V", "emg")),
+    )
+    notes = build_report(rec, ReportParams(target_fs_hz=2000.0), include_spectra=False)["notes"]
+    assert "The EMG band 20-450 Hz was cut at 225 Hz (0.45 of the 500 Hz rate)." in notes
+    assert "The target rate 2000 Hz is above the recording's: it was analysed at 500 Hz." in notes
+    plain = build_report(rec, ReportParams(emg_band_hz=(20.0, 200.0)), include_spectra=False)
+    assert not any("cut at" in n or "target rate" in n for n in plain["notes"])

@@ -279,9 +279,19 @@ def build_report(
             data[:, emg_idx] = emg_envelope(data[:, emg_idx], rec.fs_hz, band_hz=params.emg_band_hz)
             hi = min(params.emg_band_hz[1], 0.45 * rec.fs_hz)
             emg_processing = f"band-pass {params.emg_band_hz[0]:g}-{hi:g} Hz, full-wave rectified"
+            if hi < params.emg_band_hz[1]:  # (said, as the analysis band's cut is)
+                notes.append(
+                    f"The EMG band {params.emg_band_hz[0]:g}-{params.emg_band_hz[1]:g} Hz was "
+                    f"cut at {hi:g} Hz (0.45 of the {rec.fs_hz:g} Hz rate)."
+                )
         else:
             emg_processing = "taken as an envelope (rate below 500 Hz)"
     y, fs = downsample(data, rec.fs_hz, params.target_fs_hz)
+    if fs < params.target_fs_hz:
+        notes.append(
+            f"The target rate {params.target_fs_hz:g} Hz is above the recording's: it was "
+            f"analysed at {fs:g} Hz."
+        )
     if y.shape[0] < params.nperseg:
         if missing:
             what = f"its longest stretch without a gap is {rec.duration_s:.2f} s"
