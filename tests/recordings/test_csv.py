@@ -264,3 +264,35 @@ def test_a_large_csv_is_read_from_its_bytes(tmp_path: Path) -> None:
         read_recording(_write(tmp_path, text.replace("5,6", "5"), "short.csv"))
     with pytest.raises(RecordingError, match="ends in the middle of line 9"):
         read_recording(_write(tmp_path, text.rstrip("\r") + "\r7,8", "cut.csv"))
+
+
+def test_a_csv_export_keeps_the_recordings_metadata(tmp_path: Path) -> None:
+    # before, a CSV export wrote only fs_hz and start_time: an EDF's annotations, a TSDF's
+    # study and device, a CSV's own comment lines were lost, and EDF -> CSV -> EDF dropped them
+    from tremorlab.recordings import Channel, Recording, write_recording
+
+    annotations = [{"onset_s": 1.5, "duration_s": None, "text": "tremor onset"}]
+    metadata = {
+        "format": "edf",
+        "annotations": annotations,
+        "device": {"name": "Verily Study Watch", "id": 7},
+        "subject": "S01\nsecond line",
+        "not\na key": "dropped",
+    }
+    rec = Recording(
+        np.zeros((300, 1)), 100.0, (Channel("gyro_x", "rad/s", "gyro"),), metadata=metadata
+    )
+    back = read_recording(write_recording(rec, tmp_path / "r.csv"))
+    assert back.metadata["format"] == "csv"  # the reader's own
+    assert back.metadata["annotations"] == annotations
+    assert back.metadata["device"] == {"name": "Verily Study Watch", "id": 7}
+    assert back.metadata["subject"] == "S01 second line"  # one line
+    assert "not\na key" not in back.metadata and "not" not in back.metadata
+    # and on to EDF+: the annotation is there
+    edf = read_recording(write_recording(back, tmp_path / "r.edf"))
+    assert [a["text"] for a in edf.metadata["annotations"]] == ["tremor onset"]
+    assert edf.metadata["annotations"][0]["onset_s"] == pytest.approx(1.5)
+    # a comment a person wrote that looks like JSON but is not stays text
+    text = "# fs_hz: 100\n# note: [draft\ngyro_x[rad/s]\n" + "0\n" * 300
+    (tmp_path / "n.csv").write_text(text)
+    assert read_recording(tmp_path / "n.csv").metadata["note"] == "[draft"

@@ -18,9 +18,10 @@ The convention (also in docs/formats.md)::
 
 import codecs
 import io
+import json
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -144,7 +145,7 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
             if not sep:
                 key, sep, value = stripped.lstrip("#").partition("=")
             if sep and key.strip():
-                metadata[key.strip()] = value.strip()
+                metadata[key.strip()] = _metadata_value(value.strip())
             continue
         header = line
         break
@@ -243,6 +244,17 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
     except SIOverflowError as err:  # its data row, as a line of the file
         at_line = _line_of_row(body(), err.sample, lines_before)
         raise RecordingError(f"{path.name} line {at_line} holds {err.what}") from None
+
+
+def _metadata_value(text: str) -> Any:
+    """A comment line's value: a JSON list or object (as :func:`write_csv` writes a structured
+    value: an EDF's annotations, a TSDF's device) as that structure, anything else as text."""
+    if text[:1] in ("[", "{"):
+        try:
+            return json.loads(text)
+        except ValueError:
+            pass
+    return text
 
 
 def _float_or_none(value: Any) -> float | None:
@@ -347,6 +359,28 @@ def _explain_parse_error(name: str, err: Exception, lines_before: int, body: str
     return f"{name} could not be read as CSV numbers: {excerpt(msg or repr(err), 200)}"
 
 
+_OWN_KEYS = ("format", "fs_hz", "start_time")  # the reader's, or written above
+_KEY = re.compile(r"^[A-Za-z0-9_.\- ]{1,64}$")
+
+
+def _metadata_lines(metadata: Mapping[str, Any]) -> Iterator[tuple[str, str]]:
+    """The recording's metadata as comment lines (before, a CSV export dropped it all: an EDF's
+    annotations, a TSDF's study and device): text as it is on one line, anything else as one
+    line of JSON, which the reader gives back as that structure."""
+    for key, value in metadata.items():
+        if key in _OWN_KEYS or not _KEY.match(str(key)) or value is None:
+            continue
+        if isinstance(value, str):
+            text = " ".join(value.split())
+        else:
+            try:
+                text = json.dumps(value, ensure_ascii=False, allow_nan=False, default=str)
+            except ValueError:  # a NaN in it: left out
+                continue
+        if text:
+            yield str(key), text
+
+
 def write_csv(recording: Recording, path: Path) -> None:
     """Write a recording in the CSV convention, in each channel's file unit, with ``time_s``."""
     header = ["time_s"] + [f"{c.name}[{c.unit}]" for c in recording.channels]
@@ -356,5 +390,7 @@ def write_csv(recording: Recording, path: Path) -> None:
         out.write(f"# fs_hz: {recording.fs_hz:.12g}\n")
         if recording.start_time is not None:
             out.write(f"# start_time: {utc_text(recording.start_time)}\n")
+        for key, value in _metadata_lines(recording.metadata):
+            out.write(f"# {key}: {value}\n")
         out.write(",".join(header) + "\n")
         pd.DataFrame(values).to_csv(out, header=False, index=False, float_format="%.9g")
