@@ -31,6 +31,7 @@ def test_round_trip_within_quantisation(tmp_path: Path, suffix: str) -> None:
     assert np.all(err <= 1.1 * span / 2**bits + 1e-12)
     assert back.metadata["annotations"][0]["text"] == "trial postural"
     assert back.metadata["annotations"][0]["onset_s"] == pytest.approx(1.5)
+    assert back.metadata["format"] == suffix[1:]  # (a BDF's had said "edf")
 
 
 def test_reads_a_file_written_by_pyedflib_with_mixed_rates(tmp_path: Path) -> None:

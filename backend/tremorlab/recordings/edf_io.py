@@ -140,7 +140,10 @@ def read_edf(path: Path) -> Recording:
                 col, ratio.numerator, ratio.denominator, padtype=edge_padding(len(col))
             )
         data[:, i] = col[:n_out]
-    metadata: dict[str, Any] = {"format": "edf", "annotations": annotations}
+    # BDF's first byte is 255 ("\xffBIOSEMI"), EDF's "0" (the recording said "edf" for both)
+    with path.open("rb") as f:
+        kind = "bdf" if f.read(1) == b"\xff" else "edf"
+    metadata: dict[str, Any] = {"format": kind, "annotations": annotations}
     if equipment:
         metadata["equipment"] = equipment
     if resampled:
