@@ -289,3 +289,36 @@ def test_equivalent_parameters_are_one_report(client: TestClient, clinician: Act
         headers=clinician.headers,
     ).json()
     assert part["id"] not in ids and part["params"]["end_s"] == duration / 2
+
+
+def test_a_report_of_an_older_analysis_is_made_again_and_not_plotted_twice(
+    client: TestClient, clinician: Actor, store: Store
+) -> None:
+    # a report stored by an older TremorLab (its figures, say, the band's amplitude): before,
+    # the same request was answered with it as if current, and had a newer one been made, the
+    # patient's trend would have shown both
+    from tremorlab.analysis import ANALYSIS_VERSION
+    from tremorlab.store import reports as store_reports
+    from tremorlab.store.models import Report
+
+    h = clinician.headers
+    patient = client.post(f"{API}/patients", json={"code": "PD-OLD"}, headers=h).json()
+    rec = _recording(client, clinician, patient_id=patient["id"])
+    first = client.post(f"{API}/recordings/{rec['id']}/reports", json={}, headers=h).json()
+    assert first["analysis_version"] == ANALYSIS_VERSION and first["outdated"] is False
+    assert first["result"]["analysis_version"] == ANALYSIS_VERSION
+    with store.session() as db:  # as an older version stored it: no version, the old key
+        old = db.get(Report, first["id"])
+        assert old is not None
+        old.result = {k: v for k, v in old.result.items() if k != "analysis_version"}
+        old.params_hash = store_reports.params_hash(old.params)
+        old.cache_key = f"{rec['id']}:-:{old.params_hash}"
+        db.commit()
+    listed = client.get(f"{API}/reports/{first['id']}", headers=h).json()
+    assert listed["analysis_version"] == 1 and listed["outdated"] is True
+    again = client.post(f"{API}/recordings/{rec['id']}/reports", json={}, headers=h)
+    assert again.status_code == 201, again.text  # made anew, not the old one
+    assert again.json()["id"] != first["id"] and again.json()["outdated"] is False
+    trend = client.get(f"{API}/patients/{patient['id']}/longitudinal", headers=h).json()
+    assert [p["report_id"] for p in trend["points"]] == [again.json()["id"]]
+    assert trend["superseded_reports"] == 1

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from tremorlab.analysis import ANALYSIS_VERSION
 from tremorlab.api import compute
 from tremorlab.errors import RecordingError
 from tremorlab.store import reports
@@ -57,7 +58,9 @@ def prepare_report(
     if trial is None:  # (a trial's report keeps its span as the trial gives it: see superseded)
         params = _canonical(params, recording)
     params_json = params.to_dict()
-    return ReportRequest(recording, trial, params_json, reports.params_hash(params_json))
+    # the analysis's version in the key: a report of an older one is made again (tremorlab.analysis)
+    keyed = {**params_json, "analysis_version": ANALYSIS_VERSION}
+    return ReportRequest(recording, trial, params_json, reports.params_hash(keyed))
 
 
 def _canonical(params: "ReportParams", recording: Recording) -> "ReportParams":

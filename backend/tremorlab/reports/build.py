@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from tremorlab import __version__
+from tremorlab.analysis import ANALYSIS_VERSION
 from tremorlab.errors import AnalysisError
 from tremorlab.recordings import Channel, FloatArray, Recording
 from tremorlab.recordings.model import span_text
@@ -413,6 +414,7 @@ def build_report(
     )
     report: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
+        "analysis_version": ANALYSIS_VERSION,
         "generator": f"tremorlab {__version__}",
         "recording": {**rec.describe(), "source": source or {}},
         "analysis": {

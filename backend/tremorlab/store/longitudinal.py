@@ -4,9 +4,12 @@ One point per stored report of the patient's recordings, dated by its session's 
 recording's own start, else when it was stored), with the task, side and condition of its trial.
 A report made for a trial whose span or recording has changed since
 (:attr:`~tremorlab.store.models.Report.superseded`) is left out and counted: it no longer
-describes the trial whose task and condition it would be plotted under.
+describes the trial whose task and condition it would be plotted under. So is one made by an
+older version of the analysis (:mod:`tremorlab.analysis`) where one of a newer version
+describes the same recording, trial and parameters.
 """
 
+import json
 from dataclasses import dataclass
 from datetime import datetime
 
@@ -76,10 +79,20 @@ def longitudinal(db: Session, *, patient_id: int, task: Task | None = None) -> L
     )
     if task is not None:
         query = query.where(Trial.task == task)
+    rows = db.execute(query).all()
+    # one report per recording, trial and parameters: the newest analysis's (an older one's
+    # figures beside it would show one measurement twice, and differently)
+    newest: dict[tuple[int, int | None, str], int] = {}
+    for report, *_ in rows:
+        key = _same_request(report)
+        newest[key] = max(newest.get(key, 0), report.analysis_version)
     points = []
     superseded = 0
-    for report, recording, started_at, trial in db.execute(query):
+    for report, recording, started_at, trial in rows:
         if report.superseded:  # its trial, loaded by the join, from the identity map
+            superseded += 1
+            continue
+        if report.analysis_version < newest[_same_request(report)]:
             superseded += 1
             continue
         at = started_at or recording.start_time or recording.created_at
@@ -104,3 +117,13 @@ def longitudinal(db: Session, *, patient_id: int, task: Task | None = None) -> L
             )
         )
     return Longitudinal(patient_id, points, superseded)
+
+
+def _same_request(report: Report) -> tuple[int, int | None, str]:
+    """What a report describes: its recording, trial and parameters (not the analysis's
+    version, which its cache key holds too)."""
+    return (
+        report.recording_id,
+        report.trial_id,
+        json.dumps(report.params, sort_keys=True, separators=(",", ":"), default=str),
+    )

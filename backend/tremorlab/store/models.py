@@ -239,6 +239,13 @@ class Report(Base):
     trial: Mapped[Trial | None] = relationship(lazy="select")
 
     @property
+    def analysis_version(self) -> int:
+        """The version of the analysis that made it (``tremorlab.analysis``; 1 before it was
+        kept)."""
+        value = self.result.get("analysis_version", 1) if isinstance(self.result, dict) else 1
+        return value if isinstance(value, int) else 1
+
+    @property
     def superseded(self) -> bool:
         """Made for its trial as the trial was then: the trial's span or recording has changed
         since, so this report no longer describes it (it still describes the span it names in

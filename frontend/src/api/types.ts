@@ -122,6 +122,10 @@ export interface ReportSummary {
   /** Made for its trial before the trial's span or recording changed (absent from servers
    * before 2026-12-24): it describes the span in its parameters, no longer the trial. */
   superseded?: boolean;
+  /** The version of the analysis that made it (tremorlab.analysis; absent from older servers). */
+  analysis_version?: number;
+  /** Made by an older analysis than the server's: its figures may differ from a report made now. */
+  outdated?: boolean;
 }
 
 type Band = [number | null, number | null];

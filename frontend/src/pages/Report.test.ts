@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { frequencyRange } from "./Report";
+import { frequencyRange, remakeBody } from "./Report";
 
 describe("the frequency over time's y axis", () => {
   it("is at least 1 Hz wide, so that a steady tremor looks steady", () => {
@@ -12,5 +12,13 @@ describe("the frequency over time's y axis", () => {
     expect(wide[0]).toBeCloseTo(3.8, 9);
     expect(wide[1]).toBeCloseTo(8.2, 9);
     expect(frequencyRange(null, null)).toEqual([0, 1]);
+  });
+});
+
+describe("making an outdated report again", () => {
+  it("asks with its parameters: a trial's for the trial, without its span", () => {
+    const params = { nperseg: 256, channels: null, start_s: 2, end_s: 30 };
+    expect(remakeBody({ params, trial_id: null })).toEqual(params);
+    expect(remakeBody({ params, trial_id: 7 })).toEqual({ nperseg: 256, channels: null, trial_id: 7 });
   });
 });

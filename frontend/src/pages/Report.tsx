@@ -4,7 +4,7 @@
 
 import { useState } from "preact/hooks";
 import type uPlot from "uplot";
-import { API, get } from "../api/client";
+import { API, get, post } from "../api/client";
 import { type Attenuation, attenuationFor, type ChannelResult, type ClinicalSession, type Patient, type Recording, type Report, type ReportResult, type Trial, type User } from "../api/types";
 import { axis, Chart, decades, logRange } from "../charts/Chart";
 import { spectrumMarks } from "../charts/markers";
@@ -13,7 +13,7 @@ import { type SpectrumGroup, spectrumGroups } from "../charts/spectra";
 import { DownloadButton } from "../components/Download";
 import { Alert, ErrorBox, Figure, Legend, Loading, PageHead, TableWrap, useLoad } from "../components/ui";
 import { band, dateTime, duration, hz, num, pct, sentence } from "../lib/format";
-import { href } from "../router";
+import { href, navigate } from "../router";
 
 function SpectrumChart({ group, frequency }: { group: SpectrumGroup; frequency: number[] }) {
   const m = group.marked;
@@ -175,6 +175,47 @@ function MetricsTable({ rows }: { rows: ChannelResult[] }) {
   );
 }
 
+/** The request that makes `report` again with its parameters: a trial's for its trial (whose
+ * span the server puts in: a trial and a span together are refused), else its own span. */
+export function remakeBody(report: Pick<Report, "params" | "trial_id">): Record<string, unknown> {
+  if (!report.trial_id) return { ...report.params };
+  const { start_s: _start, end_s: _end, ...rest } = report.params;
+  return { ...rest, trial_id: report.trial_id };
+}
+
+/** A report made by an older version of the analysis: said, and (for a writer) made again with
+ * the same parameters (a trial's: for its trial, whose span the server puts in). */
+function OutdatedNote({ report, user }: { report: Report; user: User }) {
+  const [busy, setBusy] = useState(false);
+  const [error, setError] = useState<unknown>(null);
+  async function again() {
+    setBusy(true);
+    setError(null);
+    try {
+      const made = await post<Report>(`recordings/${report.recording_id}/reports`, remakeBody(report));
+      navigate({ page: "report", id: made.id });
+    } catch (err) {
+      setError(err);
+    } finally {
+      setBusy(false);
+    }
+  }
+  return (
+    <Alert kind="warn">
+      <span data-testid="report-outdated">
+        Made by an older version of TremorLab's analysis (version {report.analysis_version ?? 1}): its figures may differ from the same report made today, and it is not
+        plotted in the patient's trend beside a newer one.
+      </span>{" "}
+      {user.role !== "viewer" ? (
+        <button type="button" onClick={() => void again()} disabled={busy}>
+          {busy ? "Making it again…" : "Make it again"}
+        </button>
+      ) : null}
+      <ErrorBox error={error} />
+    </Alert>
+  );
+}
+
 export function ReportPage({ id, user }: { id: number; user: User }) {
   const [downloadError, setDownloadError] = useState<string | null>(null);
   const report = useLoad((signal) => get<Report>(`reports/${id}`, signal), [id]);
@@ -261,6 +302,7 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
           </span>
         </Alert>
       ) : null}
+      {r.outdated ? <OutdatedNote report={r} user={user} /> : null}
       <section class="card" aria-labelledby="dominant-title">
         <h2 id="dominant-title">
           Dominant tremor <span class="muted small">({d.channel ?? "no channel"})</span>{" "}

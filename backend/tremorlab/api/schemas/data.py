@@ -3,8 +3,9 @@
 from datetime import datetime
 from typing import Annotated, Any, Self
 
-from pydantic import Field, model_validator
+from pydantic import Field, computed_field, model_validator
 
+from tremorlab.analysis import ANALYSIS_VERSION
 from tremorlab.api.schemas.common import MAX_ID, MAX_SPAN_S, InputModel, PublicModel
 from tremorlab.store.enums import RecordingSource, Side, Task
 
@@ -162,6 +163,17 @@ class ReportSummary(PublicModel):
         "describes the span in its parameters, no longer the trial (make the trial's report "
         "again).",
     )
+    analysis_version: int = Field(
+        default=1, description="The version of the analysis that made it (tremorlab.analysis)."
+    )
+
+    @computed_field(  # type: ignore[prop-decorator]
+        description="Made by an older version of the analysis than this server's: its figures "
+        "may differ from the same report made now (make it again: POST the same parameters)."
+    )
+    @property
+    def outdated(self) -> bool:
+        return self.analysis_version < ANALYSIS_VERSION
 
 
 class ReportPublic(ReportSummary):
@@ -192,7 +204,9 @@ class LongitudinalPublic(PublicModel):
     patient_id: int
     points: list[LongitudinalPointPublic]
     superseded_reports: int = Field(
-        description="Reports left out: made for a trial before its span or recording changed."
+        description="Reports left out: made for a trial before its span or recording changed, "
+        "or by an older analysis where a newer one describes the same recording, trial and "
+        "parameters."
     )
 
 
