@@ -14,6 +14,7 @@ from tests.live.conftest import LoopThread
 from tests.live.test_session import FES, wait_for
 from tremorlab.devices.pty_stream import PtyStreamer
 from tremorlab.devices.virtual_patient import TremorParams, VirtualPatient
+from tremorlab.errors import DeviceError
 from tremorlab.fes.joint import TABLE_I
 from tremorlab.fes.safety import InterlockError
 from tremorlab.fes.stimulators.emulator import ScienceMode2Emulator
@@ -263,3 +264,23 @@ def test_a_server_gone_during_a_command_is_a_stop_in_the_log(
     ps._ended = True
     _header, records = read_journal(journal_path(ps.config.recording_path))
     assert records[-1].kind == "stop", [r.kind for r in records[-3:]]
+
+
+def test_a_late_answer_is_not_taken_for_the_next_commands(
+    stimulating: tuple[ProcessSession, ScienceMode2Emulator],
+) -> None:
+    # a command that times out leaves its answer in the pipe: before, the next command read it
+    # as its own (here the status would have been the trial just started). The process is
+    # held (SIGSTOP) so that the first command's answer comes late
+    ps, _em = stimulating
+    ps.record()
+    pid = ps.status()["process"]["pid"]
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        with pytest.raises(DeviceError, match="did not answer 'start_trial'"):
+            ps._call("start_trial", task="postural", side=None, condition="late", timeout_s=0.2)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    status = ps._call("status")
+    assert isinstance(status, dict) and "state" in status, status
+    assert ps._call("end_trial") is not None  # the trial had started, and the pipe is in step

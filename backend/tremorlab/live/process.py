@@ -448,6 +448,7 @@ class ProcessSession:
         self._status: dict[str, Any] = {"session_id": session_id, "state": "starting"}
         self._ended = False
         self._ended_why: str | None = None  # why this server ended the process, if it did
+        self._late_answers = 0  # answers owed to commands that timed out (non-urgent pipe)
 
     # -- life cycle ----------------------------------------------------------------------------
     def start(self) -> None:
@@ -695,18 +696,13 @@ class ProcessSession:
         else:
             wait = self.estop_timeout_s if urgent else self.call_timeout_s
         with self._urgent_lock if urgent else self._call_lock:
-            try:
-                conn.send((method, kwargs))
-                if not conn.poll(wait):
-                    if urgent:
-                        self._kill(f"it did not answer '{method}' within {wait:g} s")
-                    raise DeviceError(
-                        f"the live session process did not answer '{method}' within {wait:g} s"
-                        + ("; it was stopped" if urgent else "")
-                    )
-                status, payload = conn.recv()
-            except (EOFError, OSError):
-                raise DeviceError("the live session process has ended") from None
+            answer = self._exchange(conn, method, kwargs, wait, urgent=urgent)
+        if answer is None:  # (raised here: a DeviceError is an OSError, which said "ended")
+            raise DeviceError(
+                f"the live session process did not answer '{method}' within {wait:g} s"
+                + ("; it was stopped" if urgent else "")
+            )
+        status, payload = answer
         if status != "ok":
             raise _rebuild(payload)
         if method == "stop":
@@ -715,6 +711,36 @@ class ProcessSession:
         with self._lock:
             self._status = fresh
         return result
+
+    def _exchange(
+        self,
+        conn: multiprocessing.connection.Connection,
+        method: str,
+        kwargs: dict[str, Any],
+        wait: float,
+        *,
+        urgent: bool,
+    ) -> tuple[str, Any] | None:
+        """Send one command and take its answer; None when none came within ``wait`` (an
+        urgent one's process is then killed; another's answer, when it comes, is skipped by the
+        next command: the child answers in order). Before, a late answer was taken for the next
+        command's."""
+        try:
+            conn.send((method, kwargs))
+            deadline = time.monotonic() + wait
+            while True:
+                if not conn.poll(max(deadline - time.monotonic(), 0.0)):
+                    if urgent:
+                        self._kill(f"it did not answer '{method}' within {wait:g} s")
+                    else:
+                        self._late_answers += 1
+                    return None
+                answer: tuple[str, Any] = conn.recv()
+                if urgent or not self._late_answers:
+                    return answer
+                self._late_answers -= 1  # an earlier command's, that timed out
+        except (EOFError, OSError):
+            raise DeviceError("the live session process has ended") from None
 
     def _read(self) -> None:
         conn = self._out
