@@ -19,7 +19,40 @@ __all__ = [
     "sigterm_as_interrupt",
     "take_data_dir",
     "take_for_restore",
+    "write_output",
 ]
+
+
+def write_output(path: Path, data: bytes) -> None:
+    """Write a command's ``--out`` file: a regular file whole or not at all (written beside it,
+    then renamed over it), anything else (``/dev/null``, ``/dev/stdout``, a pipe) written to
+    as it is. Before, every ``--out`` was renamed over: ``--out /dev/null`` run as root
+    replaced the device with a regular file, and every later writer to it (PostgreSQL's
+    initdb, say) failed. A directory that does not exist is said, not made (a mistyped path
+    made one).
+
+    Raises
+    ------
+    TremorLabError
+        The file cannot be written, in one sentence.
+    """
+    try:
+        if path.exists() and not path.is_file():
+            if path.is_dir():
+                raise TremorLabError(f"cannot write {path}: it is a directory")
+            with path.open("wb") as out:
+                out.write(data)
+            return
+        if not path.parent.is_dir():
+            raise TremorLabError(f"cannot write {path}: there is no directory {path.parent}")
+        tmp = path.with_name(path.name + ".part")
+        try:
+            tmp.write_bytes(data)
+            tmp.replace(path)
+        finally:
+            tmp.unlink(missing_ok=True)
+    except OSError as err:
+        raise TremorLabError(f"cannot write {path}: {err.strerror or err}") from None
 
 
 class Terminated(KeyboardInterrupt):

@@ -7,9 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tremorlab.cli._common import StageProgress
+from tremorlab.cli._common import StageProgress, write_output
 from tremorlab.config import get_settings
-from tremorlab.errors import TremorLabError
 
 __all__ = ["register", "run_report"]
 
@@ -100,10 +99,4 @@ def _emit_text(text: str, out: Path | None) -> None:
 
 
 def _write(path: Path, data: bytes) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".part")
-        tmp.write_bytes(data)
-        tmp.replace(path)
-    except OSError as err:
-        raise TremorLabError(f"cannot write {path}: {err.strerror or err}") from None
+    write_output(path, data)

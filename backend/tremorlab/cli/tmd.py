@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tremorlab.cli._common import StageProgress
+from tremorlab.cli._common import StageProgress, write_output
 from tremorlab.config import get_settings
 from tremorlab.errors import AnalysisError, TremorLabError
 
@@ -232,13 +232,7 @@ def plot_response(result: dict[str, Any]) -> bytes:
 
 
 def _write_png(path: Path, data: bytes) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".part")
-        tmp.write_bytes(data)
-        tmp.replace(path)
-    except OSError as err:
-        raise TremorLabError(f"cannot write {path}: {err.strerror or err}") from None
+    write_output(path, data)
 
 
 def run_study(args: argparse.Namespace) -> int:

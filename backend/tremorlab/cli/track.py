@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from tremorlab.cli._common import write_output
 from tremorlab.config import get_settings
 from tremorlab.errors import AnalysisError, TremorLabError
 
@@ -137,12 +138,6 @@ def run_track(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(text)
         return 0
-    try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_name(args.out.name + ".part")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(args.out)
-    except OSError as err:
-        raise TremorLabError(f"cannot write {args.out}: {err.strerror or err}") from None
+    write_output(args.out, text.encode("utf-8"))
     print(f"wrote {n} rows of {name} ({args.tracker}) to {args.out}", file=sys.stderr)
     return 0
