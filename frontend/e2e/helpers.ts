@@ -74,6 +74,19 @@ export async function api<T>(page: Page, method: string, path: string, body?: un
   return (await r.json()) as T;
 }
 
+/** Upload a CSV recording through the API, with the browser's session (`fields`: the form's
+ * other fields, patient_id or session_id); the stored recording. */
+export async function uploadCsv(page: Page, name: string, csv: Buffer, fields: Record<string, string | number>): Promise<{ id: number }> {
+  const csrf = (await page.context().cookies()).find((c) => c.name === "tremorlab_csrf")?.value ?? "";
+  const form = Object.fromEntries(Object.entries(fields).map(([k, v]) => [k, String(v)]));
+  const uploaded = await page.request.post("/api/v1/recordings", {
+    headers: { "X-CSRF-Token": csrf },
+    multipart: { file: { name, mimeType: "text/csv", buffer: csv }, ...form },
+  });
+  expect(uploaded.status(), await uploaded.text()).toBe(201);
+  return (await uploaded.json()) as { id: number };
+}
+
 /** A new patient with this code and a live session of the virtual patient (6 Hz tremor at
  * 100 Hz; with ``fes``, closed-loop FES on the emulated stimulator): the session's id and the
  * patient's. */

@@ -5,7 +5,7 @@
 import { execFileSync } from "node:child_process";
 import { join } from "node:path";
 import { expect, test } from "@playwright/test";
-import { api, signIn } from "./helpers";
+import { api, signIn, uploadCsv } from "./helpers";
 
 function tremorCsv(): Buffer {
   const rows = ["time_s,gyro_x[deg/s]"];
@@ -16,13 +16,7 @@ function tremorCsv(): Buffer {
 test("an outdated report is said, and made again", async ({ page }) => {
   await signIn(page);
   const patient = await api<{ id: number }>(page, "POST", "patients", { code: "OLD-0001" });
-  const csrf = (await page.context().cookies()).find((c) => c.name === "tremorlab_csrf")?.value ?? "";
-  const uploaded = await page.request.post("/api/v1/recordings", {
-    headers: { "X-CSRF-Token": csrf },
-    multipart: { file: { name: "old.csv", mimeType: "text/csv", buffer: tremorCsv() }, patient_id: String(patient.id) },
-  });
-  expect(uploaded.status(), await uploaded.text()).toBe(201);
-  const recording = (await uploaded.json()) as { id: number };
+  const recording = await uploadCsv(page, "old.csv", tremorCsv(), { patient_id: patient.id });
   const made = await api<{ id: number }>(page, "POST", `recordings/${recording.id}/reports`, { nperseg: 128 });
   // as an older TremorLab stored it: no analysis_version, the key without it
   const db = join(process.env.E2E_DATA_DIR!, "tremorlab.db");

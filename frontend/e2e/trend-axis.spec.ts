@@ -3,7 +3,7 @@
 // left edge with an axis running years ahead (uPlot's own range for one date is 1000 days).
 
 import { expect, test } from "@playwright/test";
-import { api, signIn } from "./helpers";
+import { api, signIn, uploadCsv } from "./helpers";
 
 /** A CSV of a 5 Hz tremor on a gyroscope, 20 s at 100 Hz. */
 function tremorCsv(): Buffer {
@@ -18,13 +18,7 @@ function tremorCsv(): Buffer {
 test("one visit: the trend's dates are around it and its point is in the middle of the chart", async ({ page }) => {
   await signIn(page);
   const patient = await api<{ id: number }>(page, "POST", "patients", { code: "TREND-0001" });
-  const csrf = (await page.context().cookies()).find((c) => c.name === "tremorlab_csrf")?.value ?? "";
-  const uploaded = await page.request.post("/api/v1/recordings", {
-    headers: { "X-CSRF-Token": csrf },
-    multipart: { file: { name: "visit.csv", mimeType: "text/csv", buffer: tremorCsv() }, patient_id: String(patient.id) },
-  });
-  expect(uploaded.status(), await uploaded.text()).toBe(201);
-  const recording = (await uploaded.json()) as { id: number };
+  const recording = await uploadCsv(page, "visit.csv", tremorCsv(), { patient_id: patient.id });
   await api(page, "POST", `recordings/${recording.id}/reports`, {});
 
   await page.goto(`/#/patients/${patient.id}`);

@@ -3,7 +3,7 @@
 // one out and says so.
 
 import { expect, test } from "@playwright/test";
-import { api, signIn } from "./helpers";
+import { api, signIn, uploadCsv } from "./helpers";
 
 /** 20 s of a 5 Hz, 0.1 g accelerometer sine at 100 Hz, as TremorLab's CSV reader takes it. */
 function sineCsv(): Buffer {
@@ -20,13 +20,7 @@ test("a trial's report made before its span changed is marked, made again, and l
   await signIn(page);
   const patient = await api<{ id: number }>(page, "POST", "patients", { code: "SPAN-0001" });
   const session = await api<{ id: number }>(page, "POST", "sessions", { patient_id: patient.id });
-  const csrf = (await page.context().cookies()).find((c) => c.name === "tremorlab_csrf")?.value ?? "";
-  const uploaded = await page.request.post("/api/v1/recordings", {
-    headers: { "X-CSRF-Token": csrf },
-    multipart: { file: { name: "wrist.csv", mimeType: "text/csv", buffer: sineCsv() }, session_id: String(session.id) },
-  });
-  expect(uploaded.status(), await uploaded.text()).toBe(201);
-  const rec = (await uploaded.json()) as { id: number };
+  const rec = await uploadCsv(page, "wrist.csv", sineCsv(), { session_id: session.id });
   const trial = await api<{ id: number }>(page, "POST", "trials", { session_id: session.id, task: "postural", recording_id: rec.id, start_s: 0, end_s: 19 });
   const old = await api<{ id: number }>(page, "POST", `recordings/${rec.id}/reports`, { trial_id: trial.id });
   await api(page, "PATCH", `trials/${trial.id}`, { start_s: 5, end_s: 15 });
