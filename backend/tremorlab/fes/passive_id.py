@@ -37,7 +37,7 @@ from tremorlab.fes.joint import TABLE_I, WristParams, WristSimulator
 __all__ = ["PassiveIdentification", "PendulumTrial", "identify_passive", "simulate_pendulum_test"]
 
 FloatArray = npt.NDArray[np.float64]
-G_M_S2 = 9.81
+G_M_S2 = 9.80665  # standard gravity, as TremorLab's g unit (recordings.units; was 9.81)
 NAMES = ("J", "B_p", "K_p", "K_g")
 
 
