@@ -56,3 +56,47 @@ def test_a_port_of_a_running_session_is_refused_to_another(
         code, body = start(str(link), "")
         assert code == 409 and body["detail"] == f"{imu_a.port} is in use by live session {sid}"
         assert client.post(f"{API}/live/sessions/{sid}/stop", headers=h).status_code == 200
+
+
+def test_the_ports_of_a_session_still_starting_are_taken(
+    store: Store, clinician: Actor, tmp_path: Path
+) -> None:
+    # a start opens its ports (seconds in a session process) before it is running: a second
+    # start meanwhile passed the check and opened the same stimulator (4 runs of 4 with two
+    # starts at once, found by a review). The first start is held here, as it is while opening
+    from tremorlab.live.sources import SourceSpec
+
+    pa = VirtualPatient(rate_hz=100.0, seed=0)
+    app = create_app(make_settings(store, live_isolation="thread"), store=store)
+    h = clinician.headers
+    with (
+        PtyStreamer(pa, "tlb", link=tmp_path / "imu_a", chunk_s=0.004) as imu_a,
+        TestClient(app) as client,
+    ):
+        patient = _patient(client, clinician)
+        starting = app.state.live._starting
+        starting[object()] = SourceSpec(
+            kind="serial", port="/dev/ttyUSB7", stimulator_port=imu_a.port, serial_number="IMU42"
+        )
+        for source, said in [
+            (
+                {"port": str(tmp_path / "imu_a")},
+                f"{imu_a.port} is in use by a live session starting",
+            ),
+            ({"serial_number": "IMU42"}, "the IMU IMU42 is in use by a live session starting"),
+        ]:
+            body = {
+                "patient_id": patient,
+                "source": {"kind": "serial", "protocol": "tlb", "rate_hz": 100, **source},
+            }
+            r = client.post(f"{API}/live/sessions", json=body, headers=h)
+            assert (r.status_code, r.json()["detail"]) == (409, said)
+        starting.clear()
+        body = {
+            "patient_id": patient,
+            "source": {"kind": "serial", "protocol": "tlb", "rate_hz": 100, "port": imu_a.port},
+        }
+        r = client.post(f"{API}/live/sessions", json=body, headers=h)
+        assert r.status_code == 201, r.text
+        assert app.state.live._starting == {}  # released once running
+        client.post(f"{API}/live/sessions/{r.json()['session_id']}/stop", headers=h)

@@ -59,6 +59,21 @@ def _device(port: str) -> str:
     return port if "://" in port else os.path.realpath(port)
 
 
+def _named_devices(spec: SourceSpec) -> list[tuple[str, str]]:
+    """The devices a source opens, each with the name it was given: its IMU's port (or the
+    USB serial number it is found by) and its stimulator's port (none for a virtual one)."""
+    if spec.kind != "serial":
+        return []
+    out = [(_device(p), p) for p in (spec.port, spec.stimulator_port) if p]
+    if spec.serial_number:
+        out.append((f"usb-serial:{spec.serial_number}", f"the IMU {spec.serial_number}"))
+    return out
+
+
+def _devices(spec: SourceSpec) -> set[str]:
+    return {device for device, _name in _named_devices(spec)}
+
+
 def live_recording_path(recordings_dir: Path, session_id: int) -> Path:
     """Where a live session records: ``<recordings>/live/<session id>.tlrec``."""
     return recordings_dir / "live" / f"{session_id}.tlrec"
@@ -106,6 +121,7 @@ class LiveManager:
         # where the stop keys are mirrored for the stop listener (none: the main port alone)
         self.stop_credentials = stop_credentials
         self._running: dict[int, _Running] = {}
+        self._starting: dict[object, SourceSpec] = {}  # starts under way, by reservation
         self._ended_stop_keys: dict[str, int] = {}  # see _ENDED_STOP_KEYS
         self._lock = threading.Lock()
         # sessions being stopped and stored (stop): the shutdown waits for them, so that a
@@ -397,28 +413,49 @@ class LiveManager:
                 site.apply(fes)
             except SiteLimitError as err:
                 raise ConfigError(f"{err} (TREMORLAB_FES_{err.ceiling.upper()})") from None
+        # the ports it opens, reserved until it runs or fails: a start checked while another
+        # was still opening its ports (seconds in a session process) passed the check
+        reservation = object()
         with self._lock:
             if self._halted is not None:
                 raise ConflictError(f"no live session can start now: {self._halted}")
-            if len(self._running) >= self.settings.max_live_sessions:
+            busy = len(self._running) + len(self._starting)
+            if busy >= self.settings.max_live_sessions:
                 raise ConflictError(
-                    f"{len(self._running)} live sessions are running, the most this server "
+                    f"{busy} live sessions are running or starting, the most this server "
                     f"allows (TREMORLAB_MAX_LIVE_SESSIONS={self.settings.max_live_sessions})"
                 )
-            if source.kind == "serial":
-                # every port of a running session, by the device it names: a symbolic link
-                # (/dev/serial/by-id/...) and its target are one port. A second reader of a
-                # stimulator's port would take the running session's acknowledgements
-                wanted = {_device(p) for p in (source.port, source.stimulator_port) if p}
-                for r in self._running.values():
-                    spec = r.session.config.source
-                    if spec.kind != "serial":
-                        continue
-                    for used in (spec.port, spec.stimulator_port):
-                        if used and _device(used) in wanted:
-                            raise ConflictError(
-                                f"{used} is in use by live session {r.session.session_id}"
-                            )
+            wanted = _devices(source)
+            taken: list[tuple[int | None, SourceSpec]] = [
+                (r.session.session_id, r.session.config.source) for r in self._running.values()
+            ]
+            taken += [(None, spec) for spec in self._starting.values()]
+            for owner, spec in taken:
+                for used, name in _named_devices(spec):
+                    if used in wanted:
+                        who = f"live session {owner}" if owner else "a live session starting"
+                        raise ConflictError(f"{name} is in use by {who}")
+            self._starting[reservation] = source
+        try:
+            return self._start_reserved(
+                db, actor, patient_id, source, channel, fes, notes, site, reservation
+            )
+        finally:
+            with self._lock:
+                self._starting.pop(reservation, None)
+
+    def _start_reserved(
+        self,
+        db: Session,
+        actor: User | None,
+        patient_id: int,
+        source: SourceSpec,
+        channel: str | None,
+        fes: PatientConfig | None,
+        notes: str | None,
+        site: SiteLimits,
+        reservation: object,
+    ) -> dict[str, Any]:
         row = store_sessions.create_session(
             db,
             actor=actor,
@@ -464,6 +501,7 @@ class LiveManager:
             raise
         with self._lock:
             self._running[row.id] = _Running(session, hub, patient_id, {})
+            self._starting.pop(reservation, None)  # (in the same step: never in neither)
             halted = self._halted  # stimulation ended for good while this one was starting
         if halted is not None:
             try:
