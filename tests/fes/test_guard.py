@@ -59,14 +59,19 @@ CHILD = textwrap.dedent(
 )
 
 
-def _child(mode: str, path: Path) -> subprocess.Popen[str]:
+def _child(mode: str, path: Path, *, nohup: bool = False) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "backend")}
+
+    def ignore_hangups() -> None:  # as nohup does before it runs the command
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
     return subprocess.Popen(
         [sys.executable, "-c", CHILD, mode, str(path)],
         stdout=subprocess.PIPE,
         text=True,
         env=env,
         cwd=ROOT,
+        preexec_fn=ignore_hangups if nohup else None,  # noqa: PLW1509  (a test's own child)
     )
 
 
@@ -81,6 +86,20 @@ def test_an_ending_signal_stops_the_stimulator_and_exits_with_128_plus_it(
     assert child.stdout is not None and child.stdout.readline().strip() == "armed"
     child.send_signal(sig)
     assert child.wait(timeout=20) == 128 + sig
+    assert notes.read_text().split() == ["start", "stop"]
+
+
+def test_under_nohup_a_hangup_stays_ignored(tmp_path: Path) -> None:
+    # a process started with nohup asked to outlive its terminal: answering SIGHUP there had
+    # stopped a server and every session in it at a closed ssh session
+    notes = tmp_path / "calls.txt"
+    child = _child("sigterm", notes, nohup=True)
+    assert child.stdout is not None and child.stdout.readline().strip() == "armed"
+    child.send_signal(signal.SIGHUP)
+    time.sleep(0.5)
+    assert child.poll() is None and notes.read_text().split() == ["start"]  # still stimulating
+    child.send_signal(signal.SIGTERM)
+    assert child.wait(timeout=20) == 143
     assert notes.read_text().split() == ["start", "stop"]
 
 

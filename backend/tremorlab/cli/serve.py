@@ -281,7 +281,7 @@ def _stopping_server(config: "uvicorn.Config", app: "FastAPI") -> "uvicorn.Serve
     """
     import uvicorn
 
-    from tremorlab.fes.stimulators.guard import ENDING_SIGNALS
+    from tremorlab.fes.stimulators.guard import answered_signals
 
     told = threading.Event()
 
@@ -310,7 +310,7 @@ def _stopping_server(config: "uvicorn.Config", app: "FastAPI") -> "uvicorn.Serve
             with super().capture_signals():
                 extra = {}
                 if threading.current_thread() is threading.main_thread():
-                    for sig in ENDING_SIGNALS:
+                    for sig in answered_signals():  # (SIGHUP under nohup stays ignored)
                         if sig not in uvicorn.server.HANDLED_SIGNALS:
                             extra[sig] = signal.signal(sig, self.handle_exit)
                 try:
@@ -336,14 +336,14 @@ def _release_workers_on_sigterm() -> None:
     (while the app is imported) it ends the process the same way.
     """
     from tremorlab.api import compute
-    from tremorlab.fes.stimulators.guard import ENDING_SIGNALS
+    from tremorlab.fes.stimulators.guard import answered_signals
 
     def on_sigterm(signum: int, _frame: FrameType | None) -> None:
         compute.shutdown(abandon=True)
         signal.signal(signum, signal.SIG_DFL)
         signal.raise_signal(signum)
 
-    for signum in ENDING_SIGNALS:  # SIGHUP and SIGQUIT too: uvicorn raises them again as well
+    for signum in answered_signals():  # SIGHUP, SIGQUIT too: uvicorn raises them again as well
         signal.signal(signum, on_sigterm)
 
 

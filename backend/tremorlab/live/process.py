@@ -53,7 +53,7 @@ from tremorlab.errors import (
     TremorLabError,
 )
 from tremorlab.fes.safety import InterlockError, SiteLimitError
-from tremorlab.fes.stimulators.guard import ENDING_SIGNALS, signal_reason
+from tremorlab.fes.stimulators.guard import answered_signals, signal_reason
 from tremorlab.live.hub import Hub, encode
 from tremorlab.live.journal import closed_log, journal_path, read_journal
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
@@ -255,7 +255,7 @@ def _child(
     # SIGHUP (the terminal or ssh session of a foreground server closed: it reaches the whole
     # process group) and SIGQUIT (Ctrl-\) as SIGTERM; their default action had ended the
     # process with the output on until the device's watchdog, and no stop in its log
-    for signum in ENDING_SIGNALS:
+    for signum in answered_signals():  # (SIGHUP under nohup stays ignored)
         signal.signal(signum, on_signal)
 
     def push_status() -> None:

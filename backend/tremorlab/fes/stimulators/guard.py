@@ -4,7 +4,8 @@
 
 - a handler of each signal whose default action ends the process and that a stimulating process
   meets in practice (:data:`ENDING_SIGNALS`: SIGTERM, a service manager's stop or ``kill``;
-  SIGHUP, the terminal or ssh session closed; SIGQUIT, Ctrl-\\), on the main thread only, where
+  SIGHUP, the terminal or ssh session closed; SIGQUIT, Ctrl-\\; one the process ignores, SIGHUP
+  under ``nohup``, stays ignored), on the main thread only, where
   Python runs signal handlers: it shuts the safety layer down (a terminal stop) and then does what
   the previous handler would have done (raise ``SystemExit(128 + signum)`` for the default
   action, 143 for SIGTERM); the previous handlers are restored on exit. (Before, only SIGTERM:
@@ -33,11 +34,18 @@ from typing import Any
 from tremorlab.fes.safety import SafetyLayer
 from tremorlab.scheduling import check_priority, try_realtime
 
-__all__ = ["ENDING_SIGNALS", "guarded", "signal_reason"]
+__all__ = ["ENDING_SIGNALS", "answered_signals", "guarded", "signal_reason"]
 
 ENDING_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 """The signals whose default action ends a process at once, with no stop and no ``atexit``, and
 that a stimulating process meets in practice; each one is answered with a stop first."""
+
+
+def answered_signals() -> list[signal.Signals]:
+    """The :data:`ENDING_SIGNALS` this process does not ignore: one started under ``nohup``
+    (SIGHUP ignored) keeps running when its terminal closes, as it asked to (answering SIGHUP
+    there had stopped a server and its sessions at a closed ssh session)."""
+    return [sig for sig in ENDING_SIGNALS if signal.getsignal(sig) is not signal.SIG_IGN]
 
 
 def signal_reason(signum: int) -> str:
@@ -82,7 +90,7 @@ def guarded(
             elif before != signal.SIG_IGN:
                 raise SystemExit(128 + signum)
 
-        for ending in ENDING_SIGNALS:
+        for ending in answered_signals():
             previous[ending] = signal.signal(ending, on_signal)
     elif handle_sigterm:
         log.warning("signal handlers not installed: guarded() is not on the main thread")
