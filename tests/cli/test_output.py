@@ -57,3 +57,14 @@ def test_the_report_command_writes_into_a_pipe(tmp_path: Path) -> None:
     assert main(["report", str(edf), "--out", str(fifo)]) == 0
     reader.join(timeout=30)
     assert got and got[0].startswith(b"{") and fifo.is_fifo()
+
+
+def test_a_link_is_written_through_not_replaced(tmp_path: Path) -> None:
+    # /dev/stdout is a link (to /proc/self/fd/1): renamed over, `--out /dev/stdout > f` left f
+    # empty, and as root replaced the link with a regular file
+    target = tmp_path / "captured.json"
+    target.write_bytes(b"")
+    link = tmp_path / "stdout"
+    link.symlink_to(target)
+    write_output(link, b"{}")
+    assert link.is_symlink() and target.read_bytes() == b"{}"

@@ -25,11 +25,11 @@ __all__ = [
 
 def write_output(path: Path, data: bytes) -> None:
     """Write a command's ``--out`` file: a regular file whole or not at all (written beside it,
-    then renamed over it), anything else (``/dev/null``, ``/dev/stdout``, a pipe) written to
-    as it is. Before, every ``--out`` was renamed over: ``--out /dev/null`` run as root
-    replaced the device with a regular file, and every later writer to it (PostgreSQL's
-    initdb, say) failed. A directory that does not exist is said, not made (a mistyped path
-    made one).
+    then renamed over it), anything else (``/dev/null``, a pipe, a symbolic link such as
+    ``/dev/stdout``) written to as it is. Before, every ``--out`` was renamed over: ``--out
+    /dev/null`` run as root replaced the device with a regular file, and every later writer to
+    it (PostgreSQL's initdb, say) failed. A directory that does not exist is said, not made (a
+    mistyped path made one).
 
     Raises
     ------
@@ -37,9 +37,12 @@ def write_output(path: Path, data: bytes) -> None:
         The file cannot be written, in one sentence.
     """
     try:
-        if path.exists() and not path.is_file():
-            if path.is_dir():
-                raise TremorLabError(f"cannot write {path}: it is a directory")
+        if path.is_dir():
+            raise TremorLabError(f"cannot write {path}: it is a directory")
+        # a link (/dev/stdout is one, to /proc/self/fd/1) or a device: through it, as it is (a
+        # rename would replace the link itself: `--out /dev/stdout > report.json` left the file
+        # empty, and as root replaced the link)
+        if path.is_symlink() or (path.exists() and not path.is_file()):
             with path.open("wb") as out:
                 out.write(data)
             return
