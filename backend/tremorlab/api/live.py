@@ -164,7 +164,7 @@ class LiveManager:
                     why="the server ended without stopping the session",
                 )
                 done.append(s.id)
-            for s in self._left_behind(db):
+            for s in self._left_behind(db, skip=set(done)):
                 summary = {**(s.summary or {}), "recovered_at_start": True}
                 self._recover_files(
                     db, s, summary, why="the session's storing failed", ended_at=s.ended_at
@@ -172,8 +172,9 @@ class LiveManager:
                 done.append(s.id)
         return done
 
-    def _left_behind(self, db: Session) -> list[ClinicalSession]:
-        """Interrupted sessions with a live recording or a stimulation journal not stored."""
+    def _left_behind(self, db: Session, *, skip: set[int]) -> list[ClinicalSession]:
+        """Interrupted sessions with a live recording or a stimulation journal not stored (but
+        those in ``skip``, just recovered, and a recording already found unreadable)."""
         live_dir = live_recording_path(self.store.recordings_dir, 0).parent
         if not live_dir.is_dir():
             return []
@@ -184,13 +185,14 @@ class LiveManager:
             if head.isdigit() and path.name in (recording.name, journal_path(recording).name):
                 ids.add(int(head))
         out = []
-        for sid in sorted(ids - set(self._running)):
+        for sid in sorted(ids - set(self._running) - skip):
             s = db.get(ClinicalSession, sid)
             if s is None or s.status != SessionStatus.interrupted:
                 continue
+            tried = "recording_error" in (s.summary or {})  # (tried at an earlier start)
             path = live_recording_path(self.store.recordings_dir, sid)
             # a journal is removed once stored; a recording stays where it is, registered
-            unstored_recording = path.exists() and (
+            unstored_recording = not tried and path.exists() and (
                 db.scalar(
                     select(Recording.id).where(
                         Recording.session_id == sid, Recording.source == RecordingSource.live
@@ -252,9 +254,10 @@ class LiveManager:
         )
         stored = not records
         if records and store_events.count_stimulation_events(db, s.id):
-            # stored already (its storing failed later): the journal is kept, as it is
-            log.warning("session %s: its stimulation journal %s is kept", s.id, journal.name)
-            records, stored = (), False
+            # stored already, from the stop's whole log (its storing failed after): the journal,
+            # which lags that log, holds nothing more (kept, it was found at every start)
+            log.info("session %s: its stimulation log was stored; journal removed", s.id)
+            records, stored = (), True
         if records:
             try:  # whatever fails here, the server must start: said, the journal kept
                 store_events.add_stimulation_events(
