@@ -311,6 +311,8 @@ def test_a_report_of_an_older_analysis_is_made_again_and_not_plotted_twice(
         old = db.get(Report, first["id"])
         assert old is not None
         old.result = {k: v for k, v in old.result.items() if k != "analysis_version"}
+        # and its parameters as they were kept before they were made canonical (a span from 0)
+        old.params = {**old.params, "start_s": 0.0}
         old.params_hash = store_reports.params_hash(old.params)
         old.cache_key = f"{rec['id']}:-:{old.params_hash}"
         db.commit()

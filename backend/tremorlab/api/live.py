@@ -192,13 +192,17 @@ class LiveManager:
             tried = "recording_error" in (s.summary or {})  # (tried at an earlier start)
             path = live_recording_path(self.store.recordings_dir, sid)
             # a journal is removed once stored; a recording stays where it is, registered
-            unstored_recording = not tried and path.exists() and (
-                db.scalar(
-                    select(Recording.id).where(
-                        Recording.session_id == sid, Recording.source == RecordingSource.live
+            unstored_recording = (
+                not tried
+                and path.exists()
+                and (
+                    db.scalar(
+                        select(Recording.id).where(
+                            Recording.session_id == sid, Recording.source == RecordingSource.live
+                        )
                     )
+                    is None
                 )
-                is None
             )
             if journal_path(path).exists() or unstored_recording:
                 out.append(s)

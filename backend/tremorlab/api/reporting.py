@@ -13,7 +13,7 @@ it, not when the server starts: a server imports this module, its report workers
 import threading
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -26,9 +26,6 @@ from tremorlab.store.errors import NotFoundError
 from tremorlab.store.models import Recording, Report, User
 from tremorlab.store.recordings import read_arguments
 from tremorlab.store.reports import RenderKind, ReportRequest
-
-if TYPE_CHECKING:
-    from tremorlab.reports.params import ReportParams
 
 __all__ = ["create_report", "prepare_report", "rendered_report"]
 
@@ -54,31 +51,12 @@ def prepare_report(
     recording, trial, values = reports.resolve_target(
         db, recording_id=recording_id, values=values, trial_id=trial_id
     )
-    params = ReportParams.from_mapping(values)
+    params_json = ReportParams.from_mapping(values).to_dict()
     if trial is None:  # (a trial's report keeps its span as the trial gives it: see superseded)
-        params = _canonical(params, recording)
-    params_json = params.to_dict()
+        params_json = reports.canonical_params(params_json, recording)
     # the analysis's version in the key: a report of an older one is made again (tremorlab.analysis)
     keyed = {**params_json, "analysis_version": ANALYSIS_VERSION}
     return ReportRequest(recording, trial, params_json, reports.params_hash(keyed))
-
-
-def _canonical(params: "ReportParams", recording: Recording) -> "ReportParams":
-    """``params`` with what asks for the whole recording said as the defaults say it: a span
-    from 0 s or to its end or beyond, and every channel in its own order (or none listed), are
-    no span and no channel list. Before, each of these had its own hash: the same report was
-    computed and stored again, and a patient's trend showed it once per way of asking."""
-    from dataclasses import replace
-
-    start_s, end_s, channels = params.start_s, params.end_s, params.channels
-    if start_s is not None and start_s <= 0:
-        start_s = None
-    if end_s is not None and end_s >= recording.duration_s:
-        end_s = None
-    names = [c.get("name") for c in recording.channels or []]
-    if channels is not None and (not channels or list(channels) == names):
-        channels = None
-    return replace(params, start_s=start_s, end_s=end_s, channels=channels)
 
 
 def create_report(

@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session
 from tremorlab.store.enums import Side, Task
 from tremorlab.store.models import ClinicalSession, Patient, Recording, Report, Trial
 from tremorlab.store.records import fetch
+from tremorlab.store.reports import canonical_params
 from tremorlab.store.types import as_utc
 
 __all__ = ["Longitudinal", "LongitudinalPoint", "longitudinal"]
@@ -83,8 +84,8 @@ def longitudinal(db: Session, *, patient_id: int, task: Task | None = None) -> L
     # one report per recording, trial and parameters: the newest analysis's (an older one's
     # figures beside it would show one measurement twice, and differently)
     newest: dict[tuple[int, int | None, str], int] = {}
-    for report, *_ in rows:
-        key = _same_request(report)
+    for report, recording, *_ in rows:
+        key = _same_request(report, recording)
         newest[key] = max(newest.get(key, 0), report.analysis_version)
     points = []
     superseded = 0
@@ -92,7 +93,7 @@ def longitudinal(db: Session, *, patient_id: int, task: Task | None = None) -> L
         if report.superseded:  # its trial, loaded by the join, from the identity map
             superseded += 1
             continue
-        if report.analysis_version < newest[_same_request(report)]:
+        if report.analysis_version < newest[_same_request(report, recording)]:
             superseded += 1
             continue
         at = started_at or recording.start_time or recording.created_at
@@ -119,11 +120,15 @@ def longitudinal(db: Session, *, patient_id: int, task: Task | None = None) -> L
     return Longitudinal(patient_id, points, superseded)
 
 
-def _same_request(report: Report) -> tuple[int, int | None, str]:
-    """What a report describes: its recording, trial and parameters (not the analysis's
-    version, which its cache key holds too)."""
+def _same_request(report: Report, recording: Recording) -> tuple[int, int | None, str]:
+    """What a report describes: its recording, trial and parameters, said as a request is
+    today (a report stored before parameters were made canonical says ``start_s: 0``) and
+    without the analysis's version, which its cache key holds too."""
+    params = (
+        report.params if report.trial_id is not None else canonical_params(report.params, recording)
+    )
     return (
         report.recording_id,
         report.trial_id,
-        json.dumps(report.params, sort_keys=True, separators=(",", ":"), default=str),
+        json.dumps(params, sort_keys=True, separators=(",", ":"), default=str),
     )

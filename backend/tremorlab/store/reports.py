@@ -35,6 +35,7 @@ from tremorlab.store.records import fetch
 __all__ = [
     "RenderKind",
     "ReportRequest",
+    "canonical_params",
     "get_report",
     "keep_rendering",
     "kept_rendering",
@@ -48,6 +49,24 @@ __all__ = [
 ]
 
 RenderKind = Literal["html", "pdf"]
+
+
+def canonical_params(params_json: Mapping[str, Any], recording: Recording) -> dict[str, Any]:
+    """``params_json`` with what asks for the whole ``recording`` said as the defaults say it:
+    a span from 0 s or to its end or beyond, and every channel in its own order (or none
+    listed), are no span and no channel list. Before, each of these had its own hash: the same
+    report was computed and stored again, and a patient's trend showed it once per way of
+    asking. (Used for new requests, and to tell which stored reports describe one request.)"""
+    out = dict(params_json)
+    start_s, end_s, channels = out.get("start_s"), out.get("end_s"), out.get("channels")
+    if isinstance(start_s, int | float) and start_s <= 0:
+        out["start_s"] = None
+    if isinstance(end_s, int | float) and end_s >= recording.duration_s:
+        out["end_s"] = None
+    names = [c.get("name") for c in recording.channels or []]
+    if channels is not None and (not channels or list(channels) == names):
+        out["channels"] = None
+    return out
 
 
 def params_hash(params_json: Mapping[str, Any]) -> str:
