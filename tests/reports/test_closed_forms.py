@@ -223,3 +223,11 @@ def test_parameters_the_recording_cannot_honour_are_said() -> None:
     assert "The target rate 2000 Hz is above the recording's: it was analysed at 500 Hz." in notes
     plain = build_report(rec, ReportParams(emg_band_hz=(20.0, 200.0)), include_spectra=False)
     assert not any("cut at" in n or "target rate" in n for n in plain["notes"])
+    # a rate just under twice the target is brought below it (99.7 -> 49.85 Hz): not a target
+    # above the recording's
+    slow = Recording(
+        (0.3 * np.sin(2 * np.pi * 5.0 * np.arange(6000) / 99.7))[:, None],
+        99.7,
+        (Channel("gyro_x", "rad/s", "gyro"),),
+    )
+    assert not any("target rate" in n for n in build_report(slow, include_spectra=False)["notes"])

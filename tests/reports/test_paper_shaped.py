@@ -107,6 +107,5 @@ def test_amplitudes_in_clinical_units(report: dict[str, Any]) -> None:
     # harmonic and over noise: test_closed_forms.py); the band's power holds the 13.2 Hz
     # harmonic and the resonance's tails too, so its conversion at 6.6 Hz reads larger
     w = 2 * math.pi * acc["peak_frequency_hz"]
-    assert acc["amplitude"] == pytest.approx(100 * math.sqrt(2 * acc["peak_power"]) / w**2)
     assert 0.5 < acc["amplitude"] / (100 * math.sqrt(2 * acc["band_power"]) / w**2) < 0.95
     assert acc["rms"] == pytest.approx(math.sqrt(acc["band_power"]))

@@ -89,6 +89,13 @@ def test_the_tremor_power_is_half_the_tremor_estimates_variance(name: str, f_hz:
         assert half_variance == pytest.approx(1.0, rel=0.2)
 
 
+def test_the_bmflc_tremor_power_of_a_sine_it_tracks_is_a_squared_over_4() -> None:
+    # against the truth, where its ŝ_t is right: a sine on its grid, the step of the
+    # accuracy test, no front end (P followed any ŝ_t, right or wrong, in the test above)
+    est = BMFLCTracker(FS, mu=0.003, df_hz=0.2, front_end_order=None).run(_sine(5.0, 40.0, 2.0))
+    assert float(np.mean(est.tremor_power[-2000:])) == pytest.approx(1.0, rel=0.05)
+
+
 def test_wflc_tremor_power_is_its_harmonics(name: str = "wflc") -> None:
     # the WFLC's coefficients are the harmonics of its one frequency (orthogonal): P is
     # Σ (a_h² + b_h²) / 4 of them; locked on a clean sine (a larger step than the published

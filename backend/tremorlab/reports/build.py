@@ -288,7 +288,7 @@ def build_report(
         else:
             emg_processing = "taken as an envelope (rate below 500 Hz)"
     y, fs = downsample(data, rec.fs_hz, params.target_fs_hz)
-    if fs < params.target_fs_hz:
+    if rec.fs_hz < params.target_fs_hz:  # (not a 99.8 Hz watch brought to 49.9 Hz)
         notes.append(
             f"The target rate {params.target_fs_hz:g} Hz is above the recording's: it was "
             f"analysed at {fs:g} Hz."

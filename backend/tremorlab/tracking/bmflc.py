@@ -115,7 +115,8 @@ class BandLimitedCombiner(Tracker):
         # P: half the mean square of ŝ_t over the last POWER_TIME_CONSTANT_S (SCIENCE.md's half
         # the tremor variance). Not Σ (a_r² + b_r²)/4: the grid's components are not orthogonal
         # over the adaptation's memory, and neighbours grow large in opposite phases that
-        # cancel in ŝ_t but not in Σ w² (a unit sine at 5.05 Hz read P = 7.2 for 0.25); nor the
+        # cancel in ŝ_t but not in Σ w² (a unit sine at 5.05 Hz read P = 7.2 where ŝ_t's half
+        # variance was 0.063, the truth 0.25); nor the
         # envelope |Σ (b_r − i a_r) e^{iω_r k}|²/4, whose imaginary part no update constrains
         self._mean_square += self._power_alpha * (y * y - self._mean_square)
         power = 0.5 * self._mean_square
@@ -148,9 +149,10 @@ class BMFLCTracker(BandLimitedCombiner):
     -----
     ``s_t`` is the prediction ``wᵀx``; ``s_v = s − ŝ_t`` (no voluntary model). The tremor power
     is half the mean square of ``ŝ_t`` over the last ``POWER_TIME_CONSTANT_S`` (an exponential
-    mean): half the tremor estimate's variance, ``A²/4`` for a sine of amplitude A, on the grid
-    or between its points (the grid's weights are not orthogonal, so ``Σ_r (a_r² + b_r²)/4``
-    is not). The coefficients reported are the whole grid's, 2N of them (they are not
+    mean): half the tremor estimate's variance, so ``A²/4`` as far as ``ŝ_t`` tracks a sine of
+    amplitude A (the published step tracks poorly between grid points: a unit sine at 5.05 Hz
+    gives 0.48) (the grid's weights are not orthogonal, so ``Σ_r (a_r² + b_r²)/4`` is not P:
+    it read 7.2 there). The coefficients reported are the whole grid's, 2N of them (they are not
     harmonics). A NaN sample: nothing adapts.
     """
 
