@@ -59,3 +59,22 @@ def test_a_dead_session_process_is_said_so_and_can_be_stopped_and_stored(
     kinds = {e["kind"] for e in events}
     assert {"arm", "update"} <= kinds, kinds
     assert any(e["current_ma"] > 0 for e in events if e["kind"] == "update")
+
+
+def test_a_session_process_that_never_stimulated_is_not_said_unconfirmed(
+    client: TestClient, clinician: Actor
+) -> None:
+    # its stimulator's stop cannot have gone unconfirmed: it never armed. Before, every dead
+    # process said stop_confirmed false, and the dashboard told the clinician to remove the
+    # electrodes of a session that never stimulated
+    h = clinician.headers
+    pid = client.post(f"{API}/patients", json={"code": "DEAD-2"}, headers=h).json()["id"]
+    r = client.post(f"{API}/live/sessions", json={"patient_id": pid, "fes": FAST_FES}, headers=h)
+    sid = r.json()["session_id"]
+    st = _wait(client, sid, clinician, lambda s: s["tracking"], 30)
+    assert st["fes"]["state"] == "disarmed"
+    os.kill(st["process"]["pid"], signal.SIGKILL)
+    st = _wait(client, sid, clinician, lambda s: not s["process"]["alive"], 10)
+    assert st["state"] == "failed" and st["fes"]["state"] == "stopped"
+    assert st["fes"]["stop_confirmed"] is True
+    assert client.post(f"{API}/live/sessions/{sid}/stop", headers=h).status_code == 200

@@ -663,15 +663,20 @@ class ProcessSession:
             # what it last said of its stimulation no longer holds: its stimulator's port
             # closed with it, and the device's own watchdog ends any output
             if isinstance(status.get("fes"), dict):
+                was = status["fes"]
+                # unconfirmed only if it may have been stimulating (armed): a session that
+                # never armed, or had stopped, said so (the dashboard's "did not confirm the
+                # stop ... remove the electrodes" had shown for a session that never stimulated)
+                confirmed = was.get("state") != "armed" and was.get("stop_confirmed", True)
                 status["fes"] = {
-                    **status["fes"],
+                    **was,
                     "enabled": False,
                     "state": "stopped",
                     "controller": "off",
                     "stop_reason": f"the session's process {ended}: its stimulator's port "
                     "closed, and the device's own watchdog ends any output within 1.2 s",
                     "stop_requested": False,
-                    "stop_confirmed": False,
+                    "stop_confirmed": bool(confirmed),
                 }
             if isinstance(status.get("emulator"), dict):  # it ran in that process
                 status["emulator"] = {**status["emulator"], "active": False}
