@@ -109,3 +109,18 @@ def test_study_text_and_bad_variant(capsys: pytest.CaptureFixture[str]) -> None:
     text = capsys.readouterr().out
     assert "37.6" in text and "light" in text
     assert "damping variants" in _fail(capsys, ["tmd", "study", "--variants", "heavy"])
+
+
+def test_study_takes_a_given_damping_with_a_report_that_has_none(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a report whose half-power bands the window cannot resolve: its peak is taken, the ratio
+    # given is used (before: refused, "give --damping-ratio", with --damping-ratio given)
+    report = {"channels": [], "dominant": {"channel": "gyro_x", "peak_frequency_hz": 5.5}}
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps(report))
+    args = ["tmd", "study", "--json", "--segment", "palm", "--variants", "recording"]
+    assert "give --damping-ratio" in _fail(capsys, [*args, "--report", str(path)])
+    assert main([*args, "--report", str(path), "--damping-ratio", "0.02"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert "5.5 Hz" in out["variants"][0]["description"], out["variants"][0]

@@ -252,8 +252,17 @@ def run_study(args: argparse.Namespace) -> int:
         f"256-point Hamming window: a mode's {zeta:.2%})"
     )
     if args.report is not None:
-        zeta, peak, channel = damping_from_report(_load_report(args.report))
-        source = f"{args.report.name} ({channel})"
+        report = _load_report(args.report)
+        try:
+            zeta, peak, channel = damping_from_report(report)
+            source = f"{args.report.name} ({channel})"
+        except AnalysisError:
+            # a ratio given wins: the report's peak is still taken (before, a report without a
+            # resolvable damping was refused even with --damping-ratio)
+            dominant = report.get("dominant") or {}
+            if args.damping_ratio is None or dominant.get("peak_frequency_hz") is None:
+                raise
+            peak = float(dominant["peak_frequency_hz"])
     if args.damping_ratio is not None:
         zeta, source = args.damping_ratio, "given"
     if args.peak_hz is not None:
