@@ -91,7 +91,7 @@ def test_a_log_that_ends_armed_is_closed_with_the_stop_it_lacks() -> None:
     assert (stop.kind, stop.state) == ("stop", SafetyState.STOPPED)
     assert stop.channels == (ChannelCommand(1), ChannelCommand(2))  # every channel used, off
     assert stop.time_s == pytest.approx(HEADER.started_monotonic_s + 2.0)  # on the records' clock
-    assert stop.message.startswith("the session's process died, with the output on")
+    assert stop.message.startswith("the session's process died, its log ending armed")
     assert "watchdog" in stop.message
     # no earlier than its last record (a journal's time from an unknown clock), and unknown when
     assert closed_log(armed, HEADER, why="x", ended_unix_s=0.0)[2].time_s == 10.5

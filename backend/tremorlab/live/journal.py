@@ -175,9 +175,9 @@ def closed_log(
         channels=tuple(ChannelCommand(ch) for ch in used),
         charge_per_phase_uc=tuple(0.0 for _ in used),
         message=(
-            f"{why}, with the output on and no stop logged: the stimulator's port closed "
-            "with it, and the device's own watchdog ends its output within 1.2 s of its "
-            "last packet (added when the session was stored)"
+            f"{why}, its log ending armed (the output possibly on) with no stop: the "
+            "stimulator's port closed with it, and the device's own watchdog ends its output "
+            "within 1.2 s of its last packet (added when the session was stored)"
         ),
     )
     return (*records, stop)
