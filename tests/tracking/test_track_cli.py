@@ -44,6 +44,8 @@ def test_csv_rows_in_si(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert main(["track", str(src), "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert "gyro_principal" in err and "\r" not in err  # no progress bar when not a terminal
+    # the units the columns are in (the file holds none; the report's amplitude is in degrees)
+    assert "s_t, s_v and amplitude in rad/s, tremor_power in (rad/s)²" in err
     with out.open() as f:
         rows = list(csv.reader(f))
     assert rows[0] == ["time_s", "s_t", "s_v", "frequency_hz", "tremor_power", "amplitude"]
@@ -63,8 +65,10 @@ def test_stdout_and_a_named_channel_and_a_baseline(
 ) -> None:
     src = _recording(tmp_path)
     assert main(["track", str(src), "--channel", "gyro_x", "--tracker", "kf-bmflc"]) == 0
-    lines = capsys.readouterr().out.splitlines()
+    said = capsys.readouterr()
+    lines = said.out.splitlines()
     assert lines[0].startswith("time_s,") and len(lines) == 1501
+    assert "tracked gyro_x (kf-bmflc): s_t, s_v and amplitude in rad/s" in said.err
 
 
 def test_bad_input_exits_2_with_one_sentence(

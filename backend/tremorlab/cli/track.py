@@ -102,6 +102,23 @@ def tracked_signal(
     )
 
 
+def _units(recording: "Recording", name: str) -> str:
+    """What the columns' numbers are in (the file holds none: its columns are the issue's):
+    before, only the channel's name was said, and a tracked gyroscope's amplitude in rad/s
+    read as the report's, in degrees."""
+    kinds = {c.name: c for c in recording.channels}
+    channel = kinds.get(name)
+    unit = channel.si_unit if channel is not None else {"gyro": "rad/s", "acc": "m/s²"}.get(
+        name.split("_", 1)[0], ""
+    )
+    if not unit:
+        return ""
+    return (
+        f": s_t, s_v and amplitude in {unit}, tremor_power in ({unit})² (half the tremor's "
+        "variance), frequency_hz in Hz"
+    )
+
+
 def run_track(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -137,7 +154,11 @@ def run_track(args: argparse.Namespace) -> int:
     text = buffer.getvalue()
     if args.out is None:
         sys.stdout.write(text)
+        print(f"tracked {name} ({args.tracker}){_units(recording, name)}", file=sys.stderr)
         return 0
     write_output(args.out, text.encode("utf-8"))
-    print(f"wrote {n} rows of {name} ({args.tracker}) to {args.out}", file=sys.stderr)
+    print(
+        f"wrote {n} rows of {name} ({args.tracker}) to {args.out}{_units(recording, name)}",
+        file=sys.stderr,
+    )
     return 0
