@@ -50,6 +50,16 @@ def test_an_unplugged_sensors_gap_is_stored_and_reported_around(
     report = client.get(f"{API}/reports/{out['reports'][0]['report_id']}", headers=h).json()
     notes = " ".join(report["result"]["notes"])
     assert "longest stretch without one" in notes, notes
+    # its CSV export, uploaded again, is read with its gap (before: refused for its NaN cells)
+    csv = client.get(f"{API}/recordings/{out['recording_id']}.csv", headers=h)
+    assert csv.status_code == 200 and "# gaps: nan" in csv.text
+    again = client.post(
+        f"{API}/recordings", files={"file": ("again.csv", csv.content)}, headers=h
+    )
+    assert again.status_code == 201, again.text
+    made = client.post(f"{API}/recordings/{again.json()['id']}/reports", json={}, headers=h)
+    assert made.status_code == 201, made.text
+    assert "longest stretch without one" in " ".join(made.json()["result"]["notes"])
 
 
 def _gapped(fs_hz: float = 100.0) -> Recording:

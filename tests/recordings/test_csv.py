@@ -296,3 +296,27 @@ def test_a_csv_export_keeps_the_recordings_metadata(tmp_path: Path) -> None:
     text = "# fs_hz: 100\n# note: [draft\ngyro_x[rad/s]\n" + "0\n" * 300
     (tmp_path / "n.csv").write_text(text)
     assert read_recording(tmp_path / "n.csv").metadata["note"] == "[draft"
+
+
+def test_the_csv_export_of_a_recording_with_a_gap_reads_back_with_its_gap(tmp_path: Path) -> None:
+    # a live recording whose sensor dropped out (NaN rows, as the live recorder keeps the grid):
+    # before, its CSV export had empty cells and was refused when read back, though the
+    # recording itself was reported over its longest stretch
+    from tremorlab.recordings import Channel, Recording, marks_gaps
+    from tremorlab.reports import build_report
+
+    t = np.arange(3000) / 100.0
+    x = 0.2 * np.sin(2 * np.pi * 5.0 * t)
+    x[1000:1300] = np.nan
+    rec = Recording(x[:, None], 100.0, (Channel("gyro_x", "rad/s", "gyro"),))
+    path = write_recording(rec, tmp_path / "gap.csv")
+    text = path.read_text()
+    assert "# gaps: nan\n" in text and "\n10,nan\n" in text
+    assert marks_gaps(path)
+    back = read_recording(path)
+    assert np.isnan(back.samples[1000:1300]).all() and np.isfinite(back.samples[:1000]).all()
+    notes = " ".join(build_report(back, gaps=marks_gaps(path))["notes"])
+    assert "misses 300 samples" in notes, notes
+    # a CSV of someone else's with NaN cells and no such line: NaN is still an error
+    (tmp_path / "other.csv").write_text("# fs_hz: 100\ngyro_x[rad/s]\n" + "0\nnan\n" * 200)
+    assert not marks_gaps(tmp_path / "other.csv")

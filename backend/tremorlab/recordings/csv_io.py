@@ -359,7 +359,32 @@ def _explain_parse_error(name: str, err: Exception, lines_before: int, body: str
     return f"{name} could not be read as CSV numbers: {excerpt(msg or repr(err), 200)}"
 
 
-_OWN_KEYS = ("format", "fs_hz", "start_time")  # the reader's, or written above
+GAPS_KEY, GAPS_VALUE = "gaps", "nan"
+"""``# gaps: nan``: the file's NaN cells mark a sensor's gaps (a TremorLab recording's, exported),
+to be read as the live recording's are, not refused as errors (:func:`csv_marks_gaps`)."""
+_OWN_KEYS = ("format", "fs_hz", "start_time", GAPS_KEY)  # the reader's, or written above
+
+
+def csv_marks_gaps(path: Path) -> bool:
+    """Whether a CSV says its NaN cells are gaps (``# gaps: nan`` among its first comment
+    lines, as TremorLab's export writes it). Before, the CSV export of a live recording with a
+    sensor dropout could not be read back (its NaN cells refused), though the recording it came
+    from was reported over its longest stretch."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(1 << 16)
+    except OSError:
+        return False
+    for raw in head.splitlines():
+        line = raw.strip()
+        if not line:
+            continue
+        if not line.startswith(b"#"):
+            return False  # the header: no comment after it
+        key, _, value = line.lstrip(b"#").partition(b":")
+        if key.strip() == GAPS_KEY.encode() and value.strip() == GAPS_VALUE.encode():
+            return True
+    return False
 _KEY = re.compile(r"^[A-Za-z0-9_.\- ]{1,64}$")
 
 
@@ -390,7 +415,12 @@ def write_csv(recording: Recording, path: Path) -> None:
         out.write(f"# fs_hz: {recording.fs_hz:.12g}\n")
         if recording.start_time is not None:
             out.write(f"# start_time: {utc_text(recording.start_time)}\n")
+        gaps = not np.isfinite(values).all()
+        if gaps:  # a live recording's sensor outage: kept as such (csv_marks_gaps)
+            out.write(f"# {GAPS_KEY}: {GAPS_VALUE}\n")
         for key, value in _metadata_lines(recording.metadata):
             out.write(f"# {key}: {value}\n")
         out.write(",".join(header) + "\n")
-        pd.DataFrame(values).to_csv(out, header=False, index=False, float_format="%.9g")
+        pd.DataFrame(values).to_csv(
+            out, header=False, index=False, float_format="%.9g", na_rep="nan"
+        )

@@ -29,9 +29,15 @@ _SUFFIXES: dict[str, RecordingFormat] = {
 
 def marks_gaps(path: str | Path) -> bool:
     """Whether NaN samples in ``path`` mark gaps: TremorLab's own format (.tlrec) writes a
-    sensor's outage so (the live recorder keeps the sample grid); in the other formats a NaN
-    sample is an error (see :meth:`Recording.check_finite`)."""
-    return detect_format(Path(path)) == "native"
+    sensor's outage so (the live recorder keeps the sample grid), and so does its CSV export of
+    such a recording (``# gaps: nan``); in the other formats a NaN sample is an error (see
+    :meth:`Recording.check_finite`)."""
+    fmt = detect_format(Path(path))
+    if fmt == "csv":
+        from tremorlab.recordings.csv_io import csv_marks_gaps
+
+        return csv_marks_gaps(Path(path))
+    return fmt == "native"
 
 
 def detect_format(path: Path) -> RecordingFormat:
