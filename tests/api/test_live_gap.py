@@ -53,9 +53,7 @@ def test_an_unplugged_sensors_gap_is_stored_and_reported_around(
     # its CSV export, uploaded again, is read with its gap (before: refused for its NaN cells)
     csv = client.get(f"{API}/recordings/{out['recording_id']}.csv", headers=h)
     assert csv.status_code == 200 and "# gaps: nan" in csv.text
-    again = client.post(
-        f"{API}/recordings", files={"file": ("again.csv", csv.content)}, headers=h
-    )
+    again = client.post(f"{API}/recordings", files={"file": ("again.csv", csv.content)}, headers=h)
     assert again.status_code == 201, again.text
     made = client.post(f"{API}/recordings/{again.json()['id']}/reports", json={}, headers=h)
     assert made.status_code == 201, made.text

@@ -108,8 +108,10 @@ def _units(recording: "Recording", name: str) -> str:
     read as the report's, in degrees."""
     kinds = {c.name: c for c in recording.channels}
     channel = kinds.get(name)
-    unit = channel.si_unit if channel is not None else {"gyro": "rad/s", "acc": "m/s²"}.get(
-        name.split("_", 1)[0], ""
+    unit = (
+        channel.si_unit
+        if channel is not None
+        else {"gyro": "rad/s", "acc": "m/s²"}.get(name.split("_", 1)[0], "")
     )
     if not unit:
         return ""

@@ -385,6 +385,8 @@ def csv_marks_gaps(path: Path) -> bool:
         if key.strip() == GAPS_KEY.encode() and value.strip() == GAPS_VALUE.encode():
             return True
     return False
+
+
 _KEY = re.compile(r"^[A-Za-z0-9_.\- ]{1,64}$")
 
 
