@@ -284,3 +284,23 @@ def test_a_late_answer_is_not_taken_for_the_next_commands(
     status = ps._call("status")
     assert isinstance(status, dict) and "state" in status, status
     assert ps._call("end_trial") is not None  # the trial had started, and the pipe is in step
+
+
+def test_an_e_stop_ended_for_no_answer_is_unconfirmed_whatever_the_last_status_said(
+    stimulating: tuple[ProcessSession, ScienceMode2Emulator],
+) -> None:
+    # the safety layer says "estopped" before the device's acknowledgement comes: a process
+    # that pushed that status and was then ended for not answering the e-stop had said
+    # stop_confirmed true, and the dashboard showed a green "E-stop sent" (2 of 5 in a review)
+    ps, em = stimulating
+    pid = ps.status()["process"]["pid"]
+    os.kill(pid, signal.SIGSTOP)
+    with ps._lock:  # its last push, made between the latch and the acknowledgement
+        ps._status = {
+            **ps._status,
+            "fes": {**ps._status["fes"], "state": "estopped", "stop_confirmed": True},
+        }
+    ps.estop()  # unanswered: ended
+    st = ps.status()
+    assert st["fes"]["stop_confirmed"] is False and st["source"]["state"] == "closed"
+    wait_for(lambda: not em.stimulating, 3.0, "the device's watchdog")

@@ -667,7 +667,13 @@ class ProcessSession:
                 # unconfirmed only if it may have been stimulating (armed): a session that
                 # never armed, or had stopped, said so (the dashboard's "did not confirm the
                 # stop ... remove the electrodes" had shown for a session that never stimulated)
-                confirmed = was.get("state") != "armed" and was.get("stop_confirmed", True)
+                # A process the server ended because it did not answer a stop (an e-stop's
+                # 0.5 s) had not confirmed it, whatever its last status said: the safety layer
+                # says e-stopped before the device's acknowledgement comes (a clinician review
+                # saw a green "E-stop sent" in 2 of 5 such e-stops)
+                confirmed = was.get("state") == "disarmed" or (
+                    why is None and was.get("state") != "armed" and was.get("stop_confirmed", True)
+                )
                 status["fes"] = {
                     **was,
                     "enabled": False,
@@ -680,6 +686,8 @@ class ProcessSession:
                 }
             if isinstance(status.get("emulator"), dict):  # it ran in that process
                 status["emulator"] = {**status["emulator"], "active": False}
+            if isinstance(status.get("source"), dict):  # its ports closed with it
+                status["source"] = {**status["source"], "state": "closed"}
         return status
 
     @property
