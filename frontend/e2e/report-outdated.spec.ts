@@ -30,6 +30,9 @@ test("an outdated report is said, and made again", async ({ page }) => {
   ].join("\n");
   execFileSync(process.env.E2E_PYTHON ?? "python3", ["-c", sql, db, String(made.id)]);
 
+  // marked in the patient's list too
+  await page.goto(`/#/patients/${patient.id}`);
+  await expect(page.getByTestId("report-outdated-mark")).toHaveText("(an older analysis)");
   await page.goto(`/#/reports/${made.id}`);
   await expect(page.getByTestId("report-outdated")).toContainText("older version of TremorLab's analysis (version 1)");
   await page.getByRole("button", { name: "Make it again" }).click();

@@ -34,7 +34,7 @@ test("a trial's report made before its span changed is marked, made again, and l
   await expect(page.getByTestId("report-trial")).not.toContainText("of the recording");
 
   await page.goto(`/#/patients/${patient.id}`);
-  await expect(page.getByTestId("trend-superseded")).toHaveText(/One report is not plotted: made for a trial before its span or\s+recording changed\./);
+  await expect(page.getByTestId("trend-superseded")).toHaveText(/One report is not plotted: made for a trial before its span or\s+recording changed, or by an older version of the analysis/);
 
   await page.goto(`/#/sessions/${session.id}`);
   const made = page.waitForResponse((r) => r.request().method() === "POST" && new URL(r.url()).pathname === `/api/v1/recordings/${rec.id}/reports`);

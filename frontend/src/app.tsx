@@ -130,6 +130,10 @@ function NavLink({ route, current, children }: { route: Route; current: Route; c
   );
 }
 
+/** How long an e-stop's notice stands before a session's "armed" (re-armed) clears it, ms: more
+ * than a poll of the running sessions (3 s) and its answer. */
+const ESTOP_NOTICE_MIN_MS = 5000;
+
 export function App() {
   const route = useRoute();
   const [user, setUser] = useState<User | null | undefined>(undefined);
@@ -139,6 +143,13 @@ export function App() {
   // heard it, and a failed e-stop showed nothing at all
   const [lastEstop, setLastEstop] = useState<EstopResult | null>(null);
   useEffect(() => onEstop(setLastEstop), []);
+  // one of its sessions armed again (released and enabled): what that e-stop did is history, as
+  // on the live page (before, "E-stop sent" stayed on every page while it stimulated again). A
+  // poll sent before the e-stop may still say armed: only polls well after it count
+  useEffect(() => {
+    if (!lastEstop || Date.now() - lastEstop.at < ESTOP_NOTICE_MIN_MS) return;
+    if (running.some((s) => lastEstop.sessions.includes(s.session_id) && s.fes?.state === "armed")) setLastEstop(null);
+  }, [running, lastEstop]);
 
   useEffect(() => {
     get<Me>("auth/me")

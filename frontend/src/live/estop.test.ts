@@ -255,6 +255,8 @@ describe("e-stop", () => {
     const answers: Record<number, unknown> = { 5: { fes: { state: "estopped", stop_confirmed: false } }, 6: { fes: { state: "estopped", stop_confirmed: true } }, 7: { fes: null } };
     const r = await estop([5, 6, 7], async (id) => answers[id]);
     expect(r.unconfirmed).toEqual([5]);
+    // each session's answer is kept, for the live page to show at once
+    expect(r.answers).toEqual({ 5: answers[5], 6: answers[6], 7: answers[7] });
     expect(estopAlarming(r)).toBe(true);
     const time = new Date(r.at).toLocaleTimeString();
     expect(estopSentence(r, 5)).toBe(`E-stop NOT CONFIRMED at ${time}: ${UNCONFIRMED_ADVICE}`);

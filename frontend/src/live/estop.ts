@@ -161,6 +161,9 @@ export interface EstopResult {
   /** sessions whose stimulator did not confirm the stop (its answer's fes.stop_confirmed is
    * false: the line to it is cut, say): its own watchdog ends the output, in 1.2 s */
   unconfirmed?: number[];
+  /** each session's answer (its status after the e-stop), for a page to show at once: the
+   * stop listener may answer while the main port is busy */
+  answers?: Record<number, unknown>;
   at: number;
 }
 
@@ -228,7 +231,11 @@ export async function estop(
     r.status === "rejected" && !ended.includes(ids[i]) ? [{ session: ids[i], message: (r.reason as Error)?.message ?? "no answer" }] : [],
   );
   const unconfirmed = results.flatMap((r, i) => (r.status === "fulfilled" && (r.value as { fes?: { stop_confirmed?: boolean } | null } | null)?.fes?.stop_confirmed === false ? [ids[i]] : []));
-  const result = { sessions: ids, failed, ended, unconfirmed, at: Date.now() };
+  const answers: Record<number, unknown> = {};
+  results.forEach((r, i) => {
+    if (r.status === "fulfilled" && r.value) answers[ids[i]] = r.value;
+  });
+  const result = { sessions: ids, failed, ended, unconfirmed, answers, at: Date.now() };
   listeners.forEach((l) => l(result));
   return result;
 }

@@ -213,6 +213,10 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
       onEstop((r) => {
         if (!r.sessions.includes(id)) return;
         setEstopNotice(estopSentence(r, id));
+        // the e-stop's own answer at once (the stop listener answers while the main port is
+        // busy: the page had kept "stimulation armed" for as long as the server stalled)
+        const answer = r.answers?.[id] as LiveStatus | undefined;
+        if (answer && typeof answer === "object" && "fes" in answer && "session_id" in answer) applyStatus(answer);
         live.status(id).then(applyStatus, () => undefined);
       }),
     [id, applyStatus],
@@ -372,7 +376,13 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
   const sourceLost = source === "lost" || source === "stale";
   // The figures keep the last values the stream gave: say when they are no longer live (they
   // stood in large type, as if measured, through a lost sensor and after the stop).
-  const figuresStale = sourceLost ? `Last values before the sensor stopped (${source}): not live.` : ended ? "Values when the session stopped." : null;
+  const figuresStale = sourceLost
+    ? `Last values before the sensor stopped (${source}): not live.`
+    : ended
+      ? "Values when the session stopped."
+      : conn.state === "reconnecting"
+        ? "Last values before the connection was lost: not live."
+        : null;
   // On a tablet the recording and stimulation controls come right under the figures.
   const controls = (
     <>
@@ -446,7 +456,7 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
         ) : fesState === "stopped" || fesState === "estopped" ? (
           <Alert kind="error">
             <strong data-testid="stimulation-stopped">Stimulation stopped</strong>
-            {fesState === "estopped" ? " by the e-stop (latched until released)." : stopReason ? `: ${stopReason}` : "."}
+            {fesState === "estopped" ? " by the e-stop (latched until released)." : stopReason ? `: ${stopReason.replace(/\.$/, "")}.` : "."}
             {stopUnconfirmed ? <span data-testid="stop-unconfirmed"> But {UNCONFIRMED_ADVICE}</span> : null}
           </Alert>
         ) : null}

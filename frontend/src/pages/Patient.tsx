@@ -146,7 +146,7 @@ export function PatientPage({ id, user }: { id: number; user: User }) {
             {trend.data?.superseded_reports ? (
               <p class="muted small" data-testid="trend-superseded">
                 {trend.data.superseded_reports === 1 ? "One report is" : `${trend.data.superseded_reports} reports are`} not plotted: made for a trial before its span or
-                recording changed.
+                recording changed, or by an older version of the analysis than a newer report of the same recording and parameters.
               </p>
             ) : null}
           </section>
@@ -189,6 +189,7 @@ export function PatientPage({ id, user }: { id: number; user: User }) {
                                 Report {rep.id}: {hz(rep.peak_frequency_hz)}, {withUnit(rep.amplitude, rep.amplitude_unit)}
                               </a>
                               {rep.superseded ? <span class="muted small"> (made before its trial's span changed)</span> : null}
+                              {rep.outdated ? <span class="muted small" data-testid="report-outdated-mark"> (an older analysis)</span> : null}
                             </div>
                           ))}
                           {!(reportsByRecording.get(r.id) ?? []).length ? <span class="muted">none</span> : null}

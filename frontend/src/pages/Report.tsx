@@ -341,7 +341,8 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
         <MetricsTable rows={[...res.principal_axes, ...res.channels]} />
         <p class="muted small" style={{ marginTop: "0.5rem" }}>
           Band power: the PSD integrated over the tremor band ({res.analysis.tremor_band_hz[0]}–{res.analysis.tremor_band_hz[1]} Hz), SI units. Amplitude:
-          of a sine with that power at the peak, as displacement (cm) for acceleration and angle (deg) for angular rate. Welch {res.analysis.window},{" "}
+          of the sine at the peak frequency with the peak's own power (its main lobe's, not the band's: harmonics and noise are not displacement at the peak), as displacement (cm) for
+          acceleration and angle (deg) for angular rate. Welch {res.analysis.window},{" "}
           {res.analysis.nperseg} points ({num(res.analysis.window_s, 3)} s), resolution {num(res.analysis.frequency_resolution_hz, 3)} Hz, analysed at{" "}
           {num(res.analysis.fs_hz, 3)} Hz after a {res.analysis.highpass_hz} Hz high-pass.
         </p>

@@ -145,6 +145,7 @@ export function SessionPage({ id, user }: { id: number; user: User }) {
                         ) : (
                           <span class="muted">none</span>
                         )}
+                        {r?.outdated ? <div class="muted small">made by an older analysis</div> : null}
                         {r?.superseded ? (
                           <div class="muted small" data-testid="superseded">
                             made before the trial's span changed{" "}
