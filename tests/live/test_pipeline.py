@@ -40,6 +40,16 @@ def test_principal_axis_is_chosen_then_every_sample_is_tracked() -> None:
     assert points[-1].estimate.frequency_hz == pytest.approx(5.0, abs=0.1)
 
 
+def test_the_newest_frames_time_is_known_while_the_axis_is_chosen() -> None:
+    # no point exists until the principal axis is chosen: events of that first second (a
+    # recording or a trial started at once) had all said 0.0 s
+    pipe = _pipeline()
+    assert pipe.newest_t_s == 0.0
+    for f in _frames(90, start=5):  # (the device's counter need not start at 0)
+        assert pipe.feed(f) == []
+    assert pipe.last is None and pipe.newest_t_s == pytest.approx(0.89)
+
+
 def test_a_gap_is_stepped_over_predict_only_and_counted() -> None:
     pipe = _pipeline(channel="gyro_y")
     frames = _frames(300)

@@ -187,6 +187,14 @@ class Pipeline:
             return None
         return (c1 - c0) / span
 
+    @property
+    def newest_t_s(self) -> float:
+        """The newest frame's time from the session's first frame, s (0 before any): also
+        while the principal axis is being chosen, when no point has been made yet."""
+        if self._clock_last is None or self._first_counter is None:
+            return 0.0
+        return (self._clock_last[0] - self._first_counter) * self.dt_s
+
     def time_of(self, frame: Frame) -> float:
         """A frame's time from the session's first frame, s (device counter / rate)."""
         first = self._first_counter if self._first_counter is not None else frame.counter

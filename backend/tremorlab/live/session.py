@@ -969,5 +969,12 @@ class LiveSession:
 
     def _event(self, kind: str, message: str) -> None:
         pipe = self._pipeline
-        t = pipe.last.t_s if pipe is not None and pipe.last is not None else 0.0
+        # the newest point's time; before the first (the axis being chosen), the newest
+        # frame's (events of the first second had all said 0.0 s)
+        if pipe is None:
+            t = 0.0
+        elif pipe.last is not None:
+            t = pipe.last.t_s
+        else:
+            t = pipe.newest_t_s
         self.hub.publish({"type": "event", "kind": kind, "message": message, "t_s": t})
