@@ -347,6 +347,40 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
           {num(res.analysis.fs_hz, 3)} Hz after a {res.analysis.highpass_hz} Hz high-pass.
         </p>
       </section>
+      {res.coherence?.length ? (
+        // how closely each EMG drives the motion (the HTML and PDF had it; the page did not)
+        <section class="card" aria-labelledby="coherence-title">
+          <h2 id="coherence-title">Coherence with EMG</h2>
+          <TableWrap label="Coherence of each EMG channel with the motion table">
+            <table data-testid="report-coherence">
+              <caption class="visually-hidden">Magnitude-squared coherence of each EMG channel with each motion channel at the dominant tremor's frequency</caption>
+              <thead>
+                <tr>
+                  <th scope="col">EMG</th>
+                  <th scope="col">Motion</th>
+                  <th scope="col" class="num">
+                    At (Hz)
+                  </th>
+                  <th scope="col" class="num">
+                    Coherence (0–1)
+                  </th>
+                </tr>
+              </thead>
+              <tbody>
+                {res.coherence.map((c) => (
+                  <tr key={`${c.emg}-${c.acc}`}>
+                    <td>{c.emg}</td>
+                    <td>{c.acc}</td>
+                    <td class="num">{num(c.frequency_hz, 3)}</td>
+                    <td class="num">{num(c.value, 2)}</td>
+                  </tr>
+                ))}
+              </tbody>
+            </table>
+          </TableWrap>
+          <p class="muted small">Magnitude-squared coherence at the dominant tremor's frequency: 1 when the EMG's envelope and the motion move together there, 0 when they are unrelated.</p>
+        </section>
+      ) : null}
       {attenuation.length ? (
         <section class="card" aria-labelledby="fes-title">
           <h2 id="fes-title">FES attenuation</h2>
