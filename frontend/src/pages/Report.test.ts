@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { frequencyRange, remakeBody } from "./Report";
+import { frequencyRange, remakeBody, trialSpanText } from "./Report";
 
 describe("the frequency over time's y axis", () => {
   it("is at least 1 Hz wide, so that a steady tremor looks steady", () => {
@@ -20,5 +20,13 @@ describe("making an outdated report again", () => {
     const params = { nperseg: 256, channels: null, start_s: 2, end_s: 30 };
     expect(remakeBody({ params, trial_id: null })).toEqual(params);
     expect(remakeBody({ params, trial_id: 7 })).toEqual({ nperseg: 256, channels: null, trial_id: 7 });
+  });
+});
+
+describe("a trial's span on its report", () => {
+  it("says what was asked and what is covered when it ends after the recording", () => {
+    expect(trialSpanText({ start_s: 5, end_s: 50 }, 20)).toBe("5–50 s asked, 5–20 s covered (the recording ends there)");
+    expect(trialSpanText({ start_s: 5, end_s: 15 }, 20)).toBe("5–15 s of the recording");
+    expect(trialSpanText({ start_s: null, end_s: null }, 20)).toBe("0–the end of the recording");
   });
 });

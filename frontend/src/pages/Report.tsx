@@ -175,6 +175,17 @@ function MetricsTable({ rows }: { rows: ChannelResult[] }) {
   );
 }
 
+/** A trial's span as its report covers it: past the recording's end, what was asked and what
+ * is covered (the line had said "5–50 s of the recording" of a 20 s recording). */
+export function trialSpanText(trial: Pick<Trial, "start_s" | "end_s">, durationS?: number): string {
+  const start = num(trial.start_s ?? 0, 4);
+  if (trial.end_s === null || trial.end_s === undefined) return `${start}–the end of the recording`;
+  if (durationS !== undefined && trial.end_s > durationS) {
+    return `${start}–${num(trial.end_s, 4)} s asked, ${start}–${num(durationS, 4)} s covered (the recording ends there)`;
+  }
+  return `${start}–${num(trial.end_s, 4)} s of the recording`;
+}
+
 /** The request that makes `report` again with its parameters: a trial's for its trial (whose
  * span the server puts in: a trial and a span together are refused), else its own span. */
 export function remakeBody(report: Pick<Report, "params" | "trial_id">): Record<string, unknown> {
@@ -286,7 +297,7 @@ export function ReportPage({ id, user }: { id: number; user: User }) {
             trial.task_label || trial.task,
             trial.side,
             trial.condition,
-            r.superseded ? null : `${num(trial.start_s ?? 0, 4)}–${trial.end_s === null ? "the end" : `${num(trial.end_s, 4)} s`} of the recording`,
+            r.superseded ? null : trialSpanText(trial, recording.data?.duration_s),
           ]
             .filter(Boolean)
             .join(", ")}{" "}
