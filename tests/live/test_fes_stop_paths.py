@@ -127,7 +127,7 @@ def test_an_e_stop_during_an_enable_fails_the_enable_and_leaves_fes_disabled(
     assert safety is not None
     safety.stop("stopped before the enable")
     session._fes_enabled = False
-    session._pipeline = type("Ready", (), {"ready": True, "last": None})()  # type: ignore[assignment]
+    session._pipeline = type("Ready", (), {"ready": True, "last": None, "newest_t_s": 0.0})()  # type: ignore[assignment]
     session._source_state = "streaming"
     starting, finish = threading.Event(), threading.Event()
     start = stim.start
