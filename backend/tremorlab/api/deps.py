@@ -72,7 +72,10 @@ cookie_scheme = APIKeyCookie(
 )
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
+    """The app's settings. Async, so that it runs on the event loop: a dependency of the stop
+    paths must never wait for anyio's shared worker threads (as a plain function it did, and an
+    e-stop on the main port waited 27 s behind 70 ordinary requests)."""
     settings: Settings = request.app.state.settings
     return settings
 
