@@ -106,3 +106,27 @@ def test_a_log_that_ends_armed_is_closed_with_the_stop_it_lacks() -> None:
     # a log that ends stopped, e-stopped, disarmed, or is empty: as it is
     assert closed_log(RECORDS, HEADER, why="x") == RECORDS
     assert closed_log((), HEADER, why="x") == ()
+
+
+def test_a_full_disk_at_the_close_fails_the_journal_not_the_stop(tmp_path: Path) -> None:
+    # the data still buffered when the disk is full: the close raised ENOSPC, which ended a
+    # session process at its stop and lost the log (the e-stop) it held in memory
+    import errno
+
+    journal = StimulationJournal(journal_path(tmp_path / "8.tlrec"), HEADER)
+    journal.add(RECORDS[0])
+    journal.flush()
+    file = journal._file
+    assert file is not None
+
+    class Full:
+        def __getattr__(self, name: str) -> object:
+            return getattr(file, name)
+
+        def close(self) -> None:
+            file.close()
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    journal._file = Full()  # type: ignore[assignment]
+    journal.close()  # does not raise
+    assert journal.failed

@@ -127,6 +127,11 @@ def _worker_init(server_pid: int) -> None:
     gone."""
     os.nice(10)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a closed terminal (SIGHUP) and Ctrl-\ (SIGQUIT) reach the whole process group too: the
+    # server answers them by stopping and storing its sessions, whose trials' reports these
+    # workers make (killed by them, the reports were lost); SIGTERM still ends a worker
+    for sig in (signal.SIGHUP, signal.SIGQUIT):
+        signal.signal(sig, signal.SIG_IGN)
     threading.Thread(
         target=_exit_with_server, args=(server_pid,), name="server-watch", daemon=True
     ).start()

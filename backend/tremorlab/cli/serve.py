@@ -6,6 +6,7 @@ import ctypes
 import errno
 import logging
 import os
+import resource
 import secrets
 import signal
 import socket
@@ -340,6 +341,9 @@ def _release_workers_on_sigterm() -> None:
 
     def on_sigterm(signum: int, _frame: FrameType | None) -> None:
         compute.shutdown(abandon=True)
+        if signum == signal.SIGQUIT:  # its default action dumps core: the session secret in it
+            with contextlib.suppress(ValueError, OSError):
+                resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
         signal.signal(signum, signal.SIG_DFL)
         signal.raise_signal(signum)
 

@@ -120,9 +120,16 @@ class StimulationJournal:
             log.error("the stimulation journal %s could not be written: %s", self.path, err)
 
     def close(self) -> None:
+        """Flush and close; never raises: a full disk fails the journal (logged), not the
+        session's stop, which goes on and stores the log it holds in memory (before, the
+        close's OSError ended a session process at its stop, and its e-stop was lost)."""
         self.flush(sync=True)
         if self._file is not None:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as err:
+                self.failed = True
+                log.error("the stimulation journal %s could not be closed: %s", self.path, err)
             self._file = None
 
 
