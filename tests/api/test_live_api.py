@@ -51,6 +51,26 @@ def _realtime_threads(pid: int) -> list[int]:
     return sorted(out)
 
 
+def stimulating_session(client: TestClient, actor: Actor) -> int:
+    """A virtual-patient session with FES, enabled and stimulating (the emulated stimulator);
+    its id."""
+    body = {
+        "patient_id": _patient(client, actor),
+        "source": {"kind": "virtual", "rate_hz": 100},
+        "fes": FAST_FES,
+    }
+    sid: int = client.post(f"{API}/live/sessions", json=body, headers=actor.headers).json()[
+        "session_id"
+    ]
+    _wait(client, sid, actor, lambda s: s["tracking"], 20)
+    assert (
+        client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=actor.headers).status_code
+        == 200
+    )
+    _wait(client, sid, actor, lambda s: s["fes"]["controller"] == "stimulating", 20)
+    return sid
+
+
 def _patient(client: TestClient, actor: Actor) -> int:
     r = client.post(
         f"{API}/patients",

@@ -6,7 +6,7 @@ from datetime import UTC, datetime
 import pytest
 
 from tests.api.conftest import Actor, TestClient, make_settings
-from tests.api.test_live_api import API, FAST_FES, _patient, _wait
+from tests.api.test_live_api import API, stimulating_session
 from tremorlab.api import live as api_live
 from tremorlab.api.app import create_app
 from tremorlab.fes.safety import SafetyRecord, SafetyState
@@ -50,15 +50,7 @@ def test_a_journal_whose_log_was_stored_is_removed_not_kept_for_ever(
     settings = make_settings(store, live_isolation="thread")
     h = clinician.headers
     with TestClient(create_app(settings, store=store), raise_server_exceptions=False) as client:
-        body = {
-            "patient_id": _patient(client, clinician),
-            "source": {"kind": "virtual", "rate_hz": 100},
-            "fes": FAST_FES,
-        }
-        sid = client.post(f"{API}/live/sessions", json=body, headers=h).json()["session_id"]
-        _wait(client, sid, clinician, lambda s: s["tracking"], 20)
-        assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h).status_code == 200
-        _wait(client, sid, clinician, lambda s: s["fes"]["controller"] == "stimulating", 20)
+        sid = stimulating_session(client, clinician)
 
         def late_failure(*_args: object, **_kwargs: object) -> None:
             raise RuntimeError("after the events were committed")

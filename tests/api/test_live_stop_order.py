@@ -265,21 +265,13 @@ def test_a_stimulation_log_whose_storing_failed_is_stored_at_the_next_start(
     # database
     from sqlalchemy.exc import OperationalError
 
-    from tests.api.test_live_api import _patient
+    from tests.api.test_live_api import stimulating_session
     from tremorlab.live.journal import journal_path
 
     settings = make_settings(store, live_isolation="thread")
     h = clinician.headers
     with TestClient(create_app(settings, store=store), raise_server_exceptions=False) as client:
-        body = {
-            "patient_id": _patient(client, clinician),
-            "source": {"kind": "virtual", "rate_hz": 100},
-            "fes": FAST_FES,
-        }
-        sid = client.post(f"{API}/live/sessions", json=body, headers=h).json()["session_id"]
-        _wait(client, sid, clinician, lambda s: s["tracking"], 20)
-        assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h).status_code == 200
-        _wait(client, sid, clinician, lambda s: s["fes"]["controller"] == "stimulating", 20)
+        sid = stimulating_session(client, clinician)
         assert client.post(f"{API}/live/sessions/{sid}/estop", headers=h).status_code == 200
 
         def locked(_db: object, **_kw: object) -> int:
