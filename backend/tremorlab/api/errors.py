@@ -13,6 +13,7 @@ deleted meanwhile), found by the database after the service's own checks. A piec
 error class adds one line here.
 """
 
+import errno
 import logging
 from typing import Any, cast
 
@@ -183,9 +184,35 @@ async def _http_error(request: Request, exc: Exception) -> JSONResponse:
     return _error_response(exc.status_code, detail, headers=getattr(exc, "headers", None))
 
 
+_DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+_NOT_WRITABLE = (errno.EACCES, errno.EPERM, errno.EROFS)
+
+
+async def _file_system_error(request: Request, exc: Exception) -> JSONResponse:
+    """The server's own files could not be written (a full disk, a directory it may not write):
+    one sentence for the user, the path in the log only. Before, a plain-text 500 with a
+    traceback in the log, and without the security headers (a hospital-IT review)."""
+    err = cast(OSError, exc)
+    if err.errno not in _DISK_FULL + _NOT_WRITABLE:
+        raise exc  # another OSError: a bug, left to be a 500
+    log.error("%s %s: %s", request.method, request.url.path, err)
+    if err.errno in _DISK_FULL:
+        return _error_response(
+            507,
+            "the server's disk is full: nothing was stored; ask the administrator to free "
+            "space, then try again",
+        )
+    return _error_response(
+        503,
+        f"the server cannot write its data directory ({err.strerror or 'not allowed'}): ask "
+        "the administrator to check its permissions, then try again",
+    )
+
+
 def install_error_handlers(app: FastAPI) -> None:
     """Register the handlers on ``app`` (called once by ``create_app``)."""
     app.add_exception_handler(TremorLabError, _tremorlab_error)
+    app.add_exception_handler(OSError, _file_system_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
     for cls in DATABASE_ERRORS:
