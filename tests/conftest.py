@@ -1,11 +1,13 @@
 """Shared fixtures: the real ParaDigMa recording and the paper-shaped synthetic recording."""
 
 import csv
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from tremorlab.config import get_settings
 from tremorlab.recordings import Recording, read_recording
 from tremorlab.recordings.synthetic import paper_shaped_recording
 
@@ -37,3 +39,14 @@ def paradigma_windows() -> list[dict[str, Any]]:
 @pytest.fixture(scope="session")
 def paper_shaped() -> tuple[Recording, dict[str, Any]]:
     return paper_shaped_recording(seed=7)
+
+
+@pytest.fixture
+def data_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    """A fresh installation for the CLI: TREMORLAB_DATA_DIR at ``tmp_path / "data"``, SQLite
+    there (no TREMORLAB_DATABASE_URL), the settings read anew."""
+    monkeypatch.setenv("TREMORLAB_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.delenv("TREMORLAB_DATABASE_URL", raising=False)
+    get_settings.cache_clear()
+    yield tmp_path / "data"
+    get_settings.cache_clear()

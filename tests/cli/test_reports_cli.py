@@ -1,6 +1,5 @@
 """``tremorlab reports refresh``: the reports of an older analysis made anew, once."""
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -14,15 +13,6 @@ from tremorlab.store import open_store, patients, recordings
 from tremorlab.store import reports as store_reports
 from tremorlab.store.longitudinal import longitudinal
 from tremorlab.store.models import Report
-
-
-@pytest.fixture
-def data_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
-    monkeypatch.setenv("TREMORLAB_DATA_DIR", str(tmp_path / "data"))
-    monkeypatch.delenv("TREMORLAB_DATABASE_URL", raising=False)
-    get_settings.cache_clear()
-    yield tmp_path / "data"
-    get_settings.cache_clear()
 
 
 def _an_old_report(tmp_path: Path) -> tuple[int, int]:

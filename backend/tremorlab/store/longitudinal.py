@@ -83,17 +83,17 @@ def longitudinal(db: Session, *, patient_id: int, task: Task | None = None) -> L
     rows = db.execute(query).all()
     # one report per recording, trial and parameters: the newest analysis's (an older one's
     # figures beside it would show one measurement twice, and differently)
+    keys = [_same_request(report, recording) for report, recording, *_ in rows]
     newest: dict[tuple[int, int | None, str], int] = {}
-    for report, recording, *_ in rows:
-        key = _same_request(report, recording)
+    for key, (report, *_) in zip(keys, rows, strict=True):
         newest[key] = max(newest.get(key, 0), report.analysis_version)
     points = []
     superseded = 0
-    for report, recording, started_at, trial in rows:
+    for key, (report, recording, started_at, trial) in zip(keys, rows, strict=True):
         if report.superseded:  # its trial, loaded by the join, from the identity map
             superseded += 1
             continue
-        if report.analysis_version < newest[_same_request(report, recording)]:
+        if report.analysis_version < newest[key]:
             superseded += 1
             continue
         at = started_at or recording.start_time or recording.created_at
