@@ -47,3 +47,50 @@ test("keyboard: FES, trials and the stop's confirmation keep the focus where the
     await api(page, "POST", `live/sessions/${id}/stop`, {});
   }
 });
+
+test("keyboard: Esc e-stops from every control of the live page (no native list to swallow it)", async ({ page }) => {
+  await signIn(page);
+  const { id } = await startVirtualSession(page, "KEYS-0003", FES);
+  try {
+    await api(page, "POST", `live/sessions/${id}/record`, {});
+    await page.goto(`/#/live/${id}?arm=0`);
+    await expect
+      .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
+      .toBe(true);
+    // an open <select> takes the keyboard: its first Esc closes the list and never reaches the
+    // page (Chromium; the window's select did so). The live page's choices are buttons.
+    await expect(page.locator("select")).toHaveCount(0);
+
+    const windows = page.getByRole("radiogroup", { name: "Window" });
+    await expect(windows.getByRole("radio", { name: "10 s" })).toHaveAttribute("aria-checked", "true");
+    await windows.getByRole("radio", { name: "10 s" }).focus();
+    await page.keyboard.press("ArrowRight"); // the arrows move the choice, and the focus with it
+    await expect(windows.getByRole("radio", { name: "30 s" })).toHaveAttribute("aria-checked", "true");
+    await expect(windows.getByRole("radio", { name: "30 s" })).toBeFocused();
+
+    const task = page.getByRole("radiogroup", { name: "Task" });
+    await task.getByRole("radio", { name: "kinetic" }).click();
+    await page.getByRole("button", { name: "Start trial" }).click();
+    await expect(page.getByRole("list", { name: "Trials so far" })).toContainText("1. kinetic");
+
+    for (const [name, focus] of [
+      ["the window's choice", () => windows.getByRole("radio", { name: "5 s" }).click()],
+      ["the task's choice", () => task.getByRole("radio", { name: "rest" }).click()],
+      ["the condition's list", async () => {
+        await page.locator("#trial-condition").click();
+        await page.keyboard.press("ArrowDown"); // opens its suggestions
+      }],
+    ] as const) {
+      await expect(page.getByRole("button", { name: "Enable FES" })).not.toHaveAttribute("aria-disabled", "true");
+      await page.getByRole("button", { name: "Enable FES" }).click();
+      await expect(page.getByTestId("fes-state")).toHaveText("armed");
+      await focus();
+      await page.keyboard.press("Escape");
+      await expect(page.getByTestId("fes-state"), `Esc from ${name}`).toHaveText("e-stopped", { timeout: 3_000 });
+      await page.getByRole("button", { name: "Release the e-stop" }).click();
+      await expect(page.getByTestId("fes-state")).not.toHaveText("e-stopped");
+    }
+  } finally {
+    await api(page, "POST", `live/sessions/${id}/stop`, {});
+  }
+});

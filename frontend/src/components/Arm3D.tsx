@@ -5,7 +5,7 @@
 import { useEffect, useRef, useState } from "preact/hooks";
 import { get, put } from "../api/client";
 import type { Viz } from "../api/types";
-import { errorText, useId } from "./ui";
+import { Choice, errorText, useId } from "./ui";
 
 export type ArmTarget = { show: "live"; session_id: number } | { show: "tmd"; recommendation_id: number };
 
@@ -155,16 +155,8 @@ export function Arm3D({
         {target?.show === "live" ? (
           canSteer ? (
             <>
-              <label for={id} style={{ margin: 0 }}>
-                Wrist motion shown ×
-              </label>
-              <select id={id} style={{ width: "auto" }} value={String(viz.exaggeration)} onChange={(e) => void setFactor(Number(e.currentTarget.value))}>
-                {[...new Set([...FACTORS, viz.exaggeration])].sort((a, b) => a - b).map((f) => (
-                  <option key={f} value={String(f)}>
-                    {f}
-                  </option>
-                ))}
-              </select>
+              <span id={id}>Wrist motion shown ×</span>
+              <Choice labelledBy={id} value={viz.exaggeration} options={[...new Set([...FACTORS, viz.exaggeration])].sort((a, b) => a - b)} onChange={(f) => void setFactor(f)} small />
             </>
           ) : (
             <span>Wrist motion shown ×{viz.exaggeration}</span>

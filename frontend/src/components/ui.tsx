@@ -143,6 +143,58 @@ export function useAction<A extends unknown[], R>(action: (...args: A) => Promis
   return { run, busy, error, setError };
 }
 
+/**
+ * A choice among a few options, as a row of buttons (a radio group: Tab reaches the chosen
+ * one, the arrow keys move the choice). For the live page instead of a `<select>`: an open
+ * native list takes the keyboard, and the first Esc only closes it, not e-stops.
+ */
+export function Choice<T extends string | number>({
+  labelledBy,
+  value,
+  options,
+  onChange,
+  text = String,
+  small,
+}: {
+  labelledBy: string;
+  value: T;
+  options: readonly T[];
+  onChange: (value: T) => void;
+  text?: (option: T) => string;
+  small?: boolean;
+}) {
+  const buttons = useRef<(HTMLButtonElement | null)[]>([]);
+  const chosen = options.indexOf(value);
+  const onKey = (e: KeyboardEvent, i: number) => {
+    const step = { ArrowRight: 1, ArrowDown: 1, ArrowLeft: -1, ArrowUp: -1 }[e.key];
+    if (!step) return;
+    e.preventDefault();
+    const next = (i + step + options.length) % options.length;
+    onChange(options[next]);
+    buttons.current[next]?.focus();
+  };
+  return (
+    <div role="radiogroup" aria-labelledby={labelledBy} class={small ? "segmented small" : "segmented"}>
+      {options.map((o, i) => (
+        <button
+          key={String(o)}
+          type="button"
+          role="radio"
+          aria-checked={i === chosen}
+          tabIndex={i === chosen || (chosen < 0 && i === 0) ? 0 : -1}
+          ref={(el) => {
+            buttons.current[i] = el;
+          }}
+          onClick={() => onChange(o)}
+          onKeyDown={(e) => onKey(e, i)}
+        >
+          {text(o)}
+        </button>
+      ))}
+    </div>
+  );
+}
+
 let ids = 0;
 /** A stable id for label/control pairs. */
 export function useId(prefix = "f"): string {

@@ -10,7 +10,7 @@ import type { Patient, User } from "../api/types";
 import { colour } from "../charts/palette";
 import { Arm3D } from "../components/Arm3D";
 import { EstopButton } from "../components/EstopButton";
-import { Alert, ErrorBox, Figure, Legend, Loading, useLoad } from "../components/ui";
+import { Alert, Choice, ErrorBox, Figure, Legend, Loading, useLoad } from "../components/ui";
 import { num } from "../lib/format";
 import { type LiveChartDef, LiveCharts, type Marker } from "../live/charts";
 import { LiveData } from "../live/data";
@@ -490,16 +490,8 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
                   Live signals
                 </h2>
                 <div class="row small">
-                  <label for="live-window" style={{ margin: 0 }}>
-                    Window
-                  </label>
-                  <select id="live-window" style={{ width: "auto" }} value={String(windowS)} onChange={(e) => setWindowS(Number(e.currentTarget.value))}>
-                    {WINDOWS_S.map((w) => (
-                      <option key={w} value={String(w)}>
-                        {w} s
-                      </option>
-                    ))}
-                  </select>
+                  <span id="live-window">Window</span>
+                  <Choice labelledBy="live-window" value={windowS} options={WINDOWS_S} onChange={setWindowS} text={(w) => `${w} s`} small />
                 </div>
               </div>
               <ChartStack

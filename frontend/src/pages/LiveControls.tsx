@@ -4,7 +4,7 @@ import { Fragment } from "preact";
 import { useEffect, useRef, useState } from "preact/hooks";
 import { type Counters, live, type LiveResult, type LiveStatus } from "../api/live";
 import { type Side, SIDES, type Task, TASKS } from "../api/types";
-import { Alert, ErrorBox, useAction } from "../components/ui";
+import { Alert, Choice, ErrorBox, useAction } from "../components/ui";
 import { duration, num } from "../lib/format";
 import { href } from "../router";
 
@@ -139,20 +139,16 @@ export function TrialPanel({ status, writer, onStatus }: { status: LiveStatus; w
         <>
           <div class="fields" style={{ gridTemplateColumns: "repeat(2, minmax(0, 1fr))" }}>
             <div class="field">
-              <label for="trial-task">Task</label>
-              <select id="trial-task" value={task} onChange={(e) => setTask(e.currentTarget.value as Task)}>
-                {TASKS.map((t) => (
-                  <option key={t}>{t}</option>
-                ))}
-              </select>
+              <span class="field-label" id="trial-task">
+                Task
+              </span>
+              <Choice labelledBy="trial-task" value={task} options={TASKS} onChange={setTask} small />
             </div>
             <div class="field">
-              <label for="trial-side">Side</label>
-              <select id="trial-side" value={side} onChange={(e) => setSide(e.currentTarget.value as Side)}>
-                {SIDES.map((s) => (
-                  <option key={s}>{s}</option>
-                ))}
-              </select>
+              <span class="field-label" id="trial-side">
+                Side
+              </span>
+              <Choice labelledBy="trial-side" value={side} options={SIDES} onChange={setSide} small />
             </div>
             <div class="field" style={{ gridColumn: "1 / -1" }}>
               <label for="trial-condition">Condition</label>
