@@ -579,3 +579,21 @@ def test_the_shutdown_waits_for_a_stop_being_stored(
         assert store_sessions.get_session(db, sid).status.value == "completed"
     stopping.join(5)
     assert not stopping.is_alive()
+
+
+@pytest.mark.parametrize("isolation", ["thread", "process"])
+def test_a_disable_then_stop_and_save_is_no_fault(
+    store: Store, clinician: Actor, isolation: str
+) -> None:
+    # "Disable FES", then "Stop and save": the stop's answer, which the live page shows, keeps
+    # the clinician's request (before, the session's end made it a fault, shown in red)
+    app = create_app(make_settings(store, live_isolation=isolation), store=store)
+    with TestClient(app) as client:
+        sid = stimulating_session(client, clinician)
+        r = client.post(f"{API}/live/sessions/{sid}/fes/disable", headers=clinician.headers)
+        assert r.status_code == 200, r.text
+        assert r.json()["fes"]["stop_requested"] is True
+        out = client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers).json()
+        fes = out["fes"]
+        assert fes["state"] == "stopped" and fes["stop_requested"] is True, fes
+        assert fes["stop_reason"].startswith("FES disabled by the clinician; then "), fes

@@ -516,9 +516,24 @@ def test_a_stop_a_person_asked_for_is_told_from_a_fault() -> None:
     safety.arm(reason="again")
     run(safety, clock, cmd((20, 200)), 0.2)
     safety.stop("FES disabled by the clinician", requested=True)
-    safety.shutdown("the session was stopped")  # the end of the session is no request
-    assert safety.stop_reason.endswith("then the session was stopped")
+    safety.shutdown("SIGTERM")  # a shutdown that is no orderly end: no request
+    assert safety.stop_reason.endswith("then SIGTERM")
     assert not safety.stop_requested
+    # the session's ordinary end after a clinician's disable stops nothing: still a request
+    # (before, "Disable FES" then "Stop and save" showed the fault's red)
+    safety, _stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.2)
+    safety.stop("FES disabled by the clinician", requested=True)
+    safety.shutdown("the session was stopped", orderly=True)
+    assert safety.stop_reason.endswith("then the session was stopped")
+    assert safety.stop_requested
+    # ... but the end that stops the output itself is no request
+    safety, _stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.2)
+    safety.shutdown("the session was stopped", orderly=True)
+    assert safety.state == SafetyState.STOPPED and not safety.stop_requested
     for stop in (lambda s: s.stop("stale"), lambda s: s.estop("pressed")):
         safety, _stim, clock = make()
         safety.arm(reason="test")

@@ -480,10 +480,15 @@ class SafetyLayer:
         with self.stimulator.lock:
             self._latch(self._stop_time(), reason, requested=requested)
 
-    def shutdown(self, reason: str) -> None:
-        """Latched stop that ends the session: :meth:`arm` is refused afterwards."""
+    def shutdown(self, reason: str, *, orderly: bool = False) -> None:
+        """Latched stop that ends the session: :meth:`arm` is refused afterwards.
+
+        ``orderly``: the session's ordinary end (its stop). It keeps a person's stop before it
+        a request (a clinician's disable, then "Stop and save", is no fault); a shutdown that
+        stops the output itself, or any other (a signal, a failure), is never one.
+        """
         with self.stimulator.lock:
-            self._latch(self._stop_time(), reason, terminal=True)
+            self._latch(self._stop_time(), reason, terminal=True, keeps_request=orderly)
 
     def estop(self, reason: str = "e-stop") -> None:
         """Emergency stop (any thread): straight to zero, latched until :meth:`reset_estop`."""
@@ -705,6 +710,7 @@ class SafetyLayer:
         kind: str = "stop",
         fresh: bool = False,
         requested: bool = False,
+        keeps_request: bool = False,
     ) -> None:
         s = self._s
         self._stops += 1
@@ -714,7 +720,9 @@ class SafetyLayer:
         if first:
             s.latch = _Latch(reason, terminal, requested and kind == "stop")
         elif terminal and not s.latch.terminal:
-            s.latch = _Latch(f"{s.latch.reason}; then {reason}", True)
+            s.latch = _Latch(
+                f"{s.latch.reason}; then {reason}", True, s.latch.requested and keeps_request
+            )
         if kind == "estop":
             s.state = SafetyState.ESTOPPED
         elif s.state != SafetyState.ESTOPPED:

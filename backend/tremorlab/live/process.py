@@ -516,7 +516,9 @@ class ProcessSession:
             # a stop, not an emergency: a process slow to answer (its stimulator slow to
             # confirm, say) gets 2 s before it is killed (and its recording's tail with it)
             with contextlib.suppress(TremorLabError):  # killed, or gone: the stop says so
-                self.halt_stimulation("the session is stopping", timeout_s=_STOP_HALT_TIMEOUT_S)
+                self.halt_stimulation(
+                    "the session is stopping", timeout_s=_STOP_HALT_TIMEOUT_S, orderly=True
+                )
         try:
             outcome: LiveOutcome = self._call("stop")
         except DeviceError:
@@ -617,10 +619,14 @@ class ProcessSession:
     def disable_fes(self) -> None:
         self._call("disable_fes", urgent=True)
 
-    def halt_stimulation(self, reason: str, *, timeout_s: float | None = None) -> None:
+    def halt_stimulation(
+        self, reason: str, *, timeout_s: float | None = None, orderly: bool = False
+    ) -> None:
         """:meth:`LiveSession.halt_stimulation` in the process (urgent; killed if it does not
         answer within ``timeout_s``, by default the e-stop's)."""
-        self._call("halt_stimulation", urgent=True, reason=reason, timeout_s=timeout_s)
+        self._call(
+            "halt_stimulation", urgent=True, reason=reason, timeout_s=timeout_s, orderly=orderly
+        )
 
     def estop(self, reason: str = "e-stop pressed") -> None:
         """Never raises: an unanswered e-stop kills the session process (closing its ports)."""

@@ -398,7 +398,7 @@ class LiveSession:
             if self.state != "failed":
                 self.state = "stopping"
             if self._safety is not None:
-                self._safety.shutdown("the session was stopped")
+                self._safety.shutdown("the session was stopped", orderly=True)
             self._end_trial_locked(self._record_time_s())
         if self._sources is not None and self._sources.imu is not None:
             self._sources.imu.close()  # no more frames: the reader thread ends
@@ -541,13 +541,14 @@ class LiveSession:
             if self._safety is not None:
                 self._safety.stop("FES disabled by the clinician", requested=True)
 
-    def halt_stimulation(self, reason: str) -> None:
+    def halt_stimulation(self, reason: str, *, orderly: bool = False) -> None:
         """End stimulation for the rest of the session (a terminal stop: FES cannot be enabled
-        again); the session goes on streaming and recording. Any thread; never raises."""
+        again); the session goes on streaming and recording. Any thread; never raises.
+        ``orderly``: the first step of the session's stop (see :meth:`SafetyLayer.shutdown`)."""
         self._fes_enabled = False
         if self._safety is not None:
             armed = self._safety.state == SafetyState.ARMED
-            self._safety.shutdown(reason)
+            self._safety.shutdown(reason, orderly=orderly)
             with self._enabled_lock:  # an enable that armed while this waited: off too
                 self._fes_enabled = False
             if armed:  # announced when it stopped something (the shutdown halts up to 3 times)
