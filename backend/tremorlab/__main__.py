@@ -2,6 +2,6 @@
 
 import sys
 
-from tremorlab.cli import main
+from tremorlab.cli import run
 
-sys.exit(main())
+sys.exit(run())

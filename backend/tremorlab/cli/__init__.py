@@ -13,7 +13,13 @@ from collections.abc import Callable, Sequence
 from tremorlab import __version__
 from tremorlab.errors import TremorLabError
 
-__all__ = ["main"]
+__all__ = ["PRIVATE_UMASK_BITS", "main", "run"]
+
+PRIVATE_UMASK_BITS = 0o077
+"""Added to the umask of the ``tremorlab`` program: every file it writes (the database, the
+recordings, the reports, the journals, an export) is its owner's only, the directories it
+makes too. They hold patient data; a umask of 022 left them readable by every account of the
+machine."""
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -44,6 +50,15 @@ def _parser() -> argparse.ArgumentParser:
         if register is not None:
             register(sub)
     return parser
+
+
+def run() -> int:
+    """The ``tremorlab`` program: :func:`main` with the umask's group and other bits set
+    (:data:`PRIVATE_UMASK_BITS`; inherited by the server's session processes)."""
+    import os
+
+    os.umask(os.umask(PRIVATE_UMASK_BITS) | PRIVATE_UMASK_BITS)
+    return main()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
