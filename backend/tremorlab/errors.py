@@ -13,6 +13,7 @@ __all__ = [
     "RecordingError",
     "TremorLabError",
     "excerpt",
+    "first_line",
 ]
 
 
@@ -44,3 +45,12 @@ def excerpt(text: str, max_chars: int = 60) -> str:
     """
     shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
     return shown if len(shown) <= max_chars else shown[: max_chars - 1] + "…"
+
+
+def first_line(err: BaseException, max_chars: int = 200) -> str:
+    """The first line of an exception's text, fit to quote (:func:`excerpt`); a database
+    driver's own error for SQLAlchemy's wrapper (its ``orig``, without the SQL); the type's
+    name for an exception without text."""
+    cause = getattr(err, "orig", None) or err
+    text = str(cause).strip()
+    return excerpt(text.splitlines()[0], max_chars) if text else type(cause).__name__

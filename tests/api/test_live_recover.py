@@ -57,7 +57,9 @@ def test_a_journal_whose_log_was_stored_is_removed_not_kept_for_ever(
 
         with monkeypatch.context() as m:
             m.setattr(api_live, "_attenuation", late_failure)
-            assert client.post(f"{API}/live/sessions/{sid}/stop", headers=h).status_code == 500
+            r = client.post(f"{API}/live/sessions/{sid}/stop", headers=h)
+            assert r.status_code == 503  # the stop is done; its storing failed, and says so
+            assert "(after the events were committed)" in r.json()["detail"]
     journal = journal_path(api_live.live_recording_path(store.recordings_dir, sid))
     assert journal.exists()
     with TestClient(create_app(settings, store=store)) as client:

@@ -83,7 +83,8 @@ def test_a_stop_ends_stimulation_before_it_touches_the_database(
     r = client.post(f"{API}/live/sessions/{sid}/stop", headers=clinician.headers)
     # the database failed the stop's storing; before, it failed the stop itself (trial end
     # first), and the session went on stimulating
-    assert r.status_code >= 500
+    assert r.status_code == 503
+    assert r.json()["detail"].startswith("the session was stopped and its stimulation is off")
     # the session's process (stimulation off, the stimulator's port closed) had ended
     assert alive_at_first_write == [False]
     assert client.get(f"{API}/live/sessions/{sid}", headers=clinician.headers).status_code == 404
@@ -279,7 +280,15 @@ def test_a_stimulation_log_whose_storing_failed_is_stored_at_the_next_start(
 
         with monkeypatch.context() as m:
             m.setattr(api_live.store_events, "add_stimulation_events", locked)
-            assert client.post(f"{API}/live/sessions/{sid}/stop", headers=h).status_code == 503
+            r = client.post(f"{API}/live/sessions/{sid}/stop", headers=h)
+            assert r.status_code == 503
+            # said as it is (before, the database's "nothing was changed, try again")
+            assert r.json()["detail"] == (
+                "the session was stopped and its stimulation is off, but storing it failed "
+                "(database is locked): its recording and stimulation log are kept on the "
+                "server and are stored when it next starts; tell the administrator"
+            )
+            assert "Retry-After" not in r.headers  # a second stop answers 404
     journal = journal_path(api_live.live_recording_path(store.recordings_dir, sid))
     assert journal.exists()  # kept
     with TestClient(create_app(settings, store=store)) as client:  # the server starts again

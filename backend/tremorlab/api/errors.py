@@ -33,6 +33,7 @@ from tremorlab.store.errors import (
     ConflictError,
     InvalidInputError,
     NotFoundError,
+    NotStoredError,
     PayloadTooLargeError,
     PermissionDeniedError,
     TooManyAttemptsError,
@@ -70,6 +71,9 @@ ERROR_STATUS: tuple[tuple[type[TremorLabError], int], ...] = (
     (RecordingError, 422),
     (AnalysisError, 422),
     (ConfigError, 422),
+    # a live session stopped whose storing failed: not retried (the stop is done; a second
+    # answers 404), so without Retry-After
+    (NotStoredError, 503),
 )
 
 

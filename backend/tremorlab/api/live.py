@@ -31,7 +31,7 @@ from tremorlab.api import reporting
 from tremorlab.api.stopauth import StopCredentials
 from tremorlab.config import Settings
 from tremorlab.digests import secret_hash
-from tremorlab.errors import ConfigError, RecordingError, TremorLabError
+from tremorlab.errors import ConfigError, RecordingError, TremorLabError, first_line
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyRecord, SiteLimitError, SiteLimits
 from tremorlab.live.hub import Hub, Subscription
@@ -45,7 +45,7 @@ from tremorlab.store import events as store_events
 from tremorlab.store import recordings as store_recordings
 from tremorlab.store import sessions as store_sessions
 from tremorlab.store.enums import RecordingSource, SessionStatus, Side, Task
-from tremorlab.store.errors import ConflictError, NotFoundError
+from tremorlab.store.errors import ConflictError, NotFoundError, NotStoredError
 from tremorlab.store.models import ClinicalSession, Recording, Trial, User
 from tremorlab.store.types import utcnow
 
@@ -680,18 +680,28 @@ class LiveManager:
                 # the runtime is stopped: whatever went wrong, the session must not stay "live"
                 log.exception("storing live session %s failed", session_id)
                 db.rollback()
-                session = store_sessions.get_session(db, session_id)
-                store_sessions.update_session(
-                    db,
-                    actor=actor,
-                    session=session,
-                    changes={
-                        "status": SessionStatus.interrupted,
-                        "ended_at": utcnow(),
-                        "summary": {"error": f"storing the session failed: {err}"},
-                    },
-                )
-                raise
+                try:
+                    session = store_sessions.get_session(db, session_id)
+                    store_sessions.update_session(
+                        db,
+                        actor=actor,
+                        session=session,
+                        changes={
+                            "status": SessionStatus.interrupted,
+                            "ended_at": utcnow(),
+                            "summary": {"error": f"storing the session failed: {err}"},
+                        },
+                    )
+                except Exception:  # the database is down: the next start marks it (recover)
+                    log.exception("marking live session %s interrupted failed", session_id)
+                    db.rollback()
+                # said as it is: the session did stop (before, the database's 503 said
+                # "nothing was changed, try again", and a second stop answered 404)
+                raise NotStoredError(
+                    f"the session was stopped and its stimulation is off, but storing it "
+                    f"failed ({first_line(err)}): its recording and stimulation log are kept "
+                    "on the server and are stored when it next starts; tell the administrator"
+                ) from err
 
     def _persist(
         self, db: Session, actor: User | None, running: _Running, outcome: LiveOutcome

@@ -85,15 +85,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         # an IntegrityError or a misuse, is a bug whose traceback must stay)
         if not type(err).__module__.startswith("sqlalchemy"):
             raise
+        from tremorlab.errors import first_line
         from tremorlab.store.db import DATABASE_ERRORS
 
         if not isinstance(err, DATABASE_ERRORS):
             raise
-        cause = getattr(err, "orig", None) or err
-        first = (str(cause).strip().splitlines() or [type(cause).__name__])[0]
         print(
-            f"tremorlab: the database could not be used ({first}): another program may hold "
-            "it for the moment (a long write); try again",
+            f"tremorlab: the database could not be used ({first_line(err)}): another program "
+            "may hold it for the moment (a long write); try again",
             file=sys.stderr,
         )
         return 2

@@ -20,7 +20,7 @@ import pyedflib
 from pyedflib._extensions._pyedflib import set_starttime_subsecond
 from scipy import signal
 
-from tremorlab.errors import RecordingError, excerpt
+from tremorlab.errors import RecordingError, excerpt, first_line
 from tremorlab.recordings.io import human_bytes
 from tremorlab.recordings.model import Channel, FloatArray, Recording
 from tremorlab.signals.preprocess import edge_padding
@@ -47,7 +47,7 @@ def read_edf(path: Path) -> Recording:
     except OSError as err:
         # the library names the file by its full path: on a server, where the upload is
         # staged (never a client's business); the name is said once already
-        why = _first_line(err).replace(f"{path}: ", "").replace(str(path), path.name)
+        why = first_line(err).replace(f"{path}: ", "").replace(str(path), path.name)
         flat = _flat_ranges(path)  # the library names the field, not the signal
         if flat:
             raise RecordingError(
@@ -391,8 +391,3 @@ def _check_size(path: Path) -> None:
             f"({human_bytes(declared)}), the file holds {human_bytes(size)} "
             f"({whole} whole records); copy it again from its source"
         )
-
-
-def _first_line(err: BaseException) -> str:
-    text = str(err).strip()
-    return excerpt(text.splitlines()[0], 200) if text else type(err).__name__

@@ -23,7 +23,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
 from tremorlab.config import Settings
-from tremorlab.errors import ConfigError
+from tremorlab.errors import ConfigError, first_line
 
 __all__ = [
     "DATABASE_ERRORS",
@@ -315,7 +315,7 @@ class ServerLock:
             try:
                 self.take()
             except sqlalchemy.exc.DBAPIError as err:
-                log.warning("the database lock cannot be taken again yet: %s", _first_line(err))
+                log.warning("the database lock cannot be taken again yet: %s", first_line(err))
                 return False
             except DatabaseTakenError as err:
                 if not _same_backend(old, err.holder):
@@ -335,7 +335,7 @@ class ServerLock:
                 conn.execute(text("SELECT pg_terminate_backend(:p)"), {"p": pid})
                 conn.commit()
         except sqlalchemy.exc.DBAPIError as err:  # not permitted, or unreachable again
-            log.warning("ending that backend failed: %s", _first_line(err))
+            log.warning("ending that backend failed: %s", first_line(err))
 
     def release(self) -> None:
         """Close the lock's connection (not to the pool: the lock goes with it). Waits at most
@@ -395,7 +395,7 @@ def _check_writable(engine: Engine) -> None:
         if name.startswith(("SQLITE_READONLY", "SQLITE_CANTOPEN", "SQLITE_IOERR", "SQLITE_FULL")):
             raise ConfigError(
                 f"the database {engine.url.database} can be read but not written "
-                f"({_first_line(err)}): check that the server's user owns it and its "
+                f"({first_line(err)}): check that the server's user owns it and its "
                 "directory and may write them, and that the disk has room"
             ) from None
         raise
@@ -488,10 +488,6 @@ def _no_schema_sentence(engine: Engine) -> str:
     )
 
 
-def _first_line(err: sqlalchemy.exc.DBAPIError) -> str:
-    return str(err.orig or err).strip().splitlines()[0]
-
-
 @contextmanager
 def open_store(
     settings: Settings,
@@ -575,9 +571,7 @@ def open_store(
             # unreachable, refused, no such database; an option libpq does not know (raised
             # as a ProgrammingError at connect, so no statement)
             if isinstance(err, sqlalchemy.exc.OperationalError) or err.statement is None:
-                raise ConfigError(
-                    f"cannot reach the database {where}: {_first_line(err)}"
-                ) from None
+                raise ConfigError(f"cannot reach the database {where}: {first_line(err)}") from None
             raise
         yield store
     finally:

@@ -1,7 +1,7 @@
 """Errors of the store: each is a :class:`~tremorlab.errors.TremorLabError` with one sentence.
 
-``api`` maps them once to HTTP statuses (404, 409, 422, 401, 403, 413, 429); ``cli`` to exit
-code 2.
+``api`` maps them once to HTTP statuses (404, 409, 422, 401, 403, 413, 429, 503); ``cli`` to
+exit code 2.
 """
 
 from tremorlab.errors import RecordingError, TremorLabError
@@ -12,6 +12,7 @@ __all__ = [
     "ConflictError",
     "InvalidInputError",
     "NotFoundError",
+    "NotStoredError",
     "PayloadTooLargeError",
     "PermissionDeniedError",
     "TooManyAttemptsError",
@@ -59,3 +60,8 @@ class BackupError(TremorLabError, ValueError):
 
 class PayloadTooLargeError(RecordingError):
     """An upload over the size limit (``TREMORLAB_MAX_RECORDING_BYTES``)."""
+
+
+class NotStoredError(TremorLabError, RuntimeError):
+    """Work that was done but could not be stored (a live session stopped, its storing failed):
+    the sentence says what was done and what is kept (503)."""
