@@ -121,6 +121,9 @@ def test_the_help_says_demo_gives_a_new_password_at_every_start(
     assert "a new password at every start" in text
 
 
+CREATE_ANN = ["users", "create", "ann", "--role", "viewer", "--password-stdin"]
+
+
 def test_a_database_the_server_cannot_write_is_one_line(tmp_path: Path) -> None:
     """A read-only SQLite file (its owner or mode changed in a copy): the server started, said
     it was healthy, and answered every write 503 'try again in a few seconds' for ever."""
@@ -130,7 +133,11 @@ def test_a_database_the_server_cannot_write_is_one_line(tmp_path: Path) -> None:
     environ = {k: v for k, v in os.environ.items() if k != "TREMORLAB_DATABASE_URL"}
     environ.update(TREMORLAB_DATA_DIR=str(data), TREMORLAB_VISER_ENABLED="false")
     made = subprocess.run(
-        [sys.executable, "-m", "tremorlab", "users", "list"], env=environ, check=False
+        [sys.executable, "-m", "tremorlab", *CREATE_ANN],
+        input="a long enough password 1\n",
+        text=True,
+        env=environ,
+        check=False,
     )
     assert made.returncode == 0
     (data / "tremorlab.db").chmod(0o444)

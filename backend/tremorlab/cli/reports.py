@@ -46,7 +46,7 @@ def run_refresh(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     made = failed = 0
-    with open_store(settings, migrate_older=False) as store, store.session() as db:
+    with open_store(settings, migrate_older=False, existing=True) as store, store.session() as db:
         query = select(Report).join(Recording, Recording.id == Report.recording_id)
         if args.patient is not None:
             query = query.where(Recording.patient_id == args.patient)

@@ -26,7 +26,10 @@ def register(sub: Any) -> None:
 def run_create(args: argparse.Namespace) -> int:
     from tremorlab.store import credentials, open_store, users
 
-    with open_store(get_settings(), migrate_older=False) as store, store.session() as db:
+    with (
+        open_store(get_settings(), migrate_older=False, existing=True) as store,
+        store.session() as db,
+    ):
         user = users.get_user_by_name(db, args.user)
         _token, secret = credentials.create_api_token(db, actor=None, user=user, label=args.label)
     print(secret)
@@ -37,7 +40,10 @@ def run_list(args: argparse.Namespace) -> int:
     from tremorlab.clock import as_utc, utcnow
     from tremorlab.store import credentials, open_store, users
 
-    with open_store(get_settings(), migrate_older=False) as store, store.session() as db:
+    with (
+        open_store(get_settings(), migrate_older=False, existing=True) as store,
+        store.session() as db,
+    ):
         user_id = users.get_user_by_name(db, args.user).id if args.user else None
         offset, now = 0, utcnow()
         while True:  # every token, 500 at a time (it stopped at the first 500)
@@ -56,7 +62,10 @@ def run_list(args: argparse.Namespace) -> int:
 def run_revoke(args: argparse.Namespace) -> int:
     from tremorlab.store import credentials, open_store
 
-    with open_store(get_settings(), migrate_older=False) as store, store.session() as db:
+    with (
+        open_store(get_settings(), migrate_older=False, existing=True) as store,
+        store.session() as db,
+    ):
         token = credentials.get_api_token(db, args.id)
         credentials.revoke_api_token(db, actor=None, token=token)
         print(f"revoked token {token.id} ({token.prefix}...) of '{token.user.username}'")

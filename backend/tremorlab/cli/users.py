@@ -67,7 +67,10 @@ def run_create(args: argparse.Namespace) -> int:
 def run_list(_args: argparse.Namespace) -> int:
     from tremorlab.store import open_store, users
 
-    with open_store(get_settings(), migrate_older=False) as store, store.session() as db:
+    with (
+        open_store(get_settings(), migrate_older=False, existing=True) as store,
+        store.session() as db,
+    ):
         offset = 0
         while True:
             page = users.list_users(db, limit=500, offset=offset)

@@ -29,6 +29,7 @@ __all__ = [
     "DATABASE_ERRORS",
     "RESTORE_LOCK",
     "DatabaseTakenError",
+    "NoInstallationError",
     "NoSchemaError",
     "RestoreRunningError",
     "ServerLock",
@@ -481,6 +482,42 @@ class NoSchemaError(ConfigError):
 _INVALID_SCHEMA_NAME = "3F000"  # PostgreSQL's SQLSTATE: "no schema has been selected"
 
 
+class NoInstallationError(ConfigError):
+    """No TremorLab installation where the settings point (see open_store's ``existing``)."""
+
+
+def _no_installation(where: str) -> NoInstallationError:
+    return NoInstallationError(
+        f"there is no TremorLab installation at {where}: nothing was created. Check "
+        "TREMORLAB_DATA_DIR (or TREMORLAB_DATABASE_URL); an installation begins with "
+        "'tremorlab users create' or 'tremorlab serve'"
+    )
+
+
+def _refuse_missing_file(url: str) -> None:
+    """A SQLite database file that does not exist or is empty (checked before the engine
+    makes it, or its first connection writes its header)."""
+    try:
+        parsed = make_url(url)
+    except (ValueError, sqlalchemy.exc.ArgumentError):
+        return  # make_engine says what is wrong
+    name = parsed.database
+    if parsed.get_backend_name() == "sqlite" and name and name != ":memory:":
+        path = Path(name)
+        if not path.is_file() or path.stat().st_size == 0:
+            raise _no_installation(name)
+
+
+def _refuse_missing_schema(engine: Engine) -> None:
+    """A database without TremorLab's migrations table (an empty file, a new PostgreSQL
+    database)."""
+    from tremorlab.store.migrate import current_revision
+
+    if current_revision(engine) is None:
+        where = engine.url.database if engine.dialect.name == "sqlite" else None
+        raise _no_installation(where or engine.url.render_as_string(hide_password=True))
+
+
 def _no_schema_sentence(engine: Engine) -> str:
     return (
         f"the database {engine.url.render_as_string(hide_password=True)} has no schema to "
@@ -497,6 +534,7 @@ def open_store(
     hold: bool = False,
     restoring: bool = False,
     migrate_older: bool = True,
+    existing: bool = False,
 ) -> Iterator[Store]:
     """Connect to the database of ``settings``, bring its schema up to date, yield the store.
 
@@ -522,6 +560,12 @@ def open_store(
         every other store holds it shared (``<data_dir>/.restore.lock``, a non-blocking
         ``flock``: no wait, and none while no restore runs), so that a restore never starts
         beside an open store, nor a store opens during a restore.
+    existing : bool
+        The installation must exist (a database TremorLab has set up): else a
+        :class:`NoInstallationError`, and nothing created, no directory nor file. For the
+        commands that only read or change what is there (``users list``, ``tokens``,
+        ``reports refresh``): a mistyped ``TREMORLAB_DATA_DIR`` made an empty installation
+        and listed nothing, as if it had no users.
 
     Raises
     ------
@@ -531,7 +575,10 @@ def open_store(
     """
     from tremorlab.store.migrate import upgrade
 
-    engine = make_engine(url or settings.resolved_database_url)
+    resolved = url or settings.resolved_database_url
+    if existing:
+        _refuse_missing_file(resolved)
+    engine = make_engine(resolved)
     store = Store(
         engine=engine,
         recordings_dir=settings.recordings_dir,
@@ -542,6 +589,8 @@ def open_store(
     held_file: IO[str] | None = None
     shared_file: IO[str] | None = None
     try:
+        if existing:
+            _refuse_missing_schema(engine)
         for directory in (store.recordings_dir, store.reports_dir):
             try:
                 directory.mkdir(parents=True, exist_ok=True)
