@@ -381,8 +381,15 @@ def test_a_flipped_byte_fails_verify_and_restore(cli: Any, tmp_path: Path) -> No
     assert ran.err_lines[-1] == (
         f"tremorlab: the backup in {out} is damaged (1 problem(s), above): nothing was restored"
     )
+    # a data directory the restore made is gone again (before: its lock files and empty
+    # directories stayed, and were found by the next attempt)
+    assert not target.exists()
+    # one that existed keeps what it held
+    target.mkdir()
+    (target / "keep.txt").write_text("mine")
+    assert cli(target, "restore", str(out)).rc == 2
+    assert (target / "keep.txt").read_text() == "mine"
     assert not (target / "tremorlab.db").exists()
-    assert [p for p in target.rglob("*") if p.is_file() and "lock" not in p.name] == []
 
 
 def test_a_damaged_snapshot_fails_verify(cli: Any, tmp_path: Path) -> None:
@@ -488,6 +495,7 @@ def test_restore_refuses_a_directory_that_is_no_backup(cli: Any, tmp_path: Path)
         f"tremorlab: {tmp_path} holds no manifest.json: it is not a TremorLab backup, or one "
         "cut short before it was finished"
     ]
+    assert not (tmp_path / "target").exists()  # refused before the installation is touched
 
 
 # --- PostgreSQL -------------------------------------------------------------------------------
@@ -839,8 +847,7 @@ def test_a_full_disk_during_a_restore_is_one_sentence(
             "restored"
         ],
     )
-    assert _files(target) == {}
-    assert not (target / "tremorlab.db").exists()
+    assert not target.exists()
 
 
 def _doctor(out: Path, change: Any) -> None:
@@ -1253,8 +1260,7 @@ def test_a_restore_ended_by_sigterm_removes_what_it_wrote(cli: Any, tmp_path: Pa
     target = tmp_path / "target"
     done = _terminated_in(target, "restoring files", "restore", str(out))
     assert (done.returncode, done.stderr) == (143, "tremorlab: terminated\n")
-    assert not (target / "tremorlab.db").exists()
-    assert list((target / "recordings").iterdir()) == []  # its directory removed too
+    assert not target.exists()  # made by the restore: removed, its directories with it
     assert cli(target, "restore", str(out)).rc == 0  # nothing left in the way
 
 

@@ -5,6 +5,7 @@ server runs on it, or the backup does not verify (each problem said first, one l
 """
 
 import argparse
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -52,8 +53,13 @@ def _run_restore(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     t0 = time.monotonic()
+    read_manifest(args.dir)  # not a backup: refused before the installation is touched
+    # a data directory this restore makes is removed again if it fails (it left one with
+    # its lock files and empty directories, which the next attempt found and used)
+    made = not settings.data_dir.exists()
     # no server starts on it meanwhile, no other command has or opens a store of it
     held = take_for_restore(settings.data_dir)
+    ok = False
     try:
         # held (PostgreSQL: the server's advisory lock; SQLite: the file's lock), not migrated
         with open_store(settings, migrate=False, hold=True, restoring=True) as store:
@@ -68,6 +74,7 @@ def _run_restore(args: argparse.Namespace) -> int:
                 for problem in err.problems:
                     print(f"tremorlab: {problem}", file=sys.stderr)
                 raise
+        ok = True
     except NoSchemaError as err:  # the search_path names none: say which to create
         manifest = read_manifest(args.dir)  # not a backup: that sentence instead
         if manifest.database.kind != "postgresql":
@@ -76,6 +83,8 @@ def _run_restore(args: argparse.Namespace) -> int:
     finally:
         for f in reversed(held):
             f.close()
+        if made and not ok:
+            shutil.rmtree(settings.data_dir, ignore_errors=True)
     elapsed_s = time.monotonic() - t0
     database = restored.manifest.database
     summary = (
