@@ -123,8 +123,16 @@ def test_an_unreadable_edf_is_named_without_its_directory(tmp_path: Path) -> Non
 
 def test_edf_writer_refuses_what_edf_cannot_hold(tmp_path: Path) -> None:
     chans = (Channel.parse("acc_x", "g"),)
-    with pytest.raises(RecordingError, match="EDF cannot store NaN"):
-        write_recording(Recording(np.array([[0.0], [np.nan]]), 100.0, chans), tmp_path / "a.edf")
+    gappy = Recording(np.array([[0.0], [np.nan], [np.nan], [1.0]]), 100.0, chans)
+    for suffix in ("edf", "bdf"):
+        with pytest.raises(RecordingError) as err:
+            write_recording(gappy, tmp_path / f"a.{suffix}")
+        assert str(err.value) == (
+            f"{suffix.upper()} cannot hold missing samples, and this recording has 2 (NaN, the "
+            "first at 0.01 s: where the sensor sent nothing): download it as CSV, which writes "
+            "them as nan"
+        )
+        assert not (tmp_path / f"a.{suffix}").exists()
     with pytest.raises(RecordingError, match="EDF cannot store 99.8187 Hz"):
         write_recording(Recording(np.zeros((10, 1)), 99.8187, chans), tmp_path / "b.edf")
 

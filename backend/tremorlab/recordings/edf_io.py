@@ -164,8 +164,16 @@ def write_edf(
         For NaN samples (EDF has no missing value), non-ASCII labels, or a rate that no data
         record of at most 60 s holds a whole number of samples of.
     """
-    if not np.isfinite(recording.samples).all():
-        raise RecordingError("EDF cannot store NaN or infinite samples: fill or cut them first")
+    finite = np.isfinite(recording.samples)
+    if not finite.all():
+        # a live recording's sensor dropout: rows of NaN (EDF+C has no missing value)
+        rows = np.flatnonzero(~finite.all(axis=1))
+        kind = "BDF" if file_type == "bdf" else "EDF"
+        raise RecordingError(
+            f"{kind} cannot hold missing samples, and this recording has {rows.size} (NaN, "
+            f"the first at {rows[0] / recording.fs_hz:.2f} s: where the sensor sent nothing): "
+            "download it as CSV, which writes them as nan"
+        )
     record_s = _record_duration(recording.fs_hz)
     digital_max = 32767 if file_type == "edf" else 8388607
     headers: list[dict[str, str | int | float | None]] = []
