@@ -275,7 +275,8 @@ def test_a_database_held_past_its_busy_timeout_is_one_sentence(
 
     from tremorlab.store import db as store_db
 
-    assert _run(["users", "list"], monkeypatch) == 0  # the database made
+    create = ["users", "create", "ann", "--role", "viewer", "--password-stdin"]
+    assert _run(create, monkeypatch, "long enough 1\n") == 0  # the database made
     capsys.readouterr()
     monkeypatch.setattr(store_db, "SQLITE_BUSY_TIMEOUT_MS", 50)
     holder = sqlite3.connect(data_dir / "tremorlab.db", isolation_level=None)

@@ -508,11 +508,31 @@ def _refuse_missing_file(url: str) -> None:
             raise _no_installation(name)
 
 
+@contextmanager
+def _said_database_errors(engine: Engine) -> Iterator[None]:
+    """A database that cannot be used, said in one sentence (:class:`ConfigError`)."""
+    try:
+        yield
+    except sqlalchemy.exc.DBAPIError as err:
+        where = engine.url.render_as_string(hide_password=True)
+        if getattr(err.orig, "sqlstate", None) == _INVALID_SCHEMA_NAME:  # the migrations'
+            raise NoSchemaError(_no_schema_sentence(engine)) from None
+        # unreachable, refused, no such database; an option libpq does not know (raised
+        # as a ProgrammingError at connect, so no statement)
+        if isinstance(err, sqlalchemy.exc.OperationalError) or err.statement is None:
+            raise ConfigError(f"cannot reach the database {where}: {first_line(err)}") from None
+        raise
+
+
 def _refuse_missing_schema(engine: Engine) -> None:
     """A database without TremorLab's migrations table (an empty file, a new PostgreSQL
-    database)."""
+    database); on PostgreSQL a search_path that names no schema, as the migrations say it."""
     from tremorlab.store.migrate import current_revision
 
+    if engine.dialect.name == "postgresql":
+        with engine.connect() as connection:
+            if connection.exec_driver_sql("SELECT current_schema()").scalar() is None:
+                raise NoSchemaError(_no_schema_sentence(engine))
     if current_revision(engine) is None:
         where = engine.url.database if engine.dialect.name == "sqlite" else None
         raise _no_installation(where or engine.url.render_as_string(hide_password=True))
@@ -590,7 +610,8 @@ def open_store(
     shared_file: IO[str] | None = None
     try:
         if existing:
-            _refuse_missing_schema(engine)
+            with _said_database_errors(engine):
+                _refuse_missing_schema(engine)
         for directory in (store.recordings_dir, store.reports_dir):
             try:
                 directory.mkdir(parents=True, exist_ok=True)
@@ -600,7 +621,7 @@ def open_store(
                 ) from None
         if not restoring:
             shared_file = share_data_dir(settings.data_dir)
-        try:
+        with _said_database_errors(engine):
             if hold and engine.dialect.name == "postgresql":
                 lock = ServerLock(engine)
                 lock.take()
@@ -613,15 +634,6 @@ def open_store(
                 upgrade(engine)
             if hold and migrate and engine.dialect.name == "sqlite":  # (a restore's is empty)
                 _check_writable(engine)
-        except sqlalchemy.exc.DBAPIError as err:
-            where = engine.url.render_as_string(hide_password=True)
-            if getattr(err.orig, "sqlstate", None) == _INVALID_SCHEMA_NAME:  # the migrations'
-                raise NoSchemaError(_no_schema_sentence(engine)) from None
-            # unreachable, refused, no such database; an option libpq does not know (raised
-            # as a ProgrammingError at connect, so no statement)
-            if isinstance(err, sqlalchemy.exc.OperationalError) or err.statement is None:
-                raise ConfigError(f"cannot reach the database {where}: {first_line(err)}") from None
-            raise
         yield store
     finally:
         if lock is not None:
