@@ -11,12 +11,45 @@ from tremorlab.config import Settings
 from tremorlab.store import Store, credentials, deletion, open_store, patients, sessions, users
 from tremorlab.store.db import make_engine
 from tremorlab.store.enums import Role
-from tremorlab.store.migrate import current_revision, head_revision, pending_changes, upgrade
+from tremorlab.store.migrate import (
+    EXPRESSION_INDEXES,
+    current_revision,
+    head_revision,
+    pending_changes,
+    upgrade,
+)
 
 
 def test_database_is_at_the_newest_migration(store: Store) -> None:
-    assert head_revision() == "0003"
+    assert head_revision() == "0004"
     assert current_revision(store.engine) == head_revision()
+
+
+def test_names_and_codes_are_unique_in_any_case_in_the_database(store: Store) -> None:
+    # the store's check before an insert could not stop two requests at once: the database
+    # refuses the second (migration 0004)
+    from sqlalchemy.exc import IntegrityError
+
+    from tremorlab.store.migrate import missing_expression_indexes
+    from tremorlab.store.models import Patient, User
+
+    assert missing_expression_indexes(store.engine) == set()
+    for row in (
+        (
+            lambda: Patient(code="CASE-a"),
+            lambda: Patient(code="case-A"),
+        ),
+        (
+            lambda: User(username="Casey", role=Role.viewer, password_hash="x"),
+            lambda: User(username="casey", role=Role.viewer, password_hash="x"),
+        ),
+    ):
+        with Session(store.engine) as db:
+            db.add(row[0]())
+            db.commit()
+            db.add(row[1]())  # past the store's own check, as a request at the same moment
+            with pytest.raises(IntegrityError):
+                db.commit()
 
 
 def test_migrations_match_the_models(store: Store) -> None:
@@ -86,7 +119,7 @@ def test_a_sqlite_database_of_0002_keeps_every_row_and_reference_through_0003(
         upgrade(engine)
         assert current_revision(engine) == head_revision()
         assert _rows(engine) == before  # every row, ids and references included
-        assert set(_schema(engine, "index")) == indexes
+        assert set(_schema(engine, "index")) == indexes | EXPRESSION_INDEXES  # (0004's)
         tables = _schema(engine, "table")
         for name in before:
             assert "id INTEGER NOT NULL PRIMARY KEY AUTOINCREMENT" in tables[name], name
@@ -207,5 +240,27 @@ def test_a_database_of_a_newer_tremorlab_is_refused_in_one_sentence(tmp_path: Pa
             rf"\(whose newest is {head_revision()}\)",
         ):
             upgrade(engine)
+    finally:
+        engine.dispose()
+
+
+def test_0004_refuses_codes_that_differ_only_in_case_and_changes_nothing(tmp_path: Path) -> None:
+    engine = make_engine(f"sqlite:///{tmp_path / 'old.db'}")
+    try:
+        upgrade(engine, "0003")
+        with engine.begin() as conn:  # as two requests at once could make them before 0004
+            for code in ("PD-a", "pd-A", "PD-b"):
+                conn.execute(
+                    text(
+                        "INSERT INTO patients (code, sex, dominant_hand, created_at, updated_at) "
+                        "VALUES (:c, 'unknown', 'unknown', '2026-01-01', '2026-01-01')"
+                    ),
+                    {"c": code},
+                )
+        with pytest.raises(Exception, match=r"2 patients' codes differ only in case \('pd-a'"):
+            upgrade(engine)
+        assert current_revision(engine) == "0003"
+        with engine.connect() as conn:
+            assert conn.execute(text("SELECT count(*) FROM patients")).scalar() == 3
     finally:
         engine.dispose()

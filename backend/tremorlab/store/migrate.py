@@ -119,15 +119,53 @@ def current_revision(engine: Engine) -> str | None:
         return MigrationContext.configure(connection).get_current_revision()
 
 
+EXPRESSION_INDEXES = frozenset({"uq_users_lower_username", "uq_patients_lower_code"})
+"""Indexes on an expression (``lower(name)``), which SQLAlchemy cannot reflect from SQLite:
+:func:`pending_changes` leaves them out there, and :func:`missing_expression_indexes` looks
+for them by name."""
+
+
 def pending_changes(engine: Engine) -> list[Any]:
-    """Differences between the database schema and the models (empty when they agree)."""
+    """Differences between the database schema and the models (empty when they agree); on
+    SQLite without the :data:`EXPRESSION_INDEXES` (see :func:`missing_expression_indexes`)."""
+    import warnings
+
+    from sqlalchemy.exc import SAWarning
+
     from tremorlab.store.models import Base
 
-    with engine.connect() as connection:
+    sqlite = engine.dialect.name == "sqlite"
+
+    def include(obj: Any, name: str | None, type_: str, _reflected: bool, _other: Any) -> bool:
+        return not (sqlite and type_ == "index" and name in EXPRESSION_INDEXES)
+
+    with engine.connect() as connection, warnings.catch_warnings():
+        if sqlite:
+            warnings.filterwarnings(
+                "ignore", "Skipped unsupported reflection of expression-based index", SAWarning
+            )
+            warnings.filterwarnings(
+                "ignore", "autogenerate skipping metadata-specified expression-based index"
+            )
         context = MigrationContext.configure(
-            connection, opts={"compare_type": True, "render_as_batch": True}
+            connection,
+            opts={"compare_type": True, "render_as_batch": True, "include_object": include},
         )
         return list(compare_metadata(context, Base.metadata))
+
+
+def missing_expression_indexes(engine: Engine) -> set[str]:
+    """The :data:`EXPRESSION_INDEXES` the database lacks (by name; any dialect)."""
+    from sqlalchemy import text
+
+    query = (
+        "SELECT name FROM sqlite_master WHERE type = 'index'"
+        if engine.dialect.name == "sqlite"
+        else "SELECT indexname FROM pg_indexes WHERE schemaname = current_schema()"
+    )
+    with engine.connect() as connection:
+        names = set(connection.execute(text(query)).scalars())
+    return set(EXPRESSION_INDEXES - names)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,6 +22,8 @@ from sqlalchemy import (
     MetaData,
     String,
     Text,
+    func,
+    text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -81,6 +83,9 @@ class _Timestamps:
 # --- people and credentials ---------------------------------------------------------------------
 class User(Base):
     __tablename__ = "users"
+    # one name in any case (admin, Admin): the check before an insert could not stop two
+    # requests at once (migration 0004)
+    __table_args__ = (Index("uq_users_lower_username", func.lower(text("username")), unique=True),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
@@ -132,6 +137,8 @@ class Patient(_Timestamps, Base):
     """A patient under a pseudonymous code (no names are stored)."""
 
     __tablename__ = "patients"
+    # one code in any case (PD-a, pd-A), as users' names (migration 0004)
+    __table_args__ = (Index("uq_patients_lower_code", func.lower(text("code")), unique=True),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     code: Mapped[str] = mapped_column(String(64), unique=True)
