@@ -364,3 +364,57 @@ def test_a_recording_without_a_start_is_written_the_same_every_time(tmp_path: Pa
     two = write_recording(rec, tmp_path / "two.edf").read_bytes()
     assert one == two
     assert read_recording(tmp_path / "two.edf").start_time is None
+
+
+def _set_global_field(path: Path, start: int, width: int, value: str) -> None:
+    raw = bytearray(path.read_bytes())
+    raw[start : start + width] = value.ljust(width).encode("ascii")
+    path.write_bytes(bytes(raw))
+
+
+def _gyro_edf(path: Path, *, plus: bool = False) -> Path:
+    t = np.arange(1000) / 100.0
+    return _edf(path, [("GYRO X", "deg/s", 100, 10 * np.sin(2 * np.pi * 5 * t))], plus=plus)
+
+
+@pytest.mark.parametrize("duration", ["0", "-1"])
+def test_data_records_of_no_duration_are_one_sentence(tmp_path: Path, duration: str) -> None:
+    # before: pyedflib divided by it, a ZeroDivisionError (a traceback, the upload's 500)
+    path = _gyro_edf(tmp_path / "x.edf")
+    _set_global_field(path, 244, 8, duration)
+    with pytest.raises(RecordingError) as err:
+        read_recording(path)
+    assert str(err.value) == (
+        f"x.edf declares data records of {duration} s, so its signals have no sampling rate: "
+        "re-export the file (an EDF+ of annotations alone has no samples to read)"
+    )
+
+
+def test_a_file_longer_than_its_header_declares_is_refused(tmp_path: Path) -> None:
+    # before: read as the header said, without a word: half the data dropped (records), or
+    # each record's first half read as the whole signal (samples per record: 3.39 Hz for 5)
+    path = _gyro_edf(tmp_path / "x.edf")
+    n_records = int(path.read_bytes()[236:244])
+    _set_global_field(path, 236, 8, str(n_records // 2))
+    with pytest.raises(RecordingError, match=r"^x\.edf is longer than its header declares: 5 "):
+        read_recording(path)
+    halved = _gyro_edf(tmp_path / "y.edf")
+    _set_header_field(halved, 216, 8, 0, "50")  # samples per record of signal 1 (100)
+    with pytest.raises(RecordingError, match=r"record\(s\) more\); its header is damaged"):
+        read_recording(halved)
+
+
+def test_an_inverted_digital_range_is_skipped_not_negated(tmp_path: Path) -> None:
+    # the standard forbids it; before, every sample came back with its sign flipped
+    t = np.arange(1000) / 100.0
+    sine = 10 * np.sin(2 * np.pi * 5 * t)
+    gyro = [("GYRO X", "deg/s", 100, sine), ("GYRO Y", "deg/s", 100, sine)]
+    path = _edf(tmp_path / "x.edf", gyro, plus=False)  # (pyedflib refuses it in an EDF+)
+    _set_header_field(path, 120, 8, 0, "32767")  # digital minimum of signal 1
+    _set_header_field(path, 128, 8, 0, "-32768")  # its maximum
+    rec = read_recording(path)
+    assert [c.name for c in rec.channels] == ["GYRO Y"]
+    (skipped,) = rec.metadata["skipped_signals"]
+    assert skipped["reason"] == (
+        "its digital minimum 32767 is above its maximum -32768: its samples' sign is unknown"
+    )

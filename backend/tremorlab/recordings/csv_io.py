@@ -30,7 +30,13 @@ import numpy as np
 import pandas as pd
 
 from tremorlab.errors import RecordingError, excerpt
-from tremorlab.recordings.model import Channel, Recording, SIOverflowError, utc_text
+from tremorlab.recordings.model import (
+    MAX_CHANNELS,
+    Channel,
+    Recording,
+    SIOverflowError,
+    utc_text,
+)
 from tremorlab.recordings.timebase import rate_from_times
 from tremorlab.recordings.units import lookup_unit
 
@@ -78,6 +84,11 @@ def _parse_header(line: str) -> tuple[float | None, list[Channel]]:
             )
     time_to_s = _time_to_s(fields[0])
     has_time = time_to_s is not None
+    if len(fields) - int(has_time) > MAX_CHANNELS:  # before a column is read
+        raise RecordingError(
+            f"the CSV header has {len(fields) - int(has_time)} channel columns: a recording "
+            f"holds at most {MAX_CHANNELS}"
+        )
     channels: list[Channel] = []
     for pos, text in enumerate(fields[1:] if has_time else fields, start=2 if has_time else 1):
         m = _COLUMN.match(text)
@@ -252,7 +263,7 @@ def _metadata_value(text: str) -> Any:
     if text[:1] in ("[", "{"):
         try:
             return json.loads(text)
-        except ValueError:
+        except (ValueError, RecursionError):  # not JSON, or nested past Python's stack
             pass
     return text
 

@@ -82,6 +82,12 @@ def read_edf(path: Path) -> Recording:
                         f"its digital minimum and maximum are both {reader.getDigitalMinimum(i)}"
                         ": its samples cannot be scaled to physical units"
                     )
+                if reader.getDigitalMinimum(i) > reader.getDigitalMaximum(i):
+                    # which the standard forbids: the library would negate every sample
+                    raise RecordingError(
+                        f"its digital minimum {reader.getDigitalMinimum(i)} is above its "
+                        f"maximum {reader.getDigitalMaximum(i)}: its samples' sign is unknown"
+                    )
                 channel = Channel.parse(_unique(all_labels[i] or f"signal_{i + 1}", names), unit)
             except RecordingError as err:
                 # a clinical EDF carries side signals in units TremorLab does not convert
@@ -168,9 +174,8 @@ def write_edf(
     if not finite.all():
         # a live recording's sensor dropout: rows of NaN (EDF+C has no missing value)
         rows = np.flatnonzero(~finite.all(axis=1))
-        kind = "BDF" if file_type == "bdf" else "EDF"
         raise RecordingError(
-            f"{kind} cannot hold missing samples, and this recording has {rows.size} (NaN, "
+            f"{file_type.upper()} cannot hold missing samples, and this recording has {rows.size} (NaN, "
             f"the first at {rows[0] / recording.fs_hz:.2f} s: where the sensor sent nothing): "
             "download it as CSV, which writes them as nan"
         )
@@ -373,6 +378,7 @@ def _check_size(path: Path) -> None:
             fields = head.decode("latin-1")  # a BDF begins with the byte 0xff
             header_bytes = int(fields[184:192])
             n_records = int(fields[236:244])
+            record_s = float(fields[244:252])
             n_signals = int(fields[252:256])
             if not 0 < n_signals <= 4096 or header_bytes != 256 * (n_signals + 1):
                 return
@@ -388,10 +394,27 @@ def _check_size(path: Path) -> None:
             f"({n_signals} signals), the file holds {human_bytes(size)}; copy it again from "
             "its source"
         )
+    if not record_s > 0 and per_record > 0:  # (the library divided by it: a 500)
+        raise RecordingError(
+            f"{path.name} declares data records of {record_s:g} s, so its signals have no "
+            "sampling rate: re-export the file (an EDF+ of annotations alone has no samples to "
+            "read)"
+        )
     if n_records <= 0 or per_record <= 0:  # -1: a recording in progress, its length unknown
         return
     record_bytes = per_record * (3 if head[:1] == b"\xff" else 2)  # BDF 24-bit, EDF 16-bit
     declared = header_bytes + n_records * record_bytes
+    if size >= declared + record_bytes:
+        # more records than the header declares, or larger ones (its samples per record
+        # too low): read as the header says, half the data was dropped, or each record's
+        # first part read as the whole signal, without a word
+        extra = (size - declared) / record_bytes
+        raise RecordingError(
+            f"{path.name} is longer than its header declares: {n_records} data records of "
+            f"{human_bytes(record_bytes)} ({human_bytes(declared)}), the file holds "
+            f"{human_bytes(size)} ({extra:.3g} record(s) more); its header is damaged (the number "
+            "of records or of samples per record): re-export the file"
+        )
     if size < declared:
         whole = (size - header_bytes) // record_bytes
         raise RecordingError(

@@ -3,6 +3,7 @@
 import math
 import re
 import unicodedata
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime, timedelta
@@ -18,7 +19,10 @@ from tremorlab.recordings.units import CHANNEL_KINDS, ChannelKind, UnitSpec, loo
 _AXIS_LETTER = re.compile(r"^(.+?)[_\-. ]?[xyzXYZ]$")
 
 __all__ = [
+    "MAX_CHANNELS",
+    "MAX_CHANNEL_NAME_CHARS",
     "MAX_FS_HZ",
+    "MIN_FS_HZ",
     "Channel",
     "FloatArray",
     "Recording",
@@ -31,6 +35,17 @@ FloatArray = npt.NDArray[np.float64]
 
 MAX_FS_HZ = 1e6
 """Highest sampling rate of a recording, Hz (the native header's and the API's bound too)."""
+
+MIN_FS_HZ = 1.0
+"""Lowest sampling rate of a recording, Hz: below it no tremor is held, and a rate such as
+1e-308 Hz made a duration of inf (stored, then exported as times of inf)."""
+
+MAX_CHANNELS = 1024
+"""Most channels of a recording (a high-density EMG grid has a few hundred): a CSV header of
+100,000 columns kept a server thread busy for 80 s."""
+
+MAX_CHANNEL_NAME_CHARS = 128
+"""Longest channel name: six names of 100,000 characters made every listing 600 kB larger."""
 
 _KIND_HINTS: tuple[tuple[ChannelKind, tuple[str, ...]], ...] = (
     ("gyro", ("gyro", "rotation", "angular_rate", "angvel", "rate_")),
@@ -72,6 +87,11 @@ class Channel:
     def __post_init__(self) -> None:
         if not self.name or not self.name.strip():
             raise RecordingError("a channel needs a non-empty name")
+        if len(self.name) > MAX_CHANNEL_NAME_CHARS:
+            raise RecordingError(
+                f"channel '{excerpt(self.name)}' has a name of {len(self.name)} characters: at "
+                f"most {MAX_CHANNEL_NAME_CHARS}"
+            )
         if any(unicodedata.category(ch) == "Cc" for ch in self.name):
             # a NUL or another control character: PostgreSQL cannot store a NUL in text (the
             # upload failed with a 500 there, and was taken on SQLite)
@@ -179,14 +199,18 @@ class Recording:
             )
         if not len(self.channels):
             raise RecordingError("a recording needs at least one channel")
-        if not (math.isfinite(self.fs_hz) and 0 < self.fs_hz <= MAX_FS_HZ):
+        if len(self.channels) > MAX_CHANNELS:
+            raise RecordingError(
+                f"a recording holds at most {MAX_CHANNELS} channels, not {len(self.channels)}"
+            )
+        if not (math.isfinite(self.fs_hz) and MIN_FS_HZ <= self.fs_hz <= MAX_FS_HZ):
             # above it, the analyses' anti-aliasing filters alone would not fit in memory
             raise RecordingError(
-                f"sampling rate must be a positive number of Hz up to {MAX_FS_HZ:g}, "
+                f"sampling rate must be a number of Hz from {MIN_FS_HZ:g} to {MAX_FS_HZ:g}, "
                 f"not {self.fs_hz:g}"
             )
-        names = [c.name for c in self.channels]
-        dupes = sorted({n for n in names if names.count(n) > 1})
+        seen = Counter(c.name for c in self.channels)  # (names.count() made it quadratic)
+        dupes = sorted(n for n, k in seen.items() if k > 1)
         if dupes:
             raise RecordingError(f"channel names must be unique; repeated: {', '.join(dupes)}")
 

@@ -313,6 +313,8 @@ def _header(path: Path, data: bytes) -> tuple[dict[str, Any], int]:
         header = json.loads(text.decode("utf-8"))
     except ValueError:  # not UTF-8, not JSON
         raise RecordingError(f"{path.name} has a damaged header (not JSON)") from None
+    except RecursionError:  # arrays in arrays past Python's stack: no writer makes that
+        raise RecordingError(f"{path.name} has a damaged header (nested too deep)") from None
     if not isinstance(header, dict):
         raise RecordingError(f"{path.name} has a header that is not a JSON object")
     if header.get("format") != FORMAT_NAME or header.get("version") != FORMAT_VERSION:

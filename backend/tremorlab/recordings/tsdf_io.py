@@ -14,6 +14,7 @@ import shutil
 import tempfile
 import zipfile
 import zlib
+from collections import Counter
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -193,10 +194,20 @@ def find_meta(path: Path, *, shown: str | None = None) -> Path:
     return path
 
 
+MAX_ZIP_MEMBERS = 1000
+"""Most files in a TSDF zip (a recording is a metadata file and a few binaries)."""
+
+
 def _extract_zip(path: Path, dest: Path, *, max_bytes: int | None) -> Path:
     try:
         with zipfile.ZipFile(path) as archive:
             members = [m for m in archive.infolist() if not m.is_dir()]
+            if len(members) > MAX_ZIP_MEMBERS:  # before anything is unpacked
+                raise RecordingError(
+                    f"{path.name} holds {len(members)} files: a TSDF recording is a few (its "
+                    f"*_meta.json and binaries; at most {MAX_ZIP_MEMBERS}): zip the recording's "
+                    "own folder"
+                )
             total = sum(m.file_size for m in members)
             if max_bytes is not None and total > max_bytes:
                 raise RecordingError(
@@ -208,7 +219,8 @@ def _extract_zip(path: Path, dest: Path, *, max_bytes: int | None) -> Path:
             # in one archive, each in a folder of its own)
             names = [Path(m.filename).name for m in members]
             kept = [(m, n) for m, n in zip(members, names, strict=True) if n and n[0] != "."]
-            twice = sorted({n for _, n in kept if names.count(n) > 1})
+            seen = Counter(names)  # (names.count() made 80,000 members take 50 s)
+            twice = sorted({n for _, n in kept if seen[n] > 1})
             if twice:
                 raise RecordingError(
                     f"{path.name} holds more than one file named {', '.join(twice[:3])}: it "

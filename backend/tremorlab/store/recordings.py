@@ -143,8 +143,34 @@ def sweep_interrupted_uploads(db: Session, recordings_dir: Path) -> tuple[int, i
     return staged, orphans
 
 
+MAX_METADATA_DEPTH = 16
+"""How deep a file's metadata is stored as structure; below that, as its JSON text. A comment
+line of a CSV or a native header nesting 260 levels was stored, and every listing that showed
+its row then answered 500 (the API's serialiser stops at a depth)."""
+
+
 def _json_safe(value: Mapping[str, Any]) -> dict[str, Any]:
-    safe: dict[str, Any] = json.loads(json.dumps(dict(value), default=str, allow_nan=True))
+    """A file's metadata as the database keeps it: JSON values (anything else as its text),
+    structures deeper than :data:`MAX_METADATA_DEPTH` as their JSON text."""
+
+    def text(v: Any) -> str:
+        try:
+            return json.dumps(v, default=str, allow_nan=True)
+        except (ValueError, RecursionError):  # (a reader keeps no deeper structure)
+            return str(type(v).__name__)
+
+    def bounded(v: Any, depth: int) -> Any:
+        if isinstance(v, Mapping | list | tuple) and depth >= MAX_METADATA_DEPTH:
+            return text(v)
+        if isinstance(v, Mapping):
+            return {str(k): bounded(x, depth + 1) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [bounded(x, depth + 1) for x in v]
+        return v
+
+    safe: dict[str, Any] = json.loads(
+        json.dumps(bounded(dict(value), 0), default=str, allow_nan=True)
+    )
     return safe
 
 

@@ -7,6 +7,7 @@ from pydantic import Field, computed_field, model_validator
 
 from tremorlab.analysis import ANALYSIS_VERSION
 from tremorlab.api.schemas.common import MAX_ID, MAX_SPAN_S, InputModel, PublicModel
+from tremorlab.recordings.model import MAX_FS_HZ, MIN_FS_HZ
 from tremorlab.store.enums import RecordingSource, Side, Task
 
 __all__ = [
@@ -36,7 +37,10 @@ class RecordingUploadFields(InputModel):
     patient_id: int | None = Field(default=None, ge=1, le=MAX_ID)
     session_id: int | None = Field(default=None, ge=1, le=MAX_ID)
     fs_hz: float | None = Field(
-        default=None, gt=0, le=1e6, description="Sampling rate, Hz, for CSV without time_s."
+        default=None,
+        ge=MIN_FS_HZ,
+        le=MAX_FS_HZ,
+        description="Sampling rate, Hz, for CSV without time_s.",
     )
     notes: str | None = Field(default=None, max_length=5000)
 
@@ -52,7 +56,7 @@ UPLOAD_FORM_SCHEMA: dict[str, Any] = {
         },
         "patient_id": {"type": "integer", "minimum": 1, "maximum": MAX_ID},
         "session_id": {"type": "integer", "minimum": 1, "maximum": MAX_ID},
-        "fs_hz": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e6},
+        "fs_hz": {"type": "number", "minimum": MIN_FS_HZ, "maximum": MAX_FS_HZ},
         "notes": {"type": "string", "maxLength": 5000},
     },
 }

@@ -1,0 +1,87 @@
+"""Hostile uploads (a review of the intake, 2026-12-24): each is stored as it should be, or
+refused in one sentence with nothing stored; none answers 500 or breaks a listing."""
+
+import io
+import zipfile
+from typing import Any
+
+import pytest
+
+from tests.api.conftest import Actor, TestClient
+from tests.api.test_recordings_api import API, _upload
+from tests.store.samples import sine_csv
+from tremorlab.recordings.model import MAX_CHANNELS
+from tremorlab.recordings.tsdf_io import MAX_ZIP_MEMBERS
+from tremorlab.store.recordings import MAX_METADATA_DEPTH
+
+
+def _listing_works(client: TestClient, actor: Actor) -> list[dict[str, Any]]:
+    r = client.get(f"{API}/recordings", headers=actor.headers)
+    assert r.status_code == 200, r.text
+    items: list[dict[str, Any]] = r.json()["items"]
+    for item in items:
+        one = client.get(f"{API}/recordings/{item['id']}", headers=actor.headers)
+        assert one.status_code == 200, one.text
+    return items
+
+
+@pytest.mark.parametrize("depth", [300, 200_000])
+def test_a_comment_line_nesting_deep_is_kept_as_text(
+    client: TestClient, clinician: Actor, depth: int
+) -> None:
+    # before: 300 levels stored the row, then its upload's answer and every listing that
+    # showed it answered 500 (the serialiser's depth); 200,000 failed the reader's JSON
+    # (RecursionError: a 500, a traceback on the CLI)
+    value = "[" * depth + "]" * depth
+    data = f"# deep: {value}\n".encode() + sine_csv(time_column=False)
+    r = _upload(client, clinician, "deep.csv", data, fs_hz=100)
+    assert r.status_code == 201, r.text[:300]
+    (item,) = _listing_works(client, clinician)
+    stored = client.get(f"{API}/recordings/{item['id']}", headers=clinician.headers).json()
+    deep = stored["file_metadata"]["deep"]
+    if depth > 1000:  # no JSON Python reads: the line's text
+        assert deep == value
+    else:  # the structure to MAX_METADATA_DEPTH, its JSON text below
+        for _level in range(MAX_METADATA_DEPTH - 1):
+            (deep,) = deep
+        assert isinstance(deep, str) and deep.startswith("[[[")
+
+
+def test_a_csv_of_too_many_columns_is_refused_before_it_is_read(
+    client: TestClient, clinician: Actor
+) -> None:
+    # before: 100,000 columns (1.9 MB) kept a server thread busy for 80 s (the check for
+    # repeated names was quadratic), and a 200 MiB file could hold millions
+    n = MAX_CHANNELS + 1
+    header = "time_s," + ",".join(f"emg{i}[mV]" for i in range(n))
+    rows = "".join(f"{r / 100:.2f}," + ",".join(["1"] * n) + "\n" for r in range(3))
+    r = _upload(client, clinician, "wide.csv", f"{header}\n{rows}".encode())
+    assert r.status_code == 422
+    assert r.json()["detail"] == (
+        f"the CSV header has {n} channel columns: a recording holds at most "
+        f"{MAX_CHANNELS}"
+    ), r.json()
+    assert _listing_works(client, clinician) == []
+
+
+def test_a_zip_of_many_files_is_refused_before_it_is_unpacked(
+    client: TestClient, clinician: Actor
+) -> None:
+    # before: 80,000 empty members took 50 s (quadratic), each written out first
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as archive:
+        for i in range(MAX_ZIP_MEMBERS + 1):
+            archive.writestr(f"f{i}.bin", b"")
+    r = _upload(client, clinician, "many.zip", buf.getvalue())
+    assert r.status_code == 422
+    assert r.json()["detail"].startswith(
+        f"many.zip holds {MAX_ZIP_MEMBERS + 1} files: a TSDF recording is a few"
+    ), r.json()
+
+
+def test_a_rate_below_1_hz_is_refused(client: TestClient, clinician: Actor) -> None:
+    # before: fs_hz=1e-308 was stored with a duration of inf, exported as times of inf
+    data = sine_csv(time_column=False)
+    r = _upload(client, clinician, "slow.csv", data, fs_hz=1e-308)
+    assert r.status_code == 422, r.text
+    assert _listing_works(client, clinician) == []
