@@ -1,5 +1,6 @@
 import asyncio
 import threading
+from typing import Any
 
 from tremorlab.live.hub import Hub
 
@@ -82,3 +83,37 @@ def test_the_3d_arms_subscription_is_not_counted_as_a_viewer() -> None:
         return counted, got
 
     assert asyncio.run(main()) == (1, [1])
+
+
+def test_a_slow_viewer_loses_updates_never_an_event() -> None:
+    # before: the oldest message went, whatever it was: a viewer 2 s behind (a background tab,
+    # slow Wi-Fi) lost the e-stop's event among the updates
+    async def main() -> tuple[list[Any], int]:
+        hub = Hub(asyncio.get_running_loop(), queue_size=8)
+        slow = hub.subscribe()
+        hub.publish({"type": "event", "kind": "estop"})
+        for i in range(100):
+            hub.publish({"type": "update", "i": i})
+        hub.publish_text('{"type": "event", "kind": "source_lost"}', event=True)  # (a process's)
+        for i in range(100, 120):
+            hub.publish({"type": "update", "i": i})
+        await asyncio.sleep(0.05)
+        hub.close()
+        await asyncio.sleep(0)
+        return [u.get("kind", u.get("i")) async for u in slow], slow.dropped
+
+    got, dropped = asyncio.run(main())
+    assert got == ["estop", "source_lost", *range(114, 120)], got
+    assert dropped == 120 - 6
+
+
+def test_a_viewer_that_reads_nothing_holds_at_most_four_queues_of_events() -> None:
+    async def main() -> int:
+        hub = Hub(asyncio.get_running_loop(), queue_size=8)
+        dead = hub.subscribe()
+        for i in range(100):
+            hub.publish({"type": "event", "i": i})
+        await asyncio.sleep(0.05)
+        return dead.queued
+
+    assert asyncio.run(main()) == 32

@@ -39,7 +39,7 @@ def test_an_event_goes_after_the_status_of_its_moment() -> None:
     hub.publish({"type": "event", "kind": "estop", "message": "Emergency stop"})
     hub.publish({"type": "event", "kind": "rate_mismatch", "message": "..."})
     got = _received(server, 5)
-    assert [kind for kind, _ in got] == [b"U", b"S", b"U", b"S", b"U"]
+    assert [kind for kind, _ in got] == [b"U", b"S", b"E", b"S", b"E"]  # (E: an event)
     assert json.loads(got[1][1]) == {"state": "one"} and "estop" in got[2][1]
     assert json.loads(got[3][1]) == {"state": "two"} and "rate_mismatch" in got[4][1]
 
@@ -71,7 +71,7 @@ def test_a_status_made_before_an_events_does_not_go_out_after_it() -> None:
     assert [(k, json.loads(t).get("fes")) for k, t in got] == [
         (b"S", "armed"),
         (b"S", "estopped"),
-        (b"U", None),
+        (b"E", None),
     ]
 
 
@@ -84,10 +84,10 @@ class _Watching(Hub):
         self.session: ProcessSession | None = None
         self.seen: list[object] = []
 
-    def publish_text(self, text: str) -> None:
+    def publish_text(self, text: str, *, event: bool = False) -> None:
         if '"rate_mismatch"' in text and self.session is not None:
             self.seen.append(self.session.status()["source"].get("rate_warning"))
-        super().publish_text(text)
+        super().publish_text(text, event=event)
 
 
 def test_a_rate_mismatch_reaches_the_server_after_the_status_that_says_it(
@@ -191,7 +191,7 @@ def test_a_server_that_stops_reading_its_pipe_holds_up_no_stop(tmp_path: Path) -
         # once the server reads again, each event comes after the status of its moment, and
         # updates that could not wait were dropped, not queued without end
         got = _drain(server)
-        events = [i for i, (k, t) in enumerate(got) if k == b"U" and '"estop"' in t]
+        events = [i for i, (k, t) in enumerate(got) if k == b"E" and '"estop"' in t]
         assert len(events) == 2
         for i in events:
             assert got[i - 1][0] == b"S" and json.loads(got[i - 1][1])["fes"]["state"] == "estopped"

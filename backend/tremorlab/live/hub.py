@@ -2,8 +2,8 @@
 
 The worker thread calls :meth:`Hub.publish` (never blocks, never raises because of a viewer);
 each viewer holds a small bounded queue in the event loop. A slow or dead viewer loses its
-oldest updates — counted per viewer — and never slows the pipeline: samples are processed and
-recorded by the worker whatever the viewers do.
+oldest plain updates — counted per viewer; never an event — and never slows the pipeline:
+samples are processed and recorded by the worker whatever the viewers do.
 """
 
 import asyncio
@@ -12,6 +12,7 @@ import itertools
 import json
 import math
 import threading
+from collections import deque
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -56,13 +57,16 @@ class Publisher(Protocol):
 
 class Message:
     """An update as JSON text (``text``, encoded once for all viewers) and as a dict (``data``,
-    decoded on first use when the update arrived as text from a session's process)."""
+    decoded on first use when the update arrived as text from a session's process); ``event``:
+    an event (an e-stop, a stimulation stopped, a sensor lost), which a viewer's queue never
+    drops."""
 
-    __slots__ = ("_data", "text")
+    __slots__ = ("_data", "event", "text")
 
-    def __init__(self, text: str, data: dict[str, Any] | None = None) -> None:
+    def __init__(self, text: str, data: dict[str, Any] | None = None, *, event: bool = False):
         self.text = text
         self._data = data
+        self.event = event
 
     @property
     def data(self) -> dict[str, Any]:
@@ -75,15 +79,23 @@ class Message:
 class Subscription:
     """One viewer's queue. Iterate it (``async for update in sub``: dicts; or
     ``async for text in sub.texts()``: the JSON, encoded once by the publisher) until the hub
-    closes."""
+    closes.
+
+    Past ``limit`` queued messages the oldest plain update goes for each new one (a slow viewer
+    sees the present, and ``dropped`` counts what it lost); an event is never dropped (before,
+    a viewer 2 s behind lost the e-stop's event with the updates), but past four times the
+    limit, where a viewer that reads nothing holds only events.
+    """
 
     id: int
-    queue: "asyncio.Queue[Message | None]"
+    limit: int
     # a person's view (the dashboard, another tool's WebSocket), counted in ``viewers``; the
     # server's own 3D arm scene is not (a clinician alone read "Viewers 2")
     person: bool = True
     dropped: int = 0
     delivered: int = 0
+    _items: deque[Message] = field(default_factory=deque, repr=False)
+    _wake: asyncio.Event = field(default_factory=asyncio.Event, repr=False)
     _closed: bool = field(default=False, repr=False)
 
     def __aiter__(self) -> AsyncIterator[dict[str, Any]]:
@@ -97,18 +109,36 @@ class Subscription:
         async for msg in self._iterate():
             yield msg.text
 
+    @property
+    def queued(self) -> int:
+        return len(self._items)
+
+    def _put(self, message: Message) -> None:  # on the event loop
+        items = self._items
+        if len(items) >= self.limit:
+            old = next((i for i, m in enumerate(items) if not m.event), None)
+            if old is None and len(items) >= 4 * self.limit:
+                old = 0
+            if old is not None:
+                del items[old]
+                self.dropped += 1
+        items.append(message)
+        self._wake.set()
+
+    def _close(self) -> None:  # on the event loop
+        self._closed = True
+        self._wake.set()
+
     async def _iterate(self) -> AsyncIterator[Message]:
         while True:
-            if self._closed:  # the queue is final: drain it without waiting
-                if self.queue.empty():
-                    return
-                item = self.queue.get_nowait()
-            else:
-                item = await self.queue.get()
-            if item is None:
+            if self._items:
+                self.delivered += 1
+                yield self._items.popleft()
+                continue
+            if self._closed:  # the queue is final, and drained
                 return
-            self.delivered += 1
-            yield item
+            self._wake.clear()
+            await self._wake.wait()
 
 
 class Hub:
@@ -135,7 +165,7 @@ class Hub:
     # --- viewers (event-loop side) ---------------------------------------------------------
     def subscribe(self, *, person: bool = True) -> Subscription:
         """A new viewer; it first receives the latest update, if any."""
-        sub = Subscription(next(self._ids), asyncio.Queue(self._queue_size), person=person)
+        sub = Subscription(next(self._ids), self._queue_size, person=person)
         with self._lock:
             if self._closed:
                 sub._closed = True
@@ -143,7 +173,7 @@ class Hub:
             self._subs[sub.id] = sub
             last = self.last
         if last is not None:
-            sub.queue.put_nowait(last)
+            sub._put(last)
         return sub
 
     def unsubscribe(self, sub: Subscription) -> None:
@@ -170,11 +200,12 @@ class Hub:
         The JSON text is encoded here, once, on the publisher's thread (not once per viewer on
         the event loop); NaN and infinities become null.
         """
-        self._publish(Message(encode(update), update))
+        self._publish(Message(encode(update), update, event=update.get("type") == "event"))
 
-    def publish_text(self, text: str) -> None:
-        """Queue an update already encoded as JSON (from a session's own process)."""
-        self._publish(Message(text))
+    def publish_text(self, text: str, *, event: bool = False) -> None:
+        """Queue an update already encoded as JSON (from a session's own process); ``event``:
+        it is an event (never dropped)."""
+        self._publish(Message(text, event=event))
 
     def _publish(self, message: Message) -> None:
         with self._lock:
@@ -199,19 +230,11 @@ class Hub:
         with self._lock:
             subs = list(self._subs.values())
         for sub in subs:
-            if sub.queue.full():
-                try:
-                    sub.queue.get_nowait()  # the oldest goes: a viewer sees the present
-                    sub.dropped += 1
-                except asyncio.QueueEmpty:
-                    pass
-            sub.queue.put_nowait(update)
+            sub._put(update)
 
     def _close_all(self) -> None:
         with self._lock:
             subs = list(self._subs.values())
             self._subs.clear()
         for sub in subs:
-            sub._closed = True
-            if not sub.queue.full():  # wakes a reader waiting on an empty queue
-                sub.queue.put_nowait(None)
+            sub._close()

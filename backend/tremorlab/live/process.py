@@ -67,7 +67,7 @@ _ERRORS: dict[str, type[TremorLabError]] = {
     cls.__name__: cls
     for cls in (ConfigError, DeviceError, RecordingError, AnalysisError, InterlockError)
 }
-_UPDATE, _STATUS = b"U", b"S"
+_UPDATE, _STATUS, _EVENT = b"U", b"S", b"E"  # an event: never dropped, here or by the hub
 STOP_METHODS = ("estop", "disable_fes")
 _MAX_STOP_REQUEST = 4096  # bytes: one short JSON line
 _STOP_HALT_TIMEOUT_S = 2.0  # a stop's urgent halt: longer than an e-stop's before a kill
@@ -117,7 +117,7 @@ class _PipeHub:
         if status is not None and event:
             with contextlib.suppress(Exception):  # the event goes out whatever happens here
                 self.push_status(status)
-        self._put(_UPDATE, encode(update), event=event)
+        self._put(_EVENT if event else _UPDATE, encode(update), event=event)
         self.published += 1
 
     def push_status(self, status: Callable[[], str]) -> None:
@@ -776,8 +776,8 @@ class ProcessSession:
                     status = json.loads(body)
                     with self._lock:
                         self._status = status
-            else:
-                self.hub.publish_text(body)
+            else:  # the server's queue keeps an event too
+                self.hub.publish_text(body, event=kind == _EVENT)
         if not self._ended:
             log.error("live session %s: its process ended unexpectedly", self.session_id)
             self.hub.publish(

@@ -175,9 +175,9 @@ def write_edf(
         # a live recording's sensor dropout: rows of NaN (EDF+C has no missing value)
         rows = np.flatnonzero(~finite.all(axis=1))
         raise RecordingError(
-            f"{file_type.upper()} cannot hold missing samples, and this recording has {rows.size} (NaN, "
-            f"the first at {rows[0] / recording.fs_hz:.2f} s: where the sensor sent nothing): "
-            "download it as CSV, which writes them as nan"
+            f"{file_type.upper()} cannot hold missing samples, and this recording has "
+            f"{rows.size} (NaN, the first at {rows[0] / recording.fs_hz:.2f} s: where the "
+            "sensor sent nothing): download it as CSV, which writes them as nan"
         )
     record_s = _record_duration(recording.fs_hz)
     digital_max = 32767 if file_type == "edf" else 8388607
