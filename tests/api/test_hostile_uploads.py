@@ -58,8 +58,7 @@ def test_a_csv_of_too_many_columns_is_refused_before_it_is_read(
     r = _upload(client, clinician, "wide.csv", f"{header}\n{rows}".encode())
     assert r.status_code == 422
     assert r.json()["detail"] == (
-        f"the CSV header has {n} channel columns: a recording holds at most "
-        f"{MAX_CHANNELS}"
+        f"the CSV header has {n} channel columns: a recording holds at most {MAX_CHANNELS}"
     ), r.json()
     assert _listing_works(client, clinician) == []
 

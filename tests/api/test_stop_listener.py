@@ -119,6 +119,35 @@ def test_an_estop_through_the_listener_stops_the_stimulator(rig: Rig) -> None:
     assert r.json() == {"detail": f"there is no running live session {sid}"}
 
 
+def test_connections_that_never_finish_a_request_leave_the_listener_serving(rig: Rig) -> None:
+    # before: 31 connections that sent part of a request and nothing more filled the
+    # listener's 32 (uvicorn counts connections), no timeout closed them, and every e-stop
+    # through it answered 503 while they stayed open (a port scanner, a monitoring probe)
+    from tremorlab.api.stoplistener import HEAD_TIMEOUT_S
+
+    sid = rig.stimulating()
+    idle = []
+    for _ in range(40):
+        sock = socket.create_connection(("127.0.0.1", rig.port), timeout=10)
+        sock.sendall(b"POST /api/v1/live/sess")  # and nothing more
+        idle.append(sock)
+    try:
+        time.sleep(0.2)
+        bearer = {"Authorization": f"Bearer {rig.token}"}
+        r = rig.listener.post(f"{API}/live/sessions/{sid}/estop", headers=bearer)
+        assert r.status_code == 200, r.text
+        assert r.json()["fes"]["state"] == "estopped"
+        # and the listener closes each of them (its end: recv returns nothing)
+        t0 = time.monotonic()
+        for sock in idle:
+            sock.settimeout(max(0.1, 3 * HEAD_TIMEOUT_S - (time.monotonic() - t0)))
+            assert sock.recv(1024) == b"", "an idle connection is still open"
+    finally:
+        for sock in idle:
+            sock.close()
+        rig.main.post(f"{API}/live/sessions/{sid}/stop")
+
+
 def test_a_stop_key_alone_stops_through_the_listener_until_its_session_ends(rig: Rig) -> None:
     """The page that lost its sign-in sends its stop key to the listener too (before, the
     listener had only the signed-in credentials: 401, and the stop took the main port)."""

@@ -27,6 +27,7 @@ from tremorlab import __version__
 from tremorlab.api import compute
 from tremorlab.api.errors import install_error_handlers
 from tremorlab.api.headers import SecurityHeaders
+from tremorlab.api.limits import RequestLimit, use_worker_threads
 from tremorlab.api.live import LiveManager, running_manager
 from tremorlab.api.redaction import install_log_redaction
 from tremorlab.api.routes import api_router
@@ -75,6 +76,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
         async with AsyncExitStack() as stack:
             stack.callback(app.state.stop_credentials.close)
             install_log_redaction()  # after the server configured its logging
+            use_worker_threads()  # more than the requests served at once (limits.py)
             if store is None:
                 app.state.store = stack.enter_context(open_store(settings))
             _sweep_uploads(app.state.store)
@@ -123,6 +125,7 @@ def create_app(settings: Settings | None = None, *, store: Store | None = None) 
     if store is not None:
         app.state.store = store
     install_error_handlers(app)
+    app.add_middleware(RequestLimit)  # inside the headers: a waiting request gets them too
     app.add_middleware(SecurityHeaders)
     app.include_router(health_router)
     app.include_router(api_router, prefix=API_PREFIX)

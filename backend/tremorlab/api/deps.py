@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
-from fastapi import Depends, Path, Query, Request
+from fastapi import Depends, HTTPException, Path, Query, Request
 from fastapi.requests import HTTPConnection
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
@@ -55,6 +55,9 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+STOP_FIRST_CHECK_S = 5.0
+"""The longest a stop waits for the database to check a credential this server has never
+verified (before: the shared pool's 30 s timeout, then a 503 that stopped nothing)."""
 
 bearer_scheme = HTTPBearer(
     auto_error=False,
@@ -226,7 +229,18 @@ async def get_stop_user(
     check = asyncio.wrap_future(remembered.submit(_verify_for_stop, request, secret, via))
     check.add_done_callback(_retrieved)  # a check left running after the wait may still fail
     if entry is None or entry.via != via:
-        result = await check
+        # a credential this server has not verified: the database must say (on the stops'
+        # own connections, so in milliseconds), but a stop never waits long to be refused
+        try:
+            result = await asyncio.wait_for(asyncio.shield(check), STOP_FIRST_CHECK_S)
+        except TimeoutError:
+            raise HTTPException(
+                503,
+                f"the database did not confirm this credential within {STOP_FIRST_CHECK_S:g} "
+                "s, and this server has not verified it before: send the stop again, or use "
+                "the dashboard's STOP STIMULATION (it holds a stop key, which needs no "
+                "database)",
+            ) from None
     else:
         try:
             result = await asyncio.wait_for(asyncio.shield(check), settings.stop_auth_wait_s)
@@ -256,7 +270,7 @@ def _verify_for_stop(
     """Check a stop's credential (forgetting it if it is no longer valid)."""
     remembered = stop_credentials(request)
     try:
-        with get_store(request).session() as db:
+        with get_store(request).stop_session() as db:
             verify_credential(request, db, secret, via)
     except AuthenticationError:
         remembered.forget(secret)

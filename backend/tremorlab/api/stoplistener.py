@@ -32,6 +32,7 @@ The dashboard sends each e-stop here and to the main port at once; API clients m
 taken), the server logs it and runs without it.
 """
 
+import asyncio
 import contextlib
 import json
 import logging
@@ -237,7 +238,11 @@ def _listener_main(
             log_level="warning",
             lifespan="off",
             access_log=False,
-            limit_concurrency=32,
+            # uvicorn counts open connections here, not requests: idle ones are closed by
+            # _timed_protocol within HEAD_TIMEOUT_S, so only many at once can fill it
+            limit_concurrency=LISTENER_CONNECTIONS,
+            timeout_keep_alive=HEAD_TIMEOUT_S,
+            http=_timed_protocol(),
             ws="none",  # HTTP stops only
         )
     )
@@ -254,6 +259,51 @@ def _listener_main(
     threading.Thread(target=mirror, name="stop-listener-mirror", daemon=True).start()
     conn.send(("ready", sock.getsockname()[1]))
     server.run(sockets=[sock])
+
+
+HEAD_TIMEOUT_S = 2
+"""How long a connection to the listener may go without beginning a request (its headers and
+body whole), and a kept-alive one stay idle. Before, 31 connections that sent part of a
+request and nothing more (a port scanner, a monitoring probe) filled the listener's 32 and
+every e-stop through it answered 503, for as long as they stayed open."""
+
+LISTENER_CONNECTIONS = 256
+"""The most connections the listener keeps open at once."""
+
+
+def _timed_protocol() -> type[asyncio.Protocol]:
+    """uvicorn's h11 protocol, which closes a connection that has not sent a whole request
+    within :data:`HEAD_TIMEOUT_S` (uvicorn has no such timeout: a request begun and never
+    finished held its connection for ever)."""
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    class TimedH11(H11Protocol):
+        _timer: asyncio.TimerHandle | None = None
+
+        def connection_made(self, transport: Any) -> None:
+            super().connection_made(transport)
+            self._arm()
+
+        def _arm(self) -> None:
+            self._timer = self.loop.call_later(HEAD_TIMEOUT_S, self._check, self.cycle)
+
+        def _check(self, cycle_then: Any) -> None:
+            if self.transport.is_closing():
+                return
+            cycle = self.cycle
+            if cycle is not None and not cycle.response_complete and not cycle.more_body:
+                self._arm()  # a whole request the app answers: its own time
+            elif cycle is cycle_then:  # no request begun, or its body unfinished, for 2 s
+                self.transport.close()
+            else:
+                self._arm()
+
+        def connection_lost(self, exc: Exception | None) -> None:
+            if self._timer is not None:
+                self._timer.cancel()
+            super().connection_lost(exc)
+
+    return TimedH11
 
 
 class _StopApp:

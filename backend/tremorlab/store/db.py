@@ -27,7 +27,9 @@ from tremorlab.errors import ConfigError, first_line
 
 __all__ = [
     "DATABASE_ERRORS",
+    "POOL_CONNECTIONS",
     "RESTORE_LOCK",
+    "STOP_POOL_CONNECTIONS",
     "DatabaseTakenError",
     "NoInstallationError",
     "NoSchemaError",
@@ -71,8 +73,22 @@ def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
         cursor.close()
 
 
-def make_engine(url: str) -> Engine:
-    """An engine for ``url`` (``sqlite:///path`` or ``postgresql+psycopg://...``).
+POOL_CONNECTIONS = 48
+"""The most connections an engine of the server's opens (5 kept, the rest on demand): at least
+the requests it serves at once (``tremorlab.api.limits.REQUEST_LIMIT``) and the WebSocket
+sign-in checks beside them, so that no request waits for a connection. With SQLAlchemy's 15
+(SQLite) a hundred requests at once each held one across a worker-thread hop and stalled for
+the pool's 30 s timeout."""
+
+STOP_POOL_CONNECTIONS = 4
+"""The connections of the stops' own engine (:attr:`Store.stop_engine`): one per stop
+credential thread (``tremorlab.api.stopauth``), so that checking a stop's credential never
+waits for the connections every other request shares."""
+
+
+def make_engine(url: str, *, connections: int = POOL_CONNECTIONS) -> Engine:
+    """An engine for ``url`` (``sqlite:///path`` or ``postgresql+psycopg://...``) that opens at
+    most ``connections``.
 
     Raises
     ------
@@ -96,17 +112,23 @@ def make_engine(url: str) -> Engine:
                     f"cannot create the directory of the database {parsed.database}: "
                     f"{err.strerror or err}"
                 ) from None
+        kept = min(5, connections)
+        in_memory = parsed.database in (None, "", ":memory:")  # (a pool of its own kind)
+        sized: dict[str, Any] = (
+            {} if in_memory else {"pool_size": kept, "max_overflow": connections - kept}
+        )
         engine = create_engine(
-            parsed, connect_args={"check_same_thread": False}, hide_parameters=True
+            parsed, connect_args={"check_same_thread": False}, hide_parameters=True, **sized
         )
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
     if parsed.get_backend_name() == "postgresql":
+        kept = min(5, connections)
         return create_engine(
             parsed,
             pool_pre_ping=True,
-            pool_size=10,
-            max_overflow=10,
+            pool_size=kept,
+            max_overflow=connections - kept,
             hide_parameters=True,
             # TCP keepalives (libpq's): a connection idle for long, as the server's lock
             # connection is, is not dropped unseen by a firewall's idle timeout
@@ -145,10 +167,16 @@ class Store:
     reports_dir: Path
     max_recording_bytes: int
     server_lock: "ServerLock | None" = None
+    stop_engine: Engine | None = None
 
     def session(self) -> Session:
         """A new unit of work (use as a context manager; commit explicitly)."""
         return Session(self.engine, expire_on_commit=False)
+
+    def stop_session(self) -> Session:
+        """A unit of work on the stops' own connections (:data:`STOP_POOL_CONNECTIONS`), for
+        checking a stop's credential; the shared ones where the store has none."""
+        return Session(self.stop_engine or self.engine, expire_on_commit=False)
 
     @property
     def dialect(self) -> str:
@@ -157,6 +185,8 @@ class Store:
 
     def close(self) -> None:
         self.engine.dispose()
+        if self.stop_engine is not None:
+            self.stop_engine.dispose()
 
 
 # the first key of the server's advisory lock ("tl"); the second is the schema's hash
@@ -604,6 +634,7 @@ def open_store(
         recordings_dir=settings.recordings_dir,
         reports_dir=settings.reports_dir,
         max_recording_bytes=settings.max_recording_bytes,
+        stop_engine=make_engine(resolved, connections=STOP_POOL_CONNECTIONS),
     )
     lock: ServerLock | None = None
     held_file: IO[str] | None = None
