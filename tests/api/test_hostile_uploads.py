@@ -84,3 +84,29 @@ def test_a_rate_below_1_hz_is_refused(client: TestClient, clinician: Actor) -> N
     r = _upload(client, clinician, "slow.csv", data, fs_hz=1e-308)
     assert r.status_code == 422, r.text
     assert _listing_works(client, clinician) == []
+
+
+@pytest.mark.parametrize("name", ["запись.csv", "日本.csv", ".csv", "données d'essai.csv"])
+def test_a_file_name_in_any_script_keeps_its_suffix(
+    client: TestClient, clinician: Actor, name: str
+) -> None:
+    # before: the stem's letters outside ASCII went, "_.csv" was stripped to "csv", and a good
+    # CSV was refused as "cannot tell the format of csv"
+    r = _upload(client, clinician, name, sine_csv(time_column=False), fs_hz=100)
+    assert r.status_code == 201, r.text
+    assert r.json()["original_name"] == name and r.json()["format"] == "csv"
+
+
+def test_a_nul_byte_in_a_csv_is_refused_naming_its_line(
+    client: TestClient, clinician: Actor
+) -> None:
+    # before: pandas ended the field at the NUL, and "1\x00999" was read as 1 without a word
+    lines = sine_csv(time_column=False).split(b"\n")
+    lines[5] = lines[5] + b"\x00999"
+    r = _upload(client, clinician, "nul.csv", b"\n".join(lines), fs_hz=100)
+    assert r.status_code == 422
+    assert r.json()["detail"] == (
+        "nul.csv holds a NUL byte on line 6: the file is damaged (a text file holds none); "
+        "copy it again from its source"
+    )
+    assert _listing_works(client, clinician) == []

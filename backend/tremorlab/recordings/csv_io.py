@@ -137,6 +137,13 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         raise RecordingError(
             f"{path.name} is not a UTF-8 text file, so not a CSV recording"
         ) from None
+    nul = raw.find(b"\x00")
+    if nul >= 0:  # pandas ends a field at a NUL: "1\x00999" was read as 1, without a word
+        line = raw.count(b"\n", 0, nul) + 1
+        raise RecordingError(
+            f"{path.name} holds a NUL byte on line {line}: the file is damaged (a text file "
+            "holds none); copy it again from its source"
+        )
     metadata: dict[str, Any] = {}
     lines_before = 0
     # universal newlines: a classic Mac (Excel "CSV (Macintosh)") file ends its lines in a lone

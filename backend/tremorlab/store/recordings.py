@@ -50,7 +50,7 @@ __all__ = [
     "update_recording",
 ]
 
-_SAFE_NAME = re.compile(r"[^A-Za-z0-9._ -]+")
+_SAFE_NAME = re.compile(r"[^\w. -]+")  # letters and digits of any script (str patterns)
 _STORED_NAME = re.compile(r"^[0-9a-f]{32}\.[a-z0-9]{1,12}$")  # what ingest names a moved file
 INCOMING_DIR = ".incoming"
 """Sub-directory of the recordings directory where uploads are staged before validation."""
@@ -88,13 +88,16 @@ def staging_path(recordings_dir: Path, original_name: str) -> Path:
     ``.edf``, ``.bdf``, ``.zip``...) and their error sentences name the user's file. Remove it
     with :func:`discard_staged`.
     """
-    name = _SAFE_NAME.sub("_", Path(original_name.replace("\\", "/")).name).strip("._ ")
-    if len(name) > 120:
-        suffix = Path(name).suffix[:12]
-        name = name[: 120 - len(suffix)] + suffix
+    stem, suffix = os.path.splitext(Path(original_name.replace("\\", "/")).name)
+    if not suffix and stem.startswith("."):  # ".csv": a suffix alone
+        stem, suffix = "", stem
+    # the stem and the suffix each made safe: a name in another script (запись.csv) kept its
+    # letters; before, ASCII alone was kept, and "_.csv" stripped to "csv" lost its suffix
+    suffix = _SAFE_NAME.sub("_", suffix)[:12]
+    stem = _SAFE_NAME.sub("_", stem).strip("._ ")[: 120 - len(suffix)] or "upload"
     directory = recordings_dir / INCOMING_DIR / uuid.uuid4().hex
     directory.mkdir(parents=True)
-    return directory / (name or "upload")
+    return directory / (stem + suffix)
 
 
 def discard_staged(path: Path) -> None:
