@@ -418,3 +418,22 @@ def test_an_inverted_digital_range_is_skipped_not_negated(tmp_path: Path) -> Non
     assert skipped["reason"] == (
         "its digital minimum 32767 is above its maximum -32768: its samples' sign is unknown"
     )
+
+
+def test_a_large_edf_is_read_into_one_array_converted_in_place(tmp_path: Path) -> None:
+    # before: every signal's own array, their copy, then a copy in SI (14 times the file: an
+    # 87 MB EDF peaked at 1.2 GB); now the samples' array is the one the reader filled
+    import tracemalloc
+
+    t = np.arange(60_000) / 1000.0
+    gyro = [(f"GYRO {a}", "deg/s", 1000, 50 * np.sin(2 * np.pi * 5 * t)) for a in "XYZ"]
+    path = _edf(tmp_path / "x.edf", gyro)
+    tracemalloc.start()
+    try:
+        rec = read_recording(path)
+        _now, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    samples_bytes = rec.samples.nbytes
+    assert peak < 2.0 * samples_bytes, (peak, samples_bytes)  # before: about 3.4 times
+    assert rec.samples[:, 0] == pytest.approx(np.deg2rad(50 * np.sin(2 * np.pi * 5 * t)), abs=2e-3)

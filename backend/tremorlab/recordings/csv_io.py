@@ -139,9 +139,9 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
         ) from None
     nul = raw.find(b"\x00")
     if nul >= 0:  # pandas ends a field at a NUL: "1\x00999" was read as 1, without a word
-        line = raw.count(b"\n", 0, nul) + 1
+        nul_line = raw.count(b"\n", 0, nul) + 1
         raise RecordingError(
-            f"{path.name} holds a NUL byte on line {line}: the file is damaged (a text file "
+            f"{path.name} holds a NUL byte on line {nul_line}: the file is damaged (a text file "
             "holds none); copy it again from its source"
         )
     metadata: dict[str, Any] = {}

@@ -69,7 +69,6 @@ def read_edf(path: Path) -> Recording:
         numbers: list[int] = []  # of the signals read, in the file (1-based)
         rates: list[float] = []
         channels: list[Channel] = []
-        columns: list[FloatArray] = []
         skipped: list[dict[str, Any]] = []
         first_refusal = ""
         names: set[str] = set()
@@ -101,7 +100,6 @@ def read_edf(path: Path) -> Recording:
             channels.append(channel)
             numbers.append(i + 1)
             rates.append(all_rates[i])
-            columns.append(np.asarray(reader.readSignal(i), dtype=np.float64))
         if not channels:
             raise RecordingError(f"{path.name} has no signal TremorLab can read ({first_refusal})")
         start: datetime | None = _start_time(reader)
@@ -119,33 +117,29 @@ def read_edf(path: Path) -> Recording:
             and start.replace(tzinfo=None) == _NO_START
         ):
             start = None  # TremorLab's stand-in: the recording has no start time
+        counts = [int(reader.getNSamples()[k - 1]) for k in numbers]
+        fs_hz = max(rates)
+        fastest = counts[rates.index(fs_hz)]
+        n_out = min(round(n * fs_hz / r) for n, r in zip(counts, rates, strict=True))
+        if written_n is not None and 0 < written_n <= n_out:
+            n_out = written_n  # EDF pads the last data record; TremorLab notes the true length
+        # each signal read into its column of one array, then converted there (before: every
+        # signal's own array, their copy, and the copy in SI: 14 times the file's size)
+        data = np.empty((n_out, len(channels)))
+        for i, rate in enumerate(rates):
+            _place(
+                path,
+                data,
+                i,
+                reader.readSignal(numbers[i] - 1),
+                rate,
+                fs_hz,
+                fastest,
+                label=f"signal {numbers[i]} '{excerpt(all_labels[numbers[i] - 1])}'",
+            )
     finally:
         reader.close()
-    fs_hz = max(rates)
-    fastest = len(columns[rates.index(fs_hz)])
     resampled = [channels[i].name for i, r in enumerate(rates) if r != fs_hz]
-    n_out = min(round(len(c) * fs_hz / r) for c, r in zip(columns, rates, strict=True))
-    if written_n is not None and 0 < written_n <= n_out:
-        n_out = written_n  # EDF pads the last data record; TremorLab notes the true length
-    data = np.empty((n_out, len(channels)))
-    for i, (col, rate) in enumerate(zip(columns, rates, strict=True)):
-        if rate != fs_hz and len(col):
-            # every signal has the same data records, so the ratio of the sample counts is the
-            # exact ratio of the rates (2048/2047 Hz too: no rounding that shortens a column)
-            ratio = Fraction(fastest, len(col))
-            if max(ratio.numerator, ratio.denominator) > _MAX_RESAMPLE_FACTOR:
-                raise RecordingError(
-                    f"{path.name} signal {numbers[i]} '{excerpt(all_labels[numbers[i] - 1])}' at "
-                    f"{rate:g} Hz "
-                    f"cannot be brought to the {fs_hz:g} Hz of the fastest signal: the ratio "
-                    f"of their rates is {ratio.numerator}/{ratio.denominator}, not a simple "
-                    "fraction"
-                )
-            # extended along the line through its ends (with zeros an offset rang at both)
-            col = signal.resample_poly(
-                col, ratio.numerator, ratio.denominator, padtype=edge_padding(len(col))
-            )
-        data[:, i] = col[:n_out]
     # BDF's first byte is 255 ("\xffBIOSEMI"), EDF's "0" (the recording said "edf" for both)
     with path.open("rb") as f:
         kind = "bdf" if f.read(1) == b"\xff" else "edf"
@@ -156,7 +150,41 @@ def read_edf(path: Path) -> Recording:
         metadata["resampled_channels"] = resampled
     if skipped:
         metadata["skipped_signals"] = skipped
-    return Recording.from_display_units(data, fs_hz, channels, start_time=start, metadata=metadata)
+    return Recording.from_display_units(
+        data, fs_hz, channels, start_time=start, metadata=metadata, owned=True
+    )
+
+
+def _place(
+    path: Path,
+    data: FloatArray,
+    i: int,
+    values: Any,
+    rate: float,
+    fs_hz: float,
+    fastest: int,
+    *,
+    label: str,
+) -> None:
+    """Signal ``i``'s samples into ``data[:, i]``, brought to the fastest signal's rate."""
+    col = np.asarray(values, dtype=np.float64)
+    n_out = data.shape[0]
+    if rate != fs_hz and len(col):
+        # every signal has the same data records, so the ratio of the sample counts is the
+        # exact ratio of the rates (2048/2047 Hz too: no rounding that shortens a column)
+        ratio = Fraction(fastest, len(col))
+        if max(ratio.numerator, ratio.denominator) > _MAX_RESAMPLE_FACTOR:
+            raise RecordingError(
+                f"{path.name} {label} at {rate:g} Hz "
+                f"cannot be brought to the {fs_hz:g} Hz of the fastest signal: the ratio "
+                f"of their rates is {ratio.numerator}/{ratio.denominator}, not a simple "
+                "fraction"
+            )
+        # extended along the line through its ends (with zeros an offset rang at both)
+        col = signal.resample_poly(
+            col, ratio.numerator, ratio.denominator, padtype=edge_padding(len(col))
+        )
+    data[:, i] = col[:n_out]
 
 
 def write_edf(

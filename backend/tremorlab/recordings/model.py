@@ -224,14 +224,33 @@ class Recording:
         *,
         start_time: datetime | None = None,
         metadata: Mapping[str, Any] | None = None,
+        owned: bool = False,
     ) -> "Recording":
-        """A recording from samples in each channel's file unit (converted to SI here)."""
+        """A recording from samples in each channel's file unit (converted to SI here).
+
+        ``owned``: ``values`` is a float64 array the caller hands over, converted in place
+        where no value can overflow (a reader's own array: no second copy of a large file).
+        """
         arr = np.asarray(values, dtype=np.float64)  # copied below: SI, or as it is
         if arr.ndim == 1:
             arr = arr[:, None]
+        scale = np.array([c.to_si for c in channels])
+        if (
+            owned
+            and arr is values
+            and arr.ndim == 2
+            and arr.shape[1] == len(channels)
+            and arr.size
+            and arr.flags.writeable
+        ):
+            with np.errstate(over="ignore", invalid="ignore"):
+                ends = np.concatenate([arr.max(axis=0) * scale, arr.min(axis=0) * scale])
+            if np.isfinite(ends).all():  # (a NaN or a value that overflows: as below)
+                arr *= scale
+                return cls(arr, float(fs_hz), tuple(channels), start_time, dict(metadata or {}))
         if arr.ndim == 2 and arr.shape[1] == len(channels):
             with np.errstate(over="ignore"):
-                si = arr * np.array([c.to_si for c in channels])
+                si = arr * scale
             # a value near the float64 limit overflows in SI (1e308 g is inf in m/s²): said as
             # such, not as an infinite sample that the file does not hold
             over = np.isfinite(arr) & ~np.isfinite(si)

@@ -12,6 +12,7 @@ import json
 import os
 import re
 import shutil
+import threading
 import uuid
 from collections.abc import Mapping
 from datetime import datetime
@@ -146,6 +147,13 @@ def sweep_interrupted_uploads(db: Session, recordings_dir: Path) -> tuple[int, i
     return staged, orphans
 
 
+READS_AT_ONCE = 2
+"""Files read for storing at once in a process (uploads, a live session's recording): the
+others wait. A reader holds its samples and a column at a time (an 87 MB EDF peaked at 494 MB;
+1.2 GB before 2026-12-24), so four 200 MiB uploads at once no longer take the server's memory
+with them (a review measured 3.1 GB for four of 87 MB)."""
+_READS = threading.BoundedSemaphore(READS_AT_ONCE)
+
 MAX_METADATA_DEPTH = 16
 """How deep a file's metadata is stored as structure; below that, as its JSON text. A comment
 line of a CSV or a native header nesting 260 levels was stored, and every listing that showed
@@ -236,7 +244,8 @@ def ingest_recording(
             "upload a TSDF recording as a .zip of its files (the *_meta.json and its .bin "
             "files), not the metadata file alone"
         )
-    samples = read_recording(file, fs_hz=fs_hz, max_bytes=max_bytes)
+    with _READS:  # a reader holds several times the file's size while it works
+        samples = read_recording(file, fs_hz=fs_hz, max_bytes=max_bytes)
     fmt = detect_format(file)
     # TremorLab's own format marks a gap (a sensor unplugged mid-session) with NaN samples:
     # kept, and the reports cover the longest stretch without one; elsewhere NaN is refused
