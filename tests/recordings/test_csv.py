@@ -320,3 +320,26 @@ def test_the_csv_export_of_a_recording_with_a_gap_reads_back_with_its_gap(tmp_pa
     # a CSV of someone else's with NaN cells and no such line: NaN is still an error
     (tmp_path / "other.csv").write_text("# fs_hz: 100\ngyro_x[rad/s]\n" + "0\nnan\n" * 200)
     assert not marks_gaps(tmp_path / "other.csv")
+
+
+def test_a_time_column_that_does_not_begin_at_0_is_noted_and_said_in_a_span(
+    tmp_path: Path,
+) -> None:
+    # before: the first time stamp was kept nowhere, and a span typed in the file's own clock
+    # (105-110 s of a file from 100 s) was refused without saying why
+    from tremorlab.recordings import write_recording
+
+    rows = "".join(f"{100 + i / 100:.2f},{np.sin(i / 5):.4f}\n" for i in range(1000))
+    rec = read_recording(_write(tmp_path, "time_s,acc_x[g]\n" + rows))
+    assert rec.metadata["time_offset_s"] == 100.0 and rec.duration_s == pytest.approx(10.0)
+    with pytest.raises(RecordingError) as err:
+        rec.slice_time(105.0, 110.0)
+    assert str(err.value) == (
+        "the time span 105-110 s holds no samples of this 10.000 s recording (times count from "
+        "its first sample; the file's own time column begins at 100 s, so its 105-110 s is "
+        "5-10 s here)"
+    )
+    assert rec.slice_time(5.0, 10.0).n_samples == 500
+    # TremorLab's CSV export writes times from 0 and the offset as a comment line: read back
+    again = read_recording(write_recording(rec, tmp_path / "again.csv"))
+    assert again.metadata["time_offset_s"] == 100.0

@@ -32,6 +32,7 @@ import pandas as pd
 from tremorlab.errors import RecordingError, excerpt
 from tremorlab.recordings.model import (
     MAX_CHANNELS,
+    TIME_OFFSET_KEY,
     Channel,
     Recording,
     SIOverflowError,
@@ -233,6 +234,15 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
                 raise RecordingError(
                     f"{what} says {given:g} Hz but the time column gives {rate:.6g} Hz"
                 )
+        first_s = float(values[0, 0] * time_to_s)
+        if TIME_OFFSET_KEY in metadata:  # a TremorLab export's own line (its times from 0)
+            noted = _float_or_none(metadata.pop(TIME_OFFSET_KEY))
+            if noted is not None and math.isfinite(noted) and first_s == 0.0:
+                metadata[TIME_OFFSET_KEY] = noted
+        if first_s != 0.0:
+            # TremorLab's times count from the first sample: the file's own clock is noted,
+            # so a span typed in it can be told apart (Recording.slice_time says so)
+            metadata[TIME_OFFSET_KEY] = first_s
         data = values[:, 1:]
     else:
         if (

@@ -23,6 +23,7 @@ __all__ = [
     "MAX_CHANNEL_NAME_CHARS",
     "MAX_FS_HZ",
     "MIN_FS_HZ",
+    "TIME_OFFSET_KEY",
     "Channel",
     "FloatArray",
     "Recording",
@@ -35,6 +36,10 @@ FloatArray = npt.NDArray[np.float64]
 
 MAX_FS_HZ = 1e6
 """Highest sampling rate of a recording, Hz (the native header's and the API's bound too)."""
+
+TIME_OFFSET_KEY = "time_offset_s"
+"""Metadata: the time, s, a file's own time column gives its first sample where that is not 0
+(a recording's times count from its first sample)."""
 
 MIN_FS_HZ = 1.0
 """Lowest sampling rate of a recording, Hz: below it no tremor is held, and a rate such as
@@ -337,9 +342,17 @@ class Recording:
             else min(self.n_samples, math.ceil(end_s * self.fs_hz - 1e-9))
         )
         if i1 <= i0:
+            offset = self.metadata.get(TIME_OFFSET_KEY)
+            hint = ""
+            if isinstance(offset, int | float) and math.isfinite(offset) and offset:
+                hint = (
+                    f" (times count from its first sample; the file's own time column begins "
+                    f"at {offset:g} s, so its {span_text(start_s, end_s)} is "
+                    f"{span_text(_minus(start_s, offset), _minus(end_s, offset))} here)"
+                )
             raise RecordingError(
                 f"the time span {span_text(start_s, end_s)} holds no samples of this "
-                f"{self.duration_s:.3f} s recording"
+                f"{self.duration_s:.3f} s recording{hint}"
             )
         return self._from_sample(i0, i1)
 
@@ -401,3 +414,7 @@ class Recording:
             "channels": [c.to_dict() for c in self.channels],
             "start_time": utc_text(self.start_time) if self.start_time else None,
         }
+
+
+def _minus(value: float | None, offset: float) -> float | None:
+    return None if value is None else value - offset
