@@ -437,3 +437,21 @@ def test_a_large_edf_is_read_into_one_array_converted_in_place(tmp_path: Path) -
     samples_bytes = rec.samples.nbytes
     assert peak < 2.0 * samples_bytes, (peak, samples_bytes)  # before: about 3.4 times
     assert rec.samples[:, 0] == pytest.approx(np.deg2rad(50 * np.sin(2 * np.pi * 5 * t)), abs=2e-3)
+
+
+def test_annotations_are_written_as_edf_plus_holds_them_and_said_so(tmp_path: Path) -> None:
+    # edflib keeps 40 bytes of a text: before, a longer one was cut silently (mid-character),
+    # and a 0x14 split one into two
+    chans = (Channel.parse("acc_x", "g"),)
+    long = "Postural task, arms outstretched, eyes open - trial 3 of 5 (after FES)"
+    annotations = [
+        {"onset_s": 1.0, "duration_s": None, "text": long},
+        {"onset_s": 2.0, "duration_s": 0.5, "text": "é" * 30},
+        {"onset_s": 3.0, "duration_s": None, "text": "one\x14two"},
+        {"onset_s": -1.0, "duration_s": None, "text": "before"},
+    ]
+    rec = Recording(np.zeros((1000, 1)), 100.0, chans, metadata={"annotations": annotations})
+    back = read_recording(write_recording(rec, tmp_path / "a.edf")).metadata["annotations"]
+    texts = [a["text"] for a in back]
+    assert texts == [long.encode()[:37].decode() + "…", "é" * 18 + "…", "one two"], texts
+    assert all(len(t.encode()) <= 40 for t in texts)

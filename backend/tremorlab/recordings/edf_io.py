@@ -259,7 +259,8 @@ def write_edf(
             set_starttime_subsecond(writer.handle, start.microsecond * 10)
         writer.writeSamples([np.ascontiguousarray(display[:, i]) for i in range(len(headers))])
         for onset_s, duration_s, text in _annotations(recording.metadata.get("annotations")):
-            writer.writeAnnotation(onset_s, -1 if duration_s is None else duration_s, text)
+            if 0.0 <= onset_s <= recording.duration_s:  # (edflib drops the others)
+                writer.writeAnnotation(onset_s, -1 if duration_s is None else duration_s, text)
     finally:
         writer.close()
 
@@ -347,8 +348,24 @@ def _annotations(value: Any) -> list[tuple[float, float | None, str]]:
         except (TypeError, ValueError):
             continue
         if math.isfinite(onset) and (duration is None or math.isfinite(duration)):
-            out.append((onset, duration, str(ann["text"])))
+            out.append((onset, duration, _annotation_text(str(ann["text"]))))
     return out
+
+
+ANNOTATION_BYTES = 40
+"""The longest annotation text edflib writes, in UTF-8 bytes (it cut longer ones silently)."""
+
+
+def _annotation_text(text: str) -> str:
+    """``text`` as an EDF+ annotation holds it: the TAL's separators (NUL, 0x14, 0x15, which
+    split it into two or ended it) as spaces; past :data:`ANNOTATION_BYTES`, cut at a
+    character's end and marked with "…"."""
+    text = re.sub(r"[\x00\x14\x15]", " ", text)
+    raw = text.encode("utf-8")
+    if len(raw) <= ANNOTATION_BYTES:
+        return text
+    mark = "…".encode()
+    return raw[: ANNOTATION_BYTES - len(mark)].decode("utf-8", "ignore") + "…"
 
 
 def _written_length(recording_additional: str) -> int | None:
