@@ -180,3 +180,16 @@ def test_a_zip_of_two_recordings_is_refused_not_read_as_one_of_them(tmp_path: Pa
         RecordingError, match=r"^two\.zip holds more than one file named imu_meta\.json"
     ):
         read_recording(archive)
+
+
+@pytest.mark.parametrize("factors", [[1000], [0.001]], ids=str)
+def test_a_time_binary_with_scale_factors_is_refused(tmp_path: Path, factors: object) -> None:
+    # before: ignored, so integer ticks with a factor gave a wrong rate without a word
+    d = tmp_path / "t"
+    shutil.copytree(PARADIGMA_PREPARED.parent, d)
+    meta = json.loads(PARADIGMA_PREPARED.read_text())
+    (time,) = [s for s in meta["sensors"] if s["channels"] == ["time"]]
+    time["scale_factors"] = factors
+    (d / "imu_meta.json").write_text(json.dumps(meta), encoding="utf-8")
+    with pytest.raises(RecordingError, match=r"imu_time.bin: its time channel has scale factors"):
+        read_recording(d)

@@ -87,6 +87,15 @@ def _read_meta(meta_path: Path) -> Recording:
         raise RecordingError(
             f"{meta_path.name}: time unit '{unit}' is not one of {', '.join(sorted(_TIME_TO_S))}"
         )
+    time_scale = getattr(tmeta, "scale_factors", None)
+    if time_scale not in (None, [], [1], [1.0]):
+        # (a producer storing integer ticks would get a wrong rate without a word: the time
+        # binary's factor was not applied)
+        raise RecordingError(
+            f"{_name(tmeta)}: its time channel has scale factors {excerpt(str(time_scale))}; "
+            "TremorLab reads a time binary in its unit as it is (scale factors [1]): write "
+            "the times in that unit"
+        )
     t_s = t.astype(np.float64) * _TIME_TO_S[unit]
     if unit.startswith("time_delta"):
         t_s = np.cumsum(t_s)
