@@ -343,3 +343,14 @@ def test_a_time_column_that_does_not_begin_at_0_is_noted_and_said_in_a_span(
     # TremorLab's CSV export writes times from 0 and the offset as a comment line: read back
     again = read_recording(write_recording(rec, tmp_path / "again.csv"))
     assert again.metadata["time_offset_s"] == 100.0
+
+
+@pytest.mark.parametrize("header", ["sample[1],time[ms],gyro_x[deg/s]", "acc_x[g],time_s"])
+def test_a_time_column_past_the_first_is_refused_as_such(tmp_path: Path, header: str) -> None:
+    # before: time[ms] in column 2 was read as a channel (a ramp analysed as "other"), and the
+    # message said the file had no time column
+    rows = "".join(f"{i},{i * 10},{i % 3}\n" for i in range(200))
+    if header.count(",") == 1:
+        rows = "".join(f"{i % 3},{i / 100}\n" for i in range(200))
+    with pytest.raises(RecordingError, match=r"^column 2 '[^']+' is a time column: a time column"):
+        read_recording(_write(tmp_path, f"{header}\n{rows}"), fs_hz=100)

@@ -92,12 +92,13 @@ def _parse_header(line: str) -> tuple[float | None, list[Channel]]:
         )
     channels: list[Channel] = []
     for pos, text in enumerate(fields[1:] if has_time else fields, start=2 if has_time else 1):
+        if _time_to_s(text) is not None:  # time[ms], timestamp[...] too (read as a channel)
+            raise RecordingError(
+                f"column {pos} '{excerpt(text)}' is a time column: a time column may only be "
+                "the first"
+            )
         m = _COLUMN.match(text)
         if m is None or not m.group(1):
-            if text.replace(" ", "").lower() in _TIME_NAMES:
-                raise RecordingError(
-                    f"column {pos} is a time column: time_s may only be the first column"
-                )
             raise RecordingError(
                 f"column {pos} '{excerpt(text)}' is not of the form name[unit] "
                 "(such as acc_x[g], gyro_z[deg/s], emg_ecr[mV])"
