@@ -320,6 +320,15 @@ def test_the_csv_export_of_a_recording_with_a_gap_reads_back_with_its_gap(tmp_pa
     # a CSV of someone else's with NaN cells and no such line: NaN is still an error
     (tmp_path / "other.csv").write_text("# fs_hz: 100\ngyro_x[rad/s]\n" + "0\nnan\n" * 200)
     assert not marks_gaps(tmp_path / "other.csv")
+    with pytest.raises(RecordingError, match="has an empty row at data row 2"):
+        read_recording(tmp_path / "other.csv")
+    # the same without a time column but with the line: its nan rows are the gap (before:
+    # "has an empty row")
+    (tmp_path / "mine.csv").write_text(
+        "# gaps: nan\n# fs_hz: 100\ngyro_x[rad/s]\n" + "0.1\n" * 300 + "nan\n" * 99 + "0.1\n" * 300
+    )
+    gappy = read_recording(tmp_path / "mine.csv")
+    assert np.isnan(gappy.samples[300:399]).all() and gappy.n_samples == 699
 
 
 def test_a_time_column_that_does_not_begin_at_0_is_noted_and_said_in_a_span(

@@ -218,7 +218,8 @@ def read_csv(path: Path, *, fs_hz: float | None = None) -> Recording:
     values = frame.to_numpy(dtype=np.float64)
     del frame
     short = np.isnan(values).all(axis=1) if values.size else np.zeros(0, bool)
-    if short.any():
+    # a file that marks its gaps as nan: a row of nan is a gap (without a time column too)
+    if short.any() and metadata.get(GAPS_KEY) != GAPS_VALUE:
         raise RecordingError(
             f"{path.name} has an empty row at data row {int(np.argmax(short)) + 1}"
         )
