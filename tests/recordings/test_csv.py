@@ -363,3 +363,19 @@ def test_a_time_column_past_the_first_is_refused_as_such(tmp_path: Path, header:
         rows = "".join(f"{i % 3},{i / 100}\n" for i in range(200))
     with pytest.raises(RecordingError, match=r"^column 2 '[^']+' is a time column: a time column"):
         read_recording(_write(tmp_path, f"{header}\n{rows}"), fs_hz=100)
+
+
+def test_an_unclosed_quote_and_an_underscore_number_are_said_in_the_files_lines(
+    tmp_path: Path,
+) -> None:
+    # before: pandas' own words ("Error tokenizing data. C error: EOF inside string starting
+    # at row 100", its row, not the file's line; "cannot safely convert passed user dtype")
+    rows = ["time_s,acc_x[g]", *(f"{i / 100:.2f},1" for i in range(100)), '1.00,"1', "1.01,1"]
+    with pytest.raises(RecordingError) as err:
+        read_recording(_write(tmp_path, "# a: b\n" + "\n".join(rows) + "\n"))
+    assert str(err.value).endswith(
+        'line 103 opens a double quote (") that is never closed: the rest of the file would be '
+        "one text field; remove it or close it"
+    ), str(err.value)
+    with pytest.raises(RecordingError, match=r"line 3 holds '1_000', where a number was expected"):
+        read_recording(_write(tmp_path, "time_s,acc_x[g]\n0,1\n0.01,1_000\n0.02,1\n"))

@@ -338,6 +338,9 @@ def _first_unreadable(body: str, column: int) -> tuple[int, str] | None:
                 float(field)
             except ValueError:
                 other = k, field
+            else:
+                if "_" in field:  # Python's float() takes 1_000, pandas does not
+                    other = k, field
     return other
 
 
@@ -370,6 +373,13 @@ def _explain_parse_error(name: str, err: Exception, lines_before: int, body: str
                 if _overflows(field)
                 else "where a number was expected"
             )
+    m = re.search(r"EOF inside string starting at row (\d+)", msg)
+    if m:  # pandas counts the data rows from 0 after the header
+        line = int(m.group(1)) + lines_before + 1
+        return (
+            f'{name} line {line} opens a double quote (") that is never closed: the rest of '
+            "the file would be one text field; remove it or close it"
+        )
     m = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", msg)
     if m:
         line = int(m.group(2)) + lines_before
