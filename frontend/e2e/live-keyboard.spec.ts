@@ -2,20 +2,26 @@
 // button disabled while its request ran dropped it to the page's body), and follows the stop's
 // confirmation.
 
-import { expect, test } from "@playwright/test";
+import { expect, type Page, test } from "@playwright/test";
 import { api, signIn, startVirtualSession } from "./helpers";
 
 const FES = { current_ma: [20, 20], pw_min_us: [100, 100], pw_max_us: [300, 300], frequency_hz: 30 };
 
-test("keyboard: FES, trials and the stop's confirmation keep the focus where the work goes on", async ({ page }) => {
+/** Signed in, a recording virtual-patient session with FES, its live page open once it tracks. */
+async function recordingLivePage(page: Page, code: string): Promise<number> {
   await signIn(page);
-  const { id } = await startVirtualSession(page, "KEYS-0002", FES);
+  const { id } = await startVirtualSession(page, code, FES);
+  await api(page, "POST", `live/sessions/${id}/record`, {});
+  await page.goto(`/#/live/${id}?arm=0`);
+  await expect
+    .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
+    .toBe(true);
+  return id;
+}
+
+test("keyboard: FES, trials and the stop's confirmation keep the focus where the work goes on", async ({ page }) => {
+  const id = await recordingLivePage(page, "KEYS-0002");
   try {
-    await api(page, "POST", `live/sessions/${id}/record`, {});
-    await page.goto(`/#/live/${id}?arm=0`);
-    await expect
-      .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
-      .toBe(true);
 
     // the page's own poll shows the tracking a moment after the API does: until then the
     // button is disabled and Enter does nothing (a loaded run failed here so)
@@ -49,14 +55,8 @@ test("keyboard: FES, trials and the stop's confirmation keep the focus where the
 });
 
 test("keyboard: Esc e-stops from every control of the live page (no native list to swallow it)", async ({ page }) => {
-  await signIn(page);
-  const { id } = await startVirtualSession(page, "KEYS-0003", FES);
+  const id = await recordingLivePage(page, "KEYS-0003");
   try {
-    await api(page, "POST", `live/sessions/${id}/record`, {});
-    await page.goto(`/#/live/${id}?arm=0`);
-    await expect
-      .poll(async () => (await api<{ tracking?: boolean }>(page, "GET", `live/sessions/${id}`)).tracking, { timeout: 30_000 })
-      .toBe(true);
     // an open <select> takes the keyboard: its first Esc closes the list and never reaches the
     // page (Chromium; the window's select did so). The live page's choices are buttons.
     await expect(page.locator("select")).toHaveCount(0);
