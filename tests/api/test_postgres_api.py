@@ -100,7 +100,7 @@ def test_channel_names_postgresql_cannot_store_are_refused_or_fit(
     r = client.post(
         f"{API}/recordings", files={"file": ("n.csv", f"time_s,acc\u0000x[g]\n{rows}")}, headers=h
     )
-    assert r.status_code == 422 and "control character" in r.json()["detail"], r.text
+    assert r.status_code == 422 and "holds a NUL byte on line 1" in r.json()["detail"], r.text
     long = "a" * 65
     r = client.post(
         f"{API}/recordings", files={"file": ("l.csv", f"time_s,{long}[g]\n{rows}")}, headers=h
