@@ -38,3 +38,31 @@ def test_a_hundred_requests_at_once_all_answer(tmp_path: Path) -> None:
         again = asyncio.run(_burst(server.base, fresh, 100, f"{API}/recordings"))
     assert codes == [200] * 100, (sorted(set(codes)), first_s)
     assert again == [200] * 100, sorted(set(again))
+
+
+def test_requests_whose_bodies_never_come_hold_no_turn(tmp_path: Path) -> None:
+    # a turn is held while a request works, not while its body comes: before, 32 connections
+    # that sent a POST's headers and one byte of its body held every turn, and /health and
+    # every page waited for as long as they stayed open (a review: a timeout after 8 s)
+    import socket
+
+    data = tmp_path / "data"
+    token = make_user_token(data)
+    with Server(data) as server:
+        idle = []
+        try:
+            for _ in range(40):
+                sock = socket.create_connection(("127.0.0.1", server.port), timeout=10)
+                sock.sendall(
+                    b"POST /api/v1/auth/login HTTP/1.1\r\nHost: x\r\n"
+                    b"Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{"
+                )
+                idle.append(sock)
+            time.sleep(0.5)
+            headers = {"Authorization": f"Bearer {token}"}
+            with httpx.Client(base_url=server.base, headers=headers, timeout=10) as c:
+                assert c.get("/health").status_code == 200
+                assert c.get(f"{API}/patients").status_code == 200
+        finally:
+            for sock in idle:
+                sock.close()
