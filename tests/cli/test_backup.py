@@ -1360,3 +1360,25 @@ def test_postgres_a_backup_is_readable_by_its_owner_only(
         os.umask(old)
     assert (out / "database.pgdump").is_file()
     _readable_by_its_owner_only(out)
+
+
+def test_a_restore_that_fails_after_placing_data_keeps_the_new_directory(
+    cli: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a failed restore into a new data directory removes it, but only when it holds nothing
+    # restored: a pg_restore interrupted after its commit keeps its files (never a restored
+    # database without them), and the cleanup must not take them (a review of the change)
+    from tremorlab.store import backup as backup_pkg
+
+    inst = _populate(tmp_path / "site", tmp_path)
+    out = tmp_path / "backup"
+    assert cli(inst.data_dir, "backup", str(out)).rc == 0
+    target = tmp_path / "target"
+
+    def placed_then_interrupted(store: Any, *_a: Any, **_k: Any) -> Any:
+        (store.recordings_dir / "kept.edf").write_bytes(b"restored")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(backup_pkg, "restore_backup", placed_then_interrupted)
+    assert cli(target, "restore", str(out)).rc == 130
+    assert (target / "recordings" / "kept.edf").read_bytes() == b"restored"

@@ -83,7 +83,7 @@ def _run_restore(args: argparse.Namespace) -> int:
     finally:
         for f in reversed(held):
             f.close()
-        if made and not ok:
+        if made and not ok and _holds_nothing_restored(settings.data_dir):
             shutil.rmtree(settings.data_dir, ignore_errors=True)
     elapsed_s = time.monotonic() - t0
     database = restored.manifest.database
@@ -97,3 +97,13 @@ def _run_restore(args: argparse.Namespace) -> int:
         summary += f"; the server migrates the schema to {head} when it next starts"
     print(summary, flush=True)
     return 0
+
+
+def _holds_nothing_restored(data_dir: Path) -> bool:
+    """Whether a data directory holds only what taking it made (its lock files, its empty
+    recordings/ and reports/): a restore that failed after its database was in place keeps
+    its files (``restore_backup``: never a restored database without them)."""
+    for path in data_dir.rglob("*"):
+        if path.is_file() and not path.name.endswith(".lock"):
+            return False
+    return True
