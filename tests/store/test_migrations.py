@@ -244,23 +244,35 @@ def test_a_database_of_a_newer_tremorlab_is_refused_in_one_sentence(tmp_path: Pa
         engine.dispose()
 
 
-def test_0004_refuses_codes_that_differ_only_in_case_and_changes_nothing(tmp_path: Path) -> None:
+def test_0004_leaves_out_an_index_its_rows_break_and_says_so(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # users admin and Admin could be made before 0004, and nothing renames a user: the
+    # installation must still start (a review: refusing it locked the server out for good)
+    from tremorlab.store.migrate import missing_expression_indexes
+
     engine = make_engine(f"sqlite:///{tmp_path / 'old.db'}")
     try:
         upgrade(engine, "0003")
-        with engine.begin() as conn:  # as two requests at once could make them before 0004
-            for code in ("PD-a", "pd-A", "PD-b"):
-                conn.execute(
+        with Session(engine) as db:
+            for name in ("admin", "Admin"):
+                db.execute(
                     text(
-                        "INSERT INTO patients (code, sex, dominant_hand, created_at, updated_at) "
-                        "VALUES (:c, 'unknown', 'unknown', '2026-01-01', '2026-01-01')"
+                        "INSERT INTO users (username, role, password_hash, is_active, "
+                        "created_at) VALUES (:n, 'admin', 'x', 1, '2026-01-01')"
                     ),
-                    {"c": code},
+                    {"n": name},
                 )
-        with pytest.raises(Exception, match=r"2 patients' codes differ only in case \('pd-a'"):
+            db.commit()
+        with caplog.at_level("WARNING", logger="tremorlab.store.migrations"):
             upgrade(engine)
-        assert current_revision(engine) == "0003"
+        assert current_revision(engine) == head_revision()
+        assert missing_expression_indexes(engine) == {"uq_users_lower_username"}
+        (warning,) = [
+            r.getMessage() for r in caplog.records if "differ only in case" in r.getMessage()
+        ]
+        assert "'admin' (id 1), 'Admin' (id 2)" in warning, warning
         with engine.connect() as conn:
-            assert conn.execute(text("SELECT count(*) FROM patients")).scalar() == 3
+            assert conn.execute(text("SELECT count(*) FROM users")).scalar() == 2
     finally:
         engine.dispose()

@@ -3,14 +3,16 @@
 
 The store checked it before each insert, which two requests at once could both pass. Names and
 codes are ASCII (their patterns), so SQLite's ``lower()`` and TremorLab's Unicode one (see
-``tremorlab.store.db``) agree on them. A database that already holds two that differ only in
-case is refused, naming them, and nothing is changed.
+``tremorlab.store.db``) agree on them. Where the database already holds two that differ only in
+case (possible before; nothing renames a user), that index is left out, with a warning naming
+them, and the store's own check goes on guarding it: an installation is never refused for it.
 
 Revision ID: 0004
 Revises: 0003
 Create Date: 2026-12-24 16:10:00
 """
 
+import logging
 from collections.abc import Sequence
 
 import sqlalchemy as sa
@@ -26,24 +28,32 @@ INDEXES = (
     ("uq_patients_lower_code", "patients", "code", "patients' codes"),
 )
 
+log = logging.getLogger("tremorlab.store.migrations")
+
 
 def upgrade() -> None:
     connection = op.get_bind()
     for name, table, column, what in INDEXES:
-        clash = connection.execute(
+        clashes = connection.execute(
             sa.text(
-                f"SELECT lower({column}), count(*) FROM {table} GROUP BY lower({column}) "
-                "HAVING count(*) > 1 ORDER BY 1 LIMIT 1"
+                f"SELECT id, {column} FROM {table} WHERE lower({column}) IN (SELECT lower("
+                f"{column}) FROM {table} GROUP BY lower({column}) HAVING count(*) > 1) "
+                f"ORDER BY lower({column}), id"
             )
-        ).first()
-        if clash is not None:
-            raise RuntimeError(
-                f"{clash[1]} {what} differ only in case ('{clash[0]}' in some case): change "
-                "all but one (the API's PATCH), then start the server again; nothing was changed"
+        ).all()
+        if clashes:
+            shown = ", ".join(f"{v!r} (id {i})" for i, v in clashes[:10])
+            log.warning(
+                "%s that differ only in case: %s; the database's index %s is left out, and "
+                "TremorLab's own check goes on refusing new ones",
+                what,
+                shown,
+                name,
             )
+            continue
         op.create_index(name, table, [sa.text(f"lower({column})")], unique=True)
 
 
 def downgrade() -> None:
     for name, table, _column, _what in INDEXES:
-        op.drop_index(name, table_name=table)
+        op.drop_index(name, table_name=table, if_exists=True)
