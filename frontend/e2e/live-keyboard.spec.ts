@@ -67,6 +67,10 @@ test("keyboard: Esc e-stops from every control of the live page (no native list 
     await page.keyboard.press("ArrowRight"); // the arrows move the choice, and the focus with it
     await expect(windows.getByRole("radio", { name: "30 s" })).toHaveAttribute("aria-checked", "true");
     await expect(windows.getByRole("radio", { name: "30 s" })).toBeFocused();
+    await page.keyboard.press("Home"); // and Home, End to the ends (a radio group's keys)
+    await expect(windows.getByRole("radio", { name: "5 s" })).toHaveAttribute("aria-checked", "true");
+    await page.keyboard.press("End");
+    await expect(windows.getByRole("radio", { name: "30 s" })).toHaveAttribute("aria-checked", "true");
 
     const task = page.getByRole("radiogroup", { name: "Task" });
     await task.getByRole("radio", { name: "kinetic" }).click();

@@ -78,7 +78,7 @@ def test_a_zip_of_many_files_is_refused_before_it_is_unpacked(
     ), r.json()
 
 
-def test_a_rate_below_1_hz_is_refused(client: TestClient, clinician: Actor) -> None:
+def test_a_rate_below_a_millihertz_is_refused(client: TestClient, clinician: Actor) -> None:
     # before: fs_hz=1e-308 was stored with a duration of inf, exported as times of inf
     data = sine_csv(time_column=False)
     r = _upload(client, clinician, "slow.csv", data, fs_hz=1e-308)
@@ -110,3 +110,13 @@ def test_a_nul_byte_in_a_csv_is_refused_naming_its_line(
         "copy it again from its source"
     )
     assert _listing_works(client, clinician) == []
+
+
+def test_a_long_name_in_another_script_is_cut_to_fit_a_file_name(
+    client: TestClient, clinician: Actor
+) -> None:
+    # 90 CJK characters are 270 bytes, past a file name's 255: the staging failed (a 500)
+    name = "震" * 90 + ".csv"
+    r = _upload(client, clinician, name, sine_csv(time_column=False), fs_hz=100)
+    assert r.status_code == 201, r.text
+    assert r.json()["original_name"] == name

@@ -59,7 +59,9 @@ def test_a_journal_whose_log_was_stored_is_removed_not_kept_for_ever(
             m.setattr(api_live, "_attenuation", late_failure)
             r = client.post(f"{API}/live/sessions/{sid}/stop", headers=h)
             assert r.status_code == 503  # the stop is done; its storing failed, and says so
-            assert "(after the events were committed)" in r.json()["detail"]
+            # the cause in the log only (a driver's text names hosts and users)
+            assert "(an error the server's log names)" in r.json()["detail"]
+            assert "after the events were committed" not in r.json()["detail"]
     journal = journal_path(api_live.live_recording_path(store.recordings_dir, sid))
     assert journal.exists()
     with TestClient(create_app(settings, store=store)) as client:

@@ -285,8 +285,8 @@ def test_a_stimulation_log_whose_storing_failed_is_stored_at_the_next_start(
             # said as it is (before, the database's "nothing was changed, try again")
             assert r.json()["detail"] == (
                 "the session was stopped and its stimulation is off, but storing it failed "
-                "(database is locked): its recording and stimulation log are kept on the "
-                "server and are stored when it next starts; tell the administrator"
+                "(the database was unavailable): its recording and stimulation log are kept on "
+                "the server and are stored when it next starts; tell the administrator"
             )
             assert "Retry-After" not in r.headers  # a second stop answers 404
     journal = journal_path(api_live.live_recording_path(store.recordings_dir, sid))

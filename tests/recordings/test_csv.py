@@ -196,11 +196,11 @@ def test_a_rate_above_1_mhz_is_refused(tmp_path: Path) -> None:
     # anti-aliasing filter of 4e8 taps (a MemoryError traceback, a 500 from the API)
     rows = "".join(f"{i * 1e-9:.12f},{np.sin(i):.4f}\n" for i in range(300))
     with pytest.raises(
-        RecordingError, match="sampling rate must be a number of Hz from 1 to 1e\\+06, not 1e"
+        RecordingError, match="sampling rate must be a number of Hz from 0.001 to 1e\\+06, not 1e"
     ):
         read_recording(_write(tmp_path, "time_s,acc_x[g]\n" + rows))
     body = "acc_x[g]\n" + "".join("0.1\n" for _ in range(20))
-    with pytest.raises(RecordingError, match="from 1 to 1e\\+06, not 2e\\+06"):
+    with pytest.raises(RecordingError, match="from 0.001 to 1e\\+06, not 2e\\+06"):
         read_recording(_write(tmp_path, body, "b.csv"), fs_hz=2e6)
     assert read_recording(_write(tmp_path, body, "c.csv"), fs_hz=1e6).fs_hz == 1e6
 

@@ -455,3 +455,15 @@ def test_annotations_are_written_as_edf_plus_holds_them_and_said_so(tmp_path: Pa
     texts = [a["text"] for a in back]
     assert texts == [long.encode()[:37].decode() + "…", "é" * 18 + "…", "one two"], texts
     assert all(len(t.encode()) <= 40 for t in texts)
+
+
+def test_a_record_duration_field_it_cannot_read_leaves_the_size_checks_running(
+    tmp_path: Path,
+) -> None:
+    # the duration field read with the others: one float() could not read ("0,5") skipped the
+    # truncation checks too (a review of the change)
+    path = _gyro_edf(tmp_path / "x.edf")
+    _set_global_field(path, 244, 8, "0,5")
+    path.write_bytes(path.read_bytes()[:-500])  # cut short
+    with pytest.raises(RecordingError, match=r"^x\.edf is truncated: its header declares"):
+        read_recording(path)

@@ -23,7 +23,7 @@ def test_shape_and_names_are_checked() -> None:
         Recording(np.zeros((4, 3)), 100.0, (Channel.parse("a", "g"), Channel.parse("b", "g")))
     with pytest.raises(RecordingError, match="repeated: a"):
         Recording(np.zeros((4, 2)), 100.0, (Channel.parse("a", "g"), Channel.parse("a", "g")))
-    with pytest.raises(RecordingError, match="a number of Hz from 1 to 1e"):
+    with pytest.raises(RecordingError, match="a number of Hz from 0.001 to 1e"):
         _rec(np.zeros((4, 2)), fs=0.0)
 
 
@@ -61,5 +61,5 @@ def test_channel_counts_names_and_rates_are_bounded() -> None:
     Recording(np.zeros((2, MAX_CHANNELS)), 100.0, many[:MAX_CHANNELS])  # the bound itself
     with pytest.raises(RecordingError, match=f"characters: at most {MAX_CHANNEL_NAME_CHARS}$"):
         Channel.parse("x" * (MAX_CHANNEL_NAME_CHARS + 1), "g")
-    with pytest.raises(RecordingError, match="from 1 to 1e"):
+    with pytest.raises(RecordingError, match="from 0.001 to 1e"):
         _rec(np.zeros((4, 2)), fs=1e-308)

@@ -31,7 +31,7 @@ from tremorlab.api import reporting
 from tremorlab.api.stopauth import StopCredentials
 from tremorlab.config import Settings
 from tremorlab.digests import secret_hash
-from tremorlab.errors import ConfigError, RecordingError, TremorLabError, first_line
+from tremorlab.errors import ConfigError, RecordingError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyRecord, SiteLimitError, SiteLimits
 from tremorlab.live.hub import Hub, Subscription
@@ -44,6 +44,7 @@ from tremorlab.store import Store
 from tremorlab.store import events as store_events
 from tremorlab.store import recordings as store_recordings
 from tremorlab.store import sessions as store_sessions
+from tremorlab.store.db import DATABASE_ERRORS
 from tremorlab.store.enums import RecordingSource, SessionStatus, Side, Task
 from tremorlab.store.errors import ConflictError, NotFoundError, NotStoredError
 from tremorlab.store.models import ClinicalSession, Recording, Trial, User
@@ -697,10 +698,16 @@ class LiveManager:
                     db.rollback()
                 # said as it is: the session did stop (before, the database's 503 said
                 # "nothing was changed, try again", and a second stop answered 404)
+                # the cause in the log only (a driver's text names hosts and users)
+                why = (
+                    "the database was unavailable"
+                    if isinstance(err, DATABASE_ERRORS)
+                    else "an error the server's log names"
+                )
                 raise NotStoredError(
                     f"the session was stopped and its stimulation is off, but storing it "
-                    f"failed ({first_line(err)}): its recording and stimulation log are kept "
-                    "on the server and are stored when it next starts; tell the administrator"
+                    f"failed ({why}): its recording and stimulation log are kept on the server "
+                    "and are stored when it next starts; tell the administrator"
                 ) from err
 
     def _persist(

@@ -423,7 +423,6 @@ def _check_size(path: Path) -> None:
             fields = head.decode("latin-1")  # a BDF begins with the byte 0xff
             header_bytes = int(fields[184:192])
             n_records = int(fields[236:244])
-            record_s = float(fields[244:252])
             n_signals = int(fields[252:256])
             if not 0 < n_signals <= 4096 or header_bytes != 256 * (n_signals + 1):
                 return
@@ -439,7 +438,11 @@ def _check_size(path: Path) -> None:
             f"({n_signals} signals), the file holds {human_bytes(size)}; copy it again from "
             "its source"
         )
-    if not record_s > 0 and per_record > 0:  # (the library divided by it: a 500)
+    try:  # apart: a field this cannot read ("0,5") leaves the checks below to run
+        record_s: float | None = float(fields[244:252])
+    except ValueError:
+        record_s = None
+    if record_s is not None and not record_s > 0 and per_record > 0:  # (pyedflib: 1/0)
         raise RecordingError(
             f"{path.name} declares data records of {record_s:g} s, so its signals have no "
             "sampling rate: re-export the file (an EDF+ of annotations alone has no samples to "

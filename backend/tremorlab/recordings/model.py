@@ -41,16 +41,18 @@ TIME_OFFSET_KEY = "time_offset_s"
 """Metadata: the time, s, a file's own time column gives its first sample where that is not 0
 (a recording's times count from its first sample)."""
 
-MIN_FS_HZ = 1.0
-"""Lowest sampling rate of a recording, Hz: below it no tremor is held, and a rate such as
-1e-308 Hz made a duration of inf (stored, then exported as times of inf)."""
+MIN_FS_HZ = 1e-3
+"""Lowest sampling rate of a recording, Hz: a rate such as 1e-308 Hz made a duration of inf
+(stored, then exported as times of inf). Low, as every reader checks it, those of stored
+recordings too (a slow side recording stored before the bound reads as it did)."""
 
 MAX_CHANNELS = 1024
 """Most channels of a recording (a high-density EMG grid has a few hundred): a CSV header of
 100,000 columns kept a server thread busy for 80 s."""
 
-MAX_CHANNEL_NAME_CHARS = 128
-"""Longest channel name: six names of 100,000 characters made every listing 600 kB larger."""
+MAX_CHANNEL_NAME_CHARS = 1024
+"""Longest channel name: six names of 100,000 characters made every listing 600 kB larger
+(high, as every reader checks it, those of stored recordings too)."""
 
 _KIND_HINTS: tuple[tuple[ChannelKind, tuple[str, ...]], ...] = (
     ("gyro", ("gyro", "rotation", "angular_rate", "angvel", "rate_")),

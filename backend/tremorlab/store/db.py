@@ -634,7 +634,10 @@ def open_store(
         recordings_dir=settings.recordings_dir,
         reports_dir=settings.reports_dir,
         max_recording_bytes=settings.max_recording_bytes,
-        stop_engine=make_engine(resolved, connections=STOP_POOL_CONNECTIONS),
+        # (an in-memory SQLite database is one per engine: the stops' would be another, empty)
+        stop_engine=None
+        if engine.dialect.name == "sqlite" and engine.url.database in (None, "", ":memory:")
+        else make_engine(resolved, connections=STOP_POOL_CONNECTIONS),
     )
     lock: ServerLock | None = None
     held_file: IO[str] | None = None

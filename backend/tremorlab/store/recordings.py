@@ -95,7 +95,11 @@ def staging_path(recordings_dir: Path, original_name: str) -> Path:
     # the stem and the suffix each made safe: a name in another script (запись.csv) kept its
     # letters; before, ASCII alone was kept, and "_.csv" stripped to "csv" lost its suffix
     suffix = _SAFE_NAME.sub("_", suffix)[:12]
-    stem = _SAFE_NAME.sub("_", stem).strip("._ ")[: 120 - len(suffix)] or "upload"
+    stem = _SAFE_NAME.sub("_", stem).strip("._ ")
+    # at most 120 bytes of UTF-8 in all (a file name's limit is 255 bytes, not characters:
+    # 90 CJK characters made the upload's staging fail, a 500)
+    room = 120 - len(suffix.encode())
+    stem = stem.encode()[:room].decode("utf-8", "ignore").rstrip("._ ") or "upload"
     directory = recordings_dir / INCOMING_DIR / uuid.uuid4().hex
     directory.mkdir(parents=True)
     return directory / (stem + suffix)

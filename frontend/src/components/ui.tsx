@@ -167,9 +167,10 @@ export function Choice<T extends string | number>({
   const chosen = options.indexOf(value);
   const onKey = (e: KeyboardEvent, i: number) => {
     const step = { ArrowRight: 1, ArrowDown: 1, ArrowLeft: -1, ArrowUp: -1 }[e.key];
-    if (!step) return;
+    const to = e.key === "Home" ? 0 : e.key === "End" ? options.length - 1 : undefined;
+    if (!step && to === undefined) return;
     e.preventDefault();
-    const next = (i + step + options.length) % options.length;
+    const next = to ?? (i + (step ?? 0) + options.length) % options.length;
     onChange(options[next]);
     buttons.current[next]?.focus();
   };
