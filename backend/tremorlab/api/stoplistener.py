@@ -239,7 +239,7 @@ def _listener_main(
             lifespan="off",
             access_log=False,
             # uvicorn counts open connections here, not requests: idle ones are closed by
-            # _timed_protocol within HEAD_TIMEOUT_S, so only many at once can fill it
+            # _timed_protocol within 2 HEAD_TIMEOUT_S, so only many at once can fill it
             limit_concurrency=LISTENER_CONNECTIONS,
             timeout_keep_alive=HEAD_TIMEOUT_S,
             http=_timed_protocol(),
@@ -262,8 +262,9 @@ def _listener_main(
 
 
 HEAD_TIMEOUT_S = 2
-"""How long a connection to the listener may go without beginning a request (its headers and
-body whole), and a kept-alive one stay idle. Before, 31 connections that sent part of a
+"""How often the listener checks that each connection has sent a whole request (its headers and
+body) since the last check, closing it if not (so within 2 to 4 s), and how long a kept-alive
+one may stay idle. Before, 31 connections that sent part of a
 request and nothing more (a port scanner, a monitoring probe) filled the listener's 32 and
 every e-stop through it answered 503, for as long as they stayed open."""
 
@@ -272,8 +273,8 @@ LISTENER_CONNECTIONS = 256
 
 
 def _timed_protocol() -> type[asyncio.Protocol]:
-    """uvicorn's h11 protocol, which closes a connection that has not sent a whole request
-    within :data:`HEAD_TIMEOUT_S` (uvicorn has no such timeout: a request begun and never
+    """uvicorn's h11 protocol, which closes a connection that has sent no whole request between
+    two checks :data:`HEAD_TIMEOUT_S` apart (uvicorn has no such timeout: a request begun and never
     finished held its connection for ever)."""
     from uvicorn.protocols.http.h11_impl import H11Protocol
 
