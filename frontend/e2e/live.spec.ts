@@ -91,7 +91,9 @@ test("virtual patient: data check, live charts, e-stop from the keyboard, stop a
   await armReady(page);
   await expect(page.getByText("Live", { exact: true })).toBeVisible({ timeout: 15_000 }); // the scene's status
   const canvas = page.getByTestId("arm-frame").contentFrame().locator("canvas").first();
-  expect(await changes(canvas, 400)).toBe(true);
+  // polled: on a loaded machine the scene draws a few frames a second, and with FES on the
+  // tremor is small (a CI run saw two frames alike 400 ms apart, once)
+  await expect.poll(() => changes(canvas, 800), { timeout: 20_000 }).toBe(true);
   await page.getByTestId("arm-frame").screenshot({ path: `${SCREENSHOTS}/live-3d-arm.png` });
   await page.evaluate(() => window.scrollTo(0, 0));
   await page.screenshot({ path: `${SCREENSHOTS}/live-viewport-1280x800.png` });
