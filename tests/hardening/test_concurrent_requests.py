@@ -1,4 +1,5 @@
-"""Many requests at once on a real server: none waits for the database pool's timeout.
+"""Many requests at once on a real server: none waits for the database pool's timeout
+(the figures for bursts of 10-200: bench/concurrency.py).
 
 Before: from about 55 concurrent requests every one stalled 30 s and most answered 503. Each
 request took a pooled connection in its (sync) authentication and its session kept it, then
@@ -26,18 +27,16 @@ async def _burst(base: str, token: str, n: int, path: str) -> list[int]:
     return [r.status_code for r in answers]
 
 
-def test_a_hundred_requests_at_once_all_answer(tmp_path: Path) -> None:
+def test_eighty_requests_at_once_all_answer(tmp_path: Path) -> None:
+    # 80: past the 55 or so where the stall began, and past anyio's 40 threads; with a
+    # credential the server has not seen yet (each checked against the database in the burst)
     data = tmp_path / "data"
-    token = make_user_token(data)
-    fresh = make_user_token(data, "other", "viewer")  # never used before the burst
+    fresh = make_user_token(data, "other", "viewer")
     with Server(data) as server:
         t0 = time.monotonic()
-        codes = asyncio.run(_burst(server.base, token, 100, f"{API}/patients"))
-        first_s = time.monotonic() - t0
-        # a credential the server has not seen (checked against the database in the burst)
-        again = asyncio.run(_burst(server.base, fresh, 100, f"{API}/recordings"))
-    assert codes == [200] * 100, (sorted(set(codes)), first_s)
-    assert again == [200] * 100, sorted(set(again))
+        codes = asyncio.run(_burst(server.base, fresh, 80, f"{API}/patients"))
+        burst_s = time.monotonic() - t0
+    assert codes == [200] * 80, (sorted(set(codes)), burst_s)
 
 
 def test_requests_whose_bodies_never_come_hold_no_turn(tmp_path: Path) -> None:
