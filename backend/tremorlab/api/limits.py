@@ -59,7 +59,6 @@ class RequestLimit:
         self.app = app
         self.limit = limit
         self._turns: asyncio.Semaphore | None = None
-        self.waiting = 0  # requests waiting for their turn now
 
     async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
         path = scope.get("path", "")
@@ -75,12 +74,8 @@ class RequestLimit:
 
         async def take() -> None:
             nonlocal held
-            self.waiting += 1
-            try:
-                await turns.acquire()
-                held = True
-            finally:
-                self.waiting -= 1
+            await turns.acquire()
+            held = True
 
         def give_back() -> None:
             nonlocal held

@@ -86,6 +86,11 @@ credential thread (``tremorlab.api.stopauth``), so that checking a stop's creden
 waits for the connections every other request shares."""
 
 
+def _sqlite_file(database: str | None) -> str | None:
+    """A SQLite URL's database file; None for an in-memory database."""
+    return None if database in (None, "", ":memory:") else database
+
+
 def make_engine(url: str, *, connections: int = POOL_CONNECTIONS) -> Engine:
     """An engine for ``url`` (``sqlite:///path`` or ``postgresql+psycopg://...``) that opens at
     most ``connections``.
@@ -104,18 +109,20 @@ def make_engine(url: str, *, connections: int = POOL_CONNECTIONS) -> Engine:
             "postgresql://user:password@host:5432/db or sqlite:////path/to/file.db"
         ) from None
     if parsed.get_backend_name() == "sqlite":
-        if parsed.database and parsed.database != ":memory:":
+        file = _sqlite_file(parsed.database)
+        if file is not None:
             try:
-                Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
+                Path(file).parent.mkdir(parents=True, exist_ok=True)
             except OSError as err:
                 raise ConfigError(
                     f"cannot create the directory of the database {parsed.database}: "
                     f"{err.strerror or err}"
                 ) from None
         kept = min(5, connections)
-        in_memory = parsed.database in (None, "", ":memory:")  # (a pool of its own kind)
-        sized: dict[str, Any] = (
-            {} if in_memory else {"pool_size": kept, "max_overflow": connections - kept}
+        sized: dict[str, Any] = (  # (an in-memory database has a pool of its own kind)
+            {}
+            if _sqlite_file(parsed.database) is None
+            else {"pool_size": kept, "max_overflow": connections - kept}
         )
         engine = create_engine(
             parsed, connect_args={"check_same_thread": False}, hide_parameters=True, **sized
@@ -531,8 +538,8 @@ def _refuse_missing_file(url: str) -> None:
         parsed = make_url(url)
     except (ValueError, sqlalchemy.exc.ArgumentError):
         return  # make_engine says what is wrong
-    name = parsed.database
-    if parsed.get_backend_name() == "sqlite" and name and name != ":memory:":
+    name = _sqlite_file(parsed.database)
+    if parsed.get_backend_name() == "sqlite" and name is not None:
         path = Path(name)
         if not path.is_file() or path.stat().st_size == 0:
             raise _no_installation(name)
@@ -636,7 +643,7 @@ def open_store(
         max_recording_bytes=settings.max_recording_bytes,
         # (an in-memory SQLite database is one per engine: the stops' would be another, empty)
         stop_engine=None
-        if engine.dialect.name == "sqlite" and engine.url.database in (None, "", ":memory:")
+        if engine.dialect.name == "sqlite" and _sqlite_file(engine.url.database) is None
         else make_engine(resolved, connections=STOP_POOL_CONNECTIONS),
     )
     lock: ServerLock | None = None
