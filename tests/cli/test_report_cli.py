@@ -129,6 +129,17 @@ def test_nan_samples_are_counted_and_located(
     assert "3 NaN or infinite samples (acc_x: 3 (first at sample 150, 1.500 s))" in line
 
 
+def test_a_corrupt_sample_is_refused_not_reported_as_no_tremor(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = _tone_rows(100, 20).splitlines()
+    t = rows[1000].split(",")[0]
+    rows[1000] = f"{t},1e200"
+    path = _csv(tmp_path, "h.csv", "time_s,acc_x[g]\n" + "\n".join(rows) + "\n")
+    line = _fail(capsys, ["report", path])
+    assert "1 sample beyond any sensor's range (acc_x: 1 (first at sample 1000, 10.000 s))" in line
+
+
 def test_size_limit_from_settings(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:

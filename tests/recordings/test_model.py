@@ -40,6 +40,29 @@ def test_check_finite_says_how_many_and_where() -> None:
     assert "gyro_z: 2 (first at sample 250, 2.500 s)" in msg
 
 
+def test_a_sample_beyond_any_sensor_is_refused_with_where_it_is() -> None:
+    # one 1e200 deg/s sample flattened every spectrum of a clear tremor: the report said "no
+    # tremor" without a word on why
+    values = np.zeros((1000, 2))
+    values[400, 1] = 1e200
+    values[401, 1] = -3e6  # deg/s: 52,000 rad/s, beyond a gyroscope's 1e4
+    values[500, 0] = 5e5  # g: within the accelerometers' 1e7 m/s²
+    with pytest.raises(RecordingError) as info:
+        _rec(values).check_finite()
+    msg = str(info.value)
+    assert msg.startswith("the recording has 2 samples beyond any sensor's range")
+    assert "gyro_z: 2 (first at sample 400, 4.000 s)" in msg
+    assert "no gyroscope reads more than 10000 rad/s" in msg
+    values[400:402, 1] = 0.0
+    _rec(values).check_finite()
+    values[500, 0] = 2e6  # g
+    with pytest.raises(RecordingError, match="no accelerometer reads more than 1e[+]07 m/s²"):
+        _rec(values).check_finite()
+    # a gap (NaN, where it marks one) is no such value
+    values[500, 0] = np.nan
+    _rec(values).check_finite(missing_ok=True)
+
+
 def test_slice_and_select() -> None:
     rec = _rec(np.arange(2000.0).reshape(1000, 2))
     part = rec.slice_time(1.0, 2.5)

@@ -13,7 +13,13 @@ import numpy as np
 import numpy.typing as npt
 
 from tremorlab.errors import RecordingError, excerpt
-from tremorlab.recordings.units import CHANNEL_KINDS, ChannelKind, UnitSpec, lookup_unit
+from tremorlab.recordings.units import (
+    CHANNEL_KINDS,
+    SENSOR_LIMITS_SI,
+    ChannelKind,
+    UnitSpec,
+    lookup_unit,
+)
 
 # a channel's axis letter at the end of its name (acc_x, accelerometer_x, gyroZ, wrist-y)
 _AXIS_LETTER = re.compile(r"^(.+?)[_\-. ]?[xyzXYZ]$")
@@ -60,6 +66,15 @@ _KIND_HINTS: tuple[tuple[ChannelKind, tuple[str, ...]], ...] = (
     ("emg", ("emg",)),
     ("angle", ("angle", "theta", "goniometer")),
 )
+
+
+_KIND_NAMES: dict[ChannelKind, str] = {
+    "acc": "accelerometer",
+    "gyro": "gyroscope",
+    "emg": "EMG amplifier",
+    "angle": "angle sensor",
+    "other": "sensor",
+}
 
 
 def infer_kind(name: str, unit: UnitSpec) -> ChannelKind:
@@ -368,15 +383,37 @@ class Recording:
     def check_finite(self, *, missing_ok: bool = False) -> None:
         """Refuse NaN or infinite samples, saying how many and where (with ``missing_ok``,
         infinite ones only: NaN then marks a missing sample, as the live recorder writes a
-        gap).
+        gap); and samples beyond what any sensor of their channel's kind reads
+        (:data:`~tremorlab.recordings.units.SENSOR_LIMITS_SI`).
 
         Raises
         ------
         RecordingError
         """
         bad = np.isinf(self.samples) if missing_ok else ~np.isfinite(self.samples)
-        if not bad.any():
-            return
+        if bad.any():
+            what = "infinite" if missing_ok else "NaN or infinite"
+            raise RecordingError(
+                f"the recording has {int(bad.sum())} {what} samples ({self._where(bad)})"
+            )
+        limits = np.array([SENSOR_LIMITS_SI[c.kind] for c in self.channels])
+        with np.errstate(invalid="ignore"):  # (NaN: a gap, allowed here)
+            beyond = np.abs(self.samples) > limits
+        if beyond.any():
+            i = int(np.flatnonzero(beyond.any(axis=0))[0])
+            c = self.channels[i]
+            k = int(np.argmax(beyond[:, i]))
+            value = float(self.samples[k, i])
+            n = int(beyond.sum())
+            raise RecordingError(
+                f"the recording has {n} sample{'' if n == 1 else 's'} beyond any sensor's range "
+                f"({self._where(beyond)}): {c.name} holds {value:g} {c.si_unit}, and no "
+                f"{_KIND_NAMES[c.kind]} reads more than {limits[i]:g} {c.si_unit}; such a "
+                f"value is corrupt, not a measurement"
+            )
+
+    def _where(self, bad: npt.NDArray[np.bool_]) -> str:
+        """How many flagged samples each channel holds and where its first is."""
         per_channel = bad.sum(axis=0)
         parts = []
         for i in np.flatnonzero(per_channel):
@@ -385,10 +422,7 @@ class Recording:
                 f"{self.channels[i].name}: {int(per_channel[i])} "
                 f"(first at sample {first}, {first / self.fs_hz:.3f} s)"
             )
-        what = "infinite" if missing_ok else "NaN or infinite"
-        raise RecordingError(
-            f"the recording has {int(bad.sum())} {what} samples ({'; '.join(parts)})"
-        )
+        return "; ".join(parts)
 
     def longest_complete_stretch(self) -> tuple["Recording", int, int]:
         """The longest run of samples with every channel finite, with its first sample and the

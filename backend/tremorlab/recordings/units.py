@@ -14,6 +14,7 @@ from tremorlab.errors import RecordingError, excerpt
 
 __all__ = [
     "CHANNEL_KINDS",
+    "SENSOR_LIMITS_SI",
     "STANDARD_GRAVITY_M_PER_S2",
     "ChannelKind",
     "UnitSpec",
@@ -26,6 +27,18 @@ CHANNEL_KINDS: Final[tuple[ChannelKind, ...]] = get_args(ChannelKind)
 
 STANDARD_GRAVITY_M_PER_S2: Final = 9.80665
 _DEG: Final = math.pi / 180.0
+
+SENSOR_LIMITS_SI: Final[dict[ChannelKind, float]] = {
+    "acc": 1e7,  # m/s², about 10⁶ g: shock accelerometers read 10⁵ g, a wrist IMU 16 g
+    "gyro": 1e4,  # rad/s, about 570,000 deg/s: MEMS gyroscopes read up to 4000 deg/s (70 rad/s)
+    "emg": 1e3,  # V: EMG is µV to mV at the skin, a few V after an amplifier
+    "angle": 1e6,  # rad: a goniometer reads a few rad; an unwrapped angle over days stays below
+    "other": 1e100,  # anything in a unit TremorLab does not know: only values near overflow
+}
+"""The largest magnitude, in SI, a sensor of each kind could report, with a wide margin: a
+sample beyond it is a corrupt value, not a measurement. One 1e200 rad/s sample in a 30 s
+recording of a clear 5 Hz tremor flattened every spectrum, and the report said "no tremor"
+without a word on why; such a sample is refused, with where it is."""
 
 
 @dataclass(frozen=True, slots=True)
