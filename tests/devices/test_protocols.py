@@ -119,16 +119,44 @@ def test_tlb_counter_and_clock_wrap_and_reset() -> None:
         Frame(top - 1, t_top + 1e-3, 0, (0.0,) * 6),
         Frame(0, t_top + 2e-3, 0, (0.0,) * 6),
         Frame(1, t_top + 3e-3, 0, (0.0,) * 6),
-        Frame(5, t_top + 4e-3, 0, (0.0,) * 6),  # 2, 3, 4 lost
+        Frame(15, t_top + 4e-3, 0, (0.0,) * 6),  # 2 to 14 lost
         Frame(2, 1e-3, 0, (0.0,) * 6),  # device restarted
     ]
     p = TlbProtocol()
     got = [f for fr in raw for f in p.feed(enc.encode(fr), 0.0)]
-    assert [f.counter for f in got] == [top - 2, top - 1, top, top + 1, top + 5, 2]
+    assert [f.counter for f in got] == [top - 2, top - 1, top, top + 1, top + 15, 2]
     assert np.diff([f.device_time_s for f in got[:5]]) == pytest.approx([1e-3] * 4, abs=2e-6)
     assert got[5].device_time_s == pytest.approx(1e-3)
-    assert p.stats.sequence_gaps == 1 and p.stats.frames_missing == 3
-    assert p.stats.counter_resets == 1
+    assert p.stats.sequence_gaps == 1 and p.stats.frames_missing == 13
+    assert p.stats.counter_resets == 1 and p.stats.late_frames == 0
+
+
+@pytest.mark.parametrize("protocol", ["tlb", "csv"])
+@pytest.mark.parametrize("start", [0, 2**32 - 6])  # (the swap across the u32 counter's wrap)
+def test_a_late_frame_is_dropped_not_a_device_restart(protocol: str, start: int) -> None:
+    # a board's buffer sends two frames swapped: before, the second was a device restart (the
+    # tracker restarted, two samples counted missing, FES paused for 1.5 s)
+    p = make_protocol(protocol)
+    order = [0, 1, 2, 3, 5, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
+    frames = [
+        Frame(
+            (start + k) % 2**32 if protocol == "tlb" else start + k,  # (a csv counter: no wrap)
+            k * 0.01,
+            math.nan,
+            (0.0, 0.0, 9.8, 0.1, 0.2, 0.3),
+        )
+        for k in order
+    ]
+    for data in (b"".join(p.encode(f) for f in frames), None):  # at once, then frame by frame
+        if data is None:
+            p = make_protocol(protocol)
+            got = [g for f in frames for g in p.feed(p.encode(f), 0.0)]
+        else:
+            got = p.feed(data, 0.0)
+        assert [g.counter - start for g in got] == [k for k in order if k != 4]
+        assert [round(g.device_time_s * 100) for g in got] == [k for k in order if k != 4]
+        s = p.stats
+        assert (s.late_frames, s.counter_resets, s.sequence_gaps, s.frames_missing) == (1, 0, 1, 1)
 
 
 def test_tlb_encode_refuses_wrong_channel_count() -> None:
@@ -192,6 +220,49 @@ def test_csv_rejections_are_counted_apart() -> None:
     assert s.resyncs == 2
     assert s.bytes_discarded == len(first_fragment) + len(bad_cs) + len(short) + len(nan_text)
     assert s.sequence_gaps == 1 and s.frames_missing == 4
+
+
+def test_csv_counters_and_clocks_beyond_2_to_53_are_malformed() -> None:
+    # before: a 400-digit t_us raised OverflowError out of feed() (the reader's thread died),
+    # and a seq of 2**63 overflowed the recording's int64 column for the rest of the session
+    p = CsvProtocol()
+    lines = [
+        _line("1,1000,0,0,9.8,0,0,0"),
+        _line(f"2,{'9' * 400},0,0,9.8,0,0,0"),
+        _line(f"{2**63},3000,0,0,9.8,0,0,0"),
+        _line(f"{2**53},3000,0,0,9.8,0,0,0"),
+        _line(f"{2**53 - 1},{2**53 - 1},0,0,9.8,0,0,0"),
+    ]
+    got = p.feed(b"".join(lines), 0.0)
+    assert [f.counter for f in got] == [1, 2**53 - 1]
+    assert p.stats.malformed == 3
+
+
+@pytest.mark.parametrize("protocol", ["tlb", "csv"])  # (WitMotion's int16 fields cannot)
+def test_values_beyond_a_wrist_imus_full_scale_are_missing(protocol: str) -> None:
+    # a frame that passes every check but carries 3.4e38 (float32's largest) on a gyroscope
+    # axis: before, passed on as it was, and the EKF's tremor power went to 1e71 for minutes
+    from tremorlab.devices.frames import IMU_FULL_SCALE_SI
+
+    p = make_protocol(protocol)
+    kinds = [c.kind for c in p.channels]
+    gyro, acc = kinds.index("gyro"), kinds.index("acc")
+    values = [0.0] * len(kinds)
+    values[acc] = 9.8
+    frames = []
+    for i, (g, a) in enumerate([(1.0, 9.8), (3.4e38, 9.8), (-1e4, 1e6), (-70.0, -300.0)]):
+        v = list(values)
+        v[gyro], v[acc] = g, a
+        frames.append(Frame(i, i * 0.01, math.nan, tuple(v)))
+    got = p.feed(b"".join(p.encode(f) for f in frames) + p.encode(frames[0]._replace(counter=4)))
+    assert len(got) == 5
+    assert got[0].values[gyro] == pytest.approx(1.0, rel=1e-3)
+    assert math.isnan(got[1].values[gyro]) and got[1].values[acc] == pytest.approx(9.8, rel=1e-3)
+    assert math.isnan(got[2].values[gyro]) and math.isnan(got[2].values[acc])
+    assert got[3].values[gyro] == pytest.approx(-70.0, rel=1e-3)  # within 80 rad/s
+    assert got[3].values[acc] == pytest.approx(-300.0, rel=1e-3)  # within 400 m/s²
+    assert p.stats.out_of_range == 3
+    assert IMU_FULL_SCALE_SI["gyro"] == 80.0 and IMU_FULL_SCALE_SI["acc"] == 400.0
 
 
 def test_csv_overlong_garbage_is_skipped() -> None:

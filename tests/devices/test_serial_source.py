@@ -143,6 +143,44 @@ def test_a_failing_callback_does_not_stop_the_reader() -> None:
     assert src.stats.frames_delivered == len(seen) - src.stats.callback_errors
 
 
+def test_a_parser_that_raises_is_a_lost_source_and_reading_goes_on() -> None:
+    # a parser bug met by hostile bytes (a CSV t_us of 400 digits raised OverflowError): before,
+    # the reader's thread died, the state said "streaming" for ever and no frame came again
+    from tremorlab.devices.protocols import TlbProtocol
+
+    class Fragile(TlbProtocol):
+        fail = threading.Event()
+
+        def _parse(self, host_time_s: float) -> list[Frame]:
+            if self.fail.is_set():
+                self.fail.clear()
+                raise OverflowError("int too large to convert to float")
+            return super()._parse(host_time_s)
+
+    got: list[Frame] = []
+    changes: list[StateChange] = []
+    parser = Fragile()
+    with (
+        PtyStreamer(VirtualPatient(rate_hz=200, seed=8), "tlb") as streamer,
+        SerialSource(streamer.port, protocol=parser, on_frame=got.append) as src,
+    ):
+        src.add_listener(changes.append)
+        assert src.wait_for("streaming", 10)
+        parser.fail.set()
+        assert _until(lambda: any(c.state == "lost" for c in changes), 5)
+        n = len(got)
+        assert _until(lambda: len(got) > n + 50, 5)  # reading went on
+        assert src.state == "streaming"
+    lost = next(c for c in changes if c.state == "lost")
+    assert lost.reason == (
+        "the IMU sent data the tlb parser could not read (int too large to convert to float); "
+        "reading on"
+    )
+    assert src.stats.parser_errors == 1 and src.stats.connects == 1
+    states = [c.state for c in changes]
+    assert states[states.index("lost") + 1] == "streaming"
+
+
 def test_loop_url_and_the_queue() -> None:
     enc = make_protocol("tlb")
     frames = [Frame(i, i / 100, 0.0, (float(i),) * 6) for i in range(50)]

@@ -198,3 +198,28 @@ def test_the_devices_own_clock_gives_its_rate() -> None:
     for f in _frames(600):
         nominal.feed(f)
     assert nominal.device_rate_hz == pytest.approx(FS)
+
+
+def test_the_arrival_rate_by_this_computers_clock_is_measured() -> None:
+    # a board that sends 400 frames a second, its counter and clock stamped for 100 Hz: its own
+    # clock says 100 Hz, and before nothing said that every frequency was off by 4
+    pipe = _pipeline(channel="gyro_y")
+    frames = [f._replace(host_time_s=1000.0 + f.counter / 400.0) for f in _frames(4400)]
+    for f in frames[:3999]:  # 9.9975 s of this computer's clock
+        pipe.feed(f)
+    assert pipe.host_rate_hz is None
+    for f in frames[3999:]:
+        pipe.feed(f)
+    assert pipe.device_rate_hz == pytest.approx(FS)
+    assert pipe.host_rate_hz == pytest.approx(400.0)
+    # a pause of more than 0.5 s between two frames (a device that stopped sampling, its
+    # counter with it) measures afresh: its span would count as time the device sent nothing
+    late = frames[-1]
+    pipe.feed(late._replace(counter=late.counter + 1, host_time_s=late.host_time_s + 0.6))
+    assert pipe.host_rate_hz is None
+    # frames that arrive in bursts (a USB adapter's 16 ms) at the nominal rate
+    nominal = _pipeline(channel="gyro_y")
+    for f in _frames(1200):
+        arrival_s = math.ceil(f.counter / FS / 0.016) * 0.016  # at the next 16 ms boundary
+        nominal.feed(f._replace(host_time_s=1000.0 + arrival_s))
+    assert nominal.host_rate_hz == pytest.approx(FS, rel=0.02)

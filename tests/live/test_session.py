@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.live.conftest import LoopThread, Viewer
@@ -19,6 +20,7 @@ from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import InterlockError, SafetyState
 from tremorlab.fes.stimulation import MuscleChannel
 from tremorlab.live.hub import Hub
+from tremorlab.live.pipeline import HOST_RATE_TOLERANCE
 from tremorlab.live.session import LiveConfig, LiveSession
 from tremorlab.live.sources import SourceSpec
 from tremorlab.recordings import read_recording
@@ -61,7 +63,7 @@ def make_session(
     ) -> tuple[LiveSession, Viewer]:
         hub = Hub(loop_thread.loop)
         viewer = Viewer(loop_thread.loop, hub)
-        spec = SourceSpec(kind="virtual", rate_hz=100.0, **source)  # type: ignore[arg-type]
+        spec = SourceSpec(**{"kind": "virtual", "rate_hz": 100.0, **source})  # type: ignore[arg-type]
         cfg = LiveConfig(
             spec, tmp_path / f"s{len(made)}.tlrec", fes=fes, realtime_priority=realtime_priority
         )
@@ -156,6 +158,20 @@ def test_a_device_restart_mid_recording_goes_on_tracking_and_timing(make_session
     assert 0 < out.trials[0].start_s <= rec.duration_s
 
 
+def test_a_witmotion_at_the_sessions_rate_of_200_hz_has_no_rate_warning(make_session) -> None:  # type: ignore[no-untyped-def]
+    # a WitMotion has no counter: its parser gives a cycle the time counter / rate. It was told
+    # 100 Hz whatever the session's: a 200 Hz device in a 200 Hz session was said to be at
+    # 100 Hz ("off by a factor of 2"), and one at 200 Hz in a 100 Hz session not at all
+    session, viewer = make_session(protocol="witmotion", rate_hz=200.0)
+    wait_for(lambda: (session.status()["source"]["device_rate_hz"] or 0) > 0, 20, "its rate")
+    wait_for(lambda: session.status()["source"]["host_rate_hz"] is not None, 20, "arrivals")
+    source = session.status()["source"]
+    assert source["device_rate_hz"] == pytest.approx(200.0, rel=0.01)
+    assert source["host_rate_hz"] == pytest.approx(200.0, rel=HOST_RATE_TOLERANCE)
+    assert source["rate_warning"] is None
+    assert "rate_mismatch" not in viewer.events()
+
+
 def test_a_device_at_another_rate_than_the_sessions_is_said(make_session) -> None:  # type: ignore[no-untyped-def]
     # the device's clock runs at 200 samples a second in a session started at 100 Hz (its
     # frequencies halved, its times doubled): said once, as an event and in the status
@@ -236,12 +252,17 @@ def _stimulating(session: LiveSession) -> bool:
     return bool(em.events) and em.events[-1].output.active
 
 
-def test_unplug_stops_stimulation_and_the_session_resumes(make_session) -> None:  # type: ignore[no-untyped-def]
+def _recording_and_stimulating(make_session) -> tuple[LiveSession, Viewer]:  # type: ignore[no-untyped-def]
     session, viewer = make_session(fes=FES)
     wait_for(lambda: session.status()["tracking"], 10, "tracking")
     session.record()
     session.enable_fes()
     wait_for(lambda: _stimulating(session), 20, "stimulation to start")
+    return session, viewer  # type: ignore[no-any-return]
+
+
+def test_unplug_stops_stimulation_and_the_session_resumes(make_session) -> None:  # type: ignore[no-untyped-def]
+    session, viewer = _recording_and_stimulating(make_session)
     em = session._sources.emulator  # type: ignore[union-attr]
     streamer = session._sources.streamer  # type: ignore[union-attr]
     t_unplug = time.monotonic()
@@ -357,6 +378,39 @@ def test_frames_of_opposite_infinities_are_missing_samples_not_a_failure(make_se
     )
     assert session.status()["error"] == "" and session.state == "previewing"
     assert session.status()["counters"]["samples"] >= before["samples"] + 50
+
+
+def test_a_value_beyond_the_sensors_range_is_a_missing_sample_and_said(make_session) -> None:  # type: ignore[no-untyped-def]
+    # one frame that passes every check but carries 3.4e38 rad/s (float32's largest) on the
+    # gyroscope's main axis, while stimulating. Before, the EKF's tremor power went from about
+    # 0.4 to 1e71 and stayed above 1e60 for minutes, and the controller stimulated on it
+    session, viewer = _recording_and_stimulating(make_session)
+    streamer = session._sources.streamer  # type: ignore[union-attr]
+    original = streamer._frame
+    axis = max(range(3), key=lambda i: abs(session.status()["channel"]["direction"][i]))
+    sent: list[int] = []
+
+    def spike(sample):  # type: ignore[no-untyped-def]
+        frame = original(sample)
+        if not sent:
+            sent.append(frame.counter)
+            values = list(frame.values)
+            values[3 + axis] = 3.4e38
+            frame = frame._replace(values=tuple(values))
+        return frame
+
+    streamer._frame = spike
+    wait_for(lambda: session.status()["counters"]["values_out_of_range"] == 1, 5, "the spike")
+    time.sleep(1.0)
+    power = session._pipeline.last.estimate.tremor_power  # type: ignore[union-attr]
+    assert power < 10.0, power
+    assert session._safety.state == SafetyState.ARMED  # type: ignore[union-attr]
+    events = [m for m in viewer.of_type("event") if m["kind"] == "sensor_fault"]
+    assert len(events) == 1 and "beyond what a wrist IMU reads" in events[0]["message"]
+    out = session.stop()
+    rec = read_recording(out.recording_path)
+    gyro = rec.samples[:, 3 + axis]
+    assert np.isnan(gyro).sum() == 1 and np.nanmax(np.abs(gyro)) < 80.0
 
 
 class _FailOnRequest(Tracker):

@@ -11,6 +11,7 @@ receive time (s, ``time.monotonic()``), and its values in SI units (m/s², rad/s
 order of the protocol's fixed channel list :attr:`FrameProtocol.channels`.
 """
 
+import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
@@ -20,9 +21,13 @@ import numpy as np
 import numpy.typing as npt
 
 from tremorlab.recordings.model import Channel
+from tremorlab.recordings.units import SENSOR_LIMITS_SI, ChannelKind
 
 __all__ = [
     "IMU6_CHANNELS",
+    "IMU_FULL_SCALE_SI",
+    "LATE_CLOCK_S",
+    "LATE_FRAMES",
     "Frame",
     "FrameProtocol",
     "ParserStats",
@@ -86,12 +91,19 @@ class ParserStats:
         Bytes of those units.
     incomplete : int
         WitMotion only: sample cycles closed with one of their three packets missing.
+    late_frames : int
+        Frames at most ``LATE_FRAMES`` behind the newest (swapped in the device's buffer):
+        dropped, their slot a missing sample.
     sequence_gaps : int
         Times the device counter jumped forward by more than one.
     frames_missing : int
         Counter values skipped over all gaps (the frames lost).
     counter_resets : int
         Times the counter went backwards or repeated (the device restarted).
+    out_of_range : int
+        Values beyond what a wrist IMU reads (:data:`IMU_FULL_SCALE_SI`) in frames that passed
+        every other check (a sensor fault, a firmware bug): each is passed on as NaN, a missing
+        value, and the frame is kept.
     """
 
     bytes_in: int = 0
@@ -107,9 +119,21 @@ class ParserStats:
     sequence_gaps: int = 0
     frames_missing: int = 0
     counter_resets: int = 0
+    out_of_range: int = 0
+    late_frames: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
+
+
+LATE_FRAMES = 8
+"""A frame whose counter is at most this far behind the newest is late (a board's buffer sent
+two frames swapped), not a device restart: it is dropped, its slot a missing sample. Before, one
+swapped pair restarted the tracker, counted a restart and two missing samples, and paused the
+FES controller for about 1.5 s. A restart sets the counter back further (to 0), except within
+the first 8 frames after the session's start."""
+LATE_CLOCK_S = 1.0
+"""A device clock that goes back by less than this is a late frame's (see ``LATE_FRAMES``)."""
 
 
 class SequenceTracker:
@@ -147,6 +171,20 @@ class SequenceTracker:
         self._last += d
         return self._last
 
+    @property
+    def last_raw(self) -> int | None:
+        """The last raw counter taken (None before the first)."""
+        return self._last_raw
+
+    def behind(self, raw: int) -> int:
+        """How many counts ``raw`` is behind the last counter (0: not behind, or the first)."""
+        if self._last_raw is None:
+            return 0
+        if self.modulus is None:
+            return max(0, self._last_raw - raw)
+        back = (self._last_raw - raw) % self.modulus
+        return back if back < self.modulus // 2 else 0
+
     def update_many(self, raw: npt.NDArray[np.int64], stats: ParserStats) -> list[int]:
         """:meth:`update` for many counters; vectorised when they simply count up by one."""
         if self.modulus is not None and self._last_raw is not None and raw.size:
@@ -181,6 +219,14 @@ class TimeUnwrapper:
         self._last_raw = raw
         return self._ticks * self.tick_s
 
+    def step_s(self, raw: int) -> float:
+        """Seconds from the last raw value to ``raw`` as :meth:`update` would read them (a step
+        back is negative; a restart's is too), without taking it (0 for the first)."""
+        if self._last_raw is None:
+            return 0.0
+        d = (raw - self._last_raw) % self.modulus
+        return (d if d < self.modulus // 2 else d - self.modulus) * self.tick_s
+
     def update_many(self, raw: npt.NDArray[np.int64]) -> list[float]:
         """:meth:`update` for many raw values; vectorised when no step goes backwards."""
         if self._last_raw is not None and raw.size:
@@ -190,6 +236,24 @@ class TimeUnwrapper:
                 self._last_raw, self._ticks = int(raw[-1]), int(ticks[-1])
                 return (ticks * self.tick_s).tolist()  # type: ignore[no-any-return]
         return [self.update(int(r)) for r in raw]
+
+
+IMU_FULL_SCALE_SI: dict[ChannelKind, float] = {
+    "acc": 400.0,  # m/s², about 41 g: the widest wrist IMUs read ±32 g (314 m/s²)
+    "gyro": 80.0,  # rad/s, about 4600 deg/s: the widest read ±4000 deg/s (70 rad/s)
+    "angle": 7.0,  # rad, about 400 deg: an orientation sensor's angles lie within ±180 deg
+}
+"""The largest magnitude, in SI, a live IMU channel of each kind can carry; other kinds (a
+board's extra EMG or force column) are bounded by
+:data:`~tremorlab.recordings.units.SENSOR_LIMITS_SI`. A value beyond it is no measurement: one
+``tlb`` frame with a valid CRC and a gyroscope value of 3.4e38 (float32's largest) drove the
+EKF's tremor power to 1e71 for more than two minutes, and the FES controller stimulated on it
+with the safety layer armed. Such a value is passed on as NaN: a missing value, which the
+tracker only predicts over, and which stops stimulation when no valid sample comes for 150 ms."""
+
+
+def _limits(channels: tuple[Channel, ...]) -> tuple[float, ...]:
+    return tuple(IMU_FULL_SCALE_SI.get(c.kind, SENSOR_LIMITS_SI[c.kind]) for c in channels)
 
 
 IMU6_CHANNELS: tuple[Channel, ...] = (
@@ -222,6 +286,7 @@ class FrameProtocol(ABC):
         self.stats = ParserStats()
         self._buf = bytearray()
         self._synced = True
+        self._bounds: tuple[tuple[Channel, ...], tuple[float, ...], float] | None = None
 
     @property
     def channel_names(self) -> list[str]:
@@ -245,6 +310,42 @@ class FrameProtocol(ABC):
         self.stats.bytes_in += len(data)
         self._buf += data
         return self._parse(now)
+
+    @property
+    def full_scale_si(self) -> tuple[float, ...]:
+        """The largest magnitude each channel can carry (:data:`IMU_FULL_SCALE_SI`)."""
+        if self._bounds is None or self._bounds[0] is not self.channels:
+            limits = _limits(self.channels)
+            self._bounds = (self.channels, limits, min(limits, default=math.inf))
+        return self._bounds[1]
+
+    def _in_range(self, values: tuple[float, ...]) -> tuple[float, ...]:
+        """``values`` with each one beyond its channel's full scale made NaN (counted in
+        ``out_of_range``): a parser whose fields can carry such values calls it on every
+        frame (``tlb``'s float32, ``csv``'s text; WitMotion's int16 fields cannot)."""
+        limits = self.full_scale_si
+        lowest = self._bounds[2] if self._bounds is not None else 0.0
+        if values and -lowest <= min(values) and max(values) <= lowest:
+            # the common case, at C speed (a NaN first makes max and min NaN, and this False;
+            # a NaN elsewhere is skipped over by both, and left as it is)
+            return values
+        if not any(abs(v) > lim for v, lim in zip(values, limits, strict=True)):
+            return values  # (abs(NaN) > limit is False: a NaN stays as it is, uncounted)
+        beyond = [abs(v) > lim for v, lim in zip(values, limits, strict=True)]
+        self.stats.out_of_range += sum(beyond)
+        return tuple(math.nan if b else v for v, b in zip(values, beyond, strict=True))
+
+    def _late(self, seq: SequenceTracker, counter: int, clock: TimeUnwrapper, ticks: int) -> bool:
+        """True (and counted) for a late frame: its counter at most ``LATE_FRAMES`` behind the
+        last and its clock behind by less than ``LATE_CLOCK_S`` (a restart sets both back
+        further). The caller drops it, and neither tracker takes it: before, one swapped pair
+        was a device restart."""
+        if not 0 < seq.behind(counter) <= LATE_FRAMES:
+            return False
+        if not -LATE_CLOCK_S < clock.step_s(ticks) <= 0.0:
+            return False
+        self.stats.late_frames += 1
+        return True
 
     def reset(self) -> None:
         """Drop a partial frame (after a reconnect); counters and the sequence state stay."""

@@ -35,7 +35,7 @@ import serial
 from tremorlab.devices.frames import Frame, FrameProtocol, ParserStats
 from tremorlab.devices.ports import SERIAL_ERRORS, find_port, port_trouble
 from tremorlab.devices.protocols import make_protocol
-from tremorlab.errors import DeviceError
+from tremorlab.errors import DeviceError, first_line
 from tremorlab.scheduling import check_priority, try_realtime
 
 __all__ = ["SerialSource", "SourceState", "SourceStats", "StateChange"]
@@ -66,6 +66,8 @@ class SourceStats:
     connects : successful opens; open_failures : failed ones
     losses : times an open port failed
     bytes_read : bytes read from the port
+    parser_errors : times the parser raised on the bytes read (a bug met by hostile bytes): the
+        source is ``lost`` for a moment, the parser's partial frame is dropped, reading goes on
     """
 
     frames_delivered: int = 0
@@ -76,6 +78,7 @@ class SourceStats:
     open_failures: int = 0
     losses: int = 0
     bytes_read: int = 0
+    parser_errors: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -330,6 +333,12 @@ class SerialSource:
                     log.warning("serial port %s failed: %s", self.port_path, err)
                     said = port_trouble(err, self.port_path or "")
                     self._set_state("lost", f"{self.port_path}: {err}" if said is None else said)
+            except Exception as err:
+                # anything else (a bug): before, the thread ended silently, the state stayed
+                # "streaming" for ever and the port was never opened again
+                self.stats.losses += 1
+                log.exception("reading %s failed", self.port_path)
+                self._set_state("lost", f"reading {self.port_path} failed: {first_line(err)}")
             finally:
                 with self._write_lock:
                     self._serial = None
@@ -349,7 +358,11 @@ class SerialSource:
             now = time.monotonic()
             if data:
                 self.stats.bytes_read += len(data)
-                frames = parser.feed(data, now)
+                try:
+                    frames = parser.feed(data, now)
+                except Exception as err:
+                    self._parser_failed(err)
+                    continue
                 if frames:
                     last_s = self.last_frame_s = now
                     if self._state != "streaming":
@@ -357,6 +370,23 @@ class SerialSource:
                     self._deliver(frames)
             if now - last_s > self.stale_after_s and self._state in ("connecting", "streaming"):
                 self._set_state("stale", f"no frame for {now - last_s:.2f} s")
+
+    def _parser_failed(self, err: Exception) -> None:
+        """The parser raised on the bytes read (a bug, met by bytes nobody foresaw): a fault of
+        the source, said as such (consumers stop what depends on fresh frames), then reading
+        goes on from the next bytes. Before, it ended the reader's thread silently: the state
+        said "streaming" for ever, no frame came again and the port was never reopened."""
+        self.stats.parser_errors += 1
+        if self.stats.parser_errors == 1:
+            log.exception("the %s parser failed on the bytes read", self.parser.name)
+        else:
+            log.warning("the %s parser failed again: %s", self.parser.name, first_line(err))
+        self.parser.reset()
+        self._set_state(
+            "lost",
+            f"the IMU sent data the {self.parser.name} parser could not read "
+            f"({first_line(err)}); reading on",
+        )
 
     def _deliver(self, frames: list[Frame]) -> None:
         callback = self.on_frame

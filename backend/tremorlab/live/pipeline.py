@@ -23,7 +23,15 @@ from tremorlab.recordings import Channel
 if TYPE_CHECKING:  # (the server imports this module; only a session needs the numerics)
     from tremorlab.tracking.base import Estimate, Tracker
 
-__all__ = ["POINT_FIELDS", "RATE_CHECK_S", "RATE_TOLERANCE", "Pipeline", "Point"]
+__all__ = [
+    "HOST_RATE_CHECK_S",
+    "HOST_RATE_TOLERANCE",
+    "POINT_FIELDS",
+    "RATE_CHECK_S",
+    "RATE_TOLERANCE",
+    "Pipeline",
+    "Point",
+]
 
 TrackerFactory = Callable[[float], "Tracker"]
 
@@ -45,6 +53,14 @@ RATE_CHECK_S = 5.0
 RATE_TOLERANCE = 0.05
 """A device rate this far (relative) from the session's nominal one is said (a crystal clock is
 within 0.01 %)."""
+HOST_RATE_CHECK_S = 10.0
+"""Seconds of this computer's clock before the rate the frames arrive at is measured
+(:attr:`Pipeline.host_rate_hz`); a pause of more than ``HOST_PAUSE_S`` between two frames starts
+it again."""
+HOST_RATE_TOLERANCE = 0.2
+"""The arrival rate this far (relative) from the nominal one is said. Wider than the device
+clock's: the frames arrive in bursts, and a reader that fell 1 s behind in 10 s reads 10 % off."""
+HOST_PAUSE_S = 0.5
 _ANGLE_LEAK_S = 1.0  # the tremor angle is ∫ s_t dt with a 1 s leak, so voluntary drift fades
 
 
@@ -155,6 +171,11 @@ class Pipeline:
         # device (re)started: its own clock against its counter, the rate it really sends at
         self._clock_last: tuple[int, float] | None = None
         self._clock_from: tuple[int, float] | None = None
+        # (counter rebased, host time s) of the first frame since a restart or a pause, and of
+        # the last: the rate by this computer's clock (a device whose counter and clock agree
+        # with each other, not with time)
+        self._host_from: tuple[int, float] | None = None
+        self._host_last: tuple[int, float] | None = None
         self._angle = 0.0
         self.samples = 0  # tracked samples, missing ones included
         self.missing = 0
@@ -188,6 +209,22 @@ class Pipeline:
         return (c1 - c0) / span
 
     @property
+    def host_rate_hz(self) -> float | None:
+        """The rate the device's counter advances at by this computer's clock, Hz, over at least
+        ``HOST_RATE_CHECK_S`` since the first frame (or a restart, or a pause of more than
+        ``HOST_PAUSE_S``). None before. It finds what the device's own clock cannot: a
+        device whose counter and clock agree with each other but not with time (a board that
+        sends 400 frames a second stamped for 100 Hz; a WitMotion, whose time is its counter
+        over the rate it was told)."""
+        if self._host_from is None or self._host_last is None:
+            return None
+        (c0, h0), (c1, h1) = self._host_from, self._host_last
+        span = h1 - h0
+        if not span >= HOST_RATE_CHECK_S:
+            return None
+        return (c1 - c0) / span
+
+    @property
     def newest_t_s(self) -> float:
         """The newest frame's time from the session's first frame, s (0 before any): also
         while the principal axis is being chosen, when no point has been made yet."""
@@ -215,11 +252,18 @@ class Pipeline:
             self.restarts += 1
             self.tracker = self._factory(self.fs_hz)
             self._clock_from = None  # its clock restarted too
+            self._host_from = None
         if self._rebase:
             frame = frame._replace(counter=frame.counter + self._rebase)
         self._clock_last = (frame.counter, frame.device_time_s)  # (not below the last: rebased)
         if self._clock_from is None:
             self._clock_from = self._clock_last
+        host = self._host_last
+        self._host_last = (frame.counter, frame.host_time_s)
+        if self._host_from is None or (
+            host is not None and not frame.host_time_s - host[1] <= HOST_PAUSE_S
+        ):
+            self._host_from = self._host_last
         if self._first_counter is None:
             self._first_counter = frame.counter
         if self._direction is None:

@@ -46,7 +46,13 @@ from tremorlab.fes.safety import (
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.live.hub import Publisher
 from tremorlab.live.journal import JournalHeader, StimulationJournal, journal_path
-from tremorlab.live.pipeline import RATE_TOLERANCE, Pipeline, Point, TrackerFactory
+from tremorlab.live.pipeline import (
+    HOST_RATE_TOLERANCE,
+    RATE_TOLERANCE,
+    Pipeline,
+    Point,
+    TrackerFactory,
+)
 from tremorlab.live.sources import Sources, SourceSpec, open_sources
 from tremorlab.recordings.native import NativeWriter
 from tremorlab.scheduling import MAX_PRIORITY, check_priority, probe_realtime
@@ -293,6 +299,7 @@ class LiveSession:
         # at a time (held only for that: a stop never waits on it for anything else)
         self._enabled_lock = threading.Lock()
         self._rate_said: str | None = None  # a device rate other than the nominal, announced
+        self._range_said = False  # values beyond a wrist IMU's full scale, announced
         self._seq = 0
         self._next_publish_s = 0.0
         self._last_host_s = math.nan
@@ -607,6 +614,8 @@ class LiveSession:
             # the device's counter went backwards or repeated (it restarted: an Arduino does
             # when its port is opened again); the session's time goes on at the next sample
             "device_restarts": parser.counter_resets if parser else 0,
+            # values beyond a wrist IMU's full scale (a sensor fault), taken as missing
+            "values_out_of_range": parser.out_of_range if parser else 0,
             "queue_dropped": src.stats.queue_dropped if src else 0,
             "samples": pipe.samples if pipe else 0,
             "missing_samples": pipe.missing if pipe else 0,
@@ -660,6 +669,7 @@ class LiveSession:
                 "rate_hz": spec.rate_hz,
                 # what the device's own clock gives (None for its first 5 s)
                 "device_rate_hz": pipe.device_rate_hz if pipe else None,
+                "host_rate_hz": pipe.host_rate_hz if pipe else None,
                 "rate_warning": self.rate_warning(),
                 "state": self._source_state,
                 "description": spec.describe(),
@@ -766,7 +776,19 @@ class LiveSession:
         latched = self._rate_said
         rate = pipe.device_rate_hz if pipe is not None else None
         if pipe is None or rate is None or abs(rate / pipe.fs_hz - 1) <= RATE_TOLERANCE:
-            return latched
+            arrival = pipe.host_rate_hz if pipe is not None else None
+            if (
+                pipe is None
+                or arrival is None
+                or abs(arrival / pipe.fs_hz - 1) <= (HOST_RATE_TOLERANCE)
+            ):
+                return latched
+            return (
+                f"The IMU sends {arrival:.4g} samples a second by this computer's clock, not "
+                f"the {pipe.fs_hz:g} Hz this session was started with (its own clock says "
+                f"otherwise): its frequencies and times are off by a factor of "
+                f"{pipe.fs_hz / arrival:.3g}."
+            )
         if rate <= 0:  # its clock ran on, its counter stood still: no ratio to give
             return (
                 f"The IMU's sample counter stands still while its own clock runs: it sends no "
@@ -788,6 +810,20 @@ class LiveSession:
         self._rate_said = warning
         self._event("rate_mismatch", f"{warning} Stop, and start a session at the device's rate.")
 
+    def _watch_range(self) -> None:
+        """Say once, as an event, that the IMU sent values beyond what a wrist IMU reads (the
+        parser passes them on as missing: the status counts them throughout)."""
+        src = self._sources.imu if self._sources is not None else None
+        if self._range_said or src is None or not src.parser_stats.out_of_range:
+            return
+        self._range_said = True
+        self._event(
+            "sensor_fault",
+            "The IMU sends values beyond what a wrist IMU reads (a sensor or firmware fault): "
+            "they are taken as missing samples, and stimulation stops while no valid sample "
+            "comes. Check the sensor.",
+        )
+
     def _watch_safety(self) -> None:
         """A stop the safety layer made by itself (the stimulator stopped answering or reported
         a fault, stale data, the time limit) ends "FES enabled" and is announced; the session
@@ -802,6 +838,7 @@ class LiveSession:
             try:
                 self._watch_safety()
                 self._watch_rate()
+                self._watch_range()
                 self._maybe_publish(period)
             except Exception as err:
                 self._fail(err)

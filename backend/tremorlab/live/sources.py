@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from tremorlab.devices.protocols import make_protocol
 from tremorlab.devices.pty_stream import PtyStreamer
 from tremorlab.devices.serial_source import SerialSource
 from tremorlab.devices.virtual_patient import TremorParams, VirtualPatient
@@ -143,9 +144,18 @@ def open_sources(
                     )
             if fes is not None and not stim_url:
                 raise DeviceError("FES on a serial source needs the stimulator's port")
+        # a WitMotion has no sample counter: its parser counts cycles and, without time
+        # packets, gives them the time counter / rate; told 100 Hz whatever the session's, a
+        # 200 Hz device in a 200 Hz session was said to be at 100 Hz, and one in a 100 Hz
+        # session not at all
+        protocol = (
+            make_protocol(spec.protocol, output_rate_hz=spec.rate_hz)
+            if spec.protocol == "witmotion"
+            else spec.protocol
+        )
         out.imu = SerialSource(
             url,
-            protocol=spec.protocol,
+            protocol=protocol,
             baudrate=spec.baud,
             serial_number=spec.serial_number,
             stale_after_s=stale_after_s,

@@ -173,7 +173,8 @@ export type EventKind =
   | "trial_ended"
   | "recording_started"
   | "session_stopped"
-  | "rate_mismatch";
+  | "rate_mismatch"
+  | "sensor_fault";
 
 export interface EventMessage {
   type: "event";

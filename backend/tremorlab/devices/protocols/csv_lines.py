@@ -4,8 +4,9 @@ One frame per line, fields separated by commas, an optional NMEA-style checksum:
 
     seq,t_us,ax,ay,az,gx,gy,gz[,extra...][*HH]\\r\\n
 
-``seq`` is the sample counter (a non-negative integer; a decrease is a device restart), ``t_us``
-the device clock in microseconds (a 32-bit ``micros()`` that wraps is unwrapped), then the
+``seq`` is the sample counter (an integer from 0 to 2**53 - 1; a decrease is a device restart),
+``t_us`` the device clock in microseconds (a 32-bit ``micros()`` that wraps is unwrapped; below
+2**53 too), then the
 accelerometer and gyroscope axes in the units given to the parser (default m/s² and rad/s) and
 the declared extra channels. ``*HH`` is the XOR of every byte before the ``*``, as two hex
 digits. Lines may end in ``\\n`` or ``\\r\\n``; blank lines and ``#`` comments are ignored.
@@ -27,6 +28,10 @@ from tremorlab.recordings.units import lookup_unit
 __all__ = ["CsvProtocol", "xor_checksum"]
 
 _U32 = 2**32
+_MAX_INT = 2**53
+"""A counter or clock at or above it is malformed (float64 holds every integer below it; 2**53
+µs is 285 years): a 400-digit t_us overflowed the clock's conversion to seconds and ended the
+reader's thread; a seq of 2**63 overflowed the recording's int64 column."""
 _HEX = frozenset(b"0123456789abcdefABCDEF")
 
 
@@ -144,7 +149,7 @@ class CsvProtocol(FrameProtocol):
             try:
                 seq = int(fields[0])
                 t_us = int(fields[1])
-                if seq < 0 or t_us < 0:
+                if not (0 <= seq < _MAX_INT and 0 <= t_us < _MAX_INT):
                     raise ValueError
                 values = tuple(float(f) * k for f, k in zip(fields[2:], self._to_si, strict=True))
             except ValueError:
@@ -161,6 +166,9 @@ class CsvProtocol(FrameProtocol):
             self._discard(len(raw))
             return None
         self._synced = True
+        if self._late(self._seq, seq, self._clock, t_us):
+            return None
+        values = self._in_range(values)
         return Frame(self._seq.update(seq, stats), self._clock.update(t_us), host_time_s, values)
 
     def encode(self, frame: Frame) -> bytes:

@@ -59,6 +59,8 @@ _RECORD = np.dtype(
 )
 _SYNC_U16 = TLB_SYNC[0] | TLB_SYNC[1] << 8
 _BULK_MIN = 8  # frames; below this the per-frame loop is as fast
+_BULK_MAX = 256  # frames decoded at once: a stream whose counters keep going back (taken one
+# by one) then costs each frame a copy of at most this many, not of the whole buffer
 
 
 class TlbProtocol(FrameProtocol):
@@ -71,6 +73,7 @@ class TlbProtocol(FrameProtocol):
         self.channels = IMU6_CHANNELS
         self._seq = SequenceTracker(modulus=_U32)
         self._clock = TimeUnwrapper(tick_s=1e-6, modulus=_U32)
+        self._full_scale = np.array(self.full_scale_si)
 
     def _parse(self, host_time_s: float) -> list[Frame]:
         buf = self._buf
@@ -115,7 +118,11 @@ class TlbProtocol(FrameProtocol):
                     i = j + 1
                     continue
                 seq, t_us = _HEAD.unpack_from(buf, j + 4)
-                values = _PAYLOAD.unpack_from(buf, j + 12)
+                self._synced = True
+                i = end
+                if self._late(self._seq, seq, self._clock, t_us):
+                    continue
+                values = self._in_range(_PAYLOAD.unpack_from(buf, j + 12))
                 out.append(
                     Frame(
                         self._seq.update(seq, stats),
@@ -124,8 +131,6 @@ class TlbProtocol(FrameProtocol):
                         values,
                     )
                 )
-                self._synced = True
-                i = end
         finally:
             view.release()
         stats.frames_good += len(out)
@@ -134,7 +139,7 @@ class TlbProtocol(FrameProtocol):
 
     def _bulk(self, view: memoryview, j: int, n: int, host_time_s: float, out: list[Frame]) -> int:
         """Decode the run of valid frames aligned from ``j``; the number taken (0: none)."""
-        k = (n - j) // TLB_FRAME_BYTES
+        k = min((n - j) // TLB_FRAME_BYTES, _BULK_MAX)
         rec = np.frombuffer(bytes(view[j : j + k * TLB_FRAME_BYTES]), dtype=_RECORD)
         ok = (rec["sync"] == _SYNC_U16) & (rec["length"] == _LENGTH)
         ok &= rec["version"] == TLB_VERSION
@@ -149,10 +154,28 @@ class TlbProtocol(FrameProtocol):
         m = m if bool(good.all()) else int(np.argmin(good))
         if m == 0:
             return 0
+        # up to the first counter that goes back (a restart, or a late frame): the loop in
+        # _parse takes that one on its own
+        seqs = rec["seq"][:m].astype(np.int64)
+        back = np.diff(seqs, prepend=self._seq.last_raw if self._seq.last_raw is not None else -1)
+        back %= _U32
+        backwards = (back == 0) | (back >= _U32 // 2)
+        if self._seq.last_raw is None:
+            backwards[0] = False
+        if bool(backwards.any()):
+            m = int(np.argmax(backwards))
+            if m == 0:
+                return 0
         rec = rec[:m]
         counters = self._seq.update_many(rec["seq"].astype(np.int64), self.stats)
         times = self._clock.update_many(rec["t_us"].astype(np.int64))
-        values = map(tuple, rec["values"].astype(np.float64).tolist())
+        values64 = rec["values"].astype(np.float64)
+        with np.errstate(invalid="ignore"):  # (NaN: a missing value, left as it is)
+            beyond = np.abs(values64) > self._full_scale
+        if bool(beyond.any()):
+            self.stats.out_of_range += int(beyond.sum())
+            values64[beyond] = np.nan
+        values = map(tuple, values64.tolist())
         out.extend(map(Frame, counters, times, repeat(host_time_s), values))
         return m
 
