@@ -223,3 +223,33 @@ def test_the_arrival_rate_by_this_computers_clock_is_measured() -> None:
         arrival_s = math.ceil(f.counter / FS / 0.016) * 0.016  # at the next 16 ms boundary
         nominal.feed(f._replace(host_time_s=1000.0 + arrival_s))
     assert nominal.host_rate_hz == pytest.approx(FS, rel=0.02)
+
+
+def test_a_device_clock_that_goes_back_or_stands_still_gives_no_false_rate() -> None:
+    # a device at 100 Hz whose clock restarts at 0 while its counter goes on: before, its rate
+    # read 201 Hz, then 173 Hz ("a session at the device's rate" advised for a right one)
+    pipe = _pipeline(channel="gyro_y")
+    frames = _frames(1500)
+    for f in frames[:700]:
+        pipe.feed(f)
+    for f in frames[700:]:
+        pipe.feed(f._replace(device_time_s=(f.counter - 700) / FS))
+    assert pipe.device_rate_hz == pytest.approx(FS)
+    assert not pipe.clock_stands_still
+    # a clock that stands still while the counter runs: said as such, with no rate (before,
+    # the rate rose without end: 106, then 237 Hz)
+    still = _pipeline(channel="gyro_y")
+    for f in frames[:700]:
+        still.feed(f)
+    for f in frames[700:799]:
+        still.feed(f._replace(device_time_s=7.0))
+    assert not still.clock_stands_still  # (99 frames: under a second's worth)
+    assert still.device_rate_hz == pytest.approx(FS, rel=0.2)
+    for f in frames[799:1000]:
+        still.feed(f._replace(device_time_s=7.0))
+    assert still.clock_stands_still and still.device_rate_hz is None
+    # it runs again: measured afresh from there, not across the pause
+    for f in frames[1000:]:
+        still.feed(f._replace(device_time_s=7.0 + (f.counter - 999) / FS))
+    assert not still.clock_stands_still
+    assert still.device_rate_hz is None  # (5 s of its clock not yet passed)

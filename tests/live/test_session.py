@@ -172,6 +172,21 @@ def test_a_witmotion_at_the_sessions_rate_of_200_hz_has_no_rate_warning(make_ses
     assert "rate_mismatch" not in viewer.events()
 
 
+def test_a_device_clock_that_stands_still_is_said_as_such(make_session) -> None:  # type: ignore[no-untyped-def]
+    session, viewer = make_session()
+    streamer = session._sources.streamer  # type: ignore[union-attr]
+    original = streamer._frame
+    streamer._frame = lambda sample: original(sample)._replace(device_time_s=12.0)
+    wait_for(lambda: "rate_mismatch" in viewer.events(), 20, "the rate's event")
+    said = [m for m in viewer.of_type("event") if m["kind"] == "rate_mismatch"]
+    assert said[0]["message"] == (
+        "The IMU's own clock stands still while its sample counter runs (a firmware fault): "
+        "its rate cannot be checked against the 100 Hz this session was started with. Check "
+        "the device's firmware."
+    )
+    assert session.status()["source"]["device_rate_hz"] is None
+
+
 def test_a_device_at_another_rate_than_the_sessions_is_said(make_session) -> None:  # type: ignore[no-untyped-def]
     # the device's clock runs at 200 samples a second in a session started at 100 Hz (its
     # frequencies halved, its times doubled): said once, as an event and in the status
@@ -356,6 +371,15 @@ def test_frames_of_values_that_are_not_numbers_stop_stimulation(make_session) ->
     # stopped by the safety layer (150 ms of no valid sample), not by the device's watchdog
     em = session._sources.emulator  # type: ignore[union-attr]
     assert em.events[-1].kind != "watchdog" and em.events[-1].host_time_s - t0 < 1.0
+    # said so that it does not contradict the status's "streaming"; and no enable arms into
+    # the same stop again (before, each one armed and stopped 150 ms later)
+    wait_for(lambda: "stimulation_stopped" in _viewer.events(), 5, "the stop's event")
+    said = [m for m in _viewer.of_type("event") if m["kind"] == "stimulation_stopped"]
+    assert said[-1]["message"].endswith("; the IMU's frames arrive, but carry no valid value.")
+    wait_for(lambda: not session._valid_data_within(1.0), 5, "a second without a value")
+    with pytest.raises(InterlockError, match="^the IMU's frames carry no valid value"):
+        session.enable_fes()
+    assert safety.state == SafetyState.STOPPED
 
 
 def test_frames_of_opposite_infinities_are_missing_samples_not_a_failure(make_session) -> None:  # type: ignore[no-untyped-def]

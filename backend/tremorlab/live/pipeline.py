@@ -171,12 +171,17 @@ class Pipeline:
         # device (re)started: its own clock against its counter, the rate it really sends at
         self._clock_last: tuple[int, float] | None = None
         self._clock_from: tuple[int, float] | None = None
+        self._still_from: int | None = None  # counter since which the device's clock stands
         # (counter rebased, host time s) of the first frame since a restart or a pause, and of
         # the last: the rate by this computer's clock (a device whose counter and clock agree
         # with each other, not with time)
         self._host_from: tuple[int, float] | None = None
         self._host_last: tuple[int, float] | None = None
         self._angle = 0.0
+        self._tracking = self._direction is not None
+        # host time (s) of the newest sample with a value (not missing: a gap, or a frame
+        # whose values are not numbers or beyond the sensor's range)
+        self.last_valid_host_s = math.nan
         self.samples = 0  # tracked samples, missing ones included
         self.missing = 0
         self.restarts = 0
@@ -186,8 +191,9 @@ class Pipeline:
     # -- state ----------------------------------------------------------------------------------
     @property
     def ready(self) -> bool:
-        """True once the tracked signal is decided (the principal axis is known)."""
-        return self._direction is not None
+        """True once the tracked signal is decided (the principal axis is known) and the frames
+        that decided it are tracked."""
+        return self._tracking
 
     @property
     def direction(self) -> list[float] | None:
@@ -200,13 +206,22 @@ class Pipeline:
         that, and for a clock that does not advance. A session trusts its nominal rate; this
         says when the device sends at another (200 Hz to a session started at 100 Hz halves
         every frequency and doubles every time)."""
-        if self._clock_from is None or self._clock_last is None:
+        if self._clock_from is None or self._clock_last is None or self.clock_stands_still:
             return None
         (c0, t0), (c1, t1) = self._clock_from, self._clock_last
         span = t1 - t0
         if not span >= RATE_CHECK_S:  # NaN too
             return None
         return (c1 - c0) / span
+
+    @property
+    def clock_stands_still(self) -> bool:
+        """The device's clock has given the same time for a second's worth of its counter (a
+        firmware fault): its rate cannot be measured. Before, the rate read from a clock that
+        stopped rose without end (106, then 237 Hz for a 100 Hz device)."""
+        if self._still_from is None or self._clock_last is None:
+            return False
+        return self._clock_last[0] - self._still_from >= max(self.fs_hz, 16.0)
 
     @property
     def host_rate_hz(self) -> float | None:
@@ -252,9 +267,20 @@ class Pipeline:
             self.restarts += 1
             self.tracker = self._factory(self.fs_hz)
             self._clock_from = None  # its clock restarted too
+            self._still_from = None
             self._host_from = None
         if self._rebase:
             frame = frame._replace(counter=frame.counter + self._rebase)
+        prev = self._clock_last
+        if prev is not None and not frame.device_time_s > prev[1]:
+            if frame.device_time_s < prev[1]:  # its clock went back, its counter on: afresh
+                self._clock_from, self._still_from = None, None
+            elif self._still_from is None:
+                self._still_from = prev[0]
+        elif self._still_from is not None:  # its clock runs again: the pause is no rate
+            if self.clock_stands_still:
+                self._clock_from = None
+            self._still_from = None
         self._clock_last = (frame.counter, frame.device_time_s)  # (not below the last: rebased)
         if self._clock_from is None:
             self._clock_from = self._clock_last
@@ -286,6 +312,7 @@ class Pipeline:
             out: list[Point] = []
             for f in pending:
                 out.extend(self._track(f))
+            self._tracking = True  # (after: a newest valid sample is known when it says so)
             return out
         return self._track(frame)
 
@@ -330,6 +357,8 @@ class Pipeline:
         else:  # an acceleration's integral is a velocity, not an angle
             angle = math.nan
         self.samples += 1
+        if math.isfinite(raw):
+            self.last_valid_host_s = host_time_s
         point = Point(t_s, raw, est, angle, host_time_s)
         self.last = point
         return point

@@ -64,6 +64,11 @@ log = logging.getLogger(__name__)
 SessionState = Literal["starting", "previewing", "recording", "stopping", "completed", "failed"]
 
 
+VALID_DATA_FOR_FES_S = 1.0
+"""FES is enabled only when a sample with a value came within this (s): wider than the safety
+layer's 150 ms, so a loaded machine's late sample is not a refusal."""
+
+
 @dataclass(frozen=True, slots=True)
 class LiveConfig:
     """What a live session runs.
@@ -520,6 +525,13 @@ class LiveSession:
                     "the tracker is still choosing the sensor's axis (about a second after "
                     "the data start): enable FES once the session says it is tracking"
                 )
+            if not self._valid_data_within(VALID_DATA_FOR_FES_S):
+                # before, the layer armed and stopped 150 ms later for "stale sensor data",
+                # as often as it was enabled, while the status said the IMU was streaming
+                raise InterlockError(
+                    f"the IMU's frames carry no valid value (none for {VALID_DATA_FOR_FES_S:g} "
+                    "s: a sensor fault, or values beyond its range): FES needs valid live data"
+                )
             self._controller = StiffnessController(self.config.fes or PatientConfig())
             with self._fes_lock:  # ordered with disable_fes, which does not take self._lock
                 self._safety.arm(reason="FES enabled by the clinician")
@@ -774,6 +786,12 @@ class LiveSession:
         session had lost the note)."""
         pipe = self._pipeline
         latched = self._rate_said
+        if pipe is not None and pipe.clock_stands_still:
+            return (
+                "The IMU's own clock stands still while its sample counter runs (a firmware "
+                f"fault): its rate cannot be checked against the {pipe.fs_hz:g} Hz this "
+                "session was started with."
+            )
         rate = pipe.device_rate_hz if pipe is not None else None
         if pipe is None or rate is None or abs(rate / pipe.fs_hz - 1) <= RATE_TOLERANCE:
             arrival = pipe.host_rate_hz if pipe is not None else None
@@ -808,7 +826,12 @@ class LiveSession:
         if warning is None:
             return
         self._rate_said = warning
-        self._event("rate_mismatch", f"{warning} Stop, and start a session at the device's rate.")
+        pipe = self._pipeline
+        if pipe is not None and pipe.clock_stands_still:
+            advice = "Check the device's firmware."
+        else:
+            advice = "Stop, and start a session at the device's rate."
+        self._event("rate_mismatch", f"{warning} {advice}")
 
     def _watch_range(self) -> None:
         """Say once, as an event, that the IMU sent values beyond what a wrist IMU reads (the
@@ -830,7 +853,26 @@ class LiveSession:
         goes on recording."""
         safety = self._safety
         if safety is not None and self._fes_enabled and safety.state != SafetyState.ARMED:
-            self._fes_stopped(f"Stimulation stopped: {safety.stop_reason}.")
+            why = safety.stop_reason
+            if why.startswith("stale sensor data") and self._frames_without_values():
+                # the frames kept coming: "stale" alone read as a contradiction of the status,
+                # which says the IMU is streaming
+                why += "; the IMU's frames arrive, but carry no valid value"
+            self._fes_stopped(f"Stimulation stopped: {why}.")
+
+    def _valid_data_within(self, seconds: float) -> bool:
+        """A sample with a value (not missing) came within the last ``seconds``."""
+        pipe = self._pipeline
+        newest = pipe.last_valid_host_s if pipe is not None else math.nan
+        return self.clock() - newest <= seconds  # (NaN: False)
+
+    def _frames_without_values(self) -> bool:
+        """Frames arrive (the newest within 0.5 s), and those of at least the last 0.1 s had
+        no value (or none ever had)."""
+        pipe = self._pipeline
+        newest_valid = pipe.last_valid_host_s if pipe is not None else math.nan
+        fresh = self.clock() - self._last_host_s <= 0.5
+        return fresh and not self._last_host_s - newest_valid < 0.1  # (NaN: no value ever)
 
     def _tick(self) -> None:
         period = 1.0 / self.config.update_hz
