@@ -84,6 +84,22 @@ test("a device at another rate than the session's: the live page says so and wha
     await page.reload();
     await expect(page.getByTestId("rate-warning")).toHaveText(warning);
     await expect(page.getByText("Stop, and start a session at the device's rate.")).toBeVisible();
+    // a clock that stands still: the server's own advice, not a session at another rate
+    const still = "The IMU's own clock stands still while its sample counter runs (a firmware fault): its rate cannot be checked against the 100 Hz this session was started with.";
+    await page.unrouteAll({ behavior: "ignoreErrors" });
+    await page.route(
+      (url) => url.pathname === `/api/v1/live/sessions/${id}`,
+      async (route) => {
+        const response = await route.fetch();
+        const status = await response.json();
+        const source = { ...status.source, device_rate_hz: null, rate_warning: still, rate_advice: "Check the device's firmware." };
+        await route.fulfill({ response, json: { ...status, source } });
+      },
+    );
+    await page.reload();
+    await expect(page.getByTestId("rate-warning")).toHaveText(still);
+    await expect(page.getByText("Check the device's firmware.")).toBeVisible();
+    await expect(page.getByText("Stop, and start a session at the device's rate.")).toHaveCount(0);
   } finally {
     await page.unrouteAll({ behavior: "ignoreErrors" });
     await api(page, "POST", `live/sessions/${id}/stop`, {});

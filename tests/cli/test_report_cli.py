@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -138,6 +139,25 @@ def test_a_corrupt_sample_is_refused_not_reported_as_no_tremor(
     path = _csv(tmp_path, "h.csv", "time_s,acc_x[g]\n" + "\n".join(rows) + "\n")
     line = _fail(capsys, ["report", path])
     assert "1 sample beyond any sensor's range (acc_x: 1 (first at sample 1000, 10.000 s))" in line
+
+
+def test_a_live_sessions_stored_sensor_fault_is_a_gap_in_its_report(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # TremorLab's own format, where NaN marks a gap: a session stored before the live path took
+    # such values as missing holds the fault as it came. Refused outright, it could no longer
+    # be reported at all; it is a gap, and the report covers the longest stretch without one
+    rec, _ = paper_shaped_recording(seed=1, duration_s=30.0, fs_hz=100.0)
+    samples = rec.samples.copy()
+    samples[2000, 0] = 3.4e38
+    path = write_recording(replace(rec, samples=samples), tmp_path / "s.tlrec")
+    assert main(["report", str(path), "--compact"]) == 0
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    assert (
+        "The recording holds 1 sample beyond any sensor's range (a sensor fault): taken as missing."
+        in notes
+    )
+    assert any(n.startswith("The recording misses 1 samples") for n in notes), notes
 
 
 def test_size_limit_from_settings(

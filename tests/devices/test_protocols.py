@@ -157,6 +157,8 @@ def test_a_late_frame_is_dropped_not_a_device_restart(protocol: str, start: int)
         assert [round(g.device_time_s * 100) for g in got] == [k for k in order if k != 4]
         s = p.stats
         assert (s.late_frames, s.counter_resets, s.sequence_gaps, s.frames_missing) == (1, 0, 1, 1)
+        # its bytes are ignored ones: every byte is in a good frame, discarded, ignored or pending
+        assert s.ignored == 0 and s.bytes_ignored == len(p.encode(frames[5]))
 
 
 def test_tlb_encode_refuses_wrong_channel_count() -> None:
@@ -263,6 +265,25 @@ def test_values_beyond_a_wrist_imus_full_scale_are_missing(protocol: str) -> Non
     assert got[3].values[acc] == pytest.approx(-300.0, rel=1e-3)  # within 400 m/s²
     assert p.stats.out_of_range == 3
     assert IMU_FULL_SCALE_SI["gyro"] == 80.0 and IMU_FULL_SCALE_SI["acc"] == 400.0
+    # 40 frames at once (tlb's vectorised path, from 8) give what one frame at a time gives
+    many = [f._replace(counter=10 + i) for i, f in enumerate(frames * 10)]
+    whole, single = make_protocol(protocol), make_protocol(protocol)
+    at_once = whole.feed(b"".join(single.encode(f) for f in many), 0.0)
+    one_by_one = [g for f in many for g in single.feed(single.encode(f), 0.0)]
+    assert len(at_once) == len(one_by_one) == 40
+    assert repr(at_once) == repr(one_by_one)  # (NaN where each has NaN)
+    assert whole.stats.out_of_range == single.stats.out_of_range == 30
+
+
+def test_a_unit_that_gives_no_si_scale_is_bounded_only_near_overflow() -> None:
+    # a board's extra column in raw counts (a 12-bit ADC's EMG, 2048; an encoder's angle):
+    # its kind is guessed from its name, its values are no volts or radians. A review found
+    # them NaN in every frame (the EMG's 1000 V, an angle's 7 rad), with a sensor-fault event
+    p = CsvProtocol(extra_channels=[("emg", "a.u."), ("angle", "1"), ("knee_angle", "deg")])
+    assert p.full_scale_si[6:] == (1e100, 1e100, 1e6)  # (a goniometer's deg: any sensor's)
+    (got,) = p.feed(_line("1,1000,0,0,9.8,0,0,0,2048,100000,720"), 0.0)
+    assert got.values[6:8] == (2048.0, 100000.0) and got.values[8] == pytest.approx(4 * math.pi)
+    assert p.stats.out_of_range == 0
 
 
 def test_csv_overlong_garbage_is_skipped() -> None:

@@ -92,8 +92,10 @@ def _check(p: FrameProtocol, frames: list[Frame], fed: int) -> None:
     pending = p.pending_bytes
     if isinstance(p, TlbProtocol):
         assert pending < TLB_FRAME_BYTES
-        assert s.bytes_in == TLB_FRAME_BYTES * s.frames_good + s.bytes_discarded + pending
-        assert s.ignored == s.bytes_ignored == 0
+        good = TLB_FRAME_BYTES * s.frames_good
+        assert s.bytes_in == good + s.bytes_discarded + s.bytes_ignored + pending
+        # (a late frame, dropped, is the only unit tlb ignores)
+        assert s.ignored == 0 and s.bytes_ignored == TLB_FRAME_BYTES * s.late_frames
     elif isinstance(p, CsvProtocol):
         assert pending <= p.max_line_bytes
         good = s.bytes_in - s.bytes_discarded - s.bytes_ignored - pending

@@ -83,6 +83,12 @@ def test_fes_disable_does_not_wait_behind_a_command_holding_the_session(
         stopper.join(10)
 
 
+def _ready_pipeline(session: LiveSession) -> object:
+    """A stand-in for a pipeline that tracks, its newest sample valid and of now."""
+    fields = {"ready": True, "last": None, "newest_t_s": 0.0}
+    return type("Ready", (), {**fields, "last_valid_host_s": session.clock()})()
+
+
 def test_a_disable_during_an_enable_leaves_fes_disabled(
     armed: tuple[LiveSession, RecordingStimulator],
 ) -> None:
@@ -91,7 +97,7 @@ def test_a_disable_during_an_enable_leaves_fes_disabled(
     session, stim = armed
     assert session._safety is not None
     session._safety.stop("stopped before the enable")
-    session._pipeline = type("Ready", (), {"ready": True})()  # type: ignore[assignment]
+    session._pipeline = _ready_pipeline(session)  # type: ignore[assignment]
     session._source_state = "streaming"
     starting, finish = threading.Event(), threading.Event()
     start = stim.start
@@ -127,7 +133,7 @@ def test_an_e_stop_during_an_enable_fails_the_enable_and_leaves_fes_disabled(
     assert safety is not None
     safety.stop("stopped before the enable")
     session._fes_enabled = False
-    session._pipeline = type("Ready", (), {"ready": True, "last": None, "newest_t_s": 0.0})()  # type: ignore[assignment]
+    session._pipeline = _ready_pipeline(session)  # type: ignore[assignment]
     session._source_state = "streaming"
     starting, finish = threading.Event(), threading.Event()
     start = stim.start

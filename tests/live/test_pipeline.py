@@ -204,11 +204,11 @@ def test_the_arrival_rate_by_this_computers_clock_is_measured() -> None:
     # a board that sends 400 frames a second, its counter and clock stamped for 100 Hz: its own
     # clock says 100 Hz, and before nothing said that every frequency was off by 4
     pipe = _pipeline(channel="gyro_y")
-    frames = [f._replace(host_time_s=1000.0 + f.counter / 400.0) for f in _frames(4400)]
-    for f in frames[:3999]:  # 9.9975 s of this computer's clock
+    frames = [f._replace(host_time_s=1000.0 + f.counter / 400.0) for f in _frames(5200)]
+    for f in frames[:4799]:  # 12 s: 10 s from the anchor, the frame of 2 s that came least late
         pipe.feed(f)
     assert pipe.host_rate_hz is None
-    for f in frames[3999:]:
+    for f in frames[4799:]:
         pipe.feed(f)
     assert pipe.device_rate_hz == pytest.approx(FS)
     assert pipe.host_rate_hz == pytest.approx(400.0)
@@ -253,3 +253,14 @@ def test_a_device_clock_that_goes_back_or_stands_still_gives_no_false_rate() -> 
         still.feed(f._replace(device_time_s=7.0 + (f.counter - 999) / FS))
     assert not still.clock_stands_still
     assert still.device_rate_hz is None  # (5 s of its clock not yet passed)
+
+
+def test_a_backlog_after_a_pause_is_no_rate() -> None:
+    # a correct 100 Hz device whose link held the frames sampled over 20-23 s and gave them all
+    # at 23 s (a radio link's fade): measured from the backlog's first frame, 3 s late, it read
+    # 130 Hz, said and latched in the session's notes ("off by a factor of 0.769")
+    pipe = _pipeline(channel="gyro_y")
+    for f in _frames(6000):
+        t = f.counter / FS
+        pipe.feed(f._replace(host_time_s=1000.0 + (23.0 if 20.0 <= t < 23.0 else t)))
+    assert pipe.host_rate_hz == pytest.approx(FS, rel=0.01)

@@ -316,11 +316,11 @@ def test_fes_waits_for_the_tracked_axis(make_session) -> None:  # type: ignore[n
     wait_for(lambda: session.status()["tracking"], 10, "tracking")
     pipe = session._pipeline
     assert pipe is not None
-    chosen, pipe._direction = pipe._direction, None  # as in the first second of data
+    pipe._tracking = False  # as in the first second of data
     with pytest.raises(InterlockError, match="still choosing the sensor's axis"):
         session.enable_fes()
     assert session._safety.state == SafetyState.DISARMED  # type: ignore[union-attr]
-    pipe._direction = chosen
+    pipe._tracking = True
     session.enable_fes()
     wait_for(lambda: _stimulating(session), 20, "stimulation")
 

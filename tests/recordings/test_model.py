@@ -63,6 +63,28 @@ def test_a_sample_beyond_any_sensor_is_refused_with_where_it_is() -> None:
     _rec(values).check_finite(missing_ok=True)
 
 
+def test_raw_counts_are_bounded_only_near_overflow() -> None:
+    # a unit that gives no SI scale (a.u., 1): the kind comes from the name, the values are an
+    # ADC's counts. A review found a 12-bit EMG (2048), a raw gyroscope and an encoder refused
+    chans = [Channel.parse("emg", "a.u."), Channel.parse("gyro_x", "1")]
+    values = np.array([[2048.0, 32767.0], [-2048.0, 1e6]])
+    Recording.from_display_units(values, 100.0, chans).check_finite()
+    assert chans[0].kind == "emg" and chans[0].range_limit_si() == 1e100
+    assert Channel.parse("emg", "mV").range_limit_si() == 1e3
+
+
+def test_beyond_the_range_is_a_gap_where_nan_marks_one() -> None:
+    values = np.zeros((1000, 2))
+    values[400, 1] = 1e200
+    rec = _rec(values)
+    rec.check_finite(missing_ok=True)  # (TremorLab's own format: a gap, not a refusal)
+    gapped, n = rec.beyond_range_as_missing()
+    assert n == 1 and np.isnan(gapped.samples[400, 1]) and np.isfinite(gapped.samples).sum() == 1999
+    assert rec.samples[400, 1] > 1e100  # (a copy: the recording itself unchanged)
+    clean = _rec(np.zeros((10, 2)))
+    assert clean.beyond_range_as_missing()[0] is clean
+
+
 def test_slice_and_select() -> None:
     rec = _rec(np.arange(2000.0).reshape(1000, 2))
     part = rec.slice_time(1.0, 2.5)

@@ -62,7 +62,8 @@ class Frame(NamedTuple):
 class ParserStats:
     """What a parser saw.
 
-    For ``csv`` and ``tlb`` every byte fed is in a good frame, discarded, ignored or pending;
+    For ``csv`` and ``tlb`` every byte fed is in a good frame, discarded, ignored (a late
+    frame's too) or pending;
     WitMotion accounts by packet (a valid packet of a cycle that is later dropped is neither).
 
     Attributes
@@ -93,7 +94,7 @@ class ParserStats:
         WitMotion only: sample cycles closed with one of their three packets missing.
     late_frames : int
         Frames at most ``LATE_FRAMES`` behind the newest (swapped in the device's buffer):
-        dropped, their slot a missing sample.
+        dropped, their slot a missing sample; their bytes count in ``bytes_ignored``.
     sequence_gaps : int
         Times the device counter jumped forward by more than one.
     frames_missing : int
@@ -130,8 +131,9 @@ LATE_FRAMES = 8
 """A frame whose counter is at most this far behind the newest is late (a board's buffer sent
 two frames swapped), not a device restart: it is dropped, its slot a missing sample. Before, one
 swapped pair restarted the tracker, counted a restart and two missing samples, and paused the
-FES controller for about 1.5 s. A restart sets the counter back further (to 0), except within
-the first 8 frames after the session's start."""
+FES controller for about 1.5 s. A restart sets the counter back further (to 0), except one
+within 8 frames of the device's previous start: its first frames are then dropped as late
+until the counter passes the last one (at most 8), without a tracker restart."""
 LATE_CLOCK_S = 1.0
 """A device clock that goes back by less than this is a late frame's (see ``LATE_FRAMES``)."""
 
@@ -243,17 +245,24 @@ IMU_FULL_SCALE_SI: dict[ChannelKind, float] = {
     "gyro": 80.0,  # rad/s, about 4600 deg/s: the widest read ±4000 deg/s (70 rad/s)
     "angle": 7.0,  # rad, about 400 deg: an orientation sensor's angles lie within ±180 deg
 }
-"""The largest magnitude, in SI, a live IMU channel of each kind can carry; other kinds (a
-board's extra EMG or force column) are bounded by
-:data:`~tremorlab.recordings.units.SENSOR_LIMITS_SI`. A value beyond it is no measurement: one
+"""The largest magnitude, in SI, a live IMU's own channel of each kind can carry; a board's extra
+columns (an EMG, a force, a goniometer) are bounded by
+:data:`~tremorlab.recordings.units.SENSOR_LIMITS_SI`, and a channel in raw counts (``a.u.``) only
+near overflow. A value beyond it is no measurement: one
 ``tlb`` frame with a valid CRC and a gyroscope value of 3.4e38 (float32's largest) drove the
 EKF's tremor power to 1e71 for more than two minutes, and the FES controller stimulated on it
 with the safety layer armed. Such a value is passed on as NaN: a missing value, which the
 tracker only predicts over, and which stops stimulation when no valid sample comes for 150 ms."""
 
 
-def _limits(channels: tuple[Channel, ...]) -> tuple[float, ...]:
-    return tuple(IMU_FULL_SCALE_SI.get(c.kind, SENSOR_LIMITS_SI[c.kind]) for c in channels)
+def _limits(channels: tuple[Channel, ...], imu: int) -> tuple[float, ...]:
+    """Each channel's range: the IMU's full scale for its first ``imu`` (its own axes), any
+    sensor's for the rest (a board's extra columns), as its unit allows
+    (:meth:`Channel.range_limit_si`: raw counts are bounded only near overflow)."""
+    return tuple(
+        c.range_limit_si(IMU_FULL_SCALE_SI if i < imu else SENSOR_LIMITS_SI)
+        for i, c in enumerate(channels)
+    )
 
 
 IMU6_CHANNELS: tuple[Channel, ...] = (
@@ -281,6 +290,9 @@ class FrameProtocol(ABC):
 
     name: ClassVar[str]
     channels: tuple[Channel, ...]
+    imu_channels: int = 1 << 30
+    """How many of :attr:`channels`, from the first, are the IMU's own axes (bounded by its
+    full scale, ``IMU_FULL_SCALE_SI``); the rest are a board's extra columns. All by default."""
 
     def __init__(self) -> None:
         self.stats = ParserStats()
@@ -315,7 +327,7 @@ class FrameProtocol(ABC):
     def full_scale_si(self) -> tuple[float, ...]:
         """The largest magnitude each channel can carry (:data:`IMU_FULL_SCALE_SI`)."""
         if self._bounds is None or self._bounds[0] is not self.channels:
-            limits = _limits(self.channels)
+            limits = _limits(self.channels, self.imu_channels)
             self._bounds = (self.channels, limits, min(limits, default=math.inf))
         return self._bounds[1]
 
@@ -335,16 +347,19 @@ class FrameProtocol(ABC):
         self.stats.out_of_range += sum(beyond)
         return tuple(math.nan if b else v for v, b in zip(values, beyond, strict=True))
 
-    def _late(self, seq: SequenceTracker, counter: int, clock: TimeUnwrapper, ticks: int) -> bool:
-        """True (and counted) for a late frame: its counter at most ``LATE_FRAMES`` behind the
-        last and its clock behind by less than ``LATE_CLOCK_S`` (a restart sets both back
-        further). The caller drops it, and neither tracker takes it: before, one swapped pair
-        was a device restart."""
+    def _late(
+        self, seq: SequenceTracker, counter: int, clock: TimeUnwrapper, ticks: int, nbytes: int
+    ) -> bool:
+        """True (and counted, its ``nbytes`` as ignored) for a late frame: its counter at most
+        ``LATE_FRAMES`` behind the last and its clock behind by less than ``LATE_CLOCK_S`` (a
+        restart sets both back further). The caller drops it, and neither tracker takes it:
+        before, one swapped pair was a device restart."""
         if not 0 < seq.behind(counter) <= LATE_FRAMES:
             return False
         if not -LATE_CLOCK_S < clock.step_s(ticks) <= 0.0:
             return False
         self.stats.late_frames += 1
+        self.stats.bytes_ignored += nbytes
         return True
 
     def reset(self) -> None:

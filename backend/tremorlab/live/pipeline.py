@@ -61,6 +61,9 @@ HOST_RATE_TOLERANCE = 0.2
 """The arrival rate this far (relative) from the nominal one is said. Wider than the device
 clock's: the frames arrive in bursts, and a reader that fell 1 s behind in 10 s reads 10 % off."""
 HOST_PAUSE_S = 0.5
+HOST_ANCHOR_S = 2.0
+"""For this long after the arrival-rate window (re)starts, its anchor moves to the frame that
+arrived least late (a backlog's first frames come seconds after they were sampled)."""
 _ANGLE_LEAK_S = 1.0  # the tremor angle is ∫ s_t dt with a 1 s leak, so voluntary drift fades
 
 
@@ -172,11 +175,11 @@ class Pipeline:
         self._clock_last: tuple[int, float] | None = None
         self._clock_from: tuple[int, float] | None = None
         self._still_from: int | None = None  # counter since which the device's clock stands
-        # (counter rebased, host time s) of the first frame since a restart or a pause, and of
-        # the last: the rate by this computer's clock (a device whose counter and clock agree
-        # with each other, not with time)
-        self._host_from: tuple[int, float] | None = None
-        self._host_last: tuple[int, float] | None = None
+        # the rate by this computer's clock (a device whose counter and clock agree with each
+        # other, not with time): (host time s of the first frame since a restart or a pause,
+        # the anchor, the last), each frame as (counter rebased, host time s). One tuple, so
+        # that the status's thread never reads an anchor and a last from two windows
+        self._host: tuple[float, tuple[int, float], tuple[int, float]] | None = None
         self._angle = 0.0
         self._tracking = self._direction is not None
         # host time (s) of the newest sample with a value (not missing: a gap, or a frame
@@ -231,9 +234,10 @@ class Pipeline:
         device whose counter and clock agree with each other but not with time (a board that
         sends 400 frames a second stamped for 100 Hz; a WitMotion, whose time is its counter
         over the rate it was told)."""
-        if self._host_from is None or self._host_last is None:
+        host = self._host
+        if host is None:
             return None
-        (c0, h0), (c1, h1) = self._host_from, self._host_last
+        _, (c0, h0), (c1, h1) = host
         span = h1 - h0
         if not span >= HOST_RATE_CHECK_S:
             return None
@@ -246,6 +250,25 @@ class Pipeline:
         if self._clock_last is None or self._first_counter is None:
             return 0.0
         return (self._clock_last[0] - self._first_counter) * self.dt_s
+
+    def _arrival(
+        self,
+        host: tuple[float, tuple[int, float], tuple[int, float]] | None,
+        now: tuple[int, float],
+    ) -> tuple[float, tuple[int, float], tuple[int, float]]:
+        """The arrival-rate window after the frame ``now`` (counter, host time s)."""
+        if host is None or not now[1] - host[2][1] <= HOST_PAUSE_S:
+            return (now[1], now, now)
+        started_s, anchor, _ = host
+        # for HOST_ANCHOR_S after the window (re)starts, the anchor is the frame that arrived
+        # least late: after a pause the first frames may be a backlog, sampled seconds before
+        # they came (a radio link's fade; a stalled host), and a correct 100 Hz device read
+        # 130 Hz from them
+        if now[1] - started_s <= HOST_ANCHOR_S and (
+            now[1] - now[0] * self.dt_s < anchor[1] - anchor[0] * self.dt_s
+        ):
+            anchor = now
+        return (started_s, anchor, now)
 
     def time_of(self, frame: Frame) -> float:
         """A frame's time from the session's first frame, s (device counter / rate)."""
@@ -268,7 +291,7 @@ class Pipeline:
             self.tracker = self._factory(self.fs_hz)
             self._clock_from = None  # its clock restarted too
             self._still_from = None
-            self._host_from = None
+            self._host = None
         if self._rebase:
             frame = frame._replace(counter=frame.counter + self._rebase)
         prev = self._clock_last
@@ -284,12 +307,7 @@ class Pipeline:
         self._clock_last = (frame.counter, frame.device_time_s)  # (not below the last: rebased)
         if self._clock_from is None:
             self._clock_from = self._clock_last
-        host = self._host_last
-        self._host_last = (frame.counter, frame.host_time_s)
-        if self._host_from is None or (
-            host is not None and not frame.host_time_s - host[1] <= HOST_PAUSE_S
-        ):
-            self._host_from = self._host_last
+        self._host = self._arrival(self._host, (frame.counter, frame.host_time_s))
         if self._first_counter is None:
             self._first_counter = frame.counter
         if self._direction is None:

@@ -683,6 +683,7 @@ class LiveSession:
                 "device_rate_hz": pipe.device_rate_hz if pipe else None,
                 "host_rate_hz": pipe.host_rate_hz if pipe else None,
                 "rate_warning": self.rate_warning(),
+                "rate_advice": self.rate_advice(),
                 "state": self._source_state,
                 "description": spec.describe(),
             },
@@ -826,12 +827,14 @@ class LiveSession:
         if warning is None:
             return
         self._rate_said = warning
+        self._event("rate_mismatch", f"{warning} {self.rate_advice()}")
+
+    def rate_advice(self) -> str:
+        """What to do about :meth:`rate_warning` (the page says it after the warning)."""
         pipe = self._pipeline
         if pipe is not None and pipe.clock_stands_still:
-            advice = "Check the device's firmware."
-        else:
-            advice = "Stop, and start a session at the device's rate."
-        self._event("rate_mismatch", f"{warning} {advice}")
+            return "Check the device's firmware."
+        return "Stop, and start a session at the device's rate."
 
     def _watch_range(self) -> None:
         """Say once, as an event, that the IMU sent values beyond what a wrist IMU reads (the

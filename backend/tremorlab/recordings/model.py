@@ -136,6 +136,14 @@ class Channel:
     def unit_spec(self) -> UnitSpec:
         return lookup_unit(self.unit)
 
+    def range_limit_si(self, limits: Mapping[ChannelKind, float] = SENSOR_LIMITS_SI) -> float:
+        """The largest magnitude this channel can hold (its kind's in ``limits``), where its
+        unit makes its values SI of that kind; otherwise (a unit such as ``a.u.`` or ``1``,
+        the kind guessed from the name: an ADC's raw counts) ``SENSOR_LIMITS_SI["other"]``."""
+        if self.unit_spec.kind == self.kind:
+            return limits.get(self.kind, SENSOR_LIMITS_SI[self.kind])
+        return SENSOR_LIMITS_SI["other"]
+
     @property
     def si_unit(self) -> str:
         return self.unit_spec.si_unit
@@ -384,7 +392,9 @@ class Recording:
         """Refuse NaN or infinite samples, saying how many and where (with ``missing_ok``,
         infinite ones only: NaN then marks a missing sample, as the live recorder writes a
         gap); and samples beyond what any sensor of their channel's kind reads
-        (:data:`~tremorlab.recordings.units.SENSOR_LIMITS_SI`).
+        (:data:`~tremorlab.recordings.units.SENSOR_LIMITS_SI`, :meth:`Channel.range_limit_si`),
+        unless ``missing_ok``: such a sample is then missing as a NaN is
+        (:meth:`beyond_range_as_missing`).
 
         Raises
         ------
@@ -396,21 +406,41 @@ class Recording:
             raise RecordingError(
                 f"the recording has {int(bad.sum())} {what} samples ({self._where(bad)})"
             )
-        limits = np.array([SENSOR_LIMITS_SI[c.kind] for c in self.channels])
-        with np.errstate(invalid="ignore"):  # (NaN: a gap, allowed here)
-            beyond = np.abs(self.samples) > limits
+        if missing_ok:
+            return  # beyond the range: missing as a NaN is (:meth:`beyond_range_as_missing`)
+        beyond = self._beyond_range()
         if beyond.any():
             i = int(np.flatnonzero(beyond.any(axis=0))[0])
             c = self.channels[i]
             k = int(np.argmax(beyond[:, i]))
             value = float(self.samples[k, i])
+            limit = c.range_limit_si()
+            sensor = _KIND_NAMES[c.kind] if c.unit_spec.kind == c.kind else "sensor"
             n = int(beyond.sum())
             raise RecordingError(
                 f"the recording has {n} sample{'' if n == 1 else 's'} beyond any sensor's range "
                 f"({self._where(beyond)}): {c.name} holds {value:g} {c.si_unit}, and no "
-                f"{_KIND_NAMES[c.kind]} reads more than {limits[i]:g} {c.si_unit}; such a "
+                f"{sensor} reads more than {limit:g} {c.si_unit}; such a "
                 f"value is corrupt, not a measurement"
             )
+
+    def _beyond_range(self) -> npt.NDArray[np.bool_]:
+        """Where a sample is beyond its channel's range (bool arrays only: the samples' size
+        again in float64, for |x|, was 120 MB at its peak for 96 MB of samples)."""
+        limits = np.array([c.range_limit_si() for c in self.channels])
+        return (self.samples > limits) | (self.samples < -limits)  # (NaN: False in both)
+
+    def beyond_range_as_missing(self) -> tuple["Recording", int]:
+        """The recording with each sample beyond its channel's range made NaN, a missing
+        sample, and how many there were (itself when none): for a format whose NaN marks a
+        gap (TremorLab's own, where a live session stored a sensor's fault as it came)."""
+        beyond = self._beyond_range()
+        n = int(np.count_nonzero(beyond))
+        if not n:
+            return self, 0
+        samples = self.samples.copy()
+        samples[beyond] = np.nan
+        return replace(self, samples=samples), n
 
     def _where(self, bad: npt.NDArray[np.bool_]) -> str:
         """How many flagged samples each channel holds and where its first is."""

@@ -226,6 +226,9 @@ def build_report(
     if params.channels:
         rec = rec.select(params.channels)
     rec.check_finite(missing_ok=gaps)
+    beyond = 0
+    if gaps:  # a live session's sensor fault, stored as it came before 2026-12-24: a gap
+        rec, beyond = rec.beyond_range_as_missing()
     t_hi = params.tremor_band_hz[1]
     if rec.fs_hz <= 2 * t_hi:
         raise AnalysisError(
@@ -256,6 +259,11 @@ def build_report(
                 f"Not in this report: the file's signal {s['label'] or s['signal']}: "
                 f"{s.get('reason') or 'it could not be read'}."
             )
+    if beyond:
+        notes.append(
+            f"The recording holds {beyond} sample{'' if beyond == 1 else 's'} beyond any "
+            "sensor's range (a sensor fault): taken as missing."
+        )
     whole_s = rec.duration_s
     rec, first, missing = rec.longest_complete_stretch()
     if missing:

@@ -75,7 +75,7 @@ export interface LiveStatus {
   session_id: number;
   patient_id: number;
   state: LiveState;
-  source: { kind: string; port: string | null; protocol: string; rate_hz: number; device_rate_hz?: number | null; rate_warning?: string | null; state: SourceState; description?: string };
+  source: { kind: string; port: string | null; protocol: string; rate_hz: number; device_rate_hz?: number | null; host_rate_hz?: number | null; rate_warning?: string | null; rate_advice?: string; state: SourceState; description?: string };
   channel: { name: string | null; unit: string | null } | null;
   recording: { path: string | null; samples: number; duration_s: number } | null;
   tracking?: boolean;

@@ -445,7 +445,8 @@ export function LivePage({ id, user, showArm = true }: { id: number; user: User;
         ) : null}
         {s.source.rate_warning ? (
           <Alert kind="warn">
-            <span data-testid="rate-warning">{s.source.rate_warning}</span> Stop, and start a session at the device's rate.
+            <span data-testid="rate-warning">{s.source.rate_warning}</span>{" "}
+            {s.source.rate_advice ?? "Stop, and start a session at the device's rate."}
           </Alert>
         ) : null}
         {stopRequested ? (

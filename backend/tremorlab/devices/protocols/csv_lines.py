@@ -20,7 +20,13 @@ from functools import reduce
 from operator import xor
 from typing import ClassVar
 
-from tremorlab.devices.frames import Frame, FrameProtocol, SequenceTracker, TimeUnwrapper
+from tremorlab.devices.frames import (
+    IMU6_CHANNELS,
+    Frame,
+    FrameProtocol,
+    SequenceTracker,
+    TimeUnwrapper,
+)
 from tremorlab.errors import DeviceError
 from tremorlab.recordings.model import Channel
 from tremorlab.recordings.units import lookup_unit
@@ -83,6 +89,7 @@ class CsvProtocol(FrameProtocol):
             *(Channel(f"gyro_{a}", gyro.symbol, "gyro") for a in "xyz"),
             *(Channel.parse(name, unit) for name, unit in extra_channels),
         )
+        self.imu_channels = len(IMU6_CHANNELS)  # (the extra columns: any sensor's range)
         self._to_si = tuple(c.to_si for c in self.channels)
         self._n_fields = 2 + len(self.channels)
         self.require_checksum = require_checksum
@@ -166,7 +173,7 @@ class CsvProtocol(FrameProtocol):
             self._discard(len(raw))
             return None
         self._synced = True
-        if self._late(self._seq, seq, self._clock, t_us):
+        if self._late(self._seq, seq, self._clock, t_us, len(raw)):
             return None
         values = self._in_range(values)
         return Frame(self._seq.update(seq, stats), self._clock.update(t_us), host_time_s, values)

@@ -26,6 +26,7 @@ import numpy as np
 
 from tremorlab.devices.frames import (
     IMU6_CHANNELS,
+    LATE_FRAMES,
     Frame,
     FrameProtocol,
     SequenceTracker,
@@ -120,7 +121,7 @@ class TlbProtocol(FrameProtocol):
                 seq, t_us = _HEAD.unpack_from(buf, j + 4)
                 self._synced = True
                 i = end
-                if self._late(self._seq, seq, self._clock, t_us):
+                if self._late(self._seq, seq, self._clock, t_us, TLB_FRAME_BYTES):
                     continue
                 values = self._in_range(_PAYLOAD.unpack_from(buf, j + 12))
                 out.append(
@@ -146,6 +147,18 @@ class TlbProtocol(FrameProtocol):
         m = k if bool(ok.all()) else int(np.argmin(ok))
         if m == 0:
             return 0
+        # up to the first frame that may be late (its counter 1 to LATE_FRAMES behind the one
+        # before it): the loop in _parse takes that one on its own (a restart, or a counter
+        # that stands still, stays here: update_many counts it). Found before the CRCs, so
+        # each call costs only what it takes
+        seqs = rec["seq"][:m].astype(np.int64)
+        last = self._seq.last_raw
+        back = (np.diff(seqs, prepend=seqs[0] if last is None else last) * -1) % _U32
+        maybe_late = (back > 0) & (back <= LATE_FRAMES)
+        if bool(maybe_late.any()):
+            m = int(np.argmax(maybe_late))
+            if m == 0:
+                return 0
         crcs = [
             crc_hqx(view[q + 2 : q + TLB_FRAME_BYTES - 2], CRC16_INIT)
             for q in range(j, j + m * TLB_FRAME_BYTES, TLB_FRAME_BYTES)
@@ -154,18 +167,6 @@ class TlbProtocol(FrameProtocol):
         m = m if bool(good.all()) else int(np.argmin(good))
         if m == 0:
             return 0
-        # up to the first counter that goes back (a restart, or a late frame): the loop in
-        # _parse takes that one on its own
-        seqs = rec["seq"][:m].astype(np.int64)
-        back = np.diff(seqs, prepend=self._seq.last_raw if self._seq.last_raw is not None else -1)
-        back %= _U32
-        backwards = (back == 0) | (back >= _U32 // 2)
-        if self._seq.last_raw is None:
-            backwards[0] = False
-        if bool(backwards.any()):
-            m = int(np.argmax(backwards))
-            if m == 0:
-                return 0
         rec = rec[:m]
         counters = self._seq.update_many(rec["seq"].astype(np.int64), self.stats)
         times = self._clock.update_many(rec["t_us"].astype(np.int64))
