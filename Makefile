@@ -7,8 +7,9 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
 # pytest runs on this many worker processes (pytest-xdist): the suite waits on servers, ptys and
-# subprocesses as much as it computes, and CI has 2 cores. PYTEST_WORKERS=0 runs it in one.
-PYTEST_WORKERS ?= 2
+# subprocesses as much as it computes (on 2 workers it kept 1.1 of CI's 2 cores busy), so 3
+# workers on 2 cores: 454 s instead of 563 s. PYTEST_WORKERS=0 runs it in one.
+PYTEST_WORKERS ?= 3
 
 .PHONY: run test lint bench setup clean help
 
@@ -36,9 +37,13 @@ lint: setup
 # The dashboard (frontend/check.sh): build frontend/dist, Vitest, then after the Python tests the
 # Playwright end-to-end tests in Chromium; a missing Node.js, npm or Chromium is said in one
 # line and that part skipped.
-test: lint
-	@sh frontend/check.sh build
-	@sh frontend/check.sh unit
+# lint (mypy, 35 s cold) and the dashboard's build and unit tests (25 s) run side by side.
+test: setup
+	@$(MAKE) --no-print-directory lint & lint=$$!; \
+	  sh frontend/check.sh build && sh frontend/check.sh unit; dash=$$?; \
+	  wait $$lint; lint_rc=$$?; \
+	  [ $$dash -eq 0 ] || { echo "the dashboard's build or unit tests failed"; exit 1; }; \
+	  [ $$lint_rc -eq 0 ] || { echo "lint failed (ruff or mypy, above)"; exit 1; }
 	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist worksteal $(PYTEST_ARGS) || [ $$? -eq 5 ]
 	@TREMORLAB_BIN=$(CURDIR)/$(BIN)/tremorlab sh frontend/check.sh e2e
 

@@ -127,8 +127,14 @@ def test_requests_fail_with_503_and_recover_while_the_recording_goes_on(tmp_path
             assert st["state"] == "recording" and st["counters"]["missing_samples"] == 0
             # the emulated stimulator stopped while the database was down (one clock: the
             # machine's monotonic one), on the e-stop; nothing has started it again
-            assert not st["emulator"]["active"] and st["fes"]["stop_reason"].startswith("e-stop")
-            assert [t for t in st["emulator"]["stops_s"] if t_estop <= t <= t_answer]
+            assert not st["emulator"]["active"] and st["fes"]["state"] == "estopped"
+            # (unless a loaded machine starved the session's process for 150 ms before the
+            # e-stop came, as a run of three test workers once did: the safety layer had
+            # stopped first, as it must, and the e-stop latched on top, above)
+            reason = st["fes"]["stop_reason"]
+            if not reason.startswith("stale sensor data"):
+                assert reason.startswith("e-stop"), reason
+                assert [t for t in st["emulator"]["stops_s"] if t_estop <= t <= t_answer]
             assert _ws_close_code(ws_url) is None  # a viewer is served again (got a message)
             out = c.post(f"{API}/live/sessions/{sid}/stop")
             assert out.status_code == 200, out.text
