@@ -436,6 +436,18 @@ def test_a_device_at_another_rate_is_noted_in_the_stored_session(
         streamer = session._sources.streamer
         original = streamer._frame
         streamer._frame = lambda s: original(s)._replace(device_time_s=s.index / 200)
+        # measured from the first frame on the new clock: a loaded machine had streamed some
+        # at 100 Hz before, and the warning read 200.2 Hz (as tests/live's twin once did)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            pipe = session._pipeline
+            last = pipe._clock_last if pipe is not None else None
+            if last is not None and last[1] == last[0] / 200:
+                break
+            time.sleep(0.02)
+        else:
+            raise AssertionError("no frame on the device's new clock in 10 s")
+        pipe._clock_from = None
         st = _wait(client, sid, clinician, lambda s: s["source"]["rate_warning"], 30)
         warning = st["source"]["rate_warning"]
         assert warning.startswith("The IMU's own clock gives 200 Hz, not the 100 Hz"), warning
