@@ -7,9 +7,10 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
 # pytest runs on this many worker processes (pytest-xdist): the suite waits on servers, ptys and
-# subprocesses as much as it computes (on 2 workers it kept 1.1 of CI's 2 cores busy), so 3
-# workers on 2 cores: 454 s instead of 563 s. PYTEST_WORKERS=0 runs it in one.
-PYTEST_WORKERS ?= 3
+# subprocesses as much as it computes, and CI has 2 cores. PYTEST_WORKERS=0 runs it in one.
+# (3 workers took 454-469 s instead of 563 s, but each of three runs had a timing test fail
+# under the load, where 2 workers had none in three: 2 it is.)
+PYTEST_WORKERS ?= 2
 
 .PHONY: run test lint bench setup clean help
 

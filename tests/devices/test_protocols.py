@@ -370,3 +370,25 @@ def test_witmotion_never_mixes_two_cycles() -> None:
     data = ACC + GYRO + b"\x00" * 11 + b"\x00" * 22 + ANGLE + ACC + GYRO + ANGLE
     got = WitMotionProtocol().feed(data, 0.0)
     assert len(got) == 1
+
+
+def test_the_arrival_rate_comes_from_the_frames_that_came_least_late() -> None:
+    # a correct 200 Hz device whose first frame came 50 ms late (a loaded machine): the first
+    # and last frames alone read 220 Hz (`tremorlab record` said 212 Hz in a CI run); after a
+    # 0.1 s backlog, 245 Hz; USB's 16 ms packets read 195 Hz
+    from tremorlab.devices.frames import arrival_rate_hz
+
+    rng = np.random.default_rng(0)
+    k = np.arange(110)
+    t = k / 200.0
+    cases = {
+        "first late": np.where(k == 0, 0.05, t),
+        "backlog": np.where(t < 0.1, 0.1, t),
+        "usb packets": np.ceil(t / 0.016) * 0.016,
+        "jitter": t + rng.exponential(0.004, k.size),
+    }
+    for name, host in cases.items():
+        frames = [Frame(int(c), 0.0, float(h), ()) for c, h in zip(k, host, strict=True)]
+        assert arrival_rate_hz(frames) == pytest.approx(200.0, rel=0.005), name
+    with pytest.raises(ValueError, match="does not advance"):
+        arrival_rate_hz([Frame(3, 0.0, 1.0, ()), Frame(3, 0.0, 2.0, ())])

@@ -169,8 +169,14 @@ def _measure_rate_hz(
         time.sleep(0.02)
     dc = frames[-1].counter - frames[0].counter
     if source.parser.name == "witmotion":
-        dt = frames[-1].host_time_s - frames[0].host_time_s
-        measured = dc / dt
+        from tremorlab.devices.frames import arrival_rate_hz
+
+        try:
+            measured = arrival_rate_hz(frames)
+        except ValueError:
+            raise DeviceError(
+                "cannot measure the rate: the device counter does not advance"
+            ) from None
         nearest = min(_WITMOTION_RATES_HZ, key=lambda r: abs(r - measured))
         return nearest if abs(nearest - measured) <= 0.05 * nearest else float(round(measured))
     dt = frames[-1].device_time_s - frames[0].device_time_s

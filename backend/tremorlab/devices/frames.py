@@ -33,6 +33,7 @@ __all__ = [
     "ParserStats",
     "SequenceTracker",
     "TimeUnwrapper",
+    "arrival_rate_hz",
 ]
 
 
@@ -238,6 +239,35 @@ class TimeUnwrapper:
                 self._last_raw, self._ticks = int(raw[-1]), int(ticks[-1])
                 return (ticks * self.tick_s).tolist()  # type: ignore[no-any-return]
         return [self.update(int(r)) for r in raw]
+
+
+def arrival_rate_hz(frames: list[Frame]) -> float:
+    """The rate ``frames`` were sampled at by the host clock, Hz, from the frames that arrived
+    least late: arrival is sampling plus a delay that is never negative, so the line under
+    the arrivals, not through the first and last, is the sampling's. The least-late frame of
+    the first and of the last quarter, found at the rate the previous pair gives (four
+    rounds). The first and last alone read a correct 200 Hz WitMotion as 212 Hz on a loaded
+    machine (its first frame late), and as 245 Hz after a 0.1 s backlog.
+
+    Raises
+    ------
+    ValueError
+        Fewer than 2 frames, or frames whose counter or host time does not advance.
+    """
+    c = np.array([f.counter for f in frames], dtype=np.float64)
+    h = np.array([f.host_time_s for f in frames], dtype=np.float64)
+    if c.size < 2 or not (c[-1] > c[0] and h[-1] > h[0]):
+        raise ValueError("the frames' counter or host time does not advance")
+    rate = (c[-1] - c[0]) / (h[-1] - h[0])
+    quarter = max(1, c.size // 4)
+    for _ in range(4):
+        late = h - c / rate
+        i = int(np.argmin(late[:quarter]))
+        j = c.size - quarter + int(np.argmin(late[-quarter:]))
+        if not (c[j] > c[i] and h[j] > h[i]):
+            break
+        rate = (c[j] - c[i]) / (h[j] - h[i])
+    return float(rate)
 
 
 IMU_FULL_SCALE_SI: dict[ChannelKind, float] = {
