@@ -27,6 +27,12 @@ def machine() -> dict[str, Any]:
     }
 
 
+def machine_text(m: dict[str, Any]) -> str:
+    """The line each benchmark's section opens with: the date, the processor, its cores and the
+    Python that ran it (from :func:`machine`)."""
+    return f"{m['date']}, {m['processor']}, {m['cpu_count']} cores, Python {m['python']}."
+
+
 def _cpu_model() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.server import Server
 
-from _common import machine, save, write_docs_section
+from _common import machine, machine_text, save, write_docs_section
 from tremorlab.config import Settings
 from tremorlab.recordings import write_recording
 from tremorlab.recordings.synthetic import paper_shaped_recording
@@ -215,7 +215,7 @@ def _docs(result: dict[str, Any]) -> str:
     lines = [
         "## REST API (`bench/api.py`)",
         "",
-        f"{m['date']}, {m['processor']}, {m['cpu_count']} cores, Python {m['python']}. "
+        machine_text(m) + " "
         "A real uvicorn server on a local port, an httpx client; "
         f"{N_SESSIONS:,} sessions of {N_PATIENTS} patients in the database.",
         "",

@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.server import Server, make_user_token
 
-from _common import machine, save, write_docs_section
+from _common import machine, machine_text, save, write_docs_section
 
 API = "/api/v1"
 BURSTS = (10, 50, 100, 200)
@@ -181,7 +181,7 @@ def _docs(result: dict[str, Any]) -> str:
     lines = [
         "## Many requests at once (`bench/concurrency.py`)",
         "",
-        f"{m['date']}, {m['processor']}, {m['cpu_count']} cores, Python {m['python']}. A real "
+        machine_text(m) + " A real "
         "`tremorlab serve` (SQLite) on a local port, an httpx client; `GET /api/v1/patients`.",
         "",
         "| requests at once | burst wall time | p50 | p99 | answers |",

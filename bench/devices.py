@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, save, timed, write_docs_section
+from _common import machine, machine_text, save, timed, write_docs_section
 from tremorlab.devices import Frame, PtyStreamer, SerialSource, VirtualPatient, make_protocol
 
 COUNTS = {"tlb": 200_000, "csv": 50_000, "witmotion": 50_000}
@@ -118,8 +118,7 @@ def main() -> None:
         )
         write_docs_section(
             "devices",
-            "## Devices (`bench/devices.py`)\n\n"
-            f"{m['date']}, {m['processor']}, {m['cpu_count']} cores, Python {m['python']}.\n\n"
+            "## Devices (`bench/devices.py`)\n\n" + machine_text(m) + "\n\n"
             "Parser throughput, frames fed in 4 KiB pieces:\n\n"
             "| protocol | bytes/frame | frames | median frames/s | range | target | met |\n"
             "|---|---|---|---|---|---|---|\n" + rows + "\n"

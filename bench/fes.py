@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, save, timed, write_docs_section
+from _common import machine, machine_text, save, timed, write_docs_section
 from tremorlab.fes import PatientConfig, SafetyConfig, SafetyLayer
 from tremorlab.fes.bandpower import BandPowerTracker
 from tremorlab.fes.closed_loop import TrialSetup, run_trial
@@ -149,8 +149,7 @@ def main() -> None:
         lines = [
             "## FES safety path and closed loop (`bench/fes.py`)",
             "",
-            f"{m['date']}, {m['processor']}, {m['cpu_count']} cores, Python {m['python']}. "
-            "Provisional (shared machine).",
+            machine_text(m) + " Provisional (shared machine).",
             "",
             "| case | median | range | runs | design |",
             "|---|---|---|---|---|",

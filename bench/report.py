@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, save, timed, write_docs_section
+from _common import machine, machine_text, save, timed, write_docs_section
 from tremorlab.recordings import Channel, Recording, read_recording, write_recording
 from tremorlab.recordings.synthetic import paper_shaped_recording
 from tremorlab.reports import build_report
@@ -109,8 +109,7 @@ def main() -> None:
         m = result["machine"]
         write_docs_section(
             "report",
-            "## Spectral report (`bench/report.py`)\n\n"
-            f"{m['date']}, {m['processor']}, {m['cpu_count']} cores, Python {m['python']}.\n\n"
+            "## Spectral report (`bench/report.py`)\n\n" + machine_text(m) + "\n\n"
             "| case | samples | median | range | peak RSS | target | met |\n"
             "|---|---|---|---|---|---|---|\n"
             f"| paper-shaped, 60 s x 5 kHz x 5 ch, JSON report from memory | {paper['samples']:,} "

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, save, timed, write_docs_section
+from _common import machine, machine_text, save, timed, write_docs_section
 from tremorlab.biomech.recommend import recommend
 from tremorlab.biomech.study import run_study
 
@@ -62,7 +62,8 @@ def main() -> None:
         write_docs_section(
             "tmd",
             "## TMD recommendations and the paper's study (`bench/tmd.py`)\n\n"
-            f"{m['date']}, {m['processor']}, {m['cpu_count']} cores, Python {m['python']}.\n\n"
+            + machine_text(m)
+            + "\n\n"
             "| case | designs evaluated | median | range | target | met |\n"
             "|---|---|---|---|---|---|\n"
             f"| 3-TMD recommendation (palm, 2%, 6.6 Hz) | {r3['n_evaluations']:,} "

@@ -40,7 +40,7 @@ import numpy as np
 import scipy.signal
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, save, timed, write_docs_section
+from _common import machine, machine_text, save, timed, write_docs_section
 from tremorlab.cli.track import tracked_signal
 from tremorlab.recordings import Recording, read_recording
 from tremorlab.tracking import TRACKERS, EKFTracker, make_tracker
@@ -332,7 +332,7 @@ def markdown(result: dict[str, Any]) -> str:
     lines = [
         "## Tremor tracking (`bench/tracking.py`)",
         "",
-        f"{m['date']}, {m['processor']}, {m['cpu_count']} cores, Python {m['python']}. "
+        machine_text(m) + " "
         f"Scenarios: 30 s at 100 Hz, seed {SEED}; figures after the first 2 s. Oracle = the "
         "baseline's best setting of a parameter sweep, chosen per scenario (see docs/tracking.md).",
         "",

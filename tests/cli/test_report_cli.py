@@ -69,6 +69,14 @@ def _tone_rows(fs: float, seconds: float, f: float = 6.0) -> str:
     return "".join(f"{ti:.5f},{np.sin(2 * np.pi * f * ti):.5f}\n" for ti in t)
 
 
+def _tone_csv_with(tmp_path: Path, name: str, cells: dict[int, str]) -> str:
+    """20 s of a 6 Hz tone at 100 Hz in acc_x[g], with the samples at ``cells`` replaced."""
+    rows = _tone_rows(100, 20).splitlines()
+    for i, cell in cells.items():
+        rows[i] = f"{rows[i].split(',')[0]},{cell}"
+    return _csv(tmp_path, name, "time_s,acc_x[g]\n" + "\n".join(rows) + "\n")
+
+
 def test_bad_inputs(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -121,11 +129,7 @@ def test_bad_inputs(
 def test_nan_samples_are_counted_and_located(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    rows = _tone_rows(100, 20).splitlines()
-    for i in (150, 151, 900):
-        t = rows[i].split(",")[0]
-        rows[i] = f"{t},nan"
-    path = _csv(tmp_path, "n.csv", "time_s,acc_x[g]\n" + "\n".join(rows) + "\n")
+    path = _tone_csv_with(tmp_path, "n.csv", dict.fromkeys((150, 151, 900), "nan"))
     line = _fail(capsys, ["report", path])
     assert "3 NaN or infinite samples (acc_x: 3 (first at sample 150, 1.500 s))" in line
 
@@ -133,10 +137,7 @@ def test_nan_samples_are_counted_and_located(
 def test_a_corrupt_sample_is_refused_not_reported_as_no_tremor(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    rows = _tone_rows(100, 20).splitlines()
-    t = rows[1000].split(",")[0]
-    rows[1000] = f"{t},1e200"
-    path = _csv(tmp_path, "h.csv", "time_s,acc_x[g]\n" + "\n".join(rows) + "\n")
+    path = _tone_csv_with(tmp_path, "h.csv", {1000: "1e200"})
     line = _fail(capsys, ["report", path])
     assert "1 sample beyond any sensor's range (acc_x: 1 (first at sample 1000, 10.000 s))" in line
 

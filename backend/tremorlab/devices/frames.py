@@ -285,12 +285,12 @@ with the safety layer armed. Such a value is passed on as NaN: a missing value, 
 tracker only predicts over, and which stops stimulation when no valid sample comes for 150 ms."""
 
 
-def _limits(channels: tuple[Channel, ...], imu: int) -> tuple[float, ...]:
+def _limits(channels: tuple[Channel, ...], imu: int | None) -> tuple[float, ...]:
     """Each channel's range: the IMU's full scale for its first ``imu`` (its own axes), any
     sensor's for the rest (a board's extra columns), as its unit allows
     (:meth:`Channel.range_limit_si`: raw counts are bounded only near overflow)."""
     return tuple(
-        c.range_limit_si(IMU_FULL_SCALE_SI if i < imu else SENSOR_LIMITS_SI)
+        c.range_limit_si(IMU_FULL_SCALE_SI if imu is None or i < imu else SENSOR_LIMITS_SI)
         for i, c in enumerate(channels)
     )
 
@@ -320,9 +320,9 @@ class FrameProtocol(ABC):
 
     name: ClassVar[str]
     channels: tuple[Channel, ...]
-    imu_channels: int = 1 << 30
+    imu_channels: int | None = None
     """How many of :attr:`channels`, from the first, are the IMU's own axes (bounded by its
-    full scale, ``IMU_FULL_SCALE_SI``); the rest are a board's extra columns. All by default."""
+    full scale, ``IMU_FULL_SCALE_SI``); the rest are a board's extra columns. None: all."""
 
     def __init__(self) -> None:
         self.stats = ParserStats()
@@ -356,17 +356,20 @@ class FrameProtocol(ABC):
     @property
     def full_scale_si(self) -> tuple[float, ...]:
         """The largest magnitude each channel can carry (:data:`IMU_FULL_SCALE_SI`)."""
+        return self._range()[0]
+
+    def _range(self) -> tuple[tuple[float, ...], float]:
+        """Each channel's limit and the smallest of them, for :attr:`channels` as they are."""
         if self._bounds is None or self._bounds[0] is not self.channels:
             limits = _limits(self.channels, self.imu_channels)
             self._bounds = (self.channels, limits, min(limits, default=math.inf))
-        return self._bounds[1]
+        return self._bounds[1], self._bounds[2]
 
     def _in_range(self, values: tuple[float, ...]) -> tuple[float, ...]:
         """``values`` with each one beyond its channel's full scale made NaN (counted in
         ``out_of_range``): a parser whose fields can carry such values calls it on every
         frame (``tlb``'s float32, ``csv``'s text; WitMotion's int16 fields cannot)."""
-        limits = self.full_scale_si
-        lowest = self._bounds[2] if self._bounds is not None else 0.0
+        limits, lowest = self._range()
         if values and -lowest <= min(values) and max(values) <= lowest:
             # the common case, at C speed (a NaN first makes max and min NaN, and this False;
             # a NaN elsewhere is skipped over by both, and left as it is)

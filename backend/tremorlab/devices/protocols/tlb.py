@@ -153,7 +153,7 @@ class TlbProtocol(FrameProtocol):
         # each call costs only what it takes
         seqs = rec["seq"][:m].astype(np.int64)
         last = self._seq.last_raw
-        back = (np.diff(seqs, prepend=seqs[0] if last is None else last) * -1) % _U32
+        back = -np.diff(seqs, prepend=seqs[0] if last is None else last) % _U32
         maybe_late = (back > 0) & (back <= LATE_FRAMES)
         if bool(maybe_late.any()):
             m = int(np.argmax(maybe_late))
