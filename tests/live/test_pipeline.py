@@ -85,6 +85,30 @@ def test_a_long_outage_restarts_the_tracker() -> None:
     assert pipe.restarts == 1 and pipe.missing == 300
 
 
+def test_the_missing_share_of_the_last_second_counts_gaps_and_frames_without_values() -> None:
+    pipe = _pipeline(channel="gyro_y")
+    assert pipe.recent_missing_fraction == 0.0  # nothing tracked yet
+    frames = _frames(700)
+    for f in frames[:200]:
+        pipe.feed(f)
+    assert pipe.recent_missing_fraction == 0.0
+    # three frames in four without a value (a failing sensor that still counts on): a valid
+    # one comes every 40 ms, so no stale-data stop would ever act on it
+    for f in frames[200:300]:
+        pipe.feed(f if f.counter % 4 == 0 else f._replace(values=(math.nan,) * 6))
+    assert pipe.recent_missing_fraction == pytest.approx(0.75)
+    for f in frames[300:350]:  # half a second of good frames: 250-349 hold 12 + 50 valid
+        pipe.feed(f)
+    assert pipe.recent_missing_fraction == pytest.approx(0.38)
+    pipe.feed(frames[360])  # counters 350-359 lost on the way: gap samples count too
+    assert pipe.recent_missing_fraction == pytest.approx(0.40)  # 261-360: 9 + 50 + 1 valid
+    pipe.feed(frames[600])  # a long outage restarts the tracker: a whole window missing
+    assert pipe.restarts == 1 and pipe.recent_missing_fraction == pytest.approx(0.99)
+    for f in frames[601:700]:
+        pipe.feed(f)
+    assert pipe.recent_missing_fraction == 0.0
+
+
 def test_a_device_restart_goes_on_tracking_at_the_next_sample() -> None:
     # the device's counter starts again at 0 (it restarted: an Arduino resets when its port is
     # opened again). Before, every frame until the counter passed its old value was taken for

@@ -382,6 +382,71 @@ def test_frames_of_values_that_are_not_numbers_stop_stimulation(make_session) ->
     assert safety.state == SafetyState.STOPPED
 
 
+def test_a_sensor_that_fails_intermittently_stops_stimulation(make_session) -> None:  # type: ignore[no-untyped-def]
+    # three frames in four carry no value: a valid sample still comes every 40 ms, so the
+    # safety layer's stale-data stop (150 ms) never acts. Before, the controller went on
+    # stimulating on a tracker fed a quarter of the data, for as long as the fault lasted
+    session, viewer = make_session(fes=FES)
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    session.enable_fes()
+    wait_for(lambda: _stimulating(session), 20, "stimulation to start")
+    streamer = session._sources.streamer  # type: ignore[union-attr]
+    good = streamer._frame
+    columns = len(streamer._columns)
+
+    def failing(sample):  # type: ignore[no-untyped-def]
+        frame = good(sample)
+        return frame if frame.counter % 4 == 0 else frame._replace(values=(math.nan,) * columns)
+
+    streamer._frame = failing
+    wait_for(lambda: not _stimulating(session), 3.0, "stimulation to stop")
+    safety = session._safety
+    assert safety is not None and safety.state == SafetyState.STOPPED
+    assert safety.stop_reason.startswith("too few valid IMU samples: "), safety.stop_reason
+    assert safety.stop_reason.endswith(
+        " % of those of the last 1 s missing (a failing sensor or radio link)"
+    )
+    wait_for(lambda: "stimulation_stopped" in viewer.events(), 5, "the stop's event")
+    said = [m for m in viewer.of_type("event") if m["kind"] == "stimulation_stopped"]
+    assert said[-1]["message"].startswith("Stimulation stopped: too few valid IMU samples: ")
+    assert said[-1]["message"].endswith(". Check the sensor.")
+    # enabling again is refused while the fault lasts, and the status says how much is missing
+    wait_for(
+        lambda: session.status()["counters"]["missing_fraction_recent"] > 0.7, 5, "75 % missing"
+    )
+    with pytest.raises(InterlockError, match="^too few valid IMU samples: .* at most 50 %"):
+        session.enable_fes()
+    assert safety.state == SafetyState.STOPPED
+    # once a second of good frames has come, FES can be enabled again
+    streamer._frame = good
+    wait_for(
+        lambda: session.status()["counters"]["missing_fraction_recent"] == 0.0, 5, "good frames"
+    )
+    session.enable_fes()
+    assert safety.state == SafetyState.ARMED
+
+
+def test_a_link_that_loses_one_frame_in_five_keeps_stimulating(make_session) -> None:  # type: ignore[no-untyped-def]
+    session, _viewer = make_session(fes=FES)
+    wait_for(lambda: session.status()["tracking"], 10, "tracking")
+    session.enable_fes()
+    wait_for(lambda: _stimulating(session), 20, "stimulation to start")
+    streamer = session._sources.streamer  # type: ignore[union-attr]
+    good = streamer._frame
+    columns = len(streamer._columns)
+
+    def lossy(sample):  # type: ignore[no-untyped-def]
+        frame = good(sample)
+        return frame if frame.counter % 5 else frame._replace(values=(math.nan,) * columns)
+
+    streamer._frame = lossy
+    before = session.status()["counters"]["samples"]
+    wait_for(lambda: session.status()["counters"]["samples"] >= before + 300, 10, "3 s of data")
+    assert session.status()["counters"]["missing_fraction_recent"] == pytest.approx(0.2, abs=0.02)
+    safety = session._safety
+    assert safety is not None and safety.state == SafetyState.ARMED, safety.stop_reason
+
+
 def test_frames_of_opposite_infinities_are_missing_samples_not_a_failure(make_session) -> None:  # type: ignore[no-untyped-def]
     # a saturated sensor sends +inf and -inf on the gyroscope's axes, which the principal
     # axis weighs with signs that make inf - inf. Before, math.fsum raised on it in the

@@ -10,6 +10,7 @@ decimated to at most ``max_points`` per update.
 """
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -26,6 +27,7 @@ if TYPE_CHECKING:  # (the server imports this module; only a session needs the n
 __all__ = [
     "HOST_RATE_CHECK_S",
     "HOST_RATE_TOLERANCE",
+    "MISSING_WINDOW_S",
     "POINT_FIELDS",
     "RATE_CHECK_S",
     "RATE_TOLERANCE",
@@ -64,6 +66,9 @@ HOST_PAUSE_S = 0.5
 HOST_ANCHOR_S = 2.0
 """For this long after the arrival-rate window (re)starts, its anchor moves to the frame that
 arrived least late (a backlog's first frames come seconds after they were sampled)."""
+MISSING_WINDOW_S = 1.0
+"""The samples of the last this many seconds (by the sample count) make
+:attr:`Pipeline.recent_missing_fraction`."""
 _ANGLE_LEAK_S = 1.0  # the tremor angle is ∫ s_t dt with a 1 s leak, so voluntary drift fades
 
 
@@ -187,6 +192,10 @@ class Pipeline:
         self.last_valid_host_s = math.nan
         self.samples = 0  # tracked samples, missing ones included
         self.missing = 0
+        # of the last MISSING_WINDOW_S of samples: 1 for each with a value, 0 for each missing
+        self._recent_n = max(round(MISSING_WINDOW_S * self.fs_hz), 1)
+        self._recent: deque[int] = deque(maxlen=self._recent_n)
+        self._recent_valid = 0
         self.restarts = 0
         self.last: Point | None = None
         self._buffer = _Buffer()
@@ -197,6 +206,17 @@ class Pipeline:
         """True once the tracked signal is decided (the principal axis is known) and the frames
         that decided it are tracked."""
         return self._tracking
+
+    @property
+    def recent_missing_fraction(self) -> float:
+        """The share of the samples of the last ``MISSING_WINDOW_S`` that were missing (a gap,
+        or a frame without a valid value), 0 to 1; 0 before the first tracked sample. An
+        outage that restarted the tracker counts as a whole window missing. A sensor that
+        fails intermittently keeps a valid sample coming within every 150 ms, so the safety
+        layer's stale-data stop never acts on it, while the tracker's estimates rest on a
+        fraction of the data: the live session stops stimulation on this."""
+        n = len(self._recent)
+        return 0.0 if n == 0 else 1.0 - self._recent_valid / n
 
     @property
     def direction(self) -> list[float] | None:
@@ -343,6 +363,8 @@ class Pipeline:
                 self.restarts += 1
                 self.missing += gap
                 self.samples += gap
+                self._recent_valid = 0  # (first: a status read meanwhile errs on the safe side)
+                self._recent.extend((0,) * self._recent_n)
             elif gap > 0:
                 for k in range(gap):
                     t = (self._last_counter + 1 + k - (self._first_counter or 0)) * self.dt_s
@@ -375,7 +397,13 @@ class Pipeline:
         else:  # an acceleration's integral is a velocity, not an angle
             angle = math.nan
         self.samples += 1
-        if math.isfinite(raw):
+        valid = math.isfinite(raw)
+        recent = self._recent
+        if len(recent) == self._recent_n:
+            self._recent_valid -= recent[0]
+        recent.append(int(valid))
+        self._recent_valid += valid
+        if valid:
             self.last_valid_host_s = host_time_s
         point = Point(t_s, raw, est, angle, host_time_s)
         self.last = point

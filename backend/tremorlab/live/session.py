@@ -48,6 +48,7 @@ from tremorlab.live.hub import Publisher
 from tremorlab.live.journal import JournalHeader, StimulationJournal, journal_path
 from tremorlab.live.pipeline import (
     HOST_RATE_TOLERANCE,
+    MISSING_WINDOW_S,
     RATE_TOLERANCE,
     Pipeline,
     Point,
@@ -67,6 +68,12 @@ SessionState = Literal["starting", "previewing", "recording", "stopping", "compl
 VALID_DATA_FOR_FES_S = 1.0
 """FES is enabled only when a sample with a value came within this (s): wider than the safety
 layer's 150 ms, so a loaded machine's late sample is not a refusal."""
+MAX_MISSING_FOR_FES = 0.5
+"""Stimulation stops, and FES is not enabled, while more than this share of the samples of the
+last ``MISSING_WINDOW_S`` (1 s) are missing (:attr:`Pipeline.recent_missing_fraction`). A sensor
+or radio link that fails intermittently keeps a valid sample coming within every 150 ms, so
+the stale-data stop never acts, while the tracker's power, which the controller stimulates on,
+rests on a fraction of the data. A link that loses one frame in five (20 %) stays well below."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -532,6 +539,12 @@ class LiveSession:
                     f"the IMU's frames carry no valid value (none for {VALID_DATA_FOR_FES_S:g} "
                     "s: a sensor fault, or values beyond its range): FES needs valid live data"
                 )
+            missing = self._pipeline.recent_missing_fraction
+            if missing > MAX_MISSING_FOR_FES:
+                raise InterlockError(
+                    f"{self._too_few_valid(missing)}: FES needs at most "
+                    f"{100 * MAX_MISSING_FOR_FES:.0f} % of them missing"
+                )
             self._controller = StiffnessController(self.config.fes or PatientConfig())
             with self._fes_lock:  # ordered with disable_fes, which does not take self._lock
                 self._safety.arm(reason="FES enabled by the clinician")
@@ -631,6 +644,9 @@ class LiveSession:
             "queue_dropped": src.stats.queue_dropped if src else 0,
             "samples": pipe.samples if pipe else 0,
             "missing_samples": pipe.missing if pipe else 0,
+            # of the samples of the last second (MISSING_WINDOW_S), 0 to 1: FES stops above
+            # MAX_MISSING_FOR_FES
+            "missing_fraction_recent": round(pipe.recent_missing_fraction, 3) if pipe else 0.0,
             "recorded_frames": self._recorded,
             "updates_published": self.hub.published,
             "viewers": self.hub.viewers,
@@ -869,6 +885,13 @@ class LiveSession:
         newest = pipe.last_valid_host_s if pipe is not None else math.nan
         return self.clock() - newest <= seconds  # (NaN: False)
 
+    @staticmethod
+    def _too_few_valid(missing: float) -> str:
+        return (
+            f"too few valid IMU samples: {100 * missing:.0f} % of those of the last "
+            f"{MISSING_WINDOW_S:g} s missing (a failing sensor or radio link)"
+        )
+
     def _frames_without_values(self) -> bool:
         """Frames arrive (the newest within 0.5 s), and those of at least the last 0.1 s had
         no value (or none ever had)."""
@@ -918,8 +941,18 @@ class LiveSession:
             due = point.t_s >= self._next_control_s and math.isfinite(point.raw)
             if safety is not None and controller is not None and self._fes_enabled and due:
                 self._next_control_s = point.t_s + control_dt
-                decision = controller.step(point.estimate.tremor_power, point.t_s)
-                safety.step(decision.command, sensor_time_s=point.host_time_s)
+                missing = pipe.recent_missing_fraction
+                if missing > MAX_MISSING_FOR_FES:
+                    # valid samples keep coming, but too few for the tracker's power: a stop,
+                    # as when none comes (the controller is not stepped on it). Stopped for
+                    # another reason already, that one is said (_watch_safety)
+                    if safety.state == SafetyState.ARMED:
+                        why = self._too_few_valid(missing)
+                        safety.stop(why)
+                        self._fes_stopped(f"Stimulation stopped: {why}. Check the sensor.")
+                else:
+                    decision = controller.step(point.estimate.tremor_power, point.t_s)
+                    safety.step(decision.command, sensor_time_s=point.host_time_s)
             u_f = pw = 0.0
             stimulating = False
             if safety is not None and fes is not None:

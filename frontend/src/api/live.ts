@@ -49,6 +49,9 @@ export interface Counters {
   device_restarts?: number;
   samples: number;
   missing_samples: number;
+  /** Of the samples of the last second, the share missing (0 to 1; FES stops above 0.5);
+   * absent from servers before 2026-12-24. */
+  missing_fraction_recent?: number;
   updates_published: number;
   /** null in a stream update from a session in its own process (the REST status counts them) */
   viewers: number | null;

@@ -28,6 +28,7 @@ export function update(seq: number, t: number[], extra: Partial<UpdateMessage> =
       sequence_gaps: 0,
       samples: 0,
       missing_samples: 0,
+      missing_fraction_recent: 0,
       updates_published: seq,
       viewers: 1,
     },

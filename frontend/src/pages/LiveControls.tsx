@@ -272,6 +272,7 @@ export function CountersPanel({ counters, display }: { counters: Counters; displ
     ["Sequence gaps", String(counters.sequence_gaps)],
     ["Device restarts", String(counters.device_restarts ?? 0)],
     ["Missing samples", String(counters.missing_samples)],
+    ["Missing, last second", counters.missing_fraction_recent === undefined ? "–" : `${(100 * counters.missing_fraction_recent).toFixed(0)} %`],
     ["Viewers", counters.viewers === null ? "–" : String(counters.viewers)],
     ["Updates missed here", String(display.missed)],
     ["Reconnections", String(display.reconnects)],
