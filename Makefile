@@ -8,8 +8,10 @@ STAMP  := $(VENV)/.installed-stamp
 PYTEST_ARGS ?=
 # pytest runs on this many worker processes (pytest-xdist): the suite waits on servers, ptys and
 # subprocesses as much as it computes, and CI has 2 cores. PYTEST_WORKERS=0 runs it in one.
-# (3 workers took 454-469 s instead of 563 s, but each of three runs had a timing test fail
-# under the load, where 2 workers had none in three: 2 it is.)
+# (3 workers took 454-469 s instead of 563 s, but each of three runs on 2026-12-24 had a timing
+# test fail under the load; after those three were fixed, three more runs took 362-413 s and the
+# third had one fail (a live session that never reached "stimulating" in 20 s), where 2 workers
+# had none in five: 2 it is.)
 PYTEST_WORKERS ?= 2
 
 .PHONY: run test lint bench setup clean help
@@ -38,14 +40,23 @@ lint: setup
 # The dashboard (frontend/check.sh): build frontend/dist, Vitest, then after the Python tests the
 # Playwright end-to-end tests in Chromium; a missing Node.js, npm or Chromium is said in one
 # line and that part skipped.
-# lint (mypy, 35 s cold) and the dashboard's build and unit tests (25 s) run side by side.
+# Lint (mypy: 35 s of CPU cold) and the dashboard's unit tests run beside pytest, at the lowest
+# priority (nice 19): pytest's real-time tests (live sessions at the sensor's rate, servers,
+# ptys) wait as much as they compute and leave about a third of the 2 cores idle, which those
+# two take without delaying a test that wants the CPU. Their output follows pytest's.
 test: setup
-	@$(MAKE) --no-print-directory lint & lint=$$!; \
-	  sh frontend/check.sh build && sh frontend/check.sh unit; dash=$$?; \
-	  wait $$lint; lint_rc=$$?; \
-	  [ $$dash -eq 0 ] || { echo "the dashboard's build or unit tests failed"; exit 1; }; \
-	  [ $$lint_rc -eq 0 ] || { echo "lint failed (ruff or mypy, above)"; exit 1; }
-	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist worksteal $(PYTEST_ARGS) || [ $$? -eq 5 ]
+	@sh frontend/check.sh build || { echo "the dashboard's build failed"; exit 1; }
+	@side=$$(mktemp -d); \
+	  ( nice -n 19 $(MAKE) --no-print-directory lint > $$side/lint.log 2>&1; echo $$? > $$side/lint.rc ) & \
+	  ( nice -n 19 sh frontend/check.sh unit > $$side/unit.log 2>&1; echo $$? > $$side/unit.rc ) & \
+	  $(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist worksteal $(PYTEST_ARGS); py=$$?; \
+	  wait; \
+	  echo "== lint (ruff, mypy), beside pytest"; cat $$side/lint.log; \
+	  echo "== the dashboard's unit tests (Vitest), beside pytest"; cat $$side/unit.log; \
+	  lint=$$(cat $$side/lint.rc); unit=$$(cat $$side/unit.rc); rm -rf $$side; \
+	  [ $$py -eq 0 ] || [ $$py -eq 5 ] || { echo "pytest failed (above)"; exit 1; }; \
+	  [ $$lint -eq 0 ] || { echo "lint failed (ruff or mypy, above)"; exit 1; }; \
+	  [ $$unit -eq 0 ] || { echo "the dashboard's unit tests failed (above)"; exit 1; }
 	@TREMORLAB_BIN=$(CURDIR)/$(BIN)/tremorlab sh frontend/check.sh e2e
 
 run: setup

@@ -1,7 +1,7 @@
 #!/bin/sh
 # The dashboard's part of `make test` and `make run`:
-#   check.sh build   install the locked dependencies (npm ci) when package-lock.json changed,
-#                    type-check and build frontend/dist (served by FastAPI at /)
+#   check.sh deps    install the locked dependencies (npm ci) when package-lock.json changed
+#   check.sh build   the same, then type-check and build frontend/dist (served by FastAPI at /)
 #   check.sh unit    the Vitest unit tests
 #   check.sh e2e     the Playwright end-to-end tests in Chromium against a real server
 # A missing tool (Node.js 20.19+, npm, Chromium) is said in one line and that step is skipped
@@ -38,6 +38,10 @@ deps() {
 }
 
 case "${1:-}" in
+  deps)
+    have_node "the dashboard's dependencies" || exit 0
+    deps
+    ;;
   build)
     have_node "the dashboard build" || exit 0
     deps
@@ -62,7 +66,7 @@ case "${1:-}" in
     npx playwright test
     ;;
   *)
-    echo "usage: $0 build|unit|e2e" >&2
+    echo "usage: $0 deps|build|unit|e2e" >&2
     exit 2
     ;;
 esac

@@ -1,15 +1,31 @@
 import { defineConfig } from "@playwright/test";
 
 // End-to-end tests in Debian's Chromium (the @playwright/test package brings no browser):
-// e2e/global-setup.ts starts a real `tremorlab serve` on free ports with a fresh data directory
-// and a clinician made with the CLI, and stops it afterwards. Screenshots of every page, at
-// 1280x800 and at a tablet's 820x1180, go to test-results/screenshots/.
+// e2e/global-setup.ts starts a real `tremorlab serve` for each worker, on free ports with a fresh
+// data directory and a clinician made with the CLI, and stops them afterwards. Screenshots of
+// every page, at 1280x800 and at a tablet's 820x1180, go to test-results/screenshots/.
+
+// E2E_WORKERS: how many test files run side by side (default 2), each worker on its own server.
+const workers = Number(process.env.E2E_WORKERS ?? 2);
+
+// In a worker (this file is loaded there after the global setup, whose environment it inherits):
+// its own server, by its place among the workers (TEST_PARALLEL_INDEX, 0 .. workers - 1, kept by
+// the worker that replaces one after a failure).
+type ServerEnv = { baseUrl: string; stopPort: number; dataDir: string };
+const servers = JSON.parse(process.env.E2E_SERVERS ?? "[]") as ServerEnv[];
+const mine = servers[Number(process.env.TEST_PARALLEL_INDEX ?? 0)];
+if (mine) {
+  process.env.E2E_BASE_URL = mine.baseUrl;
+  process.env.E2E_STOP_PORT = String(mine.stopPort);
+  process.env.E2E_DATA_DIR = mine.dataDir;
+}
+
 export default defineConfig({
   testDir: "e2e",
   outputDir: "test-results/artifacts",
   globalSetup: "./e2e/global-setup.ts",
   fullyParallel: false,
-  workers: 1,
+  workers,
   retries: 0,
   timeout: 90_000,
   expect: { timeout: 15_000 },

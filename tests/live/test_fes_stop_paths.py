@@ -84,8 +84,9 @@ def test_fes_disable_does_not_wait_behind_a_command_holding_the_session(
 
 
 def _ready_pipeline(session: LiveSession) -> object:
-    """A stand-in for a pipeline that tracks, its newest sample valid and of now."""
-    fields = {"ready": True, "last": None, "newest_t_s": 0.0}
+    """A stand-in for a pipeline that tracks, its newest sample valid and of now, none of the
+    last second's missing."""
+    fields = {"ready": True, "last": None, "newest_t_s": 0.0, "recent_missing_fraction": 0.0}
     return type("Ready", (), {**fields, "last_valid_host_s": session.clock()})()
 
 

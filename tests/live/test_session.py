@@ -409,7 +409,7 @@ def test_a_sensor_that_fails_intermittently_stops_stimulation(make_session) -> N
     wait_for(lambda: "stimulation_stopped" in viewer.events(), 5, "the stop's event")
     said = [m for m in viewer.of_type("event") if m["kind"] == "stimulation_stopped"]
     assert said[-1]["message"].startswith("Stimulation stopped: too few valid IMU samples: ")
-    assert said[-1]["message"].endswith(". Check the sensor.")
+    assert said[-1]["message"].endswith(" missing (a failing sensor or radio link).")
     # enabling again is refused while the fault lasts, and the status says how much is missing
     wait_for(
         lambda: session.status()["counters"]["missing_fraction_recent"] > 0.7, 5, "75 % missing"

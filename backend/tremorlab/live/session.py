@@ -949,7 +949,8 @@ class LiveSession:
                     if safety.state == SafetyState.ARMED:
                         why = self._too_few_valid(missing)
                         safety.stop(why)
-                        self._fes_stopped(f"Stimulation stopped: {why}. Check the sensor.")
+                        # (said as _watch_safety says it: the ticker may see the stop first)
+                        self._fes_stopped(f"Stimulation stopped: {why}.")
                 else:
                     decision = controller.step(point.estimate.tremor_power, point.t_s)
                     safety.step(decision.command, sensor_time_s=point.host_time_s)
