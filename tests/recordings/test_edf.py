@@ -243,40 +243,60 @@ def _set_header_field(path: Path, offset: int, width: int, signal: int, value: s
 def test_a_signal_without_a_digital_range_is_skipped_and_named(tmp_path: Path) -> None:
     """Digital minimum == maximum: in a plain EDF pyedflib gave the raw counts as physical
     values (a report of 174 deg where the wrist moved 0.5 deg), without a word; an EDF+ it
-    refuses, now naming the signal."""
+    refuses to open, and the whole file was refused. Both now skip that signal, naming it."""
     t = np.arange(2000) / 100.0
     gyro = [(f"GYRO {a}", "deg/s", 100, 10 * np.sin(2 * np.pi * 5 * t)) for a in "XY"]
     for plus in (True, False):
         path = _edf(tmp_path / f"x{plus}.edf", gyro, plus=plus)
         for field in (120, 128):  # digital minimum, maximum of signal 1
             _set_header_field(path, field, 8, 0, "0")
-    with pytest.raises(
-        RecordingError, match=r"signal 1 'GYRO X' has a digital minimum and maximum of 0"
-    ):
-        read_recording(tmp_path / "xTrue.edf")
-    rec = read_recording(tmp_path / "xFalse.edf")
-    assert [c.name for c in rec.channels] == ["GYRO Y"]
-    (skipped,) = rec.metadata["skipped_signals"]
-    assert (
-        skipped["label"] == "GYRO X"
-        and "digital minimum and maximum are both 0" in (skipped["reason"])
-    )
-    notes = build_report(rec)["notes"]
-    assert any(
-        n.startswith("Not in this report: the file's signal GYRO X: its digital minimum")
-        for n in notes
-    ), notes
+        rec = read_recording(path)
+        assert [c.name for c in rec.channels] == ["GYRO Y"], plus
+        np.testing.assert_allclose(rec.samples[:, 0], np.deg2rad(gyro[1][3]), atol=1e-3)
+        (skipped,) = rec.metadata["skipped_signals"]
+        assert skipped["label"] == "GYRO X" and skipped["signal"] == 1
+        assert "digital minimum and maximum are both 0" in skipped["reason"], skipped
+        notes = build_report(rec)["notes"]
+        assert any(
+            n.startswith("Not in this report: the file's signal GYRO X: its digital minimum")
+            for n in notes
+        ), notes
 
 
-def test_an_empty_physical_range_is_refused_naming_the_signal(tmp_path: Path) -> None:
+def test_a_signal_without_a_physical_range_is_skipped_and_named(tmp_path: Path) -> None:
+    """pyedflib refuses to open a file with an empty physical range on any signal (a flat
+    side signal: a marker channel, say): the whole recording was refused."""
     path = _edf_with_units(tmp_path / "x.edf", [("GYRO X", "deg/s"), ("GYRO Y", "deg/s")])
+    before = read_recording(path)
     for field in (104, 112):  # physical minimum, maximum of signal 2
         _set_header_field(path, field, 8, 1, "1")
+    unchanged = path.read_bytes()
+    rec = read_recording(path)
+    assert path.read_bytes() == unchanged  # read from a copy: the upload is as it came
+    assert [c.name for c in rec.channels] == ["GYRO X"]
+    np.testing.assert_array_equal(rec.samples[:, 0], before.samples[:, 0])
+    (skipped,) = rec.metadata["skipped_signals"]
+    assert skipped == {
+        "signal": 2,
+        "label": "GYRO Y",
+        "unit": "deg/s",
+        "reason": "its physical minimum and maximum are both 1: its samples cannot be scaled "
+        "to physical units",
+    }
+    # every signal flat: refused, naming the first
+    _set_header_field(path, 104, 8, 0, "1")
+    _set_header_field(path, 112, 8, 0, "1")
     with pytest.raises(
         RecordingError,
-        match=r"^x\.edf is not a readable EDF/BDF file: signal 2 'GYRO Y' has a physical "
-        r"minimum and maximum of 1, so its samples cannot be scaled",
+        match=r"^x\.edf has no signal TremorLab can read \(signal 1 'GYRO X': its physical "
+        r"minimum and maximum are both 1",
     ):
+        read_recording(path)
+    # flat and discontinuous too: refused as an EDF+D is
+    raw = bytearray(unchanged)
+    raw[192:197] = b"EDF+D"
+    path.write_bytes(bytes(raw))
+    with pytest.raises(RecordingError, match=r"^x\.edf is an EDF\+D \(discontinuous\) file"):
         read_recording(path)
 
 

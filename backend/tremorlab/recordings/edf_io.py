@@ -9,6 +9,8 @@ polyphase anti-imaging filter (the metadata says which were resampled), because 
 
 import math
 import re
+import shutil
+import tempfile
 import warnings
 from datetime import UTC, datetime
 from fractions import Fraction
@@ -36,6 +38,12 @@ _ASCII_UNIT = {"m/s²": "m/s^2", "µV": "uV", "N·m": "N.m", "1": ""}
 def read_edf(path: Path) -> Recording:
     """Read an EDF, EDF+, BDF or BDF+ file.
 
+    A signal whose header gives an empty physical or digital range (minimum equal to maximum,
+    which the standard forbids: its samples cannot be scaled) is skipped and named, as a signal
+    in a unit TremorLab does not convert is; the rest of the file is read. pyedflib refuses to
+    open such a file at all (an EDF+ for either range, a plain EDF for the physical one), so it
+    is read from a copy whose header gives those signals a range of 0 to 1.
+
     Raises
     ------
     RecordingError
@@ -48,18 +56,47 @@ def read_edf(path: Path) -> Recording:
         # the library names the file by its full path: on a server, where the upload is
         # staged (never a client's business); the name is said once already
         why = first_line(err).replace(f"{path}: ", "").replace(str(path), path.name)
-        flat = _flat_ranges(path)  # the library names the field, not the signal
+        flat = _flat_signals(path)  # the library names the field, not the signal
         if flat:
-            raise RecordingError(
-                f"{path.name} is not a readable EDF/BDF file: {flat}, so its samples cannot be "
-                "scaled to physical units (the header says so; re-export the file)"
-            ) from None
-        if "discontinuous" in why.lower():
-            raise RecordingError(
-                f"{path.name} is an EDF+D (discontinuous) file, which TremorLab does not read: "
-                "export it as EDF+C (continuous), or as one file per continuous part"
-            ) from None
-        raise RecordingError(f"{path.name} is not a readable EDF/BDF file ({why})") from None
+            return _read_without_flat(path, flat, why)
+        raise _unreadable(path, why) from None
+    return _read(path, reader, {})
+
+
+def _unreadable(path: Path, why: str) -> RecordingError:
+    """The refusal of a file pyedflib cannot open (``why``: its first word, of the file's
+    name)."""
+    if "discontinuous" in why.lower():
+        return RecordingError(
+            f"{path.name} is an EDF+D (discontinuous) file, which TremorLab does not read: "
+            "export it as EDF+C (continuous), or as one file per continuous part"
+        )
+    return RecordingError(f"{path.name} is not a readable EDF/BDF file ({why})")
+
+
+def _read_without_flat(path: Path, flat: dict[int, str], why: str) -> Recording:
+    """Read ``path`` from a copy whose header gives each signal of ``flat`` (index: why it is
+    skipped) a range of 0 to 1, those signals skipped."""
+    with tempfile.TemporaryDirectory(prefix="tremorlab-edf-") as tmp:
+        copy = Path(tmp) / "unflattened.edf"
+        shutil.copyfile(path, copy)
+        with copy.open("r+b") as f:
+            ns = int(f.read(256)[252:256].decode("ascii").strip())
+            for i in flat:
+                for offset in (104, 112, 120, 128):  # physical min, max; digital min, max
+                    f.seek(256 + ns * offset + 8 * i)
+                    f.write(b"0       " if offset in (104, 120) else b"1       ")
+        try:
+            reader = pyedflib.EdfReader(str(copy))
+        except OSError as err:  # something else is wrong with it too: refused for that
+            again = first_line(err).replace(f"{copy}: ", "").replace(str(copy), path.name)
+            raise _unreadable(path, again or why) from None
+        return _read(path, reader, flat)
+
+
+def _read(path: Path, reader: Any, flat: dict[int, str]) -> Recording:
+    """The recording of an open reader (closed here) of ``path``; the signals of ``flat``
+    (index: why) skipped."""
     try:
         n = reader.signals_in_file
         if n == 0:
@@ -75,6 +112,8 @@ def read_edf(path: Path) -> Recording:
         for i in range(n):
             unit = reader.getPhysicalDimension(i).strip()
             try:
+                if i in flat:
+                    raise RecordingError(flat[i])
                 if reader.getDigitalMinimum(i) == reader.getDigitalMaximum(i):
                     # the library would give the raw counts as if physical values
                     raise RecordingError(
@@ -294,40 +333,40 @@ def _unique(label: str, taken: set[str]) -> str:
     return name
 
 
-def _flat_ranges(path: Path) -> str:
-    """The signals whose header gives an empty physical or digital range (minimum equal to
-    maximum), said for a message ('' if none or the header cannot be read)."""
+def _flat_signals(path: Path) -> dict[int, str]:
+    """The signals (0-based index: why, for a message) whose header gives an empty physical or
+    digital range (minimum equal to maximum); none if the header cannot be read."""
     try:
         with path.open("rb") as f:
             head = f.read(256)
             ns = int(head[252:256].decode("ascii").strip())
             if not 0 < ns <= 4096:
-                return ""
+                return {}
             block = f.read(256 * ns)
     except (OSError, ValueError, UnicodeDecodeError):
-        return ""
+        return {}
     if len(block) < 256 * ns:
-        return ""
+        return {}
 
     def field(offset: int, width: int, i: int) -> str:  # field i of a header column
         at = ns * offset + i * width
         return block[at : at + width].decode("ascii", "replace").strip()
 
     # column offsets (x ns): label 16, transducer 80, dimension 8, then the four ranges of 8
-    problems = []
+    flat: dict[int, str] = {}
     for i in range(ns):
-        label = field(0, 16, i) or f"signal_{i + 1}"
         for what, lo, hi in (("physical", 104, 112), ("digital", 120, 128)):
             a, b = field(lo, 8, i), field(hi, 8, i)
             try:
                 same = float(a) == float(b)
             except ValueError:
                 continue
-            if same:
-                problems.append(
-                    f"signal {i + 1} '{excerpt(label)}' has a {what} minimum and maximum of {a}"
+            if same and i not in flat:
+                flat[i] = (
+                    f"its {what} minimum and maximum are both {a}: its samples cannot be "
+                    "scaled to physical units"
                 )
-    return "; ".join(problems[:3])
+    return flat
 
 
 def _annotations(value: Any) -> list[tuple[float, float | None, str]]:
