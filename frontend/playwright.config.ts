@@ -5,8 +5,11 @@ import { defineConfig } from "@playwright/test";
 // data directory and a clinician made with the CLI, and stops them afterwards. Screenshots of
 // every page, at 1280x800 and at a tablet's 820x1180, go to test-results/screenshots/.
 
-// E2E_WORKERS: how many test files run side by side (default 2), each worker on its own server.
-const workers = Number(process.env.E2E_WORKERS ?? 2);
+// E2E_WORKERS: how many test files run side by side, each worker on its own server. Default 1:
+// on CI's 2 cores, 2 workers took 164 s instead of 193 s, but the virtual-patient test, which
+// counts chart draws per second and waits on the 3D arm, took 78 s instead of 38 s, half its
+// time limit, where a timing test waits to fail.
+const workers = Number(process.env.E2E_WORKERS ?? 1);
 
 // In a worker (this file is loaded there after the global setup, whose environment it inherits):
 // its own server, by its place among the workers (TEST_PARALLEL_INDEX, 0 .. workers - 1, kept by
