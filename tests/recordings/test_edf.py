@@ -1,4 +1,5 @@
 import re
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -298,6 +299,89 @@ def test_a_signal_without_a_physical_range_is_skipped_and_named(tmp_path: Path) 
     path.write_bytes(bytes(raw))
     with pytest.raises(RecordingError, match=r"^x\.edf is an EDF\+D \(discontinuous\) file"):
         read_recording(path)
+
+
+_SIGNAL_FIELD_WIDTHS = (16, 80, 8, 8, 8, 8, 8, 80, 8, 32)  # an EDF header's, per signal
+
+
+def _annotations_first(path: Path) -> None:
+    """Move an EDF+'s last signal (pyedflib writes its annotation signal last) to the front, in
+    the header and in every data record, as EDF+ allows."""
+    raw = path.read_bytes()
+    ns, records = int(raw[252:256]), int(raw[236:244])
+    order = [ns - 1, *range(ns - 1)]
+    at, columns = 256, []
+    for width in _SIGNAL_FIELD_WIDTHS:
+        columns.append([raw[at + i * width : at + (i + 1) * width] for i in range(ns)])
+        at += width * ns
+    header = raw[:256] + b"".join(b"".join(col[i] for i in order) for col in columns)
+    sizes = [2 * int(n) for n in columns[8]]  # samples per record, 2 bytes each
+    body, record, out = raw[256 * (ns + 1) :], sum(sizes), []
+    for r in range(records):
+        chunk, parts, o = body[r * record : (r + 1) * record], [], 0
+        for size in sizes:
+            parts.append(chunk[o : o + size])
+            o += size
+        out.append(b"".join(parts[i] for i in order))
+    path.write_bytes(header + b"".join(out))
+
+
+def test_a_flat_signal_after_the_annotation_signal_is_the_one_skipped(tmp_path: Path) -> None:
+    """pyedflib numbers the signals without the annotation signal: counted among all of the
+    header's, a flat signal after an annotation signal at the front skipped its neighbour
+    instead, and was read itself in raw counts (a review's check: 3277 deg/s for 10)."""
+    path = _edf_with_units(
+        tmp_path / "x.edf", [("GYRO X", "deg/s"), ("GYRO Y", "deg/s"), ("GYRO Z", "deg/s")]
+    )
+    _annotations_first(path)
+    before = read_recording(path)  # the moved file reads as it did
+    assert [c.name for c in before.channels] == ["GYRO X", "GYRO Y", "GYRO Z"]
+    for field in (104, 112):  # physical minimum, maximum of GYRO Y, now header signal 3
+        _set_header_field(path, field, 8, 2, "1")
+    rec = read_recording(path)
+    assert [c.name for c in rec.channels] == ["GYRO X", "GYRO Z"]
+    np.testing.assert_array_equal(rec.samples, before.samples[:, [0, 2]])
+    (skipped,) = rec.metadata["skipped_signals"]
+    assert (skipped["signal"], skipped["label"]) == (2, "GYRO Y"), skipped
+
+
+def test_a_flat_annotation_signal_leaves_the_file_readable(tmp_path: Path) -> None:
+    # its digital range is the standard's (the library checks it): only its physical range is
+    # given one in the working copy; before, the copy was refused for its "Digital Minimum"
+    path = _edf_with_units(tmp_path / "x.edf", [("GYRO X", "deg/s"), ("GYRO Y", "deg/s")])
+    with pyedflib.EdfReader(str(path)) as r:
+        assert r.signals_in_file == 2  # the annotation signal is the header's third
+    for field in (104, 112):
+        _set_header_field(path, field, 8, 2, "1")
+    rec = read_recording(path)
+    assert [c.name for c in rec.channels] == ["GYRO X", "GYRO Y"]
+    assert "skipped_signals" not in rec.metadata
+
+
+def test_a_working_copy_that_cannot_be_made_is_one_sentence(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shutil
+
+    path = _edf_with_units(tmp_path / "x.edf", [("GYRO X", "deg/s"), ("GYRO Y", "deg/s")])
+    for field in (104, 112):
+        _set_header_field(path, field, 8, 1, "1")
+
+    def full(*_args: object, **_kwargs: object) -> None:
+        raise OSError(28, "No space left on device", "/tmp/tremorlab-edf-x/unflattened.edf")
+
+    monkeypatch.setattr(shutil, "copyfile", full)
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    with pytest.raises(RecordingError) as err:
+        read_recording(path)
+    assert str(err.value) == (
+        "x.edf has a signal without a range (its physical minimum and maximum are both 1), "
+        "and the working copy it is read from could not be made on this computer "
+        "(No space left on device)"
+    )
+    assert not list(scratch.iterdir())  # the working copy's directory went with it
 
 
 def test_two_signals_with_one_label_are_both_read(tmp_path: Path) -> None:

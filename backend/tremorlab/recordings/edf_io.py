@@ -12,6 +12,7 @@ import re
 import shutil
 import tempfile
 import warnings
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from fractions import Fraction
 from pathlib import Path
@@ -42,7 +43,8 @@ def read_edf(path: Path) -> Recording:
     which the standard forbids: its samples cannot be scaled) is skipped and named, as a signal
     in a unit TremorLab does not convert is; the rest of the file is read. pyedflib refuses to
     open such a file at all (an EDF+ for either range, a plain EDF for the physical one), so it
-    is read from a copy whose header gives those signals a range of 0 to 1.
+    is read from a private temporary copy whose header gives those signals a range of 0 to 1
+    (an EDF+ annotation signal with an empty physical range: -1 to 1, and it is read).
 
     Raises
     ------
@@ -74,24 +76,55 @@ def _unreadable(path: Path, why: str) -> RecordingError:
     return RecordingError(f"{path.name} is not a readable EDF/BDF file ({why})")
 
 
-def _read_without_flat(path: Path, flat: dict[int, str], why: str) -> Recording:
-    """Read ``path`` from a copy whose header gives each signal of ``flat`` (index: why it is
-    skipped) a range of 0 to 1, those signals skipped."""
-    with tempfile.TemporaryDirectory(prefix="tremorlab-edf-") as tmp:
-        copy = Path(tmp) / "unflattened.edf"
-        shutil.copyfile(path, copy)
-        with copy.open("r+b") as f:
-            ns = int(f.read(256)[252:256].decode("ascii").strip())
-            for i in flat:
-                for offset in (104, 112, 120, 128):  # physical min, max; digital min, max
-                    f.seek(256 + ns * offset + 8 * i)
-                    f.write(b"0       " if offset in (104, 120) else b"1       ")
+@dataclass(frozen=True, slots=True)
+class _Flat:
+    """A signal whose header gives an empty physical or digital range."""
+
+    header_index: int  # among all the header's signals, 0-based
+    reader_index: int | None  # among pyedflib's (annotation signals left out); None: one
+    reason: str
+
+
+# a (physical or digital) minimum and maximum field, their offsets (x ns) in the signal headers
+_RANGE_FIELDS = {"physical": (104, 112), "digital": (120, 128)}
+
+
+def _read_without_flat(path: Path, flat: list[_Flat], why: str) -> Recording:
+    """Read ``path`` from a copy whose header gives each data signal of ``flat`` a range of 0
+    to 1, those signals skipped, and each annotation signal a physical range of -1 to 1 (its
+    digital range is the standard's; the library checks it)."""
+    tmp: str | None = None
+    try:
+        try:
+            tmp = tempfile.mkdtemp(prefix="tremorlab-edf-")  # (the owner's only)
+            copy = Path(tmp) / "unflattened.edf"
+            shutil.copyfile(path, copy)
+            with copy.open("r+b") as f:
+                ns = int(f.read(256)[252:256].decode("ascii").strip())
+                for sig in flat:
+                    annotation = sig.reader_index is None
+                    ranges = ("physical",) if annotation else ("physical", "digital")
+                    for what in ranges:
+                        lo, hi = _RANGE_FIELDS[what]
+                        for offset, value in ((lo, "-1" if annotation else "0"), (hi, "1")):
+                            f.seek(256 + ns * offset + 8 * sig.header_index)
+                            f.write(value.ljust(8).encode("ascii"))
+        except OSError as err:  # a full temporary directory, say
+            raise RecordingError(
+                f"{path.name} has a signal without a range ({flat[0].reason.split(':')[0]}), "
+                "and the working copy it is read from could not be made on this computer "
+                f"({err.strerror or type(err).__name__})"
+            ) from None
         try:
             reader = pyedflib.EdfReader(str(copy))
         except OSError as err:  # something else is wrong with it too: refused for that
             again = first_line(err).replace(f"{copy}: ", "").replace(str(copy), path.name)
             raise _unreadable(path, again or why) from None
-        return _read(path, reader, flat)
+        skip = {s.reader_index: s.reason for s in flat if s.reader_index is not None}
+        return _read(path, reader, skip)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _read(path: Path, reader: Any, flat: dict[int, str]) -> Recording:
@@ -333,39 +366,46 @@ def _unique(label: str, taken: set[str]) -> str:
     return name
 
 
-def _flat_signals(path: Path) -> dict[int, str]:
-    """The signals (0-based index: why, for a message) whose header gives an empty physical or
-    digital range (minimum equal to maximum); none if the header cannot be read."""
+def _flat_signals(path: Path) -> list[_Flat]:
+    """The signals whose header gives an empty physical or digital range (minimum equal to
+    maximum); none if the header cannot be read. In an EDF+ or BDF+ the annotation signals
+    ("EDF Annotations", anywhere among the signals) have no index of pyedflib's."""
     try:
         with path.open("rb") as f:
             head = f.read(256)
             ns = int(head[252:256].decode("ascii").strip())
             if not 0 < ns <= 4096:
-                return {}
+                return []
             block = f.read(256 * ns)
     except (OSError, ValueError, UnicodeDecodeError):
-        return {}
+        return []
     if len(block) < 256 * ns:
-        return {}
+        return []
+    plus = head[192:196] in (b"EDF+", b"BDF+")
 
     def field(offset: int, width: int, i: int) -> str:  # field i of a header column
         at = ns * offset + i * width
         return block[at : at + width].decode("ascii", "replace").strip()
 
     # column offsets (x ns): label 16, transducer 80, dimension 8, then the four ranges of 8
-    flat: dict[int, str] = {}
+    flat: list[_Flat] = []
+    data_signals = 0  # before signal i
     for i in range(ns):
-        for what, lo, hi in (("physical", 104, 112), ("digital", 120, 128)):
+        annotation = plus and field(0, 16, i) in ("EDF Annotations", "BDF Annotations")
+        for what, (lo, hi) in _RANGE_FIELDS.items():
             a, b = field(lo, 8, i), field(hi, 8, i)
             try:
                 same = float(a) == float(b)
             except ValueError:
                 continue
-            if same and i not in flat:
-                flat[i] = (
+            if same:
+                reason = (
                     f"its {what} minimum and maximum are both {a}: its samples cannot be "
                     "scaled to physical units"
                 )
+                flat.append(_Flat(i, None if annotation else data_signals, reason))
+                break
+        data_signals += not annotation
     return flat
 
 
