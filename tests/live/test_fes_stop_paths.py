@@ -2,6 +2,7 @@
 drives a RecordingStimulator, the threads are ordered by events (the joins' timeouts only bound
 a hang, they time nothing)."""
 
+import math
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -11,9 +12,11 @@ import pytest
 
 from tests.fes._stimulators import Clock, RecordingStimulator
 from tests.live.test_session import FES
+from tremorlab.devices.frames import IMU6_CHANNELS, Frame
 from tremorlab.devices.serial_source import StateChange
 from tremorlab.fes.controller import StiffnessController
 from tremorlab.fes.safety import InterlockError, SafetyConfig, SafetyLayer, SafetyState
+from tremorlab.live.pipeline import Pipeline
 from tremorlab.live.session import LiveConfig, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
 from tremorlab.tracking.registry import make_tracker
@@ -242,3 +245,70 @@ def test_a_streaming_source_does_not_stop_stimulation(
     session._on_source_state(StateChange("streaming", 0.0, "test"))
     assert session._safety is not None and session._safety.state == SafetyState.ARMED
     assert stim.calls[-1].kind == "start" and session._fes_enabled
+
+
+def _feed(session: LiveSession, clock: Clock, counters: range, *, valid: Any = None) -> None:
+    """Frames of a 5 Hz tremor on gyro_y, one every 10 ms of ``clock``; ``valid(counter)``
+    False: a frame without values."""
+    for k in counters:
+        clock.advance(0.01)
+        values = [0.0, 0.0, 9.8, 0.0, 1.5 * math.sin(2 * math.pi * 5 * k / 100.0), 0.0]
+        if valid is not None and not valid(k):
+            values = [math.nan] * 6
+        session._process(Frame(k, k / 100.0, clock(), tuple(values)))
+
+
+def test_the_missing_samples_stop_says_a_fault_that_latched_before_it(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # the stale-data monitor (another thread, every 20 ms) latches a device fault between the
+    # control step's look at the state and its stop: the stop changes nothing, and the event
+    # must say the fault. Before, it said "too few valid IMU samples" (a review forced this
+    # order), and the electrode fault was never announced (the ticker saw FES ended already)
+    session, stim = armed
+    clock = stim.clock
+    assert isinstance(clock, Clock) and session._safety is not None
+    safety = session._safety
+    session._pipeline = Pipeline(
+        IMU6_CHANNELS, 100.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y"
+    )
+    _feed(session, clock, range(200))
+    assert safety.state == SafetyState.ARMED
+    real_stop = safety.stop
+
+    def monitor_first(reason: str, **kw: Any) -> None:
+        stim.fault_message = "electrode error on channel 1"
+        safety.check()
+        real_stop(reason, **kw)
+
+    safety.stop = monitor_first  # type: ignore[method-assign]
+    _feed(session, clock, range(200, 320), valid=lambda k: k % 4 == 0)
+    assert safety.state == SafetyState.STOPPED
+    assert safety.stop_reason == "device fault: electrode error on channel 1"
+    said = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
+    assert said == ["Stimulation stopped: device fault: electrode error on channel 1."]
+
+
+def test_an_imu_loss_stop_says_a_fault_that_latched_before_it(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    session, stim = armed
+    assert session._safety is not None
+    safety = session._safety
+    real_stop = safety.stop
+
+    def monitor_first(reason: str, **kw: Any) -> None:
+        stim.fault_message = "electrode error on channel 2"
+        safety.check()
+        real_stop(reason, **kw)
+
+    safety.stop = monitor_first  # type: ignore[method-assign]
+    session._on_source_state(StateChange("lost", 0.0, "the port closed"))
+    said = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
+    assert said == ["Stimulation stopped: device fault: electrode error on channel 2."]
+
+
+def test_the_missing_share_is_said_rounded_up() -> None:
+    # 50.1 % read "50 % ... missing: FES needs at most 50 %"
+    assert LiveSession._too_few_valid(0.501).startswith("too few valid IMU samples: 51 % ")
+    assert LiveSession._too_few_valid(0.75).startswith("too few valid IMU samples: 75 % ")

@@ -1,6 +1,8 @@
 """The per-sample work of a live session, without threads or ports."""
 
 import math
+import sys
+import threading
 
 import numpy as np
 import pytest
@@ -22,6 +24,16 @@ def _frames(n: int, *, f_hz: float = 5.0, axis: int = 4, start: int = 0) -> list
         values[axis] += 1.5 * math.sin(2 * math.pi * f_hz * k / FS)
         out.append(Frame(k, k / FS, 1000.0 + k / FS, tuple(values)))
     return out
+
+
+class _NoTracker:
+    """A tracker that costs nothing (the window's bookkeeping is what a test times)."""
+
+    def step(self, sample: float) -> object:
+        return _ESTIMATE
+
+
+_ESTIMATE = make_tracker("ekf", FS).step(0.0)
 
 
 def _pipeline(**kw: object) -> Pipeline:
@@ -107,6 +119,42 @@ def test_the_missing_share_of_the_last_second_counts_gaps_and_frames_without_val
     for f in frames[601:700]:
         pipe.feed(f)
     assert pipe.recent_missing_fraction == 0.0
+    # a device restart (its counter back to 0) restarts the tracker too: a whole window
+    # missing as well (before, FES could be enabled on the fresh tracker's first sample)
+    pipe.feed(frames[0])
+    assert pipe.restarts == 2 and pipe.recent_missing_fraction == pytest.approx(0.99)
+
+
+def test_the_missing_share_read_from_another_thread_is_of_one_window() -> None:
+    # the status and an FES enable read it on other threads while frames are tracked: the
+    # count and the length were two reads, and while the window filled with valid samples
+    # they read up to 100 % missing (a review's check: 25,643 such reads in 8 s)
+    frames = _frames(100)
+    wrong: list[float] = []
+    done = threading.Event()
+    pipe = _pipeline(channel="gyro_y")
+
+    def read() -> None:
+        while not done.is_set():
+            share = pipe.recent_missing_fraction
+            if share != 0.0:
+                wrong.append(share)
+
+    reader = threading.Thread(target=read, daemon=True)
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # the threads take turns as often as they can
+    reader.start()
+    try:
+        for _ in range(200):  # windows filling from empty
+            pipe = _pipeline(channel="gyro_y")
+            pipe.tracker = _NoTracker()  # type: ignore[assignment]
+            for f in frames:
+                pipe.feed(f)
+    finally:
+        done.set()
+        reader.join(5)
+        sys.setswitchinterval(interval)
+    assert wrong == []
 
 
 def test_a_device_restart_goes_on_tracking_at_the_next_sample() -> None:

@@ -196,6 +196,9 @@ class Pipeline:
         self._recent_n = max(round(MISSING_WINDOW_S * self.fs_hz), 1)
         self._recent: deque[int] = deque(maxlen=self._recent_n)
         self._recent_valid = 0
+        # (valid, samples) of the window, one tuple assigned once per sample: another thread
+        # (the status, an enable) never reads a count of one window over the length of another
+        self._recent_stats = (0, 0)
         self.restarts = 0
         self.last: Point | None = None
         self._buffer = _Buffer()
@@ -210,13 +213,13 @@ class Pipeline:
     @property
     def recent_missing_fraction(self) -> float:
         """The share of the samples of the last ``MISSING_WINDOW_S`` that were missing (a gap,
-        or a frame without a valid value), 0 to 1; 0 before the first tracked sample. An
-        outage that restarted the tracker counts as a whole window missing. A sensor that
-        fails intermittently keeps a valid sample coming within every 150 ms, so the safety
-        layer's stale-data stop never acts on it, while the tracker's estimates rest on a
-        fraction of the data: the live session stops stimulation on this."""
-        n = len(self._recent)
-        return 0.0 if n == 0 else 1.0 - self._recent_valid / n
+        or a frame without a valid value), 0 to 1; 0 before the first tracked sample. A restart
+        of the tracker (a long outage, a device restart) counts as a whole window missing. A
+        sensor that fails intermittently keeps a valid sample coming within every 150 ms, so
+        the safety layer's stale-data stop never acts on it, while the tracker's estimates rest
+        on a fraction of the data: the live session stops stimulation on this."""
+        valid, n = self._recent_stats
+        return 0.0 if n == 0 else 1.0 - valid / n
 
     @property
     def direction(self) -> list[float] | None:
@@ -307,8 +310,7 @@ class Pipeline:
         last = self._clock_last
         if last is not None and frame.counter + self._rebase < last[0]:
             self._rebase = last[0] + 1 - frame.counter
-            self.restarts += 1
-            self.tracker = self._factory(self.fs_hz)
+            self._restart_tracker()
             self._clock_from = None  # its clock restarted too
             self._still_from = None
             self._host = None
@@ -359,12 +361,9 @@ class Pipeline:
         if self._last_counter is not None:
             gap = frame.counter - self._last_counter - 1
             if gap > self.max_gap:
-                self.tracker = self._factory(self.fs_hz)  # a long outage: start afresh
-                self.restarts += 1
+                self._restart_tracker()  # a long outage: start afresh
                 self.missing += gap
                 self.samples += gap
-                self._recent_valid = 0  # (first: a status read meanwhile errs on the safe side)
-                self._recent.extend((0,) * self._recent_n)
             elif gap > 0:
                 for k in range(gap):
                     t = (self._last_counter + 1 + k - (self._first_counter or 0)) * self.dt_s
@@ -403,6 +402,7 @@ class Pipeline:
             self._recent_valid -= recent[0]
         recent.append(int(valid))
         self._recent_valid += valid
+        self._recent_stats = (self._recent_valid, len(recent))
         if valid:
             self.last_valid_host_s = host_time_s
         point = Point(t_s, raw, est, angle, host_time_s)
@@ -425,5 +425,11 @@ class Pipeline:
             out[key] = [v if math.isfinite(v) else None for v in picked]
         return out
 
-    def reset_tracker(self) -> None:
+    def _restart_tracker(self) -> None:
+        """A fresh tracker after an outage or a device restart; its estimates rest on nothing
+        yet, so the last second counts as missing (:attr:`recent_missing_fraction`)."""
         self.tracker = self._factory(self.fs_hz)
+        self.restarts += 1
+        self._recent_valid = 0
+        self._recent.extend((0,) * self._recent_n)
+        self._recent_stats = (0, self._recent_n)

@@ -749,8 +749,14 @@ class LiveSession:
         safety = self._safety
         unsafe = change.state in ("lost", "stale", "closed")
         if unsafe and safety is not None and safety.state == SafetyState.ARMED:
-            safety.stop(f"IMU source {change.state}: {change.reason}")
-            self._fes_stopped(f"Stimulation stopped: the IMU is {change.state}.")
+            why = f"IMU source {change.state}: {change.reason}"
+            safety.stop(why)
+            # another stop may have latched first (a device fault the monitor found): that one
+            self._fes_stopped(
+                f"Stimulation stopped: the IMU is {change.state}."
+                if safety.stop_reason == why
+                else f"Stimulation stopped: {safety.stop_reason}."
+            )
         if change.state in ("lost", "stale") and not self._source_down:
             self._source_down = True
             self._event("source_lost", f"The IMU is {change.state}: {change.reason}.")
@@ -887,9 +893,10 @@ class LiveSession:
 
     @staticmethod
     def _too_few_valid(missing: float) -> str:
+        # rounded up: just above the limit reads above it (50.1 % read "50 %: at most 50 %")
         return (
-            f"too few valid IMU samples: {100 * missing:.0f} % of those of the last "
-            f"{MISSING_WINDOW_S:g} s missing (a failing sensor or radio link)"
+            f"too few valid IMU samples: {math.ceil(100 * missing - 1e-9)} % of those of the "
+            f"last {MISSING_WINDOW_S:g} s missing (a failing sensor or radio link)"
         )
 
     def _frames_without_values(self) -> bool:
@@ -947,10 +954,10 @@ class LiveSession:
                     # as when none comes (the controller is not stepped on it). Stopped for
                     # another reason already, that one is said (_watch_safety)
                     if safety.state == SafetyState.ARMED:
-                        why = self._too_few_valid(missing)
-                        safety.stop(why)
-                        # (said as _watch_safety says it: the ticker may see the stop first)
-                        self._fes_stopped(f"Stimulation stopped: {why}.")
+                        safety.stop(self._too_few_valid(missing))
+                        # what latched: another stop (a device fault the monitor found) may
+                        # have come first; said as _watch_safety says it, which may see it first
+                        self._fes_stopped(f"Stimulation stopped: {safety.stop_reason}.")
                 else:
                     decision = controller.step(point.estimate.tremor_power, point.t_s)
                     safety.step(decision.command, sensor_time_s=point.host_time_s)
