@@ -31,10 +31,14 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+RUFF_CHECK  = $(BIN)/ruff check backend tests bench
+RUFF_FORMAT = $(BIN)/ruff format --check backend tests bench
+MYPY        = $(BIN)/mypy
+
 lint: setup
-	$(BIN)/ruff check backend tests bench
-	$(BIN)/ruff format --check backend tests bench
-	$(BIN)/mypy
+	$(RUFF_CHECK)
+	$(RUFF_FORMAT)
+	$(MYPY)
 
 # pytest exits 5 when it collects nothing (an optional group with no test here): not a failure.
 # The dashboard (frontend/check.sh): build frontend/dist, Vitest, then after the Python tests the
@@ -43,11 +47,13 @@ lint: setup
 # Lint (mypy: 35 s of CPU cold) and the dashboard's unit tests run beside pytest, at the lowest
 # priority (nice 19): pytest's real-time tests (live sessions at the sensor's rate, servers,
 # ptys) wait as much as they compute and leave about a third of the 2 cores idle, which those
-# two take without delaying a test that wants the CPU. Their output follows pytest's.
+# two take without delaying a test that wants the CPU. Their output follows pytest's. (Not
+# through $(MAKE) lint: a recipe line naming $(MAKE) runs even under make -n.)
 test: setup
 	@sh frontend/check.sh build || { echo "the dashboard's build failed"; exit 1; }
 	@side=$$(mktemp -d); \
-	  ( nice -n 19 $(MAKE) --no-print-directory lint > $$side/lint.log 2>&1; echo $$? > $$side/lint.rc ) & \
+	  ( { nice -n 19 $(RUFF_CHECK) && nice -n 19 $(RUFF_FORMAT) && nice -n 19 $(MYPY); } \
+	      > $$side/lint.log 2>&1; echo $$? > $$side/lint.rc ) & \
 	  ( nice -n 19 sh frontend/check.sh unit > $$side/unit.log 2>&1; echo $$? > $$side/unit.rc ) & \
 	  $(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist worksteal $(PYTEST_ARGS); py=$$?; \
 	  wait; \

@@ -9,7 +9,8 @@ import { defineConfig } from "@playwright/test";
 // on CI's 2 cores, 2 workers took 164 s instead of 193 s, but the virtual-patient test, which
 // counts chart draws per second and waits on the 3D arm, took 78 s instead of 38 s, half its
 // time limit, where a timing test waits to fail.
-const workers = Number(process.env.E2E_WORKERS ?? 1);
+const workers = Number(process.env.E2E_WORKERS || 1);
+if (!Number.isInteger(workers) || workers < 1) throw new Error(`E2E_WORKERS must be a whole number of at least 1, not "${process.env.E2E_WORKERS}"`);
 
 // In a worker (this file is loaded there after the global setup, whose environment it inherits):
 // its own server, by its place among the workers (TEST_PARALLEL_INDEX, 0 .. workers - 1, kept by

@@ -73,22 +73,38 @@ async function startServer(bin: string, port: number, stopPort: number, log: str
     input: `${E2E_PASSWORD}\n`,
     encoding: "utf8",
   });
-  if (made.status !== 0) throw new Error(`could not create the e2e user with ${bin}: ${made.stderr || made.error}`);
+  if (made.status !== 0) {
+    rmSync(dataDir, { recursive: true, force: true });
+    throw new Error(`could not create the e2e user with ${bin}: ${made.stderr || made.error}`);
+  }
 
   let output = "";
   const server = spawn(bin, ["serve", "--host", "127.0.0.1", "--port", String(port)], { env, detached: true, stdio: ["ignore", "pipe", "pipe"] });
   server.stdout?.on("data", (d) => (output += d));
   server.stderr?.on("data", (d) => (output += d));
   const baseUrl = `http://127.0.0.1:${port}`;
+  const signal = (sig: NodeJS.Signals) => {
+    try {
+      if (server.pid) process.kill(-server.pid, sig);
+    } catch {
+      // its process group has ended already
+    }
+  };
+  const cleanUp = () => {
+    mkdirSync(dirname(log), { recursive: true });
+    writeFileSync(log, output);
+    rmSync(dataDir, { recursive: true, force: true });
+  };
   try {
     await waitForHealth(baseUrl, server, () => output);
   } catch (err) {
-    if (server.pid) process.kill(-server.pid, "SIGKILL");
+    signal("SIGKILL"); // (a server that exited: its own error, not the kill's, is said)
+    cleanUp();
     throw err;
   }
   const stop = async () => {
     if (server.pid && server.exitCode === null) {
-      process.kill(-server.pid, "SIGTERM");
+      signal("SIGTERM");
       const stopped = await new Promise<boolean>((ok) => {
         const t = setTimeout(() => ok(false), 10_000);
         server.on("exit", () => {
@@ -96,11 +112,9 @@ async function startServer(bin: string, port: number, stopPort: number, log: str
           ok(true);
         });
       });
-      if (!stopped) process.kill(-server.pid, "SIGKILL");
+      if (!stopped) signal("SIGKILL");
     }
-    mkdirSync(dirname(log), { recursive: true });
-    writeFileSync(log, output);
-    rmSync(dataDir, { recursive: true, force: true });
+    cleanUp();
   };
   return { baseUrl, stopPort, dataDir, stop };
 }
