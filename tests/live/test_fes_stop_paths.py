@@ -258,6 +258,21 @@ def _feed(session: LiveSession, clock: Clock, counters: range, *, valid: Any = N
         session._process(Frame(k, k / 100.0, clock(), tuple(values)))
 
 
+def _fault_found_before_the_stop(
+    safety: SafetyLayer, stim: RecordingStimulator, fault: str
+) -> None:
+    """The safety layer's next stop comes just after its monitor (another thread, every 20 ms)
+    found the device reporting ``fault``: the order a review forced."""
+    stop = safety.stop
+
+    def monitor_first(reason: str, **kw: Any) -> None:
+        stim.fault_message = fault
+        safety.check()
+        stop(reason, **kw)
+
+    safety.stop = monitor_first  # type: ignore[method-assign]
+
+
 def test_the_missing_samples_stop_says_a_fault_that_latched_before_it(
     armed: tuple[LiveSession, RecordingStimulator],
 ) -> None:
@@ -274,14 +289,7 @@ def test_the_missing_samples_stop_says_a_fault_that_latched_before_it(
     )
     _feed(session, clock, range(200))
     assert safety.state == SafetyState.ARMED
-    real_stop = safety.stop
-
-    def monitor_first(reason: str, **kw: Any) -> None:
-        stim.fault_message = "electrode error on channel 1"
-        safety.check()
-        real_stop(reason, **kw)
-
-    safety.stop = monitor_first  # type: ignore[method-assign]
+    _fault_found_before_the_stop(safety, stim, "electrode error on channel 1")
     _feed(session, clock, range(200, 320), valid=lambda k: k % 4 == 0)
     assert safety.state == SafetyState.STOPPED
     assert safety.stop_reason == "device fault: electrode error on channel 1"
@@ -294,15 +302,7 @@ def test_an_imu_loss_stop_says_a_fault_that_latched_before_it(
 ) -> None:
     session, stim = armed
     assert session._safety is not None
-    safety = session._safety
-    real_stop = safety.stop
-
-    def monitor_first(reason: str, **kw: Any) -> None:
-        stim.fault_message = "electrode error on channel 2"
-        safety.check()
-        real_stop(reason, **kw)
-
-    safety.stop = monitor_first  # type: ignore[method-assign]
+    _fault_found_before_the_stop(session._safety, stim, "electrode error on channel 2")
     session._on_source_state(StateChange("lost", 0.0, "the port closed"))
     said = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
     assert said == ["Stimulation stopped: device fault: electrode error on channel 2."]

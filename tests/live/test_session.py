@@ -382,23 +382,30 @@ def test_frames_of_values_that_are_not_numbers_stop_stimulation(make_session) ->
     assert safety.state == SafetyState.STOPPED
 
 
-def test_a_sensor_that_fails_intermittently_stops_stimulation(make_session) -> None:  # type: ignore[no-untyped-def]
-    # three frames in four carry no value: a valid sample still comes every 40 ms, so the
-    # safety layer's stale-data stop (150 ms) never acts. Before, the controller went on
-    # stimulating on a tracker fed a quarter of the data, for as long as the fault lasted
+def _stimulating_then_frames(make_session, valid):  # type: ignore[no-untyped-def]
+    """A session stimulating, whose frames from then on carry no value where ``valid(counter)``
+    is False; the session, its viewer and the streamer's own frame maker."""
     session, viewer = make_session(fes=FES)
     wait_for(lambda: session.status()["tracking"], 10, "tracking")
     session.enable_fes()
     wait_for(lambda: _stimulating(session), 20, "stimulation to start")
-    streamer = session._sources.streamer  # type: ignore[union-attr]
+    streamer = session._sources.streamer
     good = streamer._frame
     columns = len(streamer._columns)
 
-    def failing(sample):  # type: ignore[no-untyped-def]
+    def frames(sample):  # type: ignore[no-untyped-def]
         frame = good(sample)
-        return frame if frame.counter % 4 == 0 else frame._replace(values=(math.nan,) * columns)
+        return frame if valid(frame.counter) else frame._replace(values=(math.nan,) * columns)
 
-    streamer._frame = failing
+    streamer._frame = frames
+    return session, viewer, good
+
+
+def test_a_sensor_that_fails_intermittently_stops_stimulation(make_session) -> None:  # type: ignore[no-untyped-def]
+    # three frames in four carry no value: a valid sample still comes every 40 ms, so the
+    # safety layer's stale-data stop (150 ms) never acts. Before, the controller went on
+    # stimulating on a tracker fed a quarter of the data, for as long as the fault lasted
+    session, viewer, good = _stimulating_then_frames(make_session, lambda k: k % 4 == 0)
     wait_for(lambda: not _stimulating(session), 3.0, "stimulation to stop")
     safety = session._safety
     assert safety is not None and safety.state == SafetyState.STOPPED
@@ -418,7 +425,7 @@ def test_a_sensor_that_fails_intermittently_stops_stimulation(make_session) -> N
         session.enable_fes()
     assert safety.state == SafetyState.STOPPED
     # once a second of good frames has come, FES can be enabled again
-    streamer._frame = good
+    session._sources.streamer._frame = good  # type: ignore[union-attr]
     wait_for(
         lambda: session.status()["counters"]["missing_fraction_recent"] == 0.0, 5, "good frames"
     )
@@ -427,19 +434,7 @@ def test_a_sensor_that_fails_intermittently_stops_stimulation(make_session) -> N
 
 
 def test_a_link_that_loses_one_frame_in_five_keeps_stimulating(make_session) -> None:  # type: ignore[no-untyped-def]
-    session, _viewer = make_session(fes=FES)
-    wait_for(lambda: session.status()["tracking"], 10, "tracking")
-    session.enable_fes()
-    wait_for(lambda: _stimulating(session), 20, "stimulation to start")
-    streamer = session._sources.streamer  # type: ignore[union-attr]
-    good = streamer._frame
-    columns = len(streamer._columns)
-
-    def lossy(sample):  # type: ignore[no-untyped-def]
-        frame = good(sample)
-        return frame if frame.counter % 5 else frame._replace(values=(math.nan,) * columns)
-
-    streamer._frame = lossy
+    session, _viewer, _good = _stimulating_then_frames(make_session, lambda k: k % 5 != 0)
     before = session.status()["counters"]["samples"]
     wait_for(lambda: session.status()["counters"]["samples"] >= before + 300, 10, "3 s of data")
     assert session.status()["counters"]["missing_fraction_recent"] == pytest.approx(0.2, abs=0.02)
