@@ -195,7 +195,6 @@ class Pipeline:
         # of the last MISSING_WINDOW_S of samples: 1 for each with a value, 0 for each missing
         self._recent_n = max(round(MISSING_WINDOW_S * self.fs_hz), 1)
         self._recent: deque[int] = deque(maxlen=self._recent_n)
-        self._recent_valid = 0
         # (valid, samples) of the window, one tuple assigned once per sample: another thread
         # (the status, an enable) never reads a count of one window over the length of another
         self._recent_stats = (0, 0)
@@ -397,12 +396,11 @@ class Pipeline:
             angle = math.nan
         self.samples += 1
         valid = math.isfinite(raw)
-        recent = self._recent
+        recent, (valid_n, _) = self._recent, self._recent_stats
         if len(recent) == self._recent_n:
-            self._recent_valid -= recent[0]
+            valid_n -= recent[0]
         recent.append(int(valid))
-        self._recent_valid += valid
-        self._recent_stats = (self._recent_valid, len(recent))
+        self._recent_stats = (valid_n + valid, len(recent))
         if valid:
             self.last_valid_host_s = host_time_s
         point = Point(t_s, raw, est, angle, host_time_s)
@@ -430,6 +428,5 @@ class Pipeline:
         yet, so the last second counts as missing (:attr:`recent_missing_fraction`)."""
         self.tracker = self._factory(self.fs_hz)
         self.restarts += 1
-        self._recent_valid = 0
         self._recent.extend((0,) * self._recent_n)
         self._recent_stats = (0, self._recent_n)

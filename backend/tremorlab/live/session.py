@@ -951,13 +951,12 @@ class LiveSession:
                 missing = pipe.recent_missing_fraction
                 if missing > MAX_MISSING_FOR_FES:
                     # valid samples keep coming, but too few for the tracker's power: a stop,
-                    # as when none comes (the controller is not stepped on it). Stopped for
-                    # another reason already, that one is said (_watch_safety)
+                    # as when none comes (the controller is not stepped on it). Said as the
+                    # ticker says a stop of the layer's own: what latched (a device fault the
+                    # monitor found may have come first)
                     if safety.state == SafetyState.ARMED:
                         safety.stop(self._too_few_valid(missing))
-                        # what latched: another stop (a device fault the monitor found) may
-                        # have come first; said as _watch_safety says it, which may see it first
-                        self._fes_stopped(f"Stimulation stopped: {safety.stop_reason}.")
+                        self._watch_safety()
                 else:
                     decision = controller.step(point.estimate.tremor_power, point.t_s)
                     safety.step(decision.command, sensor_time_s=point.host_time_s)

@@ -5,7 +5,7 @@ import { useEffect, useRef, useState } from "preact/hooks";
 import { type Counters, live, type LiveResult, type LiveStatus } from "../api/live";
 import { type Side, SIDES, type Task, TASKS } from "../api/types";
 import { Alert, Choice, ErrorBox, useAction } from "../components/ui";
-import { duration, num } from "../lib/format";
+import { duration, num, pct } from "../lib/format";
 import { href } from "../router";
 
 export function RecordPanel({
@@ -272,7 +272,7 @@ export function CountersPanel({ counters, display }: { counters: Counters; displ
     ["Sequence gaps", String(counters.sequence_gaps)],
     ["Device restarts", String(counters.device_restarts ?? 0)],
     ["Missing samples", String(counters.missing_samples)],
-    ["Missing, last second", counters.missing_fraction_recent === undefined ? "–" : `${(100 * counters.missing_fraction_recent).toFixed(0)} %`],
+    ["Missing, last second", pct(counters.missing_fraction_recent)],
     ["Viewers", counters.viewers === null ? "–" : String(counters.viewers)],
     ["Updates missed here", String(display.missed)],
     ["Reconnections", String(display.reconnects)],
