@@ -312,3 +312,35 @@ def test_the_missing_share_is_said_rounded_up() -> None:
     # 50.1 % read "50 % ... missing: FES needs at most 50 %"
     assert LiveSession._too_few_valid(0.501).startswith("too few valid IMU samples: 51 % ")
     assert LiveSession._too_few_valid(0.75).startswith("too few valid IMU samples: 75 % ")
+
+
+@pytest.mark.parametrize(
+    ("frames_without_value", "said"),
+    [
+        # a loaded machine's reader had handed on 60 ms of frames without a value when the
+        # stale-data stop came (at 150 ms): before, the sentence wanted 100 ms of them, and said
+        # "stale" alone while the status said the IMU streams
+        (6, "; the IMU's frames arrive, but carry no valid value."),
+        (0, " ms)."),  # the frames stopped with the last valid one: stale is all there is
+    ],
+)
+def test_a_stale_data_stop_says_when_frames_arrive_without_values(
+    armed: tuple[LiveSession, RecordingStimulator], frames_without_value: int, said: str
+) -> None:
+    session, stim = armed
+    clock = stim.clock
+    assert isinstance(clock, Clock) and session._safety is not None
+    session.clock = clock
+    session._pipeline = Pipeline(
+        IMU6_CHANNELS, 100.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y"
+    )
+    _feed(session, clock, range(200))
+    newest_valid = clock()
+    _feed(session, clock, range(200, 200 + frames_without_value), valid=lambda k: False)
+    clock.t = newest_valid + 0.151
+    assert session._safety.check() == SafetyState.STOPPED
+    session._watch_safety()
+    stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
+    assert len(stops) == 1
+    assert stops[0].startswith("Stimulation stopped: stale sensor data: newest valid sample 151")
+    assert stops[0].endswith(said)

@@ -327,6 +327,31 @@ def test_a_device_clock_that_goes_back_or_stands_still_gives_no_false_rate() -> 
     assert still.device_rate_hz is None  # (5 s of its clock not yet passed)
 
 
+def test_a_device_clock_that_jumps_forward_is_measured_afresh() -> None:
+    # a 100 Hz device whose clock jumps 12 s ahead between two samples (a firmware fault): before,
+    # the jump counted as 12 s in which it sent one sample, and the rate read 53.8 Hz ("off by a
+    # factor of 1.86", said and latched); a clock that jumps and then stands still read 0.25 Hz
+    # until a second of its counter had passed
+    pipe = _pipeline(channel="gyro_y")
+    frames = _frames(1400)
+    for f in frames[:300]:
+        pipe.feed(f)
+    for f in frames[300:]:
+        pipe.feed(f._replace(device_time_s=f.device_time_s + 12.0))
+    assert pipe.device_rate_hz == pytest.approx(FS)
+    still = _pipeline(channel="gyro_y")
+    for f in frames[:3]:
+        still.feed(f)
+    for f in frames[3:200]:
+        still.feed(f._replace(device_time_s=12.0))
+    assert still.clock_stands_still and still.device_rate_hz is None
+    # a device at a tenth of the session's rate is a rate, not a jump at every sample
+    slow = _pipeline(channel="gyro_y")
+    for f in frames[:600]:
+        slow.feed(f._replace(device_time_s=10 * f.device_time_s))
+    assert slow.device_rate_hz == pytest.approx(FS / 10)
+
+
 def test_a_backlog_after_a_pause_is_no_rate() -> None:
     # a correct 100 Hz device whose link held the frames sampled over 20-23 s and gave them all
     # at 23 s (a radio link's fade): measured from the backlog's first frame, 3 s late, it read

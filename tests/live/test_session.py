@@ -15,6 +15,7 @@ import pytest
 
 from tests.live.conftest import LoopThread, Viewer
 from tremorlab.devices.frames import Frame
+from tremorlab.devices.virtual_patient import PatientSample
 from tremorlab.errors import ConfigError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import InterlockError, SafetyState
@@ -176,7 +177,17 @@ def test_a_device_clock_that_stands_still_is_said_as_such(make_session) -> None:
     session, viewer = make_session()
     streamer = session._sources.streamer  # type: ignore[union-attr]
     original = streamer._frame
-    streamer._frame = lambda sample: original(sample)._replace(device_time_s=12.0)
+    wait_for(lambda: session._pipeline is not None and session._pipeline._clock_last, 10, "frames")
+    stuck: list[float] = []
+
+    def frozen(sample: PatientSample) -> Frame:
+        # the clock stops where it is: before, it jumped to 12 s, and a loaded machine that had
+        # streamed a few frames first measured that jump as 0.25 Hz before the clock stood still
+        frame = original(sample)
+        stuck.append(frame.device_time_s)
+        return frame._replace(device_time_s=stuck[0])
+
+    streamer._frame = frozen
     wait_for(lambda: "rate_mismatch" in viewer.events(), 20, "the rate's event")
     said = [m for m in viewer.of_type("event") if m["kind"] == "rate_mismatch"]
     assert said[0]["message"] == (

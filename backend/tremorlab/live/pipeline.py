@@ -52,6 +52,10 @@ POINT_FIELDS = (
 
 RATE_CHECK_S = 5.0
 """Seconds of the device's clock before its rate is measured (:attr:`Pipeline.device_rate_hz`)."""
+CLOCK_JUMP_S = 1.0
+"""The device's clock stepping forward by more than this between two frames, and by more than
+ten times what their counters give at the session's rate, jumped (a firmware fault, or a
+device that paused its sampling): its rate is measured afresh from there."""
 RATE_TOLERANCE = 0.05
 """A device rate this far (relative) from the session's nominal one is said (a crystal clock is
 within 0.01 %)."""
@@ -316,7 +320,11 @@ class Pipeline:
         if self._rebase:
             frame = frame._replace(counter=frame.counter + self._rebase)
         prev = self._clock_last
-        if prev is not None and not frame.device_time_s > prev[1]:
+        if prev is not None and frame.device_time_s - prev[1] > max(
+            CLOCK_JUMP_S, 10 * (frame.counter - prev[0]) * self.dt_s
+        ):  # before, the jump counted as time in which it sent nothing
+            self._clock_from, self._still_from = None, None
+        elif prev is not None and not frame.device_time_s > prev[1]:
             if frame.device_time_s < prev[1]:  # its clock went back, its counter on: afresh
                 self._clock_from, self._still_from = None, None
             elif self._still_from is None:

@@ -900,12 +900,13 @@ class LiveSession:
         )
 
     def _frames_without_values(self) -> bool:
-        """Frames arrive (the newest within 0.5 s), and those of at least the last 0.1 s had
-        no value (or none ever had)."""
+        """Frames arrive (the newest within 0.5 s), and the newest had no value: it came after
+        the newest valid one (or none ever had one). Before, it took 0.1 s of such frames, which
+        a loaded machine's reader had not yet handed on when the stop came at 0.15 s."""
         pipe = self._pipeline
         newest_valid = pipe.last_valid_host_s if pipe is not None else math.nan
         fresh = self.clock() - self._last_host_s <= 0.5
-        return fresh and not self._last_host_s - newest_valid < 0.1  # (NaN: no value ever)
+        return fresh and not self._last_host_s <= newest_valid  # (NaN: no value ever)
 
     def _tick(self) -> None:
         period = 1.0 / self.config.update_hz
