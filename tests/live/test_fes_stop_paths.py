@@ -315,17 +315,25 @@ def test_the_missing_share_is_said_rounded_up() -> None:
 
 
 @pytest.mark.parametrize(
-    ("frames_without_value", "said"),
+    ("frames_without_value", "same_read", "said"),
     [
         # a loaded machine's reader had handed on 60 ms of frames without a value when the
         # stale-data stop came (at 150 ms): before, the sentence wanted 100 ms of them, and said
         # "stale" alone while the status said the IMU streams
-        (6, "; the IMU's frames arrive, but carry no valid value."),
-        (0, " ms)."),  # the frames stopped with the last valid one: stale is all there is
+        (6, False, "; the 6 frames that came since carried no valid value."),
+        # ... and those frames came in the newest valid one's read (one host time): not said
+        (6, True, "; the 6 frames that came since carried no valid value."),
+        # one frame without a value, then silence (a battery's brown-out): before, "the IMU's
+        # frames arrive", while nothing had for 140 ms and the source went stale next
+        (1, False, "; the 1 frame that came since carried no valid value."),
+        (0, False, " ms)."),  # the frames stopped with the last valid one: stale is all there is
     ],
 )
-def test_a_stale_data_stop_says_when_frames_arrive_without_values(
-    armed: tuple[LiveSession, RecordingStimulator], frames_without_value: int, said: str
+def test_a_stale_data_stop_says_the_frames_that_came_without_values(
+    armed: tuple[LiveSession, RecordingStimulator],
+    frames_without_value: int,
+    same_read: bool,
+    said: str,
 ) -> None:
     session, stim = armed
     clock = stim.clock
@@ -336,7 +344,9 @@ def test_a_stale_data_stop_says_when_frames_arrive_without_values(
     )
     _feed(session, clock, range(200))
     newest_valid = clock()
-    _feed(session, clock, range(200, 200 + frames_without_value), valid=lambda k: False)
+    for k in range(200, 200 + frames_without_value):
+        host_s = newest_valid if same_read else clock.advance(0.01)
+        session._process(Frame(k, k / 100.0, host_s, (math.nan,) * 6))
     clock.t = newest_valid + 0.151
     assert session._safety.check() == SafetyState.STOPPED
     session._watch_safety()

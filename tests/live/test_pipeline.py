@@ -316,7 +316,8 @@ def test_a_device_clock_that_goes_back_or_stands_still_gives_no_false_rate() -> 
     for f in frames[700:799]:
         still.feed(f._replace(device_time_s=7.0))
     assert not still.clock_stands_still  # (99 frames: under a second's worth)
-    assert still.device_rate_hz == pytest.approx(FS, rel=0.2)
+    # measured up to where it stopped: before, the rate rose over that second (110 Hz, said)
+    assert still.device_rate_hz == pytest.approx(FS)
     for f in frames[799:1000]:
         still.feed(f._replace(device_time_s=7.0))
     assert still.clock_stands_still and still.device_rate_hz is None
@@ -344,12 +345,20 @@ def test_a_device_clock_that_jumps_forward_is_measured_afresh() -> None:
         still.feed(f)
     for f in frames[3:200]:
         still.feed(f._replace(device_time_s=12.0))
-    assert still.clock_stands_still and still.device_rate_hz is None
-    # a device at a tenth of the session's rate is a rate, not a jump at every sample
+        assert still.device_rate_hz is None  # (the session says the first it reads, and keeps it)
+    assert still.clock_stands_still
+    # a device at a tenth of the session's rate is a rate, not a jump at every sample; and a
+    # device at a twentieth, whose link fails for 1.6 s every 4 s, is one too (measured against
+    # the session's rate, each outage was a jump, and its rate was never measured)
     slow = _pipeline(channel="gyro_y")
     for f in frames[:600]:
         slow.feed(f._replace(device_time_s=10 * f.device_time_s))
     assert slow.device_rate_hz == pytest.approx(FS / 10)
+    slower = _pipeline(channel="gyro_y")
+    for f in frames[:200]:
+        if f.counter % 20 >= 8:  # its samples of 1.6 s of each 4 s lost
+            slower.feed(f._replace(device_time_s=20 * f.device_time_s))
+    assert slower.device_rate_hz == pytest.approx(FS / 20)
 
 
 def test_a_backlog_after_a_pause_is_no_rate() -> None:

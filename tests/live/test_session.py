@@ -5,6 +5,7 @@ watchdog), not speed targets; speed is measured in bench/live.py."""
 
 import math
 import os
+import re
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -386,7 +387,9 @@ def test_frames_of_values_that_are_not_numbers_stop_stimulation(make_session) ->
     # the same stop again (before, each one armed and stopped 150 ms later)
     wait_for(lambda: "stimulation_stopped" in _viewer.events(), 5, "the stop's event")
     said = [m for m in _viewer.of_type("event") if m["kind"] == "stimulation_stopped"]
-    assert said[-1]["message"].endswith("; the IMU's frames arrive, but carry no valid value.")
+    assert re.search(
+        r"; the \d+ frames? that came since carried no valid value\.$", said[-1]["message"]
+    )
     wait_for(lambda: not session._valid_data_within(1.0), 5, "a second without a value")
     with pytest.raises(InterlockError, match="^the IMU's frames carry no valid value"):
         session.enable_fes()

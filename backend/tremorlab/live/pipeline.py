@@ -54,8 +54,8 @@ RATE_CHECK_S = 5.0
 """Seconds of the device's clock before its rate is measured (:attr:`Pipeline.device_rate_hz`)."""
 CLOCK_JUMP_S = 1.0
 """The device's clock stepping forward by more than this between two frames, and by more than
-ten times what their counters give at the session's rate, jumped (a firmware fault, or a
-device that paused its sampling): its rate is measured afresh from there."""
+ten times what their counters give at the rate its clock has shown so far, jumped (a firmware
+fault, or a device that paused its sampling): its rate is measured afresh from there."""
 RATE_TOLERANCE = 0.05
 """A device rate this far (relative) from the session's nominal one is said (a crystal clock is
 within 0.01 %)."""
@@ -194,6 +194,8 @@ class Pipeline:
         # host time (s) of the newest sample with a value (not missing: a gap, or a frame
         # whose values are not numbers or beyond the sensor's range)
         self.last_valid_host_s = math.nan
+        # frames (not gaps) tracked since the newest sample with a value that had none
+        self.frames_without_value = 0
         self.samples = 0  # tracked samples, missing ones included
         self.missing = 0
         # of the last MISSING_WINDOW_S of samples: 1 for each with a value, 0 for each missing
@@ -238,6 +240,8 @@ class Pipeline:
         if self._clock_from is None or self._clock_last is None or self.clock_stands_still:
             return None
         (c0, t0), (c1, t1) = self._clock_from, self._clock_last
+        if self._still_from is not None:  # it stands still for now: measured up to the stop
+            c1 = self._still_from  # (before, the rate rose over the first second: 110 Hz)
         span = t1 - t0
         if not span >= RATE_CHECK_S:  # NaN too
             return None
@@ -320,9 +324,8 @@ class Pipeline:
         if self._rebase:
             frame = frame._replace(counter=frame.counter + self._rebase)
         prev = self._clock_last
-        if prev is not None and frame.device_time_s - prev[1] > max(
-            CLOCK_JUMP_S, 10 * (frame.counter - prev[0]) * self.dt_s
-        ):  # before, the jump counted as time in which it sent nothing
+        if prev is not None and self._jumped(frame, prev):
+            # before, the jump counted as time in which it sent nothing
             self._clock_from, self._still_from = None, None
         elif prev is not None and not frame.device_time_s > prev[1]:
             if frame.device_time_s < prev[1]:  # its clock went back, its counter on: afresh
@@ -389,6 +392,9 @@ class Pipeline:
             raw = math.nan
         if not math.isfinite(raw):
             raw = math.nan
+            self.frames_without_value += 1
+        else:
+            self.frames_without_value = 0
         out.append(self._step(raw, self.time_of(frame), frame.host_time_s))
         return out
 
@@ -430,6 +436,19 @@ class Pipeline:
             picked = values[step - 1 :: step] if step > 1 else values
             out[key] = [v if math.isfinite(v) else None for v in picked]
         return out
+
+    def _jumped(self, frame: Frame, prev: tuple[int, float]) -> bool:
+        """The device's clock stepped forward by more than ``CLOCK_JUMP_S`` and by more than ten
+        times what the counters give at the rate its clock has shown since the measurement
+        began (the session's rate before it has shown one: a device truly slower than that is
+        not jumping at each outage)."""
+        step_s = frame.device_time_s - prev[1]
+        if not step_s > CLOCK_JUMP_S:  # NaN too
+            return False
+        c0, t0 = self._clock_from if self._clock_from is not None else prev
+        counted, span_s = prev[0] - c0, prev[1] - t0
+        per_count_s = span_s / counted if counted > 0 and span_s > 0 else self.dt_s
+        return step_s > 10 * (frame.counter - prev[0]) * per_count_s
 
     def _restart_tracker(self) -> None:
         """A fresh tracker after an outage or a device restart; its estimates rest on nothing

@@ -879,10 +879,17 @@ class LiveSession:
         safety = self._safety
         if safety is not None and self._fes_enabled and safety.state != SafetyState.ARMED:
             why = safety.stop_reason
-            if why.startswith("stale sensor data") and self._frames_without_values():
-                # the frames kept coming: "stale" alone read as a contradiction of the status,
-                # which says the IMU is streaming
-                why += "; the IMU's frames arrive, but carry no valid value"
+            pipe = self._pipeline
+            came = pipe.frames_without_value if pipe is not None else 0
+            if why.startswith("stale sensor data") and came:
+                # frames kept coming: "stale" alone read as a contradiction of the status, which
+                # says the IMU is streaming. Counted, not timed: "the frames arrive" was said
+                # of one frame before silence, and not said of 60 ms of frames a loaded
+                # machine's reader had handed on (or of frames of the newest valid one's read)
+                why += (
+                    f"; the {came} frame{'s' if came != 1 else ''} that came since carried no "
+                    "valid value"
+                )
             self._fes_stopped(f"Stimulation stopped: {why}.")
 
     def _valid_data_within(self, seconds: float) -> bool:
@@ -898,15 +905,6 @@ class LiveSession:
             f"too few valid IMU samples: {math.ceil(100 * missing - 1e-9)} % of those of the "
             f"last {MISSING_WINDOW_S:g} s missing (a failing sensor or radio link)"
         )
-
-    def _frames_without_values(self) -> bool:
-        """Frames arrive (the newest within 0.5 s), and the newest had no value: it came after
-        the newest valid one (or none ever had one). Before, it took 0.1 s of such frames, which
-        a loaded machine's reader had not yet handed on when the stop came at 0.15 s."""
-        pipe = self._pipeline
-        newest_valid = pipe.last_valid_host_s if pipe is not None else math.nan
-        fresh = self.clock() - self._last_host_s <= 0.5
-        return fresh and not self._last_host_s <= newest_valid  # (NaN: no value ever)
 
     def _tick(self) -> None:
         period = 1.0 / self.config.update_hz
