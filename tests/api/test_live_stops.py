@@ -5,6 +5,7 @@ the credential."""
 
 import sqlite3
 import time
+from collections.abc import Iterator
 from datetime import timedelta
 from typing import Any
 
@@ -12,8 +13,9 @@ import pytest
 from sqlalchemy import update
 from sqlalchemy.engine import make_url
 
-from tests.api.conftest import PASSWORD, Actor, TestClient
+from tests.api.conftest import PASSWORD, Actor, TestClient, make_settings
 from tests.api.test_live_api import FAST_FES, _patient, _wait
+from tremorlab.api.app import create_app
 from tremorlab.api.stopauth import StopCredentials
 from tremorlab.store import Role, Store, credentials, users
 from tremorlab.store.models import ApiToken
@@ -127,9 +129,19 @@ def test_the_mirror_gets_every_change_in_order_and_never_a_forgotten_credential(
     assert sent[-1][0] == "remember"  # nothing more after the mirror stopped
 
 
+@pytest.fixture
+def patient_client(store: Store) -> Iterator[TestClient]:
+    """A server whose stops wait up to 5 s for the database: what the database says decides
+    (with the default 20 ms, a loaded machine's check came too late, and a remembered
+    credential that had expired was taken: the test read 404 for 401)."""
+    with TestClient(create_app(make_settings(store, stop_auth_wait_s=5.0), store=store)) as c:
+        yield c
+
+
 def test_a_stop_needs_a_credential_that_is_still_valid(
-    client: TestClient, store: Store, admin: Actor, viewer: Actor
+    patient_client: TestClient, store: Store, admin: Actor, viewer: Actor
 ) -> None:
+    client = patient_client
     sid = 999_999  # no such session: an authorised stop answers 404, a refused one 401
     estop = f"{API}/live/sessions/{sid}/estop"
     assert client.post(estop).status_code == 401

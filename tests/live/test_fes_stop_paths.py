@@ -258,6 +258,16 @@ def _feed(session: LiveSession, clock: Clock, counters: range, *, valid: Any = N
         session._process(Frame(k, k / 100.0, clock(), tuple(values)))
 
 
+def _tracking(session: LiveSession, clock: Clock) -> Pipeline:
+    """The session's pipeline, tracking 2 s of valid frames of ``clock``, its source streaming."""
+    session.clock = clock
+    session._source_state = "streaming"
+    pipe = Pipeline(IMU6_CHANNELS, 100.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y")
+    session._pipeline = pipe
+    _feed(session, clock, range(200))
+    return pipe
+
+
 def _fault_found_before_the_stop(
     safety: SafetyLayer, stim: RecordingStimulator, fault: str
 ) -> None:
@@ -284,10 +294,7 @@ def test_the_missing_samples_stop_says_a_fault_that_latched_before_it(
     clock = stim.clock
     assert isinstance(clock, Clock) and session._safety is not None
     safety = session._safety
-    session._pipeline = Pipeline(
-        IMU6_CHANNELS, 100.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y"
-    )
-    _feed(session, clock, range(200))
+    _tracking(session, clock)
     assert safety.state == SafetyState.ARMED
     _fault_found_before_the_stop(safety, stim, "electrode error on channel 1")
     _feed(session, clock, range(200, 320), valid=lambda k: k % 4 == 0)
@@ -338,11 +345,7 @@ def test_a_stale_data_stop_says_the_frames_that_came_without_values(
     session, stim = armed
     clock = stim.clock
     assert isinstance(clock, Clock) and session._safety is not None
-    session.clock = clock
-    session._pipeline = Pipeline(
-        IMU6_CHANNELS, 100.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y"
-    )
-    _feed(session, clock, range(200))
+    _tracking(session, clock)
     newest_valid = clock()
     for k in range(200, 200 + frames_without_value):
         host_s = newest_valid if same_read else clock.advance(0.01)
@@ -354,3 +357,49 @@ def test_a_stale_data_stop_says_the_frames_that_came_without_values(
     assert len(stops) == 1
     assert stops[0].startswith("Stimulation stopped: stale sensor data: newest valid sample 151")
     assert stops[0].endswith(said)
+
+
+def test_a_sensor_that_fails_intermittently_stops_stimulation(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # three frames in four carry no value: a valid sample still comes every 40 ms, so the
+    # safety layer's stale-data stop (150 ms) never acts. Before, the controller went on
+    # stimulating on a tracker fed a quarter of the data, for as long as the fault lasted.
+    # (Fed by hand: over a real pty, a loaded machine's reader that stalled 110 ms made it a
+    # stale-data stop first)
+    session, stim = armed
+    clock = stim.clock
+    assert isinstance(clock, Clock) and session._safety is not None
+    safety = session._safety
+    pipe = _tracking(session, clock)
+    assert safety.state == SafetyState.ARMED
+    _feed(session, clock, range(200, 400), valid=lambda k: k % 4 == 0)
+    assert safety.state == SafetyState.STOPPED
+    assert safety.stop_reason.startswith("too few valid IMU samples: "), safety.stop_reason
+    assert safety.stop_reason.endswith(
+        " % of those of the last 1 s missing (a failing sensor or radio link)"
+    )
+    said = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
+    assert said == [f"Stimulation stopped: {safety.stop_reason}."]
+    # enabling again is refused while the fault lasts, and the status says how much is missing
+    assert pipe.recent_missing_fraction == pytest.approx(0.75)
+    with pytest.raises(InterlockError, match="^too few valid IMU samples: 75 % .* at most 50 %"):
+        session.enable_fes()
+    assert safety.state == SafetyState.STOPPED
+    # once a second of good frames has come, FES can be enabled again
+    _feed(session, clock, range(400, 500))
+    assert pipe.recent_missing_fraction == 0.0
+    session.enable_fes()
+    assert safety.state == SafetyState.ARMED
+
+
+def test_a_link_that_loses_one_frame_in_five_keeps_stimulating(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    session, stim = armed
+    clock = stim.clock
+    assert isinstance(clock, Clock) and session._safety is not None
+    pipe = _tracking(session, clock)
+    _feed(session, clock, range(200, 500), valid=lambda k: k % 5 != 0)
+    assert pipe.recent_missing_fraction == pytest.approx(0.2)
+    assert session._safety.state == SafetyState.ARMED, session._safety.stop_reason

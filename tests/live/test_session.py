@@ -142,13 +142,18 @@ def test_a_device_restart_mid_recording_goes_on_tracking_and_timing(make_session
     original = streamer._frame
     streamer._frame = lambda sample: original(sample)._replace(counter=sample.index - restart_at)
     tracked = session.status()["counters"]["samples"]
-    recorded = session.status()["recording"]["samples"]
-    # 150 frames recorded since, all with counters below the device's before it restarted
-    # (1.5 s of the ~5 s it takes to pass them): they must have been tracked too. Before, none
-    # was. A frame is handed to the recorder just before the tracker, so the recorder may be
-    # one frame ahead when its buffer is written in between: 149
-    wait_for(lambda: session.status()["recording"]["samples"] >= recorded + 150, 20, "150 frames")
-    assert session.status()["counters"]["samples"] >= tracked + 149
+    # 150 frames tracked since, while the device's new counter is still below its old one (1.5
+    # s of the 3 s it takes to pass it). Before, none was until it passed. (Counted against
+    # the recorder's count, written every 100 ms, a loaded machine's late look failed it)
+    new_counter: list[int] = []
+
+    def tracked_150() -> bool:
+        n = session.status()["counters"]["samples"]
+        new_counter.append(streamer.patient.n_samples - restart_at)  # (read after: not less)
+        return n >= tracked + 150
+
+    wait_for(tracked_150, 20, "150 frames tracked")
+    assert new_counter[-1] < restart_at
     assert session.status()["counters"]["device_restarts"] == 1  # said in the status
     session.start_trial(task="rest", side="right", condition="baseline")
     out = session.stop()
@@ -396,66 +401,6 @@ def test_frames_of_values_that_are_not_numbers_stop_stimulation(make_session) ->
     assert safety.state == SafetyState.STOPPED
 
 
-def _stimulating_then_frames(make_session, valid):  # type: ignore[no-untyped-def]
-    """A session stimulating, whose frames from then on carry no value where ``valid(counter)``
-    is False; the session, its viewer and the streamer's own frame maker."""
-    session, viewer = make_session(fes=FES)
-    wait_for(lambda: session.status()["tracking"], 10, "tracking")
-    session.enable_fes()
-    wait_for(lambda: _stimulating(session), 20, "stimulation to start")
-    streamer = session._sources.streamer
-    good = streamer._frame
-    columns = len(streamer._columns)
-
-    def frames(sample):  # type: ignore[no-untyped-def]
-        frame = good(sample)
-        return frame if valid(frame.counter) else frame._replace(values=(math.nan,) * columns)
-
-    streamer._frame = frames
-    return session, viewer, good
-
-
-def test_a_sensor_that_fails_intermittently_stops_stimulation(make_session) -> None:  # type: ignore[no-untyped-def]
-    # three frames in four carry no value: a valid sample still comes every 40 ms, so the
-    # safety layer's stale-data stop (150 ms) never acts. Before, the controller went on
-    # stimulating on a tracker fed a quarter of the data, for as long as the fault lasted
-    session, viewer, good = _stimulating_then_frames(make_session, lambda k: k % 4 == 0)
-    wait_for(lambda: not _stimulating(session), 3.0, "stimulation to stop")
-    safety = session._safety
-    assert safety is not None and safety.state == SafetyState.STOPPED
-    assert safety.stop_reason.startswith("too few valid IMU samples: "), safety.stop_reason
-    assert safety.stop_reason.endswith(
-        " % of those of the last 1 s missing (a failing sensor or radio link)"
-    )
-    wait_for(lambda: "stimulation_stopped" in viewer.events(), 5, "the stop's event")
-    said = [m for m in viewer.of_type("event") if m["kind"] == "stimulation_stopped"]
-    assert said[-1]["message"].startswith("Stimulation stopped: too few valid IMU samples: ")
-    assert said[-1]["message"].endswith(" missing (a failing sensor or radio link).")
-    # enabling again is refused while the fault lasts, and the status says how much is missing
-    wait_for(
-        lambda: session.status()["counters"]["missing_fraction_recent"] > 0.7, 5, "75 % missing"
-    )
-    with pytest.raises(InterlockError, match="^too few valid IMU samples: .* at most 50 %"):
-        session.enable_fes()
-    assert safety.state == SafetyState.STOPPED
-    # once a second of good frames has come, FES can be enabled again
-    session._sources.streamer._frame = good  # type: ignore[union-attr]
-    wait_for(
-        lambda: session.status()["counters"]["missing_fraction_recent"] == 0.0, 5, "good frames"
-    )
-    session.enable_fes()
-    assert safety.state == SafetyState.ARMED
-
-
-def test_a_link_that_loses_one_frame_in_five_keeps_stimulating(make_session) -> None:  # type: ignore[no-untyped-def]
-    session, _viewer, _good = _stimulating_then_frames(make_session, lambda k: k % 5 != 0)
-    before = session.status()["counters"]["samples"]
-    wait_for(lambda: session.status()["counters"]["samples"] >= before + 300, 10, "3 s of data")
-    assert session.status()["counters"]["missing_fraction_recent"] == pytest.approx(0.2, abs=0.02)
-    safety = session._safety
-    assert safety is not None and safety.state == SafetyState.ARMED, safety.stop_reason
-
-
 def test_frames_of_opposite_infinities_are_missing_samples_not_a_failure(make_session) -> None:  # type: ignore[no-untyped-def]
     # a saturated sensor sends +inf and -inf on the gyroscope's axes, which the principal
     # axis weighs with signs that make inf - inf. Before, math.fsum raised on it in the
@@ -680,7 +625,10 @@ def test_a_full_disk_under_the_recording_keeps_the_stimulation_journal_going(
     assert session.status()["error"] == (
         "recording failed: OSError: [Errno 28] No space left on device"
     )
-    assert viewer.events().count("recording_failed") == 1  # said once
+    # said (the event reaches the viewers through the loop's thread, after the status says it)
+    wait_for(lambda: "recording_failed" in viewer.events(), 5, "the event")
     session.estop("e-stop pressed")
     wait_for(lambda: read_journal(journal)[1][-1].kind == "estop", 5, "the e-stop in the journal")
+    wait_for(lambda: "estop" in viewer.events(), 5, "the e-stop's event")
+    assert viewer.events().count("recording_failed") == 1  # said once
     assert session._recorder.is_alive()
