@@ -58,7 +58,7 @@ def test_fes_disable_does_not_wait_behind_a_command_holding_the_session(
     # A command holds the session's lock (record() does while it creates the recording: a
     # mkdir, two fsyncs, on a slow disk for long). FES disable is a stop path: in a session
     # process it is served on the urgent thread so that it never waits behind a command, and
-    # the server kills a process that does not answer it within 0.5 s. Before, disable_fes
+    # the server kills a process that does not answer it within 1 s. Before, disable_fes
     # took that lock first: the output ran on until the command ended (or the process was
     # killed, its recording's tail with it, and the device's own watchdog ended the output).
     session, stim = armed

@@ -20,7 +20,7 @@ from tremorlab.fes.safety import InterlockError
 from tremorlab.fes.stimulators.emulator import ScienceMode2Emulator
 from tremorlab.live.hub import Hub
 from tremorlab.live.journal import journal_path, read_journal
-from tremorlab.live.process import _SIGTERM_GRACE_S, ProcessSession
+from tremorlab.live.process import _SIGTERM_GRACE_S, URGENT_ANSWER_S, ProcessSession
 from tremorlab.live.session import LiveConfig
 from tremorlab.live.sources import SourceSpec
 from tremorlab.recordings import read_recording
@@ -131,7 +131,7 @@ def test_a_session_process_ended_for_not_answering_an_e_stop_says_why(
     stimulating: tuple[ProcessSession, ScienceMode2Emulator],
 ) -> None:
     # A stopped (SIGSTOP, a debugger) or hung session process cannot stop its stimulator: the
-    # server ends it when an e-stop goes unanswered for 0.5 s, its ports close and the
+    # server ends it when an e-stop goes unanswered for 1 s, its ports close and the
     # device's own watchdog ends the output. Before, its status and its stored session said
     # only "the live session process died": the e-stop that ended it was not recorded
     ps, em = stimulating
@@ -152,7 +152,7 @@ def test_a_session_process_ended_for_not_answering_an_e_stop_says_why(
     assert em.events[-1].kind == "watchdog"  # nothing of ours reached it: the device did it
     st = ps.status()
     assert st["state"] == "failed" and st["fes"]["stop_confirmed"] is False
-    why = "it did not answer 'estop' within 0.5 s"
+    why = f"it did not answer 'estop' within {URGENT_ANSWER_S:g} s"
     assert why in st["error"] and why in st["fes"]["stop_reason"], st
     assert "watchdog" in st["fes"]["stop_reason"]
     outcome = ps.stop()

@@ -11,6 +11,8 @@ import multiprocessing.connection
 import threading
 from pathlib import Path
 
+import pytest
+
 from tests.live.conftest import LoopThread
 from tests.live.test_session import wait_for
 from tremorlab.devices.pty_stream import PtyStreamer
@@ -204,3 +206,32 @@ def test_a_server_that_stops_reading_its_pipe_holds_up_no_stop(tmp_path: Path) -
         server.close()  # a writer still waiting for room gets EPIPE and ends
         hub.close()
         child.close()
+
+
+def test_an_urgent_call_outwaits_the_processs_own_stop_and_not_the_devices_watchdog() -> None:
+    # the process's stop, with a stimulator slow to acknowledge: the stimulator's lock behind
+    # an update awaiting its acknowledgement, then the stop sent up to twice, each awaited as
+    # long. Before, the server killed it at 0.5 s, under that 0.6 s: a routine FES disable
+    # stored a healthy session as failed, its recording's last flush lost
+    import inspect
+
+    from tremorlab.fes.safety import _STOP_ATTEMPTS
+    from tremorlab.fes.stimulators.rehastim2 import RehaStim2
+    from tremorlab.fes.stimulators.sciencemode2 import WATCHDOG_S
+    from tremorlab.live.process import URGENT_ANSWER_S
+
+    ack_s = inspect.signature(RehaStim2).parameters["ack_timeout_s"].default
+    own_stop_s = ack_s * (1 + _STOP_ATTEMPTS)
+    assert own_stop_s == pytest.approx(0.6)
+    assert own_stop_s + 0.3 <= URGENT_ANSWER_S  # (a loaded machine's scheduling)
+    assert inspect.signature(ProcessSession).parameters["estop_timeout_s"].default == (
+        URGENT_ANSWER_S
+    )
+    # the stop listener's path waits as long; and a hung process is ended before the
+    # device's own watchdog could have acted
+    from tremorlab.live.stopsocket import stop_through_socket
+
+    assert inspect.signature(stop_through_socket).parameters["timeout_s"].default == (
+        URGENT_ANSWER_S
+    )
+    assert URGENT_ANSWER_S < WATCHDOG_S

@@ -70,6 +70,14 @@ _ERRORS: dict[str, type[TremorLabError]] = {
 _UPDATE, _STATUS, _EVENT = b"U", b"S", b"E"  # an event: never dropped, here or by the hub
 STOP_METHODS = ("estop", "disable_fes")
 _MAX_STOP_REQUEST = 4096  # bytes: one short JSON line
+URGENT_ANSWER_S = 1.0
+"""How long an urgent call (e-stop, FES disable) waits for the session process before it is
+killed. Longer than the process's own stop can take with a stimulator slow to acknowledge: the
+stimulator's lock, held by an update awaiting its acknowledgement (200 ms on a RehaStim 2),
+then the stop, sent up to twice, each awaited as long (0.6 s in all). Before, 0.5 s: a routine
+FES disable on such a device killed a healthy process, which stored the session as failed, lost
+its recording's last flush and said the stop unconfirmed. A hung process sends no keep-alives,
+so the device's own watchdog (1.2 s) ends the output whenever the kill comes."""
 _STOP_HALT_TIMEOUT_S = 2.0  # a stop's urgent halt: longer than an e-stop's before a kill
 _SIGTERM_GRACE_S = 10.0  # after SIGTERM, how long a session process waits for the server's stop
 
@@ -419,7 +427,7 @@ class ProcessSession:
         tracker: tuple[str, dict[str, Any]] = ("ekf", {"engine": "fast"}),
         start_timeout_s: float = 60.0,
         call_timeout_s: float = 30.0,
-        estop_timeout_s: float = 0.5,
+        estop_timeout_s: float = URGENT_ANSWER_S,
         stop_socket: Path | None = None,
         sigterm_grace_s: float = _SIGTERM_GRACE_S,
     ) -> None:

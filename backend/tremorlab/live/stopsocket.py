@@ -13,9 +13,13 @@ __all__ = ["stop_through_socket"]
 
 
 async def stop_through_socket(
-    path: Path, method: Literal["estop", "disable_fes"], *, timeout_s: float = 0.5
+    path: Path, method: Literal["estop", "disable_fes"], *, timeout_s: float = 1.0
 ) -> dict[str, Any]:
     """Ask the session process listening at ``path`` to stop (``method``); its status after.
+
+    ``timeout_s`` is the server's own wait (:data:`tremorlab.live.process.URGENT_ANSWER_S`,
+    not imported: the listener's process does not import the live runtime); before, 0.5 s
+    answered 503 for a stop the process was still confirming with a slow stimulator.
 
     Raises
     ------
