@@ -45,12 +45,15 @@ def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
     before = [n for t, n in seen if t <= t_kill - 1.0]
     assert before and before[-1] > 400
 
+    restarted_at = datetime.now(UTC)
     with Server(data) as again, httpx.Client(base_url=again.base, headers=headers) as c:
         s = c.get(f"{API}/sessions/{sid}").json()
         assert s["status"] == "interrupted" and s["ended_at"]
-        # when it died (its files' last write), not when the server came back
+        # when it died (its files' last write), not when the server came back. (Its session
+        # process stops itself when the server's pipe closes, a last write that a loaded disk
+        # made over 1 s late: bounded by the restart, which the old "now" came after)
         ended = datetime.fromisoformat(s["ended_at"].replace("Z", "+00:00"))
-        assert killed_at - timedelta(seconds=2) <= ended <= killed_at + timedelta(seconds=1)
+        assert killed_at - timedelta(seconds=2) <= ended <= restarted_at
         rec_id = s["summary"]["recording_id"]
         rec = c.get(f"{API}/recordings/{rec_id}").json()
         assert rec["source"] == "live" and rec["session_id"] == sid

@@ -26,8 +26,15 @@ def test_a_dead_session_process_is_said_so_and_can_be_stopped_and_stored(
         if condition == "baseline":
             _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 6.5, 30)
     assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h).status_code == 200
-    st = _wait(client, sid, clinician, lambda s: (s.get("emulator") or {}).get("active"), 30)
-    _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 13.0, 30)
+    _wait(client, sid, clinician, lambda s: (s.get("emulator") or {}).get("active"), 30)
+    st = _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 13.0, 30)
+    for _attempt in range(5):  # killed while stimulating: the scene under test
+        if (st.get("emulator") or {}).get("active") and st["fes"]["state"] == "armed":
+            break
+        # the session had stopped it itself (on a loaded machine its IMU data went stale: a
+        # stop of ours, confirmed, not the one this test is about): again
+        assert client.post(f"{API}/live/sessions/{sid}/fes/enable", headers=h).status_code == 200
+        st = _wait(client, sid, clinician, lambda s: (s.get("emulator") or {}).get("active"), 30)
     os.kill(st["process"]["pid"], signal.SIGKILL)
     st = _wait(client, sid, clinician, lambda s: not s["process"]["alive"], 10)
     # before, the status went on saying "armed", "stimulating", and an e-stop answered so

@@ -177,7 +177,15 @@ def test_a_trial_whose_stored_end_failed_keeps_its_own_end(
         st = client.get(f"{API}/live/sessions/{sid}", headers=h).json()
         (one,) = st["trials"]
         assert st["trial"] is None and one["end_s"] is not None  # ended in the session
-        _wait(client, sid, clinician, lambda s: s["recording"]["duration_s"] >= 2.5, 15)
+        # 1.5 s after trial one's end, as the session marked it (an absolute 2.5 s had room
+        # for only 0.5 s of a loaded machine's lateness in the end's marking and this look)
+        _wait(
+            client,
+            sid,
+            clinician,
+            lambda s: s["recording"]["duration_s"] >= one["end_s"] + 1.5,
+            15,
+        )
         r = client.post(f"{API}/live/sessions/{sid}/trials", json={"condition": "two"}, headers=h)
         assert r.status_code == 200, r.text
         two_start = r.json()["trial"]["start_s"]

@@ -17,7 +17,11 @@ def test_a_closing_viewer_gets_the_close_answered(tmp_path: Path) -> None:
     data.mkdir()
     token = make_user_token(data)
     headers = {"Authorization": f"Bearer {token}"}
-    with Server(data) as server, httpx.Client(base_url=server.base, headers=headers) as c:
+    # (a stop, which stores the session, may take more than httpx's 5 s on a loaded machine)
+    with (
+        Server(data) as server,
+        httpx.Client(base_url=server.base, headers=headers, timeout=60) as c,
+    ):
         sid = start_virtual_session(c, "CLOSE-1", rate_hz=100)
         url = f"ws://127.0.0.1:{server.port}{API}/live/{sid}/stream?token={token}"
 

@@ -82,7 +82,9 @@ def test_sigterm_ends_a_session_process_stimulation_at_once_and_for_good(
     os.kill(ps.status()["process"]["pid"], signal.SIGTERM)
     wait_for(lambda: not em.stimulating, 3.0, "the output to end")
     end = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
-    assert end.kind == "stop" and end.host_time_s - t0 < 0.5  # our stop, not the watchdog
+    # our stop, not the watchdog (1.2 s): its kind says so; the bound has room for a loaded
+    # machine's wake-ups of the handler, the stop thread and the emulator
+    assert end.kind == "stop" and end.host_time_s - t0 < 1.0
     # the session goes on (recording, status) until the server stops it; FES stays off
     fes = ps._call("status")["fes"]
     assert fes["state"] == "stopped" and fes["stop_reason"] == "SIGTERM received"
@@ -103,7 +105,9 @@ def test_sighup_and_sigquit_end_a_session_process_stimulation_as_sigterm_does(
     os.kill(ps.status()["process"]["pid"], sig)
     wait_for(lambda: not em.stimulating, 3.0, "the output to end")
     end = next(e for e in em.events if e.host_time_s >= t0 and not e.output.active)
-    assert end.kind == "stop" and end.host_time_s - t0 < 0.5  # our stop, not the watchdog
+    # our stop, not the watchdog (1.2 s): its kind says so; the bound has room for a loaded
+    # machine's wake-ups of the handler, the stop thread and the emulator
+    assert end.kind == "stop" and end.host_time_s - t0 < 1.0
     reason = f"{sig.name} received"
     assert ps._call("status")["fes"]["stop_reason"] == reason
     outcome = ps.stop()

@@ -316,8 +316,10 @@ def test_unplug_stops_stimulation_and_the_session_resumes(make_session) -> None:
     assert "source_resumed" in viewer.events()
     # the return is stamped with the first sample after it, on the charts' clock (it carried
     # the last sample before the loss: an outage looked like none)
-    (lost,) = [m for m in viewer.of_type("event") if m["kind"] == "source_lost"]
-    (back,) = [m for m in viewer.of_type("event") if m["kind"] == "source_resumed"]
+    # (the first of each: a loaded machine's stall after the replug may say "stale" and
+    # "streaming again" once more)
+    lost = next(m for m in viewer.of_type("event") if m["kind"] == "source_lost")
+    back = next(m for m in viewer.of_type("event") if m["kind"] == "source_resumed")
     assert back["t_s"] - lost["t_s"] >= 0.8 * (t_replug - t_unplug)
     time.sleep(0.5)
     assert not _stimulating(session)  # stays off until the clinician enables FES again
@@ -412,15 +414,11 @@ def test_frames_of_opposite_infinities_are_missing_samples_not_a_failure(make_se
     original = streamer._frame
     bad = (0.0, 0.0, 9.8, math.copysign(math.inf, d[0]), -math.copysign(math.inf, d[1]), 0.0)
     streamer._frame = lambda sample: original(sample)._replace(values=bad)
-    before = session.status()["counters"]
-    # the parser counts the frames before the per-sample work sees them (one read's worth)
-    wait_for(
-        lambda: session.status()["counters"]["frames_good"] >= before["frames_good"] + 60,
-        20,
-        "60 frames",
-    )
+    before = session.status()["counters"]["samples"]
+    # tracked on (as missing samples). (Waited for by the parser's count, which runs a read
+    # ahead of the tracker: a read of more than 10 frames failed it)
+    wait_for(lambda: session.status()["counters"]["samples"] >= before + 50, 20, "50 samples")
     assert session.status()["error"] == "" and session.state == "previewing"
-    assert session.status()["counters"]["samples"] >= before["samples"] + 50
 
 
 def test_a_value_beyond_the_sensors_range_is_a_missing_sample_and_said(make_session) -> None:  # type: ignore[no-untyped-def]
@@ -537,6 +535,18 @@ def _policy(thread: threading.Thread) -> tuple[int, int]:
     return policy, os.sched_getparam(tid).sched_priority
 
 
+def _policies() -> list[tuple[str, tuple[int, int]]]:
+    """Every running thread's name and scheduling; a thread that ended meanwhile (an earlier
+    test's, finishing) is left out (it raised ProcessLookupError)."""
+    out = []
+    for t in threading.enumerate():
+        try:
+            out.append((t.name, _policy(t)))
+        except ProcessLookupError:
+            assert not t.is_alive(), t.name
+    return out
+
+
 realtime_permitted = pytest.mark.skipif(
     not probe_realtime(6).startswith("SCHED_FIFO"),
     reason="this process may not use SCHED_FIFO (needs CAP_SYS_NICE or RLIMIT_RTPRIO >= 6)",
@@ -573,8 +583,8 @@ def test_the_reader_stays_normal_when_the_stop_paths_cannot_run_above_it(
     sched = session.status()["scheduling"]
     assert sched["stop_paths"] == refused
     assert sched["reader"] == f"normal (the stop paths could not run above it: {refused})"
-    for t in threading.enumerate():
-        assert _policy(t) == (os.SCHED_OTHER, 0), t.name
+    for name, policy in _policies():
+        assert policy == (os.SCHED_OTHER, 0), name
 
 
 def test_real_time_off_leaves_every_thread_normal(make_session) -> None:  # type: ignore[no-untyped-def]
@@ -582,8 +592,8 @@ def test_real_time_off_leaves_every_thread_normal(make_session) -> None:  # type
     wait_for(lambda: session.status()["tracking"], 10, "tracking")
     off = "normal (real-time priority off)"
     assert session.status()["scheduling"] == {"reader": off, "stop_paths": off}
-    for t in threading.enumerate():
-        assert _policy(t) == (os.SCHED_OTHER, 0), t.name
+    for name, policy in _policies():
+        assert policy == (os.SCHED_OTHER, 0), name
 
 
 def test_a_real_time_priority_out_of_range_is_one_sentence(tmp_path: Path) -> None:
