@@ -258,14 +258,20 @@ def _feed(session: LiveSession, clock: Clock, counters: range, *, valid: Any = N
         session._process(Frame(k, k / 100.0, clock(), tuple(values)))
 
 
-def _tracking(session: LiveSession, clock: Clock) -> Pipeline:
-    """The session's pipeline, tracking 2 s of valid frames of ``clock``, its source streaming."""
+def _tracking(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> tuple[LiveSession, SafetyLayer, Clock, Pipeline]:
+    """The armed session on its stimulator's clock, its source streaming, its pipeline tracking
+    2 s of valid frames: the session, its safety layer, the clock and the pipeline."""
+    session, stim = armed
+    clock = stim.clock
+    assert isinstance(clock, Clock) and session._safety is not None
     session.clock = clock
     session._source_state = "streaming"
     pipe = Pipeline(IMU6_CHANNELS, 100.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y")
     session._pipeline = pipe
     _feed(session, clock, range(200))
-    return pipe
+    return session, session._safety, clock, pipe
 
 
 def _fault_found_before_the_stop(
@@ -290,11 +296,8 @@ def test_the_missing_samples_stop_says_a_fault_that_latched_before_it(
     # control step's look at the state and its stop: the stop changes nothing, and the event
     # must say the fault. Before, it said "too few valid IMU samples" (a review forced this
     # order), and the electrode fault was never announced (the ticker saw FES ended already)
-    session, stim = armed
-    clock = stim.clock
-    assert isinstance(clock, Clock) and session._safety is not None
-    safety = session._safety
-    _tracking(session, clock)
+    session, safety, clock, _pipe = _tracking(armed)
+    stim = armed[1]
     assert safety.state == SafetyState.ARMED
     _fault_found_before_the_stop(safety, stim, "electrode error on channel 1")
     _feed(session, clock, range(200, 320), valid=lambda k: k % 4 == 0)
@@ -328,7 +331,8 @@ def test_the_missing_share_is_said_rounded_up() -> None:
         # stale-data stop came (at 150 ms): before, the sentence wanted 100 ms of them, and said
         # "stale" alone while the status said the IMU streams
         (6, False, "; the 6 frames that came since carried no valid value."),
-        # ... and those frames came in the newest valid one's read (one host time): not said
+        # ... and those frames came in the newest valid one's read (one host time): before,
+        # not said
         (6, True, "; the 6 frames that came since carried no valid value."),
         # one frame without a value, then silence (a battery's brown-out): before, "the IMU's
         # frames arrive", while nothing had for 140 ms and the source went stale next
@@ -342,16 +346,13 @@ def test_a_stale_data_stop_says_the_frames_that_came_without_values(
     same_read: bool,
     said: str,
 ) -> None:
-    session, stim = armed
-    clock = stim.clock
-    assert isinstance(clock, Clock) and session._safety is not None
-    _tracking(session, clock)
+    session, safety, clock, _pipe = _tracking(armed)
     newest_valid = clock()
     for k in range(200, 200 + frames_without_value):
         host_s = newest_valid if same_read else clock.advance(0.01)
         session._process(Frame(k, k / 100.0, host_s, (math.nan,) * 6))
     clock.t = newest_valid + 0.151
-    assert session._safety.check() == SafetyState.STOPPED
+    assert safety.check() == SafetyState.STOPPED
     session._watch_safety()
     stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
     assert len(stops) == 1
@@ -367,11 +368,7 @@ def test_a_sensor_that_fails_intermittently_stops_stimulation(
     # stimulating on a tracker fed a quarter of the data, for as long as the fault lasted.
     # (Fed by hand: over a real pty, a loaded machine's reader that stalled 110 ms made it a
     # stale-data stop first)
-    session, stim = armed
-    clock = stim.clock
-    assert isinstance(clock, Clock) and session._safety is not None
-    safety = session._safety
-    pipe = _tracking(session, clock)
+    session, safety, clock, pipe = _tracking(armed)
     assert safety.state == SafetyState.ARMED
     _feed(session, clock, range(200, 400), valid=lambda k: k % 4 == 0)
     assert safety.state == SafetyState.STOPPED
@@ -396,10 +393,7 @@ def test_a_sensor_that_fails_intermittently_stops_stimulation(
 def test_a_link_that_loses_one_frame_in_five_keeps_stimulating(
     armed: tuple[LiveSession, RecordingStimulator],
 ) -> None:
-    session, stim = armed
-    clock = stim.clock
-    assert isinstance(clock, Clock) and session._safety is not None
-    pipe = _tracking(session, clock)
+    session, safety, clock, pipe = _tracking(armed)
     _feed(session, clock, range(200, 500), valid=lambda k: k % 5 != 0)
     assert pipe.recent_missing_fraction == pytest.approx(0.2)
-    assert session._safety.state == SafetyState.ARMED, session._safety.stop_reason
+    assert safety.state == SafetyState.ARMED, safety.stop_reason
