@@ -3,6 +3,7 @@ layer in between: start, update, stop, e-stop, the device watchdog when our loop
 stale-data monitor, malformed, missing and refused acknowledgements, device-reported errors."""
 
 import os
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -23,7 +24,7 @@ from tremorlab.fes.stimulators import SCIENCEMODE2_LIMITS
 from tremorlab.fes.stimulators.emulator import EmulatorEvent, ScienceMode2Emulator
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.fes.stimulators.rehastim2 import RehaStim2
-from tremorlab.fes.stimulators.sciencemode2 import Command, PacketParser, ParseError
+from tremorlab.fes.stimulators.sciencemode2 import Command, Packet, PacketParser, ParseError
 
 PATIENT = PatientConfig()
 COMMAND = PATIENT.mapping.command(0.3, 0.3 * PATIENT.antagonist_ratio)
@@ -245,6 +246,33 @@ def test_a_refused_command_is_a_clear_error_and_a_stop(
     loop(safety, 0.1)
     assert "refused START_CHANNEL_LIST_MODE: parameter error (-2)" in safety.stop_reason
     assert not emulator.stimulating
+
+
+def test_the_device_turns_its_output_off_before_it_reports_an_error(
+    emulator: ScienceMode2Emulator, device: RehaStim2
+) -> None:
+    # a RehaStim 2 stops, then says why: before, the emulator sent the report first, and a
+    # session that read it at once found the output still on (test_stimulator_faults.py)
+    device.start([1, 2], 30.0)
+    device.update(COMMAND)
+    assert emulator.stimulating
+    at_report: list[tuple[bool, str]] = []
+    reported = threading.Event()
+    write = emulator._write
+
+    def spy(frame: bytes) -> None:
+        if any(
+            isinstance(p, Packet) and p.command == Command.STIMULATION_ERROR
+            for p in PacketParser().feed(frame)
+        ):
+            at_report.append((emulator.stimulating, emulator.events[-1].kind))
+            reported.set()
+        write(frame)
+
+    emulator._write = spy  # type: ignore[method-assign]
+    emulator.report_error(-2)
+    assert reported.wait(WAIT_S)
+    assert at_report == [(False, "error")]  # off, and said so, when the report left
 
 
 def test_an_error_the_device_reports_stops_the_session(

@@ -101,6 +101,8 @@ def test_unacknowledged_commands_and_an_electrode_error_stop_stimulation(make_se
     t1 = time.monotonic()
     em.report_error(-2)
     wait_for(lambda: not session.status()["fes"]["enabled"], 3, "the session to notice")
+    # the device turns its output off before it reports: before, the emulator reported first,
+    # and a session quick to stop was seen here with the output still on
     assert not _stimulating(session)
     # the controller's updates may reach the device between t1 and the error; after the error
     # the device's output stays off (nothing restarted it)

@@ -18,8 +18,8 @@ normalised inputs, wrap its ``set_stimulation(u_f, u_e)`` with the patient's eq.
     ScienceMode2Emulator(on_stimulation=patient_config.mapping.sink(patient.set_stimulation))
 
 Faults can be injected: :meth:`set_ack_policy` drops, corrupts or refuses acknowledgements of a
-command; :meth:`set_deaf` cuts the line towards the device; :meth:`report_error` sends a
-StimulationError (electrode error...) and stops.
+command; :meth:`set_deaf` cuts the line towards the device; :meth:`report_error` stops and
+sends a StimulationError (electrode error...).
 """
 
 import logging
@@ -174,7 +174,7 @@ class ScienceMode2Emulator:
             self._deaf = deaf
 
     def report_error(self, code: int = -2) -> None:
-        """Send a StimulationError (``-2`` electrode error by default) and stop stimulating."""
+        """Stop stimulating, then send a StimulationError (``-2`` electrode error by default)."""
         with self._cond:
             self._pending_error = code
 
@@ -188,9 +188,11 @@ class ScienceMode2Emulator:
             with self._cond:
                 code, self._pending_error = self._pending_error, None
             if code is not None:
-                self._send(Command.STIMULATION_ERROR, [code & 0xFF])
+                # the output goes off, then the device says why: before, the report went first,
+                # and a host that read it at once could find the output still on
                 self._set_output(StimulationCommand(), "error", f"stimulation error {code}")
                 self._channels = ()
+                self._send(Command.STIMULATION_ERROR, [code & 0xFF])
             if self._connected and now - self._last_valid >= self.watchdog_s:
                 if self._channels or self._output.active:
                     self._channels = ()
