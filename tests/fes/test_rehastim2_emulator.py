@@ -3,6 +3,7 @@ layer in between: start, update, stop, e-stop, the device watchdog when our loop
 stale-data monitor, malformed, missing and refused acknowledgements, device-reported errors."""
 
 import os
+import select
 import threading
 import time
 from collections.abc import Iterator
@@ -24,7 +25,15 @@ from tremorlab.fes.stimulators import SCIENCEMODE2_LIMITS
 from tremorlab.fes.stimulators.emulator import EmulatorEvent, ScienceMode2Emulator
 from tremorlab.fes.stimulators.guard import guarded
 from tremorlab.fes.stimulators.rehastim2 import RehaStim2
-from tremorlab.fes.stimulators.sciencemode2 import Command, Packet, PacketParser, ParseError
+from tremorlab.fes.stimulators.sciencemode2 import (
+    Command,
+    Packet,
+    PacketParser,
+    ParseError,
+    encode_channel_list_init,
+    encode_channel_list_start,
+    encode_packet,
+)
 
 PATIENT = PatientConfig()
 COMMAND = PATIENT.mapping.command(0.3, 0.3 * PATIENT.antagonist_ratio)
@@ -356,3 +365,51 @@ def test_two_faults_before_one_read_are_both_kept_first_first() -> None:
         device._set_fault("the stimulator reported: electrode error (-2)")
     message = device.fault()
     assert message is not None and len(message) < 1100
+
+
+def _packets_until(fd: int, command: Command, timeout_s: float) -> Packet:
+    """Read the host's end of the pty until a packet of ``command`` comes."""
+    parser = PacketParser()
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        if select.select([fd], [], [], left)[0]:
+            for p in parser.feed(os.read(fd, 4096)):
+                if isinstance(p, Packet) and p.command == command:
+                    return p
+    raise AssertionError(f"no {command.name} within {timeout_s} s")
+
+
+def test_a_starved_device_reads_what_waits_before_it_judges_its_watchdog() -> None:
+    # a device buffers what the line brings and reads it before it judges its watchdog: before,
+    # the emulator judged first, and its thread, kept off the CPU past the watchdog while the
+    # host's keepalives came, stopped on waking (a false watchdog on a loaded machine)
+    release = threading.Event()
+
+    def sink(output: StimulationCommand) -> None:
+        if output.active:  # the emulator's thread is held here, as a scheduler may hold it
+            release.wait(WAIT_S)
+
+    with ScienceMode2Emulator(on_stimulation=sink, watchdog_s=0.2) as emulator:
+        fd = os.open(emulator.port, os.O_RDWR | os.O_NOCTTY)
+        numbers = iter(range(256))
+
+        def send(command: Command, data: list[int] | None = None) -> None:
+            os.write(fd, encode_packet(next(numbers), command, data or []))
+
+        try:
+            send(Command.INIT_ACK, [0])
+            send(Command.INIT_CHANNEL_LIST_MODE, encode_channel_list_init([1], 30.0))
+            start = StimulationCommand((ChannelCommand(1, 10.0, 200.0),))
+            send(Command.START_CHANNEL_LIST_MODE, encode_channel_list_start(start))
+            assert emulator.wait_for(has("start"), WAIT_S)
+            started = next(e for e in emulator.events if e.kind == "start").host_time_s
+            while time.monotonic() - started < 2 * emulator.watchdog_s:  # keepalives in time
+                send(Command.WATCHDOG)
+                time.sleep(0.05)
+            send(Command.GET_STIMULATION_MODE)
+            release.set()
+            mode = _packets_until(fd, Command.GET_STIMULATION_MODE_ACK, WAIT_S)
+            assert mode.data == bytes([0, 2])  # still stimulating when it read the question
+        finally:
+            release.set()
+            os.close(fd)

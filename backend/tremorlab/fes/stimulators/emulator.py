@@ -193,31 +193,46 @@ class ScienceMode2Emulator:
                 self._set_output(StimulationCommand(), "error", f"stimulation error {code}")
                 self._channels = ()
                 self._send(Command.STIMULATION_ERROR, [code & 0xFF])
-            if self._connected and now - self._last_valid >= self.watchdog_s:
-                if self._channels or self._output.active:
-                    self._channels = ()
-                    self._set_output(
-                        StimulationCommand(),
-                        "watchdog",
-                        f"no valid packet for {self.watchdog_s:g} s",
-                        silence_s=now - self._last_valid,
-                    )
-                self._last_valid = now  # report once per silence
-            wait = 0.005
-            try:
-                ready, _, _ = select.select([self._master], [], [], wait)
-                data = os.read(self._master, 4096) if ready else b""
-            except OSError:
+            if not self._receive(0.005):
                 return
-            with self._cond:
-                if self._deaf:
-                    continue
-            for item in self._parser.feed(data):
-                if isinstance(item, ParseError):
-                    self._event("malformed", item.reason)
-                else:
-                    self._last_valid = time.monotonic()
-                    self._handle(item)
+            if self._watchdog_due():
+                # what waits was sent in time: it is read before the watchdog is judged. Before,
+                # a thread kept off the CPU past the watchdog stopped on waking, the host's
+                # keepalives unread
+                if not self._receive(0.0):
+                    return
+                if self._watchdog_due():
+                    now = time.monotonic()
+                    if self._channels or self._output.active:
+                        self._channels = ()
+                        self._set_output(
+                            StimulationCommand(),
+                            "watchdog",
+                            f"no valid packet for {self.watchdog_s:g} s",
+                            silence_s=now - self._last_valid,
+                        )
+                    self._last_valid = now  # report once per silence
+
+    def _receive(self, wait_s: float) -> bool:
+        """Read and handle what arrives within ``wait_s``; False once the pty is gone."""
+        try:
+            ready, _, _ = select.select([self._master], [], [], wait_s)
+            data = os.read(self._master, 4096) if ready else b""
+        except OSError:
+            return False
+        with self._cond:
+            if self._deaf:
+                return True
+        for item in self._parser.feed(data):
+            if isinstance(item, ParseError):
+                self._event("malformed", item.reason)
+            else:
+                self._last_valid = time.monotonic()
+                self._handle(item)
+        return True
+
+    def _watchdog_due(self) -> bool:
+        return self._connected and time.monotonic() - self._last_valid >= self.watchdog_s
 
     def _handle(self, p: Packet) -> None:
         cmd = p.command
