@@ -150,8 +150,10 @@ def test_the_stale_data_monitor_stops_before_the_device_watchdog(
     with guarded(safety, monitor_period_s=0.02, handle_sigterm=False):
         safety.arm(reason="test")
         loop(safety, 0.5)
-        hung_at = time.monotonic()
-        assert emulator.wait_for(has("stop", hung_at), WAIT_S)
+        # any stop: a loop whose 20 ms sleep overslept by 130 ms is stopped inside loop() (its
+        # data went stale), and the wait for a stop after loop() then failed; the reason says
+        # it was this monitor's
+        assert emulator.wait_for(has("stop"), WAIT_S)
         assert "stale sensor data" in safety.stop_reason
         assert not emulator.stimulating
         assert "watchdog" not in kinds(emulator)
