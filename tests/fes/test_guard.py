@@ -43,18 +43,22 @@ CHILD = textwrap.dedent(
 
     mode, path = sys.argv[1], sys.argv[2]
     safety = SafetyLayer(FileStimulator(path), SafetyConfig((ChannelLimits(1, 20.0, 300.0),)))
+    armed = threading.Event()
 
     def session(handle_sigterm: bool) -> None:
         with guarded(safety, monitor_period_s=None, handle_sigterm=handle_sigterm):
             safety.arm(reason="child")
             print("armed", flush=True)
+            armed.set()
             time.sleep(30)
 
     if mode == "sigterm":
         session(True)
     else:  # the session runs on a thread; the main thread ends and the interpreter exits
         threading.Thread(target=session, args=(False,), daemon=True).start()
-        time.sleep(0.5)
+        # once armed: before, a 0.5 s sleep, and a thread that armed later on a loaded machine
+        # left no start and no stop
+        armed.wait(20)
     """
 )
 
