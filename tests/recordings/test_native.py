@@ -1,9 +1,9 @@
 """The native .tlrec format: round trip, gaps as NaN rows, recovery of torn and damaged files."""
 
 import math
-import time
 from datetime import UTC, datetime
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,6 +14,7 @@ from tremorlab.recordings import (
     NativeWriter,
     Recording,
     detect_format,
+    native,
     read_native,
     read_recording,
     write_recording,
@@ -130,15 +131,24 @@ def test_refusals(tmp_path: Path) -> None:
         read_native(tmp_path / "e.tlrec")
 
 
-def test_rows_reach_the_disk_within_the_flush_interval(tmp_path: Path) -> None:
+def test_rows_reach_the_disk_within_the_flush_interval(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # on a fake clock: before, on the real one, a 50 ms preemption between the writer's creation
+    # and the first append made that append flush, and "buffered" failed
+    now = [100.0]
+    monkeypatch.setattr(native, "time", SimpleNamespace(monotonic=lambda: now[0]))
     path = tmp_path / "live.tlrec"
     w = NativeWriter(path, CHANNELS, 100.0, flush_interval_s=0.05)
     w.append(0, 0.0, 0.0, [1.0, 2.0, 3.0])
     assert read_native_frames(path).counter.size == 0  # buffered, less than 0.05 s old
-    time.sleep(0.06)
+    now[0] += 0.04
+    w.poll()
+    assert read_native_frames(path).counter.size == 0  # not yet due
+    now[0] += 0.02
     w.poll()  # no new frame came: poll writes what waits
     assert read_native_frames(path).counter.tolist() == [0]
-    time.sleep(0.06)
+    now[0] += 0.06
     w.append(1, 0.01, 0.0, [1.0, 2.0, 3.0])  # the append itself syncs once the interval passed
     assert read_native_frames(path).counter.tolist() == [0, 1]
     w.close()
