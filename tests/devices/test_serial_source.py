@@ -201,17 +201,30 @@ def test_socket_url_then_the_peer_goes_away() -> None:
     port = server.getsockname()[1]
     enc = make_protocol("csv")
     payload = b"".join(enc.encode(Frame(i, i / 100, 0.0, (0.0,) * 6)) for i in range(20))
+    opened, delivered = threading.Event(), threading.Event()
 
+    # ordered by events: before, the server slept 0.3 s for the source to drop what was buffered
+    # before it opened, and again before it left; a reader later than that lost the payload, and
+    # a server thread 0.2 s late put a "stale" in the history
     def serve() -> None:
         conn, _ = server.accept()
         with conn:
-            time.sleep(0.3)  # the source drops what was buffered before it opened
+            opened.wait(10)  # the source has dropped what was buffered before it opened
             conn.sendall(payload)
-            time.sleep(0.3)
+            delivered.wait(10)
 
     thread = threading.Thread(target=serve)
     thread.start()
-    with SerialSource(f"socket://127.0.0.1:{port}", protocol="csv", reconnect=False) as src:
+    url = f"socket://127.0.0.1:{port}"
+    # (staleness is not this test's: the history is compared whole)
+    with SerialSource(url, protocol="csv", reconnect=False, stale_after_s=60) as src:
+        try:
+            assert _until(lambda: src.stats.connects == 1, 10)  # counted after the reset
+            opened.set()
+            assert _until(lambda: src.stats.frames_delivered == 20, 10)
+        finally:
+            opened.set()
+            delivered.set()
         assert src.wait_for("closed", 10)
     thread.join()
     server.close()
