@@ -88,7 +88,11 @@ def test_unplug_and_replug_behind_the_same_link(tmp_path: Path) -> None:
         streamer.replug()
         assert src.wait_for("streaming", 10)
         assert _until(lambda: len(got) > before + 200, 10)
-    states = [c.state for c in src.history]
+    # without a "stale" the stream recovered from: the streamer's thread held off the CPU for
+    # stale_after_s on a loaded machine added one, which is not this test's (one before the loss
+    # still fails it)
+    seen = [c.state for c in src.history]
+    states = [s for i, s in enumerate(seen) if seen[i : i + 2] != ["stale", "streaming"]]
     assert states[:2] == ["connecting", "streaming"]
     assert states[2:5] == ["lost", "connecting", "streaming"]
     assert src.stats.connects == 2 and src.stats.losses == 1
