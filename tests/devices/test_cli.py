@@ -15,7 +15,14 @@ import pytest
 
 from tests.devices.conftest import RawPty
 from tremorlab.cli import main
-from tremorlab.devices import Frame, PtyStreamer, SerialSource, VirtualPatient
+from tremorlab.devices import (
+    Frame,
+    PtyStreamer,
+    SerialSource,
+    VirtualPatient,
+    make_protocol,
+    pty_stream,
+)
 from tremorlab.recordings import read_recording, write_recording
 from tremorlab.recordings.native import read_native_frames
 
@@ -81,15 +88,13 @@ def test_simulate_prints_its_port_and_stops_cleanly_on_sigterm(tmp_path: Path) -
             proc.wait()
 
 
-@pytest.mark.parametrize(("chunk_ms", "most_arrivals_per_100"), [("0", 100), ("20", 25)])
-def test_simulate_writes_in_packets_with_chunk_ms(
-    tmp_path: Path, chunk_ms: str, most_arrivals_per_100: int
-) -> None:
+def test_simulate_writes_in_packets_with_chunk_ms(tmp_path: Path) -> None:
     """500 Hz in 20 ms packets: about 10 frames share a read (a packet may split across two
-    reads, so at most ~20 arrival times per 100 frames); without packets each frame is read
-    as it is written."""
+    reads, so at most ~20 arrival times per 100 frames). A loaded machine only merges reads, so
+    the bound holds under load; that each frame is written apart without packets is checked on a
+    fake clock (below)."""
     link = tmp_path / "imu"
-    args = ("--protocol", "tlb", "--rate", "500", "--chunk-ms", chunk_ms, "--link", str(link))
+    args = ("--protocol", "tlb", "--rate", "500", "--chunk-ms", "20", "--link", str(link))
     proc = _tremorlab("simulate", *args)
     try:
         assert proc.stdout is not None
@@ -102,14 +107,59 @@ def test_simulate_writes_in_packets_with_chunk_ms(
                 time.sleep(0.02)
         frames = got[100:400]  # past the first read, which takes what queued before it
         assert len(frames) == 300 and np.all(np.diff([f.counter for f in frames]) == 1)
-        arrivals = len({f.host_time_s for f in frames})
-        if chunk_ms == "0":
-            assert arrivals > 3 * 25  # frame by frame, not in packets
-        else:
-            assert arrivals <= 3 * most_arrivals_per_100
+        assert len({f.host_time_s for f in frames}) <= 3 * 25  # arrival times: in packets
     finally:
         proc.kill()
         proc.wait()
+
+
+class _FakeTime:
+    """A PtyStreamer's clock and stop event: waiting moves the clock, which also ticks 1 µs a
+    reading (so the loop always moves on); the stop is set ``seconds`` in."""
+
+    def __init__(self, seconds: float) -> None:
+        self.now = 100.0
+        self.end = self.now + seconds
+
+    def monotonic(self) -> float:
+        self.now += 1e-6
+        return self.now
+
+    def is_set(self) -> bool:
+        return self.now >= self.end
+
+    def wait(self, timeout_s: float) -> bool:
+        self.now += timeout_s
+        return False
+
+
+@pytest.mark.parametrize(("chunk_s", "frames_per_write"), [(0.0, 1), (0.02, 10)])
+def test_the_streamer_writes_each_frame_when_due_or_in_packets_of_chunk_s(
+    monkeypatch: pytest.MonkeyPatch, chunk_s: float, frames_per_write: int
+) -> None:
+    # on a fake clock: before, over a real pty, "each frame read apart" (more than 75 reads of
+    # 300 frames at 500 Hz) failed when a loaded machine held the simulator or the reader for
+    # tens of ms a few times (the streamer then writes every frame due at once)
+    fake = _FakeTime(0.61)
+    monkeypatch.setattr(pty_stream, "time", fake)
+    streamer = PtyStreamer(VirtualPatient(rate_hz=500, seed=3), "tlb", chunk_s=chunk_s)
+    parser = make_protocol("tlb")
+    writes: list[list[int]] = []
+
+    def write(data: bytes) -> int:
+        writes.append([f.counter for f in parser.feed(data, 0.0)])
+        return len(data)
+
+    monkeypatch.setattr(streamer, "_stop", fake)
+    monkeypatch.setattr(streamer, "_write", write)
+    streamer._open_pty()
+    try:
+        streamer._loop()
+    finally:
+        streamer._close_pty()
+    counters = [c for w in writes for c in w]
+    assert counters == list(range(len(counters))) and len(counters) >= 300  # 0.61 s, in order
+    assert writes[0] == [0] and all(len(w) == frames_per_write for w in writes[1:])
 
 
 def test_simulate_refuses_a_chunk_outside_0_to_100_ms(capsys: pytest.CaptureFixture[str]) -> None:
