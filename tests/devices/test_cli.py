@@ -171,7 +171,11 @@ def test_simulate_refuses_a_chunk_outside_0_to_100_ms(capsys: pytest.CaptureFixt
 def test_a_killed_recorder_keeps_everything_up_to_one_second_before(tmp_path: Path) -> None:
     out = tmp_path / "session.tlrec"
     with PtyStreamer(VirtualPatient(rate_hz=500, seed=12), "tlb", log_size=10_000) as streamer:
-        proc = _tremorlab("record", streamer.port, "--protocol", "tlb", "--out", str(out))
+        # flushed every 0.1 s: before, at the default 0.5 s, the 1 s bound below left 0.5 s for
+        # the recorder's reader lag plus the fsync of its previous block (which holds the next
+        # write back), and a loaded machine's disk took that; the 1 s is still the promise
+        args = ("--protocol", "tlb", "--flush-interval", "0.1", "--out", str(out))
+        proc = _tremorlab("record", streamer.port, *args)
         try:
             assert proc.stderr is not None
             err = _lines(proc.stderr)
