@@ -17,6 +17,21 @@ from tests.server import (
 )
 
 
+def _wait_gone(pid: int, timeout_s: float) -> None:
+    """Until process ``pid`` has ended (gone, or a zombie its new parent has yet to reap)."""
+    deadline = time.monotonic() + timeout_s
+    stat = Path(f"/proc/{pid}/stat")
+    while True:
+        try:
+            state = stat.read_text().rsplit(")", 1)[1].split()[0]
+        except (FileNotFoundError, ProcessLookupError):
+            return
+        if state == "Z":
+            return
+        assert time.monotonic() < deadline, f"the session process {pid} did not end"
+        time.sleep(0.02)
+
+
 def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
     data = tmp_path / "data"
     data.mkdir()
@@ -37,6 +52,7 @@ def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
                 st = c.get(f"{API}/live/sessions/{sid}").json()
                 seen.append((time.monotonic(), st["recording"]["samples"]))
                 time.sleep(0.05)
+        session_pid = st["process"]["pid"]
         t_kill = time.monotonic()
         killed_at = datetime.now(UTC)
         server.kill9()
@@ -44,16 +60,18 @@ def test_sigkill_mid_session_keeps_the_recording(tmp_path: Path) -> None:
         server.stop()
     before = [n for t, n in seen if t <= t_kill - 1.0]
     assert before and before[-1] > 400
+    # its session process stops itself when the server's pipe closes, and writes last
+    _wait_gone(session_pid, 30)
+    gone_at = datetime.now(UTC)
 
-    restarted_at = datetime.now(UTC)
     with Server(data) as again, httpx.Client(base_url=again.base, headers=headers) as c:
         s = c.get(f"{API}/sessions/{sid}").json()
         assert s["status"] == "interrupted" and s["ended_at"]
-        # when it died (its files' last write), not when the server came back. (Its session
-        # process stops itself when the server's pipe closes, a last write that a loaded disk
-        # made over 1 s late: bounded by the restart, which the old "now" came after)
+        # when it died (its files' last write), not when the server came back. (Bounded by
+        # the session process's end, not by the kill + 1 s: a loaded disk made its last write
+        # later than that)
         ended = datetime.fromisoformat(s["ended_at"].replace("Z", "+00:00"))
-        assert killed_at - timedelta(seconds=2) <= ended <= restarted_at
+        assert killed_at - timedelta(seconds=2) <= ended <= gone_at
         rec_id = s["summary"]["recording_id"]
         rec = c.get(f"{API}/recordings/{rec_id}").json()
         assert rec["source"] == "live" and rec["session_id"] == sid

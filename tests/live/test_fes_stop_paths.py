@@ -340,11 +340,23 @@ def test_the_missing_share_is_said_rounded_up() -> None:
         (0, False, " ms)."),  # the frames stopped with the last valid one: stale is all there is
     ],
 )
+@pytest.mark.parametrize(
+    "before_the_tick",
+    [
+        "",
+        # the ticker tells the stop later (33 ms, more on a loaded machine): frames that came
+        # after the stop are not of it, and a valid one since leaves the count of the stop's
+        # moment unknown (before, the count began again from it: "the 1 frame", for 16)
+        "frames without a value",
+        "a valid frame, then frames without a value",
+    ],
+)
 def test_a_stale_data_stop_says_the_frames_that_came_without_values(
     armed: tuple[LiveSession, RecordingStimulator],
     frames_without_value: int,
     same_read: bool,
     said: str,
+    before_the_tick: str,
 ) -> None:
     session, safety, clock, _pipe = _tracking(armed)
     newest_valid = clock()
@@ -353,6 +365,12 @@ def test_a_stale_data_stop_says_the_frames_that_came_without_values(
         session._process(Frame(k, k / 100.0, host_s, (math.nan,) * 6))
     clock.t = newest_valid + 0.151
     assert safety.check() == SafetyState.STOPPED
+    k = 200 + frames_without_value
+    if before_the_tick.startswith("a valid frame"):
+        _feed(session, clock, range(k, k + 1))
+        said = " ms)."
+    if before_the_tick:
+        _feed(session, clock, range(k + 1, k + 5), valid=lambda _k: False)
     session._watch_safety()
     stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
     assert len(stops) == 1

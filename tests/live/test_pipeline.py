@@ -359,6 +359,14 @@ def test_a_device_clock_that_jumps_forward_is_measured_afresh() -> None:
         if f.counter % 20 >= 8:  # its samples of 1.6 s of each 4 s lost
             slower.feed(f._replace(device_time_s=20 * f.device_time_s))
     assert slower.device_rate_hz == pytest.approx(FS / 20)
+    # two frames stamped in a burst (1 µs apart), then an outage of 1.5 s that the counter
+    # shows too: an outage, not a jump (against the burst's rate it read as one, and the
+    # measurement began again)
+    burst = _pipeline(channel="gyro_y")
+    burst.feed(frames[0])
+    burst.feed(frames[1]._replace(device_time_s=1e-6))
+    burst.feed(frames[151])
+    assert burst._clock_from == (0, 0.0)
 
 
 def test_a_backlog_after_a_pause_is_no_rate() -> None:

@@ -277,6 +277,7 @@ class _Latch:
     reason: str = ""
     terminal: bool = False
     requested: bool = False  # asked for by a person (a clinician's disable), not a fault
+    time_s: float = math.nan  # when the first reason latched (this layer's clock)
 
 
 @dataclass
@@ -350,6 +351,12 @@ class SafetyLayer:
     def stop_reason(self) -> str:
         """Why the layer last stopped ('' if it never did)."""
         return self._s.latch.reason
+
+    @property
+    def stop_latched_at_s(self) -> float:
+        """When (this layer's clock, s) the reason :attr:`stop_reason` begins with latched (NaN
+        if it never stopped): what the reason says is of that moment."""
+        return self._s.latch.time_s
 
     @property
     def stop_requested(self) -> bool:
@@ -718,10 +725,13 @@ class SafetyLayer:
         first = fresh or s.state in (SafetyState.DISARMED, SafetyState.ARMED)
         was_terminal = s.latch.terminal
         if first:
-            s.latch = _Latch(reason, terminal, requested and kind == "stop")
+            s.latch = _Latch(reason, terminal, requested and kind == "stop", now)
         elif terminal and not s.latch.terminal:
             s.latch = _Latch(
-                f"{s.latch.reason}; then {reason}", True, s.latch.requested and keeps_request
+                f"{s.latch.reason}; then {reason}",
+                True,
+                s.latch.requested and keeps_request,
+                s.latch.time_s,
             )
         if kind == "estop":
             s.state = SafetyState.ESTOPPED

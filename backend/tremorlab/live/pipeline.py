@@ -194,8 +194,9 @@ class Pipeline:
         # host time (s) of the newest sample with a value (not missing: a gap, or a frame
         # whose values are not numbers or beyond the sensor's range)
         self.last_valid_host_s = math.nan
-        # frames (not gaps) tracked since the newest sample with a value that had none
-        self.frames_without_value = 0
+        # host times of the frames (not gaps) tracked since the newest sample with a value
+        # that had none (the last 2 s of them)
+        self._without_value_s: deque[float] = deque(maxlen=max(16, int(2 * fs_hz)))
         self.samples = 0  # tracked samples, missing ones included
         self.missing = 0
         # of the last MISSING_WINDOW_S of samples: 1 for each with a value, 0 for each missing
@@ -392,9 +393,9 @@ class Pipeline:
             raw = math.nan
         if not math.isfinite(raw):
             raw = math.nan
-            self.frames_without_value += 1
+            self._without_value_s.append(frame.host_time_s)
         else:
-            self.frames_without_value = 0
+            self._without_value_s.clear()
         out.append(self._step(raw, self.time_of(frame), frame.host_time_s))
         return out
 
@@ -437,6 +438,18 @@ class Pipeline:
             out[key] = [v if math.isfinite(v) else None for v in picked]
         return out
 
+    def frames_without_value_until(self, host_time_s: float) -> int:
+        """How many frames without a value had come by ``host_time_s`` since the newest valid
+        sample; 0 when a valid one has come since ``host_time_s`` (the count of then is gone).
+        Safe from another thread."""
+        newest_valid = self.last_valid_host_s
+        came = tuple(self._without_value_s)  # (one C-level copy: no frame lands halfway)
+        again = self.last_valid_host_s
+        landed = not (again == newest_valid or (math.isnan(again) and math.isnan(newest_valid)))
+        if landed or newest_valid > host_time_s:
+            return 0  # (a valid sample landed meanwhile, or after the moment asked about)
+        return sum(1 for t in came if t <= host_time_s)
+
     def _jumped(self, frame: Frame, prev: tuple[int, float]) -> bool:
         """The device's clock stepped forward by more than ``CLOCK_JUMP_S`` and by more than ten
         times what the counters give at the rate its clock has shown since the measurement
@@ -448,7 +461,9 @@ class Pipeline:
         c0, t0 = self._clock_from if self._clock_from is not None else prev
         counted, span_s = prev[0] - c0, prev[1] - t0
         per_count_s = span_s / counted if counted > 0 and span_s > 0 else self.dt_s
-        return step_s > 10 * (frame.counter - prev[0]) * per_count_s
+        # (never below the session's: a few frames stamped in a burst read a rate far above
+        # it, and an ordinary outage would have read as a jump)
+        return step_s > 10 * (frame.counter - prev[0]) * max(per_count_s, self.dt_s)
 
     def _restart_tracker(self) -> None:
         """A fresh tracker after an outage or a device restart; its estimates rest on nothing

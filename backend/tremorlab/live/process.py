@@ -74,7 +74,9 @@ URGENT_ANSWER_S = 1.0
 """How long an urgent call (e-stop, FES disable) waits for the session process before it is
 killed. Longer than the process's own stop can take with a stimulator slow to acknowledge: the
 stimulator's lock, held by an update awaiting its acknowledgement (200 ms on a RehaStim 2),
-then the stop, sent up to twice, each awaited as long (0.6 s in all). Before, 0.5 s: a routine
+then the stop, sent up to twice, each awaited as long (0.6 s in all; 0.8 s when the update's
+acknowledgement never came, its step's own two stops before the e-stop's one resent: then the
+stimulator has stopped answering, and a kill is no loss). Before, 0.5 s: a routine
 FES disable on such a device killed a healthy process, which stored the session as failed, lost
 its recording's last flush and said the stop unconfirmed. A hung process sends no keep-alives,
 so the device's own watchdog (1.2 s) ends the output whenever the kill comes."""
@@ -681,10 +683,10 @@ class ProcessSession:
                 # unconfirmed only if it may have been stimulating (armed): a session that
                 # never armed, or had stopped, said so (the dashboard's "did not confirm the
                 # stop ... remove the electrodes" had shown for a session that never stimulated)
-                # A process the server ended because it did not answer a stop (an e-stop's
-                # 0.5 s) had not confirmed it, whatever its last status said: the safety layer
-                # says e-stopped before the device's acknowledgement comes (a clinician review
-                # saw a green "E-stop sent" in 2 of 5 such e-stops)
+                # A process the server ended because it did not answer a stop (within
+                # URGENT_ANSWER_S) had not confirmed it, whatever its last status said: the
+                # safety layer says e-stopped before the device's acknowledgement comes (a
+                # clinician review saw a green "E-stop sent" in 2 of 5 such e-stops)
                 confirmed = was.get("state") == "disarmed" or (
                     why is None and was.get("state") != "armed" and was.get("stop_confirmed", True)
                 )

@@ -880,12 +880,14 @@ class LiveSession:
         if safety is not None and self._fes_enabled and safety.state != SafetyState.ARMED:
             why = safety.stop_reason
             pipe = self._pipeline
-            came = pipe.frames_without_value if pipe is not None else 0
+            at_stop = safety.stop_latched_at_s
+            came = pipe.frames_without_value_until(at_stop) if pipe is not None else 0
             if why.startswith("stale sensor data") and came:
                 # frames kept coming: "stale" alone read as a contradiction of the status, which
                 # says the IMU is streaming. Counted, not timed: "the frames arrive" was said
                 # of one frame before silence, and not said of 60 ms of frames a loaded
-                # machine's reader had handed on (or of frames of the newest valid one's read)
+                # machine's reader had handed on (or of frames of the newest valid one's read).
+                # Counted up to the stop, of which the reason speaks (this tick comes later)
                 why += (
                     f"; the {came} frame{'s' if came != 1 else ''} that came since carried no "
                     "valid value"
