@@ -5,7 +5,8 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
-PYTEST_ARGS ?=
+# the 20 slowest tests are listed after the run: where CI's minutes go (docs/benchmarks.md)
+PYTEST_ARGS ?= --durations=20
 # pytest runs on this many worker processes (pytest-xdist): the suite waits on servers, ptys and
 # subprocesses as much as it computes, and CI has 2 cores. PYTEST_WORKERS=0 runs it in one.
 # (3 workers took 454-469 s instead of 563 s, but each of three runs on 2026-12-24 had a timing
