@@ -19,6 +19,7 @@ from tests.server import (
 
 def _wait_gone(pid: int, timeout_s: float) -> None:
     """Until process ``pid`` has ended (gone, or a zombie its new parent has yet to reap)."""
+    assert isinstance(pid, int) and pid > 0 and Path("/proc/self/stat").exists(), pid
     deadline = time.monotonic() + timeout_s
     stat = Path(f"/proc/{pid}/stat")
     while True:

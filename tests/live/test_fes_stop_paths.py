@@ -330,13 +330,13 @@ def test_the_missing_share_is_said_rounded_up() -> None:
         # a loaded machine's reader had handed on 60 ms of frames without a value when the
         # stale-data stop came (at 150 ms): before, the sentence wanted 100 ms of them, and said
         # "stale" alone while the status said the IMU streams
-        (6, False, "; the 6 frames that came since carried no valid value."),
+        (6, False, "; the last 6 frames before the stop carried no valid value."),
         # ... and those frames came in the newest valid one's read (one host time): before,
         # not said
-        (6, True, "; the 6 frames that came since carried no valid value."),
+        (6, True, "; the last 6 frames before the stop carried no valid value."),
         # one frame without a value, then silence (a battery's brown-out): before, "the IMU's
         # frames arrive", while nothing had for 140 ms and the source went stale next
-        (1, False, "; the 1 frame that came since carried no valid value."),
+        (1, False, "; the last frame before the stop carried no valid value."),
         (0, False, " ms)."),  # the frames stopped with the last valid one: stale is all there is
     ],
 )
@@ -351,7 +351,7 @@ def test_the_missing_share_is_said_rounded_up() -> None:
         "a valid frame, then frames without a value",
     ],
 )
-def test_a_stale_data_stop_says_the_frames_that_came_without_values(
+def test_a_stale_data_stop_says_the_frames_before_it_without_a_value(
     armed: tuple[LiveSession, RecordingStimulator],
     frames_without_value: int,
     same_read: bool,
@@ -415,3 +415,23 @@ def test_a_link_that_loses_one_frame_in_five_keeps_stimulating(
     _feed(session, clock, range(200, 500), valid=lambda k: k % 5 != 0)
     assert pipe.recent_missing_fraction == pytest.approx(0.2)
     assert safety.state == SafetyState.ARMED, safety.stop_reason
+
+
+def test_the_frames_without_a_value_are_said_of_the_stop_not_of_a_later_one(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # the session ends before the ticker tells the stale-data stop: the reason reads "...; then
+    # session ended", and the frames are of the first stop (before, the clause came after the
+    # later one's words, as if the frames had come before the session's end)
+    session, safety, clock, _pipe = _tracking(armed)
+    newest_valid = clock()
+    _feed(session, clock, range(200, 206), valid=lambda _k: False)
+    clock.t = newest_valid + 0.151
+    assert safety.check() == SafetyState.STOPPED
+    safety.shutdown("session ended")
+    session._watch_safety()
+    stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
+    assert len(stops) == 1 and stops[0].startswith("Stimulation stopped: stale sensor data: ")
+    assert stops[0].endswith(
+        " ms); the last 6 frames before the stop carried no valid value; then session ended."
+    )

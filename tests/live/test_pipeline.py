@@ -3,6 +3,7 @@
 import math
 import sys
 import threading
+from collections import deque
 
 import numpy as np
 import pytest
@@ -367,6 +368,44 @@ def test_a_device_clock_that_jumps_forward_is_measured_afresh() -> None:
     burst.feed(frames[1]._replace(device_time_s=1e-6))
     burst.feed(frames[151])
     assert burst._clock_from == (0, 0.0)
+    # a device at 200 Hz in a 100 Hz session, whose clock jumps 1.4 s during an outage of 20
+    # counts: judged at its own rate (0.1 s for 20 counts), a jump (at the session's, 2 s, not)
+    fast = _pipeline(channel="gyro_y")
+    for f in frames[:400]:
+        fast.feed(f._replace(device_time_s=f.counter / 200))
+    after = frames[420]._replace(device_time_s=420 / 200 + 1.4)
+    fast.feed(after)
+    assert fast._clock_from == (420, after.device_time_s)
+
+
+def test_the_frames_without_a_value_are_counted_up_to_a_moment_or_not_at_all() -> None:
+    # what a stale-data stop says of them, from the ticker's thread (after the stop)
+    pipe = _pipeline(channel="gyro_y")
+    frames = _frames(700)
+    for f in frames[:200]:
+        pipe.feed(f)
+    nan = (math.nan,) * 6
+    for f in frames[200:350]:
+        pipe.feed(f._replace(values=nan))
+    assert pipe.frames_without_value_until(frames[299].host_time_s) == 100
+    assert pipe.frames_without_value_until(frames[199].host_time_s) == 0
+    # more than the 2 s kept: the oldest dropped, so not said rather than said short
+    for f in frames[350:450]:
+        pipe.feed(f._replace(values=nan))
+    assert pipe.frames_without_value_until(frames[299].host_time_s) == 0
+    # a valid one since: the count of then is gone
+    pipe.feed(frames[450])
+    assert pipe.frames_without_value_until(frames[449].host_time_s) == 0
+    # the reader's append landing mid-copy (a collection between): 0, not an exception that
+    # failed the session (its ticker's error)
+
+    class Mutated(deque):  # type: ignore[type-arg]
+        def __iter__(self):  # type: ignore[no-untyped-def]
+            raise RuntimeError("deque mutated during iteration")
+
+    pipe.feed(frames[451]._replace(values=nan))
+    pipe._without_value_s = Mutated(pipe._without_value_s, maxlen=200)
+    assert pipe.frames_without_value_until(frames[451].host_time_s) == 0
 
 
 def test_a_backlog_after_a_pause_is_no_rate() -> None:

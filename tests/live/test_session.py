@@ -395,7 +395,8 @@ def test_frames_of_values_that_are_not_numbers_stop_stimulation(make_session) ->
     wait_for(lambda: "stimulation_stopped" in _viewer.events(), 5, "the stop's event")
     said = [m for m in _viewer.of_type("event") if m["kind"] == "stimulation_stopped"]
     assert re.search(
-        r"; the \d+ frames? that came since carried no valid value\.$", said[-1]["message"]
+        r"; the last (\d+ frames|frame) before the stop carried no valid value\.$",
+        said[-1]["message"],
     )
     wait_for(lambda: not session._valid_data_within(1.0), 5, "a second without a value")
     with pytest.raises(InterlockError, match="^the IMU's frames carry no valid value"):

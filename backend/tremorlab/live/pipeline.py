@@ -440,10 +440,17 @@ class Pipeline:
 
     def frames_without_value_until(self, host_time_s: float) -> int:
         """How many frames without a value had come by ``host_time_s`` since the newest valid
-        sample; 0 when a valid one has come since ``host_time_s`` (the count of then is gone).
-        Safe from another thread."""
+        sample; 0 when that is no longer known: a valid one has come since ``host_time_s``, or
+        more than the 2 s kept have come. Safe from another thread (the reader clears the
+        frames before it moves ``last_valid_host_s``: read before and after, a valid sample
+        landing between the two reads is seen)."""
         newest_valid = self.last_valid_host_s
-        came = tuple(self._without_value_s)  # (one C-level copy: no frame lands halfway)
+        try:
+            came = tuple(self._without_value_s)
+        except RuntimeError:  # the reader's append landed mid-copy (a collection between)
+            return 0
+        if len(came) == self._without_value_s.maxlen:
+            return 0  # (the oldest may have been dropped: not said rather than said short)
         again = self.last_valid_host_s
         landed = not (again == newest_valid or (math.isnan(again) and math.isnan(newest_valid)))
         if landed or newest_valid > host_time_s:
@@ -460,10 +467,10 @@ class Pipeline:
             return False
         c0, t0 = self._clock_from if self._clock_from is not None else prev
         counted, span_s = prev[0] - c0, prev[1] - t0
-        per_count_s = span_s / counted if counted > 0 and span_s > 0 else self.dt_s
-        # (never below the session's: a few frames stamped in a burst read a rate far above
-        # it, and an ordinary outage would have read as a jump)
-        return step_s > 10 * (frame.counter - prev[0]) * max(per_count_s, self.dt_s)
+        # (the session's rate over fewer than 4 counts: two frames stamped in a burst read a
+        # rate far above it, and an ordinary outage had read as a jump)
+        per_count_s = span_s / counted if counted >= 4 and span_s > 0 else self.dt_s
+        return step_s > 10 * (frame.counter - prev[0]) * per_count_s
 
     def _restart_tracker(self) -> None:
         """A fresh tracker after an outage or a device restart; its estimates rest on nothing

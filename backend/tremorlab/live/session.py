@@ -888,10 +888,11 @@ class LiveSession:
                 # of one frame before silence, and not said of 60 ms of frames a loaded
                 # machine's reader had handed on (or of frames of the newest valid one's read).
                 # Counted up to the stop, of which the reason speaks (this tick comes later)
-                why += (
-                    f"; the {came} frame{'s' if came != 1 else ''} that came since carried no "
-                    "valid value"
-                )
+                # (of the frames before the stop, not "since" the layer's newest sample: that
+                # one is of the control step, at 50 Hz, or the arm's moment)
+                last = f"the last {came} frames" if came != 1 else "the last frame"
+                head, then, rest = why.partition("; then ")  # (the stop's, not a later one's)
+                why = f"{head}; {last} before the stop carried no valid value{then}{rest}"
             self._fes_stopped(f"Stimulation stopped: {why}.")
 
     def _valid_data_within(self, seconds: float) -> bool:
