@@ -1,7 +1,10 @@
 """The recovery at a server's start: each session once, and not again at every start."""
 
 import asyncio
+import os
+import threading
 from datetime import UTC, datetime
+from pathlib import Path
 
 import pytest
 
@@ -11,7 +14,13 @@ from tremorlab.api import live as api_live
 from tremorlab.api.app import create_app
 from tremorlab.fes.safety import SafetyRecord, SafetyState
 from tremorlab.fes.stimulation import ChannelCommand
-from tremorlab.live.journal import JournalHeader, StimulationJournal, journal_path
+from tremorlab.live.journal import (
+    JournalHeader,
+    StimulationJournal,
+    hold_session_files,
+    journal_path,
+    session_lock_path,
+)
 from tremorlab.store import SessionStatus, Store, patients, sessions
 
 
@@ -72,3 +81,58 @@ def test_a_journal_whose_log_was_stored_is_removed_not_kept_for_ever(
     with TestClient(create_app(settings, store=store)) as client:  # and nothing stored twice
         again = client.get(f"{API}/sessions/{sid}/stimulation-events", headers=h).json()
     assert again["total"] == stored["total"] > 0
+
+
+def _live_session_with_a_journal(store: Store, code: str) -> tuple[int, Path, StimulationJournal]:
+    """A session left live, its journal begun (header and arm written; more may follow)."""
+    with store.session() as db:
+        p = patients.create_patient(db, actor=None, code=code)
+        sid = sessions.create_session(db, actor=None, patient_id=p.id, status=SessionStatus.live).id
+    path = api_live.live_recording_path(store.recordings_dir, sid)
+    j = StimulationJournal(journal_path(path), JournalHeader(100.0, datetime.now(UTC), 30.0))
+    j.add(SafetyRecord(100.5, "arm", SafetyState.ARMED))
+    j.flush(sync=True)
+    return sid, path, j
+
+
+def test_the_start_waits_for_a_session_process_a_killed_server_left_stopping(
+    store: Store,
+) -> None:
+    # a server killed outright leaves its session processes stopping by themselves, writing
+    # last. Before, a server started again meanwhile stored the journal as it was, and removed
+    # it: the process's last records (its stimulation, its stop) were lost
+    sid, path, journal = _live_session_with_a_journal(store, "REV-ORPHAN")
+    held = hold_session_files(path)  # the session process, still stopping
+    mgr = api_live.LiveManager(store, make_settings(store), asyncio.new_event_loop())
+    done: list[list[int]] = []
+    starting = threading.Thread(target=lambda: done.append(mgr.recover()))
+    starting.start()
+    starting.join(0.3)
+    assert not done  # waiting for it
+    on = (ChannelCommand(1, 20.0, 200.0),)
+    journal.add(SafetyRecord(101.0, "update", SafetyState.ARMED, on, (4.0,)))
+    journal.add(SafetyRecord(102.0, "stop", SafetyState.STOPPED, message="session ended"))
+    journal.close()
+    os.close(held)  # the process ends
+    starting.join(10)
+    assert done == [[sid]]
+    with store.session() as db:
+        summary = sessions.get_session(db, sid).summary
+    assert summary is not None and summary["stimulation_records"] == 3  # arm, update, stop
+    assert not session_lock_path(path).exists()
+
+
+def test_a_session_process_that_does_not_end_is_left_for_the_next_start(
+    store: Store, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sid, path, journal = _live_session_with_a_journal(store, "REV-HELD")
+    journal.close()
+    held = hold_session_files(path)
+    monkeypatch.setattr(api_live, "ORPHAN_WAIT_S", 0.1)
+    mgr = api_live.LiveManager(store, make_settings(store), asyncio.new_event_loop())
+    assert mgr.recover() == []  # not stored while a process of it writes
+    with store.session() as db:
+        assert sessions.get_session(db, sid).status == SessionStatus.live
+    assert journal_path(path).exists()
+    os.close(held)
+    assert mgr.recover() == [sid]  # the next start

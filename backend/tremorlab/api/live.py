@@ -35,7 +35,14 @@ from tremorlab.errors import ConfigError, RecordingError, TremorLabError
 from tremorlab.fes.controller import PatientConfig
 from tremorlab.fes.safety import SafetyRecord, SiteLimitError, SiteLimits
 from tremorlab.live.hub import Hub, Subscription
-from tremorlab.live.journal import JournalHeader, closed_log, journal_path, read_journal
+from tremorlab.live.journal import (
+    JournalHeader,
+    closed_log,
+    journal_path,
+    read_journal,
+    session_lock_path,
+    wait_for_session_files,
+)
 from tremorlab.live.process import ProcessSession
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.live.sources import SourceSpec
@@ -103,6 +110,9 @@ _STOP_KEYS_PER_USER = 16
 _ENDED_STOP_KEYS = 4096
 # How long the shutdown waits for sessions being stored (a long session's reports take seconds)
 STORE_WAIT_S = 120.0
+# How long the start waits for a session process a killed server left stopping by itself (its
+# stop, the recording's last write and fsyncs: seconds on a loaded disk)
+ORPHAN_WAIT_S = 30.0
 
 
 class LiveManager:
@@ -156,7 +166,7 @@ class LiveManager:
                 select(ClinicalSession).where(ClinicalSession.status == SessionStatus.live)
             ).all()
             for s in stale:
-                if s.id in self._running:
+                if s.id in self._running or not self._orphan_gone(s.id):
                     continue
                 self._recover_files(
                     db,
@@ -166,12 +176,32 @@ class LiveManager:
                 )
                 done.append(s.id)
             for s in self._left_behind(db, skip=set(done)):
+                if not self._orphan_gone(s.id):
+                    continue
                 summary = {**(s.summary or {}), "recovered_at_start": True}
                 self._recover_files(
                     db, s, summary, why="the session's storing failed", ended_at=s.ended_at
                 )
                 done.append(s.id)
         return done
+
+    def _orphan_gone(self, session_id: int) -> bool:
+        """No process of the session is left. A server killed outright leaves its session
+        processes stopping by themselves, writing their recordings and journals last: before,
+        a server started again meanwhile stored them half-written and removed the journal
+        still being written. Waited for up to ``ORPHAN_WAIT_S``; a process still there then
+        is left for the next start (said)."""
+        path = live_recording_path(self.store.recordings_dir, session_id)
+        if wait_for_session_files(path, ORPHAN_WAIT_S):
+            return True
+        log.error(
+            "session %s: a process of it still holds %s after %.0f s; it is stored at the "
+            "next start",
+            session_id,
+            session_lock_path(path).name,
+            ORPHAN_WAIT_S,
+        )
+        return False
 
     def _left_behind(self, db: Session, *, skip: set[int]) -> list[ClinicalSession]:
         """Interrupted sessions with a live recording or a stimulation journal not stored (but
@@ -804,6 +834,7 @@ class LiveManager:
         )
         result["state"] = status.value
         journal_path(running.session.config.recording_path).unlink(missing_ok=True)  # stored
+        wait_for_session_files(running.session.config.recording_path, 0.0)  # (its lock gone)
         return result
 
 

@@ -13,6 +13,7 @@ crash loses at most the last moments. A torn last line (a writer killed mid-line
 when read back.
 """
 
+import fcntl
 import json
 import logging
 import os
@@ -30,8 +31,11 @@ __all__ = [
     "JournalHeader",
     "StimulationJournal",
     "closed_log",
+    "hold_session_files",
     "journal_path",
     "read_journal",
+    "session_lock_path",
+    "wait_for_session_files",
 ]
 
 log = logging.getLogger(__name__)
@@ -79,6 +83,52 @@ class JournalHeader:
 def journal_path(recording_path: Path) -> Path:
     """Where the journal of the session recording to ``recording_path`` goes."""
     return recording_path.with_name(f"{recording_path.stem}.stimulation.jsonl")
+
+
+def session_lock_path(recording_path: Path) -> Path:
+    """The lock a session process holds on its recording and journal while it lives."""
+    return recording_path.with_name(f"{recording_path.stem}.lock")
+
+
+def hold_session_files(recording_path: Path) -> int:
+    """Lock the session's files for as long as this process lives (the descriptor is the
+    lock; the system lets go of it when the process ends, however it ends). A server killed
+    outright leaves its session processes stopping by themselves, writing last: a server
+    started again meanwhile waits for them (:func:`wait_for_session_files`) before it stores
+    what they leave. Raises OSError."""
+    path = session_lock_path(recording_path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise
+    return fd
+
+
+def wait_for_session_files(recording_path: Path, timeout_s: float) -> bool:
+    """True once no process holds the session's files (at once when none did; the lock is
+    then removed), False if one still does after ``timeout_s``."""
+    path = session_lock_path(recording_path)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return True
+    try:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    return False
+                time.sleep(0.05)
+        path.unlink(missing_ok=True)  # (ours now: no process of the session is left)
+        return True
+    finally:
+        os.close(fd)
 
 
 class StimulationJournal:

@@ -55,7 +55,7 @@ from tremorlab.errors import (
 from tremorlab.fes.safety import InterlockError, SiteLimitError
 from tremorlab.fes.stimulators.guard import answered_signals, signal_reason
 from tremorlab.live.hub import Hub, encode
-from tremorlab.live.journal import closed_log, journal_path, read_journal
+from tremorlab.live.journal import closed_log, hold_session_files, journal_path, read_journal
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.scheduling import try_realtime
 
@@ -213,6 +213,10 @@ def _child(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     sys.setswitchinterval(0.001)  # a waiting reader gets the interpreter within 1 ms
+    try:  # held until this process ends: a server started again waits for that
+        hold_session_files(config.recording_path)
+    except OSError as err:
+        log.error("live session %s: its files could not be locked: %s", session_id, err)
     name, options = tracker
     hub = _PipeHub(out)
     session = LiveSession(
