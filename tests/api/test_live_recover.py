@@ -106,14 +106,16 @@ def test_the_start_waits_for_a_session_process_a_killed_server_left_stopping(
     mgr = api_live.LiveManager(store, make_settings(store), asyncio.new_event_loop())
     done: list[list[int]] = []
     starting = threading.Thread(target=lambda: done.append(mgr.recover()))
-    starting.start()
-    starting.join(0.3)
-    assert not done  # waiting for it
-    on = (ChannelCommand(1, 20.0, 200.0),)
-    journal.add(SafetyRecord(101.0, "update", SafetyState.ARMED, on, (4.0,)))
-    journal.add(SafetyRecord(102.0, "stop", SafetyState.STOPPED, message="session ended"))
-    journal.close()
-    os.close(held)  # the process ends
+    try:
+        starting.start()
+        starting.join(0.3)
+        assert not done  # waiting for it
+        on = (ChannelCommand(1, 20.0, 200.0),)
+        journal.add(SafetyRecord(101.0, "update", SafetyState.ARMED, on, (4.0,)))
+        journal.add(SafetyRecord(102.0, "stop", SafetyState.STOPPED, message="session ended"))
+        journal.close()
+    finally:
+        os.close(held)  # the process ends
     starting.join(10)
     assert done == [[sid]]
     with store.session() as db:
@@ -122,17 +124,20 @@ def test_the_start_waits_for_a_session_process_a_killed_server_left_stopping(
     assert not session_lock_path(path).exists()
 
 
-def test_a_session_process_that_does_not_end_is_left_for_the_next_start(
-    store: Store, monkeypatch: pytest.MonkeyPatch
+def test_a_session_process_that_does_not_end_is_waited_for_and_then_stored(
+    store: Store, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
+    # one deadline for all (not 30 s each), then stored as it is, and said: left live, its
+    # session would have waited for another start (its stop answering 404 until then)
     sid, path, journal = _live_session_with_a_journal(store, "REV-HELD")
     journal.close()
     held = hold_session_files(path)
-    monkeypatch.setattr(api_live, "ORPHAN_WAIT_S", 0.1)
-    mgr = api_live.LiveManager(store, make_settings(store), asyncio.new_event_loop())
-    assert mgr.recover() == []  # not stored while a process of it writes
+    try:
+        monkeypatch.setattr(api_live, "ORPHAN_WAIT_S", 0.1)
+        mgr = api_live.LiveManager(store, make_settings(store), asyncio.new_event_loop())
+        assert mgr.recover() == [sid]
+    finally:
+        os.close(held)
     with store.session() as db:
-        assert sessions.get_session(db, sid).status == SessionStatus.live
-    assert journal_path(path).exists()
-    os.close(held)
-    assert mgr.recover() == [sid]  # the next start
+        assert sessions.get_session(db, sid).status == SessionStatus.interrupted
+    assert f"session {sid}: a process of it still holds {sid}.lock after 0 s" in caplog.text

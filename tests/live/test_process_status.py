@@ -235,3 +235,26 @@ def test_an_urgent_call_outwaits_the_processs_own_stop_and_not_the_devices_watch
         URGENT_ANSWER_S
     )
     assert URGENT_ANSWER_S < WATCHDOG_S
+
+
+def test_a_session_process_holds_its_files_until_it_ends(
+    loop_thread: LoopThread, tmp_path: Path
+) -> None:
+    # a server killed outright leaves it stopping by itself, writing last: the next start
+    # waits for its lock (tests/api/test_live_recover.py)
+    from tremorlab.live.journal import session_lock_path, wait_for_session_files
+
+    patient = VirtualPatient(rate_hz=100.0, seed=0, tremor=TremorParams(frequency_hz=5.0))
+    with PtyStreamer(patient, "tlb", link=tmp_path / "imu", chunk_s=0.004) as streamer:
+        hub = Hub(loop_thread.loop)
+        spec = SourceSpec(kind="serial", protocol="tlb", rate_hz=100.0, port=streamer.port)
+        recording = tmp_path / "live" / "7.tlrec"
+        ps = ProcessSession(LiveConfig(spec, recording), hub, session_id=7)
+        ps.start()
+        try:
+            assert not wait_for_session_files(recording, 0.0)  # held while it runs
+        finally:
+            ps.stop()
+            hub.close()
+    assert wait_for_session_files(recording, 0.0)  # let go when it ended (and removed)
+    assert not session_lock_path(recording).exists()

@@ -16,6 +16,7 @@ import secrets
 import shutil
 import tempfile
 import threading
+import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
@@ -40,7 +41,6 @@ from tremorlab.live.journal import (
     closed_log,
     journal_path,
     read_journal,
-    session_lock_path,
     wait_for_session_files,
 )
 from tremorlab.live.process import ProcessSession
@@ -161,12 +161,13 @@ class LiveManager:
         no recording of it was stored, and its stimulation journal, if none of its events
         were (before, they stayed on disk and never reached the database)."""
         done: list[int] = []
+        self._wait_for_orphans()
         with self.store.session() as db:
             stale = db.scalars(
                 select(ClinicalSession).where(ClinicalSession.status == SessionStatus.live)
             ).all()
             for s in stale:
-                if s.id in self._running or not self._orphan_gone(s.id):
+                if s.id in self._running:
                     continue
                 self._recover_files(
                     db,
@@ -176,8 +177,6 @@ class LiveManager:
                 )
                 done.append(s.id)
             for s in self._left_behind(db, skip=set(done)):
-                if not self._orphan_gone(s.id):
-                    continue
                 summary = {**(s.summary or {}), "recovered_at_start": True}
                 self._recover_files(
                     db, s, summary, why="the session's storing failed", ended_at=s.ended_at
@@ -185,23 +184,31 @@ class LiveManager:
                 done.append(s.id)
         return done
 
-    def _orphan_gone(self, session_id: int) -> bool:
-        """No process of the session is left. A server killed outright leaves its session
-        processes stopping by themselves, writing their recordings and journals last: before,
-        a server started again meanwhile stored them half-written and removed the journal
-        still being written. Waited for up to ``ORPHAN_WAIT_S``; a process still there then
-        is left for the next start (said)."""
-        path = live_recording_path(self.store.recordings_dir, session_id)
-        if wait_for_session_files(path, ORPHAN_WAIT_S):
-            return True
-        log.error(
-            "session %s: a process of it still holds %s after %.0f s; it is stored at the "
-            "next start",
-            session_id,
-            session_lock_path(path).name,
-            ORPHAN_WAIT_S,
-        )
-        return False
+    def _wait_for_orphans(self) -> None:
+        """Wait, up to ``ORPHAN_WAIT_S`` in all, for the session processes a server killed
+        outright left stopping by themselves: they write their recordings and journals last,
+        holding their locks (:func:`~tremorlab.live.journal.hold_session_files`). Before, a
+        server started again meanwhile stored them half-written and removed the journal still
+        being written. One still there then is said, and its files stored as they are (as
+        before: left live, its session would wait for another start). Before the database is
+        opened: no transaction waits."""
+        live_dir = live_recording_path(self.store.recordings_dir, 0).parent
+        if not live_dir.is_dir():
+            return
+        deadline = time.monotonic() + ORPHAN_WAIT_S
+        for lock in sorted(live_dir.glob("*.lock")):
+            head = lock.name.split(".", 1)[0]
+            if not head.isdigit() or int(head) in self._running:
+                continue
+            recording = live_recording_path(self.store.recordings_dir, int(head))
+            if not wait_for_session_files(recording, max(0.0, deadline - time.monotonic())):
+                log.error(
+                    "session %s: a process of it still holds %s after %.0f s; its files are "
+                    "stored as they are",
+                    head,
+                    lock.name,
+                    ORPHAN_WAIT_S,
+                )
 
     def _left_behind(self, db: Session, *, skip: set[int]) -> list[ClinicalSession]:
         """Interrupted sessions with a live recording or a stimulation journal not stored (but

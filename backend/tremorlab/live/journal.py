@@ -109,8 +109,17 @@ def hold_session_files(recording_path: Path) -> int:
 
 def wait_for_session_files(recording_path: Path, timeout_s: float) -> bool:
     """True once no process holds the session's files (at once when none did; the lock is
-    then removed), False if one still does after ``timeout_s``."""
+    then removed), False if one still does after ``timeout_s``. Never raises: a lock that
+    cannot be read (its permissions, a failing disk) is logged and taken as free."""
     path = session_lock_path(recording_path)
+    try:
+        return _wait_for_lock(path, timeout_s)
+    except OSError as err:
+        log.error("the lock %s could not be read (%s): taken as free", path, err)
+        return True
+
+
+def _wait_for_lock(path: Path, timeout_s: float) -> bool:
     try:
         fd = os.open(path, os.O_RDWR | os.O_CLOEXEC)
     except FileNotFoundError:

@@ -55,7 +55,13 @@ from tremorlab.errors import (
 from tremorlab.fes.safety import InterlockError, SiteLimitError
 from tremorlab.fes.stimulators.guard import answered_signals, signal_reason
 from tremorlab.live.hub import Hub, encode
-from tremorlab.live.journal import closed_log, hold_session_files, journal_path, read_journal
+from tremorlab.live.journal import (
+    closed_log,
+    hold_session_files,
+    journal_path,
+    read_journal,
+    session_lock_path,
+)
 from tremorlab.live.session import LiveConfig, LiveOutcome, LiveSession, TrialMark
 from tremorlab.scheduling import try_realtime
 
@@ -224,11 +230,17 @@ def _child(
     )
     try:
         session.start()
-    except TremorLabError as err:
-        commands.send(("err", _described(err)))
-        return
     except Exception as err:
-        commands.send(("err", ("TremorLabError", f"the session could not start: {err}")))
+        # nothing is left of a session that did not start, its lock neither (held: ours), nor
+        # the directory it made (empty: every running session holds a lock there)
+        lock = session_lock_path(config.recording_path)
+        with contextlib.suppress(OSError):
+            lock.unlink(missing_ok=True)
+            lock.parent.rmdir()
+        if isinstance(err, TremorLabError):
+            commands.send(("err", _described(err)))
+        else:
+            commands.send(("err", ("TremorLabError", f"the session could not start: {err}")))
         return
     commands.send(("ok", json.loads(encode(session.status()))))  # the first status
 
