@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
-# the 20 slowest tests are listed after the run: where CI's minutes go (docs/benchmarks.md)
+# the 20 slowest tests are listed after the run: where CI's minutes go (README: CI's figures)
 PYTEST_ARGS ?= --durations=20
 # pytest runs on this many worker processes (pytest-xdist): the suite waits on servers, ptys and
 # subprocesses as much as it computes, and CI has 2 cores. PYTEST_WORKERS=0 runs it in one.
