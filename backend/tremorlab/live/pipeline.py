@@ -451,8 +451,8 @@ class Pipeline:
             return 0
         if len(came) == self._without_value_s.maxlen:
             return 0  # (the oldest may have been dropped: not said rather than said short)
-        again = self.last_valid_host_s
-        landed = not (again == newest_valid or (math.isnan(again) and math.isnan(newest_valid)))
+        # (the same float object read again unless the reader assigned a new one: NaN too)
+        landed = self.last_valid_host_s is not newest_valid
         if landed or newest_valid > host_time_s:
             return 0  # (a valid sample landed meanwhile, or after the moment asked about)
         return sum(1 for t in came if t <= host_time_s)

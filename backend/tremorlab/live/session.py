@@ -884,12 +884,10 @@ class LiveSession:
             came = pipe.frames_without_value_until(at_stop) if pipe is not None else 0
             if why.startswith("stale sensor data") and came:
                 # frames kept coming: "stale" alone read as a contradiction of the status, which
-                # says the IMU is streaming. Counted, not timed: "the frames arrive" was said
-                # of one frame before silence, and not said of 60 ms of frames a loaded
-                # machine's reader had handed on (or of frames of the newest valid one's read).
-                # Counted up to the stop, of which the reason speaks (this tick comes later)
-                # (of the frames before the stop, not "since" the layer's newest sample: that
-                # one is of the control step, at 50 Hz, or the arm's moment)
+                # says the IMU is streaming. Counted up to the stop (this tick comes later), not
+                # timed: "the frames arrive" was said of one frame before silence, and not of
+                # 60 ms of frames a loaded machine's reader had handed on. "Before the stop",
+                # not "since" the layer's newest sample (the 50 Hz control step's, or the arm's)
                 last = f"the last {came} frames" if came != 1 else "the last frame"
                 head, then, rest = why.partition("; then ")  # (the stop's, not a later one's)
                 why = f"{head}; {last} before the stop carried no valid value{then}{rest}"
