@@ -142,6 +142,29 @@ def test_the_monitor_stops_a_hung_loop() -> None:
         assert stim.calls[-1].kind == "stop"
 
 
+def test_the_monitor_tells_each_check_when_it_was_due() -> None:
+    # due a period after the monitor's clock read before its wait: what the layer measures the
+    # check's lateness from (a stale stop that lateness explains is said as this computer's)
+    seen: list[tuple[float | None, float]] = []
+    enough = threading.Event()
+
+    class Watched(SafetyLayer):
+        def check(self, *, due_s: float | None = None) -> SafetyState:
+            seen.append((due_s, self.clock()))
+            clock.advance(1.0)  # each check at a new time: the next due follows from it
+            if len(seen) == 3:
+                enough.set()
+            return super().check(due_s=due_s)
+
+    clock = Clock()
+    stim = RecordingStimulator(clock)
+    safety = Watched(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0),)), clock=clock)
+    with guarded(safety, monitor_period_s=0.01, handle_sigterm=False):
+        assert enough.wait(5.0)  # bounds a hang, times nothing
+    assert [due for due, _ in seen[:3]] == pytest.approx([100.01, 101.01, 102.01])
+    assert [at for _, at in seen[:3]] == [100.0, 101.0, 102.0]
+
+
 def test_sigterm_shuts_the_layer_down_before_the_previous_handler_runs() -> None:
     # "a SIGTERM handler that shuts the safety layer down (a terminal stop) and then does what
     # the previous handler would have done": a previous handler that returns (one that only

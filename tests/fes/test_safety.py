@@ -163,6 +163,101 @@ def test_a_hung_loop_is_stopped_by_check() -> None:
     assert stim.calls[-1].kind == "stop"
 
 
+def test_a_stale_stop_the_checks_own_lateness_explains_is_said_as_this_computers() -> None:
+    # the sensor sends; this computer stalls 200 ms (its load, a paused process): the monitor's
+    # check, due 20 ms after the last sample, comes 200 ms late and finds the sample 220 ms old.
+    # The stop is right; the reason says the check was late, not only "stale sensor data"
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    due = clock.t + DT
+    clock.advance(DT + 0.2)
+    assert safety.check(due_s=due) == SafetyState.STOPPED
+    assert safety.stop_reason == (
+        "stale sensor data: newest valid sample 220 ms old (limit 150 ms); this check came "
+        "200 ms late (this computer was held up), and the sensor may not be at fault"
+    )
+    assert stim.calls[-1].kind == "stop"
+
+
+def test_a_stale_stop_the_checks_lateness_does_not_explain_blames_the_sensor() -> None:
+    for late_s in (0.0, 0.004, 0.05):
+        # a sensor that stopped 200 ms ago: on time, or 4 or 50 ms late, the check finds what
+        # the sensor's silence explains (200 - 50 ms is still above the limit)
+        safety, _, clock = make()
+        safety.arm(reason="test")
+        run(safety, clock, cmd((20, 200)), 0.5)
+        clock.advance(0.2 - late_s)
+        due = clock.t
+        clock.advance(late_s)
+        assert safety.check(due_s=due) == SafetyState.STOPPED
+        assert safety.stop_reason == (
+            "stale sensor data: newest valid sample 200 ms old (limit 150 ms)"
+        ), late_s
+    # a check called without due_s (no period) says nothing of lateness either
+    safety, _, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    clock.advance(0.4)
+    assert safety.check() == SafetyState.STOPPED
+    assert safety.stop_reason == "stale sensor data: newest valid sample 400 ms old (limit 150 ms)"
+
+
+class _SlowLock:
+    """The stimulator's lock, held by a command on another thread for ``wait_s`` (on the fake
+    clock) before this thread gets it."""
+
+    def __init__(self, lock: object, clock: Clock, wait_s: float) -> None:
+        self.lock, self.clock, self.wait_s = lock, clock, wait_s
+
+    def __enter__(self) -> None:
+        self.clock.advance(self.wait_s)
+        self.lock.__enter__()  # type: ignore[attr-defined]
+
+    def __exit__(self, *exc: object) -> None:
+        self.lock.__exit__(*exc)  # type: ignore[attr-defined]
+
+
+def test_a_stale_stop_after_the_check_waited_for_a_stimulator_command_says_so() -> None:
+    # the check is on time but waits 190 ms for the lock (a command awaiting a slow
+    # acknowledgement on the reader's thread, which reads nothing meanwhile)
+    safety, stim, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    clock.advance(DT)
+    real = stim.lock
+    stim.lock = _SlowLock(real, clock, 0.19)  # type: ignore[assignment]
+    try:
+        assert safety.check(due_s=clock.t) == SafetyState.STOPPED
+    finally:
+        stim.lock = real
+    assert safety.stop_reason == (
+        "stale sensor data: newest valid sample 210 ms old (limit 150 ms); this check waited "
+        "190 ms for a stimulator command to finish, and the sensor may not be at fault"
+    )
+
+
+def test_a_sample_read_too_long_before_its_step_is_said_as_this_computers() -> None:
+    # the step brings the newest sample, read 180 ms before: it waited on this computer
+    safety, _, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    t = clock.advance(0.2)
+    safety.step(cmd((20, 200)), sensor_time_s=t - 0.18)
+    assert safety.stop_reason == (
+        "stale sensor data: newest valid sample 180 ms old (limit 150 ms) when it came to be "
+        "processed: this computer fell behind, not the sensor"
+    )
+    # an older sample than the newest seen brings no such clause: the newest is what is stale
+    safety, _, clock = make()
+    safety.arm(reason="test")
+    run(safety, clock, cmd((20, 200)), 0.5)
+    newest = clock.t
+    t = clock.advance(0.2)
+    safety.step(cmd((20, 200)), sensor_time_s=newest - DT)
+    assert safety.stop_reason == "stale sensor data: newest valid sample 200 ms old (limit 150 ms)"
+
+
 def test_keepalives_only_follow_fresh_sensor_samples() -> None:
     safety, stim, clock = make(ramp_s=0.0, keepalive_interval_s=0.5)
     safety.arm(reason="test")

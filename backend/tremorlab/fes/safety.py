@@ -569,17 +569,27 @@ class SafetyLayer:
                 self._latch(now, self._device_failure("device error", err))
             return self._applied
 
-    def check(self) -> SafetyState:
+    def check(self, *, due_s: float | None = None) -> SafetyState:
         """Stop if the sensor data went stale, the device reported a fault or time is up.
 
         Safe from any thread (a monitor calls it every few tens of ms); never sends anything
         but a stop.
+
+        Parameters
+        ----------
+        due_s : float, s, optional
+            When this check was due (this layer's clock), for a caller on a period (the
+            monitor). A stale-data stop whose age this check's lateness explains (the age less
+            the lateness within the limit) says so: the check, and with it the reading of the
+            sensor, was held up on this computer (by its load, or by a stimulator command the
+            check waited for), and the sensor may not be at fault.
         """
+        called = self.clock()
         with self.stimulator.lock:
             now = self.clock()
             self._account(now)
             if self._s.state == SafetyState.ARMED:
-                self._healthy(now, None)
+                self._healthy(now, None, held=(due_s, called))
             return self._s.state
 
     # -- internals (called with the lock held) -------------------------------------------------
@@ -602,7 +612,14 @@ class SafetyLayer:
             return f"device fault: {fault}; then {what}: {err}"
         return f"{what}: {err}"
 
-    def _healthy(self, now: float, sensor_time_s: float | None) -> bool:
+    def _healthy(
+        self,
+        now: float,
+        sensor_time_s: float | None,
+        *,
+        held: tuple[float | None, float] = (None, math.nan),
+    ) -> bool:
+        """``held``: a check's ``(due_s, called_s)`` (:meth:`check`)."""
         c = self.config
         fault = self._pending_fault()
         if fault:
@@ -620,13 +637,40 @@ class SafetyLayer:
             newest = self._last_sensor_s
         age = now - newest
         if age > c.stale_after_s:
-            self._latch(
-                now,
+            why = (
                 f"stale sensor data: newest valid sample {age * 1000:.0f} ms old "
-                f"(limit {c.stale_after_s * 1000:.0f} ms)",
+                f"(limit {c.stale_after_s * 1000:.0f} ms)"
             )
+            if sensor_time_s is not None and sensor_time_s >= self._last_sensor_s:
+                # the sample this step brings is the newest, and this computer read it that
+                # long ago: it waited to be processed (the sensor had sent it in time)
+                why += " when it came to be processed: this computer fell behind, not the sensor"
+            else:
+                why += self._held_up(now, age, *held)
+            self._latch(now, why)
             return False
         return True
+
+    def _held_up(self, now: float, age_s: float, due_s: float | None, called_s: float) -> str:
+        """The clause a stale-data stop adds when the check that found it came so late that
+        its lateness explains the age (empty otherwise). A stalled computer (its load, a pause
+        of the whole process) reads nothing either: the stop is right, and "stale sensor data"
+        alone sent a clinician to a sensor that was sending."""
+        if due_s is None or not math.isfinite(due_s):
+            return ""
+        late_s = now - due_s
+        if not late_s > 0 or age_s - late_s > self.config.stale_after_s:
+            return ""
+        waited_s = now - called_s  # (NaN when unknown: the comparison is False)
+        if waited_s >= late_s / 2:
+            return (
+                f"; this check waited {waited_s * 1000:.0f} ms for a stimulator command to "
+                "finish, and the sensor may not be at fault"
+            )
+        return (
+            f"; this check came {late_s * 1000:.0f} ms late (this computer was held up), and "
+            "the sensor may not be at fault"
+        )
 
     def _account(self, now: float) -> None:
         if self._s.state == SafetyState.ARMED and not math.isnan(self._last_account_s):

@@ -26,7 +26,7 @@ import atexit
 import logging
 import signal
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
 from typing import Any
@@ -105,7 +105,7 @@ def guarded(
         period = float(monitor_period_s)
         monitor = threading.Thread(
             target=_monitor,
-            args=(safety.check, halt, period, realtime_priority),
+            args=(safety, halt, period, realtime_priority),
             name="fes-safety-monitor",
             daemon=True,
         )
@@ -124,12 +124,18 @@ def guarded(
                 signal.signal(number, handler)
 
 
-def _monitor(
-    check: Callable[[], object], halt: threading.Event, period_s: float, priority: int
-) -> None:
+def _monitor(safety: SafetyLayer, halt: threading.Event, period_s: float, priority: int) -> None:
     try_realtime(priority)  # refused or failed: the normal scheduler, said once; never raises
-    while not halt.wait(period_s):
+    while True:
+        # each check is due a period after the last ended: the layer tells a stale-data stop
+        # that the check's own lateness explains (this computer held up) from the sensor's
         try:
-            check()
+            due_s: float | None = safety.clock() + period_s
+        except Exception:  # (a clock that failed: the check then judges without it)
+            due_s = None
+        if halt.wait(period_s):
+            return
+        try:
+            safety.check(due_s=due_s)
         except Exception:  # the monitor must outlive any single failure
             log.exception("safety check failed")
