@@ -9,12 +9,14 @@ import sys
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from tests.devices.conftest import RawPty
 from tremorlab.cli import main
+from tremorlab.cli.record import _measure_rate_hz
 from tremorlab.devices import (
     Frame,
     PtyStreamer,
@@ -23,6 +25,7 @@ from tremorlab.devices import (
     make_protocol,
     pty_stream,
 )
+from tremorlab.errors import DeviceError
 from tremorlab.recordings import read_recording, write_recording
 from tremorlab.recordings.native import read_native_frames
 
@@ -235,6 +238,26 @@ def test_record_for_some_seconds_in_process(
     assert rec.fs_hz == 200.0  # measured on the host clock for WitMotion
     assert rec.channel_names[-3:] == ["roll", "pitch", "yaw"]
     assert rec.n_samples >= 150
+
+
+def test_a_witmotion_rate_far_from_its_selectable_rates_is_refused() -> None:
+    # WitMotion frames carry no counter: a link that loses frames shows as a lower arrival
+    # rate. Within 5 % of a rate the sensor can be set to, that rate; further, refused (stored
+    # rounded before: 80 Hz for a 100 Hz sensor, every frequency of its report 25 % high)
+    source = SimpleNamespace(parser=SimpleNamespace(name="witmotion"), port_path="/dev/ttyUSB0")
+
+    def frames(rate_hz: float) -> list[Frame]:
+        return [Frame(k, k / 100.0, 10.0 + k / rate_hz, (0.0,)) for k in range(100)]
+
+    assert _measure_rate_hz(frames(98.0), threading.Lock(), source) == 100.0
+    assert _measure_rate_hz(frames(196.0), threading.Lock(), source) == 200.0
+    with pytest.raises(DeviceError) as err:
+        _measure_rate_hz(frames(80.0), threading.Lock(), source)
+    assert str(err.value) == (
+        "cannot measure the rate: the WitMotion's frames arrived at 80.0 Hz, not within 5 % of "
+        "a rate it can be set to (the nearest is 100 Hz), so frames may be lost on the way; "
+        "give the rate it is set to with --rate"
+    )
 
 
 def _fail(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:

@@ -152,7 +152,10 @@ def _measure_rate_hz(
 
     From the device clock where the protocol has one (csv, tlb). From the host clock for
     WitMotion, whose device time is itself nominal, snapped to the nearest of its selectable
-    output rates when within 5 % (host arrival times jitter), else rounded to whole Hz.
+    output rates when within 5 % (host arrival times jitter); further from every one, the rate
+    is refused (--rate is asked for). Before 2026-12-25 it was stored rounded to whole Hz: a
+    link that lost a fifth of the frames recorded a 100 Hz sensor at 80 Hz, and every frequency
+    of its report was then a quarter too high.
     """
     from tremorlab.errors import DeviceError
 
@@ -178,7 +181,13 @@ def _measure_rate_hz(
                 "cannot measure the rate: the device counter does not advance"
             ) from None
         nearest = min(_WITMOTION_RATES_HZ, key=lambda r: abs(r - measured))
-        return nearest if abs(nearest - measured) <= 0.05 * nearest else float(round(measured))
+        if abs(nearest - measured) <= 0.05 * nearest:
+            return nearest
+        raise DeviceError(
+            f"cannot measure the rate: the WitMotion's frames arrived at {measured:.1f} Hz, "
+            f"not within 5 % of a rate it can be set to (the nearest is {nearest:g} Hz), so "
+            "frames may be lost on the way; give the rate it is set to with --rate"
+        )
     dt = frames[-1].device_time_s - frames[0].device_time_s
     if dc <= 0 or dt <= 0:
         raise DeviceError("cannot measure the rate: the device counter or clock does not advance")
