@@ -1,5 +1,6 @@
 """SIGTERM, interpreter exit and the end of the block each stop the stimulator (real processes)."""
 
+import math
 import os
 import signal
 import subprocess
@@ -12,8 +13,9 @@ from pathlib import Path
 import pytest
 
 from tests.fes._stimulators import Clock, RecordingStimulator
+from tremorlab.errors import ConfigError
 from tremorlab.fes import ChannelLimits, InterlockError, SafetyConfig, SafetyLayer, SafetyState
-from tremorlab.fes.stimulators.guard import ENDING_SIGNALS, guarded
+from tremorlab.fes.stimulators.guard import ENDING_SIGNALS, _monitor, guarded
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -143,26 +145,41 @@ def test_the_monitor_stops_a_hung_loop() -> None:
 
 
 def test_the_monitor_tells_each_check_when_it_was_due() -> None:
-    # due a period after the monitor's clock read before its wait: what the layer measures the
-    # check's lateness from (a stale stop that lateness explains is said as this computer's)
-    seen: list[tuple[float | None, float]] = []
-    enough = threading.Event()
-
-    class Watched(SafetyLayer):
-        def check(self, *, due_s: float | None = None) -> SafetyState:
-            seen.append((due_s, self.clock()))
-            clock.advance(1.0)  # each check at a new time: the next due follows from it
-            if len(seen) == 3:
-                enough.set()
-            return super().check(due_s=due_s)
-
+    # due a period after the monitor's clock read before its wait: the wait here wakes 0.25 s
+    # late, so each check comes 0.25 s after it was due (what the layer measures a stale stop's
+    # lateness from). A due time read after the wait would show no lateness
     clock = Clock()
-    stim = RecordingStimulator(clock)
-    safety = Watched(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0),)), clock=clock)
-    with guarded(safety, monitor_period_s=0.01, handle_sigterm=False):
-        assert enough.wait(5.0)  # bounds a hang, times nothing
-    assert [due for due, _ in seen[:3]] == pytest.approx([100.01, 101.01, 102.01])
-    assert [at for _, at in seen[:3]] == [100.0, 101.0, 102.0]
+    seen: list[tuple[float | None, float]] = []
+
+    class LateWake:
+        def wait(self, timeout_s: float) -> bool:
+            clock.advance(timeout_s + 0.25)
+            return len(seen) == 3
+
+    class Watched:
+        def __init__(self) -> None:
+            self.clock = clock
+
+        def check(self, *, due_s: float | None = None) -> None:
+            seen.append((due_s, clock()))
+            clock.advance(1.0)  # each check at a new time: the next due follows from it
+
+    _monitor(Watched(), LateWake(), 0.01, 0)  # type: ignore[arg-type]
+    assert [due for due, _ in seen] == pytest.approx([100.01, 101.27, 102.53])
+    assert [at - due for due, at in seen] == pytest.approx([0.25] * 3)  # type: ignore[operator]
+
+
+def test_a_monitor_period_that_is_not_positive_is_refused() -> None:
+    # 0 or NaN made the monitor loop spin; refused before anything starts
+    stim = RecordingStimulator(Clock())
+    safety = SafetyLayer(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0),)))
+    for period in (0.0, -0.02, math.nan):
+        with (
+            pytest.raises(ConfigError, match="the safety monitor's period must be positive"),
+            guarded(safety, monitor_period_s=period, handle_sigterm=False),
+        ):
+            pass
+    assert stim.calls == []
 
 
 def test_sigterm_shuts_the_layer_down_before_the_previous_handler_runs() -> None:

@@ -3,6 +3,7 @@
 import itertools
 import math
 import threading
+from collections.abc import Sequence
 
 import pytest
 
@@ -163,44 +164,77 @@ def test_a_hung_loop_is_stopped_by_check() -> None:
     assert stim.calls[-1].kind == "stop"
 
 
-def test_a_stale_stop_the_checks_own_lateness_explains_is_said_as_this_computers() -> None:
-    # the sensor sends; this computer stalls 200 ms (its load, a paused process): the monitor's
-    # check, due 20 ms after the last sample, comes 200 ms late and finds the sample 220 ms old.
-    # The stop is right; the reason says the check was late, not only "stale sensor data"
-    safety, stim, clock = make()
+def _streaming(**options: float) -> tuple[SafetyLayer, RecordingStimulator, Clock]:
+    """Armed, after 0.5 s of samples every 20 ms (the newest at the clock's time)."""
+    safety, stim, clock = make(**options)
     safety.arm(reason="test")
     run(safety, clock, cmd((20, 200)), 0.5)
-    due = clock.t + DT
-    clock.advance(DT + 0.2)
-    assert safety.check(due_s=due) == SafetyState.STOPPED
-    assert safety.stop_reason == (
-        "stale sensor data: newest valid sample 220 ms old (limit 150 ms); this check came "
-        "200 ms late (this computer was held up), and the sensor may not be at fault"
-    )
-    assert stim.calls[-1].kind == "stop"
+    return safety, stim, clock
 
 
-def test_a_stale_stop_the_checks_lateness_does_not_explain_blames_the_sensor() -> None:
-    for late_s in (0.0, 0.004, 0.05):
-        # a sensor that stopped 200 ms ago: on time, or 4 or 50 ms late, the check finds what
-        # the sensor's silence explains (200 - 50 ms is still above the limit)
-        safety, _, clock = make()
-        safety.arm(reason="test")
-        run(safety, clock, cmd((20, 200)), 0.5)
-        clock.advance(0.2 - late_s)
+STALE_200 = "stale sensor data: newest valid sample 200 ms old (limit 150 ms)"
+
+
+def test_a_stale_stop_the_monitors_lateness_explains_is_said_as_this_computers() -> None:
+    # the sensor sends; this computer stalls (its load, a paused process): the monitor's check,
+    # due 20 ms after the last sample, comes 180 ms late and finds it 200 ms old. The stop is
+    # right; the reason says the monitor was late, not only "stale sensor data"
+    for due_age_s in (DT, 0.045):  # the newest sample's age when the check was due: to 50 ms
+        safety, stim, clock = _streaming()
+        clock.advance(due_age_s)
+        due = clock.t
+        clock.advance(0.2 - due_age_s)
+        assert safety.check(due_s=due) == SafetyState.STOPPED
+        late_ms = round(1000 * (0.2 - due_age_s))
+        clause = (
+            f"; the safety monitor ran {late_ms} ms late (this computer was overloaded or "
+            "paused), so the sensor may have been sending"
+        )
+        assert safety.stop_reason == STALE_200 + clause, due_age_s
+        assert safety.stop_delay_clause == clause
+        assert stim.calls[-1].kind == "stop"
+
+
+def test_a_stale_stop_the_monitors_lateness_does_not_explain_blames_the_sensor() -> None:
+    # a sensor that went silent: the check was due when the newest sample was more than a
+    # third of the limit old, so its lateness does not explain the age, however it came
+    cases = [
+        (0.2, 0.0),  # on time
+        (0.196, 0.004),  # a few ms late
+        (0.145, 0.055),  # due at 145 ms (just before the limit), 55 ms late
+        (0.06, 0.14),  # due at 60 ms, 140 ms late
+    ]
+    for due_age_s, late_s in cases:
+        safety, _, clock = _streaming()
+        clock.advance(due_age_s)
         due = clock.t
         clock.advance(late_s)
         assert safety.check(due_s=due) == SafetyState.STOPPED
-        assert safety.stop_reason == (
-            "stale sensor data: newest valid sample 200 ms old (limit 150 ms)"
-        ), late_s
-    # a check called without due_s (no period) says nothing of lateness either
-    safety, _, clock = make()
-    safety.arm(reason="test")
-    run(safety, clock, cmd((20, 200)), 0.5)
-    clock.advance(0.4)
-    assert safety.check() == SafetyState.STOPPED
-    assert safety.stop_reason == "stale sensor data: newest valid sample 400 ms old (limit 150 ms)"
+        assert safety.stop_reason == STALE_200, (due_age_s, late_s)
+        assert safety.stop_delay_clause == ""
+    # the same silence found by checks every 20 ms, each a little late (0-10 ms): never a clause
+    for late_s in (0.0, 0.001, 0.002, 0.005, 0.01):
+        safety, _, clock = _streaming()
+        while safety.state == SafetyState.ARMED:
+            due = clock.t + DT  # a period after the last check (the monitor's clock read)
+            clock.t = due + late_s
+            safety.check(due_s=due)
+        assert safety.stop_reason.startswith("stale sensor data: newest valid sample")
+        assert safety.stop_delay_clause == "", late_s
+    # a check called without due_s (no period), or with a due time that is not a number
+    for due_s in (None, math.nan):
+        safety, _, clock = _streaming()
+        clock.advance(0.2)
+        assert safety.check(due_s=due_s) == SafetyState.STOPPED
+        assert safety.stop_reason == STALE_200
+
+
+def test_the_stop_latches_whatever_the_due_time_passed() -> None:
+    # the words are made before the latch: a due time of the wrong type must not keep it off
+    safety, stim, clock = _streaming()
+    clock.advance(0.2)
+    assert safety.check(due_s="soon") == SafetyState.STOPPED  # type: ignore[arg-type]
+    assert safety.stop_reason == STALE_200 and stim.calls[-1].kind == "stop"
 
 
 class _SlowLock:
@@ -218,44 +252,73 @@ class _SlowLock:
         self.lock.__exit__(*exc)  # type: ignore[attr-defined]
 
 
-def test_a_stale_stop_after_the_check_waited_for_a_stimulator_command_says_so() -> None:
-    # the check is on time but waits 190 ms for the lock (a command awaiting a slow
+def test_a_stale_stop_after_the_monitor_waited_for_the_stimulator_says_so() -> None:
+    # the check is due on time but waits 180 ms for the lock (a command awaiting a slow
     # acknowledgement on the reader's thread, which reads nothing meanwhile)
-    safety, stim, clock = make()
-    safety.arm(reason="test")
-    run(safety, clock, cmd((20, 200)), 0.5)
+    safety, stim, clock = _streaming()
     clock.advance(DT)
     real = stim.lock
-    stim.lock = _SlowLock(real, clock, 0.19)  # type: ignore[assignment]
+    stim.lock = _SlowLock(real, clock, 0.18)  # type: ignore[assignment]
     try:
         assert safety.check(due_s=clock.t) == SafetyState.STOPPED
     finally:
         stim.lock = real
     assert safety.stop_reason == (
-        "stale sensor data: newest valid sample 210 ms old (limit 150 ms); this check waited "
-        "190 ms for a stimulator command to finish, and the sensor may not be at fault"
+        STALE_200 + "; the safety monitor waited 180 ms for the stimulator, so the sensor may "
+        "have been sending"
     )
 
 
-def test_a_sample_read_too_long_before_its_step_is_said_as_this_computers() -> None:
-    # the step brings the newest sample, read 180 ms before: it waited on this computer
-    safety, _, clock = make()
-    safety.arm(reason="test")
-    run(safety, clock, cmd((20, 200)), 0.5)
+def test_a_sample_received_too_long_before_its_step_is_said_as_this_computers() -> None:
+    # the step brings the newest sample, received 180 ms before: it waited on this computer
+    safety, stim, clock = _streaming()
     t = clock.advance(0.2)
     safety.step(cmd((20, 200)), sensor_time_s=t - 0.18)
     assert safety.stop_reason == (
-        "stale sensor data: newest valid sample 180 ms old (limit 150 ms) when it came to be "
-        "processed: this computer fell behind, not the sensor"
+        "stale sensor data: newest valid sample 180 ms old (limit 150 ms); this computer "
+        "received it 180 ms before processing it, so the delay was this computer's"
+    )
+    # ... of which the step waited 170 ms for the stimulator's lock
+    safety, stim, clock = _streaming()
+    t = clock.advance(0.03)
+    real = stim.lock
+    stim.lock = _SlowLock(real, clock, 0.17)  # type: ignore[assignment]
+    try:
+        safety.step(cmd((20, 200)), sensor_time_s=t - 0.01)
+    finally:
+        stim.lock = real
+    assert safety.stop_reason == (
+        "stale sensor data: newest valid sample 180 ms old (limit 150 ms); this computer "
+        "received it 180 ms before processing it (170 ms of that waiting for the stimulator), "
+        "so the delay was this computer's"
     )
     # an older sample than the newest seen brings no such clause: the newest is what is stale
-    safety, _, clock = make()
-    safety.arm(reason="test")
-    run(safety, clock, cmd((20, 200)), 0.5)
+    safety, _, clock = _streaming()
     newest = clock.t
-    t = clock.advance(0.2)
+    clock.advance(0.2)
     safety.step(cmd((20, 200)), sensor_time_s=newest - DT)
-    assert safety.stop_reason == "stale sensor data: newest valid sample 200 ms old (limit 150 ms)"
+    assert safety.stop_reason == STALE_200
+
+
+def test_freshness_is_counted_from_the_devices_start() -> None:
+    # a stimulator that takes 180 ms to start (output off): the first sample after it is
+    # still in time. Counted from the arm's call, the first check after the start stopped
+    clock = Clock()
+
+    class SlowStart(RecordingStimulator):
+        def start(self, channels: Sequence[int], frequency_hz: float) -> None:
+            clock.advance(0.18)
+            super().start(channels, frequency_hz)
+
+    stim = SlowStart(clock)
+    safety = SafetyLayer(stim, SafetyConfig(LIMITS), clock=clock)
+    safety.arm(reason="test")
+    assert safety.check() == SafetyState.ARMED
+    clock.advance(0.1)
+    assert safety.check() == SafetyState.ARMED  # 100 ms after the start
+    clock.advance(0.06)
+    assert safety.check() == SafetyState.STOPPED  # 160 ms after it, and no sample
+    assert safety.stop_reason == "stale sensor data: newest valid sample 160 ms old (limit 150 ms)"
 
 
 def test_keepalives_only_follow_fresh_sensor_samples() -> None:

@@ -435,3 +435,43 @@ def test_the_frames_without_a_value_are_said_of_the_stop_not_of_a_later_one(
     assert stops[0].endswith(
         " ms); the last 6 frames before the stop carried no valid value; then session ended."
     )
+
+
+def test_frames_without_a_value_overrule_a_delay_put_on_this_computer(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # the monitor came late (its lateness alone would explain the age), but frames without a
+    # value had kept coming: this computer was reading them, so the data were at fault. The
+    # event says the frames and not "the sensor may have been sending" (before, both: one
+    # contradicting the other). A late check with no such frames keeps the layer's clause
+    session, safety, clock, _pipe = _tracking(armed)
+    newest_valid = clock()
+    _feed(session, clock, range(200, 204), valid=lambda _k: False)  # 10 ms apart
+    due = newest_valid + 0.02
+    clock.t = newest_valid + 0.2
+    assert safety.check(due_s=due) == SafetyState.STOPPED
+    assert safety.stop_delay_clause.startswith("; the safety monitor ran 180 ms late")
+    assert safety.stop_reason.endswith(safety.stop_delay_clause)
+    session._watch_safety()
+    stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
+    assert stops == [
+        "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms); "
+        "the last 4 frames before the stop carried no valid value."
+    ]
+
+
+def test_a_delay_put_on_this_computer_is_said_in_the_event(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    session, safety, clock, _pipe = _tracking(armed)
+    newest_valid = clock()
+    due = newest_valid + 0.02
+    clock.t = newest_valid + 0.2
+    assert safety.check(due_s=due) == SafetyState.STOPPED
+    session._watch_safety()
+    stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
+    assert stops == [
+        "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms); "
+        "the safety monitor ran 180 ms late (this computer was overloaded or paused), so the "
+        "sensor may have been sending."
+    ]

@@ -278,6 +278,7 @@ class _Latch:
     terminal: bool = False
     requested: bool = False  # asked for by a person (a clinician's disable), not a fault
     time_s: float = math.nan  # when the first reason latched (this layer's clock)
+    delay_clause: str = ""  # the part of a stale-data reason that puts the delay on this computer
 
 
 @dataclass
@@ -357,6 +358,14 @@ class SafetyLayer:
         """When (this layer's clock, s) the reason :attr:`stop_reason` begins with latched (NaN
         if it never stopped): what the reason says is of that moment."""
         return self._s.latch.time_s
+
+    @property
+    def stop_delay_clause(self) -> str:
+        """The part of a stale-data :attr:`stop_reason` that puts the delay on this computer
+        (see :meth:`check`), '' if it has none. A caller that knows frames without a valid
+        value kept coming meanwhile (the computer was reading them: the sensor's data were at
+        fault) drops it from the reason."""
+        return self._s.latch.delay_clause
 
     @property
     def stop_requested(self) -> bool:
@@ -462,7 +471,9 @@ class SafetyLayer:
             s.stop_unconfirmed = False
             s.state = SafetyState.ARMED
             self._applied = self._off
-            self._last_sensor_s = now  # data must arrive within stale_after_s of arming
+            # data must arrive within stale_after_s of the device's start (output off): counted
+            # from before it, a start that took 130 ms stopped at the first check after it
+            self._last_sensor_s = max(now, self._stop_time())
             self._last_send_s = now
             self._last_limit_s = now
             self._ramp_ma.clear()
@@ -472,8 +483,8 @@ class SafetyLayer:
             self._record(now, "arm", message=reason)
 
     def _stop_time(self) -> float:
-        """The clock, for a stop path: a failed read must not keep the stop from being sent
-        (it then takes the newest time this layer has seen)."""
+        """The clock, where a failed read must not get in the way (a stop path, whose stop
+        must be sent; the end of an arm): it then takes the newest time this layer has seen."""
         try:
             return self.clock()
         except Exception:
@@ -528,18 +539,22 @@ class SafetyLayer:
 
     # -- the loop ----------------------------------------------------------------------------
     def step(self, command: StimulationCommand, *, sensor_time_s: float) -> StimulationCommand:
-        """Pass one controller command, made from the sample taken at ``sensor_time_s``.
+        """Pass one controller command, made from the sample this computer received at
+        ``sensor_time_s`` (this layer's clock: the time it was read, not a device's time).
 
         Returns what the device now delivers. Never raises for device trouble: a failure stops
-        the layer (see :attr:`state` and :attr:`stop_reason`).
+        the layer (see :attr:`state` and :attr:`stop_reason`). A step whose own sample is the
+        newest and older than the limit stops, and says the delay was this computer's: the
+        sample was received in time.
         """
+        called = self.clock()
         with self.stimulator.lock:
             now = self.clock()
             self._account(now)
             s = self._s
             if s.state != SafetyState.ARMED or self._estop_requested:
                 return self._applied
-            if not self._healthy(now, sensor_time_s):
+            if not self._healthy(now, sensor_time_s, called_s=called):
                 return self._applied
             if sensor_time_s <= self._last_sensor_s:
                 return self._applied  # no new sample: nothing may be sent
@@ -578,18 +593,20 @@ class SafetyLayer:
         Parameters
         ----------
         due_s : float, s, optional
-            When this check was due (this layer's clock), for a caller on a period (the
-            monitor). A stale-data stop whose age this check's lateness explains (the age less
-            the lateness within the limit) says so: the check, and with it the reading of the
-            sensor, was held up on this computer (by its load, or by a stimulator command the
-            check waited for), and the sensor may not be at fault.
+            When this check was due (this layer's clock, which must then be the caller's real
+            time), for a caller on a period (the monitor, :func:`guarded`). A stale-data stop
+            that only this check's lateness explains says so: when the check was due, the
+            newest sample was at most a third of the limit old (50 ms of 150), so the check
+            came at least two thirds of the limit late, held up on this computer (its load, a
+            pause of the process, or a wait for the stimulator's lock), and the reading of the
+            sensor with it. The stop is the same.
         """
         called = self.clock()
         with self.stimulator.lock:
             now = self.clock()
             self._account(now)
             if self._s.state == SafetyState.ARMED:
-                self._healthy(now, None, held=(due_s, called))
+                self._healthy(now, None, due_s=due_s, called_s=called)
             return self._s.state
 
     # -- internals (called with the lock held) -------------------------------------------------
@@ -617,9 +634,11 @@ class SafetyLayer:
         now: float,
         sensor_time_s: float | None,
         *,
-        held: tuple[float | None, float] = (None, math.nan),
+        due_s: float | None = None,
+        called_s: float = math.nan,
     ) -> bool:
-        """``held``: a check's ``(due_s, called_s)`` (:meth:`check`)."""
+        """``due_s``: a check's (:meth:`check`); ``called_s``: when the caller asked for the
+        lock (its wait for it is ``now - called_s``)."""
         c = self.config
         fault = self._pending_fault()
         if fault:
@@ -637,39 +656,63 @@ class SafetyLayer:
             newest = self._last_sensor_s
         age = now - newest
         if age > c.stale_after_s:
-            why = (
+            try:  # the words must never keep the stop from latching
+                clause = self._delay_clause(now, age, sensor_time_s, due_s, called_s)
+            except Exception:
+                log.exception("the stale-data stop's wording failed; stopping without it")
+                clause = ""
+            self._latch(
+                now,
                 f"stale sensor data: newest valid sample {age * 1000:.0f} ms old "
-                f"(limit {c.stale_after_s * 1000:.0f} ms)"
+                f"(limit {c.stale_after_s * 1000:.0f} ms){clause}",
+                delay_clause=clause,
             )
-            if sensor_time_s is not None and sensor_time_s >= self._last_sensor_s:
-                # the sample this step brings is the newest, and this computer read it that
-                # long ago: it waited to be processed (the sensor had sent it in time)
-                why += " when it came to be processed: this computer fell behind, not the sensor"
-            else:
-                why += self._held_up(now, age, *held)
-            self._latch(now, why)
             return False
         return True
 
-    def _held_up(self, now: float, age_s: float, due_s: float | None, called_s: float) -> str:
-        """The clause a stale-data stop adds when the check that found it came so late that
-        its lateness explains the age (empty otherwise). A stalled computer (its load, a pause
-        of the whole process) reads nothing either: the stop is right, and "stale sensor data"
-        alone sent a clinician to a sensor that was sending."""
-        if due_s is None or not math.isfinite(due_s):
+    def _delay_clause(
+        self,
+        now: float,
+        age_s: float,
+        sensor_time_s: float | None,
+        due_s: float | None,
+        called_s: float,
+    ) -> str:
+        """What a stale-data stop adds when this computer, not the sensor, explains the delay
+        ('' otherwise). A stalled computer reads nothing either: the stop is right, and "stale
+        sensor data" alone had sent a clinician to a sensor that was sending.
+
+        - A step whose own sample is the newest: it was received ``age_s`` ago and waited on
+          this computer since (``now - called_s`` of it for the stimulator's lock).
+        - A check on a period, due when the newest sample was at most a third of the limit
+          old: what the check's lateness (at least the other two thirds) explains.
+        """
+        waited_s = now - float(called_s)  # (NaN when unknown: the comparisons are False)
+        if sensor_time_s is not None:
+            if sensor_time_s < self._last_sensor_s:
+                return ""  # an older sample than the newest: that one is what is stale
+            of_it = (
+                f" ({waited_s * 1000:.0f} ms of that waiting for the stimulator)"
+                if waited_s >= age_s / 2
+                else ""
+            )
+            return (
+                f"; this computer received it {age_s * 1000:.0f} ms before processing it"
+                f"{of_it}, so the delay was this computer's"
+            )
+        if due_s is None:
             return ""
-        late_s = now - due_s
-        if not late_s > 0 or age_s - late_s > self.config.stale_after_s:
+        late_s = now - float(due_s)
+        if not age_s - late_s <= self.config.stale_after_s / 3:  # (NaN: no clause)
             return ""
-        waited_s = now - called_s  # (NaN when unknown: the comparison is False)
         if waited_s >= late_s / 2:
             return (
-                f"; this check waited {waited_s * 1000:.0f} ms for a stimulator command to "
-                "finish, and the sensor may not be at fault"
+                f"; the safety monitor waited {waited_s * 1000:.0f} ms for the stimulator, so "
+                "the sensor may have been sending"
             )
         return (
-            f"; this check came {late_s * 1000:.0f} ms late (this computer was held up), and "
-            "the sensor may not be at fault"
+            f"; the safety monitor ran {late_s * 1000:.0f} ms late (this computer was "
+            "overloaded or paused), so the sensor may have been sending"
         )
 
     def _account(self, now: float) -> None:
@@ -762,6 +805,7 @@ class SafetyLayer:
         fresh: bool = False,
         requested: bool = False,
         keeps_request: bool = False,
+        delay_clause: str = "",
     ) -> None:
         s = self._s
         self._stops += 1
@@ -769,13 +813,14 @@ class SafetyLayer:
         first = fresh or s.state in (SafetyState.DISARMED, SafetyState.ARMED)
         was_terminal = s.latch.terminal
         if first:
-            s.latch = _Latch(reason, terminal, requested and kind == "stop", now)
+            s.latch = _Latch(reason, terminal, requested and kind == "stop", now, delay_clause)
         elif terminal and not s.latch.terminal:
             s.latch = _Latch(
                 f"{s.latch.reason}; then {reason}",
                 True,
                 s.latch.requested and keeps_request,
                 s.latch.time_s,
+                s.latch.delay_clause,
             )
         if kind == "estop":
             s.state = SafetyState.ESTOPPED

@@ -890,6 +890,8 @@ class LiveSession:
                 # not "since" the layer's newest sample (the 50 Hz control step's, or the arm's)
                 last = f"the last {came} frames" if came != 1 else "the last frame"
                 head, then, rest = why.partition("; then ")  # (the stop's, not a later one's)
+                # this computer was reading them: a delay the layer put on it was the data's
+                head = head.removesuffix(safety.stop_delay_clause)
                 why = f"{head}; {last} before the stop carried no valid value{then}{rest}"
             self._fes_stopped(f"Stimulation stopped: {why}.")
 

@@ -31,6 +31,7 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
+from tremorlab.errors import ConfigError
 from tremorlab.fes.safety import SafetyLayer
 from tremorlab.scheduling import check_priority, try_realtime
 
@@ -79,6 +80,10 @@ def guarded(
         the per-sample work; see :mod:`tremorlab.scheduling`.
     """
     check_priority(realtime_priority)  # bad input is the caller's error, before anything starts
+    if monitor_period_s is not None and not monitor_period_s > 0:  # (0 or NaN: a spinning loop)
+        raise ConfigError(
+            f"the safety monitor's period must be positive, not {monitor_period_s!r} s"
+        )
     previous: dict[int, Any] = {}
     if handle_sigterm and threading.current_thread() is threading.main_thread():
 
@@ -127,8 +132,9 @@ def guarded(
 def _monitor(safety: SafetyLayer, halt: threading.Event, period_s: float, priority: int) -> None:
     try_realtime(priority)  # refused or failed: the normal scheduler, said once; never raises
     while True:
-        # each check is due a period after the last ended: the layer tells a stale-data stop
-        # that the check's own lateness explains (this computer held up) from the sensor's
+        # each check is due a period after the clock read before its wait: the layer tells a
+        # stale-data stop that the check's own lateness explains (this computer held up) from
+        # the sensor's. (The layer's clock, the wait's real time: the same in a session)
         try:
             due_s: float | None = safety.clock() + period_s
         except Exception:  # (a clock that failed: the check then judges without it)
