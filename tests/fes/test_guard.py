@@ -169,11 +169,38 @@ def test_the_monitor_tells_each_check_when_it_was_due() -> None:
     assert [at - due for due, at in seen] == pytest.approx([0.25] * 3)  # type: ignore[operator]
 
 
+def test_a_monitor_whose_clock_read_fails_still_checks_and_goes_on() -> None:
+    # the due time cannot be read once: that check judges without it, and the next has one
+    clock = Clock()
+    seen: list[float | None] = []
+    reads = [0]
+
+    class Wake:
+        def wait(self, timeout_s: float) -> bool:
+            clock.advance(timeout_s)
+            return len(seen) == 3
+
+    class Watched:
+        def clock(self) -> float:
+            reads[0] += 1
+            if reads[0] == 2:
+                raise OSError("clock read failed")
+            return clock()
+
+        def check(self, *, due_s: float | None = None) -> None:
+            seen.append(due_s)
+
+    _monitor(Watched(), Wake(), 0.01, 0)  # type: ignore[arg-type]
+    assert seen[0] == pytest.approx(100.01) and seen[1] is None
+    assert seen[2] == pytest.approx(100.03)
+
+
 def test_a_monitor_period_that_is_not_positive_is_refused() -> None:
-    # 0 or NaN made the monitor loop spin; refused before anything starts
+    # 0 or NaN made the monitor loop spin, an infinite period ended its thread (no monitor at
+    # all); refused before anything starts
     stim = RecordingStimulator(Clock())
     safety = SafetyLayer(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0),)))
-    for period in (0.0, -0.02, math.nan):
+    for period in (0.0, -0.02, math.nan, math.inf):
         with (
             pytest.raises(ConfigError, match="the safety monitor's period must be positive"),
             guarded(safety, monitor_period_s=period, handle_sigterm=False),

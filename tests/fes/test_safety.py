@@ -188,11 +188,16 @@ def test_a_stale_stop_the_monitors_lateness_explains_is_said_as_this_computers()
         late_ms = round(1000 * (0.2 - due_age_s))
         clause = (
             f"; the safety monitor ran {late_ms} ms late (this computer was overloaded or "
-            "paused), so the sensor may have been sending"
+            "paused), so the sensor may not be at fault"
         )
         assert safety.stop_reason == STALE_200 + clause, due_age_s
         assert safety.stop_delay_clause == clause
+        assert safety.stop_delay_from_s == due  # when the computer's part began
         assert stim.calls[-1].kind == "stop"
+    # a later stop that ends the session keeps the clause with the first reason
+    safety.shutdown("session ended")
+    assert safety.stop_reason == STALE_200 + clause + "; then session ended"
+    assert safety.stop_delay_clause == clause and safety.stop_delay_from_s == due
 
 
 def test_a_stale_stop_the_monitors_lateness_does_not_explain_blames_the_sensor() -> None:
@@ -265,7 +270,20 @@ def test_a_stale_stop_after_the_monitor_waited_for_the_stimulator_says_so() -> N
         stim.lock = real
     assert safety.stop_reason == (
         STALE_200 + "; the safety monitor waited 180 ms for the stimulator, so the sensor may "
-        "have been sending"
+        "not be at fault"
+    )
+    # a wait of less than half the lateness: the monitor was late besides
+    safety, stim, clock = _streaming()
+    due = clock.advance(DT)
+    clock.advance(0.1)
+    stim.lock = _SlowLock(real, clock, 0.08)  # type: ignore[assignment]
+    try:
+        assert safety.check(due_s=due) == SafetyState.STOPPED
+    finally:
+        stim.lock = real
+    assert safety.stop_reason == (
+        STALE_200 + "; the safety monitor ran 180 ms late (this computer was overloaded or "
+        "paused), so the sensor may not be at fault"
     )
 
 
@@ -275,9 +293,10 @@ def test_a_sample_received_too_long_before_its_step_is_said_as_this_computers() 
     t = clock.advance(0.2)
     safety.step(cmd((20, 200)), sensor_time_s=t - 0.18)
     assert safety.stop_reason == (
-        "stale sensor data: newest valid sample 180 ms old (limit 150 ms); this computer "
-        "received it 180 ms before processing it, so the delay was this computer's"
+        "stale sensor data: newest valid sample 180 ms old (limit 150 ms); this computer had "
+        "received it in time but processed it late, so the delay was not the sensor's"
     )
+    assert safety.stop_delay_from_s == t - 0.18
     # ... of which the step waited 170 ms for the stimulator's lock
     safety, stim, clock = _streaming()
     t = clock.advance(0.03)
@@ -288,9 +307,9 @@ def test_a_sample_received_too_long_before_its_step_is_said_as_this_computers() 
     finally:
         stim.lock = real
     assert safety.stop_reason == (
-        "stale sensor data: newest valid sample 180 ms old (limit 150 ms); this computer "
-        "received it 180 ms before processing it (170 ms of that waiting for the stimulator), "
-        "so the delay was this computer's"
+        "stale sensor data: newest valid sample 180 ms old (limit 150 ms); this computer had "
+        "received it in time but processed it late (170 ms of the delay waiting for the "
+        "stimulator), so the delay was not the sensor's"
     )
     # an older sample than the newest seen brings no such clause: the newest is what is stale
     safety, _, clock = _streaming()
@@ -298,9 +317,30 @@ def test_a_sample_received_too_long_before_its_step_is_said_as_this_computers() 
     clock.advance(0.2)
     safety.step(cmd((20, 200)), sensor_time_s=newest - DT)
     assert safety.stop_reason == STALE_200
+    # ... nor the newest sample brought again (a caller stepping on a timer while the sensor
+    # is silent): it is no news of the sensor
+    safety, _, clock = _streaming()
+    newest = clock.t
+    clock.advance(0.2)
+    safety.step(cmd((20, 200)), sensor_time_s=newest)
+    assert safety.stop_reason == STALE_200 and safety.stop_delay_clause == ""
+    assert math.isnan(safety.stop_delay_from_s)
 
 
-def test_freshness_is_counted_from_the_devices_start() -> None:
+def test_the_monitors_clause_holds_up_to_a_third_of_the_limit_exactly() -> None:
+    # binary fractions, so the boundary is exact: limit 3/16 s, a third of it 1/16 s. Due when
+    # the newest sample was 1/16 s old: the clause; 1/1024 s older: none
+    for extra_s, clause in ((0.0, True), (2.0**-10, False)):
+        safety, _, clock = make(stale_after_s=0.1875)
+        safety.arm(reason="test")
+        clock.t = 100.0
+        safety.step(cmd((20, 200)), sensor_time_s=100.0)
+        clock.t = 100.25
+        assert safety.check(due_s=100.0625 + extra_s) == SafetyState.STOPPED
+        assert bool(safety.stop_delay_clause) is clause, extra_s
+
+
+def test_freshness_and_the_ramp_are_counted_from_the_devices_start() -> None:
     # a stimulator that takes 180 ms to start (output off): the first sample after it is
     # still in time. Counted from the arm's call, the first check after the start stopped
     clock = Clock()
@@ -310,8 +350,7 @@ def test_freshness_is_counted_from_the_devices_start() -> None:
             clock.advance(0.18)
             super().start(channels, frequency_hz)
 
-    stim = SlowStart(clock)
-    safety = SafetyLayer(stim, SafetyConfig(LIMITS), clock=clock)
+    safety = SafetyLayer(SlowStart(clock), SafetyConfig(LIMITS), clock=clock)
     safety.arm(reason="test")
     assert safety.check() == SafetyState.ARMED
     clock.advance(0.1)
@@ -319,6 +358,14 @@ def test_freshness_is_counted_from_the_devices_start() -> None:
     clock.advance(0.06)
     assert safety.check() == SafetyState.STOPPED  # 160 ms after it, and no sample
     assert safety.stop_reason == "stale sensor data: newest valid sample 160 ms old (limit 150 ms)"
+    # nor does the start's time count as ramp: 20 ms after it, a 20 ms step of the ramp (25
+    # mA/s: 0.5 mA, below the device's 1 mA step), not 150 ms of it (3.75 mA, 3 mA at once)
+    safety = SafetyLayer(SlowStart(clock), SafetyConfig(LIMITS, ramp_s=1.0), clock=clock)
+    safety.arm(reason="test")
+    t = clock.advance(DT)
+    safety.step(cmd((25, 200)), sensor_time_s=t)
+    assert safety.state == SafetyState.ARMED
+    assert safety.applied.for_channel(1).current_ma <= 25.0 * DT
 
 
 def test_keepalives_only_follow_fresh_sensor_samples() -> None:

@@ -473,5 +473,25 @@ def test_a_delay_put_on_this_computer_is_said_in_the_event(
     assert stops == [
         "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms); "
         "the safety monitor ran 180 ms late (this computer was overloaded or paused), so the "
-        "sensor may have been sending."
+        "sensor may not be at fault."
+    ]
+
+
+def test_a_frame_without_a_value_before_a_pause_leaves_the_computers_part_said(
+    armed: tuple[LiveSession, RecordingStimulator],
+) -> None:
+    # one frame without a value, read before the check was due; then this computer paused and
+    # the check came 180 ms late. Both are said: before, any such frame dropped the pause
+    session, safety, clock, _pipe = _tracking(armed)
+    newest_valid = clock()
+    _feed(session, clock, range(200, 201), valid=lambda _k: False)  # at +10 ms
+    due = newest_valid + 0.02
+    clock.t = newest_valid + 0.2
+    assert safety.check(due_s=due) == SafetyState.STOPPED
+    session._watch_safety()
+    stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
+    assert stops == [
+        "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms); "
+        "the safety monitor ran 180 ms late (this computer was overloaded or paused), so the "
+        "sensor may not be at fault; the last frame before the stop carried no valid value."
     ]

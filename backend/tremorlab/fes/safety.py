@@ -279,6 +279,7 @@ class _Latch:
     requested: bool = False  # asked for by a person (a clinician's disable), not a fault
     time_s: float = math.nan  # when the first reason latched (this layer's clock)
     delay_clause: str = ""  # the part of a stale-data reason that puts the delay on this computer
+    delay_from_s: float = math.nan  # since when that clause holds this computer responsible
 
 
 @dataclass
@@ -364,8 +365,17 @@ class SafetyLayer:
         """The part of a stale-data :attr:`stop_reason` that puts the delay on this computer
         (see :meth:`check`), '' if it has none. A caller that knows frames without a valid
         value kept coming meanwhile (the computer was reading them: the sensor's data were at
-        fault) drops it from the reason."""
+        fault) drops it from the reason (see :attr:`stop_delay_from_s`)."""
         return self._s.latch.delay_clause
+
+    @property
+    def stop_delay_from_s(self) -> float:
+        """Since when (this layer's clock) :attr:`stop_delay_clause` holds this computer
+        responsible (NaN without a clause): when the late check was due, or when the step's
+        sample was received. Frames without a valid value received after it show this computer
+        was reading meanwhile; frames before it (one before a pause, the rest of the sample's
+        own read) do not."""
+        return self._s.latch.delay_from_s
 
     @property
     def stop_requested(self) -> bool:
@@ -472,10 +482,12 @@ class SafetyLayer:
             s.state = SafetyState.ARMED
             self._applied = self._off
             # data must arrive within stale_after_s of the device's start (output off): counted
-            # from before it, a start that took 130 ms stopped at the first check after it
-            self._last_sensor_s = max(now, self._stop_time())
-            self._last_send_s = now
-            self._last_limit_s = now
+            # from before it, a start that took 130 ms stopped at the first check after it. The
+            # ramp's credit too: from before it, the first update after a slow start jumped 3 mA
+            started = max(now, self._stop_time())
+            self._last_sensor_s = started
+            self._last_send_s = started
+            self._last_limit_s = started
             self._ramp_ma.clear()
             self._last_account_s = now
             if math.isnan(self._first_armed_s):
@@ -657,15 +669,15 @@ class SafetyLayer:
         age = now - newest
         if age > c.stale_after_s:
             try:  # the words must never keep the stop from latching
-                clause = self._delay_clause(now, age, sensor_time_s, due_s, called_s)
+                delay = self._delay_clause(now, age, sensor_time_s, due_s, called_s)
             except Exception:
                 log.exception("the stale-data stop's wording failed; stopping without it")
-                clause = ""
+                delay = None
             self._latch(
                 now,
                 f"stale sensor data: newest valid sample {age * 1000:.0f} ms old "
-                f"(limit {c.stale_after_s * 1000:.0f} ms){clause}",
-                delay_clause=clause,
+                f"(limit {c.stale_after_s * 1000:.0f} ms){delay[0] if delay else ''}",
+                delay=delay,
             )
             return False
         return True
@@ -677,43 +689,46 @@ class SafetyLayer:
         sensor_time_s: float | None,
         due_s: float | None,
         called_s: float,
-    ) -> str:
-        """What a stale-data stop adds when this computer, not the sensor, explains the delay
-        ('' otherwise). A stalled computer reads nothing either: the stop is right, and "stale
-        sensor data" alone had sent a clinician to a sensor that was sending.
+    ) -> tuple[str, float] | None:
+        """What a stale-data stop adds when this computer, not the sensor, explains the delay,
+        and since when it holds it responsible (None otherwise). A stalled computer reads
+        nothing either: the stop is right, and "stale sensor data" alone had sent a clinician
+        to a sensor that was sending.
 
-        - A step whose own sample is the newest: it was received ``age_s`` ago and waited on
-          this computer since (``now - called_s`` of it for the stimulator's lock).
+        - A step whose own sample is newer than any before: it was received ``age_s`` ago and
+          waited on this computer since (``now - called_s`` of it for the stimulator's lock).
+          (A sample seen before is not news of the sensor: no clause.)
         - A check on a period, due when the newest sample was at most a third of the limit
           old: what the check's lateness (at least the other two thirds) explains.
         """
         waited_s = now - float(called_s)  # (NaN when unknown: the comparisons are False)
         if sensor_time_s is not None:
-            if sensor_time_s < self._last_sensor_s:
-                return ""  # an older sample than the newest: that one is what is stale
+            if not sensor_time_s > self._last_sensor_s:
+                return None  # the newest is an earlier sample, or this one again: it is stale
             of_it = (
-                f" ({waited_s * 1000:.0f} ms of that waiting for the stimulator)"
+                f" ({waited_s * 1000:.0f} ms of the delay waiting for the stimulator)"
                 if waited_s >= age_s / 2
                 else ""
             )
-            return (
-                f"; this computer received it {age_s * 1000:.0f} ms before processing it"
-                f"{of_it}, so the delay was this computer's"
+            clause = (
+                f"; this computer had received it in time but processed it late{of_it}, so "
+                "the delay was not the sensor's"
             )
+            return clause, sensor_time_s
         if due_s is None:
-            return ""
-        late_s = now - float(due_s)
+            return None
+        due = float(due_s)
+        late_s = now - due
         if not age_s - late_s <= self.config.stale_after_s / 3:  # (NaN: no clause)
-            return ""
+            return None
         if waited_s >= late_s / 2:
-            return (
-                f"; the safety monitor waited {waited_s * 1000:.0f} ms for the stimulator, so "
-                "the sensor may have been sending"
+            said = f"the safety monitor waited {waited_s * 1000:.0f} ms for the stimulator"
+        else:
+            said = (
+                f"the safety monitor ran {late_s * 1000:.0f} ms late (this computer was "
+                "overloaded or paused)"
             )
-        return (
-            f"; the safety monitor ran {late_s * 1000:.0f} ms late (this computer was "
-            "overloaded or paused), so the sensor may have been sending"
-        )
+        return f"; {said}, so the sensor may not be at fault", due
 
     def _account(self, now: float) -> None:
         if self._s.state == SafetyState.ARMED and not math.isnan(self._last_account_s):
@@ -805,7 +820,7 @@ class SafetyLayer:
         fresh: bool = False,
         requested: bool = False,
         keeps_request: bool = False,
-        delay_clause: str = "",
+        delay: tuple[str, float] | None = None,
     ) -> None:
         s = self._s
         self._stops += 1
@@ -813,7 +828,9 @@ class SafetyLayer:
         first = fresh or s.state in (SafetyState.DISARMED, SafetyState.ARMED)
         was_terminal = s.latch.terminal
         if first:
-            s.latch = _Latch(reason, terminal, requested and kind == "stop", now, delay_clause)
+            s.latch = _Latch(
+                reason, terminal, requested and kind == "stop", now, *(delay or ("", math.nan))
+            )
         elif terminal and not s.latch.terminal:
             s.latch = _Latch(
                 f"{s.latch.reason}; then {reason}",
@@ -821,6 +838,7 @@ class SafetyLayer:
                 s.latch.requested and keeps_request,
                 s.latch.time_s,
                 s.latch.delay_clause,
+                s.latch.delay_from_s,
             )
         if kind == "estop":
             s.state = SafetyState.ESTOPPED

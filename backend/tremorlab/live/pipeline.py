@@ -438,12 +438,12 @@ class Pipeline:
             out[key] = [v if math.isfinite(v) else None for v in picked]
         return out
 
-    def frames_without_value_until(self, host_time_s: float) -> int:
+    def frames_without_value_until(self, host_time_s: float, *, after_s: float = -math.inf) -> int:
         """How many frames without a value had come by ``host_time_s`` since the newest valid
-        sample; 0 when that is no longer known: a valid one has come since ``host_time_s``, or
-        more than the 2 s kept have come. Safe from another thread (the reader clears the
-        frames before it moves ``last_valid_host_s``: read before and after, a valid sample
-        landing between the two reads is seen)."""
+        sample (and, of those, read after ``after_s``); 0 when that is no longer known: a valid
+        one has come since ``host_time_s``, or more than the 2 s kept have come. Safe from
+        another thread (the reader clears the frames before it moves ``last_valid_host_s``:
+        read before and after, a valid sample landing between the two reads is seen)."""
         newest_valid = self.last_valid_host_s
         try:
             came = tuple(self._without_value_s)
@@ -455,7 +455,7 @@ class Pipeline:
         landed = self.last_valid_host_s is not newest_valid
         if landed or newest_valid > host_time_s:
             return 0  # (a valid sample landed meanwhile, or after the moment asked about)
-        return sum(1 for t in came if t <= host_time_s)
+        return sum(1 for t in came if after_s < t <= host_time_s)
 
     def _jumped(self, frame: Frame, prev: tuple[int, float]) -> bool:
         """The device's clock stepped forward by more than ``CLOCK_JUMP_S`` and by more than ten

@@ -890,8 +890,13 @@ class LiveSession:
                 # not "since" the layer's newest sample (the 50 Hz control step's, or the arm's)
                 last = f"the last {came} frames" if came != 1 else "the last frame"
                 head, then, rest = why.partition("; then ")  # (the stop's, not a later one's)
-                # this computer was reading them: a delay the layer put on it was the data's
-                head = head.removesuffix(safety.stop_delay_clause)
+                # frames received after the layer's clause holds this computer responsible
+                # show it was reading them meanwhile: the delay was the data's. (Frames before,
+                # one before a pause, or the rest of a step's sample's own read, leave it)
+                if pipe is not None and pipe.frames_without_value_until(
+                    at_stop, after_s=safety.stop_delay_from_s
+                ):
+                    head = head.removesuffix(safety.stop_delay_clause)
                 why = f"{head}; {last} before the stop carried no valid value{then}{rest}"
             self._fes_stopped(f"Stimulation stopped: {why}.")
 

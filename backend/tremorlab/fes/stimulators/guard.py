@@ -24,6 +24,7 @@ This lives in ``fes.stimulators`` (the I/O side) because it touches signals and 
 
 import atexit
 import logging
+import math
 import signal
 import threading
 from collections.abc import Iterator
@@ -80,7 +81,8 @@ def guarded(
         the per-sample work; see :mod:`tremorlab.scheduling`.
     """
     check_priority(realtime_priority)  # bad input is the caller's error, before anything starts
-    if monitor_period_s is not None and not monitor_period_s > 0:  # (0 or NaN: a spinning loop)
+    if monitor_period_s is not None and not 0 < monitor_period_s < math.inf:
+        # (0 or NaN spun the loop; an infinite wait ended the monitor's thread: no monitor)
         raise ConfigError(
             f"the safety monitor's period must be positive, not {monitor_period_s!r} s"
         )
