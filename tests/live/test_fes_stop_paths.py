@@ -437,61 +437,40 @@ def test_the_frames_without_a_value_are_said_of_the_stop_not_of_a_later_one(
     )
 
 
-def test_frames_without_a_value_overrule_a_delay_put_on_this_computer(
-    armed: tuple[LiveSession, RecordingStimulator],
+LATE_MONITOR = (
+    "the safety monitor ran 180 ms late (this computer was overloaded or paused), so the sensor "
+    "may not be at fault"
+)
+
+
+@pytest.mark.parametrize(
+    ("frames_without_value", "said"),
+    [
+        # none: the layer's clause is the event's
+        (0, f"; {LATE_MONITOR}."),
+        # one, read before the check was due, then this computer paused: both are said (before,
+        # any such frame dropped the pause)
+        (1, f"; {LATE_MONITOR}; the last frame before the stop carried no valid value."),
+        # four, 10 ms apart, two of them after the check was due: this computer was reading
+        # them, so the data were at fault and the clause is dropped (before this rule, both
+        # were said, one contradicting the other)
+        (4, "; the last 4 frames before the stop carried no valid value."),
+    ],
+)
+def test_a_delay_put_on_this_computer_is_said_unless_frames_without_a_value_came_meanwhile(
+    armed: tuple[LiveSession, RecordingStimulator], frames_without_value: int, said: str
 ) -> None:
-    # the monitor came late (its lateness alone would explain the age), but frames without a
-    # value had kept coming: this computer was reading them, so the data were at fault. The
-    # event says the frames and not "the sensor may have been sending" (before, both: one
-    # contradicting the other). A late check with no such frames keeps the layer's clause
+    # the monitor's check, due 20 ms after the newest valid sample, came 180 ms late
     session, safety, clock, _pipe = _tracking(armed)
     newest_valid = clock()
-    _feed(session, clock, range(200, 204), valid=lambda _k: False)  # 10 ms apart
+    _feed(session, clock, range(200, 200 + frames_without_value), valid=lambda _k: False)
     due = newest_valid + 0.02
     clock.t = newest_valid + 0.2
     assert safety.check(due_s=due) == SafetyState.STOPPED
-    assert safety.stop_delay_clause.startswith("; the safety monitor ran 180 ms late")
-    assert safety.stop_reason.endswith(safety.stop_delay_clause)
+    assert safety.stop_reason.endswith(f"; {LATE_MONITOR}")
     session._watch_safety()
     stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
     assert stops == [
-        "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms); "
-        "the last 4 frames before the stop carried no valid value."
-    ]
-
-
-def test_a_delay_put_on_this_computer_is_said_in_the_event(
-    armed: tuple[LiveSession, RecordingStimulator],
-) -> None:
-    session, safety, clock, _pipe = _tracking(armed)
-    newest_valid = clock()
-    due = newest_valid + 0.02
-    clock.t = newest_valid + 0.2
-    assert safety.check(due_s=due) == SafetyState.STOPPED
-    session._watch_safety()
-    stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
-    assert stops == [
-        "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms); "
-        "the safety monitor ran 180 ms late (this computer was overloaded or paused), so the "
-        "sensor may not be at fault."
-    ]
-
-
-def test_a_frame_without_a_value_before_a_pause_leaves_the_computers_part_said(
-    armed: tuple[LiveSession, RecordingStimulator],
-) -> None:
-    # one frame without a value, read before the check was due; then this computer paused and
-    # the check came 180 ms late. Both are said: before, any such frame dropped the pause
-    session, safety, clock, _pipe = _tracking(armed)
-    newest_valid = clock()
-    _feed(session, clock, range(200, 201), valid=lambda _k: False)  # at +10 ms
-    due = newest_valid + 0.02
-    clock.t = newest_valid + 0.2
-    assert safety.check(due_s=due) == SafetyState.STOPPED
-    session._watch_safety()
-    stops = [u["message"] for u in session.hub.updates if u.get("kind") == "stimulation_stopped"]
-    assert stops == [
-        "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms); "
-        "the safety monitor ran 180 ms late (this computer was overloaded or paused), so the "
-        "sensor may not be at fault; the last frame before the stop carried no valid value."
+        "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms)"
+        + said
     ]
