@@ -8,6 +8,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from tests.fes._stimulators import Clock, RecordingStimulator
@@ -474,3 +475,23 @@ def test_a_delay_put_on_this_computer_is_said_unless_frames_without_a_value_came
         "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms)"
         + said
     ]
+
+
+def test_the_control_steps_come_at_the_control_rate(
+    armed: tuple[LiveSession, RecordingStimulator], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # 50 Hz over 100 Hz frames: every other frame, 20 ms apart. Before, a rounding error in
+    # comparing k/100 with the last step's time plus 0.02 s skipped a frame in 4 of these 500
+    # steps (30 ms apart)
+    session, safety, clock, _pipe = _tracking(armed)
+    times: list[float] = []
+    step = safety.step
+
+    def counted(command: Any, *, sensor_time_s: float) -> Any:
+        times.append(sensor_time_s)
+        return step(command, sensor_time_s=sensor_time_s)
+
+    monkeypatch.setattr(safety, "step", counted)
+    _feed(session, clock, range(200, 1200))  # 10 s
+    assert len(times) == 500
+    assert np.diff(times) == pytest.approx(0.02)

@@ -952,7 +952,9 @@ class LiveSession:
             # only advances the tracker. Nothing then reaches the safety layer, which stops
             # the output once its newest sample is stale (150 ms): frozen estimates must not
             # drive the controller, nor the frames' arrival keep the output going.
-            due = point.t_s >= self._next_control_s and math.isfinite(point.raw)
+            # (within a microsecond: k/100 + 0.02 compared with (k+2)/100 fell short by a
+            # rounding error in some steps (4 of 500 over 10 s), which came 30 ms apart, not 20)
+            due = point.t_s + 1e-6 >= self._next_control_s and math.isfinite(point.raw)
             if safety is not None and controller is not None and self._fes_enabled and due:
                 self._next_control_s = point.t_s + control_dt
                 missing = pipe.recent_missing_fraction
