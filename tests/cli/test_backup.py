@@ -46,6 +46,7 @@ from tremorlab.config import Settings, get_settings
 from tremorlab.store import Role, credentials, open_store, patients, users
 from tremorlab.store.backup import take_backup, verify_backup
 from tremorlab.store.backup.catalogue import TABLES
+from tremorlab.store.errors import BackupError
 from tremorlab.store.migrate import current_revision, head_revision, upgrade
 
 with warnings.catch_warnings():  # starlette asks for httpx2, which is not a dependency
@@ -1382,3 +1383,35 @@ def test_a_restore_that_fails_after_placing_data_keeps_the_new_directory(
     monkeypatch.setattr(backup_pkg, "restore_backup", placed_then_interrupted)
     assert cli(target, "restore", str(out)).rc == 130
     assert (target / "recordings" / "kept.edf").read_bytes() == b"restored"
+
+
+def test_a_pg_dump_older_than_the_server_says_what_to_install(tmp_path: Path) -> None:
+    # what pg_dump 15 prints against a server 16 (its two lines, exit status 1): before, the
+    # first line alone, naming neither version nor what to do
+    tool = tmp_path / "pg_dump"
+    tool.write_text(
+        "#!/bin/sh\n"
+        "echo 'pg_dump: error: aborting because of server version mismatch' >&2\n"
+        "echo 'pg_dump: detail: server version: 16.1; pg_dump version: 15.20' >&2\n"
+        "exit 1\n"
+    )
+    tool.chmod(0o755)
+    with pytest.raises(BackupError) as err:
+        postgres_mod._run([str(tool)], None, "pg_dump")
+    assert str(err.value) == (
+        "pg_dump failed: it is older than the database server (server version: 16.1; pg_dump "
+        "version: 15.20); install PostgreSQL's client programs of the server's major version "
+        "or newer"
+    )
+    # any other failure: its first line, and the detail that follows it
+    tool.write_text(
+        "#!/bin/sh\n"
+        "echo 'pg_dump: error: connection to server failed' >&2\n"
+        "echo 'pg_dump: detail: Connection refused' >&2\n"
+        "exit 1\n"
+    )
+    with pytest.raises(BackupError) as err:
+        postgres_mod._run([str(tool)], None, "pg_dump")
+    assert str(err.value) == (
+        "pg_dump failed: error: connection to server failed (Connection refused)"
+    )

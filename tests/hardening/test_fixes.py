@@ -90,6 +90,20 @@ def test_a_zip_member_name_that_is_not_utf8_is_a_recording_error(tmp_path: Path)
         read_recording(path)
 
 
+def test_a_zip_member_without_a_name_is_left_out(tmp_path: Path) -> None:
+    # found by atheris (2026-12-25): a member whose name is empty; before, zipfile's is_dir()
+    # raised IndexError out of the reader. It is no file of the recording: left out, as a
+    # hidden file is, and the recording reads
+    path = tmp_path / "nameless.zip"
+    with zipfile.ZipFile(path, "w") as z:
+        for f in sorted((PARADIGMA / "1.prepared_data" / "imu").iterdir()):
+            z.write(f, f.name)
+        z.writestr(zipfile.ZipInfo(""), b"nameless")
+    with zipfile.ZipFile(path) as z:
+        assert [m.filename for m in z.infolist()][-1] == ""
+    assert read_recording(path).n_samples == 72947
+
+
 def _native(tmp_path: Path, header: object) -> Path:
     seed = tmp_path / "seed.tlrec"
     with NativeWriter(seed, CHANNELS, 100.0) as w:

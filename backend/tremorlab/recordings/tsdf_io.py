@@ -210,7 +210,9 @@ MAX_ZIP_MEMBERS = 1000
 def _extract_zip(path: Path, dest: Path, *, max_bytes: int | None) -> Path:
     try:
         with zipfile.ZipFile(path) as archive:
-            members = [m for m in archive.infolist() if not m.is_dir()]
+            # (not is_dir(): it raises IndexError on a member whose name is empty; such a
+            # member is no file of the recording and is left out below, as a hidden one is)
+            members = [m for m in archive.infolist() if not m.filename.endswith("/")]
             if len(members) > MAX_ZIP_MEMBERS:  # before anything is unpacked
                 raise RecordingError(
                     f"{path.name} holds {len(members)} files: a TSDF recording is a few (its "

@@ -165,11 +165,31 @@ def schema_objects(conn: Connection) -> dict[str, int]:
 
 
 def _run(args: Sequence[str], env: dict[str, str] | None, what: str) -> None:
+    """Run a PostgreSQL client program; its failure is a :class:`BackupError` saying its first
+    line of error, with the "detail:" line that follows it. A pg_dump older than the server
+    (which it refuses to dump) says what to install: before, "pg_dump failed: error: aborting
+    because of server version mismatch" alone, naming neither version."""
     done = subprocess.run(args, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:
-        lines = [line for line in done.stderr.strip().splitlines() if line.strip()]
+        tool = Path(args[0]).name
+        lines = [
+            line.strip().removeprefix(f"{tool}: ")
+            for line in done.stderr.strip().splitlines()
+            if line.strip()
+        ]
         why = lines[0] if lines else f"exit status {done.returncode}"
-        raise BackupError(f"{what} failed: {why.removeprefix(f'{Path(args[0]).name}: ')}")
+        detail = (
+            lines[1].removeprefix("detail: ")
+            if len(lines) > 1 and lines[1].startswith("detail: ")
+            else ""
+        )
+        if "server version mismatch" in why:
+            versions = f" ({detail})" if detail else ""
+            raise BackupError(
+                f"{what} failed: it is older than the database server{versions}; install "
+                "PostgreSQL's client programs of the server's major version or newer"
+            )
+        raise BackupError(f"{what} failed: {why}{f' ({detail})' if detail else ''}")
 
 
 def dump_database(url: URL, *, schema: str, snapshot: str, out: Path) -> None:
