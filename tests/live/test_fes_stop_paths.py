@@ -263,7 +263,8 @@ def _tracking(
     armed: tuple[LiveSession, RecordingStimulator],
 ) -> tuple[LiveSession, SafetyLayer, Clock, Pipeline]:
     """The armed session on its stimulator's clock, its source streaming, its pipeline tracking
-    2 s of valid frames: the session, its safety layer, the clock and the pipeline."""
+    2 s of valid frames, the last of them a control step (the safety layer's newest sample is
+    the clock's time): the session, its safety layer, the clock and the pipeline."""
     session, stim = armed
     clock = stim.clock
     assert isinstance(clock, Clock) and session._safety is not None
@@ -271,7 +272,9 @@ def _tracking(
     session._source_state = "streaming"
     pipe = Pipeline(IMU6_CHANNELS, 100.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y")
     session._pipeline = pipe
-    _feed(session, clock, range(200))
+    _feed(session, clock, range(199))
+    session._next_control_s = -math.inf  # (the 50 Hz steps fall on every other frame)
+    _feed(session, clock, range(199, 200))
     return session, session._safety, clock, pipe
 
 
@@ -475,6 +478,14 @@ def test_a_delay_put_on_this_computer_is_said_unless_frames_without_a_value_came
         "Stimulation stopped: stale sensor data: newest valid sample 200 ms old (limit 150 ms)"
         + said
     ]
+    # the status (the page's red banner) says what the event said: before, the layer's own
+    # words, with the delay the event had taken back
+    banner = session.status()["fes"]["stop_reason"]
+    assert f"Stimulation stopped: {banner}." == stops[0]
+    # ... and goes on saying it after a later stop, with that stop's words
+    safety.shutdown("session ended")
+    banner = session.status()["fes"]["stop_reason"]
+    assert banner == stops[0].removeprefix("Stimulation stopped: ")[:-1] + "; then session ended"
 
 
 def test_the_control_steps_come_at_the_control_rate(

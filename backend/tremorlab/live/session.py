@@ -312,6 +312,9 @@ class LiveSession:
         self._enabled_lock = threading.Lock()
         self._rate_said: str | None = None  # a device rate other than the nominal, announced
         self._range_said = False  # values beyond a wrist IMU's full scale, announced
+        # a stop of the layer's own as the session said it: (when it latched, the layer's
+        # words, the session's), so the status says what the event said
+        self._stop_said: tuple[float, str, str] | None = None
         self._seq = 0
         self._next_publish_s = 0.0
         self._last_host_s = math.nan
@@ -657,7 +660,7 @@ class LiveSession:
             fes = {
                 "enabled": self._fes_enabled,
                 "state": self._safety.state.value,
-                "stop_reason": self._safety.stop_reason,
+                "stop_reason": self._stop_reason_said(self._safety),
                 # the last stop was the clinician's disable, not a fault (the page says it
                 # without the fault's red banner)
                 "stop_requested": self._safety.stop_requested,
@@ -878,27 +881,42 @@ class LiveSession:
         goes on recording."""
         safety = self._safety
         if safety is not None and self._fes_enabled and safety.state != SafetyState.ARMED:
-            why = safety.stop_reason
-            pipe = self._pipeline
             at_stop = safety.stop_latched_at_s
-            came = pipe.frames_without_value_until(at_stop) if pipe is not None else 0
-            if why.startswith("stale sensor data") and came:
-                # frames kept coming: "stale" alone read as a contradiction of the status, which
-                # says the IMU is streaming. Counted up to the stop (this tick comes later), not
-                # timed: "the frames arrive" was said of one frame before silence, and not of
-                # 60 ms of frames a loaded machine's reader had handed on. "Before the stop",
-                # not "since" the layer's newest sample (the 50 Hz control step's, or the arm's)
-                last = f"the last {came} frames" if came != 1 else "the last frame"
-                head, then, rest = why.partition("; then ")  # (the stop's, not a later one's)
-                # frames received after the layer's clause holds this computer responsible
-                # show it was reading them meanwhile: the delay was the data's. (Frames before,
-                # one before a pause, or the rest of a step's sample's own read, leave it)
-                if pipe is not None and pipe.frames_without_value_until(
-                    at_stop, after_s=safety.stop_delay_from_s
-                ):
-                    head = head.removesuffix(safety.stop_delay_clause)
-                why = f"{head}; {last} before the stop carried no valid value{then}{rest}"
-            self._fes_stopped(f"Stimulation stopped: {why}.")
+            head, then, rest = safety.stop_reason.partition("; then ")  # (the stop's own)
+            said = self._stop_head_said(safety, head, at_stop)
+            self._stop_said = (at_stop, head, said)
+            self._fes_stopped(f"Stimulation stopped: {said}{then}{rest}.")
+
+    def _stop_head_said(self, safety: SafetyLayer, head: str, at_stop: float) -> str:
+        """The words of a stop of the layer's own (``head``: its reason before any "; then"),
+        as the session says them: a stale-data stop adds how many frames before it carried no
+        value, and loses a delay the layer put on this computer when such frames were received
+        after it began (this computer was reading them: the delay was the data's)."""
+        pipe = self._pipeline
+        came = pipe.frames_without_value_until(at_stop) if pipe is not None else 0
+        if pipe is None or not head.startswith("stale sensor data") or not came:
+            return head
+        # frames kept coming: "stale" alone read as a contradiction of the status, which says
+        # the IMU is streaming. Counted up to the stop (this tick comes later), not timed: "the
+        # frames arrive" was said of one frame before silence, and not of 60 ms of frames a
+        # loaded machine's reader had handed on. "Before the stop", not "since" the layer's
+        # newest sample (the 50 Hz control step's, or the arm's). (Frames before the delay
+        # began, one before a pause or the rest of a step's sample's own read, leave it)
+        if pipe.frames_without_value_until(at_stop, after_s=safety.stop_delay_from_s):
+            head = head.removesuffix(safety.stop_delay_clause)
+        last = f"the last {came} frames" if came != 1 else "the last frame"
+        return f"{head}; {last} before the stop carried no valid value"
+
+    def _stop_reason_said(self, safety: SafetyLayer) -> str:
+        """The layer's stop reason, in the words the session announced it with (the status's
+        red banner said the layer's own before: a delay put on this computer that the event
+        had taken back)."""
+        reason = safety.stop_reason
+        said = self._stop_said
+        head, then, rest = reason.partition("; then ")
+        if said is not None and said[0] == safety.stop_latched_at_s and said[1] == head:
+            return f"{said[2]}{then}{rest}"
+        return reason
 
     def _valid_data_within(self, seconds: float) -> bool:
         """A sample with a value (not missing) came within the last ``seconds``."""
