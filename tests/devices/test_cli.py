@@ -242,21 +242,26 @@ def test_record_for_some_seconds_in_process(
 
 def test_a_witmotion_rate_far_from_its_selectable_rates_is_refused() -> None:
     # WitMotion frames carry no counter: a link that loses frames shows as a lower arrival
-    # rate. Within 5 % of a rate the sensor can be set to, that rate; further, refused (stored
-    # rounded before: 80 Hz for a 100 Hz sensor, every frequency of its report 25 % high)
+    # rate. Within 5 % of a rate the sensor can be set to, that rate; further, refused, saying
+    # frames are lost (before, stored at the rounded arrival rate without a word: its samples
+    # unevenly spaced in time where frames went missing)
     source = SimpleNamespace(parser=SimpleNamespace(name="witmotion"), port_path="/dev/ttyUSB0")
 
     def frames(rate_hz: float) -> list[Frame]:
         return [Frame(k, k / 100.0, 10.0 + k / rate_hz, (0.0,)) for k in range(100)]
 
-    assert _measure_rate_hz(frames(98.0), threading.Lock(), source) == 100.0
+    assert _measure_rate_hz(frames(95.0), threading.Lock(), source) == 100.0  # 5 % exactly
     assert _measure_rate_hz(frames(196.0), threading.Lock(), source) == 200.0
+    for rate_hz in (94.9, 80.0):
+        with pytest.raises(DeviceError, match="^cannot record: the WitMotion's frames arrive at"):
+            _measure_rate_hz(frames(rate_hz), threading.Lock(), source)
     with pytest.raises(DeviceError) as err:
         _measure_rate_hz(frames(80.0), threading.Lock(), source)
     assert str(err.value) == (
-        "cannot measure the rate: the WitMotion's frames arrived at 80.0 Hz, not within 5 % of "
-        "a rate it can be set to (the nearest is 100 Hz), so frames may be lost on the way; "
-        "give the rate it is set to with --rate"
+        "cannot record: the WitMotion's frames arrive at 80.0 Hz, not within 5 % of a rate it "
+        "can be set to (the nearest is 100 Hz), so frames are being lost on the way; raise the "
+        "baud rate or lower the sensor's output rate, or give --rate to record the frames as "
+        "they come"
     )
 
 

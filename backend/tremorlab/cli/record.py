@@ -152,10 +152,11 @@ def _measure_rate_hz(
 
     From the device clock where the protocol has one (csv, tlb). From the host clock for
     WitMotion, whose device time is itself nominal, snapped to the nearest of its selectable
-    output rates when within 5 % (host arrival times jitter); further from every one, the rate
-    is refused (--rate is asked for). Before 2026-12-25 it was stored rounded to whole Hz: a
-    link that lost a fifth of the frames recorded a 100 Hz sensor at 80 Hz, and every frequency
-    of its report was then a quarter too high.
+    output rates when within 5 % (host arrival times jitter). Further from every one, frames
+    are being lost on the way, uncounted (a WitMotion frame carries no counter): the recording
+    is refused, saying so. Before 2026-12-25 it was stored at the rounded arrival rate without
+    a word, a recording whose samples are unevenly spaced in time where frames went missing.
+    (A loss that lands within 5 % of another rate, a 125 Hz sensor losing a fifth, is not seen.)
     """
     from tremorlab.errors import DeviceError
 
@@ -184,9 +185,10 @@ def _measure_rate_hz(
         if abs(nearest - measured) <= 0.05 * nearest:
             return nearest
         raise DeviceError(
-            f"cannot measure the rate: the WitMotion's frames arrived at {measured:.1f} Hz, "
-            f"not within 5 % of a rate it can be set to (the nearest is {nearest:g} Hz), so "
-            "frames may be lost on the way; give the rate it is set to with --rate"
+            f"cannot record: the WitMotion's frames arrive at {measured:.1f} Hz, not within 5 % "
+            f"of a rate it can be set to (the nearest is {nearest:g} Hz), so frames are being "
+            "lost on the way; raise the baud rate or lower the sensor's output rate, or give "
+            "--rate to record the frames as they come"
         )
     dt = frames[-1].device_time_s - frames[0].device_time_s
     if dc <= 0 or dt <= 0:
