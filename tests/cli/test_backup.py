@@ -1385,33 +1385,63 @@ def test_a_restore_that_fails_after_placing_data_keeps_the_new_directory(
     assert (target / "recordings" / "kept.edf").read_bytes() == b"restored"
 
 
-def test_a_pg_dump_older_than_the_server_says_what_to_install(tmp_path: Path) -> None:
-    # what pg_dump 15 prints against a server 16 (its two lines, exit status 1): before, the
-    # first line alone, naming neither version nor what to do
+@pytest.mark.parametrize(
+    ("stderr", "said"),
+    [
+        # pg_dump 15 against a server 16: an error and its detail
+        (
+            "pg_dump: error: aborting because of server version mismatch\n"
+            "pg_dump: detail: server version: 16.1; pg_dump version: 15.20\n",
+            "pg_dump failed: pg_dump 15.20 is older than the database server (16.1); "
+            + postgres_mod._INSTALL,
+        ),
+        # pg_dump 13 and 14: the versions first, as an error of their own
+        (
+            "pg_dump: error: server version: 16.1; pg_dump version: 14.10\n"
+            "pg_dump: error: aborting because of server version mismatch\n",
+            "pg_dump failed: pg_dump 14.10 is older than the database server (16.1); "
+            + postgres_mod._INSTALL,
+        ),
+        # pg_dump 11 and older: no "error:"
+        (
+            "pg_dump: server version: 16.1; pg_dump version: 11.22\n"
+            "pg_dump: aborting because of server version mismatch\n",
+            "pg_dump failed: pg_dump 11.22 is older than the database server (16.1); "
+            + postgres_mod._INSTALL,
+        ),
+        # a server older than pg_dump can read (15 reads 9.2 and newer)
+        (
+            "pg_dump: error: aborting because of server version mismatch\n"
+            "pg_dump: detail: server version: 9.1.24; pg_dump version: 15.20\n",
+            "pg_dump failed: the database server (9.1.24) is older than pg_dump 15.20 can "
+            "read; use pg_dump of the server's major version",
+        ),
+        # any other failure: its first error line and the detail that follows it
+        (
+            "pg_dump: error: connection to server failed\npg_dump: detail: Connection refused\n",
+            "pg_dump failed: error: connection to server failed (Connection refused)",
+        ),
+        # pg_restore's context lines first: the error line is said, not "while PROCESSING TOC:"
+        (
+            "pg_dump: while PROCESSING TOC:\n"
+            "pg_dump: from TOC entry 215; 1259 16386 TABLE t postgres\n"
+            'pg_dump: error: could not execute query: ERROR:  relation "t" already exists\n'
+            "Command was: CREATE TABLE t ();\n",
+            'pg_dump failed: error: could not execute query: ERROR:  relation "t" already exists',
+        ),
+        ("", "pg_dump failed: exit status 1"),
+    ],
+)
+def test_a_client_programs_failure_is_said_in_one_sentence(
+    tmp_path: Path, stderr: str, said: str
+) -> None:
+    # a program that prints those lines (each the output of a pg_dump or pg_restore version
+    # as it prints them) and fails: before, the first line alone, so a version mismatch named
+    # neither version nor what to do, and pg_restore said "while PROCESSING TOC:"
     tool = tmp_path / "pg_dump"
-    tool.write_text(
-        "#!/bin/sh\n"
-        "echo 'pg_dump: error: aborting because of server version mismatch' >&2\n"
-        "echo 'pg_dump: detail: server version: 16.1; pg_dump version: 15.20' >&2\n"
-        "exit 1\n"
-    )
+    (tmp_path / "stderr.txt").write_text(stderr)
+    tool.write_text(f"#!/bin/sh\ncat '{tmp_path / 'stderr.txt'}' >&2\nexit 1\n")
     tool.chmod(0o755)
     with pytest.raises(BackupError) as err:
         postgres_mod._run([str(tool)], None, "pg_dump")
-    assert str(err.value) == (
-        "pg_dump failed: it is older than the database server (server version: 16.1; pg_dump "
-        "version: 15.20); install PostgreSQL's client programs of the server's major version "
-        "or newer"
-    )
-    # any other failure: its first line, and the detail that follows it
-    tool.write_text(
-        "#!/bin/sh\n"
-        "echo 'pg_dump: error: connection to server failed' >&2\n"
-        "echo 'pg_dump: detail: Connection refused' >&2\n"
-        "exit 1\n"
-    )
-    with pytest.raises(BackupError) as err:
-        postgres_mod._run([str(tool)], None, "pg_dump")
-    assert str(err.value) == (
-        "pg_dump failed: error: connection to server failed (Connection refused)"
-    )
+    assert str(err.value) == said

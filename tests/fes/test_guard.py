@@ -152,9 +152,12 @@ def test_the_monitor_tells_each_check_when_it_was_due() -> None:
     seen: list[tuple[float | None, float]] = []
 
     class LateWake:
+        waits = 0
+
         def wait(self, timeout_s: float) -> bool:
             clock.advance(timeout_s + 0.25)
-            return len(seen) == 3
+            self.waits += 1
+            return len(seen) == 3 or self.waits > 10  # (bounded: a monitor that never checks)
 
     class Watched:
         def __init__(self) -> None:
@@ -196,17 +199,21 @@ def test_a_monitor_whose_clock_read_fails_still_checks_and_goes_on() -> None:
 
 
 def test_a_monitor_period_that_is_not_positive_is_refused() -> None:
-    # 0 or NaN made the monitor loop spin, an infinite period ended its thread (no monitor at
-    # all); refused before anything starts
+    # 0 or NaN made the monitor loop spin, an infinite or huge period ended its thread (no
+    # monitor at all), one longer than half the stale-data limit (75 ms) finds stale data that
+    # late; refused before anything starts (20 ms, the session's, and 75 ms are taken)
     stim = RecordingStimulator(Clock())
     safety = SafetyLayer(stim, SafetyConfig((ChannelLimits(1, 20.0, 300.0),)))
-    for period in (0.0, -0.02, math.nan, math.inf):
+    for period in (0.0, -0.02, math.nan, math.inf, 1e10, 1.0, 0.076):
         with (
             pytest.raises(ConfigError, match="the safety monitor's period must be positive"),
             guarded(safety, monitor_period_s=period, handle_sigterm=False),
         ):
             pass
-    assert stim.calls == []
+    for period in (0.02, 0.075):
+        with guarded(safety, monitor_period_s=period, handle_sigterm=False):
+            pass
+    assert [c.kind for c in stim.calls] == []
 
 
 def test_sigterm_shuts_the_layer_down_before_the_previous_handler_runs() -> None:

@@ -366,6 +366,37 @@ def test_freshness_and_the_ramp_are_counted_from_the_devices_start() -> None:
     safety.step(cmd((25, 200)), sensor_time_s=t)
     assert safety.state == SafetyState.ARMED
     assert safety.applied.for_channel(1).current_ma <= 25.0 * DT
+    # nor as time since the last packet: the first keep-alive (output off, samples every
+    # 20 ms) comes 0.5 s after the start, not 0.5 s after the arm's call (0.32 s after it)
+    stim = SlowStart(clock)
+    safety = SafetyLayer(stim, SafetyConfig(LIMITS, keepalive_interval_s=0.5), clock=clock)
+    safety.arm(reason="test")
+    started = clock.t
+    while not stim.sent("keepalive") and clock.t < started + 2.0:
+        t = clock.advance(DT)
+        safety.step(cmd((0, 0)), sensor_time_s=t)
+    assert stim.sent("keepalive")[0].time_s - started == pytest.approx(0.5, abs=DT)
+
+
+def test_a_clock_that_fails_after_the_start_takes_the_arms_time() -> None:
+    # the read after the stimulator's start fails: freshness counts from the arm's own read,
+    # not from an older time the layer had seen (that stopped at once, for data "stale" since
+    # before the arm)
+    clock = Clock()
+    reads = [0]
+
+    def failing_once() -> float:
+        reads[0] += 1
+        if reads[0] == 2:  # the arm's second read: after the start
+            raise OSError("clock read failed")
+        return clock()
+
+    safety = SafetyLayer(RecordingStimulator(clock), SafetyConfig(LIMITS), clock=failing_once)
+    clock.advance(5.0)
+    safety.arm(reason="test")
+    assert reads[0] == 2
+    clock.advance(0.1)
+    assert safety.check() == SafetyState.ARMED
 
 
 def test_keepalives_only_follow_fresh_sensor_samples() -> None:

@@ -99,8 +99,11 @@ def test_a_zip_member_without_a_name_is_left_out(tmp_path: Path) -> None:
         for f in sorted((PARADIGMA / "1.prepared_data" / "imu").iterdir()):
             z.write(f, f.name)
         z.writestr(zipfile.ZipInfo(""), b"nameless")
+        # names of blanks alone, twice (before: refused as "more than one file named    ")
+        z.writestr("a/   ", b"blank")
+        z.writestr("b/   ", b"blank")
     with zipfile.ZipFile(path) as z:
-        assert [m.filename for m in z.infolist()][-1] == ""
+        assert [m.filename for m in z.infolist()][-3:] == ["", "a/   ", "b/   "]
     assert read_recording(path).n_samples == 72947
 
 

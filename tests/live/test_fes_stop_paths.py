@@ -506,3 +506,29 @@ def test_the_control_steps_come_at_the_control_rate(
     _feed(session, clock, range(200, 1200))  # 10 s
     assert len(times) == 500
     assert np.diff(times) == pytest.approx(0.02)
+
+
+def test_the_control_steps_keep_the_control_rate_at_125_hz(
+    armed: tuple[LiveSession, RecordingStimulator], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # 125 Hz frames, 8 ms apart: 50 Hz steps are 16 and 24 ms apart, 50 a second on average.
+    # Before, each step was due 20 ms after the last, so came every 24 ms (41.7 Hz)
+    session, safety, clock, _pipe = _tracking(armed)
+    pipe = Pipeline(IMU6_CHANNELS, 125.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y")
+    session._pipeline = pipe
+    times: list[float] = []
+    step = safety.step
+
+    def counted(command: Any, *, sensor_time_s: float) -> Any:
+        times.append(sensor_time_s)
+        return step(command, sensor_time_s=sensor_time_s)
+
+    monkeypatch.setattr(safety, "step", counted)
+    session._next_control_s = -math.inf  # (a new pipeline: its time starts again)
+    for k in range(1250):  # 10 s
+        clock.advance(0.008)
+        gyro_y = 1.5 * math.sin(2 * math.pi * 5 * k / 125.0)
+        session._process(Frame(k, k / 125.0, clock(), (0.0, 0.0, 9.8, 0.0, gyro_y, 0.0)))
+    assert safety.state == SafetyState.ARMED, safety.stop_reason
+    assert len(times) == 500
+    assert set(np.round(np.diff(times), 3).tolist()) == {0.016, 0.024}

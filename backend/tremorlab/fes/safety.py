@@ -484,7 +484,7 @@ class SafetyLayer:
             # data must arrive within stale_after_s of the device's start (output off): counted
             # from before it, a start that took 130 ms stopped at the first check after it. The
             # ramp's credit too: from before it, the first update after a slow start jumped 3 mA
-            started = max(now, self._stop_time())
+            started = max(now, self._stop_time("after the stimulator's start"))
             self._last_sensor_s = started
             self._last_send_s = started
             self._last_limit_s = started
@@ -494,13 +494,13 @@ class SafetyLayer:
                 self._first_armed_s = now
             self._record(now, "arm", message=reason)
 
-    def _stop_time(self) -> float:
+    def _stop_time(self, where: str = "on a stop path") -> float:
         """The clock, where a failed read must not get in the way (a stop path, whose stop
         must be sent; the end of an arm): it then takes the newest time this layer has seen."""
         try:
             return self.clock()
         except Exception:
-            log.exception("the clock could not be read on a stop path")
+            log.exception("the clock could not be read %s", where)
             seen = [self._last_limit_s, self._last_sensor_s, self._last_send_s]
             return max((t for t in seen if math.isfinite(t)), default=0.0)
 

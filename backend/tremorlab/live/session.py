@@ -974,7 +974,11 @@ class LiveSession:
             # rounding error in some steps (4 of 500 over 10 s), which came 30 ms apart, not 20)
             due = point.t_s + 1e-6 >= self._next_control_s and math.isfinite(point.raw)
             if safety is not None and controller is not None and self._fes_enabled and due:
-                self._next_control_s = point.t_s + control_dt
+                # on a fixed cadence, so the steps keep control_hz on average at any sensor
+                # rate (125 Hz: 16 and 24 ms apart; "the step's time plus 20 ms" gave every
+                # 24 ms, 41.7 Hz); restarted from this step after a pause (no burst)
+                cadence = self._next_control_s + control_dt
+                self._next_control_s = cadence if cadence > point.t_s else point.t_s + control_dt
                 missing = pipe.recent_missing_fraction
                 if missing > MAX_MISSING_FOR_FES:
                     # valid samples keep coming, but too few for the tracker's power: a stop,

@@ -229,7 +229,12 @@ def _extract_zip(path: Path, dest: Path, *, max_bytes: int | None) -> Path:
             # each other, and the recording read would be whichever came last (two recordings
             # in one archive, each in a folder of its own)
             names = [Path(m.filename).name for m in members]
-            kept = [(m, n) for m, n in zip(members, names, strict=True) if n and n[0] != "."]
+            # (a name of blanks alone is no file of the recording either)
+            kept = [
+                (m, n)
+                for m, n in zip(members, names, strict=True)
+                if n.strip() and not n.startswith(".")
+            ]
             seen = Counter(names)  # (names.count() made 80,000 members take 50 s)
             twice = sorted({n for _, n in kept if seen[n] > 1})
             if twice:

@@ -24,7 +24,6 @@ This lives in ``fes.stimulators`` (the I/O side) because it touches signals and 
 
 import atexit
 import logging
-import math
 import signal
 import threading
 from collections.abc import Iterator
@@ -81,10 +80,13 @@ def guarded(
         the per-sample work; see :mod:`tremorlab.scheduling`.
     """
     check_priority(realtime_priority)  # bad input is the caller's error, before anything starts
-    if monitor_period_s is not None and not 0 < monitor_period_s < math.inf:
-        # (0 or NaN spun the loop; an infinite wait ended the monitor's thread: no monitor)
+    most_s = safety.config.stale_after_s / 2
+    if monitor_period_s is not None and not 0 < monitor_period_s <= most_s:
+        # (0 or NaN spun the loop; an infinite or huge wait ended the monitor's thread: no
+        # monitor; one longer than the stale-data limit found stale data a period late)
         raise ConfigError(
-            f"the safety monitor's period must be positive, not {monitor_period_s!r} s"
+            "the safety monitor's period must be positive and at most half the stale-data "
+            f"limit ({most_s * 1000:g} ms), not {monitor_period_s!r} s"
         )
     previous: dict[int, Any] = {}
     if handle_sigterm and threading.current_thread() is threading.main_thread():

@@ -47,6 +47,12 @@ _COPY = re.compile(
 _ESCAPES = {"b": "\b", "f": "\f", "n": "\n", "r": "\r", "t": "\t", "v": "\v"}
 
 
+_INSTALL = (
+    "install PostgreSQL's client programs of the server's major version or newer (Debian and "
+    "Ubuntu: apt-get install postgresql-client)"
+)
+
+
 class MissingToolError(BackupError):
     """pg_dump or pg_restore is not installed (the sentence says what to install)."""
 
@@ -55,9 +61,7 @@ def _tool(name: Tool) -> str:
     found = shutil.which(name)
     if found is None:
         raise MissingToolError(
-            f"{name} is not installed: install PostgreSQL's client programs, of the server's "
-            "major version or newer (Debian and Ubuntu: apt-get install postgresql-client), "
-            "to back up or restore a PostgreSQL database"
+            f"{name} is not installed: {_INSTALL}, to back up or restore a PostgreSQL database"
         )
     return found
 
@@ -165,31 +169,54 @@ def schema_objects(conn: Connection) -> dict[str, int]:
 
 
 def _run(args: Sequence[str], env: dict[str, str] | None, what: str) -> None:
-    """Run a PostgreSQL client program; its failure is a :class:`BackupError` saying its first
-    line of error, with the "detail:" line that follows it. A pg_dump older than the server
-    (which it refuses to dump) says what to install: before, "pg_dump failed: error: aborting
-    because of server version mismatch" alone, naming neither version."""
+    """Run a PostgreSQL client program; its failure is a :class:`BackupError` (see
+    :func:`_failure`)."""
     done = subprocess.run(args, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:
-        tool = Path(args[0]).name
-        lines = [
-            line.strip().removeprefix(f"{tool}: ")
-            for line in done.stderr.strip().splitlines()
-            if line.strip()
-        ]
-        why = lines[0] if lines else f"exit status {done.returncode}"
-        detail = (
-            lines[1].removeprefix("detail: ")
-            if len(lines) > 1 and lines[1].startswith("detail: ")
-            else ""
-        )
-        if "server version mismatch" in why:
-            versions = f" ({detail})" if detail else ""
-            raise BackupError(
-                f"{what} failed: it is older than the database server{versions}; install "
-                "PostgreSQL's client programs of the server's major version or newer"
+        raise BackupError(_failure(Path(args[0]).name, what, done.stderr, done.returncode))
+
+
+_VERSIONS = re.compile(r"server version: (\S+); \S+ version: (\S+)")
+
+
+def _major(version: str) -> int | None:
+    digits = re.match(r"\d+", version)
+    return int(digits.group()) if digits else None
+
+
+def _failure(tool: str, what: str, stderr: str, returncode: int) -> str:
+    """The sentence of a client program's failure: its first "error:" line (pg_restore begins
+    with "while PROCESSING TOC:" and "from TOC entry ...", which said nothing), or its first
+    line, with the "detail:" line that follows it. A version mismatch (said by pg_dump 15 as an
+    error and a detail, by 13 and 14 as two errors, by 11 and older without "error:") says
+    which side is too old and what to do: before, "pg_dump failed: error: aborting because of
+    server version mismatch" alone."""
+    lines = [
+        line.strip().removeprefix(f"{tool}: ")
+        for line in stderr.strip().splitlines()
+        if line.strip()
+    ]
+    if not lines:
+        return f"{what} failed: exit status {returncode}"
+    if any("server version mismatch" in line for line in lines):
+        found = next((m for m in map(_VERSIONS.search, lines) if m), None)
+        if found is None:
+            return f"{what} failed: it is older than the database server; {_INSTALL}"
+        server, client = found.groups()
+        server_major, client_major = _major(server), _major(client)
+        if server_major is not None and client_major is not None and server_major < client_major:
+            return (
+                f"{what} failed: the database server ({server}) is older than {tool} "
+                f"{client} can read; use {tool} of the server's major version"
             )
-        raise BackupError(f"{what} failed: {why}{f' ({detail})' if detail else ''}")
+        return (
+            f"{what} failed: {tool} {client} is older than the database server ({server}); "
+            f"{_INSTALL}"
+        )
+    at = next((k for k, line in enumerate(lines) if line.startswith("error:")), 0)
+    after = lines[at + 1] if at + 1 < len(lines) else ""
+    detail = f" ({after.removeprefix('detail: ')})" if after.startswith("detail: ") else ""
+    return f"{what} failed: {lines[at]}{detail}"
 
 
 def dump_database(url: URL, *, schema: str, snapshot: str, out: Path) -> None:
