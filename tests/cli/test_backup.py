@@ -586,7 +586,7 @@ def test_postgres_without_pg_dump_is_one_sentence(
     ran = cli(tmp_path / "site", "backup", str(out), url=url)
     assert ran.rc == 2
     assert ran.err_lines == [
-        "tremorlab: pg_dump is not installed: install PostgreSQL's client programs, of the "
+        "tremorlab: pg_dump is not installed: install PostgreSQL's client programs of the "
         "server's major version or newer (Debian and Ubuntu: apt-get install "
         "postgresql-client), to back up or restore a PostgreSQL database"
     ]
