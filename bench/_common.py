@@ -7,6 +7,7 @@ import os
 import platform
 import re
 import statistics
+import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,7 +25,28 @@ def machine() -> dict[str, Any]:
         "machine": platform.machine(),
         "processor": _cpu_model(),
         "date": time.strftime("%Y-%m-%d"),
+        **code_version(),
     }
+
+
+def code_version() -> dict[str, Any]:
+    """The commit the benchmark ran (``commit``) and whether tracked files differed from it
+    (``uncommitted_changes``), so each result names the code it measured; both None outside
+    a git checkout."""
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "uncommitted_changes": None}
+    return {"commit": head, "uncommitted_changes": bool(changed)}
 
 
 def machine_text(m: dict[str, Any]) -> str:
