@@ -488,13 +488,8 @@ def test_a_delay_put_on_this_computer_is_said_unless_frames_without_a_value_came
     assert banner == stops[0].removeprefix("Stimulation stopped: ")[:-1] + "; then session ended"
 
 
-def test_the_control_steps_come_at_the_control_rate(
-    armed: tuple[LiveSession, RecordingStimulator], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    # 50 Hz over 100 Hz frames: every other frame, 20 ms apart. Before, a rounding error in
-    # comparing k/100 with the last step's time plus 0.02 s skipped a frame in 4 of these 500
-    # steps (30 ms apart)
-    session, safety, clock, _pipe = _tracking(armed)
+def _step_times(safety: SafetyLayer, monkeypatch: pytest.MonkeyPatch) -> list[float]:
+    """The sample times of the layer's control steps from now on, as they are made."""
     times: list[float] = []
     step = safety.step
 
@@ -503,6 +498,17 @@ def test_the_control_steps_come_at_the_control_rate(
         return step(command, sensor_time_s=sensor_time_s)
 
     monkeypatch.setattr(safety, "step", counted)
+    return times
+
+
+def test_the_control_steps_come_at_the_control_rate(
+    armed: tuple[LiveSession, RecordingStimulator], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # 50 Hz over 100 Hz frames: every other frame, 20 ms apart. Before, a rounding error in
+    # comparing k/100 with the last step's time plus 0.02 s skipped a frame in 4 of these 500
+    # steps (30 ms apart)
+    session, safety, clock, _pipe = _tracking(armed)
+    times = _step_times(safety, monkeypatch)
     _feed(session, clock, range(200, 1200))  # 10 s
     assert len(times) == 500
     assert np.diff(times) == pytest.approx(0.02)
@@ -516,14 +522,7 @@ def test_the_control_steps_keep_the_control_rate_at_125_hz(
     session, safety, clock, _pipe = _tracking(armed)
     pipe = Pipeline(IMU6_CHANNELS, 125.0, lambda fs: make_tracker("ekf", fs), channel="gyro_y")
     session._pipeline = pipe
-    times: list[float] = []
-    step = safety.step
-
-    def counted(command: Any, *, sensor_time_s: float) -> Any:
-        times.append(sensor_time_s)
-        return step(command, sensor_time_s=sensor_time_s)
-
-    monkeypatch.setattr(safety, "step", counted)
+    times = _step_times(safety, monkeypatch)
     session._next_control_s = -math.inf  # (a new pipeline: its time starts again)
     for k in range(1250):  # 10 s
         clock.advance(0.008)
