@@ -16,7 +16,7 @@ import pytest
 
 from tests.devices.conftest import RawPty
 from tremorlab.cli import main
-from tremorlab.cli.record import _measure_rate_hz
+from tremorlab.cli.record import _given_rate_warning, _measure_rate_hz
 from tremorlab.devices import (
     Frame,
     PtyStreamer,
@@ -238,6 +238,15 @@ def test_record_for_some_seconds_in_process(
     assert rec.fs_hz == 200.0  # measured on the host clock for WitMotion
     assert rec.channel_names[-3:] == ["roll", "pitch", "yaw"]
     assert rec.n_samples >= 150
+    # --rate 100 for the same 200 Hz sensor: recorded as asked, with the warning
+    out = tmp_path / "given.tlrec"
+    with PtyStreamer(VirtualPatient(rate_hz=200, seed=13), "witmotion") as streamer:
+        argv = ["record", streamer.port, "--protocol", "witmotion", "--rate", "100"]
+        assert main([*argv, "--out", str(out), "--seconds", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "record: warning: the WitMotion's frames arrive at " in err
+    assert "not at the 100 Hz given" in err
+    assert read_recording(out).fs_hz == 100.0
 
 
 def test_a_witmotion_rate_far_from_its_selectable_rates_is_refused() -> None:
@@ -263,6 +272,22 @@ def test_a_witmotion_rate_far_from_its_selectable_rates_is_refused() -> None:
         "baud rate or lower the sensor's output rate, or give --rate to record the frames as "
         "they come"
     )
+
+
+def test_a_given_witmotion_rate_is_checked_against_its_arrivals() -> None:
+    # --rate 100 for a WitMotion whose frames arrive at 80 Hz (a lossy link): recorded as
+    # asked, with a warning that says by how much its frequencies are off (before, nothing)
+    def frames(rate_hz: float) -> list[Frame]:
+        return [Frame(k, k / 100.0, 10.0 + k / rate_hz, (0.0,)) for k in range(100)]
+
+    assert _given_rate_warning(frames(96.0), threading.Lock(), 100.0) is None
+    assert _given_rate_warning(frames(80.0), threading.Lock(), 100.0) == (
+        "the WitMotion's frames arrive at 80.0 Hz, not at the 100 Hz given: frames are lost on "
+        "the way, or the sensor is set to another rate, and the recording's times and every "
+        "frequency of its report are then off by a factor of 1.25"
+    )
+    # too few frames to tell (a second of a 1 Hz sensor): no warning, and no wait past 5 x
+    assert _given_rate_warning(frames(1.0)[:1], threading.Lock(), 1.0, window_s=0.01) is None
 
 
 def _fail(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:

@@ -102,6 +102,10 @@ def run_record(args: argparse.Namespace) -> int:
                 reason = source.history[-1].reason if source.history else args.port
                 raise DeviceError(f"cannot record: {reason}")
             rate = args.rate or _measure_rate_hz(early, lock, source)
+            if args.rate and source.parser.name == "witmotion":
+                said = _given_rate_warning(early, lock, args.rate)
+                if said:
+                    print(f"record: warning: {said}", file=sys.stderr, flush=True)
             with lock:
                 writer = NativeWriter(
                     args.out,
@@ -143,6 +147,37 @@ def run_record(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _given_rate_warning(
+    early: list[Any], lock: threading.Lock, rate_hz: float, *, window_s: float = 0.5
+) -> str | None:
+    """A WitMotion recorded at a given ``--rate``: its arrivals over the first ``window_s`` s
+    against it. Further than 5 %, the sentence that says so (the recording goes on: the rate
+    was given); None within it, or when too few frames came in ``5 window_s`` to tell."""
+    from tremorlab.devices.frames import arrival_rate_hz
+
+    deadline = time.monotonic() + 5 * window_s
+    while True:
+        with lock:
+            frames = list(early)
+        if len(frames) >= 2 and frames[-1].host_time_s - frames[0].host_time_s >= window_s:
+            break
+        if time.monotonic() > deadline:
+            return None
+        time.sleep(0.02)
+    try:
+        measured = arrival_rate_hz(frames)
+    except ValueError:
+        return None
+    if abs(measured - rate_hz) <= 0.05 * rate_hz:
+        return None
+    return (
+        f"the WitMotion's frames arrive at {measured:.1f} Hz, not at the {rate_hz:g} Hz given: "
+        "frames are lost on the way, or the sensor is set to another rate, and the recording's "
+        f"times and every frequency of its report are then off by a factor of "
+        f"{rate_hz / measured:.2f}"
+    )
 
 
 def _measure_rate_hz(
