@@ -149,6 +149,20 @@ def run_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _first_frames(early: list[Any], lock: threading.Lock, window_s: float) -> list[Any] | None:
+    """The frames come so far once they span ``window_s`` of host time, waiting up to five
+    times that for them; None when they do not by then."""
+    deadline = time.monotonic() + 5 * window_s
+    while True:
+        with lock:
+            frames = list(early)
+        if len(frames) >= 2 and frames[-1].host_time_s - frames[0].host_time_s >= window_s:
+            return frames
+        if time.monotonic() > deadline:
+            return None
+        time.sleep(0.02)
+
+
 def _given_rate_warning(
     early: list[Any], lock: threading.Lock, rate_hz: float, *, window_s: float = 0.5
 ) -> str | None:
@@ -157,15 +171,9 @@ def _given_rate_warning(
     was given); None within it, or when too few frames came in ``5 window_s`` to tell."""
     from tremorlab.devices.frames import arrival_rate_hz
 
-    deadline = time.monotonic() + 5 * window_s
-    while True:
-        with lock:
-            frames = list(early)
-        if len(frames) >= 2 and frames[-1].host_time_s - frames[0].host_time_s >= window_s:
-            break
-        if time.monotonic() > deadline:
-            return None
-        time.sleep(0.02)
+    frames = _first_frames(early, lock, window_s)
+    if frames is None:
+        return None
     try:
         measured = arrival_rate_hz(frames)
     except ValueError:
@@ -195,17 +203,11 @@ def _measure_rate_hz(
     """
     from tremorlab.errors import DeviceError
 
-    deadline = time.monotonic() + 5 * window_s
-    while True:
-        with lock:
-            frames = list(early)
-        if len(frames) >= 2 and frames[-1].host_time_s - frames[0].host_time_s >= window_s:
-            break
-        if time.monotonic() > deadline:
-            raise DeviceError(
-                f"too few frames from {source.port_path} to measure the rate; give --rate"
-            )
-        time.sleep(0.02)
+    frames = _first_frames(early, lock, window_s)
+    if frames is None:
+        raise DeviceError(
+            f"too few frames from {source.port_path} to measure the rate; give --rate"
+        )
     dc = frames[-1].counter - frames[0].counter
     if source.parser.name == "witmotion":
         from tremorlab.devices.frames import arrival_rate_hz
